@@ -1,0 +1,25 @@
+"""fgkin: probabilistic inference on discrete factor graphs, numba-accelerated."""
+
+from .errors import (
+                     DataError,
+                     EvidenceError,
+                     FgkinError,
+                     FileFormatError,
+                     ModelError,
+                     NotFittedError,
+                     TableSizeError,
+)
+from .factors import Factor
+from .graph import FactorGraph
+from .inference import ConvergenceWarning, InferenceResult, infer
+from .io import read_fg, read_uai, read_uai_evidence, write_fg, write_uai_result
+from .variables import PopulationCode, Variable
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Variable", "PopulationCode", "Factor", "FactorGraph", "infer", "InferenceResult",
+    "ConvergenceWarning", "read_fg", "write_fg", "read_uai", "read_uai_evidence",
+    "write_uai_result", "FgkinError", "ModelError", "DataError", "EvidenceError",
+    "FileFormatError", "TableSizeError", "NotFittedError",
+]

@@ -1,0 +1,55 @@
+"""Exception classes raised by fgkin.
+
+Every error fgkin raises on bad input is one of these, and each one names the
+offending variable, factor, column, file or line in its message.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "FgkinError",
+    "ModelError",
+    "DataError",
+    "EvidenceError",
+    "FileFormatError",
+    "TableSizeError",
+    "NotFittedError",
+]
+
+
+class FgkinError(Exception):
+    """Base class of every error raised by fgkin."""
+
+
+class ModelError(FgkinError, ValueError):
+    """A graph, variable or factor is inconsistent (unknown or duplicate
+    names, mismatched cardinalities, wrong table shapes, bad tables)."""
+
+
+class DataError(FgkinError, ValueError):
+    """Training or query data are unusable: NaN or infinite values, values
+    outside a population code's range, missing columns."""
+
+
+class EvidenceError(FgkinError, ValueError):
+    """Evidence is malformed or has zero probability under the model."""
+
+
+class FileFormatError(FgkinError, ValueError):
+    """A model, evidence or data file is malformed; the message gives the
+    file, the line and the problem."""
+
+    def __init__(self, path, line, problem):
+        self.path = str(path)
+        self.line = line
+        self.problem = problem
+        where = f"{self.path}, line {line}" if line is not None else self.path
+        super().__init__(f"{where}: {problem}")
+
+
+class TableSizeError(FgkinError, MemoryError):
+    """Exact inference would build a table larger than the configured limit."""
+
+
+class NotFittedError(FgkinError, AttributeError):
+    """An estimator was used before ``fit``."""

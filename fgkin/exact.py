@@ -1,0 +1,190 @@
+"""Exact inference by variable elimination on a min-fill elimination tree.
+
+An independent reference for BP: plain numpy in log space, sharing no code
+with the numba kernels. The elimination order gives one clique per variable;
+messages flow up the elimination tree (giving log Z, or the MAP value in max
+mode) and back down (giving every marginal), so all marginals cost two passes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import TableSizeError
+
+__all__ = ["EliminationTree", "min_fill_order", "DEFAULT_MAX_CELLS"]
+
+DEFAULT_MAX_CELLS = 2**26  # about 0.5 GB of float64 in the largest clique
+
+
+def min_fill_order(n_vars, scopes, cards):
+    """Greedy min-fill elimination order (ties broken by clique weight).
+
+    Returns the order and the clique (variable and its neighbours when it is
+    eliminated) of each variable.
+    """
+    adj = [set() for _ in range(n_vars)]
+    for sc in scopes:
+        for a in sc:
+            adj[a].update(b for b in sc if b != a)
+    logc = np.log(np.asarray(cards, dtype=float))
+
+    def score(v):
+        nb = list(adj[v])
+        fill = 0
+        for i, a in enumerate(nb):
+            for b in nb[i + 1:]:
+                if b not in adj[a]:
+                    fill += 1
+        return (fill, logc[v] + sum(logc[b] for b in nb), v)
+
+    scores = {v: score(v) for v in range(n_vars)}
+    order, cliques = [], []
+    while scores:
+        v = min(scores, key=scores.__getitem__)
+        nb = adj[v]
+        order.append(v)
+        cliques.append((v,) + tuple(sorted(nb)))
+        touched = set(nb)
+        for a in nb:
+            adj[a].discard(v)
+            adj[a].update(b for b in nb if b != a)
+        for a in nb:
+            touched.update(adj[a])
+        del scores[v]
+        adj[v] = set()
+        for a in touched:
+            if a in scores:
+                scores[a] = score(a)
+    return order, cliques
+
+
+def _lse(a, axes):
+    if not axes:
+        return a
+    m = np.max(a, axis=axes, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(a - m), axis=axes, keepdims=True)) + m
+    return np.squeeze(out, axis=axes)
+
+
+def _reduce(a, axes, mode):
+    if mode == "max":
+        return np.max(a, axis=axes) if axes else a
+    return _lse(a, axes)
+
+
+def _align(src_vars, arr, dst_vars):
+    """Broadcastable view of ``arr`` (axes ``src_vars``) over ``dst_vars``."""
+    perm = [src_vars.index(v) for v in dst_vars if v in src_vars]
+    shape = [arr.shape[src_vars.index(v)] if v in src_vars else 1 for v in dst_vars]
+    return np.transpose(arr, perm).reshape(shape)
+
+
+@dataclass
+class EliminationTree:
+    """Cliques, tree and factor assignment of an elimination order, evidence-free."""
+
+    cards: np.ndarray
+    order: list
+    cliques: list          # cliques[i] is a tuple of variable indices, cliques[i][0] = order[i]
+    parent: list           # index of the parent clique or -1
+    children: list
+    assigned: list         # factor indices assigned to each clique
+    log_tables: list       # (scope, log-table) per factor
+
+    @classmethod
+    def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS):
+        names = compiled.var_names
+        idx = {n: i for i, n in enumerate(names)}
+        cards = np.asarray(compiled.var_card)
+        scopes, tabs = [], []
+        for f in graph.factors:
+            sc = tuple(idx[v] for v in f.variables)
+            scopes.append(sc)
+            with np.errstate(divide="ignore"):
+                tabs.append((sc, np.log(f.values)))
+        order, cliques = min_fill_order(len(names), scopes, cards)
+        sizes = [int(np.prod([cards[v] for v in c], dtype=float)) for c in cliques]
+        big = int(np.argmax(sizes)) if sizes else 0
+        if sizes and (sizes[big] > max_cells or sum(sizes) > 4 * max_cells):
+            raise TableSizeError(
+                f"exact inference needs a clique of {sizes[big]:,} cells (variables "
+                f"{[names[v] for v in cliques[big]][:12]}...) and {sum(sizes):,} in all; the limit is "
+                f"{max_cells:,} per clique (raise max_cells, or use method='bp')")
+        pos = {v: i for i, v in enumerate(order)}
+        parent = []
+        for c in cliques:
+            rest = c[1:]
+            parent.append(min(pos[v] for v in rest) if rest else -1)
+        children = [[] for _ in cliques]
+        for i, p in enumerate(parent):
+            if p >= 0:
+                children[p].append(i)
+        assigned = [[] for _ in cliques]
+        for fi, sc in enumerate(scopes):
+            assigned[min(pos[v] for v in sc)].append(fi)
+        return cls(cards, order, cliques, parent, children, assigned, tabs)
+
+    def _upward(self, log_ev, mode):
+        psi, up = [], []
+        for i, c in enumerate(self.cliques):
+            t = np.zeros([self.cards[v] for v in c])
+            v0 = c[0]
+            t = t + _align((v0,), log_ev[v0], c)
+            for fi in self.assigned[i]:
+                sc, lt = self.log_tables[fi]
+                t = t + _align(sc, lt, c)
+            for j in self.children[i]:
+                t = t + _align(self.cliques[j][1:], up[j], c)
+            psi.append(t)
+            up.append(_reduce(t, (0,), mode))
+        return psi, up
+
+    def run(self, log_ev, mode="sum"):
+        """Exact answers for one evidence set.
+
+        Parameters
+        ----------
+        log_ev : list of ndarray
+            Log-likelihood vector per variable (0 for no evidence).
+        mode : {"sum", "max"}
+
+        Returns
+        -------
+        dict with ``log_z`` and ``marginals`` (list of arrays) in sum mode, or
+        ``log_max`` and ``map`` (int array) in max mode.
+        """
+        psi, up = self._upward(log_ev, mode)
+        roots = [i for i, p in enumerate(self.parent) if p < 0]
+        total = float(sum(float(up[i]) for i in roots))
+        if mode == "max":
+            state = np.zeros(len(self.cards), dtype=np.int64)
+            for i in range(len(self.cliques) - 1, -1, -1):
+                c = self.cliques[i]
+                index = (slice(None),) + tuple(int(state[v]) for v in c[1:])
+                state[c[0]] = int(np.argmax(psi[i][index]))
+            return {"log_max": total, "map": state}
+        marg = [None] * len(self.cards)
+        down = [None] * len(self.cliques)
+        for i in range(len(self.cliques) - 1, -1, -1):
+            c = self.cliques[i]
+            bel = psi[i]
+            if down[i] is not None:
+                bel = bel + _align(c[1:], down[i], c)
+            for j in self.children[i]:
+                sj = self.cliques[j][1:]
+                m = _align(sj, up[j], c)
+                with np.errstate(invalid="ignore"):
+                    d = np.where(np.isneginf(m), -np.inf, bel - m)
+                keep = [a for a, v in enumerate(c) if v in sj]
+                red = _lse(d, tuple(a for a in range(len(c)) if a not in keep))
+                down[j] = _align(tuple(c[a] for a in keep), red, sj)
+            lm = _lse(bel, tuple(range(1, len(c))))
+            with np.errstate(invalid="ignore"):
+                p = np.exp(lm - _lse(lm, (0,)))
+            marg[c[0]] = p
+        return {"log_z": total, "marginals": marg}

@@ -1,0 +1,250 @@
+"""Factor graphs: the user-facing builder and its compiled flat-array form."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from .errors import ModelError
+from .factors import Factor
+from .variables import Variable
+
+__all__ = ["FactorGraph", "CompiledGraph"]
+
+
+@dataclass(frozen=True)
+class CompiledGraph:
+    """Flat-array form of a factor graph, the only thing kernels see.
+
+    Edges (factor, variable) are numbered factor by factor, slot by slot.
+    Factor tables are stored in C order, each scaled to a maximum of 1, with
+    the log of the scale kept in ``log_scale``.
+    """
+
+    var_names: tuple
+    var_card: np.ndarray       # (V,) int64
+    var_off: np.ndarray        # (V+1,) offsets of each variable's states
+    var_edge_ptr: np.ndarray   # (V+1,) CSR over var_edges
+    var_edges: np.ndarray      # (E,) edges of each variable
+    fac_edge_ptr: np.ndarray   # (F+1,) CSR: edges of factor f
+    fac_tab_off: np.ndarray    # (F+1,) offsets into tables
+    edge_var: np.ndarray       # (E,)
+    edge_fac: np.ndarray       # (E,)
+    edge_off: np.ndarray       # (E+1,) offsets of each edge's message
+    edge_stride: np.ndarray    # (E,) stride of the edge's variable in its table
+    tables: np.ndarray         # flat float64
+    log_scale: np.ndarray      # (F,)
+    is_forest: bool
+    tree_sched: np.ndarray     # (2, U) int64: (kind, edge), kind 0 = v2f, 1 = f2v
+    flood_sched: np.ndarray
+    seq_sched: np.ndarray
+
+    @property
+    def n_vars(self) -> int:
+        return len(self.var_names)
+
+    @property
+    def n_states(self) -> int:
+        return int(self.var_off[-1])
+
+    @property
+    def n_msg(self) -> int:
+        return int(self.edge_off[-1])
+
+
+class FactorGraph:
+    """A factor graph over discrete (and population-coded) variables.
+
+    Build it with :meth:`add_variable` and :meth:`add_factor`; inference
+    compiles it once into flat arrays (:meth:`compile`) and reuses them until
+    the graph changes.
+
+    Examples
+    --------
+    >>> g = FactorGraph()
+    >>> g.add_variable("a", 2); g.add_variable("b", 2)
+    >>> g.add_factor(["a", "b"], [[1.0, 2.0], [3.0, 4.0]])
+    """
+
+    def __init__(self, variables: Iterable[Variable] = (), factors: Iterable[Factor] = ()):
+        self.variables: dict[str, Variable] = {}
+        self.factors: list[Factor] = []
+        self._compiled: CompiledGraph | None = None
+        for v in variables:
+            self.add_variable(v)
+        for f in factors:
+            self.add_factor(f)
+
+    # -- building -----------------------------------------------------------
+    def add_variable(self, variable: Variable | str, cardinality: int | None = None,
+                     labels: Sequence[str] | None = None) -> Variable:
+        """Add a :class:`Variable` (or a name and a cardinality); return it."""
+        if not isinstance(variable, Variable):
+            if cardinality is None:
+                raise ModelError(f"variable {variable!r}: give a cardinality")
+            variable = Variable(variable, cardinality, labels)
+        if variable.name in self.variables:
+            raise ModelError(f"duplicate variable name {variable.name!r}")
+        self.variables[variable.name] = variable
+        self._compiled = None
+        return variable
+
+    def add_factor(self, factor: Factor | Sequence[str], values=None, name: str | None = None) -> Factor:
+        """Add a :class:`Factor` (or variable names and a table); return it."""
+        if not isinstance(factor, Factor):
+            factor = Factor(factor, values, name=name)
+        label = factor._label()
+        if not factor.variables:
+            raise ModelError(f"{label} has no variables")
+        for v, k in zip(factor.variables, factor.values.shape):
+            if v not in self.variables:
+                raise ModelError(f"{label} refers to unknown variable {v!r}")
+            want = self.variables[v].cardinality
+            if k != want:
+                raise ModelError(
+                    f"{label}: axis for variable {v!r} has length {k}, but the variable has cardinality {want}"
+                )
+        if factor.name is None:
+            factor.name = f"f{len(self.factors)}"
+        self.factors.append(factor)
+        self._compiled = None
+        return factor
+
+    def set_factor_values(self, index: int, values) -> None:
+        """Replace the table of factor ``index`` (same shape), e.g. after learning."""
+        f = self.factors[index]
+        new = Factor(f.variables, values, f.name)
+        if new.values.shape != f.values.shape:
+            raise ModelError(f"{f._label()}: new table has shape {new.values.shape}, expected {f.values.shape}")
+        self.factors[index] = new
+        self._compiled = None
+
+    def copy(self) -> FactorGraph:
+        g = FactorGraph()
+        for v in self.variables.values():
+            g.add_variable(v)
+        for f in self.factors:
+            g.add_factor(f.copy())
+        return g
+
+    def __repr__(self) -> str:
+        return f"FactorGraph({len(self.variables)} variables, {len(self.factors)} factors)"
+
+    # -- views ---------------------------------------------------------------
+    def to_networkx(self) -> nx.Graph:
+        """Bipartite networkx view: variable nodes ``("var", name)`` with
+        ``bipartite=0`` and factor nodes ``("factor", i)`` with ``bipartite=1``."""
+        G = nx.Graph()
+        for name, v in self.variables.items():
+            G.add_node(("var", name), bipartite=0, cardinality=v.cardinality, label=name)
+        for i, f in enumerate(self.factors):
+            G.add_node(("factor", i), bipartite=1, label=f.name)
+            for v in f.variables:
+                G.add_edge(("factor", i), ("var", v))
+        return G
+
+    def is_tree(self) -> bool:
+        """True if the factor graph has no cycles (a tree or a forest)."""
+        return nx.is_forest(self.to_networkx())
+
+    def draw(self, ax=None, **kwargs):
+        """Draw the bipartite graph with matplotlib (variables as circles, factors as squares)."""
+        import matplotlib.pyplot as plt
+
+        G = self.to_networkx()
+        ax = ax or plt.gca()
+        pos = nx.spring_layout(G, seed=0)
+        vnodes = [n for n in G if n[0] == "var"]
+        fnodes = [n for n in G if n[0] == "factor"]
+        nx.draw_networkx_nodes(G, pos, nodelist=vnodes, node_shape="o", node_color="#9ecae1", ax=ax)
+        nx.draw_networkx_nodes(G, pos, nodelist=fnodes, node_shape="s", node_color="#444444", node_size=120, ax=ax)
+        nx.draw_networkx_edges(G, pos, ax=ax)
+        nx.draw_networkx_labels(G, pos, labels={n: G.nodes[n]["label"] for n in vnodes}, ax=ax)
+        ax.set_axis_off()
+        return ax
+
+    # -- compilation ---------------------------------------------------------
+    def compile(self) -> CompiledGraph:
+        """Compile into flat arrays (cached until the graph changes)."""
+        if self._compiled is None:
+            self._compiled = _compile(self)
+        return self._compiled
+
+
+def _compile(g: FactorGraph) -> CompiledGraph:
+    names = tuple(g.variables)
+    vidx = {n: i for i, n in enumerate(names)}
+    var_card = np.array([g.variables[n].cardinality for n in names], dtype=np.int64)
+    var_off = np.concatenate([[0], np.cumsum(var_card)]).astype(np.int64)
+    fac_edge_ptr = [0]
+    fac_tab_off = [0]
+    edge_var, edge_fac, edge_stride, tables, log_scale = [], [], [], [], []
+    for fi, f in enumerate(g.factors):
+        t = f.values
+        m = t.max()
+        if m <= 0:
+            raise ModelError(f"{f._label()}: table is all zero")
+        tables.append((t / m).ravel())
+        log_scale.append(np.log(m))
+        strides = np.cumprod((t.shape + (1,))[::-1])[::-1][1:]  # C-order strides in cells
+        for v, s in zip(f.variables, strides):
+            edge_var.append(vidx[v])
+            edge_fac.append(fi)
+            edge_stride.append(int(s))
+        fac_edge_ptr.append(len(edge_var))
+        fac_tab_off.append(fac_tab_off[-1] + t.size)
+    edge_var = np.array(edge_var, dtype=np.int64)
+    E = len(edge_var)
+    edge_off = np.concatenate([[0], np.cumsum(var_card[edge_var])]).astype(np.int64)
+    order = np.argsort(edge_var, kind="stable")
+    var_edges = order.astype(np.int64)
+    var_edge_ptr = np.concatenate([[0], np.cumsum(np.bincount(edge_var, minlength=len(names)))]).astype(np.int64)
+
+    G = g.to_networkx()
+    forest = nx.is_forest(G)
+    flood = np.vstack([np.r_[np.zeros(E, np.int64), np.ones(E, np.int64)],
+                       np.r_[np.arange(E), np.arange(E)]]).astype(np.int64)
+    kinds, edges = [], []
+    for fi in range(len(g.factors)):
+        es = range(fac_edge_ptr[fi], fac_edge_ptr[fi + 1])
+        kinds += [0] * len(es) + [1] * len(es)
+        edges += list(es) + list(es)
+    seq = np.array([kinds, edges], dtype=np.int64).reshape(2, -1)
+    tree = _tree_schedule(G, fac_edge_ptr, edge_var, vidx) if forest else np.zeros((2, 0), np.int64)
+    return CompiledGraph(
+        var_names=names, var_card=var_card, var_off=var_off,
+        var_edge_ptr=var_edge_ptr, var_edges=var_edges,
+        fac_edge_ptr=np.array(fac_edge_ptr, dtype=np.int64),
+        fac_tab_off=np.array(fac_tab_off, dtype=np.int64),
+        edge_var=edge_var, edge_fac=np.array(edge_fac, dtype=np.int64),
+        edge_off=edge_off, edge_stride=np.array(edge_stride, dtype=np.int64),
+        tables=np.concatenate(tables) if tables else np.zeros(0),
+        log_scale=np.array(log_scale, dtype=np.float64),
+        is_forest=forest, tree_sched=tree, flood_sched=flood, seq_sched=seq,
+    )
+
+
+def _tree_schedule(G: nx.Graph, fac_edge_ptr, edge_var, vidx) -> np.ndarray:
+    """Two-pass (leaves to root, root to leaves) schedule for a forest."""
+    edge_of = {}
+    for fi in range(len(fac_edge_ptr) - 1):
+        for e in range(fac_edge_ptr[fi], fac_edge_ptr[fi + 1]):
+            edge_of[(fi, int(edge_var[e]))] = e
+    up, down = [], []
+    for comp in nx.connected_components(G):
+        root = min((n for n in comp if n[0] == "var"), default=min(comp))
+        order = list(nx.bfs_edges(G, root))  # (parent, child) in BFS order
+        for parent, child in order:
+            if child[0] == "var":     # factor parent -> variable child
+                e = edge_of[(parent[1], vidx[child[1]])]
+                up.append((0, e))     # child var sends to parent factor
+                down.append((1, e))   # parent factor sends to child var
+            else:                     # variable parent -> factor child
+                e = edge_of[(child[1], vidx[parent[1]])]
+                up.append((1, e))
+                down.append((0, e))
+    sched = up[::-1] + down
+    return np.array(sched, dtype=np.int64).T.reshape(2, -1)

@@ -1,0 +1,201 @@
+"""The user-facing inference entry point, :func:`infer`."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels
+from .errors import EvidenceError
+from .evidence import evidence_matrix
+from .exact import DEFAULT_MAX_CELLS, EliminationTree
+
+__all__ = ["infer", "InferenceResult", "ConvergenceWarning"]
+
+
+class ConvergenceWarning(UserWarning):
+    """Loopy BP stopped at its iteration cap before reaching its tolerance."""
+
+
+@dataclass
+class InferenceResult:
+    """What :func:`infer` returns.
+
+    Attributes
+    ----------
+    marginals : dict of str -> ndarray
+        Per variable, the normalised marginal (sum mode) or max-marginal (max
+        mode), shape (K,), or (B, K) for a batched query.
+    log_z : float or ndarray of shape (B,)
+        Natural log of the partition function under the evidence: exact for
+        ``method="exact"`` and for BP on trees, the Bethe estimate for loopy
+        BP; in max mode the log of the MAP score (exact) or NaN (BP).
+    map_state : dict of str -> int (or ndarray of shape (B,)), or None
+        Most probable joint state (max mode only).
+    converged : bool or ndarray of shape (B,)
+        Whether BP met its tolerance (always True for exact inference and BP on trees).
+    iterations : int or ndarray of shape (B,)
+        BP sweeps run (1 on trees, 0 for exact inference).
+    max_change : float or ndarray
+        Largest message change in the last BP sweep.
+    """
+
+    marginals: dict
+    log_z: object
+    map_state: dict | None
+    converged: object
+    iterations: object
+    max_change: object = 0.0
+    method: str = "bp"
+    mode: str = "sum"
+    batched: bool = False
+    extra: dict = field(default_factory=dict)
+
+    def marginal_frame(self):
+        """Marginals of an unbatched query as a long pandas DataFrame
+        (columns ``variable, state, probability``)."""
+        import pandas as pd
+
+        rows = [(v, k, float(p)) for v, m in self.marginals.items() for k, p in enumerate(np.atleast_1d(m))]
+        return pd.DataFrame(rows, columns=["variable", "state", "probability"])
+
+
+def _schedule(cg, schedule):
+    if schedule == "auto":
+        schedule = "tree" if cg.is_forest else "sequential"
+    if schedule == "tree":
+        if not cg.is_forest:
+            raise ValueError("schedule='tree' needs a graph without cycles; use 'sequential' or 'flooding'")
+        return cg.tree_sched, True
+    if schedule == "sequential":
+        return cg.seq_sched, False
+    if schedule == "flooding":
+        return cg.flood_sched, False
+    raise ValueError(f"schedule must be 'auto', 'tree', 'sequential' or 'flooding', got {schedule!r}")
+
+
+def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
+           compute_log_z=True):
+    """Run the BP kernel on a likelihood matrix ``ev`` (B, n_states); low-level."""
+    cg = graph.compile()
+    sched, exact_tree = _schedule(cg, schedule)
+    if not 0.0 <= damping < 1.0:
+        raise ValueError(f"damping must be in [0, 1), got {damping}")
+    B = ev.shape[0]
+    beliefs = np.empty((B, cg.n_states))
+    log_z = np.empty(B)
+    iters = np.empty(B, np.int64)
+    change = np.empty(B)
+    bad = np.empty(B, np.int64)
+    max_arity = int(np.max(np.diff(cg.fac_edge_ptr))) if len(cg.fac_edge_ptr) > 1 else 1
+    max_card = int(cg.var_card.max())
+    n_iter = 1 if exact_tree else int(max_iter)
+    if exact_tree:
+        damping = 0.0  # one exact two-pass sweep: damping would only bias it
+    kernels.bp_batch(np.ascontiguousarray(ev, dtype=np.float64), sched, n_iter, float(tol),
+                     float(damping), mode == "max", bool(compute_log_z and mode == "sum"),
+                     cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges, cg.fac_edge_ptr,
+                     cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
+                     cg.log_scale, max_arity, max_card, beliefs, log_z, iters, change, bad)
+    if np.any(bad >= 0):
+        b = int(np.flatnonzero(bad >= 0)[0])
+        raise EvidenceError(
+            f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model: "
+            f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it")
+    converged = np.ones(B, bool) if exact_tree else change < tol
+    return beliefs, log_z, iters, change, converged
+
+
+def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_iter: int = 1000,
+          tol: float = 1e-9, damping: float = 0.0, schedule: str = "auto",
+          compute_log_z: bool = True, max_cells: int = DEFAULT_MAX_CELLS) -> InferenceResult:
+    """Marginals, log Z and MAP states of a factor graph under evidence.
+
+    Parameters
+    ----------
+    graph : FactorGraph
+    evidence : dict or pandas.DataFrame, optional
+        Variable name -> hard state (int or label), soft likelihood (float
+        vector of length K), or a batch of either (int vector of length B, or
+        float array (B, K)). A DataFrame gives one batch row per row; its
+        population-coded columns are encoded into soft evidence.
+    method : {"bp", "exact"}
+        Belief propagation (exact on trees, loopy otherwise) or the exact
+        elimination-tree engine.
+    mode : {"sum", "max"}
+        Sum-product marginals or max-product (MAP).
+    max_iter, tol, damping : int, float, float
+        Loopy-BP iteration cap, tolerance on the largest message change, and
+        damping in [0, 1) (the weight of the old message). On trees the
+        two-pass schedule is exact in one sweep and ignores ``damping``.
+    schedule : {"auto", "tree", "sequential", "flooding"}
+        ``auto`` uses the exact two-pass schedule on trees and forests and the
+        sequential schedule on loopy graphs.
+    compute_log_z : bool
+        Skip the log Z computation when False (saves a pass over the factors).
+    max_cells : int
+        Exact inference refuses (:class:`TableSizeError`) to build a clique
+        table larger than this.
+
+    Returns
+    -------
+    InferenceResult
+    """
+    if mode not in ("sum", "max"):
+        raise ValueError(f"mode must be 'sum' or 'max', got {mode!r}")
+    cg = graph.compile()
+    ev, batched = evidence_matrix(graph, cg, evidence)
+    names = cg.var_names
+    if method == "bp":
+        beliefs, log_z, iters, change, conv = run_bp(
+            graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping,
+            schedule=schedule, compute_log_z=compute_log_z)
+        if not conv.all():
+            warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
+                          f"(largest message change {change.max():.3g} > tol {tol:g})",
+                          ConvergenceWarning, stacklevel=2)
+        marg = {n: beliefs[:, cg.var_off[i]:cg.var_off[i + 1]] for i, n in enumerate(names)}
+        map_state = None
+        if mode == "max":
+            map_state = {n: np.argmax(m, axis=1) for n, m in marg.items()}
+        res = InferenceResult(marg, log_z, map_state, conv, iters, change, "bp", mode, batched)
+    elif method == "exact":
+        tree = EliminationTree.build(cg, graph, max_cells)
+        B = ev.shape[0]
+        marg = {n: np.empty((B, cg.var_card[i])) for i, n in enumerate(names)}
+        log_z = np.empty(B)
+        maps = np.empty((B, len(names)), dtype=np.int64)
+        for b in range(B):
+            with np.errstate(divide="ignore"):
+                log_ev = [np.log(ev[b, cg.var_off[i]:cg.var_off[i + 1]]) for i in range(len(names))]
+            out = tree.run(log_ev, mode)
+            lz = out["log_z" if mode == "sum" else "log_max"]
+            if not np.isfinite(lz):
+                raise EvidenceError(
+                    f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
+            log_z[b] = lz
+            if mode == "sum":
+                for i, n in enumerate(names):
+                    marg[n][b] = out["marginals"][i]
+            else:
+                maps[b] = out["map"]
+                for i, n in enumerate(names):
+                    m = np.zeros(cg.var_card[i])
+                    m[out["map"][i]] = 1.0
+                    marg[n][b] = m
+        map_state = {n: maps[:, i] for i, n in enumerate(names)} if mode == "max" else None
+        res = InferenceResult(marg, log_z, map_state, np.ones(B, bool), np.zeros(B, np.int64),
+                              np.zeros(B), "exact", mode, batched)
+    else:
+        raise ValueError(f"method must be 'bp' or 'exact', got {method!r}")
+    if not batched:
+        res.marginals = {n: m[0] for n, m in res.marginals.items()}
+        res.log_z = float(res.log_z[0])
+        if res.map_state is not None:
+            res.map_state = {n: int(s[0]) for n, s in res.map_state.items()}
+        res.converged = bool(res.converged[0])
+        res.iterations = int(res.iterations[0])
+        res.max_change = float(res.max_change[0])
+    return res

@@ -1,0 +1,257 @@
+"""Numba kernels for belief propagation over a compiled factor graph.
+
+Plain functions over flat arrays (see :class:`fgkin.graph.CompiledGraph` for
+the layout). Messages live in probability space and are normalised after
+every update, so long chains and large cardinalities cannot underflow; the
+table scales are carried in log space for log Z. ``maxprod`` switches the
+reduction from sum to max, so one kernel serves both semirings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ._numba import JIT, PJIT
+
+
+@njit(**JIT)
+def _normalise(buf, lo, hi):
+    s = 0.0
+    for k in range(lo, hi):
+        s += buf[k]
+    if s > 0.0:
+        inv = 1.0 / s
+        for k in range(lo, hi):
+            buf[k] *= inv
+        return True
+    return False
+
+
+@njit(**JIT)
+def var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off):
+    """Message from the variable of edge ``e`` to its factor; False if all zero."""
+    v = edge_var[e]
+    o = edge_off[e]
+    K = edge_off[e + 1] - o
+    vo = var_off[v]
+    for k in range(K):
+        v2f[o + k] = ev[vo + k]
+    for i in range(var_edge_ptr[v], var_edge_ptr[v + 1]):
+        e2 = var_edges[i]
+        if e2 != e:
+            o2 = edge_off[e2]
+            for k in range(K):
+                v2f[o + k] *= f2v[o2 + k]
+    return _normalise(v2f, o, o + K)
+
+
+@njit(**JIT)
+def _gather_nonzero(f, skip, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff):
+    """Nonzero states of the incoming messages of factor f (all slots but ``skip``)."""
+    m = 0
+    for e in range(fac_edge_ptr[f], fac_edge_ptr[f + 1]):
+        if e == skip:
+            continue
+        o = edge_off[e]
+        c = 0
+        for k in range(edge_off[e + 1] - o):
+            if v2f[o + k] != 0.0:
+                nz[m, c] = k
+                c += 1
+        cnt[m] = c
+        sstride[m] = edge_stride[e]
+        soff[m] = o
+        m += 1
+    return m
+
+
+@njit(**JIT)
+def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
+                  tables, nz, cnt, pos, sstride, soff):
+    """Message from factor f along edge t into ``out[:K_t]`` (unnormalised).
+
+    Only configurations whose incoming messages are non-zero are visited, so
+    hard or population-coded evidence makes the cost proportional to the
+    number of active states rather than to the table size.
+    """
+    Kt = edge_off[t + 1] - edge_off[t]
+    st = edge_stride[t]
+    for x in range(Kt):
+        out[x] = 0.0
+    m = _gather_nonzero(f, t, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
+    for j in range(m):
+        if cnt[j] == 0:
+            return
+        pos[j] = 0
+    toff = fac_tab_off[f]
+    while True:
+        base = toff
+        w = 1.0
+        for j in range(m):
+            s = nz[j, pos[j]]
+            base += s * sstride[j]
+            w *= v2f[soff[j] + s]
+        if maxprod:
+            for x in range(Kt):
+                val = tables[base + x * st] * w
+                if val > out[x]:
+                    out[x] = val
+        else:
+            for x in range(Kt):
+                out[x] += tables[base + x * st] * w
+        j = m - 1
+        while j >= 0:
+            pos[j] += 1
+            if pos[j] < cnt[j]:
+                break
+            pos[j] = 0
+            j -= 1
+        if j < 0:
+            break
+
+
+@njit(**JIT)
+def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
+                  nz, cnt, pos, sstride, soff):
+    """(s1, s2) = (sum psi*w, sum psi*w*log w) with w the product of incoming messages."""
+    m = _gather_nonzero(f, -1, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
+    for j in range(m):
+        if cnt[j] == 0:
+            return 0.0, 0.0
+        pos[j] = 0
+    toff = fac_tab_off[f]
+    s1 = 0.0
+    s2 = 0.0
+    while True:
+        base = toff
+        w = 1.0
+        for j in range(m):
+            s = nz[j, pos[j]]
+            base += s * sstride[j]
+            w *= v2f[soff[j] + s]
+        pw = tables[base] * w
+        if pw > 0.0:
+            s1 += pw
+            s2 += pw * np.log(w)
+        j = m - 1
+        while j >= 0:
+            pos[j] += 1
+            if pos[j] < cnt[j]:
+                break
+            pos[j] = 0
+            j -= 1
+        if j < 0:
+            break
+    return s1, s2
+
+
+@njit(**JIT)
+def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_logz,
+              edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
+              edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card):
+    """Run BP for one evidence vector ``ev`` (length n_states).
+
+    Returns (iterations, max_change, bad_variable, log_z): ``bad_variable`` is
+    -1 unless some variable's belief is all zero (evidence of probability 0).
+    """
+    nz = np.empty((max_arity, max_card), np.int64)
+    cnt = np.empty(max_arity, np.int64)
+    pos = np.empty(max_arity, np.int64)
+    sstride = np.empty(max_arity, np.int64)
+    soff = np.empty(max_arity, np.int64)
+    new = np.empty(max_card)
+    E = edge_var.shape[0]
+    U = plan.shape[1]
+    it = 0
+    change = np.inf
+    while it < n_iter:
+        it += 1
+        change = 0.0
+        for u in range(U):
+            e = plan[1, u]
+            if plan[0, u] == 0:
+                var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+            else:
+                factor_to_var(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off,
+                              edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
+                o = edge_off[e]
+                K = edge_off[e + 1] - o
+                s = 0.0
+                for k in range(K):
+                    s += new[k]
+                if s > 0.0:
+                    inv = 1.0 / s
+                    for k in range(K):
+                        val = new[k] * inv
+                        if damping > 0.0:
+                            val = (1.0 - damping) * val + damping * f2v[o + k]
+                        d = abs(val - f2v[o + k])
+                        if d > change:
+                            change = d
+                        f2v[o + k] = val
+                else:
+                    for k in range(K):
+                        f2v[o + k] = 0.0
+        if change < tol:
+            break
+    # beliefs
+    bad = -1
+    V = var_off.shape[0] - 1
+    for v in range(V):
+        lo = var_off[v]
+        hi = var_off[v + 1]
+        for k in range(lo, hi):
+            belief[k] = ev[k]
+        for i in range(var_edge_ptr[v], var_edge_ptr[v + 1]):
+            o = edge_off[var_edges[i]]
+            for k in range(hi - lo):
+                belief[lo + k] *= f2v[o + k]
+        if not _normalise(belief, lo, hi) and bad < 0:
+            bad = v
+    log_z = np.nan
+    if want_logz and bad < 0:
+        for e in range(E):
+            var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+        log_z = 0.0
+        for f in range(fac_edge_ptr.shape[0] - 1):
+            s1, s2 = factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
+                                   tables, nz, cnt, pos, sstride, soff)
+            if s1 <= 0.0:
+                log_z = -np.inf
+                break
+            log_z += log_scale[f] + np.log(s1) - s2 / s1
+        if np.isfinite(log_z):
+            for v in range(V):
+                d = var_edge_ptr[v + 1] - var_edge_ptr[v]
+                for k in range(var_off[v], var_off[v + 1]):
+                    b = belief[k]
+                    if b > 0.0:
+                        log_z += (d - 1) * b * np.log(b) + b * np.log(ev[k])
+    return it, change, bad, log_z
+
+
+@njit(**PJIT)
+def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
+             edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
+             edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card,
+             beliefs, log_z, iters, change, bad):
+    """BP for B evidence vectors at once, the batch dimension in parallel."""
+    B = evidence.shape[0]
+    M = edge_off[edge_off.shape[0] - 1]
+    for b in prange(B):
+        f2v = np.empty(M)
+        for e in range(edge_var.shape[0]):
+            o = edge_off[e]
+            K = edge_off[e + 1] - o
+            for k in range(K):
+                f2v[o + k] = 1.0 / K
+        v2f = np.empty(M)
+        it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], plan, n_iter, tol, damping,
+                                   maxprod, want_logz, edge_fac, var_off, var_edge_ptr, var_edges,
+                                   fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride,
+                                   tables, log_scale, max_arity, max_card)
+        iters[b] = it
+        change[b] = ch
+        bad[b] = bv
+        log_z[b] = lz

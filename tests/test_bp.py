@@ -1,0 +1,272 @@
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import fgkin
+from fgkin import EvidenceError, FactorGraph
+
+from .naive import map_state, marginals
+
+
+def random_tree(rng, n_vars, max_card=4, max_arity=3, zeros=False):
+    """A random factor tree: each new factor joins one old variable to 0-2 new ones."""
+    g = FactorGraph()
+    cards = rng.integers(2, max_card + 1, n_vars)
+    g.add_variable("v0", int(cards[0]))
+    made = 1
+    while made < n_vars:
+        k = int(rng.integers(1, max_arity))
+        k = min(k, n_vars - made)
+        old = f"v{rng.integers(0, made)}"
+        new = [f"v{made + i}" for i in range(k)]
+        for i, n in enumerate(new):
+            g.add_variable(n, int(cards[made + i]))
+        made += k
+        scope = [old] + new
+        rng.shuffle(scope)
+        t = rng.random([g.variables[v].cardinality for v in scope]) + (0.0 if zeros else 0.05)
+        if zeros:
+            t[t < 0.2] = 0.0
+        g.add_factor(scope, t)
+    for v in list(g.variables)[: max(1, n_vars // 3)]:
+        g.add_factor([v], rng.random(g.variables[v].cardinality) + 0.1)
+    return g
+
+
+def random_evidence(rng, g, n):
+    ev = {}
+    names = list(g.variables)
+    for v in rng.choice(names, size=min(n, len(names)), replace=False):
+        K = g.variables[v].cardinality
+        ev[str(v)] = int(rng.integers(K)) if rng.random() < 0.5 else rng.random(K) + 0.01
+    return ev
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 9))
+def test_tree_bp_equals_brute_force(seed, n):
+    rng = np.random.default_rng(seed)
+    g = random_tree(rng, n)
+    ev = random_evidence(rng, g, int(rng.integers(0, 3)))
+    ref, logz = marginals(g, ev)
+    res = fgkin.infer(g, ev)
+    assert res.converged and res.iterations == 1
+    for v in g.variables:
+        np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
+    assert abs(res.log_z - logz) < 1e-10
+    ex = fgkin.infer(g, ev, method="exact")
+    for v in g.variables:
+        np.testing.assert_allclose(ex.marginals[v], ref[v], atol=1e-12)
+    assert abs(ex.log_z - logz) < 1e-10
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(2, 8))
+def test_max_product_on_trees_equals_brute_force_argmax(seed, n):
+    rng = np.random.default_rng(seed)
+    g = random_tree(rng, n)
+    ev = random_evidence(rng, g, 1)
+    best, logmax, p = map_state(g, ev)
+    for method in ("bp", "exact"):
+        res = fgkin.infer(g, ev, method=method, mode="max")
+        # random real tables: the maximiser is unique almost surely
+        assert res.map_state == best, method
+    assert abs(fgkin.infer(g, ev, method="exact", mode="max").log_z - logmax) < 1e-10
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_batched_equals_one_at_a_time(seed):
+    rng = np.random.default_rng(seed)
+    g = random_tree(rng, 6, max_card=3)
+    names = list(g.variables)
+    B = 7
+    hard = rng.integers(0, g.variables[names[0]].cardinality, B)
+    soft = rng.random((B, g.variables[names[1]].cardinality)) + 0.01
+    for method in ("bp", "exact"):
+        batch = fgkin.infer(g, {names[0]: hard, names[1]: soft}, method=method)
+        assert batch.marginals[names[2]].shape == (B, g.variables[names[2]].cardinality)
+        for b in range(B):
+            one = fgkin.infer(g, {names[0]: int(hard[b]), names[1]: soft[b]}, method=method)
+            for v in names:
+                np.testing.assert_allclose(batch.marginals[v][b], one.marginals[v], atol=1e-13)
+            assert abs(batch.log_z[b] - one.log_z) < 1e-10
+
+
+def test_zero_entries_and_deterministic_factors_on_trees():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        g = random_tree(rng, 7, zeros=True)
+        try:
+            ref, logz = marginals(g)
+        except FloatingPointError:  # pragma: no cover
+            continue
+        if not np.isfinite(logz):
+            continue
+        res = fgkin.infer(g)
+        for v in g.variables:
+            np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
+        assert abs(res.log_z - logz) < 1e-9
+
+
+def chain(n, K, rng, peaked=False):
+    g = FactorGraph()
+    for i in range(n):
+        g.add_variable(f"x{i}", K)
+    g.add_factor(["x0"], rng.random(K) + 0.1)
+    T = rng.random((K, K)) + (0.0 if peaked else 0.1)
+    if peaked:
+        T = np.exp(20 * T)
+    for i in range(n - 1):
+        g.add_factor([f"x{i}", f"x{i + 1}"], T)
+    return g, T
+
+
+def forward_backward(prior, T, n, ev_last):
+    """Independent scaled forward-backward for a homogeneous chain."""
+    K = len(prior)
+    a = np.empty((n, K))
+    a[0] = prior / prior.sum()
+    for i in range(1, n):
+        x = a[i - 1] @ T
+        a[i] = x / x.sum()
+    b = np.ones((n, K))
+    b[-1] = ev_last
+    for i in range(n - 2, -1, -1):
+        x = T @ b[i + 1]
+        b[i] = x / x.sum()
+    m = a * b
+    return m / m.sum(axis=1, keepdims=True)
+
+
+def test_long_chain_does_not_underflow():
+    rng = np.random.default_rng(2)
+    n, K = 100_000, 8
+    g, T = chain(n, K, rng, peaked=True)
+    ev_last = np.zeros(K)
+    ev_last[3] = 1.0
+    res = fgkin.infer(g, {f"x{n - 1}": 3})
+    ref = forward_backward(g.factors[0].values, T, n, ev_last)
+    for i in (0, 1, n // 2, n - 2, n - 1):
+        np.testing.assert_allclose(res.marginals[f"x{i}"], ref[i], atol=1e-10)
+    assert np.isfinite(res.log_z)
+    # log Z of a chain whose tables are exp(20 u) is of order n * 20: far beyond float range
+    assert res.log_z > 1e5
+
+
+def test_large_cardinality():
+    rng = np.random.default_rng(3)
+    g, T = chain(30, 200, rng)
+    ref = forward_backward(g.factors[0].values, T, 30, np.ones(200))
+    res = fgkin.infer(g)
+    for i in range(30):
+        np.testing.assert_allclose(res.marginals[f"x{i}"], ref[i], atol=1e-12)
+
+
+def loopy_graph(rng, n=6, K=3):
+    g = FactorGraph()
+    for i in range(n):
+        g.add_variable(f"x{i}", K)
+    for i in range(n):
+        g.add_factor([f"x{i}", f"x{(i + 1) % n}"], rng.random((K, K)) + 0.5)
+    g.add_factor(["x0", "x2", "x4"], rng.random((K, K, K)) + 0.5)
+    return g
+
+
+@pytest.mark.parametrize("schedule", ["sequential", "flooding"])
+@pytest.mark.parametrize("damping", [0.0, 0.5])
+def test_loopy_bp_converges_close_to_exact(schedule, damping):
+    rng = np.random.default_rng(4)
+    g = loopy_graph(rng)
+    ref, logz = marginals(g)
+    res = fgkin.infer(g, schedule=schedule, damping=damping, tol=1e-12)
+    assert res.converged and 1 < res.iterations < 1000
+    err = max(np.abs(res.marginals[v] - ref[v]).max() for v in g.variables)
+    assert err < 0.02
+    assert abs(res.log_z - logz) < 0.05
+
+
+def test_loopy_bp_reports_non_convergence():
+    rng = np.random.default_rng(4)
+    g = loopy_graph(rng)
+    with pytest.warns(fgkin.ConvergenceWarning, match="did not converge in 2 iterations"):
+        res = fgkin.infer(g, max_iter=2)
+    assert not res.converged and res.iterations == 2
+
+
+def test_schedules_reach_the_same_fixed_point():
+    rng = np.random.default_rng(6)
+    g = loopy_graph(rng, n=5, K=4)
+    a = fgkin.infer(g, schedule="sequential", tol=1e-13)
+    b = fgkin.infer(g, schedule="flooding", tol=1e-13, damping=0.3)
+    for v in g.variables:
+        np.testing.assert_allclose(a.marginals[v], b.marginals[v], atol=1e-10)
+    assert abs(a.log_z - b.log_z) < 1e-9
+
+
+def test_evidence_errors_name_the_variable():
+    rng = np.random.default_rng(7)
+    g = random_tree(rng, 4)
+    with pytest.raises(EvidenceError, match="unknown variable 'nope'"):
+        fgkin.infer(g, {"nope": 0})
+    K = g.variables["v1"].cardinality
+    with pytest.raises(EvidenceError, match=f"'v1': state {K} is not in 0..{K - 1}"):
+        fgkin.infer(g, {"v1": K})
+    with pytest.raises(EvidenceError, match="'v1' has length 99"):
+        fgkin.infer(g, {"v1": np.ones(99)})
+    with pytest.raises(EvidenceError, match="'v1' must be finite"):
+        fgkin.infer(g, {"v1": np.full(K, np.nan)})
+    with pytest.raises(EvidenceError, match="batch size 2, others have 3"):
+        fgkin.infer(g, {"v0": np.array([0, 1, 0]), "v1": np.array([0, 1])})
+
+
+def test_zero_probability_evidence_is_an_error():
+    g = FactorGraph()
+    g.add_variable("a", 2)
+    g.add_variable("b", 2)
+    g.add_factor(["a", "b"], np.eye(2))
+    for method in ("bp", "exact"):
+        with pytest.raises(EvidenceError, match="zero probability"):
+            fgkin.infer(g, {"a": 0, "b": 1}, method=method)
+    with pytest.raises(EvidenceError, match="set 1 has zero probability"):
+        fgkin.infer(g, {"a": np.array([0, 0]), "b": np.array([0, 1])})
+
+
+def test_exact_refuses_oversized_tables():
+    rng = np.random.default_rng(8)
+    g = FactorGraph()
+    n = 8
+    for i in range(n):
+        g.add_variable(f"x{i}", 10)
+    for i in range(n):
+        for j in range(i + 1, n):
+            g.add_factor([f"x{i}", f"x{j}"], rng.random((10, 10)))
+    with pytest.raises(fgkin.TableSizeError, match="limit is 1,000,000"):
+        fgkin.infer(g, method="exact", max_cells=10**6)
+
+
+def test_population_code_soft_evidence_from_dataframe():
+    import pandas as pd
+
+    x = fgkin.PopulationCode("x", 0, 1, 11)
+    y = fgkin.PopulationCode("y", 0, 2, 21)
+    g = FactorGraph([x, y])
+    # y = 2x, as a soft-count table
+    xs = np.linspace(0, 1, 200)
+    g.add_factor(["x", "y"], x.encode(xs).T @ y.encode(2 * xs) + 1e-9)
+    res = fgkin.infer(g, pd.DataFrame({"x": [0.25, 0.6]}))
+    yhat = y.decode(res.marginals["y"])
+    np.testing.assert_allclose(yhat, [0.5, 1.2], atol=0.03)
+
+
+def test_result_frame_and_no_warning_on_trees():
+    g = random_tree(np.random.default_rng(9), 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = fgkin.infer(g)
+    df = res.marginal_frame()
+    assert set(df.columns) == {"variable", "state", "probability"}
+    np.testing.assert_allclose(df.groupby("variable").probability.sum(), 1.0)
