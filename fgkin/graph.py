@@ -38,7 +38,8 @@ class CompiledGraph:
     tables: np.ndarray         # flat float64
     log_scale: np.ndarray      # (F,)
     is_forest: bool
-    tree_sched: np.ndarray     # (2, U) int64: (kind, edge), kind 0 = v2f, 1 = f2v
+    tree_sched: np.ndarray     # (2, U) int64: (kind, edge), kind 0 = v2f, 1 = f2v; upward half first
+    tree_roots: np.ndarray     # one root variable per connected component (forests only)
     flood_sched: np.ndarray
     seq_sched: np.ndarray
 
@@ -213,7 +214,10 @@ def _compile(g: FactorGraph) -> CompiledGraph:
         kinds += [0] * len(es) + [1] * len(es)
         edges += list(es) + list(es)
     seq = np.array([kinds, edges], dtype=np.int64).reshape(2, -1)
-    tree = _tree_schedule(G, fac_edge_ptr, edge_var, vidx) if forest else np.zeros((2, 0), np.int64)
+    if forest:
+        tree, roots = _tree_schedule(G, fac_edge_ptr, edge_var, vidx)
+    else:
+        tree, roots = np.zeros((2, 0), np.int64), np.zeros(0, np.int64)
     return CompiledGraph(
         var_names=names, var_card=var_card, var_off=var_off,
         var_edge_ptr=var_edge_ptr, var_edges=var_edges,
@@ -223,7 +227,7 @@ def _compile(g: FactorGraph) -> CompiledGraph:
         edge_off=edge_off, edge_stride=np.array(edge_stride, dtype=np.int64),
         tables=np.concatenate(tables) if tables else np.zeros(0),
         log_scale=np.array(log_scale, dtype=np.float64),
-        is_forest=forest, tree_sched=tree, flood_sched=flood, seq_sched=seq,
+        is_forest=forest, tree_sched=tree, tree_roots=roots, flood_sched=flood, seq_sched=seq,
     )
 
 
@@ -233,9 +237,10 @@ def _tree_schedule(G: nx.Graph, fac_edge_ptr, edge_var, vidx) -> np.ndarray:
     for fi in range(len(fac_edge_ptr) - 1):
         for e in range(fac_edge_ptr[fi], fac_edge_ptr[fi + 1]):
             edge_of[(fi, int(edge_var[e]))] = e
-    up, down = [], []
+    up, down, roots = [], [], []
     for comp in nx.connected_components(G):
-        root = min((n for n in comp if n[0] == "var"), default=min(comp))
+        root = min(n for n in comp if n[0] == "var")  # every component has a variable
+        roots.append(vidx[root[1]])
         order = list(nx.bfs_edges(G, root))  # (parent, child) in BFS order
         for parent, child in order:
             if child[0] == "var":     # factor parent -> variable child
@@ -247,4 +252,4 @@ def _tree_schedule(G: nx.Graph, fac_edge_ptr, edge_var, vidx) -> np.ndarray:
                 up.append((1, e))
                 down.append((0, e))
     sched = up[::-1] + down
-    return np.array(sched, dtype=np.int64).T.reshape(2, -1)
+    return np.array(sched, dtype=np.int64).T.reshape(2, -1), np.array(sorted(roots), dtype=np.int64)

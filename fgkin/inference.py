@@ -68,11 +68,12 @@ def _schedule(cg, schedule):
     if schedule == "tree":
         if not cg.is_forest:
             raise ValueError("schedule='tree' needs a graph without cycles; use 'sequential' or 'flooding'")
-        return cg.tree_sched, True
+        return cg.tree_sched, cg.tree_roots
+    none = np.zeros(0, np.int64)
     if schedule == "sequential":
-        return cg.seq_sched, False
+        return cg.seq_sched, none
     if schedule == "flooding":
-        return cg.flood_sched, False
+        return cg.flood_sched, none
     raise ValueError(f"schedule must be 'auto', 'tree', 'sequential' or 'flooding', got {schedule!r}")
 
 
@@ -80,7 +81,8 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
            compute_log_z=True):
     """Run the BP kernel on a likelihood matrix ``ev`` (B, n_states); low-level."""
     cg = graph.compile()
-    sched, exact_tree = _schedule(cg, schedule)
+    sched, roots = _schedule(cg, schedule)
+    exact_tree = roots.shape[0] > 0
     if not 0.0 <= damping < 1.0:
         raise ValueError(f"damping must be in [0, 1), got {damping}")
     B = ev.shape[0]
@@ -96,7 +98,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         damping = 0.0  # one exact two-pass sweep: damping would only bias it
     kernels.bp_batch(np.ascontiguousarray(ev, dtype=np.float64), sched, n_iter, float(tol),
                      float(damping), mode == "max", bool(compute_log_z and mode == "sum"),
-                     cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges, cg.fac_edge_ptr,
+                     roots, cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges, cg.fac_edge_ptr,
                      cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
                      cg.log_scale, max_arity, max_card, beliefs, log_z, iters, change, bad)
     if np.any(bad >= 0):
@@ -156,10 +158,12 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
             warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
                           f"(largest message change {change.max():.3g} > tol {tol:g})",
                           ConvergenceWarning, stacklevel=2)
-        marg = {n: beliefs[:, cg.var_off[i]:cg.var_off[i + 1]] for i, n in enumerate(names)}
+        off = cg.var_off.tolist()
+        rows = beliefs if batched else beliefs[0]
+        marg = {n: rows[..., off[i]:off[i + 1]] for i, n in enumerate(names)}
         map_state = None
         if mode == "max":
-            map_state = {n: np.argmax(m, axis=1) for n, m in marg.items()}
+            map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()}
         res = InferenceResult(marg, log_z, map_state, conv, iters, change, "bp", mode, batched)
     elif method == "exact":
         tree = EliminationTree.build(cg, graph, max_cells)
@@ -191,10 +195,11 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
     else:
         raise ValueError(f"method must be 'bp' or 'exact', got {method!r}")
     if not batched:
-        res.marginals = {n: m[0] for n, m in res.marginals.items()}
+        if method == "exact":
+            res.marginals = {n: m[0] for n, m in res.marginals.items()}
         res.log_z = float(res.log_z[0])
         if res.map_state is not None:
-            res.map_state = {n: int(s[0]) for n, s in res.map_state.items()}
+            res.map_state = {n: int(np.asarray(s).reshape(-1)[0]) for n, s in res.map_state.items()}
         res.converged = bool(res.converged[0])
         res.iterations = int(res.iterations[0])
         res.max_change = float(res.max_change[0])

@@ -15,34 +15,34 @@ from numba import njit, prange
 from ._numba import JIT, PJIT
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _normalise(buf, lo, hi):
+    """Scale buf[lo:hi] to sum 1; return the sum before scaling (0 if all zero)."""
+    b = buf[lo:hi]
     s = 0.0
-    for k in range(lo, hi):
-        s += buf[k]
+    for k in range(b.shape[0]):
+        s += b[k]
     if s > 0.0:
         inv = 1.0 / s
-        for k in range(lo, hi):
-            buf[k] *= inv
-        return True
-    return False
+        for k in range(b.shape[0]):
+            b[k] *= inv
+    return s
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off):
-    """Message from the variable of edge ``e`` to its factor; False if all zero."""
+    """Message from the variable of edge ``e`` to its factor; returns its normaliser (0 if all zero)."""
     v = edge_var[e]
     o = edge_off[e]
     K = edge_off[e + 1] - o
-    vo = var_off[v]
-    for k in range(K):
-        v2f[o + k] = ev[vo + k]
+    out = v2f[o:o + K]
+    out[:] = ev[var_off[v]:var_off[v] + K]
     for i in range(var_edge_ptr[v], var_edge_ptr[v + 1]):
         e2 = var_edges[i]
         if e2 != e:
-            o2 = edge_off[e2]
+            inc = f2v[edge_off[e2]:edge_off[e2] + K]
             for k in range(K):
-                v2f[o + k] *= f2v[o2 + k]
+                out[k] *= inc[k]
     return _normalise(v2f, o, o + K)
 
 
@@ -73,10 +73,54 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
 
     Only configurations whose incoming messages are non-zero are visited, so
     hard or population-coded evidence makes the cost proportional to the
-    number of active states rather than to the table size.
+    number of active states rather than to the table size. Dense pairwise
+    messages take a contiguous, vectorisable path.
     """
     Kt = edge_off[t + 1] - edge_off[t]
     st = edge_stride[t]
+    toff = fac_tab_off[f]
+    e0 = fac_edge_ptr[f]
+    if fac_edge_ptr[f + 1] - e0 == 2:
+        e = e0 if e0 != t else e0 + 1
+        o = edge_off[e]
+        Ko = edge_off[e + 1] - o
+        so = edge_stride[e]
+        n_nz = 0
+        msg = v2f[o:o + Ko]
+        for j in range(Ko):
+            if msg[j] != 0.0:
+                n_nz += 1
+        if 4 * n_nz >= Ko:
+            res = out[:Kt]
+            if so == 1:   # target is the first axis: a dot product per target state
+                for x in range(Kt):
+                    row = tables[toff + x * st:toff + x * st + Ko]
+                    acc = 0.0
+                    if maxprod:
+                        for j in range(Ko):
+                            val = row[j] * msg[j]
+                            if val > acc:
+                                acc = val
+                    else:
+                        for j in range(Ko):
+                            acc += row[j] * msg[j]
+                    res[x] = acc
+            else:         # target is the last axis: axpy over contiguous rows
+                res[:] = 0.0
+                for j in range(Ko):
+                    w = msg[j]
+                    if w == 0.0:
+                        continue
+                    row = tables[toff + j * so:toff + j * so + Kt]
+                    if maxprod:
+                        for x in range(Kt):
+                            val = row[x] * w
+                            if val > res[x]:
+                                res[x] = val
+                    else:
+                        for x in range(Kt):
+                            res[x] += row[x] * w
+            return
     for x in range(Kt):
         out[x] = 0.0
     m = _gather_nonzero(f, t, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
@@ -84,7 +128,6 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
         if cnt[j] == 0:
             return
         pos[j] = 0
-    toff = fac_tab_off[f]
     while True:
         base = toff
         w = 1.0
@@ -113,28 +156,43 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
 
 @njit(**JIT)
 def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
-                  nz, cnt, pos, sstride, soff):
-    """(s1, s2) = (sum psi*w, sum psi*w*log w) with w the product of incoming messages."""
+                  nz, cnt, pos, sstride, soff, logbuf):
+    """(s1, s2) = (sum psi*w, sum psi*w*log w), w the product of incoming messages.
+
+    The last slot is the inner loop; logs of message entries are taken once
+    per entry (``logbuf``), never per table cell.
+    """
     m = _gather_nonzero(f, -1, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
     for j in range(m):
         if cnt[j] == 0:
             return 0.0, 0.0
         pos[j] = 0
+    last = m - 1
+    o_last = soff[last]
+    K_last = edge_off[fac_edge_ptr[f + 1]] - o_last
+    for k in range(K_last):
+        val = v2f[o_last + k]
+        logbuf[k] = np.log(val) if val > 0.0 else 0.0
+    s_last = sstride[last]
     toff = fac_tab_off[f]
     s1 = 0.0
     s2 = 0.0
     while True:
         base = toff
         w = 1.0
-        for j in range(m):
+        lw = 0.0
+        for j in range(last):
             s = nz[j, pos[j]]
             base += s * sstride[j]
-            w *= v2f[soff[j] + s]
-        pw = tables[base] * w
-        if pw > 0.0:
+            val = v2f[soff[j] + s]
+            w *= val
+            lw += np.log(val)
+        for c in range(cnt[last]):
+            s = nz[last, c]
+            pw = tables[base + s * s_last] * w * v2f[o_last + s]
             s1 += pw
-            s2 += pw * np.log(w)
-        j = m - 1
+            s2 += pw * (lw + logbuf[s])
+        j = last - 1
         while j >= 0:
             pos[j] += 1
             if pos[j] < cnt[j]:
@@ -148,13 +206,22 @@ def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tabl
 
 @njit(**JIT)
 def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_logz,
-              edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
+              tree_roots, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
               edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card):
     """Run BP for one evidence vector ``ev`` (length n_states).
+
+    ``tree_roots`` (non-empty only for the exact two-pass tree plan, whose
+    first half is the upward pass) lists one root variable per component: log
+    Z is then the sum of the logs of the upward messages' normalisers plus
+    the log of each root's unnormalised belief mass, exact and nearly free.
+    Otherwise log Z is the Bethe estimate.
 
     Returns (iterations, max_change, bad_variable, log_z): ``bad_variable`` is
     -1 unless some variable's belief is all zero (evidence of probability 0).
     """
+    tree = tree_roots.shape[0] > 0
+    half = plan.shape[1] // 2
+    log_c = 0.0
     nz = np.empty((max_arity, max_card), np.int64)
     cnt = np.empty(max_arity, np.int64)
     pos = np.empty(max_arity, np.int64)
@@ -162,6 +229,7 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
     soff = np.empty(max_arity, np.int64)
     new = np.empty(max_card)
     E = edge_var.shape[0]
+    belief_mass = np.empty(var_off.shape[0] - 1)
     U = plan.shape[1]
     it = 0
     change = np.inf
@@ -171,28 +239,37 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
         for u in range(U):
             e = plan[1, u]
             if plan[0, u] == 0:
-                var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+                c = var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+                if tree and u < half and c > 0.0:
+                    log_c += np.log(c)
             else:
                 factor_to_var(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off,
                               edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
                 o = edge_off[e]
                 K = edge_off[e + 1] - o
+                msg = f2v[o:o + K]
                 s = 0.0
                 for k in range(K):
                     s += new[k]
                 if s > 0.0:
+                    if tree and u < half:
+                        log_c += np.log(s)
                     inv = 1.0 / s
-                    for k in range(K):
-                        val = new[k] * inv
-                        if damping > 0.0:
-                            val = (1.0 - damping) * val + damping * f2v[o + k]
-                        d = abs(val - f2v[o + k])
-                        if d > change:
-                            change = d
-                        f2v[o + k] = val
+                    if damping > 0.0:
+                        for k in range(K):
+                            val = (1.0 - damping) * new[k] * inv + damping * msg[k]
+                            change = max(change, abs(val - msg[k]))
+                            msg[k] = val
+                    elif tree:  # one exact sweep: no convergence test needed
+                        for k in range(K):
+                            msg[k] = new[k] * inv
+                    else:
+                        for k in range(K):
+                            val = new[k] * inv
+                            change = max(change, abs(val - msg[k]))
+                            msg[k] = val
                 else:
-                    for k in range(K):
-                        f2v[o + k] = 0.0
+                    msg[:] = 0.0
         if change < tol:
             break
     # beliefs
@@ -201,22 +278,31 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
     for v in range(V):
         lo = var_off[v]
         hi = var_off[v + 1]
-        for k in range(lo, hi):
-            belief[k] = ev[k]
+        bv = belief[lo:hi]
+        bv[:] = ev[lo:hi]
         for i in range(var_edge_ptr[v], var_edge_ptr[v + 1]):
-            o = edge_off[var_edges[i]]
+            inc = f2v[edge_off[var_edges[i]]:edge_off[var_edges[i]] + hi - lo]
             for k in range(hi - lo):
-                belief[lo + k] *= f2v[o + k]
-        if not _normalise(belief, lo, hi) and bad < 0:
+                bv[k] *= inc[k]
+        mass = _normalise(belief, lo, hi)
+        if mass <= 0.0 and bad < 0:
             bad = v
+        if tree:
+            belief_mass[v] = mass
     log_z = np.nan
-    if want_logz and bad < 0:
+    if want_logz and bad < 0 and tree:
+        log_z = log_c
+        for f in range(log_scale.shape[0]):
+            log_z += log_scale[f]
+        for i in range(tree_roots.shape[0]):
+            log_z += np.log(belief_mass[tree_roots[i]])
+    elif want_logz and bad < 0:
         for e in range(E):
             var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
         log_z = 0.0
         for f in range(fac_edge_ptr.shape[0] - 1):
             s1, s2 = factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
-                                   tables, nz, cnt, pos, sstride, soff)
+                                   tables, nz, cnt, pos, sstride, soff, new)
             if s1 <= 0.0:
                 log_z = -np.inf
                 break
@@ -233,7 +319,7 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
 
 @njit(**PJIT)
 def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
-             edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
+             tree_roots, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
              edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card,
              beliefs, log_z, iters, change, bad):
     """BP for B evidence vectors at once, the batch dimension in parallel."""
@@ -241,14 +327,14 @@ def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
     M = edge_off[edge_off.shape[0] - 1]
     for b in prange(B):
         f2v = np.empty(M)
-        for e in range(edge_var.shape[0]):
+        for e in range(edge_var.shape[0] if tree_roots.shape[0] == 0 else 0):  # trees write before reading
             o = edge_off[e]
             K = edge_off[e + 1] - o
             for k in range(K):
                 f2v[o + k] = 1.0 / K
         v2f = np.empty(M)
         it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], plan, n_iter, tol, damping,
-                                   maxprod, want_logz, edge_fac, var_off, var_edge_ptr, var_edges,
+                                   maxprod, want_logz, tree_roots, edge_fac, var_off, var_edge_ptr, var_edges,
                                    fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride,
                                    tables, log_scale, max_arity, max_card)
         iters[b] = it
