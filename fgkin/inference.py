@@ -77,12 +77,42 @@ def _schedule(cg, schedule):
     raise ValueError(f"schedule must be 'auto', 'tree', 'sequential' or 'flooding', got {schedule!r}")
 
 
+def _pruned_tree_plan(cg, query_idx):
+    """The tree plan without the downward messages that lead to no queried variable."""
+    plan = cg.tree_sched
+    half = plan.shape[1] // 2
+    need = set(("v", int(v)) for v in query_idx)
+    keep = np.ones(plan.shape[1], bool)
+    for u in range(plan.shape[1] - 1, half - 1, -1):
+        kind, e = int(plan[0, u]), int(plan[1, u])
+        v, f = ("v", int(cg.edge_var[e])), ("f", int(cg.edge_fac[e]))
+        parent, child = (f, v) if kind == 1 else (v, f)
+        if child in need:
+            need.add(parent)
+        else:
+            keep[u] = False
+    return np.ascontiguousarray(plan[:, keep])
+
+
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
-           compute_log_z=True):
-    """Run the BP kernel on a likelihood matrix ``ev`` (B, n_states); low-level."""
+           compute_log_z=True, query_idx=None):
+    """Run the BP kernel on a likelihood matrix ``ev`` (B, n_states); low-level.
+
+    With ``query_idx`` (variable indices) on a tree, only the beliefs of those
+    variables are valid: downward messages towards other variables are skipped.
+    """
     cg = graph.compile()
     sched, roots = _schedule(cg, schedule)
     exact_tree = roots.shape[0] > 0
+    if exact_tree and query_idx is not None:
+        key = tuple(sorted(query_idx))
+        cache = graph.__dict__.setdefault("_plan_cache", {})
+        if cache.get("graph") is not cg:
+            cache.clear()
+            cache["graph"] = cg
+        if key not in cache:
+            cache[key] = _pruned_tree_plan(cg, key)
+        sched = cache[key]
     if not 0.0 <= damping < 1.0:
         raise ValueError(f"damping must be in [0, 1), got {damping}")
     B = ev.shape[0]
@@ -98,7 +128,8 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         damping = 0.0  # one exact two-pass sweep: damping would only bias it
     kernels.bp_batch(np.ascontiguousarray(ev, dtype=np.float64), sched, n_iter, float(tol),
                      float(damping), mode == "max", bool(compute_log_z and mode == "sum"),
-                     roots, cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges, cg.fac_edge_ptr,
+                     roots, cg.tree_sched.shape[1] // 2, cg.edge_fac, cg.var_off, cg.var_edge_ptr,
+                     cg.var_edges, cg.fac_edge_ptr,
                      cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
                      cg.log_scale, max_arity, max_card, beliefs, log_z, iters, change, bad)
     if np.any(bad >= 0):
@@ -112,7 +143,8 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
 
 def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_iter: int = 1000,
           tol: float = 1e-9, damping: float = 0.0, schedule: str = "auto",
-          compute_log_z: bool = True, max_cells: int = DEFAULT_MAX_CELLS) -> InferenceResult:
+          compute_log_z: bool = True, max_cells: int = DEFAULT_MAX_CELLS,
+          query=None) -> InferenceResult:
     """Marginals, log Z and MAP states of a factor graph under evidence.
 
     Parameters
@@ -140,6 +172,10 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
     max_cells : int
         Exact inference refuses (:class:`TableSizeError`) to build a clique
         table larger than this.
+    query : sequence of str, optional
+        Only these variables' marginals are returned. On trees BP then skips
+        the downward messages that lead elsewhere, which makes queries such as
+        inverse kinematics (evidence on many variables, one answer wanted) faster.
 
     Returns
     -------
@@ -150,17 +186,25 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
     cg = graph.compile()
     ev, batched = evidence_matrix(graph, cg, evidence)
     names = cg.var_names
+    query_idx = None
+    if query is not None:
+        query = [query] if isinstance(query, str) else list(query)
+        for q in query:
+            if q not in graph.variables:
+                raise EvidenceError(f"query for unknown variable {q!r}")
+        query_idx = [names.index(q) for q in query]
     if method == "bp":
         beliefs, log_z, iters, change, conv = run_bp(
             graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping,
-            schedule=schedule, compute_log_z=compute_log_z)
+            schedule=schedule, compute_log_z=compute_log_z, query_idx=query_idx)
         if not conv.all():
             warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
                           f"(largest message change {change.max():.3g} > tol {tol:g})",
                           ConvergenceWarning, stacklevel=2)
         off = cg.var_off.tolist()
         rows = beliefs if batched else beliefs[0]
-        marg = {n: rows[..., off[i]:off[i + 1]] for i, n in enumerate(names)}
+        wanted = range(len(names)) if query_idx is None else query_idx
+        marg = {names[i]: rows[..., off[i]:off[i + 1]] for i in wanted}
         map_state = None
         if mode == "max":
             map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()}
@@ -190,6 +234,8 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
                     m[out["map"][i]] = 1.0
                     marg[n][b] = m
         map_state = {n: maps[:, i] for i, n in enumerate(names)} if mode == "max" else None
+        if query_idx is not None:
+            marg = {names[i]: marg[names[i]] for i in query_idx}
         res = InferenceResult(marg, log_z, map_state, np.ones(B, bool), np.zeros(B, np.int64),
                               np.zeros(B), "exact", mode, batched)
     else:

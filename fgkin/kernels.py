@@ -128,14 +128,48 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
         if cnt[j] == 0:
             return
         pos[j] = 0
+    # Innermost loop: the contiguous slot (stride 1) when the target is not the
+    # last axis, as a dot product; otherwise the target itself, as an axpy.
+    inner = -1
+    if st != 1 and m > 0 and sstride[m - 1] == 1:
+        inner = m - 1
+    n_outer = m if inner < 0 else m - 1
     while True:
         base = toff
         w = 1.0
-        for j in range(m):
+        for j in range(n_outer):
             s = nz[j, pos[j]]
             base += s * sstride[j]
             w *= v2f[soff[j] + s]
-        if maxprod:
+        if inner >= 0:
+            K_in = cnt[inner]
+            o_in = soff[inner]
+            dense = K_in == edge_off[fac_edge_ptr[f + 1]] - o_in
+            for x in range(Kt):
+                row0 = base + x * st
+                acc = 0.0
+                if dense:
+                    row = tables[row0:row0 + K_in]
+                    msg = v2f[o_in:o_in + K_in]
+                    if maxprod:
+                        for k in range(K_in):
+                            acc = max(acc, row[k] * msg[k])
+                    else:
+                        for k in range(K_in):
+                            acc += row[k] * msg[k]
+                else:
+                    for c in range(K_in):
+                        k = nz[inner, c]
+                        val = tables[row0 + k] * v2f[o_in + k]
+                        if maxprod:
+                            acc = max(acc, val)
+                        else:
+                            acc += val
+                if maxprod:
+                    out[x] = max(out[x], acc * w)
+                else:
+                    out[x] += acc * w
+        elif maxprod:
             for x in range(Kt):
                 val = tables[base + x * st] * w
                 if val > out[x]:
@@ -143,7 +177,7 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
         else:
             for x in range(Kt):
                 out[x] += tables[base + x * st] * w
-        j = m - 1
+        j = n_outer - 1
         while j >= 0:
             pos[j] += 1
             if pos[j] < cnt[j]:
@@ -206,12 +240,12 @@ def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tabl
 
 @njit(**JIT)
 def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_logz,
-              tree_roots, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
+              tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
               edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card):
     """Run BP for one evidence vector ``ev`` (length n_states).
 
     ``tree_roots`` (non-empty only for the exact two-pass tree plan, whose
-    first half is the upward pass) lists one root variable per component: log
+    first ``n_up`` updates are the upward pass) lists one root variable per component: log
     Z is then the sum of the logs of the upward messages' normalisers plus
     the log of each root's unnormalised belief mass, exact and nearly free.
     Otherwise log Z is the Bethe estimate.
@@ -220,7 +254,7 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
     -1 unless some variable's belief is all zero (evidence of probability 0).
     """
     tree = tree_roots.shape[0] > 0
-    half = plan.shape[1] // 2
+    half = n_up
     log_c = 0.0
     nz = np.empty((max_arity, max_card), np.int64)
     cnt = np.empty(max_arity, np.int64)
@@ -319,7 +353,7 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
 
 @njit(**PJIT)
 def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
-             tree_roots, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
+             tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
              edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card,
              beliefs, log_z, iters, change, bad):
     """BP for B evidence vectors at once, the batch dimension in parallel."""
@@ -327,14 +361,14 @@ def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
     M = edge_off[edge_off.shape[0] - 1]
     for b in prange(B):
         f2v = np.empty(M)
-        for e in range(edge_var.shape[0] if tree_roots.shape[0] == 0 else 0):  # trees write before reading
+        for e in range(edge_var.shape[0]):
             o = edge_off[e]
             K = edge_off[e + 1] - o
             for k in range(K):
                 f2v[o + k] = 1.0 / K
         v2f = np.empty(M)
         it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], plan, n_iter, tol, damping,
-                                   maxprod, want_logz, tree_roots, edge_fac, var_off, var_edge_ptr, var_edges,
+                                   maxprod, want_logz, tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges,
                                    fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride,
                                    tables, log_scale, max_arity, max_card)
         iters[b] = it

@@ -270,3 +270,18 @@ def test_result_frame_and_no_warning_on_trees():
     df = res.marginal_frame()
     assert set(df.columns) == {"variable", "state", "probability"}
     np.testing.assert_allclose(df.groupby("variable").probability.sum(), 1.0)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_query_restricted_tree_bp_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    g = random_tree(rng, 8)
+    ev = random_evidence(rng, g, 2)
+    ref, logz = marginals(g, ev)
+    q = [str(v) for v in rng.choice(list(g.variables), size=2, replace=False)]
+    res = fgkin.infer(g, ev, query=q)
+    assert sorted(res.marginals) == sorted(q)
+    for v in q:
+        np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
+    assert abs(res.log_z - logz) < 1e-10
