@@ -1,5 +1,6 @@
 """fgkin: probabilistic inference on discrete factor graphs, numba-accelerated."""
 
+from .em import EM, SharedGroup, read_em, read_tab
 from .errors import (
                      DataError,
                      EvidenceError,
@@ -13,6 +14,8 @@ from .factors import Factor
 from .graph import FactorGraph
 from .inference import ConvergenceWarning, InferenceResult, infer
 from .io import read_fg, read_uai, read_uai_evidence, write_fg, write_uai_result
+from .learning import count_table, fit_tables, learn_factor, table_from_counts
+from .selection import bic_n_neurons, fit_som, plot_bic
 from .variables import PopulationCode, Variable
 
 __version__ = "0.1.0"
@@ -21,5 +24,6 @@ __all__ = [
     "Variable", "PopulationCode", "Factor", "FactorGraph", "infer", "InferenceResult",
     "ConvergenceWarning", "read_fg", "write_fg", "read_uai", "read_uai_evidence",
     "write_uai_result", "FgkinError", "ModelError", "DataError", "EvidenceError",
-    "FileFormatError", "TableSizeError", "NotFittedError",
+    "FileFormatError", "TableSizeError", "NotFittedError", "count_table", "fit_tables", "learn_factor",
+    "table_from_counts", "EM", "SharedGroup", "read_em", "read_tab", "bic_n_neurons", "fit_som", "plot_bic",
 ]

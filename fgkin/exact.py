@@ -77,16 +77,25 @@ def _reduce(a, axes, mode):
     return _lse(a, axes)
 
 
-def _align(src_vars, arr, dst_vars):
-    """Broadcastable view of ``arr`` (axes ``src_vars``) over ``dst_vars``."""
-    perm = [src_vars.index(v) for v in dst_vars if v in src_vars]
-    shape = [arr.shape[src_vars.index(v)] if v in src_vars else 1 for v in dst_vars]
-    return np.transpose(arr, perm).reshape(shape)
+def _align(src_vars, arr, dst_vars, batched=True):
+    """Broadcastable view of ``arr`` (axes: batch, then ``src_vars``) over (batch, ``dst_vars``).
+
+    With ``batched=False`` the array has no batch axis (a factor table).
+    """
+    off = 1 if batched else 0
+    perm = [src_vars.index(v) + off for v in dst_vars if v in src_vars]
+    shape = [arr.shape[src_vars.index(v) + off] if v in src_vars else 1 for v in dst_vars]
+    lead = [arr.shape[0]] if batched else [1]
+    return np.transpose(arr, list(range(off)) + perm).reshape(lead + shape)
 
 
 @dataclass
 class EliminationTree:
-    """Cliques, tree and factor assignment of an elimination order, evidence-free."""
+    """Cliques, tree and factor assignment of an elimination order, evidence-free.
+
+    Every table carries a leading batch axis, so B evidence sets are answered
+    together by the same numpy operations.
+    """
 
     cards: np.ndarray
     order: list
@@ -95,9 +104,10 @@ class EliminationTree:
     children: list
     assigned: list         # factor indices assigned to each clique
     log_tables: list       # (scope, log-table) per factor
+    total_cells: int = 0   # cells of all cliques, per evidence set
 
     @classmethod
-    def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS):
+    def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS, batch=1):
         names = compiled.var_names
         idx = {n: i for i, n in enumerate(names)}
         cards = np.asarray(compiled.var_card)
@@ -127,48 +137,57 @@ class EliminationTree:
         assigned = [[] for _ in cliques]
         for fi, sc in enumerate(scopes):
             assigned[min(pos[v] for v in sc)].append(fi)
-        return cls(cards, order, cliques, parent, children, assigned, tabs)
+        return cls(cards, order, cliques, parent, children, assigned, tabs, int(sum(sizes)))
 
     def _upward(self, log_ev, mode):
         psi, up = [], []
+        B = log_ev[0].shape[0] if log_ev else 1
         for i, c in enumerate(self.cliques):
-            t = np.zeros([self.cards[v] for v in c])
+            t = np.zeros([B] + [self.cards[v] for v in c])
             v0 = c[0]
             t = t + _align((v0,), log_ev[v0], c)
             for fi in self.assigned[i]:
                 sc, lt = self.log_tables[fi]
-                t = t + _align(sc, lt, c)
+                t = t + _align(sc, lt, c, batched=False)
             for j in self.children[i]:
                 t = t + _align(self.cliques[j][1:], up[j], c)
             psi.append(t)
-            up.append(_reduce(t, (0,), mode))
+            up.append(_reduce(t, (1,), mode))
         return psi, up
 
-    def run(self, log_ev, mode="sum"):
-        """Exact answers for one evidence set.
+    def run(self, log_ev, mode="sum", factor_beliefs=False):
+        """Exact answers for B evidence sets.
 
         Parameters
         ----------
         log_ev : list of ndarray
-            Log-likelihood vector per variable (0 for no evidence).
+            Log-likelihood array (B, K) per variable (0 for no evidence).
         mode : {"sum", "max"}
+        factor_beliefs : bool
+            Also return each factor's normalised posterior, shape (B,) + table shape.
 
         Returns
         -------
-        dict with ``log_z`` and ``marginals`` (list of arrays) in sum mode, or
-        ``log_max`` and ``map`` (int array) in max mode.
+        dict with ``log_z`` (B,) and ``marginals`` (list of (B, K) arrays) in sum
+        mode, or ``log_max`` (B,) and ``map`` (B, V) int array in max mode.
         """
         psi, up = self._upward(log_ev, mode)
         roots = [i for i, p in enumerate(self.parent) if p < 0]
-        total = float(sum(float(up[i]) for i in roots))
+        B = psi[0].shape[0] if psi else 1
+        total = np.zeros(B)
+        for i in roots:
+            total = total + up[i]
         if mode == "max":
-            state = np.zeros(len(self.cards), dtype=np.int64)
+            state = np.zeros((B, len(self.cards)), dtype=np.int64)
+            rows = np.arange(B)
             for i in range(len(self.cliques) - 1, -1, -1):
                 c = self.cliques[i]
-                index = (slice(None),) + tuple(int(state[v]) for v in c[1:])
-                state[c[0]] = int(np.argmax(psi[i][index]))
+                # advanced indices around a slice: numpy puts the batch axis first, (B, K0)
+                index = (rows, slice(None)) + tuple(state[:, v] for v in c[1:])
+                state[:, c[0]] = np.argmax(psi[i][index], axis=-1)
             return {"log_max": total, "map": state}
         marg = [None] * len(self.cards)
+        fbel = [None] * len(self.log_tables) if factor_beliefs else None
         down = [None] * len(self.cliques)
         for i in range(len(self.cliques) - 1, -1, -1):
             c = self.cliques[i]
@@ -181,10 +200,21 @@ class EliminationTree:
                 with np.errstate(invalid="ignore"):
                     d = np.where(np.isneginf(m), -np.inf, bel - m)
                 keep = [a for a, v in enumerate(c) if v in sj]
-                red = _lse(d, tuple(a for a in range(len(c)) if a not in keep))
+                red = _lse(d, tuple(a + 1 for a in range(len(c)) if a not in keep))
                 down[j] = _align(tuple(c[a] for a in keep), red, sj)
-            lm = _lse(bel, tuple(range(1, len(c))))
+            lm = _lse(bel, tuple(range(2, len(c) + 1)))
             with np.errstate(invalid="ignore"):
-                p = np.exp(lm - _lse(lm, (0,)))
-            marg[c[0]] = p
-        return {"log_z": total, "marginals": marg}
+                marg[c[0]] = np.exp(lm - _lse(lm, (1,))[:, None])
+            if factor_beliefs:
+                for fi in self.assigned[i]:
+                    sc = self.log_tables[fi][0]
+                    red = _lse(bel, tuple(a + 1 for a, v in enumerate(c) if v not in sc))
+                    kept = tuple(v for v in c if v in sc)
+                    lb = _align(kept, red, sc)
+                    norm = _lse(lb, tuple(range(1, len(sc) + 1)))
+                    with np.errstate(invalid="ignore"):
+                        fbel[fi] = np.exp(lb - norm.reshape((-1,) + (1,) * len(sc)))
+        out = {"log_z": total, "marginals": marg}
+        if factor_beliefs:
+            out["factor_beliefs"] = fbel
+        return out

@@ -26,8 +26,9 @@ class InferenceResult:
     Attributes
     ----------
     marginals : dict of str -> ndarray
-        Per variable, the normalised marginal (sum mode) or max-marginal (max
-        mode), shape (K,), or (B, K) for a batched query.
+        Per variable, the normalised marginal (sum mode); in max mode the
+        normalised max-marginal (BP) or the indicator of the MAP state (exact).
+        Shape (K,), or (B, K) for a batched query.
     log_z : float or ndarray of shape (B,)
         Natural log of the partition function under the evidence: exact for
         ``method="exact"`` and for BP on trees, the Bethe estimate for loopy
@@ -95,7 +96,7 @@ def _pruned_tree_plan(cg, query_idx):
 
 
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
-           compute_log_z=True, query_idx=None):
+           compute_log_z=True, query_idx=None, factor_beliefs=False):
     """Run the BP kernel on a likelihood matrix ``ev`` (B, n_states); low-level.
 
     With ``query_idx`` (variable indices) on a tree, only the beliefs of those
@@ -121,6 +122,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     iters = np.empty(B, np.int64)
     change = np.empty(B)
     bad = np.empty(B, np.int64)
+    fbel = np.empty((B, cg.tables.shape[0] if factor_beliefs else 0))
     max_arity = int(np.max(np.diff(cg.fac_edge_ptr))) if len(cg.fac_edge_ptr) > 1 else 1
     max_card = int(cg.var_card.max())
     n_iter = 1 if exact_tree else int(max_iter)
@@ -131,20 +133,22 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
                      roots, cg.tree_sched.shape[1] // 2, cg.edge_fac, cg.var_off, cg.var_edge_ptr,
                      cg.var_edges, cg.fac_edge_ptr,
                      cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
-                     cg.log_scale, max_arity, max_card, beliefs, log_z, iters, change, bad)
+                     cg.log_scale, max_arity, max_card, beliefs, fbel, log_z, iters, change, bad)
     if np.any(bad >= 0):
         b = int(np.flatnonzero(bad >= 0)[0])
         raise EvidenceError(
             f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model: "
             f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it")
     converged = np.ones(B, bool) if exact_tree else change < tol
+    if factor_beliefs:
+        return beliefs, log_z, iters, change, converged, fbel
     return beliefs, log_z, iters, change, converged
 
 
 def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_iter: int = 1000,
           tol: float = 1e-9, damping: float = 0.0, schedule: str = "auto",
           compute_log_z: bool = True, max_cells: int = DEFAULT_MAX_CELLS,
-          query=None) -> InferenceResult:
+          query=None, factor_beliefs: bool = False) -> InferenceResult:
     """Marginals, log Z and MAP states of a factor graph under evidence.
 
     Parameters
@@ -176,6 +180,10 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
         Only these variables' marginals are returned. On trees BP then skips
         the downward messages that lead elsewhere, which makes queries such as
         inverse kinematics (evidence on many variables, one answer wanted) faster.
+    factor_beliefs : bool
+        Also return each factor's normalised joint posterior (``extra["factor_beliefs"]``,
+        a list in factor order, each of the table's shape, with a leading batch
+        axis for batched queries); used by EM's E-step.
 
     Returns
     -------
@@ -194,9 +202,10 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
                 raise EvidenceError(f"query for unknown variable {q!r}")
         query_idx = [names.index(q) for q in query]
     if method == "bp":
-        beliefs, log_z, iters, change, conv = run_bp(
-            graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping,
-            schedule=schedule, compute_log_z=compute_log_z, query_idx=query_idx)
+        out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping,
+                     schedule=schedule, compute_log_z=compute_log_z, query_idx=query_idx,
+                     factor_beliefs=factor_beliefs)
+        beliefs, log_z, iters, change, conv = out[:5]
         if not conv.all():
             warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
                           f"(largest message change {change.max():.3g} > tol {tol:g})",
@@ -209,40 +218,51 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
         if mode == "max":
             map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()}
         res = InferenceResult(marg, log_z, map_state, conv, iters, change, "bp", mode, batched)
+        if factor_beliefs:
+            fb = out[5]
+            res.extra["factor_beliefs"] = [
+                fb[:, cg.fac_tab_off[i]:cg.fac_tab_off[i + 1]].reshape((-1,) + f.values.shape)
+                for i, f in enumerate(graph.factors)]
     elif method == "exact":
-        tree = EliminationTree.build(cg, graph, max_cells)
         B = ev.shape[0]
-        marg = {n: np.empty((B, cg.var_card[i])) for i, n in enumerate(names)}
-        log_z = np.empty(B)
-        maps = np.empty((B, len(names)), dtype=np.int64)
-        for b in range(B):
+        tree = EliminationTree.build(cg, graph, max_cells)
+        # evidence sets share numpy operations, in chunks that keep memory under max_cells
+        chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
+        parts = []
+        for lo in range(0, B, chunk):
             with np.errstate(divide="ignore"):
-                log_ev = [np.log(ev[b, cg.var_off[i]:cg.var_off[i + 1]]) for i in range(len(names))]
-            out = tree.run(log_ev, mode)
-            lz = out["log_z" if mode == "sum" else "log_max"]
-            if not np.isfinite(lz):
-                raise EvidenceError(
-                    f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
-            log_z[b] = lz
-            if mode == "sum":
-                for i, n in enumerate(names):
-                    marg[n][b] = out["marginals"][i]
+                log_ev = [np.log(ev[lo:lo + chunk, cg.var_off[i]:cg.var_off[i + 1]]) for i in range(len(names))]
+            parts.append(tree.run(log_ev, mode, factor_beliefs=factor_beliefs and mode == "sum"))
+        out = {}
+        for key in parts[0]:
+            if isinstance(parts[0][key], list):
+                out[key] = [np.concatenate([p[key][i] for p in parts]) for i in range(len(parts[0][key]))]
             else:
-                maps[b] = out["map"]
-                for i, n in enumerate(names):
-                    m = np.zeros(cg.var_card[i])
-                    m[out["map"][i]] = 1.0
-                    marg[n][b] = m
-        map_state = {n: maps[:, i] for i, n in enumerate(names)} if mode == "max" else None
+                out[key] = np.concatenate([p[key] for p in parts])
+        log_z = out["log_z" if mode == "sum" else "log_max"]
+        if not np.all(np.isfinite(log_z)):
+            b = int(np.flatnonzero(~np.isfinite(log_z))[0])
+            raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
+        if mode == "sum":
+            marg = {n: out["marginals"][i] for i, n in enumerate(names)}
+            map_state = None
+        else:
+            maps = out["map"]
+            marg = {n: np.eye(cg.var_card[i])[maps[:, i]] for i, n in enumerate(names)}
+            map_state = {n: maps[:, i] for i, n in enumerate(names)}
         if query_idx is not None:
             marg = {names[i]: marg[names[i]] for i in query_idx}
         res = InferenceResult(marg, log_z, map_state, np.ones(B, bool), np.zeros(B, np.int64),
                               np.zeros(B), "exact", mode, batched)
+        if factor_beliefs and mode == "sum":
+            res.extra["factor_beliefs"] = out["factor_beliefs"]
     else:
         raise ValueError(f"method must be 'bp' or 'exact', got {method!r}")
     if not batched:
         if method == "exact":
             res.marginals = {n: m[0] for n, m in res.marginals.items()}
+        if "factor_beliefs" in res.extra:
+            res.extra["factor_beliefs"] = [fb[0] for fb in res.extra["factor_beliefs"]]
         res.log_z = float(res.log_z[0])
         if res.map_state is not None:
             res.map_state = {n: int(np.asarray(s).reshape(-1)[0]) for n, s in res.map_state.items()}

@@ -239,7 +239,42 @@ def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tabl
 
 
 @njit(**JIT)
-def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_logz,
+def factor_belief(f, v2f, out, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
+                  nz, cnt, pos, sstride, soff):
+    """Normalised belief psi_f * prod(incoming) of factor f, written into ``out`` (its table layout)."""
+    m = _gather_nonzero(f, -1, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
+    out[:] = 0.0
+    for j in range(m):
+        if cnt[j] == 0:
+            return
+        pos[j] = 0
+    toff = fac_tab_off[f]
+    total = 0.0
+    while True:
+        base = 0
+        w = 1.0
+        for j in range(m):
+            s = nz[j, pos[j]]
+            base += s * sstride[j]
+            w *= v2f[soff[j] + s]
+        val = tables[toff + base] * w
+        out[base] = val
+        total += val
+        j = m - 1
+        while j >= 0:
+            pos[j] += 1
+            if pos[j] < cnt[j]:
+                break
+            pos[j] = 0
+            j -= 1
+        if j < 0:
+            break
+    if total > 0.0:
+        out /= total
+
+
+@njit(**JIT)
+def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, want_logz,
               tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
               edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card):
     """Run BP for one evidence vector ``ev`` (length n_states).
@@ -324,6 +359,13 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
         if tree:
             belief_mass[v] = mass
     log_z = np.nan
+    if fbel.shape[0] > 0 or (want_logz and not tree):
+        for e in range(E):
+            var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+    if fbel.shape[0] > 0 and bad < 0:
+        for f in range(fac_edge_ptr.shape[0] - 1):
+            factor_belief(f, v2f, fbel[fac_tab_off[f]:fac_tab_off[f + 1]], fac_edge_ptr, fac_tab_off,
+                          edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
     if want_logz and bad < 0 and tree:
         log_z = log_c
         for f in range(log_scale.shape[0]):
@@ -331,8 +373,6 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
         for i in range(tree_roots.shape[0]):
             log_z += np.log(belief_mass[tree_roots[i]])
     elif want_logz and bad < 0:
-        for e in range(E):
-            var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
         log_z = 0.0
         for f in range(fac_edge_ptr.shape[0] - 1):
             s1, s2 = factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
@@ -355,7 +395,7 @@ def bp_single(ev, f2v, v2f, belief, plan, n_iter, tol, damping, maxprod, want_lo
 def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
              tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
              edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card,
-             beliefs, log_z, iters, change, bad):
+             beliefs, fbel, log_z, iters, change, bad):
     """BP for B evidence vectors at once, the batch dimension in parallel."""
     B = evidence.shape[0]
     M = edge_off[edge_off.shape[0] - 1]
@@ -367,7 +407,7 @@ def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
             for k in range(K):
                 f2v[o + k] = 1.0 / K
         v2f = np.empty(M)
-        it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], plan, n_iter, tol, damping,
+        it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], fbel[b], plan, n_iter, tol, damping,
                                    maxprod, want_logz, tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges,
                                    fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride,
                                    tables, log_scale, max_arity, max_card)

@@ -285,3 +285,23 @@ def test_query_restricted_tree_bp_equals_brute_force(seed):
     for v in q:
         np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
     assert abs(res.log_z - logz) < 1e-10
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_factor_beliefs_equal_brute_force(seed):
+    from .naive import joint
+
+    rng = np.random.default_rng(seed)
+    g = random_tree(rng, 6)
+    ev = random_evidence(rng, g, 2)
+    names, p = joint(g, ev)
+    p = p / p.sum()
+    for method in ("bp", "exact"):
+        res = fgkin.infer(g, ev, method=method, factor_beliefs=True)
+        for f, fb in zip(g.factors, res.extra["factor_beliefs"]):
+            axes = tuple(i for i, n in enumerate(names) if n not in f.variables)
+            ref = p.sum(axis=axes)
+            kept = [n for n in names if n in f.variables]
+            ref = np.transpose(ref, [kept.index(v) for v in f.variables])
+            np.testing.assert_allclose(fb, ref, atol=1e-12)

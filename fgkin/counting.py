@@ -1,0 +1,76 @@
+"""Numba kernel for (soft) co-activation counts: the sufficient statistics of MLE and EM."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ._numba import JIT, PJIT
+
+
+@njit(**JIT)
+def _count_rows(lo, hi, idx, val, nnz, strides, weights, out):
+    V = idx.shape[0]
+    pos = np.zeros(V, np.int64)
+    for s in range(lo, hi):
+        ok = True
+        for v in range(V):
+            if nnz[v, s] == 0:
+                ok = False
+            pos[v] = 0
+        if not ok:
+            continue
+        w0 = weights[s]
+        last = V - 1
+        while True:
+            base = 0
+            w = w0
+            for v in range(last):
+                base += idx[v, s, pos[v]] * strides[v]
+                w *= val[v, s, pos[v]]
+            sl = strides[last]
+            for c in range(nnz[last, s]):
+                out[base + idx[last, s, c] * sl] += w * val[last, s, c]
+            j = last - 1
+            while j >= 0:
+                pos[j] += 1
+                if pos[j] < nnz[j, s]:
+                    break
+                pos[j] = 0
+                j -= 1
+            if j < 0:
+                break
+
+
+@njit(**PJIT)
+def soft_counts(idx, val, nnz, strides, weights, size, n_chunks):
+    """Weighted co-activation counts of sparse codes.
+
+    Parameters
+    ----------
+    idx, val : (V, N, W) int64 / float64
+        Per variable and sample, the active states and their activations
+        (padded to the widest row; ``nnz`` (V, N) says how many are used).
+    strides : (V,) int64
+        C-order strides of the variables in the count table.
+    weights : (N,) float64
+    size : int
+        Number of cells of the count table.
+    n_chunks : int
+        Number of per-thread partial tables (summed at the end).
+
+    Returns
+    -------
+    (size,) float64: sum over samples of weight * product of activations.
+    """
+    N = idx.shape[1]
+    parts = np.zeros((n_chunks, size))
+    step = (N + n_chunks - 1) // n_chunks
+    for c in prange(n_chunks):
+        lo = c * step
+        hi = min(N, lo + step)
+        _count_rows(lo, hi, idx, val, nnz, strides, weights, parts[c])
+    out = np.zeros(size)
+    for c in range(n_chunks):
+        out += parts[c]
+    return out

@@ -1,0 +1,182 @@
+"""Maximum-likelihood factor tables from data (hard counts and population-code soft counts)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numba
+import numpy as np
+
+from .counting import soft_counts
+from .errors import DataError, ModelError
+from .factors import Factor
+from .variables import PopulationCode, Variable
+
+__all__ = ["sparse_code", "count_table", "learn_factor", "fit_tables", "table_from_counts"]
+
+
+def _column(data, name):
+    try:
+        import pandas as pd
+    except ImportError:  # pragma: no cover
+        pd = None
+    if pd is not None and isinstance(data, pd.DataFrame):
+        if name not in data.columns:
+            raise DataError(f"data has no column {name!r} (columns: {list(data.columns)[:10]})")
+        return data[name].to_numpy()
+    if isinstance(data, dict):
+        if name not in data:
+            raise DataError(f"data has no column {name!r}")
+        return np.asarray(data[name])
+    raise DataError(f"data must be a pandas DataFrame or a dict of columns, got {type(data).__name__}")
+
+
+def sparse_code(var: Variable, values, column: str | None = None):
+    """Active states of each sample: (idx (N, W), val (N, W), nnz (N,)).
+
+    Population codes are encoded (soft activations); discrete variables take
+    integer states (hard, one state each). Errors name the column and row.
+    """
+    col = column or var.name
+    if isinstance(var, PopulationCode):
+        x = np.asarray(values, dtype=float)
+        return var.encode_sparse(var.check_values(x, what=f"column {col!r}"))
+    v = np.asarray(values)
+    if v.dtype.kind == "f":
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataError(f"column {col!r}: value at row {i} is {v[i]} (NaN or infinite)")
+        if np.any(v != np.round(v)):
+            i = int(np.flatnonzero(v != np.round(v))[0])
+            raise DataError(f"column {col!r}: discrete variable needs integer states, row {i} is {v[i]}")
+    if v.dtype.kind not in "iufb":
+        try:
+            v = np.array([var.state_index(s) for s in v])
+        except ModelError as exc:
+            raise DataError(f"column {col!r}: {exc}") from None
+    v = v.astype(np.int64)
+    bad = (v < 0) | (v >= var.cardinality)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataError(f"column {col!r}: state {v[i]} at row {i} is outside 0..{var.cardinality - 1}")
+    return v[:, None], np.ones((v.size, 1)), np.ones(v.size, np.int64)
+
+
+def _drop_incomplete(data, names):
+    import pandas as pd
+
+    if isinstance(data, pd.DataFrame):
+        return data.dropna(subset=list(names))
+    keep = np.ones(len(next(iter(data.values()))), bool)
+    for n in names:
+        col = np.asarray(data[n], dtype=float)
+        keep &= np.isfinite(col)
+    return {k: np.asarray(v)[keep] for k, v in data.items()}
+
+
+def count_table(variables: Sequence[Variable], data, weights=None, *, columns=None, dropna=False):
+    """Soft co-activation count table of shape (K_1, ..., K_n).
+
+    Cell (i_1, ..., i_n) is the weighted sum over samples of the product of
+    the activations of state i_k of variable k: hard counts for discrete
+    columns, expected co-activations for population-coded ones. Linear in the
+    number of samples, exploiting the sparsity of the codes; the samples are
+    split across numba threads.
+    """
+    columns = list(columns or [v.name for v in variables])
+    if dropna:
+        data = _drop_incomplete(data, columns)
+    codes = [sparse_code(v, _column(data, c), c) for v, c in zip(variables, columns)]
+    N = codes[0][0].shape[0] if codes else 0
+    if weights is None:
+        w = np.ones(N)
+    else:
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (N,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise DataError(f"sample weights must be {N} finite non-negative numbers")
+    # visit samples sorted by their first active states, so that consecutive
+    # samples update nearby cells of the table (a large table is memory-bound)
+    order = np.lexsort(tuple(c[0][:, 0] for c in codes[::-1])) if N > 1 else np.arange(N)
+    codes = [(i[order], a[order], n[order]) for i, a, n in codes]
+    w = w[order]
+    W = max(c[0].shape[1] for c in codes)
+    V = len(codes)
+    idx = np.zeros((V, N, W), np.int64)
+    val = np.zeros((V, N, W))
+    nnz = np.zeros((V, N), np.int64)
+    for k, (i, a, n) in enumerate(codes):
+        idx[k, :, :i.shape[1]] = i
+        val[k, :, :a.shape[1]] = a
+        nnz[k] = n
+    shape = tuple(v.cardinality for v in variables)
+    strides = np.cumprod((shape + (1,))[::-1])[::-1][1:].astype(np.int64)
+    size = int(np.prod(shape))
+    chunks = max(1, min(numba.get_num_threads(), N // 1000 + 1))
+    return soft_counts(idx, val, nnz, strides, w, size, chunks).reshape(shape)
+
+
+def table_from_counts(counts, *, child_axes: Sequence[int] | None = None, pseudo_count: float = 0.0):
+    """Turn counts into a table: a joint distribution, or P(child | parents)
+    normalised over ``child_axes`` for every parent configuration (Dirichlet
+    pseudo-count added to every cell). Empty parent configurations become uniform."""
+    c = np.asarray(counts, dtype=float) + pseudo_count
+    if child_axes is None:
+        s = c.sum()
+        if s <= 0:
+            raise DataError("no data: every count is zero (add a pseudo-count)")
+        return c / s
+    axes = tuple(child_axes)
+    s = c.sum(axis=axes, keepdims=True)
+    n_child = int(np.prod([c.shape[a] for a in axes]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(s > 0, c / np.where(s > 0, s, 1.0), 1.0 / n_child)
+
+
+def learn_factor(variables: Sequence[Variable], data, *, child: str | Sequence[str] | None = None,
+                 pseudo_count: float = 0.0, weights=None, dropna: bool = False, name=None) -> Factor:
+    """Maximum-likelihood factor from data.
+
+    Parameters
+    ----------
+    variables : sequence of Variable / PopulationCode
+        The factor's variables; their names are the data's column names.
+    data : pandas.DataFrame or dict of arrays
+        One row per sample.
+    child : str or sequence of str, optional
+        Learn P(child | other variables) instead of a joint potential.
+    pseudo_count : float
+        Dirichlet pseudo-count added to every cell.
+    weights : array_like of shape (N,), optional
+        Sample weights.
+    dropna : bool
+        Drop rows with a missing value in the factor's columns (otherwise a
+        missing value is an error naming the column and row).
+    """
+    counts = count_table(variables, data, weights, dropna=dropna)
+    names = [v.name for v in variables]
+    axes = None
+    if child is not None:
+        kids = [child] if isinstance(child, str) else list(child)
+        for k in kids:
+            if k not in names:
+                raise ModelError(f"child {k!r} is not one of the factor's variables {names}")
+        axes = [names.index(k) for k in kids]
+    return Factor(names, table_from_counts(counts, child_axes=axes, pseudo_count=pseudo_count), name=name)
+
+
+def fit_tables(graph, data, *, children: dict | None = None, pseudo_count: float = 0.0,
+               weights=None, dropna: bool = False):
+    """A copy of ``graph`` with every factor table learned from ``data`` by MLE.
+
+    ``children`` maps a factor (by index or name) to its child variable(s),
+    making it a conditional table; other factors become joint potentials.
+    """
+    children = children or {}
+    out = graph.copy()
+    for i, f in enumerate(graph.factors):
+        child = children.get(i, children.get(f.name))
+        fac = learn_factor([graph.variables[v] for v in f.variables], data, child=child,
+                           pseudo_count=pseudo_count, weights=weights, dropna=dropna, name=f.name)
+        out.set_factor_values(i, fac.values)
+    return out

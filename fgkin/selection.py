@@ -1,0 +1,130 @@
+"""Choosing a population code: the number of neurons by BIC, tuning curves by a SOM."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .errors import DataError
+from .variables import PopulationCode
+
+__all__ = ["bic_n_neurons", "plot_bic", "fit_som", "n_params"]
+
+
+def n_params(n_neurons: int, dim: int = 1) -> float:
+    """The paper's parameter count rho(Nn) = (Nn - 1) + Nn (D + D (D + 1) / 2):
+    mixture weights, means and covariances of Nn Gaussians in D dimensions."""
+    return (n_neurons - 1) + n_neurons * (dim + 0.5 * dim * (dim + 1))
+
+
+def _check(values, name):
+    x = np.asarray(values, dtype=float).reshape(-1)
+    bad = ~np.isfinite(x)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataError(f"{name}: value at row {i} is {x[i]} (NaN or infinite)")
+    if x.size < 2:
+        raise DataError(f"{name}: need at least 2 values, got {x.size}")
+    return x
+
+
+def code_log_likelihood(code: PopulationCode, values) -> float:
+    """Log-likelihood of data under a population code read as a Gaussian mixture.
+
+    Component k is neuron k's tuning curve as a normal density (mean = centre,
+    sd = width); its weight is the neuron's share of the soft counts of the
+    data (the MLE of a one-variable factor), so L measures how well K neurons
+    with their learned prior describe the data's distribution.
+    """
+    x = code.check_values(values)
+    a = code.encode(x)
+    pi = a.mean(axis=0) + 1e-300
+    z = (x[:, None] - code.centres[None]) / code.widths[None]
+    logpdf = -0.5 * z * z - np.log(code.widths[None] * np.sqrt(2 * np.pi))
+    m = logpdf.max(axis=1, keepdims=True)
+    return float(np.sum(m[:, 0] + np.log(np.exp(logpdf - m) @ pi)))
+
+
+def bic_n_neurons(values, candidates: Sequence[int], low: float, high: float, *, name: str = "x", **code_kw):
+    """Score numbers of neurons with the paper's BIC and pick the minimum.
+
+    B = -L + rho(Nn) / 2 * log(Np), with L from :func:`code_log_likelihood`
+    (the data under the code read as a Gaussian mixture), rho from
+    :func:`n_params` with D = 1 and Np the number of samples.
+
+    Returns
+    -------
+    best : int
+        The number of neurons with the smallest B.
+    table : pandas.DataFrame
+        Columns ``n_neurons, log_likelihood, n_params, bic``, one row per candidate.
+    """
+    import pandas as pd
+
+    x = _check(values, name)
+    rows = []
+    for k in candidates:
+        code = PopulationCode(name, low, high, int(k), **code_kw)
+        L = code_log_likelihood(code, x)
+        p = n_params(int(k), 1)
+        rows.append((int(k), L, p, -L + 0.5 * p * np.log(x.size)))
+    table = pd.DataFrame(rows, columns=["n_neurons", "log_likelihood", "n_params", "bic"])
+    return int(table.loc[table.bic.idxmin(), "n_neurons"]), table
+
+
+def plot_bic(table, ax=None):
+    """Plot a BIC table from :func:`bic_n_neurons`, marking the minimum."""
+    import matplotlib.pyplot as plt
+
+    ax = ax or plt.gca()
+    ax.plot(table.n_neurons, table.bic, "o-")
+    best = table.loc[table.bic.idxmin()]
+    ax.plot([best.n_neurons], [best.bic], "r*", ms=14, label=f"minimum: {int(best.n_neurons)} neurons")
+    ax.set_xlabel("number of neurons")
+    ax.set_ylabel("BIC")
+    ax.legend()
+    return ax
+
+
+def fit_som(code: PopulationCode, values, *, n_epochs: int = 30, sigma0: float | None = None,
+            sigma_end: float = 0.5, seed: int = 0) -> PopulationCode:
+    """Fit tuning-curve centres to the data with a one-dimensional batch SOM.
+
+    Each epoch assigns every sample to its nearest centre and moves each
+    centre to the neighbourhood-weighted mean of the samples (a Gaussian
+    neighbourhood over neuron indices whose radius shrinks from ``sigma0`` to
+    ``sigma_end``); the first and last centres stay at the ends of the range
+    so that every value in it is covered. Widths are then set from the
+    spacing of the neighbours. The fitted code spends its neurons where the
+    data are dense, which lowers the quantisation error of a readout (and the
+    bin size of learned tables) there.
+    Deterministic for a given ``seed`` (which only breaks exact ties of a
+    degenerate start). Returns a new code; ``code`` is left unchanged.
+    """
+    x = code.check_values(_check(values, code.name))
+    K = code.cardinality
+    rng = np.random.default_rng(seed)
+    c = np.sort(np.quantile(x, np.linspace(0, 1, K)) + rng.normal(0, 1e-12, K))
+    c = np.linspace(code.low, code.high, K) * 0.5 + c * 0.5
+    s0 = sigma0 if sigma0 is not None else K / 4
+    j = np.arange(K)
+    xs = np.sort(x)
+    for t in range(n_epochs):
+        sig = s0 * (sigma_end / s0) ** (t / max(1, n_epochs - 1))
+        win = np.clip(np.searchsorted((c[1:] + c[:-1]) / 2, xs), 0, K - 1)
+        cnt = np.bincount(win, minlength=K).astype(float)
+        sm = np.bincount(win, weights=xs, minlength=K)
+        h = np.exp(-0.5 * ((j[:, None] - j[None, :]) / sig) ** 2)
+        num = h @ sm
+        den = h @ cnt
+        c = np.where(den > 0, num / np.maximum(den, 1e-300), c)
+        c = np.maximum.accumulate(np.clip(c, code.low, code.high))
+        c[0], c[-1] = code.low, code.high  # the ends stay on the range, so every value is covered
+    span = code.high - code.low
+    c = c + np.arange(K) * 1e-9 * span
+    c = np.maximum.accumulate(c)
+    c[-1] = code.high
+    out = PopulationCode(code.name, code.low, code.high, K, centres=c, width_factor=code.width_factor,
+                         tail=code.tail, clip=code.clip)
+    return out
