@@ -1,0 +1,167 @@
+"""``fgkin-bench``: learn the kinematic models from babbling and measure IK NRMSE
+against the analytic kinematics, side by side with a kNN regressor and the
+closed-form solution, next to the paper's figures.
+
+NRMSE (per target variable) = RMSE / (max - min of the true values), in percent.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .kinematics import Omnibot, PlanarArm  # noqa: E402
+from .metrics import nrmse  # noqa: E402
+from .models import ArmIK, KNNRegressor, OmnibotIK  # noqa: E402
+
+# the paper's NRMSE figures (percent) for IK, where it gives one
+PAPER = {("arm", "fg-full", 50): 2.9, ("arm", "fg-full", 30): 5.7, ("arm", "fg-decoupled", 50): 2.9,
+         ("arm", "fg-decoupled", 30): 5.7}
+COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
+           "fit_s", "predict_s"]
+
+
+def _run(rows, preds, robot, model_name, K, noise, make, train, test, ins, outs):
+    t = time.perf_counter()
+    model = make().fit(train)
+    fit_s = time.perf_counter() - t
+    t = time.perf_counter()
+    pred = np.asarray(model.predict(test[list(ins)].to_numpy()))
+    predict_s = time.perf_counter() - t
+    truth = test[list(outs)].to_numpy()
+    err = nrmse(truth, pred) * 100
+    for j, o in enumerate(outs):
+        rows.append(dict(robot=robot, model=model_name, n_states=K, noise=noise, target=o, nrmse=err[j],
+                         paper_nrmse=PAPER.get((robot, model_name, K), np.nan), n_train=len(train),
+                         n_test=len(test), fit_s=fit_s, predict_s=predict_s))
+    key = f"{robot}_{model_name}_K{K}_noise{int(round(noise * 100))}"
+    frame = pd.DataFrame(np.hstack([truth, pred]), columns=[f"{o}_true" for o in outs] + [f"{o}_pred" for o in outs])
+    preds[key] = frame
+    return model
+
+
+def closed_form_rows(rows, robot, solve, test, ins, outs):
+    t = time.perf_counter()
+    pred = np.asarray(solve(test[list(ins)].to_numpy()))
+    s = time.perf_counter() - t
+    err = nrmse(test[list(outs)].to_numpy(), pred) * 100
+    for j, o in enumerate(outs):
+        rows.append(dict(robot=robot, model="closed-form", n_states=0, noise=0.0, target=o, nrmse=err[j],
+                         paper_nrmse=np.nan, n_train=0, n_test=len(test), fit_s=0.0, predict_s=s))
+
+
+def correlation_plot(path, frames, target, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    for label, f in frames:
+        ax.plot(f[f"{target}_true"], f[f"{target}_pred"], ".", ms=2, alpha=0.5, label=label)
+    lo = min(f[f"{target}_true"].min() for _, f in frames)
+    hi = max(f[f"{target}_true"].max() for _, f in frames)
+    ax.plot([lo, hi], [lo, hi], "k-", lw=1, label="analytic (ideal)")
+    ax.set_xlabel(f"true {target}")
+    ax.set_ylabel(f"estimated {target}")
+    ax.set_title(title)
+    ax.legend(markerscale=6, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(quick=False, out="bench_out", seed=0, markov=False, log=sys.stdout):
+    """Run the whole benchmark; returns the results DataFrame (also written to ``out``)."""
+    out = Path(out)
+    (out / "predictions").mkdir(parents=True, exist_ok=True)
+    rows, preds = [], {}
+    n_omni, n_arm, n_test = (40_000, 60_000, 1000) if quick else (200_000, 200_000, 2000)
+    noises = (0.0, 0.15) if quick else (0.0, 0.05, 0.10, 0.15, 0.20)
+
+    omni = Omnibot()
+    test = omni.babble(n_test, seed=seed + 1000)
+    closed_form_rows(rows, "omnibot", lambda v: omni.inverse(v), test, omni.body, omni.wheels)
+    for noise in noises:
+        train = omni.babble(n_omni, noise=noise, seed=seed)
+        for K in ((15, 50) if noise == 0 else (50,)):
+            _run(rows, preds, "omnibot", "fg", K, noise, lambda K=K: OmnibotIK(n_states=K), train, test,
+                 omni.body, omni.wheels)
+        _run(rows, preds, "omnibot", "knn", 0, noise, lambda: KNNRegressor(omni.body, omni.wheels), train, test,
+             omni.body, omni.wheels)
+    log.write(f"omnibot done ({len(rows)} rows)\n")
+
+    arm = PlanarArm()
+    test = arm.babble(n_test, seed=seed + 1000)
+    closed_form_rows(rows, "arm", lambda p: arm.inverse(p, check_limits=False), test, arm.pose, arm.joints)
+    for noise in noises:
+        train = arm.babble(n_arm, noise=noise, seed=seed)
+        if noise == 0:
+            for K in (15, 30, 50):
+                _run(rows, preds, "arm", "fg-full", K, noise, lambda K=K: ArmIK(K, "full"), train, test,
+                     arm.pose, arm.joints)
+            if markov:
+                for K in ((25,) if quick else (15, 25, 50)):
+                    _run(rows, preds, "arm", "fg-markov", K, noise, lambda K=K: ArmIK(K, "markov"), train, test,
+                         arm.pose, arm.joints)
+        for K in ((15, 30, 50) if noise == 0 else (50,)):
+            _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
+                 arm.pose, arm.joints)
+        _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
+             arm.pose, arm.joints)
+    log.write(f"arm done ({len(rows)} rows)\n")
+
+    df = pd.DataFrame(rows, columns=COLUMNS)
+    df.to_csv(out / "results.csv", index=False)
+    for k, f in preds.items():
+        f.to_csv(out / "predictions" / f"{k}.csv", index=False)
+    omni_frames = [(f"K={K}", preds[f"omnibot_fg_K{K}_noise0"]) for K in (15, 50)]
+    correlation_plot(out / "omnibot_ik_m1.png", omni_frames, "m1", "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
+    arm_frames = [(f"K={K}", preds[f"arm_fg-decoupled_K{K}_noise0"]) for K in (50, 30, 15)]
+    correlation_plot(out / "arm_ik_theta1.png", arm_frames, "theta1", "Arm IK, theta1 (Fig. 14a)")
+    if markov:
+        mk = [(f"K={K}", preds[f"arm_fg-markov_K{K}_noise0"]) for K in ((25,) if quick else (25, 50))]
+        correlation_plot(out / "arm_markov_theta1.png", mk, "theta1", "Arm IK, Markov chain (Fig. 14b)")
+    return df
+
+
+def summary(df):
+    """One row per (robot, model, K, noise): NRMSE (%) per target, the paper's figure, timings."""
+    t = df.pivot_table(index=["robot", "model", "n_states", "noise"], columns="target", values="nrmse")
+    meta = df.groupby(["robot", "model", "n_states", "noise"]).agg(
+        paper=("paper_nrmse", "first"), fit_s=("fit_s", "first"), predict_s=("predict_s", "first"),
+        n_train=("n_train", "first"))
+    t = t.join(meta).reset_index()
+    t["ms_per_query"] = t.predict_s / df.n_test.iloc[0] * 1e3
+    return t
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="fgkin-bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer samples and sweeps (under 30 s)")
+    ap.add_argument("--out", default="bench_out", help="output folder (default bench_out)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    df = run(args.quick, args.out, args.seed, log=sys.stderr)
+    s = summary(df)
+    cols = ["robot", "model", "n_states", "noise"] + [c for c in ("m1", "m2", "m3", "theta1", "theta2", "theta3")
+                                                      if c in s.columns] + ["paper", "fit_s", "ms_per_query"]
+    with pd.option_context("display.width", 200, "display.max_rows", 200, "display.float_format", "{:.3f}".format):
+        print("IK NRMSE in % of each target's range (paper: the paper's figure where it gives one)")
+        print(s[cols].to_string(index=False, na_rep="-"))
+    print(f"\nwrote {args.out}/results.csv, {args.out}/predictions/, plots; total {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

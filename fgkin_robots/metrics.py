@@ -1,0 +1,22 @@
+"""Error measures."""
+
+import numpy as np
+
+__all__ = ["nrmse"]
+
+
+def nrmse(true, pred):
+    """Normalised RMSE per column: RMSE / (max - min of the true values), as a fraction.
+
+    Parameters
+    ----------
+    true, pred : array_like of shape (N, D) (or (N,))
+
+    Returns
+    -------
+    ndarray of shape (D,) (or a float)
+    """
+    t = np.asarray(true, dtype=float)
+    p = np.asarray(pred, dtype=float)
+    rmse = np.sqrt(np.mean((p - t) ** 2, axis=0))
+    return rmse / (np.max(t, axis=0) - np.min(t, axis=0))

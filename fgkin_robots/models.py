@@ -1,0 +1,279 @@
+"""Factor-graph kinematic models learned from motor babbling (scikit-learn style)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+import fgkin
+from fgkin import DataError, NotFittedError, PopulationCode
+
+from .kinematics import Omnibot, PlanarArm
+
+__all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes"]
+
+
+def _frame(x, columns, what):
+    import pandas as pd
+
+    if isinstance(x, pd.DataFrame):
+        missing = [c for c in columns if c not in x.columns]
+        if missing:
+            raise DataError(f"{what}: missing columns {missing}")
+        return x[list(columns)].to_numpy(dtype=float), True
+    a = np.atleast_2d(np.asarray(x, dtype=float))
+    if a.shape[1] != len(columns):
+        raise DataError(f"{what}: expected an (N, {len(columns)}) array ({', '.join(columns)}), got {a.shape}")
+    return a, False
+
+
+def make_codes(df, columns, n_states, margin=0.0, width_factor=1.0):
+    """One uniform population code per column, spanning the column's range (plus ``margin`` of it),
+    with tuning widths ``width_factor`` times the spacing of the centres."""
+    codes = []
+    for c in columns:
+        x = df[c].to_numpy(dtype=float)
+        lo, hi = float(np.min(x)), float(np.max(x))
+        pad = (hi - lo) * margin + 1e-9 * max(1.0, abs(hi), abs(lo))
+        codes.append(PopulationCode(c, lo - pad, hi + pad, n_states, width_factor=width_factor))
+    return codes
+
+
+class StarModel:
+    """One star-shaped factor graph per output: f(inputs..., output) learned as
+    joint soft counts (Fig. 6's decoupling); a query is exact BP with the
+    inputs' population codes as soft evidence, batched over queries.
+
+    With joint counts the answer is the data-weighted average of the outputs
+    of training samples near the query (in the code's resolution), so cells
+    the babbling never visited carry no weight.
+    """
+
+    def __init__(self, inputs: Sequence[str], outputs: Sequence[str], n_states: int = 50,
+                 pseudo_count: float = 1e-9, decode: str = "peak", margin: float = 0.0,
+                 width_factor: float = 1.0, output_width_factor: float | None = None):
+        self.inputs = tuple(inputs)
+        self.outputs = tuple(outputs)
+        self.n_states = n_states
+        self.pseudo_count = pseudo_count
+        self.decode = decode
+        self.margin = margin
+        self.width_factor = width_factor
+        self.output_width_factor = output_width_factor
+
+    def fit(self, df):
+        """Learn the tables from a babbling DataFrame; returns self."""
+        ow = self.width_factor if self.output_width_factor is None else self.output_width_factor
+        codes = (make_codes(df, self.inputs, self.n_states, self.margin, self.width_factor)
+                 + make_codes(df, self.outputs, self.n_states, self.margin, ow))
+        self.codes_ = {c.name: c for c in codes}
+        self.graphs_ = {}
+        for o in self.outputs:
+            scope = [self.codes_[c] for c in self.inputs + (o,)]
+            g = fgkin.FactorGraph(scope)
+            counts = fgkin.count_table(scope, df)
+            g.add_factor([c.name for c in scope], counts + self.pseudo_count, name=f"f_{o}")
+            self.graphs_[o] = g
+        return self
+
+    def _check(self):
+        if not hasattr(self, "graphs_"):
+            raise NotFittedError(f"{type(self).__name__}: call fit before predict")
+
+    def beliefs(self, x):
+        """Posterior beliefs over each output's neurons: {output: (N, K)}."""
+        self._check()
+        a, _ = _frame(x, self.inputs, f"{type(self).__name__}.predict")
+        ev = {}
+        for j, c in enumerate(self.inputs):
+            code = self.codes_[c]
+            v = a[:, j]
+            bad = (v < code.low) | (v > code.high)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise DataError(f"query column {c!r} row {i}: {v[i]:.6g} is outside the learned range "
+                                f"[{code.low:.6g}, {code.high:.6g}]")
+            ev[c] = code.encode(v)
+        return {o: fgkin.infer(g, ev, query=[o], compute_log_z=False).marginals[o]
+                for o, g in self.graphs_.items()}
+
+    def predict(self, x):
+        """Decoded outputs for queries x (N, len(inputs)) or a DataFrame; same type back."""
+        import pandas as pd
+
+        _, frame = _frame(x, self.inputs, f"{type(self).__name__}.predict")
+        b = self.beliefs(x)
+        out = np.column_stack([self.codes_[o].decode(np.atleast_2d(b[o]), self.decode) for o in self.outputs])
+        return pd.DataFrame(out, columns=list(self.outputs)) if frame else out
+
+
+class OmnibotIK(StarModel):
+    """Inverse kinematics of the omnidirectional robot: body velocity (vx, vy, w)
+    to wheel commands (m1, m2, m3), one factor f(vx, vy, w, m_i) per wheel (Fig. 6)."""
+
+    def __init__(self, n_states: int = 50, *, width_factor: float = 0.6, output_width_factor: float = 1.0, **kw):
+        super().__init__(Omnibot.body, Omnibot.wheels, n_states, width_factor=width_factor,
+                         output_width_factor=output_width_factor, **kw)
+
+
+class OmnibotFK(StarModel):
+    """Forward kinematics of the omnidirectional robot: wheels to body velocity."""
+
+    def __init__(self, n_states: int = 50, **kw):
+        super().__init__(Omnibot.wheels, Omnibot.body, n_states, **kw)
+
+
+class ArmFK(StarModel):
+    """Forward model of the arm, Fig. 7c: each pose variable (x, y, alpha) a
+    factor of the three joints, f(theta1, theta2, theta3, p)."""
+
+    def __init__(self, n_states: int = 50, **kw):
+        super().__init__(PlanarArm.joints, PlanarArm.pose, n_states, **kw)
+
+
+class ArmIK:
+    """Inverse kinematics of the planar arm: gripper pose (x, y, alpha) to joints.
+
+    Parameters
+    ----------
+    n_states : int
+        Neurons per population code.
+    structure : {"full", "decoupled"}
+        ``"full"`` (default): the fully constrained model of Fig. 7c. Each pose
+        variable p has a factor P(p | theta1, theta2, theta3) learned from the
+        babbling (the forward model, smooth everywhere), the joints a prior
+        P(theta) from the babbling times the elbow-down constraint
+        (theta2 >= 0). A query puts the pose's population codes on x, y and
+        alpha and computes the exact sum-product posterior over the K^3 joint
+        grid (what BP on this loopy graph approximates; K^3 cells are far
+        fewer than loopy BP would visit on these 4-ary factors), then decodes
+        each joint's marginal.
+        ``"decoupled"``: one star factor f(x, y, alpha, theta_i) per joint
+        (:class:`StarModel`, narrow pose codes), exact BP on each tree; the
+        more accurate of the two in the benchmark.
+    width_factor : float
+        Tuning width of the joint codes relative to their spacing.
+    decode : str
+        Readout of the joints' marginals (see :meth:`fgkin.PopulationCode.decode`).
+    elbow_down : bool
+        Zero prior mass on theta2 < 0.
+    """
+
+    def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float = 0.6,
+                 pose_width_factor: float = 0.4, decode: str = "peak", elbow_down: bool = True,
+                 pseudo_count: float = 1e-3):
+        if structure not in ("full", "decoupled"):
+            raise ValueError(f"structure must be 'full' or 'decoupled', got {structure!r}")
+        self.n_states = n_states
+        self.structure = structure
+        self.width_factor = width_factor
+        self.pose_width_factor = pose_width_factor
+        self.decode = decode
+        self.elbow_down = elbow_down
+        self.pseudo_count = pseudo_count
+
+    def fit(self, df):
+        """Learn from a babbling DataFrame (theta1..3, x, y, alpha); returns self."""
+        if self.structure == "decoupled":
+            self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, self.n_states, decode=self.decode,
+                                    width_factor=0.4, output_width_factor=1.0).fit(df)
+        else:
+            self._fit_full(df)
+        return self
+
+    def _fit_full(self, df):
+        K = self.n_states
+        joints = make_codes(df, PlanarArm.joints, K, 0.0, self.width_factor)
+        pose = make_codes(df, PlanarArm.pose, K, 0.0, self.pose_width_factor)
+        self.codes_ = {c.name: c for c in joints + pose}
+        prior = fgkin.count_table(joints, df) + self.pseudo_count
+        if self.elbow_down:
+            prior[:, joints[1].centres < 0, :] = 0.0
+        self.prior_ = prior / prior.sum()
+        tabs = []
+        for p in pose:
+            c = fgkin.count_table(joints + [p], df) + self.pseudo_count
+            c /= c.sum(axis=3, keepdims=True)          # P(p | theta)
+            tabs.append(np.ascontiguousarray(c.reshape(-1, K).T))
+        self.tables_ = np.stack(tabs)
+        self.model_ = None
+
+    def _check(self):
+        if not hasattr(self, "model_"):
+            raise NotFittedError("ArmIK: call fit before predict")
+
+    def beliefs(self, x):
+        """Marginal beliefs over each joint's neurons, {joint: (N, K)} (structure 'full')."""
+        from ._kernels import joint_posterior_marginals
+
+        self._check()
+        a, _ = _frame(x, PlanarArm.pose, "ArmIK.predict")
+        idx, val, nnz = [], [], []
+        for j, name in enumerate(PlanarArm.pose):
+            code = self.codes_[name]
+            v = a[:, j]
+            bad = (v < code.low) | (v > code.high)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise DataError(f"query column {name!r} row {i}: {v[i]:.6g} is outside the learned range "
+                                f"[{code.low:.6g}, {code.high:.6g}]")
+            i_, v_, n_ = code.encode_sparse(v)
+            idx.append(i_)
+            val.append(v_)
+            nnz.append(n_)
+        W = max(i.shape[1] for i in idx)
+        pad = lambda arrs, dt: np.stack([np.pad(z, ((0, 0), (0, W - z.shape[1]))) for z in arrs]).astype(dt)
+        K = self.n_states
+        m1, m2, m3, lm = joint_posterior_marginals(self.prior_.ravel(), self.tables_, pad(idx, np.int64),
+                                                   pad(val, np.float64), np.stack(nnz), K, K, K)
+        if not np.all(np.isfinite(lm)):
+            i = int(np.flatnonzero(~np.isfinite(lm))[0])
+            raise fgkin.EvidenceError(f"query row {i}: pose {tuple(a[i])} has zero probability under the model")
+        return dict(zip(PlanarArm.joints, (m1, m2, m3)))
+
+    def predict(self, x):
+        """Joint angles for poses x (N, 3) or a DataFrame (x, y, alpha); same type back."""
+        import pandas as pd
+
+        self._check()
+        if self.model_ is not None:
+            return self.model_.predict(x)
+        _, frame = _frame(x, PlanarArm.pose, "ArmIK.predict")
+        b = self.beliefs(x)
+        out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
+        return pd.DataFrame(out, columns=list(PlanarArm.joints)) if frame else out
+
+
+class KNNRegressor:
+    """k-nearest-neighbour regression on range-scaled inputs (scipy KD-tree),
+    k chosen on a validation split: the simple learned baseline."""
+
+    def __init__(self, inputs, outputs, ks=(1, 2, 3, 5, 8, 13, 21), val_fraction=0.2, seed=0):
+        self.inputs, self.outputs, self.ks = tuple(inputs), tuple(outputs), tuple(ks)
+        self.val_fraction, self.seed = val_fraction, seed
+
+    def fit(self, df):
+        X = df[list(self.inputs)].to_numpy(float)
+        Y = df[list(self.outputs)].to_numpy(float)
+        self.lo_, self.span_ = X.min(0), np.ptp(X, 0) + 1e-12
+        rng = np.random.default_rng(self.seed)
+        perm = rng.permutation(len(X))
+        nv = int(len(X) * self.val_fraction)
+        va, tr = perm[:nv], perm[nv:]
+        tree = cKDTree((X[tr] - self.lo_) / self.span_)
+        err = {}
+        for k in self.ks:
+            _, i = tree.query((X[va] - self.lo_) / self.span_, k=k)
+            pred = Y[tr][i.reshape(len(va), -1)].mean(axis=1)
+            err[k] = np.mean(((pred - Y[va]) / (np.ptp(Y, 0) + 1e-12)) ** 2)
+        self.k_ = min(err, key=err.get)
+        self.tree_ = cKDTree((X - self.lo_) / self.span_)
+        self.Y_ = Y
+        return self
+
+    def predict(self, x):
+        a, _ = _frame(x, self.inputs, "KNNRegressor.predict")
+        _, i = self.tree_.query((a - self.lo_) / self.span_, k=self.k_)
+        return self.Y_[i.reshape(len(a), -1)].mean(axis=1)
