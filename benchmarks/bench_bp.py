@@ -320,11 +320,11 @@ def main(argv=None):
             row["pyagrum"] = median_time(run, max(1, R // 2))
         else:
             row["pyagrum"] = None
-        run = pgmpy_chain(prior, T, 3)
-        if run is None:
-            row["pgmpy"] = None
-        elif pgmpy_dead:
+        run = None if pgmpy_dead else pgmpy_chain(prior, T, 3)
+        if pgmpy_dead:
             row["pgmpy"] = "skip"
+        elif run is None:
+            row["pgmpy"] = None
         else:
             t = time.perf_counter()
             try:

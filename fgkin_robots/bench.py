@@ -21,11 +21,12 @@ import pandas as pd  # noqa: E402
 
 from .kinematics import Omnibot, PlanarArm  # noqa: E402
 from .metrics import nrmse  # noqa: E402
-from .models import ArmIK, KNNRegressor, OmnibotIK  # noqa: E402
+from .models import ArmFK, ArmIK, KNNRegressor, OmnibotIK  # noqa: E402
+from .trajectory import follow_path, plot_path, rectangle, tracking_error  # noqa: E402
 
 # the paper's NRMSE figures (percent) for IK, where it gives one
 PAPER = {("arm", "fg-full", 50): 2.9, ("arm", "fg-full", 30): 5.7, ("arm", "fg-decoupled", 50): 2.9,
-         ("arm", "fg-decoupled", 30): 5.7}
+         ("arm", "fg-decoupled", 30): 5.7, ("arm", "fg-markov", 25): 3.3}
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
            "fit_s", "predict_s"]
 
@@ -80,7 +81,7 @@ def correlation_plot(path, frames, target, title):
     plt.close(fig)
 
 
-def run(quick=False, out="bench_out", seed=0, markov=False, log=sys.stdout):
+def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     """Run the whole benchmark; returns the results DataFrame (also written to ``out``)."""
     out = Path(out)
     (out / "predictions").mkdir(parents=True, exist_ok=True)
@@ -109,10 +110,18 @@ def run(quick=False, out="bench_out", seed=0, markov=False, log=sys.stdout):
             for K in (15, 30, 50):
                 _run(rows, preds, "arm", "fg-full", K, noise, lambda K=K: ArmIK(K, "full"), train, test,
                      arm.pose, arm.joints)
-            if markov:
-                for K in ((25,) if quick else (15, 25, 50)):
-                    _run(rows, preds, "arm", "fg-markov", K, noise, lambda K=K: ArmIK(K, "markov"), train, test,
+            for K in ((25,) if quick else (15, 25, 50)):
+                m = _run(rows, preds, "arm", "fg-markov", K, noise, lambda K=K: ArmIK(K, "markov"), train, test,
                          arm.pose, arm.joints)
+                log.write(f"markov K={K}: Algorithm 1 iterations median {np.median(m.n_iter_):.0f}, "
+                          f"max {m.n_iter_.max()}; final KL median {np.median(m.divergence_):.2e}\n")
+                if K == 25:
+                    markov25 = m
+            fk = ArmFK(n_states=50, width_factor=0.4, output_width_factor=1.0).fit(train)
+            path = follow_path(markov25, rectangle(), learned_fk=fk, arm=arm)
+            cols = ["x_target", "y_target", "x_learned_fk", "y_learned_fk", "x_analytic_fk", "y_analytic_fk"]
+            path[cols].to_csv(out / "rectangle.csv", index=False)
+            rect_err = tracking_error(path)
         for K in ((15, 30, 50) if noise == 0 else (50,)):
             _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
                  arm.pose, arm.joints)
@@ -122,15 +131,26 @@ def run(quick=False, out="bench_out", seed=0, markov=False, log=sys.stdout):
 
     df = pd.DataFrame(rows, columns=COLUMNS)
     df.to_csv(out / "results.csv", index=False)
+    pd.DataFrame([rect_err]).to_csv(out / "rectangle_error.csv", index=False)
+    df.attrs["rectangle"] = rect_err
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    plot_path(path, ax, "Rectangle by Markov-chain IK, K=25 (Fig. 15a)")
+    fig.tight_layout()
+    fig.savefig(out / "rectangle.png", dpi=110)
+    plt.close(fig)
     for k, f in preds.items():
         f.to_csv(out / "predictions" / f"{k}.csv", index=False)
     omni_frames = [(f"K={K}", preds[f"omnibot_fg_K{K}_noise0"]) for K in (15, 50)]
     correlation_plot(out / "omnibot_ik_m1.png", omni_frames, "m1", "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
     arm_frames = [(f"K={K}", preds[f"arm_fg-decoupled_K{K}_noise0"]) for K in (50, 30, 15)]
     correlation_plot(out / "arm_ik_theta1.png", arm_frames, "theta1", "Arm IK, theta1 (Fig. 14a)")
-    if markov:
-        mk = [(f"K={K}", preds[f"arm_fg-markov_K{K}_noise0"]) for K in ((25,) if quick else (25, 50))]
-        correlation_plot(out / "arm_markov_theta1.png", mk, "theta1", "Arm IK, Markov chain (Fig. 14b)")
+    correlation_plot(out / "arm_markov_theta1.png", [("K=25", preds["arm_fg-markov_K25_noise0"])], "theta1",
+                     "Arm IK, Markov chain (Fig. 14b)")
     return df
 
 
@@ -159,6 +179,10 @@ def main(argv=None):
     with pd.option_context("display.width", 200, "display.max_rows", 200, "display.float_format", "{:.3f}".format):
         print("IK NRMSE in % of each target's range (paper: the paper's figure where it gives one)")
         print(s[cols].to_string(index=False, na_rep="-"))
+    r = df.attrs["rectangle"]
+    print(f"\nRectangle [10, 30]^2 cm every 0.5 cm, alpha = 0, Markov-chain IK (K=25): tracking error through the "
+          f"analytic FK RMSE {r['analytic_rmse_cm']:.3f} cm, max {r['analytic_max_cm']:.3f} cm; through the learned "
+          f"FK RMSE {r['learned_rmse_cm']:.3f} cm, max {r['learned_max_cm']:.3f} cm")
     print(f"\nwrote {args.out}/results.csv, {args.out}/predictions/, plots; total {time.perf_counter() - t0:.1f} s")
     return 0
 

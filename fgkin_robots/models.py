@@ -140,7 +140,7 @@ class ArmIK:
     ----------
     n_states : int
         Neurons per population code.
-    structure : {"full", "decoupled"}
+    structure : {"full", "decoupled", "markov"}
         ``"full"`` (default): the fully constrained model of Fig. 7c. Each pose
         variable p has a factor P(p | theta1, theta2, theta3) learned from the
         babbling (the forward model, smooth everywhere), the joints a prior
@@ -153,6 +153,10 @@ class ArmIK:
         ``"decoupled"``: one star factor f(x, y, alpha, theta_i) per joint
         (:class:`StarModel`, narrow pose codes), exact BP on each tree; the
         more accurate of the two in the benchmark.
+        ``"markov"``: the Markov chain theta1 -> theta2 -> theta3 of Fig. 8
+        with the pose as evidence, solved by Algorithm 1
+        (:class:`fgkin_robots.markov.MarkovChainIK`); iterations and final
+        KL divergence per query are in ``n_iter_`` and ``divergence_``.
     width_factor : float
         Tuning width of the joint codes relative to their spacing.
     decode : str
@@ -164,8 +168,8 @@ class ArmIK:
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float = 0.6,
                  pose_width_factor: float = 0.4, decode: str = "peak", elbow_down: bool = True,
                  pseudo_count: float = 1e-3):
-        if structure not in ("full", "decoupled"):
-            raise ValueError(f"structure must be 'full' or 'decoupled', got {structure!r}")
+        if structure not in ("full", "decoupled", "markov"):
+            raise ValueError(f"structure must be 'full', 'decoupled' or 'markov', got {structure!r}")
         self.n_states = n_states
         self.structure = structure
         self.width_factor = width_factor
@@ -176,7 +180,11 @@ class ArmIK:
 
     def fit(self, df):
         """Learn from a babbling DataFrame (theta1..3, x, y, alpha); returns self."""
-        if self.structure == "decoupled":
+        if self.structure == "markov":
+            from .markov import MarkovChainIK
+
+            self.model_ = MarkovChainIK(self.n_states, decode=self.decode).fit(df)
+        elif self.structure == "decoupled":
             self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, self.n_states, decode=self.decode,
                                     width_factor=0.4, output_width_factor=1.0).fit(df)
         else:
@@ -239,7 +247,10 @@ class ArmIK:
 
         self._check()
         if self.model_ is not None:
-            return self.model_.predict(x)
+            out = self.model_.predict(x)
+            if self.structure == "markov":
+                self.n_iter_, self.divergence_ = self.model_.n_iter_, self.model_.divergence_
+            return out
         _, frame = _frame(x, PlanarArm.pose, "ArmIK.predict")
         b = self.beliefs(x)
         out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])

@@ -1,0 +1,147 @@
+"""Dynamic factor graphs unrolled as chains: filtering, backward pass, smoothing.
+
+A chain over T time steps of one K-state variable, x_1 -> x_2 -> ... -> x_T,
+with a prior on x_1, a transition table per step (or one shared table) and a
+likelihood of each step's observation. The kernels run scaled recursions in
+probability space (each message normalised, the scales summed in log space),
+so chains of any length neither underflow nor overflow; the batch of B
+observation sequences is split across numba threads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from ._numba import PJIT
+from .errors import EvidenceError, ModelError
+
+__all__ = ["ChainResult", "chain_inference"]
+
+
+@njit(**PJIT)
+def _chain_kernel(prior, trans, shared, lik, filt, back, smooth, loglik, bad):
+    B, T, K = lik.shape
+    for b in prange(B):
+        ll = 0.0
+        bad[b] = -1
+        # forward (filtering): filt[t] = P(x_t | y_1..t)
+        s = 0.0
+        for k in range(K):
+            filt[b, 0, k] = prior[k] * lik[b, 0, k]
+            s += filt[b, 0, k]
+        if s <= 0.0:
+            bad[b] = 0
+            continue
+        for k in range(K):
+            filt[b, 0, k] /= s
+        ll += np.log(s)
+        for t in range(1, T):
+            A = trans[0] if shared else trans[t - 1]
+            for j in range(K):
+                filt[b, t, j] = 0.0
+            for i in range(K):
+                a = filt[b, t - 1, i]
+                if a == 0.0:
+                    continue
+                for j in range(K):
+                    filt[b, t, j] += a * A[i, j]
+            s = 0.0
+            for j in range(K):
+                filt[b, t, j] *= lik[b, t, j]
+                s += filt[b, t, j]
+            if s <= 0.0:
+                bad[b] = t
+                break
+            for j in range(K):
+                filt[b, t, j] /= s
+            ll += np.log(s)
+        if bad[b] >= 0:
+            continue
+        loglik[b] = ll
+        # backward: back[t] proportional to P(y_t+1..T | x_t)
+        for k in range(K):
+            back[b, T - 1, k] = 1.0
+        for t in range(T - 2, -1, -1):
+            A = trans[0] if shared else trans[t]
+            s = 0.0
+            for i in range(K):
+                acc = 0.0
+                for j in range(K):
+                    acc += A[i, j] * lik[b, t + 1, j] * back[b, t + 1, j]
+                back[b, t, i] = acc
+                s += acc
+            for i in range(K):
+                back[b, t, i] /= s
+        # smoothing: P(x_t | y_1..T)
+        for t in range(T):
+            s = 0.0
+            for k in range(K):
+                smooth[b, t, k] = filt[b, t, k] * back[b, t, k]
+                s += smooth[b, t, k]
+            for k in range(K):
+                smooth[b, t, k] /= s
+
+
+@dataclass
+class ChainResult:
+    """Answers of :func:`chain_inference`, each of shape (B, T, K) (log_likelihood (B,))."""
+
+    filtered: np.ndarray
+    backward: np.ndarray
+    smoothed: np.ndarray
+    log_likelihood: np.ndarray
+
+
+def chain_inference(prior, transitions, likelihoods) -> ChainResult:
+    """Forward filtering, backward pass and smoothing on a chain, batched.
+
+    Parameters
+    ----------
+    prior : array_like of shape (K,)
+        Distribution (or potential) of the first state.
+    transitions : array_like of shape (K, K) or (T-1, K, K)
+        ``transitions[t][i, j]`` is the table between x_t = i and x_t+1 = j,
+        shared by every step when 2-D.
+    likelihoods : array_like of shape (T, K) or (B, T, K)
+        Likelihood of each step's observation given the state (ones where
+        nothing is observed).
+
+    Returns
+    -------
+    ChainResult
+        ``filtered`` P(x_t | y_1..t), ``backward`` (normalised) P(y_t+1..T | x_t),
+        ``smoothed`` P(x_t | y_1..T) and ``log_likelihood`` log P(y_1..T)
+        (the log of the chain's partition function under the evidence).
+    """
+    prior = np.ascontiguousarray(prior, dtype=np.float64)
+    L = np.asarray(likelihoods, dtype=np.float64)
+    single = L.ndim == 2
+    L = np.ascontiguousarray(L[None] if single else L)
+    if L.ndim != 3:
+        raise EvidenceError(f"likelihoods must have shape (T, K) or (B, T, K), got {np.shape(likelihoods)}")
+    B, T, K = L.shape
+    A = np.ascontiguousarray(transitions, dtype=np.float64)
+    shared = A.ndim == 2
+    if shared:
+        A = A[None]
+    if prior.shape != (K,):
+        raise ModelError(f"prior has shape {prior.shape}, the likelihoods have {K} states")
+    if A.shape[1:] != (K, K) or (not shared and A.shape[0] != T - 1):
+        raise ModelError(f"transitions must have shape ({K}, {K}) or ({T - 1}, {K}, {K}), got {A.shape}")
+    for name, arr in (("prior", prior), ("transitions", A), ("likelihoods", L)):
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise ModelError(f"{name} must be finite and non-negative")
+    filt, back, smooth = np.empty((B, T, K)), np.empty((B, T, K)), np.empty((B, T, K))
+    ll = np.full(B, -np.inf)
+    bad = np.empty(B, np.int64)
+    _chain_kernel(prior, A, shared, L, filt, back, smooth, ll, bad)
+    if np.any(bad >= 0):
+        b = int(np.flatnonzero(bad >= 0)[0])
+        raise EvidenceError(f"sequence {b}: the observations up to time step {bad[b]} have zero probability")
+    res = ChainResult(filt, back, smooth, ll)
+    if single:
+        res = ChainResult(filt[0], back[0], smooth[0], ll[0])
+    return res

@@ -1,0 +1,68 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+import fgkin
+from fgkin_robots import ArmFK, ArmIK, PlanarArm, nrmse
+from fgkin_robots.markov import MarkovChainIK, encode_grid
+from fgkin_robots.trajectory import follow_path, rectangle, tracking_error
+
+
+@pytest.fixture(scope="module")
+def babble():
+    arm = PlanarArm()
+    return arm, arm.babble(80000, seed=11), arm.babble(300, seed=12)
+
+
+def test_grid_evidence_is_the_product_of_the_codes():
+    codes = [fgkin.PopulationCode(n, 0, 1, k) for n, k in (("a", 5), ("b", 4), ("c", 6))]
+    v = np.array([[0.3, 0.7, 0.1], [0.9, 0.2, 0.5]])
+    idx, w, nnz = encode_grid(codes, v)
+    for r in range(2):
+        dense = np.einsum("i,j,k->ijk", *[c.encode([v[r, d]])[0] for d, c in enumerate(codes)]).ravel()
+        got = np.zeros(dense.size)
+        got[idx[r, :nnz[r]]] = w[r, :nnz[r]]
+        np.testing.assert_allclose(got, dense, atol=1e-15)
+
+
+def test_markov_chain_ik_converges_and_is_accurate(babble):
+    arm, train, test = babble
+    ik = ArmIK(n_states=25, structure="markov").fit(train)
+    pred = ik.predict(test[list(arm.pose)])
+    assert list(pred.columns) == list(arm.joints)
+    err = nrmse(test[list(arm.joints)].to_numpy(), pred.to_numpy())
+    assert np.all(err < 0.05), err
+    assert ik.n_iter_.shape == (len(test),) and ik.n_iter_.min() >= 1
+    assert np.all(ik.divergence_[ik.n_iter_ < 30] < 1e-4)   # Algorithm 1 stopped on its threshold
+    assert np.median(ik.n_iter_) <= 10
+
+
+def test_algorithm_1_iterations_reduce_the_divergence(babble):
+    """One pass (no re-entry) vs iterating to the threshold: the final KL between
+    consecutive beliefs falls below the threshold only with the iterations."""
+    arm, train, test = babble
+    one = MarkovChainIK(25, max_iter=1).fit(train)
+    one.predict(test[list(arm.pose)])
+    many = MarkovChainIK(25, max_iter=60, threshold=1e-7)
+    many.T1_, many.T2_, many.T3_, many.N2_ = one.T1_, one.T2_, one.T3_, one.N2_
+    many.pose_codes_, many.joint_codes_ = one.pose_codes_, one.joint_codes_
+    many.predict(test[list(arm.pose)])
+    assert np.median(many.divergence_) < 1e-7 < 1e-2 < np.median(one.divergence_)
+
+
+def test_rectangle_and_user_paths(babble):
+    arm, train, _ = babble
+    ik = ArmIK(n_states=25, structure="markov").fit(train)
+    fk = ArmFK(n_states=30, width_factor=0.4, output_width_factor=1.0).fit(train)
+    r = rectangle()
+    assert r.shape == (160, 3) and np.all(r[:, 2] == 0)
+    assert {(10.0, 10.0), (30.0, 10.0), (30.0, 30.0), (10.0, 30.0)} <= set(map(tuple, r[:, :2]))
+    df = follow_path(ik, r, learned_fk=fk, arm=arm)
+    err = tracking_error(df)
+    assert err["analytic_rmse_cm"] < 1.5 and err["learned_rmse_cm"] < 3.0
+    # a user path as a DataFrame with 2 columns
+    user = pd.DataFrame({"x": np.linspace(12, 28, 20), "y": np.full(20, 20.0)})
+    out = follow_path(ik, user, alpha=0.0)
+    assert len(out) == 20 and tracking_error(out)["analytic_max_cm"] < 4.0
+    with pytest.raises(fgkin.DataError, match=r"\(N, 2\) or \(N, 3\)"):
+        follow_path(ik, np.zeros((3, 5)))

@@ -1,0 +1,168 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+import fgkin
+from fgkin_robots import (
+    ArmIK,
+    DHChain,
+    KNNRegressor,
+    Omnibot,
+    OmnibotFK,
+    OmnibotIK,
+    PlanarArm,
+    UnreachableError,
+    bench,
+    dimitri_right_arm,
+    nrmse,
+)
+
+
+def test_omnibot_forward_inverse_round_trip_and_known_motions():
+    bot = Omnibot()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-500, 500, (50, 3))
+    np.testing.assert_allclose(bot.inverse(bot.forward(q)), q, atol=1e-9)
+    # equal wheel speeds spin the robot in place: no translation, w = r * omega / L
+    v = bot.forward([[60.0, 60.0, 60.0]])[0]
+    assert abs(v[0]) < 1e-12 and abs(v[1]) < 1e-12
+    assert v[2] == pytest.approx(2 * np.pi * bot.wheel_radius / bot.base_radius)  # 60 rpm = 1 rev/s
+    # pure translation along the wheel-1 rolling direction (the y axis): wheel 1 alone at full speed
+    q_y = bot.inverse([[0.0, 10.0, 0.0]])[0]
+    assert q_y[0] == pytest.approx(10.0 * 60 / (2 * np.pi * bot.wheel_radius))
+    assert q_y.sum() == pytest.approx(0.0, abs=1e-9)  # no rotation: the three rim speeds cancel
+    # world frame: rotating the pose by alpha rotates the velocity
+    a = rng.uniform(-np.pi, np.pi, 50)
+    vw = bot.forward(q, alpha=a)
+    vr = bot.forward(q)
+    np.testing.assert_allclose(np.hypot(vw[:, 0], vw[:, 1]), np.hypot(vr[:, 0], vr[:, 1]))
+    np.testing.assert_allclose(bot.inverse(vw, alpha=a), q, atol=1e-9)
+
+
+def test_omnibot_babble_is_seeded_integer_and_noisy():
+    bot = Omnibot()
+    a, b = bot.babble(200, seed=3, hold=4), bot.babble(200, seed=3, hold=4)
+    pd.testing.assert_frame_equal(a, b)
+    assert np.all(a[list(bot.wheels)] == np.round(a[list(bot.wheels)]))
+    assert a[list(bot.wheels)].abs().max().max() <= 500
+    assert (a.m1.iloc[:4] == a.m1.iloc[0]).all()  # held for 4 samples
+    np.testing.assert_allclose(bot.forward(a[list(bot.wheels)].to_numpy()), a[list(bot.body)].to_numpy())
+    n = bot.babble(20000, seed=3, noise=0.1)
+    resid = n[list(bot.body)].to_numpy() - bot.forward(n[list(bot.wheels)].to_numpy())
+    span = np.array([hi - lo for lo, hi in bot.velocity_ranges().values()])
+    np.testing.assert_allclose(resid.std(axis=0) / span, 0.1, rtol=0.03)
+
+
+def test_arm_ik_fk_identities():
+    arm = PlanarArm()
+    rng = np.random.default_rng(1)
+    lo = [a for a, _ in arm.joint_limits]
+    hi = [b for _, b in arm.joint_limits]
+    t = rng.uniform(lo, hi, (500, 3))
+    t[:, 1] = np.clip(t[:, 1], 1e-3, None)
+    p = arm.forward(t)
+    np.testing.assert_allclose(arm.inverse(p), t, atol=1e-8)
+    np.testing.assert_allclose(arm.forward(arm.inverse(p)), p, atol=1e-9)
+    # known pose: stretched along x
+    np.testing.assert_allclose(arm.forward([[0, 0, 0]]), [[50, 0, 0]])
+    np.testing.assert_allclose(arm.forward([[np.pi / 2, 0, 0]]), [[0, 50, np.pi / 2]], atol=1e-12)
+
+
+def test_rectangle_is_reachable_elbow_down_with_defaults_only():
+    xs, ys = np.meshgrid(np.arange(10, 30.01, 0.5), np.arange(10, 30.01, 0.5))
+    rect = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+    t = PlanarArm().inverse(rect)
+    assert np.all(t[:, 1] >= 0)
+    with pytest.raises(UnreachableError, match="out of reach"):
+        PlanarArm(link_lengths=(10, 10, 5)).inverse(rect)
+    with pytest.raises(UnreachableError, match="row 0 .* out of reach"):
+        PlanarArm().inverse([[100.0, 0.0, 0.0]])
+
+
+def test_dataframes_in_and_out_and_errors():
+    arm = PlanarArm()
+    df = pd.DataFrame({"theta1": [0.1], "theta2": [0.5], "theta3": [-0.2]})
+    out = arm.forward(df)
+    assert list(out.columns) == ["x", "y", "alpha"]
+    with pytest.raises(fgkin.DataError, match="missing columns"):
+        arm.forward(df.drop(columns="theta3"))
+    with pytest.raises(fgkin.DataError, match="'theta2' row 0 is nan"):
+        arm.forward([[0.1, np.nan, 0.0]])
+
+
+def test_dh_chain_planar_special_case_and_dimitri():
+    # a DH chain with zero twists and offsets is a planar arm
+    arm = PlanarArm()
+    chain = DHChain([(0, 20, 0, 0), (0, 20, 0, 0), (0, 10, 0, 0)])
+    t = np.random.default_rng(2).uniform(-1, 1, (20, 3))
+    np.testing.assert_allclose(chain.forward(t)[:, :2], arm.forward(t)[:, :2], atol=1e-12)
+    d = dimitri_right_arm()
+    assert d.n_joints == 8
+    T = d.transforms(np.zeros((3, 8)))
+    np.testing.assert_allclose(T[:, :3, :3] @ np.transpose(T[:, :3, :3], (0, 2, 1)), np.tile(np.eye(3), (3, 1, 1)),
+                               atol=1e-12)
+    # reach is bounded by the sum of link lengths and offsets
+    reach = np.linalg.norm(d.forward(np.random.default_rng(3).uniform(-3, 3, (200, 8))), axis=1)
+    assert reach.max() <= d.dh[:, :2].sum() + 1e-9
+
+
+def test_nrmse_definition():
+    t = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]])
+    p = t + np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 1.5]])
+    np.testing.assert_allclose(nrmse(t, p), [1.0 / 4, np.sqrt(1.5**2 / 3) / 4])
+
+
+def test_estimators_follow_sklearn_habits():
+    bot = Omnibot()
+    m = OmnibotIK(n_states=15)
+    with pytest.raises(fgkin.NotFittedError, match="call fit"):
+        m.predict(np.zeros((1, 3)))
+    train = bot.babble(20000, seed=4)
+    assert m.fit(train) is m
+    test = bot.babble(300, seed=5)
+    pred_df = m.predict(test[list(bot.body)])
+    assert isinstance(pred_df, pd.DataFrame) and list(pred_df.columns) == list(bot.wheels)
+    pred_arr = m.predict(test[list(bot.body)].to_numpy())
+    np.testing.assert_allclose(pred_arr, pred_df.to_numpy())
+    err = nrmse(test[list(bot.wheels)].to_numpy(), pred_arr)
+    assert np.all(err < 0.04)  # 15 neurons, 20k samples
+    with pytest.raises(fgkin.DataError, match="outside the learned range"):
+        m.predict([[1e6, 0, 0]])
+    fk = OmnibotFK(n_states=15).fit(train)
+    assert np.all(nrmse(test[list(bot.body)].to_numpy(), fk.predict(test[list(bot.wheels)].to_numpy())) < 0.05)
+
+
+@pytest.mark.parametrize("structure", ["full", "decoupled"])
+def test_arm_ik_learns_the_elbow_down_inverse(structure):
+    arm = PlanarArm()
+    train = arm.babble(60000, seed=6)
+    test = arm.babble(300, seed=7)
+    ik = ArmIK(n_states=30, structure=structure).fit(train)
+    pred = ik.predict(test[list(arm.pose)].to_numpy())
+    err = nrmse(test[list(arm.joints)].to_numpy(), pred)
+    assert np.all(err < 0.06), err
+    # the poses reached by the predicted joints are close to the targets
+    reached = arm.forward(pred)
+    assert np.median(np.hypot(*(reached[:, :2] - test[["x", "y"]].to_numpy()).T)) < 2.0
+
+
+def test_knn_baseline_is_a_working_regressor():
+    arm = PlanarArm()
+    train = arm.babble(20000, seed=8)
+    test = arm.babble(200, seed=9)
+    knn = KNNRegressor(arm.pose, arm.joints).fit(train)
+    assert knn.k_ in knn.ks
+    assert np.all(nrmse(test[list(arm.joints)].to_numpy(), knn.predict(test)) < 0.08)
+
+
+def test_bench_quick_writes_results(tmp_path, capsys):
+    assert bench.main(["--quick", "--out", str(tmp_path)]) == 0
+    df = pd.read_csv(tmp_path / "results.csv")
+    assert set(bench.COLUMNS) <= set(df.columns)
+    fg = df[(df.robot == "arm") & (df.model == "fg-decoupled") & (df.n_states == 50) & (df.noise == 0)]
+    assert len(fg) == 3 and fg.nrmse.max() < 4.0
+    om = df[(df.robot == "omnibot") & (df.model == "fg") & (df.n_states == 50) & (df.noise == 0)]
+    assert om.nrmse.max() < 2.0
+    assert (tmp_path / "omnibot_ik_m1.png").exists() and (tmp_path / "arm_ik_theta1.png").exists()
+    assert len(list((tmp_path / "predictions").glob("*.csv"))) >= 10
+    assert "IK NRMSE" in capsys.readouterr().out
