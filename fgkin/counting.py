@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._numba import JIT, PJIT
+from ._numba import JIT, PJIT, advance
 
 
 @njit(**JIT)
@@ -31,14 +31,7 @@ def _count_rows(lo, hi, idx, val, nnz, strides, weights, out):
             sl = strides[last]
             for c in range(nnz[last, s]):
                 out[base + idx[last, s, c] * sl] += w * val[last, s, c]
-            j = last - 1
-            while j >= 0:
-                pos[j] += 1
-                if pos[j] < nnz[j, s]:
-                    break
-                pos[j] = 0
-                j -= 1
-            if j < 0:
+            if not advance(pos, nnz[:, s], last):
                 break
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._numba import JIT, PJIT
+from ._numba import JIT, PJIT, advance
 
 
 @njit(inline="always", **JIT)
@@ -177,14 +177,7 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
         else:
             for x in range(Kt):
                 out[x] += tables[base + x * st] * w
-        j = n_outer - 1
-        while j >= 0:
-            pos[j] += 1
-            if pos[j] < cnt[j]:
-                break
-            pos[j] = 0
-            j -= 1
-        if j < 0:
+        if not advance(pos, cnt, n_outer):
             break
 
 
@@ -226,14 +219,7 @@ def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tabl
             pw = tables[base + s * s_last] * w * v2f[o_last + s]
             s1 += pw
             s2 += pw * (lw + logbuf[s])
-        j = last - 1
-        while j >= 0:
-            pos[j] += 1
-            if pos[j] < cnt[j]:
-                break
-            pos[j] = 0
-            j -= 1
-        if j < 0:
+        if not advance(pos, cnt, last):
             break
     return s1, s2
 
@@ -260,14 +246,7 @@ def factor_belief(f, v2f, out, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
         val = tables[toff + base] * w
         out[base] = val
         total += val
-        j = m - 1
-        while j >= 0:
-            pos[j] += 1
-            if pos[j] < cnt[j]:
-                break
-            pos[j] = 0
-            j -= 1
-        if j < 0:
+        if not advance(pos, cnt, m):
             break
     if total > 0.0:
         out /= total
