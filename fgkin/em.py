@@ -16,7 +16,8 @@ from .inference import ConvergenceWarning, infer
 from .learning import table_from_counts
 from .variables import PopulationCode
 
-__all__ = ["SharedGroup", "EM", "read_tab", "read_em", "evidence_from_data", "run_em_files"]
+__all__ = ["SharedGroup", "EM", "read_tab", "read_em", "evidence_from_data", "run_em_files",
+           "data_log_likelihood"]
 
 
 @dataclass
@@ -72,6 +73,14 @@ def evidence_from_data(graph, data) -> dict:
             rows[obs, x[obs].astype(np.int64)] = 1.0
         ev[col] = rows
     return ev
+
+
+def data_log_likelihood(graph, data, weights=None, *, method: str = "exact") -> float:
+    """Log-likelihood of a DataFrame (NaN = missing) under a graph:
+    sum over rows of log Z(row's evidence) - log Z."""
+    return EM(graph, method=method, progress=False)._estep(
+        graph, evidence_from_data(graph, data),
+        np.ones(len(data)) if weights is None else np.asarray(weights, dtype=float))[0]
 
 
 class EM:
@@ -195,8 +204,7 @@ class EM:
         """Log-likelihood of data under the learned model."""
         if not hasattr(self, "graph_"):
             raise NotFittedError("EM: call fit before log_likelihood")
-        w = np.ones(len(data)) if weights is None else np.asarray(weights, dtype=float)
-        return self._estep(self.graph_, evidence_from_data(self.graph_, data), w)[0]
+        return data_log_likelihood(self.graph_, data, weights, method=self.method)
 
 
 # ----------------------------------------------------------------------------- libDAI files
