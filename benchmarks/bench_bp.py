@@ -11,7 +11,9 @@ installed (``pip install -e .[bench]``) are shown as "n/i"; "n/a" means the
 peer has no algorithm for the case; "skip" means it was too slow to finish
 in the time budget (its time for a smaller case is in another row);
 "fail" means it raised (pgmpy's message passing recurses once per chain
-link and exceeds Python's recursion limit on long chains).
+link and exceeds Python's recursion limit on long chains). Rows marked
+[chain_inference] time fgkin's dedicated chain kernel (fgkin.chain) on the
+same model, against the same peer times.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from floor_kernels import forward_backward  # noqa: E402
 
 import fgkin  # noqa: E402
+from fgkin.chain import chain_inference  # noqa: E402
 
 warnings.filterwarnings("ignore")
 PEER_BUDGET_S = 20.0
@@ -338,6 +341,12 @@ def main(argv=None):
                 pgmpy_dead = row["pgmpy"] * 10 > PEER_BUDGET_S
         row["pgmax"] = None if not pgmax_available() else "not run"
         rows.append(row)
+        if (n, K) == (1000, 50):
+            L = np.ones((n, K))
+            L[-1] = ev_last
+            assert np.allclose(chain_inference(prior, T, L).smoothed[n // 2], ref[n // 2], atol=1e-10)
+            rows.append(dict(row, case=f"chain N={n} K={K} [chain_inference]",
+                             fgkin=median_time(lambda: chain_inference(prior, T, L), R)))
 
     # batched chain
     n, K, B = 100, 15, 1000
@@ -356,6 +365,11 @@ def main(argv=None):
     row["pgmpy"] = "skip" if _has("pgmpy") else None
     row["pgmax"] = None if not pgmax_available() else "not run"
     rows.append(row)
+    Lb = np.ones((B, n, K))
+    Lb[:, -1] = evb
+    assert np.allclose(chain_inference(prior, T, Lb).smoothed[:, 50], ref[50], atol=1e-10)
+    rows.append(dict(row, case=f"chain N={n} K={K} [chain_inference]",
+                     fgkin=median_time(lambda: chain_inference(prior, T, Lb), R)))
 
     # kinematic star, soft population-code evidence on x1..x3
     g, T, codes = star_model()

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from ._numba import PJIT
+from ._numba import JIT, PJIT
 from .errors import EvidenceError, ModelError
 
 __all__ = ["ChainResult", "chain_inference"]
@@ -23,66 +23,82 @@ __all__ = ["ChainResult", "chain_inference"]
 
 @njit(**PJIT)
 def _chain_kernel(prior, trans, shared, lik, filt, back, smooth, loglik, bad):
+    for b in prange(lik.shape[0]):
+        _chain_one(b, prior, trans, shared, lik, filt, back, smooth, loglik, bad)
+
+
+@njit(**JIT)
+def _chain_one(b, prior, trans, shared, lik, filt, back, smooth, loglik, bad):
+    """Forward, backward and smoothing passes for sequence b."""
     B, T, K = lik.shape
-    for b in prange(B):
-        ll = 0.0
-        bad[b] = -1
-        # forward (filtering): filt[t] = P(x_t | y_1..t)
+    ll = 0.0
+    bad[b] = -1
+    tmp = np.empty(K)
+    # forward (filtering): filt[t] = P(x_t | y_1..t)
+    cur = filt[b, 0]
+    obs = lik[b, 0]
+    s = 0.0
+    for k in range(K):
+        cur[k] = prior[k] * obs[k]
+        s += cur[k]
+    if s <= 0.0:
+        bad[b] = 0
+        return
+    cur /= s
+    ll += np.log(s)
+    for t in range(1, T):
+        A = trans[0] if shared else trans[t - 1]
+        prev = filt[b, t - 1]
+        cur = filt[b, t]
+        obs = lik[b, t]
+        cur[:] = 0.0
+        for i in range(K):
+            a = prev[i]
+            if a == 0.0:
+                continue
+            row = A[i]
+            for j in range(K):
+                cur[j] += a * row[j]
+        s = 0.0
+        for j in range(K):
+            cur[j] *= obs[j]
+            s += cur[j]
+        if s <= 0.0:
+            bad[b] = t
+            break
+        cur /= s
+        ll += np.log(s)
+    if bad[b] >= 0:
+        return
+    loglik[b] = ll
+    # backward: back[t] proportional to P(y_t+1..T | x_t)
+    back[b, T - 1] = 1.0
+    for t in range(T - 2, -1, -1):
+        A = trans[0] if shared else trans[t]
+        nxt = back[b, t + 1]
+        obs = lik[b, t + 1]
+        for j in range(K):
+            tmp[j] = obs[j] * nxt[j]
+        cur = back[b, t]
+        s = 0.0
+        for i in range(K):
+            row = A[i]
+            acc = 0.0
+            for j in range(K):
+                acc += row[j] * tmp[j]
+            cur[i] = acc
+            s += acc
+        cur /= s
+    # smoothing: P(x_t | y_1..T)
+    for t in range(T):
+        f = filt[b, t]
+        bk = back[b, t]
+        sm = smooth[b, t]
         s = 0.0
         for k in range(K):
-            filt[b, 0, k] = prior[k] * lik[b, 0, k]
-            s += filt[b, 0, k]
-        if s <= 0.0:
-            bad[b] = 0
-            continue
-        for k in range(K):
-            filt[b, 0, k] /= s
-        ll += np.log(s)
-        for t in range(1, T):
-            A = trans[0] if shared else trans[t - 1]
-            for j in range(K):
-                filt[b, t, j] = 0.0
-            for i in range(K):
-                a = filt[b, t - 1, i]
-                if a == 0.0:
-                    continue
-                for j in range(K):
-                    filt[b, t, j] += a * A[i, j]
-            s = 0.0
-            for j in range(K):
-                filt[b, t, j] *= lik[b, t, j]
-                s += filt[b, t, j]
-            if s <= 0.0:
-                bad[b] = t
-                break
-            for j in range(K):
-                filt[b, t, j] /= s
-            ll += np.log(s)
-        if bad[b] >= 0:
-            continue
-        loglik[b] = ll
-        # backward: back[t] proportional to P(y_t+1..T | x_t)
-        for k in range(K):
-            back[b, T - 1, k] = 1.0
-        for t in range(T - 2, -1, -1):
-            A = trans[0] if shared else trans[t]
-            s = 0.0
-            for i in range(K):
-                acc = 0.0
-                for j in range(K):
-                    acc += A[i, j] * lik[b, t + 1, j] * back[b, t + 1, j]
-                back[b, t, i] = acc
-                s += acc
-            for i in range(K):
-                back[b, t, i] /= s
-        # smoothing: P(x_t | y_1..T)
-        for t in range(T):
-            s = 0.0
-            for k in range(K):
-                smooth[b, t, k] = filt[b, t, k] * back[b, t, k]
-                s += smooth[b, t, k]
-            for k in range(K):
-                smooth[b, t, k] /= s
+            sm[k] = f[k] * bk[k]
+            s += sm[k]
+        sm /= s
 
 
 @dataclass
