@@ -1,6 +1,7 @@
 """fgkin: probabilistic inference on discrete factor graphs, numba-accelerated."""
 
-from .em import EM, SharedGroup, read_em, read_tab
+from .chain import ChainResult, chain_inference
+from .em import EM, SharedGroup, data_log_likelihood, read_em, read_tab
 from .errors import (
                      DataError,
                      EvidenceError,
@@ -26,4 +27,5 @@ __all__ = [
     "write_uai_result", "FgkinError", "ModelError", "DataError", "EvidenceError",
     "FileFormatError", "TableSizeError", "NotFittedError", "count_table", "fit_tables", "learn_factor",
     "table_from_counts", "EM", "SharedGroup", "read_em", "read_tab", "bic_n_neurons", "fit_som", "plot_bic",
+    "chain_inference", "ChainResult", "data_log_likelihood",
 ]
