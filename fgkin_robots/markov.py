@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 import fgkin
-from fgkin import DataError, NotFittedError
+from fgkin import NotFittedError
 
 from .kinematics import PlanarArm
-from .models import _frame, make_codes
+from .models import _frame, check_query, make_codes
 
 __all__ = ["MarkovChainIK", "encode_grid"]
 
@@ -23,13 +23,7 @@ def encode_grid(codes, values):
     values = np.atleast_2d(values)
     parts = []
     for d, code in enumerate(codes):
-        v = values[:, d]
-        bad = (v < code.low) | (v > code.high)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise DataError(f"query column {code.name!r} row {i}: {v[i]:.6g} is outside the learned range "
-                            f"[{code.low:.6g}, {code.high:.6g}]")
-        parts.append(code.encode_sparse(v))
+        parts.append(code.encode_sparse(check_query(code, values[:, d])))
     idx, w = np.zeros((len(values), 1), np.int64), np.ones((len(values), 1))
     for code, (i, a, _) in zip(codes, parts):
         idx = (idx[:, :, None] * code.cardinality + i[:, None, :]).reshape(len(values), -1)

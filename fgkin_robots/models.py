@@ -29,6 +29,17 @@ def _frame(x, columns, what):
     return a, False
 
 
+def check_query(code, values):
+    """Query values for a learned code, or a DataError naming the column and first row outside its range."""
+    v = np.asarray(values, dtype=float)
+    bad = ~((v >= code.low) & (v <= code.high))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataError(f"query column {code.name!r} row {i}: {v[i]:.6g} is outside the learned range "
+                        f"[{code.low:.6g}, {code.high:.6g}]")
+    return v
+
+
 def make_codes(df, columns, n_states, margin=0.0, width_factor=1.0):
     """One uniform population code per column, spanning the column's range (plus ``margin`` of it),
     with tuning widths ``width_factor`` times the spacing of the centres."""
@@ -88,14 +99,7 @@ class StarModel:
         a, _ = _frame(x, self.inputs, f"{type(self).__name__}.predict")
         ev = {}
         for j, c in enumerate(self.inputs):
-            code = self.codes_[c]
-            v = a[:, j]
-            bad = (v < code.low) | (v > code.high)
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
-                raise DataError(f"query column {c!r} row {i}: {v[i]:.6g} is outside the learned range "
-                                f"[{code.low:.6g}, {code.high:.6g}]")
-            ev[c] = code.encode(v)
+            ev[c] = self.codes_[c].encode(check_query(self.codes_[c], a[:, j]))
         return {o: fgkin.infer(g, ev, query=[o], compute_log_z=False).marginals[o]
                 for o, g in self.graphs_.items()}
 
@@ -221,13 +225,7 @@ class ArmIK:
         idx, val, nnz = [], [], []
         for j, name in enumerate(PlanarArm.pose):
             code = self.codes_[name]
-            v = a[:, j]
-            bad = (v < code.low) | (v > code.high)
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
-                raise DataError(f"query column {name!r} row {i}: {v[i]:.6g} is outside the learned range "
-                                f"[{code.low:.6g}, {code.high:.6g}]")
-            i_, v_, n_ = code.encode_sparse(v)
+            i_, v_, n_ = code.encode_sparse(check_query(code, a[:, j]))
             idx.append(i_)
             val.append(v_)
             nnz.append(n_)
