@@ -117,7 +117,7 @@ class OmnibotIK(StarModel):
     """Inverse kinematics of the omnidirectional robot: body velocity (vx, vy, w)
     to wheel commands (m1, m2, m3), one factor f(vx, vy, w, m_i) per wheel (Fig. 6)."""
 
-    def __init__(self, n_states: int = 50, *, width_factor: float = 0.6, output_width_factor: float = 1.0, **kw):
+    def __init__(self, n_states: int = 50, *, width_factor: float = 0.5, output_width_factor: float = 1.0, **kw):
         super().__init__(Omnibot.body, Omnibot.wheels, n_states, width_factor=width_factor,
                          output_width_factor=output_width_factor, **kw)
 
