@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from . import kernels
@@ -128,12 +129,29 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     n_iter = 1 if exact_tree else int(max_iter)
     if exact_tree:
         damping = 0.0  # one exact two-pass sweep: damping would only bias it
-    kernels.bp_batch(np.ascontiguousarray(ev, dtype=np.float64), sched, n_iter, float(tol),
+    ev = np.ascontiguousarray(ev, dtype=np.float64)
+    init = np.zeros((0, cg.n_msg))
+    threaded = sched is cg.flood_sched and B < numba.get_num_threads() and numba.get_num_threads() > 1
+    if threaded:
+        # a single flooding query: split each sweep across threads instead of the batch
+        init = np.empty((B, cg.n_msg))
+        K_e = np.diff(cg.edge_off)
+        for b in range(B):
+            f2v = np.repeat(1.0 / K_e, K_e)
+            it, ch = kernels.flood_parallel(ev[b], f2v, n_iter, float(tol), float(damping), mode == "max",
+                                            cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges,
+                                            cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var, cg.edge_off,
+                                            cg.edge_stride, cg.tables, max_arity, max_card)
+            init[b] = f2v
+            iters[b], change[b] = it, ch
+    kernels.bp_batch(ev, sched, 0 if threaded else n_iter, float(tol),
                      float(damping), mode == "max", bool(compute_log_z and mode == "sum"),
                      roots, cg.tree_sched.shape[1] // 2, cg.edge_fac, cg.var_off, cg.var_edge_ptr,
                      cg.var_edges, cg.fac_edge_ptr,
                      cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
-                     cg.log_scale, max_arity, max_card, beliefs, fbel, log_z, iters, change, bad)
+                     cg.log_scale, max_arity, max_card, beliefs, fbel, log_z,
+                     iters if not threaded else np.empty(B, np.int64),
+                     change if not threaded else np.empty(B), bad, init)
     if np.any(bad >= 0):
         b = int(np.flatnonzero(bad >= 0)[0])
         raise EvidenceError(

@@ -10,7 +10,7 @@ reduction from sum to max, so one kernel serves both semirings.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, get_thread_id, njit, prange
 
 from ._numba import JIT, PJIT, advance
 
@@ -371,20 +371,85 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
 
 
 @njit(**PJIT)
+def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, edge_fac, var_off, var_edge_ptr, var_edges,
+                   fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride, tables, max_arity, max_card):
+    """Flooding BP for one evidence vector with every sweep split across threads.
+
+    Each sweep computes all variable-to-factor messages from the current
+    factor-to-variable ones, then all factor-to-variable messages (each edge
+    writes only its own slice; scratch buffers are per thread). Updates
+    ``f2v`` in place; returns (iterations, largest change of the last sweep).
+    """
+    E = edge_var.shape[0]
+    M = edge_off[E]
+    T = get_num_threads()
+    v2f = np.empty(M)
+    nz = np.empty((T, max_arity, max_card), np.int64)
+    cnt = np.empty((T, max_arity), np.int64)
+    pos = np.empty((T, max_arity), np.int64)
+    sstride = np.empty((T, max_arity), np.int64)
+    soff = np.empty((T, max_arity), np.int64)
+    new = np.empty((T, max_card))
+    ch = np.zeros(E)
+    it = 0
+    change = np.inf
+    while it < n_iter:
+        it += 1
+        for e in prange(E):
+            var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+        for e in prange(E):
+            t = get_thread_id()
+            factor_to_var(edge_fac[e], e, v2f, new[t], maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
+                          tables, nz[t], cnt[t], pos[t], sstride[t], soff[t])
+            o = edge_off[e]
+            K = edge_off[e + 1] - o
+            msg = f2v[o:o + K]
+            nw = new[t]
+            s = 0.0
+            for k in range(K):
+                s += nw[k]
+            c = 0.0
+            if s > 0.0:
+                inv = 1.0 / s
+                for k in range(K):
+                    val = nw[k] * inv
+                    if damping > 0.0:
+                        val = (1.0 - damping) * val + damping * msg[k]
+                    c = max(c, abs(val - msg[k]))
+                    msg[k] = val
+            else:
+                msg[:] = 0.0
+            ch[e] = c
+        change = 0.0
+        for e in range(E):
+            change = max(change, ch[e])
+        if change < tol:
+            break
+    return it, change
+
+
+@njit(**PJIT)
 def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
              tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
              edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card,
-             beliefs, fbel, log_z, iters, change, bad):
-    """BP for B evidence vectors at once, the batch dimension in parallel."""
+             beliefs, fbel, log_z, iters, change, bad, init_f2v):
+    """BP for B evidence vectors at once, the batch dimension in parallel.
+
+    ``init_f2v`` (B, n_msg) gives starting factor-to-variable messages (with
+    ``n_iter = 0``: final ones, for beliefs and log Z); empty means uniform.
+    """
     B = evidence.shape[0]
     M = edge_off[edge_off.shape[0] - 1]
     for b in prange(B):
         f2v = np.empty(M)
-        for e in range(edge_var.shape[0]):
-            o = edge_off[e]
-            K = edge_off[e + 1] - o
-            for k in range(K):
-                f2v[o + k] = 1.0 / K
+        if init_f2v.shape[0] > 0:
+            f2v[:] = init_f2v[b]
+        else:
+            for e in range(edge_var.shape[0]):
+                o = edge_off[e]
+                K = edge_off[e + 1] - o
+                for k in range(K):
+                    f2v[o + k] = 1.0 / K
         v2f = np.empty(M)
         it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], fbel[b], plan, n_iter, tol, damping,
                                    maxprod, want_logz, tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges,
