@@ -305,3 +305,19 @@ def test_factor_beliefs_equal_brute_force(seed):
             kept = [n for n in names if n in f.variables]
             ref = np.transpose(ref, [kept.index(v) for v in f.variables])
             np.testing.assert_allclose(fb, ref, atol=1e-12)
+
+
+def test_threaded_single_query_flooding_equals_batched_flooding():
+    """B = 1 flooding splits each sweep across threads; B = 3 runs the batch kernel:
+    the same fixed point, iteration count and log Z either way."""
+    rng = np.random.default_rng(12)
+    g = loopy_graph(rng, n=7, K=4)
+    soft = rng.random((3, 4)) + 0.1
+    kw = dict(schedule="flooding", tol=1e-11, damping=0.2)
+    batch = fgkin.infer(g, {"x3": soft}, **kw)
+    for b in range(3):
+        one = fgkin.infer(g, {"x3": soft[b]}, **kw)
+        assert one.converged and one.iterations == batch.iterations[b]
+        for v in g.variables:
+            np.testing.assert_allclose(one.marginals[v], batch.marginals[v][b], atol=1e-12)
+        assert abs(one.log_z - batch.log_z[b]) < 1e-10
