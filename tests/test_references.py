@@ -177,7 +177,8 @@ def test_uai_map_scores_at_least_the_reference(uai_dir, name):
         assert mine == pytest.approx(ref, abs=1e-9)
 
 
-@pytest.mark.parametrize("name,bound", [("Promedus_24", 0.005), ("CSP_12", 0.15), ("Segmentation_11", 1.0)])
+@pytest.mark.parametrize("name,bound", [("Promedus_24", 0.005), ("CSP_12", 0.15),
+                                        ("Segmentation_11", 0.99)])
 def test_uai_loopy_bp_error_against_reference(uai_dir, name, bound):
     """Loopy BP converges on these; its error is what it is (Segmentation_11 is
     strongly coupled and BP settles in one mode, max error 0.98)."""
