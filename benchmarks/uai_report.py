@@ -42,8 +42,8 @@ def main(argv=None):
     ap.add_argument("--dir", default=str(HERE.parent.parent / "shared" / "data" / "uai2014"))
     args = ap.parse_args(argv)
     d = Path(args.dir)
-    print("| problem | vars | MAR err (exact) | log10 Z | .PR | chain rule | MAP score - ref | BP MAR err | BP conv (it) "
-          "| exact s | BP s |")
+    print("| problem | vars | MAR err (exact) | log10 Z | .PR | chain rule | MAP score - ref | BP MAR err "
+          "| BP conv (it) | exact s | BP s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for path in sorted(d.glob("*.uai")):
         g = fgkin.read_uai(path)
