@@ -72,9 +72,11 @@ def evidence_matrix(graph, compiled, evidence):
                     raise EvidenceError(
                         f"soft evidence for variable {name!r} is all zero (row {int(np.flatnonzero(zero)[0])})")
             else:
+                hint = (f" (for a value of population code {name!r}, pass {name}.encode([value])[0])"
+                        if isinstance(var, PopulationCode) else "")
                 raise EvidenceError(
                     f"evidence for variable {name!r}: expected a state, a likelihood vector of length {K}, "
-                    f"or a batch of either; got an array of dtype {a.dtype} and shape {a.shape}")
+                    f"or a batch of either; got an array of dtype {a.dtype} and shape {a.shape}{hint}")
         if batched:
             if B is not None and rows.shape[0] != B:
                 raise EvidenceError(

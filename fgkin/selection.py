@@ -87,8 +87,8 @@ def plot_bic(table, ax=None):
     return ax
 
 
-def fit_som(code: PopulationCode, values, *, n_epochs: int = 30, sigma0: float | None = None,
-            sigma_end: float = 0.5, seed: int = 0) -> PopulationCode:
+def fit_som(code: PopulationCode, values, *, n_epochs: int = 100, sigma0: float | None = None,
+            sigma_end: float = 0.1, seed: int = 0) -> PopulationCode:
     """Fit tuning-curve centres to the data with a one-dimensional batch SOM.
 
     Each epoch assigns every sample to its nearest centre and moves each

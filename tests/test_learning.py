@@ -254,6 +254,6 @@ def test_som_is_deterministic_and_helps_skewed_data():
     np.testing.assert_array_equal(s1.centres, s2.centres)
     assert s1.centres[0] == 0 and s1.centres[-1] == 8 and np.all(np.diff(s1.centres) > 0)
     rmse = lambda code, v: np.sqrt(np.mean((code.decode(code.encode(v), "argmax") - v) ** 2))
-    assert rmse(s1, x) < 0.92 * rmse(u, x)         # quantisation error 11% lower
+    assert rmse(s1, x) < 0.7 * rmse(u, x)          # quantisation error about 40% lower
     xu = rng.uniform(0, 8, 20000)
-    assert rmse(fgkin.fit_som(u, xu), xu) < 1.03 * rmse(u, xu)
+    assert rmse(fgkin.fit_som(u, xu), xu) < 1.01 * rmse(u, xu)
