@@ -115,3 +115,25 @@ def test_graph_validation_names_the_culprit():
     assert not g.is_tree()
     G = g.to_networkx()
     assert G.number_of_nodes() == 4 and G.number_of_edges() == 4
+
+
+def test_draw_puts_every_node_on_the_axes():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = fgkin.FactorGraph()
+    for n in "abc":
+        g.add_variable(n, 2)
+    g.add_factor(["a", "b"], np.ones((2, 2)))
+    g.add_factor(["b", "c"], np.ones((2, 2)))
+    fig, ax = plt.subplots()
+    assert g.draw(ax) is ax
+    labels = sorted(t.get_text() for t in ax.texts)
+    assert labels == ["a", "b", "c"]
+    from matplotlib.collections import PathCollection
+
+    n_points = sum(len(c.get_offsets()) for c in ax.collections if isinstance(c, PathCollection))
+    assert n_points == 5  # 3 variables + 2 factors
+    plt.close(fig)
