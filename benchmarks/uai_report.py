@@ -23,16 +23,6 @@ import fgkin
 HERE = Path(__file__).resolve().parent
 
 
-def read_mar(path):
-    toks = path.read_text().split()
-    n, i, out = int(toks[1]), 2, []
-    for _ in range(n):
-        k = int(toks[i])
-        out.append(np.array(toks[i + 1:i + 1 + k], float))
-        i += 1 + k
-    return out
-
-
 def log_score(g, state):
     return sum(np.log(f.values[tuple(int(state[v]) for v in f.variables)]) for f in g.factors)
 
@@ -48,7 +38,7 @@ def main(argv=None):
     for path in sorted(d.glob("*.uai")):
         g = fgkin.read_uai(path)
         ev = fgkin.read_uai_evidence(path.with_suffix(".uai.evid"), g)
-        ref = read_mar(path.with_suffix(".uai.MAR"))
+        ref = fgkin.read_uai_marginals(path.with_suffix(".uai.MAR"))
         t = time.perf_counter()
         ex = fgkin.infer(g, ev, method="exact")
         t_ex = time.perf_counter() - t

@@ -107,7 +107,7 @@ class EliminationTree:
     total_cells: int = 0   # cells of all cliques, per evidence set
 
     @classmethod
-    def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS, batch=1):
+    def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS):
         names = compiled.var_names
         idx = {n: i for i, n in enumerate(names)}
         cards = np.asarray(compiled.var_card)

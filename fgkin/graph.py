@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import networkx as nx
 import numpy as np
@@ -42,6 +42,8 @@ class CompiledGraph:
     tree_roots: np.ndarray     # one root variable per connected component (forests only)
     flood_sched: np.ndarray
     seq_sched: np.ndarray
+    # derived structures (pruned tree plans, elimination trees), dropped with the compiled graph
+    cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_vars(self) -> int:

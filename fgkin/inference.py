@@ -107,14 +107,10 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     sched, roots = _schedule(cg, schedule)
     exact_tree = roots.shape[0] > 0
     if exact_tree and query_idx is not None:
-        key = tuple(sorted(query_idx))
-        cache = graph.__dict__.setdefault("_plan_cache", {})
-        if cache.get("graph") is not cg:
-            cache.clear()
-            cache["graph"] = cg
-        if key not in cache:
-            cache[key] = _pruned_tree_plan(cg, key)
-        sched = cache[key]
+        key = ("plan", tuple(sorted(query_idx)))
+        if key not in cg.cache:
+            cg.cache[key] = _pruned_tree_plan(cg, key[1])
+        sched = cg.cache[key]
     if not 0.0 <= damping < 1.0:
         raise ValueError(f"damping must be in [0, 1), got {damping}")
     B = ev.shape[0]
@@ -133,25 +129,23 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     init = np.zeros((0, cg.n_msg))
     threaded = sched is cg.flood_sched and B < numba.get_num_threads() and numba.get_num_threads() > 1
     if threaded:
-        # a single flooding query: split each sweep across threads instead of the batch
-        init = np.empty((B, cg.n_msg))
+        # a single flooding query: split each sweep across threads instead of the batch, then let
+        # bp_batch (with no iterations) compute beliefs and log Z from the final messages
         K_e = np.diff(cg.edge_off)
-        for b in range(B):
-            f2v = np.repeat(1.0 / K_e, K_e)
-            it, ch = kernels.flood_parallel(ev[b], f2v, n_iter, float(tol), float(damping), mode == "max",
-                                            cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges,
-                                            cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var, cg.edge_off,
-                                            cg.edge_stride, cg.tables, max_arity, max_card)
-            init[b] = f2v
-            iters[b], change[b] = it, ch
+        init = np.tile(np.repeat(1.0 / K_e, K_e), (B, 1))
+        flood = [kernels.flood_parallel(ev[b], init[b], n_iter, float(tol), float(damping), mode == "max",
+                                        cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges,
+                                        cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var, cg.edge_off,
+                                        cg.edge_stride, cg.tables, max_arity, max_card) for b in range(B)]
     kernels.bp_batch(ev, sched, 0 if threaded else n_iter, float(tol),
                      float(damping), mode == "max", bool(compute_log_z and mode == "sum"),
                      roots, cg.tree_sched.shape[1] // 2, cg.edge_fac, cg.var_off, cg.var_edge_ptr,
                      cg.var_edges, cg.fac_edge_ptr,
                      cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
-                     cg.log_scale, max_arity, max_card, beliefs, fbel, log_z,
-                     iters if not threaded else np.empty(B, np.int64),
-                     change if not threaded else np.empty(B), bad, init)
+                     cg.log_scale, max_arity, max_card, beliefs, fbel, log_z, iters, change, bad, init)
+    if threaded:
+        iters[:] = [it for it, _ in flood]
+        change[:] = [ch for _, ch in flood]
     if np.any(bad >= 0):
         b = int(np.flatnonzero(bad >= 0)[0])
         raise EvidenceError(
@@ -243,7 +237,10 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
                 for i, f in enumerate(graph.factors)]
     elif method == "exact":
         B = ev.shape[0]
-        tree = EliminationTree.build(cg, graph, max_cells)
+        key = ("elimination", max_cells)
+        if key not in cg.cache:
+            cg.cache[key] = EliminationTree.build(cg, graph, max_cells)
+        tree = cg.cache[key]
         # evidence sets share numpy operations, in chunks that keep memory under max_cells
         chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
         parts = []

@@ -14,7 +14,7 @@ from .errors import FileFormatError, ModelError
 from .factors import Factor
 from .graph import FactorGraph
 
-__all__ = ["read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result"]
+__all__ = ["read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result", "read_uai_marginals"]
 
 
 class _Tokens:
@@ -241,3 +241,20 @@ def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str
         else:
             Path(path_or_file).write_text(body)
     return body
+
+
+def read_uai_marginals(path) -> list:
+    """Read a UAI ``MAR`` result file (as :func:`write_uai_result` writes and the
+    UAI 2014 solutions ship): one probability vector per variable, in order."""
+    path, text = _read_text(path)
+    tk = _Tokens(path, text, comments=False)
+    t, ln = tk._next("the MAR header")
+    if t != "MAR":
+        raise FileFormatError(path, ln, f"expected 'MAR', got {t!r}")
+    n = tk.int("the number of variables", 0)
+    out = []
+    for i in range(n):
+        k = tk.int(f"the cardinality of variable {i}", 1)
+        out.append(np.array([tk.float(f"a probability of variable {i}") for _ in range(k)]))
+    tk.done()
+    return out

@@ -181,6 +181,35 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
             break
 
 
+@njit(inline="always", **JIT)
+def _store_message(new, msg, damping, track):
+    """Normalise ``new`` into ``msg`` (damped towards the old message when
+    ``damping > 0``); returns (normaliser, largest change, or 0 if not ``track``)."""
+    K = msg.shape[0]
+    s = 0.0
+    for k in range(K):
+        s += new[k]
+    change = 0.0
+    if s <= 0.0:
+        msg[:] = 0.0
+        return s, change
+    inv = 1.0 / s
+    if damping > 0.0:
+        for k in range(K):
+            val = (1.0 - damping) * new[k] * inv + damping * msg[k]
+            change = max(change, abs(val - msg[k]))
+            msg[k] = val
+    elif track:
+        for k in range(K):
+            val = new[k] * inv
+            change = max(change, abs(val - msg[k]))
+            msg[k] = val
+    else:
+        for k in range(K):
+            msg[k] = new[k] * inv
+    return s, change
+
+
 @njit(**JIT)
 def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
                   nz, cnt, pos, sstride, soff, logbuf):
@@ -294,30 +323,10 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
                 factor_to_var(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off,
                               edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
                 o = edge_off[e]
-                K = edge_off[e + 1] - o
-                msg = f2v[o:o + K]
-                s = 0.0
-                for k in range(K):
-                    s += new[k]
-                if s > 0.0:
-                    if tree and u < half:
-                        log_c += np.log(s)
-                    inv = 1.0 / s
-                    if damping > 0.0:
-                        for k in range(K):
-                            val = (1.0 - damping) * new[k] * inv + damping * msg[k]
-                            change = max(change, abs(val - msg[k]))
-                            msg[k] = val
-                    elif tree:  # one exact sweep: no convergence test needed
-                        for k in range(K):
-                            msg[k] = new[k] * inv
-                    else:
-                        for k in range(K):
-                            val = new[k] * inv
-                            change = max(change, abs(val - msg[k]))
-                            msg[k] = val
-                else:
-                    msg[:] = 0.0
+                s, c = _store_message(new, f2v[o:o + edge_off[e + 1] - o], damping, not tree)
+                change = max(change, c)
+                if tree and u < half and s > 0.0:
+                    log_c += np.log(s)
         if change < tol:
             break
     # beliefs
@@ -402,24 +411,7 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, edge_fac, var_off, va
             factor_to_var(edge_fac[e], e, v2f, new[t], maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
                           tables, nz[t], cnt[t], pos[t], sstride[t], soff[t])
             o = edge_off[e]
-            K = edge_off[e + 1] - o
-            msg = f2v[o:o + K]
-            nw = new[t]
-            s = 0.0
-            for k in range(K):
-                s += nw[k]
-            c = 0.0
-            if s > 0.0:
-                inv = 1.0 / s
-                for k in range(K):
-                    val = nw[k] * inv
-                    if damping > 0.0:
-                        val = (1.0 - damping) * val + damping * msg[k]
-                    c = max(c, abs(val - msg[k]))
-                    msg[k] = val
-            else:
-                msg[:] = 0.0
-            ch[e] = c
+            ch[e] = _store_message(new[t], f2v[o:o + edge_off[e + 1] - o], damping, True)[1]
         change = 0.0
         for e in range(E):
             change = max(change, ch[e])

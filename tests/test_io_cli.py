@@ -134,3 +134,22 @@ def test_write_fg_needs_integer_names(tmp_path):
     g.add_variable("speed", 2)
     with pytest.raises(fgkin.ModelError, match="'speed'.*integer"):
         fgkin.write_fg(g, tmp_path / "x.fg")
+
+
+def test_mar_result_round_trip_and_errors(tmp_path):
+    m = tmp_path / "m.uai"
+    m.write_text(GOOD_UAI)
+    g = fgkin.read_uai(m)
+    res = fgkin.infer(g, method="exact")
+    out = tmp_path / "r.MAR"
+    fgkin.write_uai_result(out, "MAR", res, g)
+    back = fgkin.read_uai_marginals(out)
+    assert [b.size for b in back] == [2, 3]
+    for i, b in enumerate(back):
+        np.testing.assert_allclose(b, res.marginals[str(i)], rtol=1e-5)  # 6 significant digits written
+    out.write_text("MAR\n2 2 0.5 0.5 3 0.1\n")
+    with pytest.raises(FileFormatError, match="file ends early: expected a probability of variable 1"):
+        fgkin.read_uai_marginals(out)
+    out.write_text("PR\n1.0\n")
+    with pytest.raises(FileFormatError, match="line 1: expected 'MAR', got 'PR'"):
+        fgkin.read_uai_marginals(out)

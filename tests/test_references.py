@@ -112,16 +112,6 @@ def test_fg_round_trip_preserves_every_table(libdai_dir, tmp_path, name):
 UAI = ["CSP_12", "DBN_11", "DBN_12", "Grids_11", "Grids_12", "Pedigree_11", "Promedus_24", "Segmentation_11"]
 
 
-def read_mar(path):
-    toks = path.read_text().split()
-    n, i, out = int(toks[1]), 2, []
-    for _ in range(n):
-        k = int(toks[i])
-        out.append(np.array(toks[i + 1:i + 1 + k], float))
-        i += 1 + k
-    return out
-
-
 @pytest.fixture(scope="module")
 def uai_exact(uai_dir):
     cache = {}
@@ -138,7 +128,7 @@ def uai_exact(uai_dir):
 @pytest.mark.parametrize("name", UAI)
 def test_uai_exact_marginals(uai_dir, uai_exact, name):
     g, ev, res = uai_exact(name)
-    ref = read_mar(uai_dir / f"{name}.uai.MAR")
+    ref = fgkin.read_uai_marginals(uai_dir / f"{name}.uai.MAR")
     assert len(ref) == len(g.variables)
     err = max(np.abs(res.marginals[str(i)] - r).max() for i, r in enumerate(ref))
     assert err < 1e-4
@@ -184,7 +174,7 @@ def test_uai_loopy_bp_error_against_reference(uai_dir, name, bound):
     strongly coupled and BP settles in one mode, max error 0.98)."""
     g = fgkin.read_uai(uai_dir / f"{name}.uai")
     ev = fgkin.read_uai_evidence(uai_dir / f"{name}.uai.evid", g)
-    ref = read_mar(uai_dir / f"{name}.uai.MAR")
+    ref = fgkin.read_uai_marginals(uai_dir / f"{name}.uai.MAR")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", fgkin.ConvergenceWarning)
         bp = fgkin.infer(g, ev, max_iter=3000)
