@@ -37,6 +37,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import pgmax_peers  # noqa: E402
 from floor_kernels import forward_backward  # noqa: E402
 
 import fgkin  # noqa: E402
@@ -44,6 +45,7 @@ from fgkin.chain import chain_inference  # noqa: E402
 
 warnings.filterwarnings("ignore")
 PEER_BUDGET_S = 20.0
+PGMAX_CHAIN_ITERS = 30
 
 
 def median_time(fn, repeats):
@@ -258,12 +260,18 @@ def _has(module):
         return False
 
 
-def pgmax_available():
-    try:
-        import pgmax  # noqa: F401
-        return True
-    except ImportError:
-        return False
+def pgmax_chain_time(prior, T, ev_last, ref, R):
+    """PGMax on a chain: timed at PGMAX_CHAIN_ITERS flooding iterations (the issue's setting; fewer than
+    the chain's length, so a lower bound on its time to the exact answer), checked exact at n iterations
+    on chains of up to 1,000 variables (ref: (B, n, K) marginals)."""
+    if not pgmax_peers.available():
+        return None
+    n = T.shape[0] + 1
+    if n <= 1000:
+        exact = pgmax_peers.chain(prior, T, n)(ev_last[:10])
+        assert np.allclose(exact, ref[:10], atol=1e-4)
+    run = pgmax_peers.chain(prior, T, PGMAX_CHAIN_ITERS)
+    return median_time(lambda: run(ev_last), R)
 
 
 # --------------------------------------------------------------------------- compile time
@@ -339,7 +347,7 @@ def main(argv=None):
                 row["pgmpy"] = time.perf_counter() - t
                 assert np.allclose(out[n // 2], ref[n // 2], atol=1e-8)
                 pgmpy_dead = row["pgmpy"] * 10 > PEER_BUDGET_S
-        row["pgmax"] = None if not pgmax_available() else "not run"
+        row["pgmax"] = pgmax_chain_time(prior, T, ev_last[None], ref[None], R)
         rows.append(row)
         if (n, K) == (1000, 50):
             L = np.ones((n, K))
@@ -363,7 +371,7 @@ def main(argv=None):
     run = pyagrum_chain(prior, T, states[:100])
     row["pyagrum"] = None if run is None else median_time(run, 1) * 10  # 100 queries, scaled to B
     row["pgmpy"] = "skip" if _has("pgmpy") else None
-    row["pgmax"] = None if not pgmax_available() else "not run"
+    row["pgmax"] = pgmax_chain_time(prior, T, evb, ref.transpose(1, 0, 2), R)
     rows.append(row)
     Lb = np.ones((B, n, K))
     Lb[:, -1] = evb
@@ -393,7 +401,12 @@ def main(argv=None):
             assert np.allclose(run(), ref[:nb], atol=1e-8)
             row["pyagrum"] = median_time(run, 1) * B / nb
         row["pgmpy"] = "skip" if _has("pgmpy") else None
-        row["pgmax"] = None if not pgmax_available() else "not run"
+        row["pgmax"] = None
+        if pgmax_peers.available():
+            run = pgmax_peers.star(T)
+            sub = [e[:nb] for e in ev]
+            assert np.allclose(run(*sub), ref[:nb], atol=1e-4)
+            row["pgmax"] = median_time(lambda: run(*sub), max(1, R // 2)) * B / nb
         rows.append(row)
 
     # loopy grid, 50 flooding iterations
@@ -408,7 +421,11 @@ def main(argv=None):
     row["numpy"] = median_time(lambda: numpy_grid(unary, pairs, P, 50), max(1, R // 2))
     row["pyagrum"] = "n/a" if _gum() is not None else None
     row["pgmpy"] = "n/a"
-    row["pgmax"] = None if not pgmax_available() else "not run"
+    row["pgmax"] = None
+    if pgmax_peers.available():
+        run = pgmax_peers.grid(unary, pairs, P, 50)
+        assert np.allclose(run(), ref, atol=1e-4)
+        row["pgmax"] = median_time(run, R)
     rows.append(row)
 
     cols = ["fgkin", "floor", "numpy", "pyagrum", "pgmpy", "pgmax"]
@@ -419,7 +436,7 @@ def main(argv=None):
     print(head)
     print("|" + "|".join("-" * (len(x)) for x in head.split("|")[1:-1]) + "|")
     for r in rows:
-        peers = [r[c] for c in ("numpy", "pyagrum", "pgmpy") if isinstance(r[c], float)]
+        peers = [r[c] for c in ("numpy", "pyagrum", "pgmpy", "pgmax") if isinstance(r[c], float)]
         ratio = f"{min(peers) / r['fgkin']:.1f}x" if peers else "-"
         if isinstance(r["floor"], float):
             ratio += f" (fgkin/floor {r['fgkin'] / r['floor']:.2f})"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numba
@@ -13,7 +14,7 @@ from .errors import EvidenceError
 from .evidence import evidence_matrix
 from .exact import DEFAULT_MAX_CELLS, EliminationTree
 
-__all__ = ["infer", "InferenceResult", "ConvergenceWarning"]
+__all__ = ["infer", "InferenceResult", "ConvergenceWarning", "Marginals"]
 
 
 class ConvergenceWarning(UserWarning):
@@ -26,9 +27,11 @@ class InferenceResult:
 
     Attributes
     ----------
-    marginals : dict of str -> ndarray
-        Per variable, the normalised marginal (sum mode); in max mode the
-        normalised max-marginal (BP) or the indicator of the MAP state (exact).
+    marginals : Mapping of str -> ndarray
+        Per variable (for BP a read-only :class:`Marginals` view of one
+        belief array, for exact inference a dict), the normalised marginal
+        (sum mode); in max mode the normalised max-marginal (BP) or the
+        indicator of the MAP state (exact).
         Shape (K,), or (B, K) for a batched query.
     log_z : float or ndarray of shape (B,)
         Natural log of the partition function under the evidence: exact for
@@ -62,6 +65,35 @@ class InferenceResult:
 
         rows = [(v, k, float(p)) for v, m in self.marginals.items() for k, p in enumerate(np.atleast_1d(m))]
         return pd.DataFrame(rows, columns=["variable", "state", "probability"])
+
+
+class Marginals(Mapping):
+    """Read-only mapping variable name -> marginal, slicing one flat belief
+    array on access (building a dict of views for every variable of a long
+    chain costs more than the inference itself).
+
+    ``beliefs`` is (B, n_states) or (n_states,); ``index`` maps each exposed
+    name to its (start, stop) columns.
+    """
+
+    __slots__ = ("_beliefs", "_index")
+
+    def __init__(self, beliefs, index):
+        self._beliefs = beliefs
+        self._index = index
+
+    def __getitem__(self, name):
+        lo, hi = self._index[name]
+        return self._beliefs[..., lo:hi]
+
+    def __iter__(self):
+        return iter(self._index)
+
+    def __len__(self):
+        return len(self._index)
+
+    def __repr__(self):
+        return f"Marginals({len(self)} variables: {', '.join(list(self._index)[:5])}{', ...' if len(self) > 5 else ''})"
 
 
 def _schedule(cg, schedule):
@@ -133,7 +165,8 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         # bp_batch (with no iterations) compute beliefs and log Z from the final messages
         K_e = np.diff(cg.edge_off)
         init = np.tile(np.repeat(1.0 / K_e, K_e), (B, 1))
-        flood = [kernels.flood_parallel(ev[b], init[b], n_iter, float(tol), float(damping), mode == "max",
+        n_chunks = 4 * numba.get_num_threads()   # a few blocks per thread balance uneven factors
+        flood = [kernels.flood_parallel(ev[b], init[b], n_iter, float(tol), float(damping), mode == "max", n_chunks,
                                         cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges,
                                         cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var, cg.edge_off,
                                         cg.edge_stride, cg.tables, max_arity, max_card) for b in range(B)]
@@ -222,10 +255,15 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
             warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
                           f"(largest message change {change.max():.3g} > tol {tol:g})",
                           ConvergenceWarning, stacklevel=2)
-        off = cg.var_off.tolist()
         rows = beliefs if batched else beliefs[0]
-        wanted = range(len(names)) if query_idx is None else query_idx
-        marg = {names[i]: rows[..., off[i]:off[i + 1]] for i in wanted}
+        if query_idx is None:
+            if "columns" not in cg.cache:
+                off = cg.var_off.tolist()
+                cg.cache["columns"] = {n: (off[i], off[i + 1]) for i, n in enumerate(names)}
+            marg = Marginals(rows, cg.cache["columns"])
+        else:
+            off = cg.var_off
+            marg = Marginals(rows, {names[i]: (int(off[i]), int(off[i + 1])) for i in query_idx})
         map_state = None
         if mode == "max":
             map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()}

@@ -10,7 +10,7 @@ reduction from sum to max, so one kernel serves both semirings.
 from __future__ import annotations
 
 import numpy as np
-from numba import get_num_threads, get_thread_id, njit, prange
+from numba import njit, prange
 
 from ._numba import JIT, PJIT, advance
 
@@ -36,13 +36,22 @@ def var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, e
     o = edge_off[e]
     K = edge_off[e + 1] - o
     out = v2f[o:o + K]
-    out[:] = ev[var_off[v]:var_off[v] + K]
+    src = ev[var_off[v]:var_off[v] + K]
+    first = True
     for i in range(var_edge_ptr[v], var_edge_ptr[v + 1]):
         e2 = var_edges[i]
         if e2 != e:
             inc = f2v[edge_off[e2]:edge_off[e2] + K]
-            for k in range(K):
-                out[k] *= inc[k]
+            if first:   # the copy of the evidence fused with the first product
+                for k in range(K):
+                    out[k] = src[k] * inc[k]
+                first = False
+            else:
+                for k in range(K):
+                    out[k] *= inc[k]
+    if first:
+        for k in range(K):
+            out[k] = src[k]
     return _normalise(v2f, o, o + K)
 
 
@@ -66,6 +75,62 @@ def _gather_nonzero(f, skip, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, 
     return m
 
 
+@njit(inline="always", **JIT)
+def _pairwise_dense(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables):
+    """Message of a pairwise factor f along edge t into ``out[:K_t]`` when the
+    incoming message is mostly non-zero: a contiguous, vectorisable loop (dot
+    products or axpys over table rows). Returns False (nothing written) for
+    other factors, which :func:`factor_to_var` handles. Inlined into the
+    drivers: at small K a function call costs as much as the message."""
+    e0 = fac_edge_ptr[f]
+    if fac_edge_ptr[f + 1] - e0 != 2:
+        return False
+    Kt = edge_off[t + 1] - edge_off[t]
+    toff = fac_tab_off[f]
+    e = e0 if e0 != t else e0 + 1
+    o = edge_off[e]
+    Ko = edge_off[e + 1] - o
+    so = edge_stride[e]
+    n_nz = 0
+    msg = v2f[o:o + Ko]
+    for j in range(Ko):
+        if msg[j] != 0.0:
+            n_nz += 1
+    if 4 * n_nz < Ko:
+        return False
+    res = out[:Kt]
+    if so == 1:   # target is the first axis: a dot product per target state
+        tab = tables[toff:toff + Kt * Ko].reshape((Kt, Ko))
+        for x in range(Kt):
+            acc = 0.0
+            if maxprod:
+                for j in range(Ko):
+                    val = tab[x, j] * msg[j]
+                    if val > acc:
+                        acc = val
+            else:
+                for j in range(Ko):
+                    acc += tab[x, j] * msg[j]
+            res[x] = acc
+    else:         # target is the last axis: axpy over contiguous rows
+        tab = tables[toff:toff + Kt * Ko].reshape((Ko, Kt))
+        for x in range(Kt):
+            res[x] = 0.0
+        for j in range(Ko):
+            w = msg[j]
+            if w == 0.0:
+                continue
+            if maxprod:
+                for x in range(Kt):
+                    val = tab[j, x] * w
+                    if val > res[x]:
+                        res[x] = val
+            else:
+                for x in range(Kt):
+                    res[x] += tab[j, x] * w
+    return True
+
+
 @njit(**JIT)
 def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
                   tables, nz, cnt, pos, sstride, soff):
@@ -74,53 +139,13 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
     Only configurations whose incoming messages are non-zero are visited, so
     hard or population-coded evidence makes the cost proportional to the
     number of active states rather than to the table size. Dense pairwise
-    messages take a contiguous, vectorisable path.
+    messages take a contiguous, vectorisable path (:func:`_pairwise_dense`).
     """
+    if _pairwise_dense(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables):
+        return
     Kt = edge_off[t + 1] - edge_off[t]
     st = edge_stride[t]
     toff = fac_tab_off[f]
-    e0 = fac_edge_ptr[f]
-    if fac_edge_ptr[f + 1] - e0 == 2:
-        e = e0 if e0 != t else e0 + 1
-        o = edge_off[e]
-        Ko = edge_off[e + 1] - o
-        so = edge_stride[e]
-        n_nz = 0
-        msg = v2f[o:o + Ko]
-        for j in range(Ko):
-            if msg[j] != 0.0:
-                n_nz += 1
-        if 4 * n_nz >= Ko:
-            res = out[:Kt]
-            if so == 1:   # target is the first axis: a dot product per target state
-                for x in range(Kt):
-                    row = tables[toff + x * st:toff + x * st + Ko]
-                    acc = 0.0
-                    if maxprod:
-                        for j in range(Ko):
-                            val = row[j] * msg[j]
-                            if val > acc:
-                                acc = val
-                    else:
-                        for j in range(Ko):
-                            acc += row[j] * msg[j]
-                    res[x] = acc
-            else:         # target is the last axis: axpy over contiguous rows
-                res[:] = 0.0
-                for j in range(Ko):
-                    w = msg[j]
-                    if w == 0.0:
-                        continue
-                    row = tables[toff + j * so:toff + j * so + Kt]
-                    if maxprod:
-                        for x in range(Kt):
-                            val = row[x] * w
-                            if val > res[x]:
-                                res[x] = val
-                    else:
-                        for x in range(Kt):
-                            res[x] += row[x] * w
-            return
     for x in range(Kt):
         out[x] = 0.0
     m = _gather_nonzero(f, t, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
@@ -179,6 +204,21 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
                 out[x] += tables[base + x * st] * w
         if not advance(pos, cnt, n_outer):
             break
+
+
+@njit(inline="always", **JIT)
+def _accumulate(prod, log_sum, x):
+    """Add log(x) to the running total ``log(prod) + log_sum`` (x > 0), taking a
+    logarithm only when ``prod`` leaves [1e-150, 1e150]: a log per message
+    costs more than a small message."""
+    if x > 1e-100 and x < 1e100:
+        prod *= x
+        if prod > 1e150 or prod < 1e-150:
+            log_sum += np.log(prod)
+            prod = 1.0
+    else:
+        log_sum += np.log(x)
+    return prod, log_sum
 
 
 @njit(inline="always", **JIT)
@@ -299,6 +339,7 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
     tree = tree_roots.shape[0] > 0
     half = n_up
     log_c = 0.0
+    prod_c = 1.0
     nz = np.empty((max_arity, max_card), np.int64)
     cnt = np.empty(max_arity, np.int64)
     pos = np.empty(max_arity, np.int64)
@@ -318,17 +359,21 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
             if plan[0, u] == 0:
                 c = var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
                 if tree and u < half and c > 0.0:
-                    log_c += np.log(c)
+                    prod_c, log_c = _accumulate(prod_c, log_c, c)
             else:
-                factor_to_var(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off,
-                              edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
+                f = edge_fac[e]
+                if not _pairwise_dense(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
+                                       edge_stride, tables):
+                    factor_to_var(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off,
+                                  edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
                 o = edge_off[e]
                 s, c = _store_message(new, f2v[o:o + edge_off[e + 1] - o], damping, not tree)
                 change = max(change, c)
                 if tree and u < half and s > 0.0:
-                    log_c += np.log(s)
+                    prod_c, log_c = _accumulate(prod_c, log_c, s)
         if change < tol:
             break
+    log_c += np.log(prod_c)
     # beliefs
     bad = -1
     V = var_off.shape[0] - 1
@@ -336,7 +381,9 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
         lo = var_off[v]
         hi = var_off[v + 1]
         bv = belief[lo:hi]
-        bv[:] = ev[lo:hi]
+        src = ev[lo:hi]
+        for k in range(hi - lo):
+            bv[k] = src[k]
         for i in range(var_edge_ptr[v], var_edge_ptr[v + 1]):
             inc = f2v[edge_off[var_edges[i]]:edge_off[var_edges[i]] + hi - lo]
             for k in range(hi - lo):
@@ -380,25 +427,19 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
 
 
 @njit(**PJIT)
-def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, edge_fac, var_off, var_edge_ptr, var_edges,
+def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, edge_fac, var_off, var_edge_ptr, var_edges,
                    fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride, tables, max_arity, max_card):
     """Flooding BP for one evidence vector with every sweep split across threads.
 
     Each sweep computes all variable-to-factor messages from the current
-    factor-to-variable ones, then all factor-to-variable messages (each edge
-    writes only its own slice; scratch buffers are per thread). Updates
+    factor-to-variable ones, then all factor-to-variable messages in
+    ``n_chunks`` contiguous blocks of edges run in parallel (each edge writes
+    only its own slice; each block has its own scratch buffers). Updates
     ``f2v`` in place; returns (iterations, largest change of the last sweep).
     """
     E = edge_var.shape[0]
     M = edge_off[E]
-    T = get_num_threads()
     v2f = np.empty(M)
-    nz = np.empty((T, max_arity, max_card), np.int64)
-    cnt = np.empty((T, max_arity), np.int64)
-    pos = np.empty((T, max_arity), np.int64)
-    sstride = np.empty((T, max_arity), np.int64)
-    soff = np.empty((T, max_arity), np.int64)
-    new = np.empty((T, max_card))
     ch = np.zeros(E)
     it = 0
     change = np.inf
@@ -406,12 +447,21 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, edge_fac, var_off, va
         it += 1
         for e in prange(E):
             var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
-        for e in prange(E):
-            t = get_thread_id()
-            factor_to_var(edge_fac[e], e, v2f, new[t], maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
-                          tables, nz[t], cnt[t], pos[t], sstride[t], soff[t])
-            o = edge_off[e]
-            ch[e] = _store_message(new[t], f2v[o:o + edge_off[e + 1] - o], damping, True)[1]
+        for c in prange(n_chunks):
+            nz = np.empty((max_arity, max_card), np.int64)
+            cnt = np.empty(max_arity, np.int64)
+            pos = np.empty(max_arity, np.int64)
+            sstride = np.empty(max_arity, np.int64)
+            soff = np.empty(max_arity, np.int64)
+            new = np.empty(max_card)
+            for e in range(c * E // n_chunks, (c + 1) * E // n_chunks):
+                f = edge_fac[e]
+                if not _pairwise_dense(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
+                                       edge_stride, tables):
+                    factor_to_var(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
+                                  tables, nz, cnt, pos, sstride, soff)
+                o = edge_off[e]
+                ch[e] = _store_message(new, f2v[o:o + edge_off[e + 1] - o], damping, True)[1]
         change = 0.0
         for e in range(E):
             change = max(change, ch[e])

@@ -321,3 +321,37 @@ def test_threaded_single_query_flooding_equals_batched_flooding():
         for v in g.variables:
             np.testing.assert_allclose(one.marginals[v], batch.marginals[v][b], atol=1e-12)
         assert abs(one.log_z - batch.log_z[b]) < 1e-10
+
+
+def test_log_z_with_extreme_evidence_scales():
+    """Soft evidence scaled by 1e-250 on every variable (and 1e+250 on some): the
+    per-message normalisers leave the range a running product can hold, and
+    the tree log Z must still equal the exact engine's (log-space) answer."""
+    rng = np.random.default_rng(21)
+    n, K = 40, 3
+    g, _ = chain(n, K, rng)
+    lik = rng.random((n, K)) + 0.1
+    scale = np.where(np.arange(n) % 7 == 0, 1e250, 1e-250)
+    ev = {f"x{i}": lik[i] * scale[i] for i in range(n)}
+    bp = fgkin.infer(g, ev)
+    ex = fgkin.infer(g, ev, method="exact")
+    assert np.isfinite(bp.log_z)
+    assert abs(bp.log_z - ex.log_z) < 1e-8 * abs(ex.log_z)
+    for i in (0, n // 2, n - 1):
+        np.testing.assert_allclose(bp.marginals[f"x{i}"], ex.marginals[f"x{i}"], atol=1e-12)
+
+
+def test_marginals_mapping():
+    rng = np.random.default_rng(22)
+    g = random_tree(rng, 6)
+    res = fgkin.infer(g)
+    ref, _ = marginals(g, {})
+    assert isinstance(res.marginals, fgkin.inference.Marginals)
+    assert list(res.marginals) == list(g.variables) and len(res.marginals) == len(g.variables)
+    plain = dict(res.marginals)
+    for v in g.variables:
+        np.testing.assert_allclose(plain[v], ref[v], atol=1e-12)
+    assert "missing" not in res.marginals
+    with pytest.raises(KeyError):
+        res.marginals["missing"]
+    assert list(fgkin.infer(g, query=[list(g.variables)[2]]).marginals) == [list(g.variables)[2]]
