@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from . import kernels
+from . import batch_major, kernels
 from .errors import EvidenceError
 from .evidence import evidence_matrix
 from .exact import DEFAULT_MAX_CELLS, EliminationTree
@@ -128,6 +128,14 @@ def _pruned_tree_plan(cg, query_idx):
     return np.ascontiguousarray(plan[:, keep])
 
 
+def _raise_bad(cg, bad, B):
+    if np.any(bad >= 0):
+        b = int(np.flatnonzero(bad >= 0)[0])
+        raise EvidenceError(
+            f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model: "
+            f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it")
+
+
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
            compute_log_z=True, query_idx=None, factor_beliefs=False):
     """Run the BP kernel on a likelihood matrix ``ev`` (B, n_states); low-level.
@@ -159,6 +167,20 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         damping = 0.0  # one exact two-pass sweep: damping would only bias it
     ev = np.ascontiguousarray(ev, dtype=np.float64)
     init = np.zeros((0, cg.n_msg))
+    width = batch_major.block_width(cg, B, numba.get_num_threads()) if exact_tree and not factor_beliefs else 0
+    if width and "dense" not in cg.cache:
+        cg.cache["dense"] = batch_major.eligible(cg)
+    if width and cg.cache["dense"]:
+        # many evidence sets on a tree of small factors: advance blocks of them together
+        batch_major.bp_tree_blocks(ev, width, sched, cg.tree_sched.shape[1] // 2, mode == "max",
+                                   bool(compute_log_z and mode == "sum"), roots, cg.edge_fac, cg.var_off,
+                                   cg.var_edge_ptr, cg.var_edges, cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var,
+                                   cg.edge_off, cg.edge_stride, cg.tables, cg.log_scale, max_arity, beliefs,
+                                   log_z, bad)
+        iters[:] = 1
+        change[:] = 0.0
+        _raise_bad(cg, bad, B)
+        return beliefs, log_z, iters, change, np.ones(B, bool)
     threaded = sched is cg.flood_sched and B < numba.get_num_threads() and numba.get_num_threads() > 1
     if threaded:
         # a single flooding query: split each sweep across threads instead of the batch, then let
@@ -179,11 +201,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     if threaded:
         iters[:] = [it for it, _ in flood]
         change[:] = [ch for _, ch in flood]
-    if np.any(bad >= 0):
-        b = int(np.flatnonzero(bad >= 0)[0])
-        raise EvidenceError(
-            f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model: "
-            f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it")
+    _raise_bad(cg, bad, B)
     converged = np.ones(B, bool) if exact_tree else change < tol
     if factor_beliefs:
         return beliefs, log_z, iters, change, converged, fbel

@@ -355,3 +355,48 @@ def test_marginals_mapping():
     with pytest.raises(KeyError):
         res.marginals["missing"]
     assert list(fgkin.infer(g, query=[list(g.variables)[2]]).marginals) == [list(g.variables)[2]]
+
+
+@pytest.mark.parametrize("mode", ["sum", "max"])
+def test_batch_major_blocks_equal_one_at_a_time_and_brute_force(mode):
+    """B = 37 evidence sets on a tree of small factors take the batch-major
+    block kernel (blocks of 19 and 18 on 2 threads, the last one partial):
+    every marginal, log Z and MAP state equal the one-query kernel's, and
+    brute force; a pruned query plan gives the same queried marginals."""
+    from fgkin import batch_major
+
+    rng = np.random.default_rng(23)
+    g = random_tree(rng, 9, max_card=4, max_arity=3)
+    names = list(g.variables)
+    B = 37
+    hard = rng.integers(0, g.variables[names[0]].cardinality, B)
+    soft = rng.random((B, g.variables[names[3]].cardinality)) + 0.01
+    cg = g.compile()
+    assert batch_major.eligible(cg) and batch_major.block_width(cg, B, 2) >= 8
+    batch = fgkin.infer(g, {names[0]: hard, names[3]: soft}, mode=mode)
+    query = fgkin.infer(g, {names[0]: hard, names[3]: soft}, mode=mode, query=[names[5]])
+    for b in (0, 18, 19, 36):
+        ev = {names[0]: int(hard[b]), names[3]: soft[b]}
+        one = fgkin.infer(g, ev, mode=mode)
+        for v in names:
+            np.testing.assert_allclose(batch.marginals[v][b], one.marginals[v], atol=1e-13)
+        np.testing.assert_allclose(query.marginals[names[5]][b], one.marginals[names[5]], atol=1e-13)
+        if mode == "sum":
+            ref, logz = marginals(g, ev)
+            for v in names:
+                np.testing.assert_allclose(batch.marginals[v][b], ref[v], atol=1e-12)
+            assert abs(batch.log_z[b] - logz) < 1e-10
+        else:
+            assert {v: int(s[b]) for v, s in batch.map_state.items()} == one.map_state
+
+
+def test_batch_major_zero_probability_set_is_named():
+    g = FactorGraph()
+    g.add_variable("a", 2)
+    g.add_variable("b", 2)
+    g.add_factor(["a", "b"], [[1.0, 0.0], [0.0, 1.0]])
+    a = np.zeros(40, np.int64)
+    b = np.zeros(40, np.int64)
+    b[27] = 1
+    with pytest.raises(EvidenceError, match="set 27"):
+        fgkin.infer(g, {"a": a, "b": b})
