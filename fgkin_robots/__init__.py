@@ -3,6 +3,8 @@
 from .kinematics import DHChain, Omnibot, PlanarArm, UnreachableError, dimitri_right_arm
 from .metrics import nrmse
 from .models import ArmFK, ArmIK, KNNRegressor, OmnibotFK, OmnibotIK, StarModel
+from .preprocess import average_holds
 
 __all__ = ["Omnibot", "PlanarArm", "DHChain", "dimitri_right_arm", "UnreachableError", "OmnibotIK",
-           "OmnibotFK", "ArmIK", "ArmFK", "StarModel", "KNNRegressor", "nrmse"]
+           "OmnibotFK", "ArmIK", "ArmFK", "StarModel", "KNNRegressor", "nrmse",
+           "average_holds"]

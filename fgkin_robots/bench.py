@@ -22,11 +22,14 @@ import pandas as pd  # noqa: E402
 from .kinematics import Omnibot, PlanarArm  # noqa: E402
 from .metrics import nrmse  # noqa: E402
 from .models import ArmFK, ArmIK, KNNRegressor, OmnibotIK  # noqa: E402
+from .preprocess import average_holds  # noqa: E402
 from .trajectory import follow_path, plot_path, rectangle, tracking_error  # noqa: E402
 
 # the paper's NRMSE figures (percent) for IK, where it gives one
 PAPER = {("arm", "fg-full", 50): 2.9, ("arm", "fg-full", 30): 5.7, ("arm", "fg-decoupled", 50): 2.9,
          ("arm", "fg-decoupled", 30): 5.7, ("arm", "fg-markov", 25): 3.3}
+HOLD = 100       # samples per held command in the hold-averaged noise sweep
+N_HELD = 40_000  # held commands in that sweep
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
            "fit_s", "predict_s"]
 
@@ -88,6 +91,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     rows, preds = [], {}
     n_omni, n_arm, n_test = (40_000, 60_000, 1000) if quick else (200_000, 200_000, 2000)
     noises = (0.0, 0.15) if quick else (0.0, 0.05, 0.10, 0.15, 0.20)
+    avg_noises = () if quick else (0.0, 0.15)   # the hold-averaged sweep: full run only
 
     omni = Omnibot()
     test = omni.babble(n_test, seed=seed + 1000)
@@ -99,6 +103,13 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
                  omni.body, omni.wheels)
         _run(rows, preds, "omnibot", "knn", 0, noise, lambda: KNNRegressor(omni.body, omni.wheels), train, test,
              omni.body, omni.wheels)
+    for noise in avg_noises:   # the paper's pre-processing: each command held, the middle half of its motion averaged
+        train = average_holds(omni.babble(N_HELD * HOLD, hold=HOLD, noise=noise, seed=seed + 7), HOLD,
+                              omni.wheels)
+        _run(rows, preds, "omnibot", f"fg+avg{HOLD}", 50, noise,
+             lambda: OmnibotIK(n_states=50, width_factor=(0.5, 0.75, 1.0)), train, test, omni.body, omni.wheels)
+        _run(rows, preds, "omnibot", f"knn+avg{HOLD}", 0, noise, lambda: KNNRegressor(omni.body, omni.wheels),
+             train, test, omni.body, omni.wheels)
     log.write(f"omnibot done ({len(rows)} rows)\n")
 
     arm = PlanarArm()
@@ -127,6 +138,12 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
                  arm.pose, arm.joints)
         _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
              arm.pose, arm.joints)
+    for noise in avg_noises:
+        train = average_holds(arm.babble(N_HELD * HOLD, hold=HOLD, noise=noise, seed=seed + 7), HOLD, arm.joints)
+        _run(rows, preds, "arm", f"fg-decoupled+avg{HOLD}", 50, noise,
+             lambda: ArmIK(50, "decoupled", pose_width_factor=(0.4, 0.6, 0.8)), train, test, arm.pose, arm.joints)
+        _run(rows, preds, "arm", f"knn+avg{HOLD}", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train,
+             test, arm.pose, arm.joints)
     log.write(f"arm done ({len(rows)} rows)\n")
 
     df = pd.DataFrame(rows, columns=COLUMNS)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -60,11 +61,36 @@ class StarModel:
     With joint counts the answer is the data-weighted average of the outputs
     of training samples near the query (in the code's resolution), so cells
     the babbling never visited carry no weight.
+
+    Parameters
+    ----------
+    inputs, outputs : sequence of str
+        Column names.
+    n_states : int
+        Neurons per population code.
+    width_factor : float or sequence of float
+        Tuning width of the input codes relative to the spacing of their
+        centres. A sequence is a set of candidates: ``fit`` then picks the one
+        with the lowest NRMSE on a validation split (like choosing k for a
+        kNN), useful when the training data are noisy and wider curves
+        average the noise out.
+    output_width_factor : float, optional
+        The same for the output codes (default: ``width_factor``).
+    validation_fraction, max_validation, seed
+        The validation split when choosing a width: that fraction of the rows,
+        at most ``max_validation`` of them, drawn with ``seed``.
+
+    Attributes
+    ----------
+    codes_, graphs_ : the learned codes and one factor graph per output.
+    width_factor_ : float, the input width used.
+    validation_nrmse_ : dict width -> mean validation NRMSE in % (only when choosing).
     """
 
     def __init__(self, inputs: Sequence[str], outputs: Sequence[str], n_states: int = 50,
                  pseudo_count: float = 1e-9, decode: str = "peak", margin: float = 0.0,
-                 width_factor: float = 1.0, output_width_factor: float | None = None):
+                 width_factor: float | Sequence[float] = 1.0, output_width_factor: float | None = None,
+                 validation_fraction: float = 0.2, max_validation: int = 2000, seed: int = 0):
         self.inputs = tuple(inputs)
         self.outputs = tuple(outputs)
         self.n_states = n_states
@@ -73,11 +99,40 @@ class StarModel:
         self.margin = margin
         self.width_factor = width_factor
         self.output_width_factor = output_width_factor
+        self.validation_fraction = validation_fraction
+        self.max_validation = max_validation
+        self.seed = seed
 
     def fit(self, df):
         """Learn the tables from a babbling DataFrame; returns self."""
-        ow = self.width_factor if self.output_width_factor is None else self.output_width_factor
-        codes = (make_codes(df, self.inputs, self.n_states, self.margin, self.width_factor)
+        widths = [float(w) for w in np.atleast_1d(self.width_factor)]
+        if len(widths) > 1:
+            self.validation_nrmse_ = self._validate(df, widths)
+            self.width_factor_ = min(self.validation_nrmse_, key=self.validation_nrmse_.get)
+        else:
+            self.width_factor_ = widths[0]
+        self._fit_tables(df, self.width_factor_)
+        return self
+
+    def _validate(self, df, widths):
+        from .metrics import nrmse
+
+        perm = np.random.default_rng(self.seed).permutation(len(df))
+        nv = max(1, min(self.max_validation, int(len(df) * self.validation_fraction)))
+        val, train = df.iloc[perm[:nv]], df.iloc[perm[nv:]]
+        scores = {}
+        for w in widths:
+            probe = copy.copy(self)
+            probe._fit_tables(train, w)
+            inside = np.all([(val[c] >= probe.codes_[c].low) & (val[c] <= probe.codes_[c].high)
+                             for c in self.inputs], axis=0)   # rows the split's codes can answer
+            pred = probe.predict(val.loc[inside, list(self.inputs)].to_numpy())
+            scores[w] = float(np.mean(nrmse(val.loc[inside, list(self.outputs)].to_numpy(), pred)) * 100)
+        return scores
+
+    def _fit_tables(self, df, width):
+        ow = width if self.output_width_factor is None else self.output_width_factor
+        codes = (make_codes(df, self.inputs, self.n_states, self.margin, width)
                  + make_codes(df, self.outputs, self.n_states, self.margin, ow))
         self.codes_ = {c.name: c for c in codes}
         self.graphs_ = {}
@@ -87,7 +142,6 @@ class StarModel:
             counts = fgkin.count_table(scope, df)
             g.add_factor([c.name for c in scope], counts + self.pseudo_count, name=f"f_{o}")
             self.graphs_[o] = g
-        return self
 
     def _check(self):
         if not hasattr(self, "graphs_"):
@@ -115,9 +169,12 @@ class StarModel:
 
 class OmnibotIK(StarModel):
     """Inverse kinematics of the omnidirectional robot: body velocity (vx, vy, w)
-    to wheel commands (m1, m2, m3), one factor f(vx, vy, w, m_i) per wheel (Fig. 6)."""
+    to wheel commands (m1, m2, m3), one factor f(vx, vy, w, m_i) per wheel (Fig. 6).
+    ``width_factor`` may be a sequence of candidates chosen on a validation split
+    (see :class:`StarModel`)."""
 
-    def __init__(self, n_states: int = 50, *, width_factor: float = 0.5, output_width_factor: float = 1.0, **kw):
+    def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
+                 output_width_factor: float = 1.0, **kw):
         super().__init__(Omnibot.body, Omnibot.wheels, n_states, width_factor=width_factor,
                          output_width_factor=output_width_factor, **kw)
 
@@ -162,7 +219,12 @@ class ArmIK:
         (:class:`fgkin_robots.markov.MarkovChainIK`); iterations and final
         KL divergence per query are in ``n_iter_`` and ``divergence_``.
     width_factor : float
-        Tuning width of the joint codes relative to their spacing.
+        Tuning width of the joint codes relative to their spacing (``"full"``).
+    pose_width_factor : float or sequence of float
+        Tuning width of the pose codes relative to their spacing. With
+        ``"decoupled"`` a sequence is a set of candidates chosen on a
+        validation split (:class:`StarModel`); the choice is then in
+        ``model_.width_factor_``.
     decode : str
         Readout of the joints' marginals (see :meth:`fgkin.PopulationCode.decode`).
     elbow_down : bool
@@ -184,13 +246,15 @@ class ArmIK:
 
     def fit(self, df):
         """Learn from a babbling DataFrame (theta1..3, x, y, alpha); returns self."""
+        if self.structure != "decoupled" and np.ndim(self.pose_width_factor):
+            raise ValueError("a sequence of pose_width_factor candidates needs structure='decoupled'")
         if self.structure == "markov":
             from .markov import MarkovChainIK
 
             self.model_ = MarkovChainIK(self.n_states, decode=self.decode).fit(df)
         elif self.structure == "decoupled":
             self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, self.n_states, decode=self.decode,
-                                    width_factor=0.4, output_width_factor=1.0).fit(df)
+                                    width_factor=self.pose_width_factor, output_width_factor=1.0).fit(df)
         else:
             self._fit_full(df)
         return self

@@ -166,3 +166,69 @@ def test_bench_quick_writes_results(tmp_path, capsys):
     assert (tmp_path / "omnibot_ik_m1.png").exists() and (tmp_path / "arm_ik_theta1.png").exists()
     assert len(list((tmp_path / "predictions").glob("*.csv"))) >= 10
     assert "IK NRMSE" in capsys.readouterr().out
+
+
+def test_average_holds_keeps_the_middle_and_reduces_noise():
+    from fgkin_robots.preprocess import average_holds
+
+    # measurements equal to the row's position in its block: the average of the kept middle is closed-form
+    hold, n_blocks = 10, 4
+    df = pd.DataFrame({"cmd": np.repeat(np.arange(n_blocks, dtype=float), hold),
+                       "pos": np.tile(np.arange(hold, dtype=float), n_blocks)})
+    out = average_holds(df, hold, ["cmd"], keep=0.5)
+    assert list(out.columns) == ["cmd", "pos"] and len(out) == n_blocks
+    np.testing.assert_array_equal(out.cmd, np.arange(n_blocks))
+    np.testing.assert_allclose(out.pos, np.mean([2, 3, 4, 5, 6]))     # rows 2..6 of 0..9
+    np.testing.assert_allclose(average_holds(df, hold, ["cmd"], keep=1.0).pos, 4.5)
+
+    omni = Omnibot()
+    noise, hold = 0.1, 64
+    raw = omni.babble(3000 * hold, hold=hold, noise=noise, seed=3)
+    avg = average_holds(raw, hold, omni.wheels)
+    span = np.array([hi - lo for lo, hi in omni.velocity_ranges().values()])
+    resid = (avg[list(omni.body)].to_numpy() - omni.forward(avg[list(omni.wheels)].to_numpy())) / span
+    np.testing.assert_allclose(resid.std(axis=0), noise / np.sqrt(hold / 2), rtol=0.1)
+
+
+def test_average_holds_errors_name_the_problem():
+    from fgkin import DataError
+    from fgkin_robots.preprocess import average_holds
+
+    df = pd.DataFrame({"cmd": np.repeat([1.0, 2.0], 5), "m": np.arange(10.0)})
+    with pytest.raises(DataError, match="not whole blocks"):
+        average_holds(df.iloc[:9], 5, ["cmd"])
+    bad = df.copy()
+    bad.loc[7, "cmd"] = 3.0
+    with pytest.raises(DataError, match="'cmd' changes within a block at row 7"):
+        average_holds(bad, 5, ["cmd"])
+    bad = df.copy()
+    bad.loc[4, "m"] = np.nan
+    with pytest.raises(DataError, match="'m' row 4"):
+        average_holds(bad, 5, ["cmd"])
+    with pytest.raises(DataError, match="missing command columns"):
+        average_holds(df, 5, ["wheel"])
+    with pytest.raises(DataError, match="keep"):
+        average_holds(df, 5, ["cmd"], keep=0.0)
+    with pytest.raises(DataError, match="hold"):
+        average_holds(df, 0, ["cmd"])
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.15])
+def test_width_chosen_on_a_validation_split(noise):
+    """Candidates 0.5 and 1.5: clean babbling needs the narrow curves, noisy
+    babbling the wide ones (they average the noise out); the validation split
+    must pick the width that is also better on held-out queries."""
+    bot = Omnibot()
+    train = bot.babble(20000, noise=noise, seed=11)
+    test = bot.babble(500, seed=12)
+    truth, query = test[list(bot.wheels)].to_numpy(), test[list(bot.body)].to_numpy()
+    m = OmnibotIK(n_states=30, width_factor=(0.5, 1.5)).fit(train)
+    assert set(m.validation_nrmse_) == {0.5, 1.5}
+    assert m.width_factor_ == min(m.validation_nrmse_, key=m.validation_nrmse_.get)
+    assert m.width_factor_ == (0.5 if noise == 0 else 1.5)
+    fixed = {w: nrmse(truth, OmnibotIK(n_states=30, width_factor=w).fit(train).predict(query)).mean()
+             for w in (0.5, 1.5)}
+    assert min(fixed, key=fixed.get) == m.width_factor_
+    np.testing.assert_allclose(nrmse(truth, m.predict(query)).mean(), fixed[m.width_factor_])
+    with pytest.raises(ValueError, match="decoupled"):
+        ArmIK(15, "full", pose_width_factor=(0.4, 0.8)).fit(PlanarArm().babble(1000))
