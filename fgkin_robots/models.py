@@ -171,10 +171,13 @@ class OmnibotIK(StarModel):
     """Inverse kinematics of the omnidirectional robot: body velocity (vx, vy, w)
     to wheel commands (m1, m2, m3), one factor f(vx, vy, w, m_i) per wheel (Fig. 6).
     ``width_factor`` may be a sequence of candidates chosen on a validation split
-    (see :class:`StarModel`)."""
+    (see :class:`StarModel`). The wide output curves (2.5 spacings) smooth the
+    posterior over the wheel's neurons, a mixture of the nearby samples' codes,
+    so that its peak follows their average: on a validation split of
+    independent babbling, mean NRMSE 0.354% at 1.0, 0.306% at 2.5."""
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
-                 output_width_factor: float = 1.0, **kw):
+                 output_width_factor: float = 2.5, **kw):
         super().__init__(Omnibot.body, Omnibot.wheels, n_states, width_factor=width_factor,
                          output_width_factor=output_width_factor, **kw)
 
@@ -218,8 +221,11 @@ class ArmIK:
         with the pose as evidence, solved by Algorithm 1
         (:class:`fgkin_robots.markov.MarkovChainIK`); iterations and final
         KL divergence per query are in ``n_iter_`` and ``divergence_``.
-    width_factor : float
-        Tuning width of the joint codes relative to their spacing (``"full"``).
+    width_factor : float, optional
+        Tuning width of the joint codes relative to their spacing; default 0.6
+        for ``"full"`` (the joints are its parents) and 3.0 for
+        ``"decoupled"`` (the joints are its outputs, where wide curves smooth
+        the posterior mixture: validation NRMSE 1.73% at 1.0, 1.47% at 3.0).
     pose_width_factor : float or sequence of float
         Tuning width of the pose codes relative to their spacing. With
         ``"decoupled"`` a sequence is a set of candidates chosen on a
@@ -231,7 +237,7 @@ class ArmIK:
         Zero prior mass on theta2 < 0.
     """
 
-    def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float = 0.6,
+    def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
                  pose_width_factor: float = 0.4, decode: str = "peak", elbow_down: bool = True,
                  pseudo_count: float = 1e-3):
         if structure not in ("full", "decoupled", "markov"):
@@ -254,14 +260,15 @@ class ArmIK:
             self.model_ = MarkovChainIK(self.n_states, decode=self.decode).fit(df)
         elif self.structure == "decoupled":
             self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, self.n_states, decode=self.decode,
-                                    width_factor=self.pose_width_factor, output_width_factor=1.0).fit(df)
+                                    width_factor=self.pose_width_factor,
+                                    output_width_factor=3.0 if self.width_factor is None else self.width_factor).fit(df)
         else:
             self._fit_full(df)
         return self
 
     def _fit_full(self, df):
         K = self.n_states
-        joints = make_codes(df, PlanarArm.joints, K, 0.0, self.width_factor)
+        joints = make_codes(df, PlanarArm.joints, K, 0.0, 0.6 if self.width_factor is None else self.width_factor)
         pose = make_codes(df, PlanarArm.pose, K, 0.0, self.pose_width_factor)
         self.codes_ = {c.name: c for c in joints + pose}
         prior = fgkin.count_table(joints, df) + self.pseudo_count
