@@ -232,3 +232,18 @@ def test_width_chosen_on_a_validation_split(noise):
     np.testing.assert_allclose(nrmse(truth, m.predict(query)).mean(), fixed[m.width_factor_])
     with pytest.raises(ValueError, match="decoupled"):
         ArmIK(15, "full", pose_width_factor=(0.4, 0.8)).fit(PlanarArm().babble(1000))
+
+
+def test_omnibot_factor_graph_beats_knn_at_k50():
+    """The README's claim at a smaller scale: from 50,000 babbling samples the
+    K = 50 factor graph's wheel NRMSE is below the validated kNN's on every
+    wheel (0.46% vs 0.59% mean in the learning curve)."""
+    bot = Omnibot()
+    train = bot.babble(50000, seed=21)
+    test = bot.babble(1000, seed=22)
+    inside = np.all([(test[c] >= train[c].min()) & (test[c] <= train[c].max()) for c in bot.body], axis=0)
+    test = test[inside]
+    truth, query = test[list(bot.wheels)].to_numpy(), test[list(bot.body)].to_numpy()
+    fg = nrmse(truth, OmnibotIK(n_states=50).fit(train).predict(query))
+    knn = nrmse(truth, KNNRegressor(bot.body, bot.wheels).fit(train).predict(query))
+    assert np.all(fg < knn), (fg, knn)
