@@ -67,3 +67,21 @@ def soft_counts(idx, val, nnz, strides, weights, size, n_chunks):
     for c in range(n_chunks):
         out += parts[c]
     return out
+
+
+@njit(**PJIT)
+def gather_codes(order, i, a, n, idx, val, nnz):
+    """idx[r, :w], val[r, :w], nnz[r] = i[order[r]], a[order[r]], n[order[r]]
+    (w = i.shape[1] <= idx.shape[1]; the rest of each row set to 0): one
+    variable's sparse code permuted and padded in a single pass."""
+    w = i.shape[1]
+    W = idx.shape[1]
+    for r in prange(order.shape[0]):
+        s = order[r]
+        for c in range(w):
+            idx[r, c] = i[s, c]
+            val[r, c] = a[s, c]
+        for c in range(w, W):
+            idx[r, c] = 0
+            val[r, c] = 0.0
+        nnz[r] = n[s]

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 
-from .counting import soft_counts
+from .counting import gather_codes, soft_counts
 from .errors import DataError, ModelError
 from .factors import Factor
 from .variables import PopulationCode, Variable
@@ -98,17 +98,14 @@ def count_table(variables: Sequence[Variable], data, weights=None, *, columns=No
     # visit samples sorted by their first active states, so that consecutive
     # samples update nearby cells of the table (a large table is memory-bound)
     order = np.lexsort(tuple(c[0][:, 0] for c in codes[::-1])) if N > 1 else np.arange(N)
-    codes = [(i[order], a[order], n[order]) for i, a, n in codes]
     w = w[order]
     W = max(c[0].shape[1] for c in codes)
     V = len(codes)
-    idx = np.zeros((V, N, W), np.int64)
-    val = np.zeros((V, N, W))
-    nnz = np.zeros((V, N), np.int64)
+    idx = np.empty((V, N, W), np.int64)
+    val = np.empty((V, N, W))
+    nnz = np.empty((V, N), np.int64)
     for k, (i, a, n) in enumerate(codes):
-        idx[k, :, :i.shape[1]] = i
-        val[k, :, :a.shape[1]] = a
-        nnz[k] = n
+        gather_codes(order, np.ascontiguousarray(i), np.ascontiguousarray(a), n, idx[k], val[k], nnz[k])
     shape = tuple(v.cardinality for v in variables)
     strides = np.cumprod((shape + (1,))[::-1])[::-1][1:].astype(np.int64)
     size = int(np.prod(shape))

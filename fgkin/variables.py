@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .encoding import sparse_window_code
 from .errors import DataError, ModelError
 
 __all__ = ["Variable", "PopulationCode"]
@@ -214,26 +215,10 @@ class PopulationCode(Variable):
         neurons near each value are evaluated.
         """
         x = self.check_values(values).reshape(-1)
-        K = self.cardinality
-        c, w = self.centres, self.widths
-        reach = np.sqrt(2.0 * np.log(1.0 / self.tail)) * w.max()
-        gaps = np.diff(c)
-        h = int(np.ceil(reach / gaps.min())) + 1
-        k0 = np.clip(np.searchsorted(c, x), 0, K - 1)
-        win = k0[:, None] + np.arange(-h, h + 1)[None, :]
-        inside = (win >= 0) & (win < K)
-        win = np.clip(win, 0, K - 1)
-        z = (x[:, None] - c[win]) / w[win]
-        r = np.exp(-0.5 * z * z) * inside
-        # duplicates from clipping at the edges are masked by ``inside``
-        r[r < self.tail * r.max(axis=1, keepdims=True)] = 0.0
-        r /= r.sum(axis=1, keepdims=True)
-        nnz = np.count_nonzero(r, axis=1)
-        order = np.argsort(r == 0, axis=1, kind="stable")
-        W = int(nnz.max()) if nnz.size else 1
-        order = order[:, :W]
-        return (np.take_along_axis(win, order, axis=1).astype(np.int64),
-                np.take_along_axis(r, order, axis=1), nnz.astype(np.int64))
+        reach = np.sqrt(2.0 * np.log(1.0 / self.tail)) * self.widths.max()
+        h = int(np.ceil(reach / np.diff(self.centres).min())) + 1
+        return sparse_window_code(np.ascontiguousarray(x, dtype=np.float64), self.centres, self.widths,
+                                  self.tail, h)
 
     def decode(self, probabilities, method: str = "peak", window: int | None = None) -> np.ndarray:
         """Turn beliefs over the neurons back into values.

@@ -89,7 +89,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     out = Path(out)
     (out / "predictions").mkdir(parents=True, exist_ok=True)
     rows, preds = [], {}
-    n_omni, n_arm, n_test = (40_000, 60_000, 1000) if quick else (200_000, 200_000, 2000)
+    n_omni, n_arm, n_full, n_test = (40_000, 60_000, 60_000, 1000) if quick else (200_000, 200_000, 600_000, 2000)
     noises = (0.0, 0.15) if quick else (0.0, 0.05, 0.10, 0.15, 0.20)
     avg_noises = () if quick else (0.0, 0.15)   # the hold-averaged sweep: full run only
 
@@ -118,10 +118,14 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     for noise in noises:
         train = arm.babble(n_arm, noise=noise, seed=seed)
         if noise == 0:
+            # Fig. 7c's K^3 joint grid needs more babbling than the star models (n_full samples; the first
+            # n_arm of them are the other models' training set)
+            big = arm.babble(n_full, seed=seed) if n_full > n_arm else train
             for K in (15, 30, 50):
-                _run(rows, preds, "arm", "fg-full", K, noise, lambda K=K: ArmIK(K, "full"), train, test,
+                _run(rows, preds, "arm", "fg-full", K, noise, lambda K=K: ArmIK(K, "full"), big, test,
                      arm.pose, arm.joints)
-            for K in ((25,) if quick else (15, 25, 50)):
+            del big
+            for K in ((25,) if quick else (15, 25)):
                 m = _run(rows, preds, "arm", "fg-markov", K, noise, lambda K=K: ArmIK(K, "markov"), train, test,
                          arm.pose, arm.joints)
                 log.write(f"markov K={K}: Algorithm 1 iterations median {np.median(m.n_iter_):.0f}, "

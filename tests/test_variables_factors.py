@@ -29,6 +29,28 @@ def test_population_code_encode_is_gaussian_normalised_and_sparse():
     assert (a > 0).sum(axis=1).max() <= 9  # sparse codes
 
 
+@pytest.mark.parametrize("code", [
+    PopulationCode("u", -1.0, 1.0, 21),
+    PopulationCode("w", 0.0, 10.0, 50, width_factor=0.4),
+    PopulationCode("n", 0.0, 1.0, 12, centres=np.linspace(0, 1, 12) ** 2, widths=0.1),
+])
+def test_sparse_encoding_equals_the_dense_one(code):
+    """encode_sparse, scattered back into K columns, is the closed-form dense
+    code: every neuron within reach, Gaussian, tails below 1e-4 of the peak
+    cut, normalised; edges and centres included."""
+    x = np.concatenate([np.linspace(code.low, code.high, 997), code.centres])
+    idx, val, nnz = code.encode_sparse(x)
+    dense = np.zeros((x.size, code.cardinality))
+    for n in range(x.size):
+        assert np.all(np.diff(idx[n, :nnz[n]]) > 0) and np.all(val[n, nnz[n]:] == 0)
+        dense[n, idx[n, :nnz[n]]] = val[n, :nnz[n]]
+    ref = np.exp(-0.5 * ((x[:, None] - code.centres[None]) / code.widths[None]) ** 2)
+    ref[ref < code.tail * ref.max(axis=1, keepdims=True)] = 0.0
+    ref /= ref.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(dense, ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(code.encode(x), ref, rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize("method,lo,hi,tol", [
     ("peak", 0.0, 10.0, 1e-9),     # exact inverse of a Gaussian code, edges included
     ("local", 2.0, 8.0, 0.03),     # windowed mean: small bias between centres

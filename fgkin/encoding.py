@@ -1,0 +1,62 @@
+"""Numba kernel behind :meth:`fgkin.PopulationCode.encode_sparse`.
+
+Each value activates only the neurons within ``h`` centres of it, so the
+sparse code is computed per value over that window: Gaussian responses,
+those below ``tail`` times the window's peak set to zero, the rest
+normalised and written in increasing neuron order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ._numba import PJIT
+
+
+@njit(**PJIT)
+def sparse_window_code(x, centres, widths, tail, h):
+    """Sparse Gaussian population code of values ``x`` (N,).
+
+    Returns (idx (N, W), val (N, W), nnz (N,)), W the largest number of
+    active neurons of any value; row n's first ``nnz[n]`` entries are its
+    active neurons (increasing) and their normalised activations, the rest 0.
+    """
+    N = x.shape[0]
+    K = centres.shape[0]
+    L = 2 * h + 1
+    idx = np.zeros((N, L), np.int64)
+    val = np.zeros((N, L))
+    nnz = np.zeros(N, np.int64)
+    for n in prange(N):
+        xv = x[n]
+        k0 = np.searchsorted(centres, xv)
+        if k0 > K - 1:
+            k0 = K - 1
+        lo = max(0, k0 - h)
+        hi = min(K, k0 + h + 1)
+        peak = 0.0
+        for k in range(lo, hi):
+            z = (xv - centres[k]) / widths[k]
+            r = np.exp(-0.5 * z * z)
+            val[n, k - lo] = r
+            if r > peak:
+                peak = r
+        cut = tail * peak
+        s = 0.0
+        c = 0
+        for k in range(lo, hi):
+            r = val[n, k - lo]
+            val[n, k - lo] = 0.0
+            if r >= cut:
+                idx[n, c] = k
+                val[n, c] = r
+                s += r
+                c += 1
+        for j in range(c):
+            val[n, j] /= s
+        nnz[n] = c
+    W = 1
+    for n in range(N):
+        W = max(W, nnz[n])
+    return idx[:, :W].copy(), val[:, :W].copy(), nnz
