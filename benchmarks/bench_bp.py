@@ -4,7 +4,9 @@ Run:  python benchmarks/bench_bp.py [--quick] [--repeats R]
 
 Threads are pinned before numpy is imported: BLAS to one thread
 (OMP/OPENBLAS/MKL_NUM_THREADS=1), numba to all cores. Each cell is the median
-of R runs after a warm-up call; numba compile time is measured separately in
+of R runs after a warm-up call; on chains fgkin and the floor alternate
+(2R+1 pairs for single chains, R for the batch) and fgkin/floor is the
+median of the per-pair ratios. numba compile time is measured separately in
 fresh processes (a cold cache, then a warm one). Every peer's answer is
 checked against fgkin's before its time is reported. Peers that are not
 installed (``pip install -e .[bench]``) are shown as "n/i"; "n/a" means the
@@ -46,6 +48,26 @@ from fgkin.chain import chain_inference  # noqa: E402
 warnings.filterwarnings("ignore")
 PEER_BUDGET_S = 20.0
 PGMAX_CHAIN_ITERS = 30
+
+
+def paired_times(fa, fb, repeats):
+    """Time fa and fb alternately (after a warm-up of each): their medians and
+    the median of the per-pair ratios fa/fb, which drift on a shared machine
+    cannot bias."""
+    fa()
+    fb()
+    ta, tb, ratio = [], [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fa()
+        a = time.perf_counter() - t
+        t = time.perf_counter()
+        fb()
+        b = time.perf_counter() - t
+        ta.append(a)
+        tb.append(b)
+        ratio.append(a / b)
+    return statistics.median(ta), statistics.median(tb), statistics.median(ratio)
 
 
 def median_time(fn, repeats):
@@ -321,8 +343,8 @@ def main(argv=None):
         ref = forward_backward(prior, T, ev_last)
         assert np.allclose(res.marginals[str(n // 2)], ref[n // 2], atol=1e-10)
         row = {"case": f"chain N={n} K={K}", "B": 1}
-        row["fgkin"] = median_time(lambda: fgkin.infer(g, {str(n - 1): 3}), R)
-        row["floor"] = median_time(lambda: forward_backward(prior, T, ev_last), R)
+        row["fgkin"], row["floor"], row["floor_ratio"] = paired_times(
+            lambda: fgkin.infer(g, {str(n - 1): 3}), lambda: forward_backward(prior, T, ev_last), 2 * R + 1)
         row["numpy"] = median_time(lambda: numpy_chain(prior, T, ev_last[None]), R)
         run = pyagrum_chain(prior, T, [3])
         if run is not None:
@@ -353,8 +375,9 @@ def main(argv=None):
             L = np.ones((n, K))
             L[-1] = ev_last
             assert np.allclose(chain_inference(prior, T, L).smoothed[n // 2], ref[n // 2], atol=1e-10)
-            rows.append(dict(row, case=f"chain N={n} K={K} [chain_inference]",
-                             fgkin=median_time(lambda: chain_inference(prior, T, L), R)))
+            t_ci, _, r_ci = paired_times(lambda: chain_inference(prior, T, L),
+                                         lambda: forward_backward(prior, T, ev_last), 2 * R + 1)
+            rows.append(dict(row, case=f"chain N={n} K={K} [chain_inference]", fgkin=t_ci, floor_ratio=r_ci))
 
     # batched chain
     n, K, B = 100, 15, 1000
@@ -365,8 +388,8 @@ def main(argv=None):
     ref = numpy_chain(prior, T, evb)
     assert np.allclose(res.marginals["50"], ref[50], atol=1e-10)
     row = {"case": f"chain N={n} K={K}", "B": B}
-    row["fgkin"] = median_time(lambda: fgkin.infer(g, {str(n - 1): states}), R)
-    row["floor"] = median_time(lambda: [forward_backward(prior, T, e) for e in evb], R)
+    row["fgkin"], row["floor"], row["floor_ratio"] = paired_times(
+        lambda: fgkin.infer(g, {str(n - 1): states}), lambda: [forward_backward(prior, T, e) for e in evb], R)
     row["numpy"] = median_time(lambda: numpy_chain(prior, T, evb), R)
     run = pyagrum_chain(prior, T, states[:100])
     row["pyagrum"] = None if run is None else median_time(run, 1) * 10  # 100 queries, scaled to B
@@ -376,8 +399,9 @@ def main(argv=None):
     Lb = np.ones((B, n, K))
     Lb[:, -1] = evb
     assert np.allclose(chain_inference(prior, T, Lb).smoothed[:, 50], ref[50], atol=1e-10)
-    rows.append(dict(row, case=f"chain N={n} K={K} [chain_inference]",
-                     fgkin=median_time(lambda: chain_inference(prior, T, Lb), R)))
+    t_ci, _, r_ci = paired_times(lambda: chain_inference(prior, T, Lb),
+                                 lambda: [forward_backward(prior, T, e) for e in evb], R)
+    rows.append(dict(row, case=f"chain N={n} K={K} [chain_inference]", fgkin=t_ci, floor_ratio=r_ci))
 
     # kinematic star, soft population-code evidence on x1..x3
     g, T, codes = star_model()
@@ -438,8 +462,8 @@ def main(argv=None):
     for r in rows:
         peers = [r[c] for c in ("numpy", "pyagrum", "pgmpy", "pgmax") if isinstance(r[c], float)]
         ratio = f"{min(peers) / r['fgkin']:.1f}x" if peers else "-"
-        if isinstance(r["floor"], float):
-            ratio += f" (fgkin/floor {r['fgkin'] / r['floor']:.2f})"
+        if "floor_ratio" in r:
+            ratio += f" (fgkin/floor {r['floor_ratio']:.2f})"
         print(f"| {r['case']:32s} | {r['B']:5d} | " + " | ".join(f"{fmt(r[c]):>8s}" for c in cols) + f" | {ratio} |")
     return rows
 
