@@ -91,7 +91,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     rows, preds = [], {}
     n_omni, n_arm, n_full, n_test = (40_000, 60_000, 60_000, 1000) if quick else (200_000, 200_000, 600_000, 2000)
     noises = (0.0, 0.15) if quick else (0.0, 0.05, 0.10, 0.15, 0.20)
-    avg_noises = () if quick else (0.0, 0.15)   # the hold-averaged sweep: full run only
+    avg_noises = () if quick else noises   # the hold-averaged sweep: full run only
 
     omni = Omnibot()
     test = omni.babble(n_test, seed=seed + 1000)
