@@ -400,3 +400,25 @@ def test_batch_major_zero_probability_set_is_named():
     b[27] = 1
     with pytest.raises(EvidenceError, match="set 27"):
         fgkin.infer(g, {"a": a, "b": b})
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_batch_major_equals_one_at_a_time_on_random_trees(seed):
+    """Hypothesis twin of the batched-equals-one-at-a-time property for the
+    batch-major kernel (B = 21: blocks of 11 and 10 on 2 threads)."""
+    from fgkin import batch_major
+
+    rng = np.random.default_rng(seed)
+    g = random_tree(rng, 7, max_card=3)
+    names = list(g.variables)
+    B = 21
+    assert batch_major.eligible(g.compile()) and batch_major.block_width(g.compile(), B, 2) >= 8
+    soft = rng.random((B, g.variables[names[1]].cardinality)) + 0.01
+    hard = rng.integers(0, g.variables[names[0]].cardinality, B)
+    batch = fgkin.infer(g, {names[0]: hard, names[1]: soft})
+    for b in rng.choice(B, 4, replace=False):
+        one = fgkin.infer(g, {names[0]: int(hard[b]), names[1]: soft[b]})
+        for v in names:
+            np.testing.assert_allclose(batch.marginals[v][b], one.marginals[v], atol=1e-13)
+        assert abs(batch.log_z[b] - one.log_z) < 1e-10
