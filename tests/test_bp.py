@@ -1,5 +1,6 @@
 import warnings
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -359,8 +360,8 @@ def test_marginals_mapping():
 
 @pytest.mark.parametrize("mode", ["sum", "max"])
 def test_batch_major_blocks_equal_one_at_a_time_and_brute_force(mode):
-    """B = 37 evidence sets on a tree of small factors take the batch-major
-    block kernel (blocks of 19 and 18 on 2 threads, the last one partial):
+    """B = 18 T + 1 evidence sets (T threads) on a tree of small factors take
+    the batch-major block kernel (blocks of 19, the last one partial):
     every marginal, log Z and MAP state equal the one-query kernel's, and
     brute force; a pruned query plan gives the same queried marginals."""
     from fgkin import batch_major
@@ -368,14 +369,14 @@ def test_batch_major_blocks_equal_one_at_a_time_and_brute_force(mode):
     rng = np.random.default_rng(23)
     g = random_tree(rng, 9, max_card=4, max_arity=3)
     names = list(g.variables)
-    B = 37
+    B = 18 * numba.get_num_threads() + 1
     hard = rng.integers(0, g.variables[names[0]].cardinality, B)
     soft = rng.random((B, g.variables[names[3]].cardinality)) + 0.01
     cg = g.compile()
-    assert batch_major.eligible(cg) and batch_major.block_width(cg, B, 2) >= 8
+    assert batch_major.eligible(cg) and batch_major.block_width(cg, B, numba.get_num_threads()) >= 8
     batch = fgkin.infer(g, {names[0]: hard, names[3]: soft}, mode=mode)
     query = fgkin.infer(g, {names[0]: hard, names[3]: soft}, mode=mode, query=[names[5]])
-    for b in (0, 18, 19, 36):
+    for b in (0, 18, 19, B - 1):
         ev = {names[0]: int(hard[b]), names[3]: soft[b]}
         one = fgkin.infer(g, ev, mode=mode)
         for v in names:
@@ -406,14 +407,14 @@ def test_batch_major_zero_probability_set_is_named():
 @given(seed=st.integers(0, 10**6))
 def test_batch_major_equals_one_at_a_time_on_random_trees(seed):
     """Hypothesis twin of the batched-equals-one-at-a-time property for the
-    batch-major kernel (B = 21: blocks of 11 and 10 on 2 threads)."""
+    batch-major kernel (B = 10 T + 1 on T threads: blocks of 11, the last partial)."""
     from fgkin import batch_major
 
     rng = np.random.default_rng(seed)
     g = random_tree(rng, 7, max_card=3)
     names = list(g.variables)
-    B = 21
-    assert batch_major.eligible(g.compile()) and batch_major.block_width(g.compile(), B, 2) >= 8
+    B = 10 * numba.get_num_threads() + 1   # blocks of 11 and a partial one
+    assert batch_major.eligible(g.compile()) and batch_major.block_width(g.compile(), B, numba.get_num_threads()) >= 8
     soft = rng.random((B, g.variables[names[1]].cardinality)) + 0.01
     hard = rng.integers(0, g.variables[names[0]].cardinality, B)
     batch = fgkin.infer(g, {names[0]: hard, names[1]: soft})
