@@ -184,13 +184,20 @@ def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, edge_fac
             _accumulate_block(prod, logs, s, W)
     # beliefs
     V = var_off.shape[0] - 1
+    max_card = 1
+    for v in range(V):
+        max_card = max(max_card, var_off[v + 1] - var_off[v])
+    scratch = np.empty((max_card, W))
+    is_root = np.zeros(V, np.bool_)
+    for r in range(tree_roots.shape[0]):
+        is_root[tree_roots[r]] = True
     for b in range(W):
         bad[b0 + b] = -1
         logs[b] += np.log(prod[b])
     for v in range(V):
         lo = var_off[v]
         hi = var_off[v + 1]
-        bel = v2f[:hi - lo]                      # scratch: v2f is no longer needed
+        bel = scratch[:hi - lo]
         for k in range(hi - lo):
             bel[k, :W] = ev[lo + k, :W]
         for i in range(var_edge_ptr[v], var_edge_ptr[v + 1]):
@@ -206,11 +213,9 @@ def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, edge_fac
                 beliefs[b0 + b, lo + k] = bel[k, b]
             if s[b] <= 0.0 and bad[b0 + b] < 0:
                 bad[b0 + b] = v
-        if want_logz:
-            for r in range(tree_roots.shape[0]):
-                if tree_roots[r] == v:
-                    for b in range(W):
-                        logs[b] += np.log(s[b]) if s[b] > 0.0 else -np.inf
+        if want_logz and is_root[v]:
+            for b in range(W):
+                logs[b] += np.log(s[b]) if s[b] > 0.0 else -np.inf
     total = 0.0
     for f in range(log_scale.shape[0]):
         total += log_scale[f]

@@ -423,3 +423,23 @@ def test_batch_major_equals_one_at_a_time_on_random_trees(seed):
         for v in names:
             np.testing.assert_allclose(batch.marginals[v][b], one.marginals[v], atol=1e-13)
         assert abs(batch.log_z[b] - one.log_z) < 1e-10
+
+
+def test_batched_tree_with_a_variable_in_no_factor():
+    """A variable outside every factor (its marginal is its evidence) next to a
+    chain, with a batch large enough for the block kernel; also the
+    one-query kernel."""
+    g = FactorGraph()
+    g.add_variable("lonely", 5)
+    for v in ("a", "b"):
+        g.add_variable(v, 2)
+    g.add_factor(["a", "b"], [[1.0, 2.0], [3.0, 4.0]])
+    B = 16 * numba.get_num_threads()
+    soft = np.random.default_rng(3).random((B, 5)) + 0.1
+    res = fgkin.infer(g, {"lonely": soft})
+    np.testing.assert_allclose(res.marginals["lonely"], soft / soft.sum(axis=1, keepdims=True), atol=1e-14)
+    np.testing.assert_allclose(res.marginals["b"], np.tile([0.4, 0.6], (B, 1)), atol=1e-14)
+    np.testing.assert_allclose(res.log_z, np.log(10.0 * soft.sum(axis=1)), atol=1e-12)
+    one = fgkin.infer(g, {"lonely": soft[3]})
+    np.testing.assert_allclose(one.marginals["lonely"], res.marginals["lonely"][3], atol=1e-14)
+    assert abs(one.log_z - res.log_z[3]) < 1e-12
