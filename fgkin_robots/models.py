@@ -30,6 +30,12 @@ def _frame(x, columns, what):
     return a, False
 
 
+def output_width(n_states, at_50):
+    """Output tuning width in spacings: ``at_50`` at K = 50, the same fraction of
+    the range at other K, never below one spacing."""
+    return max(1.0, at_50 * (n_states - 1) / 49)
+
+
 def check_query(code, values):
     """Query values for a learned code, or a DataError naming the column and first row outside its range."""
     v = np.asarray(values, dtype=float)
@@ -130,8 +136,12 @@ class StarModel:
             scores[w] = float(np.mean(nrmse(val.loc[inside, list(self.outputs)].to_numpy(), pred)) * 100)
         return scores
 
+    def _output_width(self, width):
+        """Tuning width of the output codes (in spacings) for input width ``width``."""
+        return width if self.output_width_factor is None else self.output_width_factor
+
     def _fit_tables(self, df, width):
-        ow = width if self.output_width_factor is None else self.output_width_factor
+        ow = self._output_width(width)
         codes = (make_codes(df, self.inputs, self.n_states, self.margin, width)
                  + make_codes(df, self.outputs, self.n_states, self.margin, ow))
         self.codes_ = {c.name: c for c in codes}
@@ -171,15 +181,23 @@ class OmnibotIK(StarModel):
     """Inverse kinematics of the omnidirectional robot: body velocity (vx, vy, w)
     to wheel commands (m1, m2, m3), one factor f(vx, vy, w, m_i) per wheel (Fig. 6).
     ``width_factor`` may be a sequence of candidates chosen on a validation split
-    (see :class:`StarModel`). The wide output curves (2.5 spacings) smooth the
-    posterior over the wheel's neurons, a mixture of the nearby samples' codes,
-    so that its peak follows their average: on a validation split of
-    independent babbling, mean NRMSE 0.354% at 1.0, 0.306% at 2.5."""
+    (see :class:`StarModel`). The output curves are wide: by default
+    ``max(1, 2.5 (K - 1) / 49)`` spacings, about 5% of the wheel's range (2.5
+    spacings at K = 50). They smooth the posterior over the wheel's neurons, a
+    mixture of the nearby samples' codes, so that its peak follows their
+    average. Chosen on a validation split of independent babbling: mean NRMSE
+    0.354% at 1.0 and 0.306% at 2.5 spacings for K = 50; at K = 15 1.0 is best
+    (1.361%; 2.5 gives 1.513%)."""
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
-                 output_width_factor: float = 2.5, **kw):
+                 output_width_factor: float | None = None, **kw):
         super().__init__(Omnibot.body, Omnibot.wheels, n_states, width_factor=width_factor,
                          output_width_factor=output_width_factor, **kw)
+
+    def _output_width(self, width):
+        if self.output_width_factor is None:
+            return output_width(self.n_states, 2.5)
+        return self.output_width_factor
 
 
 class OmnibotFK(StarModel):
@@ -223,9 +241,11 @@ class ArmIK:
         KL divergence per query are in ``n_iter_`` and ``divergence_``.
     width_factor : float, optional
         Tuning width of the joint codes relative to their spacing; default 0.6
-        for ``"full"`` (the joints are its parents) and 3.0 for
-        ``"decoupled"`` (the joints are its outputs, where wide curves smooth
-        the posterior mixture: validation NRMSE 1.73% at 1.0, 1.47% at 3.0).
+        for ``"full"`` (the joints are its parents) and, for ``"decoupled"``
+        (the joints are its outputs, where wide curves smooth the posterior
+        mixture), ``max(1, 3.0 (K - 1) / 49)``: 3.0 at K = 50, about 6% of each
+        joint's range (validation NRMSE at K = 50: 1.73% at 1.0, 1.47% at 3.0;
+        at K = 30: 2.30% at 1.0, 2.17% at 1.8).
     pose_width_factor : float or sequence of float
         Tuning width of the pose codes relative to their spacing. With
         ``"decoupled"`` a sequence is a set of candidates chosen on a
@@ -261,7 +281,8 @@ class ArmIK:
         elif self.structure == "decoupled":
             self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, self.n_states, decode=self.decode,
                                     width_factor=self.pose_width_factor,
-                                    output_width_factor=3.0 if self.width_factor is None else self.width_factor).fit(df)
+                                    output_width_factor=(output_width(self.n_states, 3.0) if self.width_factor is None
+                                                         else self.width_factor)).fit(df)
         else:
             self._fit_full(df)
         return self
