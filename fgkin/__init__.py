@@ -15,7 +15,7 @@ from .factors import Factor
 from .graph import FactorGraph
 from .inference import ConvergenceWarning, InferenceResult, infer
 from .io import read_fg, read_uai, read_uai_evidence, read_uai_marginals, write_fg, write_uai_result
-from .learning import count_table, fit_tables, learn_factor, table_from_counts
+from .learning import count_table, count_tables, fit_tables, learn_factor, table_from_counts
 from .selection import bic_n_neurons, fit_som, plot_bic
 from .variables import PopulationCode, Variable
 
@@ -25,7 +25,7 @@ __all__ = [
     "Variable", "PopulationCode", "Factor", "FactorGraph", "infer", "InferenceResult",
     "ConvergenceWarning", "read_fg", "write_fg", "read_uai", "read_uai_evidence",
     "write_uai_result", "read_uai_marginals", "FgkinError", "ModelError", "DataError", "EvidenceError",
-    "FileFormatError", "TableSizeError", "NotFittedError", "count_table", "fit_tables", "learn_factor",
+    "FileFormatError", "TableSizeError", "NotFittedError", "count_table", "count_tables", "fit_tables", "learn_factor",
     "table_from_counts", "EM", "SharedGroup", "read_em", "read_tab", "bic_n_neurons", "fit_som", "plot_bic",
     "chain_inference", "ChainResult", "data_log_likelihood",
 ]

@@ -1,5 +1,6 @@
 """One place for numba flags shared by every kernel, and the helpers they share."""
 
+import numpy as np
 from numba import njit
 
 # fastmath without the no-NaN / no-inf assumptions: impossible states are 0 in
@@ -21,3 +22,18 @@ def advance(pos, limits, n):
         pos[j] = 0
         j -= 1
     return False
+
+
+@njit(inline="always", cache=True)
+def accumulate_log(prod, log_sum, x):
+    """Add log(x) (x > 0) to the running total ``log(prod) + log_sum``, taking a
+    logarithm only when ``prod`` leaves [1e-150, 1e150]: a log per message
+    costs more than a small message. Returns the new (prod, log_sum)."""
+    if x > 1e-100 and x < 1e100:
+        prod *= x
+        if prod > 1e150 or prod < 1e-150:
+            log_sum += np.log(prod)
+            prod = 1.0
+    else:
+        log_sum += np.log(x)
+    return prod, log_sum

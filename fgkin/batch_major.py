@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._numba import JIT, PJIT, advance
+from ._numba import JIT, PJIT, accumulate_log, advance
 
 #: Largest table (cells) enumerated densely per message, beyond pairwise factors.
 DENSE_CELLS = 4096
@@ -61,23 +61,6 @@ def _normalise_block(m, lo, hi, s, inv, W):
         row = m[k]
         for b in range(W):
             row[b] *= inv[b]
-
-
-@njit(inline="always", **JIT)
-def _accumulate_block(prod, logs, s, W):
-    """Add log(s[b]) to logs[b] + log(prod[b]) for s[b] > 0, a logarithm only on range exit."""
-    for b in range(W):
-        x = s[b]
-        if x <= 0.0:
-            continue
-        if x > 1e-100 and x < 1e100:
-            p = prod[b] * x
-            if p > 1e150 or p < 1e-150:
-                logs[b] += np.log(p)
-                p = 1.0
-            prod[b] = p
-        else:
-            logs[b] += np.log(x)
 
 
 @njit(**JIT)
@@ -181,7 +164,9 @@ def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, edge_fac
                     break
             _normalise_block(f2v, o, o + K, s, inv, W)
         if want_logz and u < n_up:
-            _accumulate_block(prod, logs, s, W)
+            for b in range(W):
+                if s[b] > 0.0:
+                    prod[b], logs[b] = accumulate_log(prod[b], logs[b], s[b])
     # beliefs
     V = var_off.shape[0] - 1
     max_card = 1

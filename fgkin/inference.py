@@ -274,14 +274,11 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
                           f"(largest message change {change.max():.3g} > tol {tol:g})",
                           ConvergenceWarning, stacklevel=2)
         rows = beliefs if batched else beliefs[0]
-        if query_idx is None:
-            if "columns" not in cg.cache:
-                off = cg.var_off.tolist()
-                cg.cache["columns"] = {n: (off[i], off[i + 1]) for i, n in enumerate(names)}
-            marg = Marginals(rows, cg.cache["columns"])
-        else:
-            off = cg.var_off
-            marg = Marginals(rows, {names[i]: (int(off[i]), int(off[i + 1])) for i in query_idx})
+        if "columns" not in cg.cache:
+            off = cg.var_off.tolist()
+            cg.cache["columns"] = {n: (off[i], off[i + 1]) for i, n in enumerate(names)}
+        cols = cg.cache["columns"]
+        marg = Marginals(rows, cols if query is None else {q: cols[q] for q in query})
         map_state = None
         if mode == "max":
             map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()}

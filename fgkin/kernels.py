@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._numba import JIT, PJIT, advance
+from ._numba import JIT, PJIT, accumulate_log, advance
 
 
 @njit(inline="always", **JIT)
@@ -138,11 +138,9 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
 
     Only configurations whose incoming messages are non-zero are visited, so
     hard or population-coded evidence makes the cost proportional to the
-    number of active states rather than to the table size. Dense pairwise
-    messages take a contiguous, vectorisable path (:func:`_pairwise_dense`).
+    number of active states rather than to the table size. Drivers call
+    :func:`_factor_message`, which tries the dense pairwise path first.
     """
-    if _pairwise_dense(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables):
-        return
     Kt = edge_off[t + 1] - edge_off[t]
     st = edge_stride[t]
     toff = fac_tab_off[f]
@@ -207,18 +205,21 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
 
 
 @njit(inline="always", **JIT)
-def _accumulate(prod, log_sum, x):
-    """Add log(x) to the running total ``log(prod) + log_sum`` (x > 0), taking a
-    logarithm only when ``prod`` leaves [1e-150, 1e150]: a log per message
-    costs more than a small message."""
-    if x > 1e-100 and x < 1e100:
-        prod *= x
-        if prod > 1e150 or prod < 1e-150:
-            log_sum += np.log(prod)
-            prod = 1.0
-    else:
-        log_sum += np.log(x)
-    return prod, log_sum
+def _scratch(max_arity, max_card):
+    """Work buffers of one message computation: (nz, cnt, pos, sstride, soff, new)."""
+    return (np.empty((max_arity, max_card), np.int64), np.empty(max_arity, np.int64),
+            np.empty(max_arity, np.int64), np.empty(max_arity, np.int64), np.empty(max_arity, np.int64),
+            np.empty(max_card))
+
+
+@njit(inline="always", **JIT)
+def _factor_message(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
+                    nz, cnt, pos, sstride, soff):
+    """Factor-to-variable message into ``out``: the dense pairwise path
+    (inlined) when it applies, else :func:`factor_to_var`."""
+    if not _pairwise_dense(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables):
+        factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
+                      tables, nz, cnt, pos, sstride, soff)
 
 
 @njit(inline="always", **JIT)
@@ -337,15 +338,9 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
     -1 unless some variable's belief is all zero (evidence of probability 0).
     """
     tree = tree_roots.shape[0] > 0
-    half = n_up
     log_c = 0.0
     prod_c = 1.0
-    nz = np.empty((max_arity, max_card), np.int64)
-    cnt = np.empty(max_arity, np.int64)
-    pos = np.empty(max_arity, np.int64)
-    sstride = np.empty(max_arity, np.int64)
-    soff = np.empty(max_arity, np.int64)
-    new = np.empty(max_card)
+    nz, cnt, pos, sstride, soff, new = _scratch(max_arity, max_card)
     E = edge_var.shape[0]
     belief_mass = np.empty(var_off.shape[0] - 1)
     U = plan.shape[1]
@@ -358,19 +353,16 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
             e = plan[1, u]
             if plan[0, u] == 0:
                 c = var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
-                if tree and u < half and c > 0.0:
-                    prod_c, log_c = _accumulate(prod_c, log_c, c)
+                if tree and u < n_up and c > 0.0:
+                    prod_c, log_c = accumulate_log(prod_c, log_c, c)
             else:
-                f = edge_fac[e]
-                if not _pairwise_dense(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
-                                       edge_stride, tables):
-                    factor_to_var(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off,
-                                  edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
+                _factor_message(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
+                                edge_stride, tables, nz, cnt, pos, sstride, soff)
                 o = edge_off[e]
                 s, c = _store_message(new, f2v[o:o + edge_off[e + 1] - o], damping, not tree)
                 change = max(change, c)
-                if tree and u < half and s > 0.0:
-                    prod_c, log_c = _accumulate(prod_c, log_c, s)
+                if tree and u < n_up and s > 0.0:
+                    prod_c, log_c = accumulate_log(prod_c, log_c, s)
         if change < tol:
             break
     log_c += np.log(prod_c)
@@ -448,18 +440,10 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, edge_fac, v
         for e in prange(E):
             var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
         for c in prange(n_chunks):
-            nz = np.empty((max_arity, max_card), np.int64)
-            cnt = np.empty(max_arity, np.int64)
-            pos = np.empty(max_arity, np.int64)
-            sstride = np.empty(max_arity, np.int64)
-            soff = np.empty(max_arity, np.int64)
-            new = np.empty(max_card)
+            nz, cnt, pos, sstride, soff, new = _scratch(max_arity, max_card)
             for e in range(c * E // n_chunks, (c + 1) * E // n_chunks):
-                f = edge_fac[e]
-                if not _pairwise_dense(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
-                                       edge_stride, tables):
-                    factor_to_var(f, e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
-                                  tables, nz, cnt, pos, sstride, soff)
+                _factor_message(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
+                                edge_stride, tables, nz, cnt, pos, sstride, soff)
                 o = edge_off[e]
                 ch[e] = _store_message(new, f2v[o:o + edge_off[e + 1] - o], damping, True)[1]
         change = 0.0

@@ -12,7 +12,7 @@ from .errors import DataError, ModelError
 from .factors import Factor
 from .variables import PopulationCode, Variable
 
-__all__ = ["sparse_code", "count_table", "learn_factor", "fit_tables", "table_from_counts"]
+__all__ = ["sparse_code", "count_table", "count_tables", "learn_factor", "fit_tables", "table_from_counts"]
 
 
 def _column(data, name):
@@ -88,6 +88,23 @@ def count_table(variables: Sequence[Variable], data, weights=None, *, columns=No
     if dropna:
         data = _drop_incomplete(data, columns)
     codes = [sparse_code(v, _column(data, c), c) for v, c in zip(variables, columns)]
+    return _counts(variables, codes, weights)
+
+
+def count_tables(scopes: Sequence[Sequence[Variable]], data, weights=None) -> list:
+    """:func:`count_table` for several scopes over the same data, each
+    variable's column encoded once (a model whose factors share variables,
+    e.g. one star factor per output over the same inputs)."""
+    codes = {}
+    for scope in scopes:
+        for v in scope:
+            if id(v) not in codes:
+                codes[id(v)] = sparse_code(v, _column(data, v.name), v.name)
+    return [_counts(scope, [codes[id(v)] for v in scope], weights) for scope in scopes]
+
+
+def _counts(variables, codes, weights):
+    """Count table of the variables from their sparse codes (see :func:`count_table`)."""
     N = codes[0][0].shape[0] if codes else 0
     if weights is None:
         w = np.ones(N)

@@ -75,10 +75,11 @@ class MarkovChainIK:
         self.pose_codes_, self.joint_codes_ = pose, joints
         K, Z = self.n_states, self.pose_states**3
         t1, t2, t3 = joints
-        self.T1_ = fgkin.count_table(pose + [t1], df).reshape(Z, K)
-        self.T2_ = fgkin.count_table(pose + [t1, t2], df).reshape(Z, K * K)
-        self.T3_ = fgkin.count_table(pose + [t2, t3], df).reshape(Z, K * K)
-        self.N2_ = fgkin.count_table(pose + [t2], df).reshape(Z, K)
+        c1, c12, c23, c2 = fgkin.count_tables([pose + [t1], pose + [t1, t2], pose + [t2, t3], pose + [t2]], df)
+        self.T1_ = c1.reshape(Z, K)
+        self.T2_ = c12.reshape(Z, K * K)
+        self.T3_ = c23.reshape(Z, K * K)
+        self.N2_ = c2.reshape(Z, K)
         return self
 
     def predict(self, x):

@@ -13,7 +13,7 @@ from fgkin import DataError, NotFittedError, PopulationCode
 
 from .kinematics import Omnibot, PlanarArm
 
-__all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes"]
+__all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes", "rows_in_range"]
 
 
 def _frame(x, columns, what):
@@ -45,6 +45,13 @@ def check_query(code, values):
         raise DataError(f"query column {code.name!r} row {i}: {v[i]:.6g} is outside the learned range "
                         f"[{code.low:.6g}, {code.high:.6g}]")
     return v
+
+
+def rows_in_range(codes, frame, columns):
+    """Boolean mask of the rows of ``frame`` whose ``columns`` all lie within
+    the ranges of the learned ``codes`` (a dict name -> code): the queries a
+    model can answer without :func:`check_query` raising."""
+    return np.all([(frame[c] >= codes[c].low) & (frame[c] <= codes[c].high) for c in columns], axis=0)
 
 
 def make_codes(df, columns, n_states, margin=0.0, width_factor=1.0):
@@ -130,8 +137,7 @@ class StarModel:
         for w in widths:
             probe = copy.copy(self)
             probe._fit_tables(train, w)
-            inside = np.all([(val[c] >= probe.codes_[c].low) & (val[c] <= probe.codes_[c].high)
-                             for c in self.inputs], axis=0)   # rows the split's codes can answer
+            inside = rows_in_range(probe.codes_, val, self.inputs)
             pred = probe.predict(val.loc[inside, list(self.inputs)].to_numpy())
             scores[w] = float(np.mean(nrmse(val.loc[inside, list(self.outputs)].to_numpy(), pred)) * 100)
         return scores
@@ -146,10 +152,9 @@ class StarModel:
                  + make_codes(df, self.outputs, self.n_states, self.margin, ow))
         self.codes_ = {c.name: c for c in codes}
         self.graphs_ = {}
-        for o in self.outputs:
-            scope = [self.codes_[c] for c in self.inputs + (o,)]
+        scopes = [[self.codes_[c] for c in self.inputs + (o,)] for o in self.outputs]
+        for o, scope, counts in zip(self.outputs, scopes, fgkin.count_tables(scopes, df)):
             g = fgkin.FactorGraph(scope)
-            counts = fgkin.count_table(scope, df)
             g.add_factor([c.name for c in scope], counts + self.pseudo_count, name=f"f_{o}")
             self.graphs_[o] = g
 
@@ -185,7 +190,8 @@ class OmnibotIK(StarModel):
     ``max(1, 2.5 (K - 1) / 49)`` spacings, about 5% of the wheel's range (2.5
     spacings at K = 50). They smooth the posterior over the wheel's neurons, a
     mixture of the nearby samples' codes, so that its peak follows their
-    average. Chosen on a validation split of independent babbling: mean NRMSE
+    average. Chosen on a validation split of independent babbling
+    (``benchmarks/kinematics_choices.py``): mean NRMSE
     0.354% at 1.0 and 0.306% at 2.5 spacings for K = 50; at K = 15 1.0 is best
     (1.361%; 2.5 gives 1.513%)."""
 
@@ -245,7 +251,7 @@ class ArmIK:
         (the joints are its outputs, where wide curves smooth the posterior
         mixture), ``max(1, 3.0 (K - 1) / 49)``: 3.0 at K = 50, about 6% of each
         joint's range (validation NRMSE at K = 50: 1.73% at 1.0, 1.47% at 3.0;
-        at K = 30: 2.30% at 1.0, 2.17% at 1.8).
+        at K = 30: 2.30% at 1.0, 2.17% at 1.8; ``benchmarks/kinematics_choices.py``).
     pose_width_factor : float or sequence of float
         Tuning width of the pose codes relative to their spacing. With
         ``"decoupled"`` a sequence is a set of candidates chosen on a
@@ -292,13 +298,14 @@ class ArmIK:
         joints = make_codes(df, PlanarArm.joints, K, 0.0, 0.6 if self.width_factor is None else self.width_factor)
         pose = make_codes(df, PlanarArm.pose, K, 0.0, self.pose_width_factor)
         self.codes_ = {c.name: c for c in joints + pose}
-        prior = fgkin.count_table(joints, df) + self.pseudo_count
+        prior, *counts = fgkin.count_tables([joints] + [joints + [p] for p in pose], df)
+        prior += self.pseudo_count
         if self.elbow_down:
             prior[:, joints[1].centres < 0, :] = 0.0
         self.prior_ = prior / prior.sum()
         tabs = []
-        for p in pose:
-            c = fgkin.count_table(joints + [p], df) + self.pseudo_count
+        for c in counts:
+            c += self.pseudo_count
             c /= c.sum(axis=3, keepdims=True)          # P(p | theta)
             tabs.append(np.ascontiguousarray(c.reshape(-1, K).T))
         self.tables_ = np.stack(tabs)

@@ -143,14 +143,15 @@ NB03 = [
     "Noise on the measured pose is noise on the inverse model's inputs, so the model learns a shrunk inverse. "
     "The paper holds each command and averages the middle of its measured motion: with 100 samples per command "
     "the noise on the averages is 7x smaller. The input width is chosen on a validation split.",
-    "from fgkin_robots import average_holds\n"
+    "from fgkin_robots import average_holds\nfrom fgkin_robots.models import rows_in_range\n"
     "for s in (0.0, 0.15):\n"
     "    held = average_holds(arm.babble(8000 * 100, hold=100, noise=s, seed=2), 100, arm.joints)\n"
     "    m = ArmIK(n_states=30, structure='decoupled', pose_width_factor=(0.4, 0.6, 0.8)).fit(held)\n"
-    "    inside = np.all([(test[c] >= m.model_.codes_[c].low) & (test[c] <= m.model_.codes_[c].high)\n"
-    "                     for c in arm.pose], axis=0)\n"
-    "    e = 100 * nrmse(test[inside][list(arm.joints)].to_numpy(), m.predict(test[inside][['x', 'y', 'alpha']]).to_numpy())\n"
-    "    print(f'noise {s:.0%}: {len(held)} averaged commands, width {m.model_.width_factor_}, NRMSE % {np.round(e, 2)}')",
+    "    inside = rows_in_range(m.model_.codes_, test, arm.pose)   # queries inside the babbled range\n"
+    "    q = test[inside]\n"
+    "    e = 100 * nrmse(q[list(arm.joints)].to_numpy(), m.predict(q[['x', 'y', 'alpha']]).to_numpy())\n"
+    "    print(f'noise {s:.0%}: {len(held)} averaged commands, width {m.model_.width_factor_}, '\n"
+    "          f'NRMSE % {np.round(e, 2)}')",
 ]
 
 NB04 = [

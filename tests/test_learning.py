@@ -26,6 +26,20 @@ def test_soft_counts_equal_the_outer_product_twin():
     np.testing.assert_allclose(got, ref, atol=1e-12)
 
 
+def test_count_tables_share_encodings_and_equal_the_outer_product_twin():
+    rng = np.random.default_rng(1)
+    a = PopulationCode("a", 0, 1, 12)
+    b = Variable("b", 3)
+    c = PopulationCode("c", -2, 2, 9)
+    df = pd.DataFrame({"a": rng.uniform(0, 1, 300), "b": rng.integers(0, 3, 300), "c": rng.uniform(-2, 2, 300)})
+    w = rng.random(300)
+    ab, ac, bca = fgkin.count_tables([[a, b], [a, c], [b, c, a]], df, weights=w)
+    A, B, C = a.encode(df.a), np.eye(3)[df.b], c.encode(df.c)
+    np.testing.assert_allclose(ab, np.einsum("n,ni,nj->ij", w, A, B), atol=1e-12)
+    np.testing.assert_allclose(ac, np.einsum("n,ni,nj->ij", w, A, C), atol=1e-12)
+    np.testing.assert_allclose(bca, np.einsum("n,ni,nj,nk->ijk", w, B, C, A), atol=1e-12)
+
+
 def test_conditional_and_joint_tables_with_pseudo_counts():
     df = pd.DataFrame({"p": [0, 0, 0, 1], "c": [1, 1, 0, 1]})
     p, c = Variable("p", 2), Variable("c", 2)

@@ -1,0 +1,62 @@
+"""The figures behind two modelling choices of fgkin_robots, as the README and
+the docstrings quote them.
+
+Run:  python benchmarks/kinematics_choices.py
+
+1. Output tuning widths of the star IK models, on a validation split of
+   independent babbling (seed 5, 200,000 samples, 2,000 held out): mean NRMSE
+   in % for each candidate width (in spacings of the output code).
+2. Fig. 7c's full arm model at K = 50 learned from 200,000 vs 600,000
+   samples, on fgkin-bench's 2,000 held-out queries (seed 1000).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from fgkin_robots import ArmIK, Omnibot, PlanarArm  # noqa: E402
+from fgkin_robots.metrics import nrmse  # noqa: E402
+from fgkin_robots.models import StarModel, rows_in_range  # noqa: E402
+
+CANDIDATES = {  # robot -> input width, {K: output widths}
+    "omnibot": (0.5, {15: (1.0, 2.5), 50: (1.0, 2.5)}),
+    "arm": (0.4, {15: (1.0, 3.0), 30: (1.0, 1.8, 3.0), 50: (1.0, 3.0)}),
+}
+
+
+def output_widths():
+    print("| robot | K | output width (spacings) | validation NRMSE % |")
+    print("|---|---|---|---|")
+    robots = {"omnibot": (Omnibot(), Omnibot.body, Omnibot.wheels), "arm": (PlanarArm(), PlanarArm.pose,
+                                                                             PlanarArm.joints)}
+    for name, (robot, ins, outs) in robots.items():
+        df = robot.babble(200_000, seed=5)
+        perm = np.random.default_rng(0).permutation(len(df))
+        val, train = df.iloc[perm[:2000]], df.iloc[perm[2000:]]
+        width, per_k = CANDIDATES[name]
+        for K, widths in per_k.items():
+            for ow in widths:
+                m = StarModel(ins, outs, K, width_factor=width, output_width_factor=ow).fit(train)
+                inside = rows_in_range(m.codes_, val, ins)
+                err = nrmse(val.loc[inside, list(outs)].to_numpy(), m.predict(val.loc[inside, list(ins)].to_numpy()))
+                print(f"| {name} | {K} | {ow} | {100 * err.mean():.3f} |", flush=True)
+
+
+def full_model_data():
+    arm = PlanarArm()
+    test = arm.babble(2000, seed=1000)
+    print("\n| full model, K=50 | theta1 | theta2 | theta3 |")
+    print("|---|---|---|---|")
+    for n in (200_000, 600_000):
+        pred = ArmIK(50, "full").fit(arm.babble(n, seed=0)).predict(test[list(arm.pose)].to_numpy())
+        err = 100 * nrmse(test[list(arm.joints)].to_numpy(), pred)
+        print(f"| {n} samples | " + " | ".join(f"{e:.2f}" for e in err) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    output_widths()
+    full_model_data()
