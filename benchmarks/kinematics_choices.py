@@ -8,6 +8,10 @@ Run:  python benchmarks/kinematics_choices.py
    in % for each candidate width (in spacings of the output code).
 2. Fig. 7c's full arm model at K = 50 learned from 200,000 vs 600,000
    samples, on fgkin-bench's 2,000 held-out queries (seed 1000).
+3. The arm IK refined on the learned forward model (``ArmIK(refine=...)``),
+   on the same validation split as 1: mean NRMSE in % for the forward
+   model's joint tuning width (spacings; its pose codes 2.5 spacings at
+   K = 50) and the number of Gauss-Newton steps.
 """
 
 from __future__ import annotations
@@ -57,6 +61,26 @@ def full_model_data():
         print(f"| {n} samples | " + " | ".join(f"{e:.2f}" for e in err) + " |", flush=True)
 
 
+def refinement():
+    arm = PlanarArm()
+    df = arm.babble(200_000, seed=5)
+    perm = np.random.default_rng(0).permutation(len(df))
+    val, train = df.iloc[perm[:2000]], df.iloc[perm[2000:]]
+    print("\n| K | forward joint width | steps 0 | 1 | 2 | 3 |")
+    print("|---|---|---|---|---|---|")
+    for K in (15, 30, 50):
+        for jw in (0.5, 0.6, 0.8):
+            ik = ArmIK(K, "decoupled", refine=1, forward_widths=(jw, 2.5)).fit(train)
+            inside = rows_in_range(ik.model_.codes_, val, arm.pose)
+            query, truth = val.loc[inside, list(arm.pose)].to_numpy(), val.loc[inside, list(arm.joints)].to_numpy()
+            errs = []
+            for steps in range(4):
+                ik.refine = steps
+                errs.append(100 * nrmse(truth, ik.predict(query)).mean())
+            print(f"| {K} | {jw} | " + " | ".join(f"{e:.3f}" for e in errs) + " |", flush=True)
+
+
 if __name__ == "__main__":
     output_widths()
     full_model_data()
+    refinement()

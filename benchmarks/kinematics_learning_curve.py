@@ -32,21 +32,25 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="+", default=[5000, 10000, 20000, 50000, 200000])
     args = ap.parse_args(argv)
-    robots = {
-        "omnibot": (Omnibot(), lambda K: OmnibotIK(K), Omnibot.body, Omnibot.wheels),
-        "arm": (PlanarArm(), lambda K: ArmIK(K, "decoupled"), PlanarArm.pose, PlanarArm.joints),
+    robots = {  # name -> robot, {column: model factory}, inputs, outputs
+        "omnibot": (Omnibot(), {"fg K=30": lambda: OmnibotIK(30), "fg K=50": lambda: OmnibotIK(50)},
+                    Omnibot.body, Omnibot.wheels),
+        "arm": (PlanarArm(), {"fg K=30": lambda: ArmIK(30, "decoupled"), "fg K=50": lambda: ArmIK(50, "decoupled"),
+                              "fg K=50 +fk": lambda: ArmIK(50, "decoupled", refine=3)},
+                PlanarArm.pose, PlanarArm.joints),
     }
-    print("| robot | n_train | fg K=30 | fg K=50 | kNN |")
-    print("|---|---|---|---|---|")
-    for name, (robot, make, ins, outs) in robots.items():
+    print("| robot | n_train | fg K=30 | fg K=50 | fg K=50 +fk | kNN |")
+    print("|---|---|---|---|---|---|")
+    for name, (robot, models, ins, outs) in robots.items():
         smallest = robot.babble(min(args.sizes), seed=0)
         test = _inside(robot.babble(3000, seed=1000), smallest, ins, 2000)
         truth, query = test[list(outs)].to_numpy(), test[list(ins)].to_numpy()
         for n in args.sizes:
             train = robot.babble(n, seed=0)
-            errs = [nrmse(truth, make(K).fit(train).predict(query)).mean() * 100 for K in (30, 50)]
-            errs.append(nrmse(truth, KNNRegressor(ins, outs).fit(train).predict(query)).mean() * 100)
-            print(f"| {name} | {n} | " + " | ".join(f"{e:.2f}" for e in errs) + " |", flush=True)
+            errs = {c: nrmse(truth, make().fit(train).predict(query)).mean() * 100 for c, make in models.items()}
+            errs["kNN"] = nrmse(truth, KNNRegressor(ins, outs).fit(train).predict(query)).mean() * 100
+            cells = [f"{errs[c]:.2f}" if c in errs else "-" for c in ("fg K=30", "fg K=50", "fg K=50 +fk", "kNN")]
+            print(f"| {name} | {n} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":

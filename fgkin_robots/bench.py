@@ -27,7 +27,9 @@ from .trajectory import follow_path, plot_path, rectangle, tracking_error  # noq
 
 # the paper's NRMSE figures (percent) for IK, where it gives one
 PAPER = {("arm", "fg-full", 50): 2.9, ("arm", "fg-full", 30): 5.7, ("arm", "fg-decoupled", 50): 2.9,
-         ("arm", "fg-decoupled", 30): 5.7, ("arm", "fg-markov", 25): 3.3}
+         ("arm", "fg-decoupled", 30): 5.7, ("arm", "fg-decoupled+fk", 50): 2.9, ("arm", "fg-decoupled+fk", 30): 5.7,
+         ("arm", "fg-markov", 25): 3.3}
+REFINE = 3       # Gauss-Newton steps on the learned forward model for the "+fk" rows
 HOLD = 100       # samples per held command in the hold-averaged noise sweep
 N_HELD = 40_000  # held commands in that sweep
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
@@ -140,6 +142,10 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
         for K in ((15, 30, 50) if noise == 0 else (50,)):
             _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
                  arm.pose, arm.joints)
+        # the decoupled BP answer refined on the learned forward model (Fig. 7c's factors, ArmIK(refine=...))
+        for K in (((50,) if quick else (15, 30, 50)) if noise == 0 else ()):
+            _run(rows, preds, "arm", "fg-decoupled+fk", K, noise,
+                 lambda K=K: ArmIK(K, "decoupled", refine=REFINE), train, test, arm.pose, arm.joints)
         _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
              arm.pose, arm.joints)
     for noise in avg_noises:
@@ -170,6 +176,9 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     correlation_plot(out / "omnibot_ik_m1.png", omni_frames, "m1", "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
     arm_frames = [(f"K={K}", preds[f"arm_fg-decoupled_K{K}_noise0"]) for K in (50, 30, 15)]
     correlation_plot(out / "arm_ik_theta1.png", arm_frames, "theta1", "Arm IK, theta1 (Fig. 14a)")
+    refined = [("BP, K=50", preds["arm_fg-decoupled_K50_noise0"]),
+               ("BP + learned FK, K=50", preds["arm_fg-decoupled+fk_K50_noise0"])]
+    correlation_plot(out / "arm_ik_refined_theta2.png", refined, "theta2", "Arm IK refined on the learned FK")
     correlation_plot(out / "arm_markov_theta1.png", [("K=25", preds["arm_fg-markov_K25_noise0"])], "theta1",
                      "Arm IK, Markov chain (Fig. 14b)")
     return df

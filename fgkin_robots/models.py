@@ -260,12 +260,39 @@ class ArmIK:
     decode : str
         Readout of the joints' marginals (see :meth:`fgkin.PopulationCode.decode`).
     elbow_down : bool
-        Zero prior mass on theta2 < 0.
+        Zero prior mass on theta2 < 0 (and, when refining, theta2 kept >= 0).
+    refine : int
+        Gauss-Newton steps on the learned forward model after the BP answer
+        (default 0: the paper's models as they are). With ``refine > 0``,
+        ``fit`` also learns the forward model of Fig. 7c as star factors
+        f(theta1, theta2, theta3, p) (:class:`ArmFK`), and ``predict`` moves
+        each BP answer so that the decoded forward model reproduces the queried
+        pose (:func:`fgkin_robots.refine.refine_inverse`: finite-difference
+        Jacobians of the learned model, damping 1e-3, steps of at most two
+        spacings of the joint codes). The BP posterior has the resolution of
+        its codes and is biased where the inverse bends sharply (near the
+        stretched arm); the forward mapping is smooth over the uniformly
+        babbled joints, so its learned model is several times more accurate
+        (``benchmarks/kinematics_choices.py`` prints the validation figures
+        behind these defaults).
+    forward_widths : (float, float)
+        Tuning widths of that forward model: its joint codes (in spacings) and
+        its pose codes (spacings at K = 50, the same fraction of the range at
+        other K, see :func:`output_width`).
+
+    Attributes
+    ----------
+    model_ : the fitted decoupled or Markov model (None for ``"full"``).
+    forward_ : :class:`ArmFK`, the learned forward model (only with ``refine``).
+    residual_ : ndarray of shape (N,)
+        After a refined ``predict``: the distance between the learned forward
+        model's pose at each answer and the query, in fractions of each pose
+        variable's range (Euclidean over x, y, alpha).
     """
 
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
                  pose_width_factor: float = 0.4, decode: str = "peak", elbow_down: bool = True,
-                 pseudo_count: float = 1e-3):
+                 pseudo_count: float = 1e-3, refine: int = 0, forward_widths: tuple[float, float] = (0.5, 2.5)):
         if structure not in ("full", "decoupled", "markov"):
             raise ValueError(f"structure must be 'full', 'decoupled' or 'markov', got {structure!r}")
         self.n_states = n_states
@@ -275,11 +302,19 @@ class ArmIK:
         self.decode = decode
         self.elbow_down = elbow_down
         self.pseudo_count = pseudo_count
+        self.refine = refine
+        self.forward_widths = forward_widths
 
     def fit(self, df):
         """Learn from a babbling DataFrame (theta1..3, x, y, alpha); returns self."""
         if self.structure != "decoupled" and np.ndim(self.pose_width_factor):
             raise ValueError("a sequence of pose_width_factor candidates needs structure='decoupled'")
+        if int(self.refine) != self.refine or self.refine < 0:
+            raise ValueError(f"refine must be a number of steps >= 0, got {self.refine!r}")
+        if self.refine:
+            jw, pw = self.forward_widths
+            self.forward_ = ArmFK(self.n_states, width_factor=jw,
+                                  output_width_factor=output_width(self.n_states, pw)).fit(df)
         if self.structure == "markov":
             from .markov import MarkovChainIK
 
@@ -343,15 +378,31 @@ class ArmIK:
         import pandas as pd
 
         self._check()
+        a, frame = _frame(x, PlanarArm.pose, "ArmIK.predict")
         if self.model_ is not None:
-            out = self.model_.predict(x)
+            out = np.asarray(self.model_.predict(a))
             if self.structure == "markov":
                 self.n_iter_, self.divergence_ = self.model_.n_iter_, self.model_.divergence_
-            return out
-        _, frame = _frame(x, PlanarArm.pose, "ArmIK.predict")
-        b = self.beliefs(x)
-        out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
+        else:
+            b = self.beliefs(a)
+            out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
+        if self.refine:
+            out = self._refine(out, a)
         return pd.DataFrame(out, columns=list(PlanarArm.joints)) if frame else out
+
+    def _refine(self, start, poses):
+        from .refine import refine_inverse
+
+        fk = self.forward_
+        lo = np.array([fk.codes_[j].low for j in PlanarArm.joints])
+        hi = np.array([fk.codes_[j].high for j in PlanarArm.joints])
+        if self.elbow_down:
+            lo[1] = max(lo[1], 0.0)
+        scale = np.array([fk.codes_[p].high - fk.codes_[p].low for p in PlanarArm.pose])
+        out, self.residual_ = refine_inverse(fk.predict, start, poses, lo, hi, n_iter=int(self.refine),
+                                             damping=1e-3, max_step=2.0 / (self.n_states - 1),
+                                             target_scale=scale)
+        return out
 
 
 class KNNRegressor:

@@ -161,9 +161,14 @@ def test_bench_quick_writes_results(tmp_path, capsys):
     assert set(bench.COLUMNS) <= set(df.columns)
     fg = df[(df.robot == "arm") & (df.model == "fg-decoupled") & (df.n_states == 50) & (df.noise == 0)]
     assert len(fg) == 3 and fg.nrmse.max() < 4.0
+    # refined on the learned forward model, the K = 50 arm IK beats the kNN on every joint
+    ref = df[(df.robot == "arm") & (df.model == "fg-decoupled+fk") & (df.noise == 0)].set_index("target")
+    knn = df[(df.robot == "arm") & (df.model == "knn") & (df.noise == 0)].set_index("target")
+    assert len(ref) == 3 and (ref.nrmse < knn.nrmse.loc[ref.index]).all()
     om = df[(df.robot == "omnibot") & (df.model == "fg") & (df.n_states == 50) & (df.noise == 0)]
     assert om.nrmse.max() < 2.0
-    assert (tmp_path / "omnibot_ik_m1.png").exists() and (tmp_path / "arm_ik_theta1.png").exists()
+    for png in ("omnibot_ik_m1", "arm_ik_theta1", "arm_ik_refined_theta2"):
+        assert (tmp_path / f"{png}.png").exists(), png
     assert len(list((tmp_path / "predictions").glob("*.csv"))) >= 10
     assert "IK NRMSE" in capsys.readouterr().out
 

@@ -1,0 +1,108 @@
+"""Inverse kinematics refined on a learned forward model (damped Gauss-Newton).
+
+A population-coded IK model answers with a resolution of about one spacing of
+its codes: its posterior is a mixture of the training samples near the query,
+and where the inverse mapping bends sharply (the arm near its stretched pose)
+that mixture is biased. The forward model, learned from the same babbling, is
+much better conditioned (the babbling is uniform over its inputs and the
+mapping is smooth there), so a few Gauss-Newton steps that make the learned
+forward model reproduce the target remove most of that bias. Nothing here
+uses the analytic kinematics: the Jacobian is a finite difference of the
+learned model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from fgkin import DataError
+
+__all__ = ["refine_inverse"]
+
+
+def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, low, high, *,
+                   n_iter: int = 2, damping: float = 1e-3, max_step: float = 0.04, fd_step: float = 0.003,
+                   target_scale=None):
+    """Refine inverse solutions so that ``forward(x)`` matches ``target``.
+
+    Each iteration linearises the forward model by one-sided finite
+    differences (``n_in + 1`` batched calls of ``forward``) and
+    takes one damped (Levenberg-Marquardt) Gauss-Newton step for every query
+    at once, in coordinates where each input spans [0, 1] of ``[low, high]``
+    and each output is divided by ``target_scale``. A step longer than
+    ``max_step`` in any input is shortened to it, and the solution stays
+    inside the bounds.
+
+    Parameters
+    ----------
+    forward : callable
+        Batched forward model, (N, n_in) array -> (N, n_out) array.
+    start : array_like, shape (N, n_in)
+        Initial inverse solutions (e.g. the BP answer), in input units.
+    target : array_like, shape (N, n_out)
+        The outputs to reach, in output units.
+    low, high : array_like, shape (n_in,)
+        Bounds of each input (the range the forward model was learned on).
+    n_iter : int
+        Gauss-Newton steps.
+    damping : float
+        Levenberg-Marquardt term added to the diagonal of J^T J (scaled units).
+    max_step : float
+        Largest change of any input per step, as a fraction of its range.
+    fd_step : float
+        Step of the finite differences, as a fraction of each input's range.
+    target_scale : array_like, shape (n_out,), optional
+        Scale of each output, e.g. its learned range (default 1: the outputs'
+        own units). Fixed per model, so that an answer does not depend on
+        which other queries share the batch.
+
+    Returns
+    -------
+    x : ndarray, shape (N, n_in)
+        Refined solutions, in input units.
+    residual : ndarray, shape (N,)
+        Euclidean norm of ``(forward(x) - target) / target_scale`` at the
+        returned solutions.
+    """
+    x = np.array(start, dtype=float, ndmin=2)
+    t = np.array(target, dtype=float, ndmin=2)
+    lo, hi = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    n, d = x.shape
+    if t.shape[0] != n:
+        raise DataError(f"refine_inverse: {n} start rows but {t.shape[0]} target rows")
+    if lo.shape != (d,) or hi.shape != (d,) or np.any(hi <= lo):
+        raise DataError(f"refine_inverse: low and high must be {d} values with low < high")
+    for name, a in (("start", x), ("target", t)):
+        if not np.all(np.isfinite(a)):
+            i, j = np.argwhere(~np.isfinite(a))[0]
+            raise DataError(f"refine_inverse: {name} row {i} column {j} is not finite ({a[i, j]})")
+    if n_iter < 0 or damping < 0 or max_step <= 0 or fd_step <= 0:
+        raise ValueError("refine_inverse: n_iter and damping must be >= 0, max_step and fd_step > 0")
+    scale = np.ones(t.shape[1]) if target_scale is None else np.asarray(target_scale, dtype=float)
+    if scale.shape != (t.shape[1],) or np.any(scale <= 0):
+        raise DataError(f"refine_inverse: target_scale must be {t.shape[1]} positive values")
+    span = hi - lo
+    u = np.clip((x - lo) / span, 0.0, 1.0)
+    to_x = lambda v: np.clip(lo + v * span, lo, hi)
+    f = lambda v: np.asarray(forward(to_x(v)), dtype=float) / scale
+    goal = t / scale
+    eye = np.eye(d)
+    for _ in range(n_iter):
+        f0 = f(u)
+        r = goal - f0
+        J = np.empty((n, r.shape[1], d))
+        for j in range(d):
+            # one-sided differences (d + 1 evaluations per step), backwards at the upper bound
+            h = np.where(u[:, j] + fd_step <= 1.0, fd_step, -fd_step)
+            up = u.copy()
+            up[:, j] += h
+            J[:, :, j] = (f(up) - f0) / h[:, None]
+        A = np.einsum("nki,nkj->nij", J, J) + damping * eye
+        g = np.einsum("nki,nk->ni", J, r)
+        step = np.linalg.solve(A, g[..., None])[..., 0]
+        longest = np.abs(step).max(axis=1, keepdims=True)
+        step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
+        u = np.clip(u + step, 0.0, 1.0)
+    return to_x(u), np.linalg.norm(goal - f(u), axis=1)

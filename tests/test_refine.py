@@ -1,0 +1,113 @@
+"""IK refinement on a learned forward model (fgkin_robots.refine)."""
+
+import numpy as np
+import pytest
+
+from fgkin import DataError
+from fgkin_robots import ArmIK, KNNRegressor, Omnibot, PlanarArm, nrmse
+from fgkin_robots.refine import refine_inverse
+
+ARM = PlanarArm()
+LO = np.array([a for a, _ in ARM.joint_limits])
+HI = np.array([b for _, b in ARM.joint_limits])
+
+
+def _arm_queries(n, seed):
+    rng = np.random.default_rng(seed)
+    # keep away from the joint limits and the stretched arm, where a step may be clipped
+    t = LO + 0.05 * (HI - LO) + 0.9 * (HI - LO) * rng.random((n, 3))
+    t[:, 1] = np.maximum(t[:, 1], 0.3)
+    return t, ARM.forward(t)
+
+
+def test_gauss_newton_on_the_exact_forward_model_recovers_the_closed_form_inverse():
+    truth, poses = _arm_queries(200, 0)
+    start = truth + np.random.default_rng(1).normal(0, 0.05, truth.shape)   # about one K=50 spacing off
+    x, res = refine_inverse(ARM.forward, start, poses, LO, HI, n_iter=8, damping=1e-9, max_step=0.1,
+                            fd_step=1e-6, target_scale=[100.0, 100.0, 10.0])
+    np.testing.assert_allclose(x, ARM.inverse(poses), atol=1e-6)
+    assert res.max() < 1e-7
+    # fewer steps leave a larger error: each step really moves towards the solution
+    x1, res1 = refine_inverse(ARM.forward, start, poses, LO, HI, n_iter=1, damping=1e-9, max_step=0.1,
+                              fd_step=1e-6, target_scale=[100.0, 100.0, 10.0])
+    assert np.abs(x1 - truth).max() < np.abs(start - truth).max() and res1.max() > res.max()
+
+
+def test_one_step_solves_a_linear_forward_model():
+    bot = Omnibot()   # wheels -> body velocity is linear, so the undamped step is the exact inverse
+    q = np.random.default_rng(2).uniform(-400, 400, (50, 3))
+    v = bot.forward(q)
+    x, res = refine_inverse(bot.forward, np.zeros_like(q), v, [-500] * 3, [500] * 3, n_iter=1, damping=0.0,
+                            max_step=1.0, fd_step=1e-3)
+    np.testing.assert_allclose(x, q, atol=1e-6)
+    assert res.max() < 1e-9
+
+
+def test_steps_are_capped_and_stay_inside_the_bounds():
+    bot = Omnibot()
+    q = np.array([[400.0, -300.0, 100.0]])
+    lo, hi = np.full(3, -500.0), np.full(3, 500.0)
+    x, _ = refine_inverse(bot.forward, np.zeros((1, 3)), bot.forward(q), lo, hi, n_iter=1, damping=0.0,
+                          max_step=0.1, fd_step=1e-3)
+    # the step is shortened so that no input moves more than 10% of its range; the direction is kept
+    assert np.abs(x).max() == pytest.approx(100.0)
+    np.testing.assert_allclose(x / np.abs(x).max(), q / np.abs(q).max(), atol=1e-6)
+    # a target beyond reach ends on the bound
+    far = bot.forward(np.array([[900.0, 0.0, 0.0]]))
+    x, res = refine_inverse(bot.forward, np.zeros((1, 3)), far, lo, hi, n_iter=20, damping=0.0, max_step=1.0,
+                            fd_step=1e-3)
+    assert x[0, 0] == 500.0 and np.all((x >= lo) & (x <= hi)) and res[0] > 0
+
+
+def test_refine_inverse_errors_name_the_problem():
+    f = ARM.forward
+    t, p = _arm_queries(5, 3)
+    bad = t.copy()
+    bad[3, 2] = np.nan
+    with pytest.raises(DataError, match="start row 3 column 2"):
+        refine_inverse(f, bad, p, LO, HI)
+    with pytest.raises(DataError, match="5 start rows but 4 target rows"):
+        refine_inverse(f, t, p[:4], LO, HI)
+    with pytest.raises(DataError, match="low < high"):
+        refine_inverse(f, t, p, HI, LO)
+    with pytest.raises(DataError, match="target_scale"):
+        refine_inverse(f, t, p, LO, HI, target_scale=[1.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="n_iter"):
+        refine_inverse(f, t, p, LO, HI, n_iter=-1)
+    with pytest.raises(ValueError, match="refine"):
+        ArmIK(15, "decoupled", refine=1.5).fit(ARM.babble(1000))
+
+
+@pytest.fixture(scope="module")
+def babbling():
+    return ARM.babble(60000, seed=31), ARM.babble(1000, seed=32)
+
+
+def test_refined_arm_ik_beats_its_start_and_the_knn(babbling):
+    """The README's arm claim at the quick benchmark's scale (60,000 samples,
+    K = 30): the BP answer refined on the learned forward model is below the
+    validated kNN on every joint, and far below the unrefined BP answer."""
+    train, test = babbling
+    truth, query = test[list(ARM.joints)].to_numpy(), test[list(ARM.pose)].to_numpy()
+    ik = ArmIK(30, "decoupled", refine=3).fit(train)
+    pred = ik.predict(query)
+    refined = nrmse(truth, pred)
+    plain_pred = ArmIK(30, "decoupled").fit(train).predict(query)
+    plain = nrmse(truth, plain_pred)
+    knn = nrmse(truth, KNNRegressor(ARM.pose, ARM.joints).fit(train).predict(query))
+    assert np.all(refined < knn), (refined, knn)
+    assert np.all(refined < 0.6 * plain), (refined, plain)
+    assert ik.residual_.shape == (len(query),) and np.median(ik.residual_) < 1e-3
+    # elbow-down kept, and the gripper (analytic FK of the answers) much closer to the targets
+    assert pred[:, 1].min() >= 0.0
+    miss = lambda p: np.median(np.hypot(*(ARM.forward(p)[:, :2] - query[:, :2]).T))
+    assert miss(pred) < 0.7 * miss(plain_pred), (miss(pred), miss(plain_pred))
+
+
+def test_refined_answers_do_not_depend_on_the_batch(babbling):
+    train, test = babbling
+    query = test[list(ARM.pose)].to_numpy()
+    ik = ArmIK(15, "full", refine=2).fit(train)
+    whole = ik.predict(query)
+    np.testing.assert_allclose(ik.predict(query[7:19]), whole[7:19], rtol=0, atol=1e-12)
+    assert hasattr(ik, "forward_") and ik.forward_.n_states == 15
