@@ -12,6 +12,8 @@ def build(name, cells):
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     nb.cells = [nbf.v4.new_markdown_cell(c[3:]) if c.startswith("md:") else nbf.v4.new_code_cell(c)
                 for c in cells]
+    for i, cell in enumerate(nb.cells):   # stable ids: rebuilding leaves unchanged notebooks unchanged
+        cell["id"] = f"cell-{i:02d}"
     nbf.write(nb, HERE / name)
 
 
@@ -132,6 +134,18 @@ NB03 = [
     "print('NRMSE % per joint:', np.round(100 * nrmse(test[list(arm.joints)].to_numpy(), pred.to_numpy()), 2))\n"
     "plt.plot(test.theta1, pred.theta1, '.', ms=3); plt.plot([-1.6, 1.6], [-1.6, 1.6], 'k-'); "
     "plt.xlabel('true theta1'); plt.ylabel('estimated');",
+    "md:## Refining on the learned forward model\n"
+    "The BP answer has the resolution of the codes and is biased where the inverse bends sharply (near the "
+    "stretched arm, theta2 -> 0). `refine=3` also learns the forward model of Fig. 7c from the same babbling and "
+    "takes three Gauss-Newton steps that make it reproduce the queried pose (Jacobians by finite differences of "
+    "the learned model; the analytic kinematics are not used).",
+    "fine = ArmIK(n_states=50, structure='decoupled', refine=3).fit(train)\n"
+    "pred_fine = fine.predict(test[['x', 'y', 'alpha']])\n"
+    "print('NRMSE % per joint:', np.round(100 * nrmse(test[list(arm.joints)].to_numpy(), pred_fine.to_numpy()), 2))\n"
+    "print('median residual of the learned forward model:', np.median(fine.residual_))\n"
+    "plt.plot(test.theta2, pred.theta2, '.', ms=3, label='BP'); "
+    "plt.plot(test.theta2, pred_fine.theta2, '.', ms=3, label='BP + learned FK')\n"
+    "plt.plot([0, 2.9], [0, 2.9], 'k-'); plt.xlabel('true theta2'); plt.ylabel('estimated'); plt.legend();",
     "md:## Noise in the babbling\nGaussian noise on the measured poses, as a fraction of each range.",
     "errs = []\nlevels = [0.0, 0.05, 0.10, 0.15]\n"
     "for s in levels:\n"
