@@ -12,6 +12,10 @@ Run:  python benchmarks/kinematics_choices.py
    on the same validation split as 1: mean NRMSE in % for the forward
    model's joint tuning width (spacings; its pose codes 2.5 spacings at
    K = 50) and the number of Gauss-Newton steps.
+4. The refined arm model (K = 50) on fgkin-bench's hold-averaged babbling
+   (40,000 commands held 100 samples, the middle half averaged) at 0% and
+   15% noise, every width chosen on a validation split of that data: whether
+   it keeps the noise bar (15% within 2x of 0%) that the unrefined model keeps.
 """
 
 from __future__ import annotations
@@ -80,7 +84,27 @@ def refinement():
             print(f"| {K} | {jw} | " + " | ".join(f"{e:.3f}" for e in errs) + " |", flush=True)
 
 
+def refined_with_noise():
+    from fgkin_robots import average_holds
+
+    arm = PlanarArm()
+    test = arm.babble(2000, seed=1000)
+    print("\n| hold-averaged, K=50 | noise | theta1 | theta2 | theta3 | pose width | forward joint width |")
+    print("|---|---|---|---|---|---|---|")
+    for noise in (0.0, 0.15):
+        train = average_holds(arm.babble(40_000 * 100, hold=100, noise=noise, seed=7), 100, arm.joints)
+        for refine in (0, 3):
+            ik = ArmIK(50, "decoupled", pose_width_factor=(0.4, 0.6, 0.8), refine=refine,
+                       forward_widths=((0.5, 1.0, 1.5), 2.5)).fit(train)
+            q = test[rows_in_range(ik.model_.codes_, test, arm.pose)]
+            err = 100 * nrmse(q[list(arm.joints)].to_numpy(), ik.predict(q[list(arm.pose)].to_numpy()))
+            fw = ik.forward_.width_factor_ if refine else "-"
+            print(f"| {'refined' if refine else 'BP'} | {noise:.0%} | " + " | ".join(f"{e:.2f}" for e in err)
+                  + f" | {ik.model_.width_factor_} | {fw} |", flush=True)
+
+
 if __name__ == "__main__":
     output_widths()
     full_model_data()
     refinement()
+    refined_with_noise()
