@@ -275,10 +275,12 @@ class ArmIK:
         babbled joints, so its learned model is several times more accurate
         (``benchmarks/kinematics_choices.py`` prints the validation figures
         behind these defaults).
-    forward_widths : (float, float)
-        Tuning widths of that forward model: its joint codes (in spacings) and
-        its pose codes (spacings at K = 50, the same fraction of the range at
-        other K, see :func:`output_width`).
+    forward_widths : (float or sequence of float, float)
+        Tuning widths of that forward model: its joint codes (in spacings; a
+        sequence is a set of candidates chosen on a validation split of the
+        forward model's own predictions, see :class:`StarModel`) and its pose
+        codes (spacings at K = 50, the same fraction of the range at other K,
+        see :func:`output_width`).
 
     Attributes
     ----------
@@ -292,7 +294,8 @@ class ArmIK:
 
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
                  pose_width_factor: float = 0.4, decode: str = "peak", elbow_down: bool = True,
-                 pseudo_count: float = 1e-3, refine: int = 0, forward_widths: tuple[float, float] = (0.5, 2.5)):
+                 pseudo_count: float = 1e-3, refine: int = 0,
+                 forward_widths: tuple[float | Sequence[float], float] = (0.5, 2.5)):
         if structure not in ("full", "decoupled", "markov"):
             raise ValueError(f"structure must be 'full', 'decoupled' or 'markov', got {structure!r}")
         self.n_states = n_states

@@ -111,3 +111,10 @@ def test_refined_answers_do_not_depend_on_the_batch(babbling):
     whole = ik.predict(query)
     np.testing.assert_allclose(ik.predict(query[7:19]), whole[7:19], rtol=0, atol=1e-12)
     assert hasattr(ik, "forward_") and ik.forward_.n_states == 15
+
+
+def test_forward_width_candidates_are_chosen_on_validation(babbling):
+    train, _ = babbling
+    ik = ArmIK(15, "decoupled", refine=1, forward_widths=((0.5, 1.5), 2.5)).fit(train)
+    scores = ik.forward_.validation_nrmse_
+    assert set(scores) == {0.5, 1.5} and ik.forward_.width_factor_ == min(scores, key=scores.get)
