@@ -118,3 +118,14 @@ def test_forward_width_candidates_are_chosen_on_validation(babbling):
     ik = ArmIK(15, "decoupled", refine=1, forward_widths=((0.5, 1.5), 2.5)).fit(train)
     scores = ik.forward_.validation_nrmse_
     assert set(scores) == {0.5, 1.5} and ik.forward_.width_factor_ == min(scores, key=scores.get)
+
+
+@pytest.mark.parametrize("structure", ["full", "markov"])
+def test_refinement_improves_every_structure(babbling, structure):
+    train, test = babbling
+    truth, query = test[list(ARM.joints)].to_numpy(), test[list(ARM.pose)].to_numpy()
+    ik = ArmIK(25, structure, refine=2).fit(train)
+    refined = nrmse(truth, ik.predict(query))
+    ik.refine = 0                      # the same fitted model, its BP answer alone
+    plain = nrmse(truth, ik.predict(query))
+    assert np.all(refined < 0.8 * plain), (refined, plain)
