@@ -391,6 +391,8 @@ class ArmIK:
             out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
         if self.refine:
             out = self._refine(out, a)
+        else:
+            self.__dict__.pop("residual_", None)   # no stale residuals from an earlier refined call
         return pd.DataFrame(out, columns=list(PlanarArm.joints)) if frame else out
 
     def _refine(self, start, poses):
@@ -401,6 +403,9 @@ class ArmIK:
         hi = np.array([fk.codes_[j].high for j in PlanarArm.joints])
         if self.elbow_down:
             lo[1] = max(lo[1], 0.0)
+            if lo[1] >= hi[1]:
+                raise DataError(f"ArmIK: elbow_down=True, but the babbling's theta2 never reaches 0 or above "
+                                f"(learned range [{fk.codes_['theta2'].low:.4g}, {hi[1]:.4g}] rad)")
         scale = np.array([fk.codes_[p].high - fk.codes_[p].low for p in PlanarArm.pose])
         out, self.residual_ = refine_inverse(fk.predict, start, poses, lo, hi, n_iter=int(self.refine),
                                              damping=1e-3, max_step=2.0 / (self.n_states - 1),

@@ -76,6 +76,10 @@ def test_refine_inverse_errors_name_the_problem():
         refine_inverse(f, t, p, LO, HI, n_iter=-1)
     with pytest.raises(ValueError, match="refine"):
         ArmIK(15, "decoupled", refine=1.5).fit(ARM.babble(1000))
+    elbow_up = PlanarArm(joint_limits=((-1.5, 1.5), (-2.5, -0.2), (-3.0, 1.5))).babble(3000, seed=4)
+    ik = ArmIK(10, "decoupled", refine=1).fit(elbow_up)
+    with pytest.raises(DataError, match="elbow_down=True.*theta2"):
+        ik.predict(elbow_up[list(ARM.pose)].to_numpy()[:5])
 
 
 @pytest.fixture(scope="module")
@@ -128,4 +132,5 @@ def test_refinement_improves_every_structure(babbling, structure):
     refined = nrmse(truth, ik.predict(query))
     ik.refine = 0                      # the same fitted model, its BP answer alone
     plain = nrmse(truth, ik.predict(query))
+    assert not hasattr(ik, "residual_")
     assert np.all(refined < 0.8 * plain), (refined, plain)
