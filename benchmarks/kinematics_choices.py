@@ -8,10 +8,10 @@ Run:  python benchmarks/kinematics_choices.py
    in % for each candidate width (in spacings of the output code).
 2. Fig. 7c's full arm model at K = 50 learned from 200,000 vs 600,000
    samples, on fgkin-bench's 2,000 held-out queries (seed 1000).
-3. The arm IK refined on the learned forward model (``ArmIK(refine=...)``),
-   on the same validation split as 1: mean NRMSE in % for the forward
-   model's joint tuning width (spacings; its pose codes 2.5 spacings at
-   K = 50) and the number of Gauss-Newton steps.
+3. The IK refined on the learned forward model (``ArmIK(refine=...)``,
+   ``OmnibotIK(refine=...)``), on the same validation split as 1: mean NRMSE
+   in % for the forward model's input tuning width (spacings; its output
+   codes 2.5 spacings at K = 50) and the number of Gauss-Newton steps.
 4. The refined arm model (K = 50) on fgkin-bench's hold-averaged babbling
    (40,000 commands held 100 samples, the middle half averaged) at 0% and
    15% noise, every width chosen on a validation split of that data: whether
@@ -26,7 +26,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from fgkin_robots import ArmIK, Omnibot, PlanarArm  # noqa: E402
+from fgkin_robots import ArmIK, Omnibot, OmnibotIK, PlanarArm  # noqa: E402
 from fgkin_robots.metrics import nrmse  # noqa: E402
 from fgkin_robots.models import StarModel, rows_in_range  # noqa: E402
 
@@ -65,23 +65,31 @@ def full_model_data():
         print(f"| {n} samples | " + " | ".join(f"{e:.2f}" for e in err) + " |", flush=True)
 
 
-def refinement():
-    arm = PlanarArm()
-    df = arm.babble(200_000, seed=5)
-    perm = np.random.default_rng(0).permutation(len(df))
-    val, train = df.iloc[perm[:2000]], df.iloc[perm[2000:]]
-    print("\n| K | forward joint width | steps 0 | 1 | 2 | 3 |")
-    print("|---|---|---|---|---|---|")
-    for K in (15, 30, 50):
-        for jw in (0.5, 0.6, 0.8):
-            ik = ArmIK(K, "decoupled", refine=1, forward_widths=(jw, 2.5)).fit(train)
-            inside = rows_in_range(ik.model_.codes_, val, arm.pose)
-            query, truth = val.loc[inside, list(arm.pose)].to_numpy(), val.loc[inside, list(arm.joints)].to_numpy()
-            errs = []
-            for steps in range(4):
-                ik.refine = steps
-                errs.append(100 * nrmse(truth, ik.predict(query)).mean())
-            print(f"| {K} | {jw} | " + " | ".join(f"{e:.3f}" for e in errs) + " |", flush=True)
+def refinement(robots=("arm", "omnibot")):
+    cases = {  # robot -> (robot, IK factory, inputs, outputs, {K: forward joint widths})
+        "arm": (PlanarArm(), lambda K, **kw: ArmIK(K, "decoupled", **kw), PlanarArm.pose, PlanarArm.joints,
+                {15: (0.5, 0.6, 0.8), 30: (0.5, 0.6, 0.8), 50: (0.5, 0.6, 0.8)}),
+        "omnibot": (Omnibot(), lambda K, **kw: OmnibotIK(K, **kw), Omnibot.body, Omnibot.wheels,
+                    {15: (0.5, 1.0), 50: (0.5, 1.0)}),
+    }
+    print("\n| robot | K | forward input width | steps 0 | 1 | 2 | 3 |")
+    print("|---|---|---|---|---|---|---|")
+    for name in robots:
+        robot, make, ins, outs, per_k = cases[name]
+        df = robot.babble(200_000, seed=5)
+        perm = np.random.default_rng(0).permutation(len(df))
+        val, train = df.iloc[perm[:2000]], df.iloc[perm[2000:]]
+        for K, widths in per_k.items():
+            for jw in widths:
+                ik = make(K, refine=1, forward_widths=(jw, 2.5)).fit(train)
+                codes = ik.model_.codes_ if name == "arm" else ik.codes_
+                inside = rows_in_range(codes, val, ins)
+                query, truth = val.loc[inside, list(ins)].to_numpy(), val.loc[inside, list(outs)].to_numpy()
+                errs = []
+                for steps in range(4):
+                    ik.refine = steps
+                    errs.append(100 * nrmse(truth, ik.predict(query)).mean())
+                print(f"| {name} | {K} | {jw} | " + " | ".join(f"{e:.3f}" for e in errs) + " |", flush=True)
 
 
 def refined_with_noise():

@@ -29,7 +29,7 @@ from .trajectory import follow_path, plot_path, rectangle, tracking_error  # noq
 PAPER = {("arm", "fg-full", 50): 2.9, ("arm", "fg-full", 30): 5.7, ("arm", "fg-decoupled", 50): 2.9,
          ("arm", "fg-decoupled", 30): 5.7, ("arm", "fg-decoupled+fk", 50): 2.9, ("arm", "fg-decoupled+fk", 30): 5.7,
          ("arm", "fg-markov", 25): 3.3}
-REFINE = 3       # Gauss-Newton steps on the learned forward model for the "+fk" rows
+REFINE = {"arm": 3, "omnibot": 2}   # Gauss-Newton steps on the learned forward model for the "+fk" rows
 HOLD = 100       # samples per held command in the hold-averaged noise sweep
 N_HELD = 40_000  # held commands in that sweep
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
@@ -103,6 +103,9 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
         for K in ((15, 50) if noise == 0 else (50,)):
             _run(rows, preds, "omnibot", "fg", K, noise, lambda K=K: OmnibotIK(n_states=K), train, test,
                  omni.body, omni.wheels)
+        for K in (((50,) if quick else (15, 50)) if noise == 0 else ()):
+            _run(rows, preds, "omnibot", "fg+fk", K, noise, lambda K=K: OmnibotIK(K, refine=REFINE["omnibot"]),
+                 train, test, omni.body, omni.wheels)
         _run(rows, preds, "omnibot", "knn", 0, noise, lambda: KNNRegressor(omni.body, omni.wheels), train, test,
              omni.body, omni.wheels)
     for noise in avg_noises:   # the paper's pre-processing: each command held, the middle half of its motion averaged
@@ -145,7 +148,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
         # the decoupled BP answer refined on the learned forward model (Fig. 7c's factors, ArmIK(refine=...))
         for K in (((50,) if quick else (15, 30, 50)) if noise == 0 else ()):
             _run(rows, preds, "arm", "fg-decoupled+fk", K, noise,
-                 lambda K=K: ArmIK(K, "decoupled", refine=REFINE), train, test, arm.pose, arm.joints)
+                 lambda K=K: ArmIK(K, "decoupled", refine=REFINE["arm"]), train, test, arm.pose, arm.joints)
         _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
              arm.pose, arm.joints)
     for noise in avg_noises:

@@ -54,6 +54,17 @@ def rows_in_range(codes, frame, columns):
     return np.all([(frame[c] >= codes[c].low) & (frame[c] <= codes[c].high) for c in columns], axis=0)
 
 
+def _check_refine(model):
+    if int(model.refine) != model.refine or model.refine < 0:
+        raise ValueError(f"refine must be a number of steps >= 0, got {model.refine!r}")
+
+
+def _forward_model(model):
+    if not hasattr(model, "forward_"):
+        raise NotFittedError(f"{type(model).__name__}: refine > 0 needs the forward model; fit with refine > 0")
+    return model.forward_
+
+
 def make_codes(df, columns, n_states, margin=0.0, width_factor=1.0):
     """One uniform population code per column, spanning the column's range (plus ``margin`` of it),
     with tuning widths ``width_factor`` times the spacing of the centres."""
@@ -138,7 +149,7 @@ class StarModel:
             probe = copy.copy(self)
             probe._fit_tables(train, w)
             inside = rows_in_range(probe.codes_, val, self.inputs)
-            pred = probe.predict(val.loc[inside, list(self.inputs)].to_numpy())
+            pred = StarModel.predict(probe, val.loc[inside, list(self.inputs)].to_numpy())   # the BP answer
             scores[w] = float(np.mean(nrmse(val.loc[inside, list(self.outputs)].to_numpy(), pred)) * 100)
         return scores
 
@@ -193,17 +204,50 @@ class OmnibotIK(StarModel):
     average. Chosen on a validation split of independent babbling
     (``benchmarks/kinematics_choices.py``): mean NRMSE
     0.354% at 1.0 and 0.306% at 2.5 spacings for K = 50; at K = 15 1.0 is best
-    (1.361%; 2.5 gives 1.513%)."""
+    (1.361%; 2.5 gives 1.513%).
+
+    ``refine`` and ``forward_widths`` work as in :class:`ArmIK`: ``fit`` also
+    learns the forward model (:class:`OmnibotFK`, ``forward_``) and ``predict``
+    takes that many Gauss-Newton steps on it from the BP answer, recording
+    ``residual_``. A width validation split scores the BP answer."""
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
-                 output_width_factor: float | None = None, **kw):
+                 output_width_factor: float | None = None, refine: int = 0,
+                 forward_widths: tuple[float | Sequence[float], float] = (0.5, 2.5), **kw):
         super().__init__(Omnibot.body, Omnibot.wheels, n_states, width_factor=width_factor,
                          output_width_factor=output_width_factor, **kw)
+        self.refine = refine
+        self.forward_widths = forward_widths
 
     def _output_width(self, width):
         if self.output_width_factor is None:
             return output_width(self.n_states, 2.5)
         return self.output_width_factor
+
+    def fit(self, df):
+        """Learn the tables (and, with ``refine``, the forward model) from babbling; returns self."""
+        _check_refine(self)
+        super().fit(df)
+        if self.refine:
+            jw, pw = self.forward_widths
+            self.forward_ = OmnibotFK(self.n_states, width_factor=jw,
+                                      output_width_factor=output_width(self.n_states, pw)).fit(df)
+        return self
+
+    def predict(self, x):
+        """Wheel commands for body velocities x (N, 3) or a DataFrame; same type back.
+        With ``refine``, the BP answer refined on the learned forward model."""
+        import pandas as pd
+
+        out = super().predict(x)
+        if not self.refine:
+            self.__dict__.pop("residual_", None)
+            return out
+        from .refine import refine_on
+
+        a, frame = _frame(x, self.inputs, "OmnibotIK.predict")
+        refined, self.residual_ = refine_on(_forward_model(self), np.asarray(out), a, self.refine)
+        return pd.DataFrame(refined, columns=list(self.outputs)) if frame else refined
 
 
 class OmnibotFK(StarModel):
@@ -312,8 +356,7 @@ class ArmIK:
         """Learn from a babbling DataFrame (theta1..3, x, y, alpha); returns self."""
         if self.structure != "decoupled" and np.ndim(self.pose_width_factor):
             raise ValueError("a sequence of pose_width_factor candidates needs structure='decoupled'")
-        if int(self.refine) != self.refine or self.refine < 0:
-            raise ValueError(f"refine must be a number of steps >= 0, got {self.refine!r}")
+        _check_refine(self)
         if self.refine:
             jw, pw = self.forward_widths
             self.forward_ = ArmFK(self.n_states, width_factor=jw,
@@ -396,20 +439,17 @@ class ArmIK:
         return pd.DataFrame(out, columns=list(PlanarArm.joints)) if frame else out
 
     def _refine(self, start, poses):
-        from .refine import refine_inverse
+        from .refine import refine_on
 
-        fk = self.forward_
-        lo = np.array([fk.codes_[j].low for j in PlanarArm.joints])
-        hi = np.array([fk.codes_[j].high for j in PlanarArm.joints])
+        fk = _forward_model(self)
+        low = None
         if self.elbow_down:
-            lo[1] = max(lo[1], 0.0)
-            if lo[1] >= hi[1]:
+            t2 = fk.codes_["theta2"]
+            if t2.high <= 0.0:
                 raise DataError(f"ArmIK: elbow_down=True, but the babbling's theta2 never reaches 0 or above "
-                                f"(learned range [{fk.codes_['theta2'].low:.4g}, {hi[1]:.4g}] rad)")
-        scale = np.array([fk.codes_[p].high - fk.codes_[p].low for p in PlanarArm.pose])
-        out, self.residual_ = refine_inverse(fk.predict, start, poses, lo, hi, n_iter=int(self.refine),
-                                             damping=1e-3, max_step=2.0 / (self.n_states - 1),
-                                             target_scale=scale)
+                                f"(learned range [{t2.low:.4g}, {t2.high:.4g}] rad)")
+            low = [-np.inf, 0.0, -np.inf]
+        out, self.residual_ = refine_on(fk, start, poses, self.refine, low=low)
         return out
 
 

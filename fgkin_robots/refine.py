@@ -19,7 +19,7 @@ import numpy as np
 
 from fgkin import DataError
 
-__all__ = ["refine_inverse"]
+__all__ = ["refine_inverse", "refine_on"]
 
 
 def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, low, high, *,
@@ -106,3 +106,21 @@ def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, l
         step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
         u = np.clip(u + step, 0.0, 1.0)
     return to_x(u), np.linalg.norm(goal - f(u), axis=1)
+
+
+def refine_on(forward_model, start, target, n_iter: int, *, low=None):
+    """:func:`refine_inverse` on a fitted star forward model (:class:`~fgkin_robots.models.StarModel`).
+
+    The bounds are the ranges of the model's input codes (raised to ``low``
+    where given, e.g. the elbow-down limit), the output scales the ranges of
+    its output codes; damping 1e-3, steps of at most two spacings of the codes.
+    Returns ``(x, residual)`` as :func:`refine_inverse` does.
+    """
+    codes = forward_model.codes_
+    lo = np.array([codes[c].low for c in forward_model.inputs])
+    hi = np.array([codes[c].high for c in forward_model.inputs])
+    if low is not None:
+        lo = np.maximum(lo, np.asarray(low, dtype=float))
+    scale = np.array([codes[c].high - codes[c].low for c in forward_model.outputs])
+    return refine_inverse(forward_model.predict, start, target, lo, hi, n_iter=int(n_iter), damping=1e-3,
+                          max_step=2.0 / (forward_model.n_states - 1), target_scale=scale)

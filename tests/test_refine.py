@@ -134,3 +134,28 @@ def test_refinement_improves_every_structure(babbling, structure):
     plain = nrmse(truth, ik.predict(query))
     assert not hasattr(ik, "residual_")
     assert np.all(refined < 0.8 * plain), (refined, plain)
+
+
+def test_refined_omnibot_ik_and_refine_needs_the_forward_model():
+    from fgkin import NotFittedError
+    from fgkin_robots import OmnibotIK
+
+    bot = Omnibot()
+    train, test = bot.babble(50000, seed=41), bot.babble(500, seed=42)
+    ik = OmnibotIK(15, refine=2).fit(train)
+    test = test[np.all([(test[c] >= ik.codes_[c].low) & (test[c] <= ik.codes_[c].high) for c in bot.body], axis=0)]
+    truth = test[list(bot.wheels)].to_numpy()
+    refined = ik.predict(test[list(bot.body)])                      # DataFrame in, DataFrame out
+    assert list(refined.columns) == list(bot.wheels) and ik.residual_.shape == (len(test),)
+    ik.refine = 0
+    plain = ik.predict(test[list(bot.body)].to_numpy())
+    assert np.all(nrmse(truth, refined.to_numpy()) < 0.8 * nrmse(truth, plain))
+    unrefined = OmnibotIK(15).fit(train)
+    np.testing.assert_allclose(unrefined.predict(test[list(bot.body)].to_numpy()), plain)  # same BP answer
+    unrefined.refine = 1
+    with pytest.raises(NotFittedError, match="fit with refine"):
+        unrefined.predict(test[list(bot.body)].to_numpy())
+    arm = ArmIK(10, "decoupled").fit(ARM.babble(3000, seed=5))
+    arm.refine = 1
+    with pytest.raises(NotFittedError, match="fit with refine"):
+        arm.predict(ARM.babble(3, seed=6)[list(ARM.pose)])
