@@ -36,15 +36,20 @@ CANDIDATES = {  # robot -> input width, {K: output widths}
 }
 
 
+def validation_split(robot):
+    """Independent babbling (seed 5, 200,000 samples): 2,000 held out, the rest to learn from."""
+    df = robot.babble(200_000, seed=5)
+    perm = np.random.default_rng(0).permutation(len(df))
+    return df.iloc[perm[:2000]], df.iloc[perm[2000:]]
+
+
 def output_widths():
     print("| robot | K | output width (spacings) | validation NRMSE % |")
     print("|---|---|---|---|")
     robots = {"omnibot": (Omnibot(), Omnibot.body, Omnibot.wheels), "arm": (PlanarArm(), PlanarArm.pose,
                                                                              PlanarArm.joints)}
     for name, (robot, ins, outs) in robots.items():
-        df = robot.babble(200_000, seed=5)
-        perm = np.random.default_rng(0).permutation(len(df))
-        val, train = df.iloc[perm[:2000]], df.iloc[perm[2000:]]
+        val, train = validation_split(robot)
         width, per_k = CANDIDATES[name]
         for K, widths in per_k.items():
             for ow in widths:
@@ -76,9 +81,7 @@ def refinement(robots=("arm", "omnibot")):
     print("|---|---|---|---|---|---|---|")
     for name in robots:
         robot, make, ins, outs, per_k = cases[name]
-        df = robot.babble(200_000, seed=5)
-        perm = np.random.default_rng(0).permutation(len(df))
-        val, train = df.iloc[perm[:2000]], df.iloc[perm[2000:]]
+        val, train = validation_split(robot)
         for K, widths in per_k.items():
             for jw in widths:
                 ik = make(K, refine=1, forward_widths=(jw, 2.5)).fit(train)

@@ -94,6 +94,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     n_omni, n_arm, n_full, n_test = (40_000, 60_000, 60_000, 1000) if quick else (200_000, 200_000, 600_000, 2000)
     noises = (0.0, 0.15) if quick else (0.0, 0.05, 0.10, 0.15, 0.20)
     avg_noises = () if quick else noises   # the hold-averaged sweep: full run only
+    refined_k = {"omnibot": (50,) if quick else (15, 50), "arm": (50,) if quick else (15, 30, 50)}   # noise-free
 
     omni = Omnibot()
     test = omni.babble(n_test, seed=seed + 1000)
@@ -103,7 +104,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
         for K in ((15, 50) if noise == 0 else (50,)):
             _run(rows, preds, "omnibot", "fg", K, noise, lambda K=K: OmnibotIK(n_states=K), train, test,
                  omni.body, omni.wheels)
-        for K in (((50,) if quick else (15, 50)) if noise == 0 else ()):
+        for K in (refined_k["omnibot"] if noise == 0 else ()):
             _run(rows, preds, "omnibot", "fg+fk", K, noise, lambda K=K: OmnibotIK(K, refine=REFINE["omnibot"]),
                  train, test, omni.body, omni.wheels)
         _run(rows, preds, "omnibot", "knn", 0, noise, lambda: KNNRegressor(omni.body, omni.wheels), train, test,
@@ -146,7 +147,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
             _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
                  arm.pose, arm.joints)
         # the decoupled BP answer refined on the learned forward model (Fig. 7c's factors, ArmIK(refine=...))
-        for K in (((50,) if quick else (15, 30, 50)) if noise == 0 else ()):
+        for K in (refined_k["arm"] if noise == 0 else ()):
             _run(rows, preds, "arm", "fg-decoupled+fk", K, noise,
                  lambda K=K: ArmIK(K, "decoupled", refine=REFINE["arm"]), train, test, arm.pose, arm.joints)
         _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,

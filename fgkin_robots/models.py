@@ -54,15 +54,30 @@ def rows_in_range(codes, frame, columns):
     return np.all([(frame[c] >= codes[c].low) & (frame[c] <= codes[c].high) for c in columns], axis=0)
 
 
-def _check_refine(model):
+def _fit_forward(model, forward_cls, df):
+    """With ``model.refine`` steps, learn the forward model the answers are
+    refined on (``model.forward_``, widths from ``model.forward_widths``)."""
     if int(model.refine) != model.refine or model.refine < 0:
         raise ValueError(f"refine must be a number of steps >= 0, got {model.refine!r}")
+    model.__dict__.pop("forward_", None)   # none left from an earlier fit on other data
+    if model.refine:
+        jw, pw = model.forward_widths
+        model.forward_ = forward_cls(model.n_states, width_factor=jw,
+                                     output_width_factor=output_width(model.n_states, pw)).fit(df)
 
 
-def _forward_model(model):
+def _refined(model, start, target, low=None):
+    """``start`` after ``model.refine`` Gauss-Newton steps on ``model.forward_``
+    (recording ``model.residual_``), or ``start`` itself without refinement."""
+    if not model.refine:
+        model.__dict__.pop("residual_", None)   # no stale residuals from an earlier refined call
+        return start
     if not hasattr(model, "forward_"):
         raise NotFittedError(f"{type(model).__name__}: refine > 0 needs the forward model; fit with refine > 0")
-    return model.forward_
+    from .refine import refine_on
+
+    out, model.residual_ = refine_on(model.forward_, start, target, model.refine, low=low)
+    return out
 
 
 def make_codes(df, columns, n_states, margin=0.0, width_factor=1.0):
@@ -226,28 +241,17 @@ class OmnibotIK(StarModel):
 
     def fit(self, df):
         """Learn the tables (and, with ``refine``, the forward model) from babbling; returns self."""
-        _check_refine(self)
-        super().fit(df)
-        if self.refine:
-            jw, pw = self.forward_widths
-            self.forward_ = OmnibotFK(self.n_states, width_factor=jw,
-                                      output_width_factor=output_width(self.n_states, pw)).fit(df)
-        return self
+        _fit_forward(self, OmnibotFK, df)
+        return super().fit(df)
 
     def predict(self, x):
         """Wheel commands for body velocities x (N, 3) or a DataFrame; same type back.
         With ``refine``, the BP answer refined on the learned forward model."""
         import pandas as pd
 
-        out = super().predict(x)
-        if not self.refine:
-            self.__dict__.pop("residual_", None)
-            return out
-        from .refine import refine_on
-
         a, frame = _frame(x, self.inputs, "OmnibotIK.predict")
-        refined, self.residual_ = refine_on(_forward_model(self), np.asarray(out), a, self.refine)
-        return pd.DataFrame(refined, columns=list(self.outputs)) if frame else refined
+        out = _refined(self, super().predict(a), a)
+        return pd.DataFrame(out, columns=list(self.outputs)) if frame else out
 
 
 class OmnibotFK(StarModel):
@@ -356,11 +360,7 @@ class ArmIK:
         """Learn from a babbling DataFrame (theta1..3, x, y, alpha); returns self."""
         if self.structure != "decoupled" and np.ndim(self.pose_width_factor):
             raise ValueError("a sequence of pose_width_factor candidates needs structure='decoupled'")
-        _check_refine(self)
-        if self.refine:
-            jw, pw = self.forward_widths
-            self.forward_ = ArmFK(self.n_states, width_factor=jw,
-                                  output_width_factor=output_width(self.n_states, pw)).fit(df)
+        _fit_forward(self, ArmFK, df)
         if self.structure == "markov":
             from .markov import MarkovChainIK
 
@@ -432,25 +432,19 @@ class ArmIK:
         else:
             b = self.beliefs(a)
             out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
-        if self.refine:
-            out = self._refine(out, a)
-        else:
-            self.__dict__.pop("residual_", None)   # no stale residuals from an earlier refined call
+        out = _refined(self, out, a, low=self._refine_low())
         return pd.DataFrame(out, columns=list(PlanarArm.joints)) if frame else out
 
-    def _refine(self, start, poses):
-        from .refine import refine_on
-
-        fk = _forward_model(self)
-        low = None
-        if self.elbow_down:
-            t2 = fk.codes_["theta2"]
-            if t2.high <= 0.0:
-                raise DataError(f"ArmIK: elbow_down=True, but the babbling's theta2 never reaches 0 or above "
-                                f"(learned range [{t2.low:.4g}, {t2.high:.4g}] rad)")
-            low = [-np.inf, 0.0, -np.inf]
-        out, self.residual_ = refine_on(fk, start, poses, self.refine, low=low)
-        return out
+    def _refine_low(self):
+        """Lower joint bounds of the refinement beyond the learned range: theta2 >= 0 with ``elbow_down``."""
+        fk = getattr(self, "forward_", None)
+        if not (self.refine and self.elbow_down) or fk is None:
+            return None
+        t2 = fk.codes_["theta2"]
+        if t2.high <= 0.0:
+            raise DataError(f"ArmIK: elbow_down=True, but the babbling's theta2 never reaches 0 or above "
+                            f"(learned range [{t2.low:.4g}, {t2.high:.4g}] rad)")
+        return [-np.inf, 0.0, -np.inf]
 
 
 class KNNRegressor:

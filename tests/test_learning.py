@@ -12,29 +12,26 @@ from fgkin.cli import main
 from fgkin.selection import code_log_likelihood, n_params
 
 
-def test_soft_counts_equal_the_outer_product_twin():
-    rng = np.random.default_rng(0)
+def _coded_and_discrete(seed):
+    """Two population codes and a discrete variable, 300 weighted samples of them, and their dense codes."""
+    rng = np.random.default_rng(seed)
     a = PopulationCode("a", 0, 1, 12)
     b = Variable("b", 3)
     c = PopulationCode("c", -2, 2, 9)
     df = pd.DataFrame({"a": rng.uniform(0, 1, 300), "b": rng.integers(0, 3, 300), "c": rng.uniform(-2, 2, 300)})
-    w = rng.random(300)
+    return (a, b, c), df, rng.random(300), (a.encode(df.a), np.eye(3)[df.b], c.encode(df.c))
+
+
+def test_soft_counts_equal_the_outer_product_twin():
+    (a, b, c), df, w, (A, B, C) = _coded_and_discrete(0)
     got = fgkin.count_table([a, b, c], df, weights=w)
-    A, C = a.encode(df.a), c.encode(df.c)
-    B = np.eye(3)[df.b]
     ref = np.einsum("n,ni,nj,nk->ijk", w, A, B, C)
     np.testing.assert_allclose(got, ref, atol=1e-12)
 
 
 def test_count_tables_share_encodings_and_equal_the_outer_product_twin():
-    rng = np.random.default_rng(1)
-    a = PopulationCode("a", 0, 1, 12)
-    b = Variable("b", 3)
-    c = PopulationCode("c", -2, 2, 9)
-    df = pd.DataFrame({"a": rng.uniform(0, 1, 300), "b": rng.integers(0, 3, 300), "c": rng.uniform(-2, 2, 300)})
-    w = rng.random(300)
+    (a, b, c), df, w, (A, B, C) = _coded_and_discrete(1)
     ab, ac, bca = fgkin.count_tables([[a, b], [a, c], [b, c, a]], df, weights=w)
-    A, B, C = a.encode(df.a), np.eye(3)[df.b], c.encode(df.c)
     np.testing.assert_allclose(ab, np.einsum("n,ni,nj->ij", w, A, B), atol=1e-12)
     np.testing.assert_allclose(ac, np.einsum("n,ni,nj->ij", w, A, C), atol=1e-12)
     np.testing.assert_allclose(bca, np.einsum("n,ni,nj,nk->ijk", w, B, C, A), atol=1e-12)

@@ -5,6 +5,7 @@ import pytest
 
 from fgkin import DataError
 from fgkin_robots import ArmIK, KNNRegressor, Omnibot, PlanarArm, nrmse
+from fgkin_robots.models import rows_in_range
 from fgkin_robots.refine import refine_inverse
 
 ARM = PlanarArm()
@@ -143,7 +144,7 @@ def test_refined_omnibot_ik_and_refine_needs_the_forward_model():
     bot = Omnibot()
     train, test = bot.babble(50000, seed=41), bot.babble(500, seed=42)
     ik = OmnibotIK(15, refine=2).fit(train)
-    test = test[np.all([(test[c] >= ik.codes_[c].low) & (test[c] <= ik.codes_[c].high) for c in bot.body], axis=0)]
+    test = test[rows_in_range(ik.codes_, test, bot.body)]
     truth = test[list(bot.wheels)].to_numpy()
     refined = ik.predict(test[list(bot.body)])                      # DataFrame in, DataFrame out
     assert list(refined.columns) == list(bot.wheels) and ik.residual_.shape == (len(test),)
