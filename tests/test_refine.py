@@ -151,6 +151,7 @@ def test_refined_omnibot_ik_and_refine_needs_the_forward_model():
     ik.refine = 0
     plain = ik.predict(test[list(bot.body)].to_numpy())
     assert np.all(nrmse(truth, refined.to_numpy()) < 0.8 * nrmse(truth, plain))
+    assert not hasattr(ik.fit(train), "forward_")   # refit without refine: no forward model from before
     unrefined = OmnibotIK(15).fit(train)
     np.testing.assert_allclose(unrefined.predict(test[list(bot.body)].to_numpy()), plain)  # same BP answer
     unrefined.refine = 1
