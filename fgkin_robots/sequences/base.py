@@ -1,0 +1,265 @@
+"""The contract every sequence learner follows, and the registry the contract tests and benchmark read.
+
+A sequence learner learns a movement from several demonstrations
+(:class:`~fgkin_robots.sequences.Demonstrations`) and generates a generalised
+version of it, optionally conditioned on a new start, goal, via-points or an
+external context. It is a scikit-learn estimator: the constructor stores its
+keyword arguments, ``fit`` validates, learns trailing-underscore attributes
+and returns ``self``, and nothing is stored by ``generate`` or ``score``.
+
+Subclasses implement ``_fit(demos)`` and ``_generate(phase, start, goal, via,
+context)``; the public methods do the validation and build the frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from sklearn.base import BaseEstimator
+
+from fgkin import DataError, FgkinError, NotFittedError
+
+from .demos import Demonstrations, _check_steps, as_demonstrations
+
+__all__ = ["SequenceLearner", "UnsupportedConditioningError", "LearnerSpec", "register_learner",
+           "registered_learners", "get_learner", "trajectory_nrmse"]
+
+
+class UnsupportedConditioningError(FgkinError, NotImplementedError):
+    """A learner was asked for a conditioning (start, goal, via, context) it cannot honour."""
+
+
+@dataclass
+class Generated:
+    """What ``_generate`` returns: the mean trajectory (n_steps, D) and, where
+    the learner has uncertainty, its standard deviation (same shape)."""
+
+    mean: np.ndarray
+    std: np.ndarray | None = None
+
+
+class SequenceLearner(BaseEstimator):
+    """Base class of the sequence learners (factor-graph regressor, DRAMA, MTRNN, baselines).
+
+    Class attributes a subclass sets:
+
+    - ``supports``: the conditioning arguments of :meth:`generate` it honours,
+      a subset of ``{"start", "goal", "via", "context"}``. Any other argument
+      given to :meth:`generate` raises :class:`UnsupportedConditioningError`.
+    - ``has_std``: whether :meth:`generate` returns ``<dim>_std`` columns.
+
+    Fitted attributes set by :meth:`fit` for every learner: ``dims_`` (tuple of
+    dimension names), ``n_dims_``, ``n_steps_`` (default generation length: the
+    mean demonstration length), ``duration_`` (mean demonstration duration, s).
+    """
+
+    supports: frozenset = frozenset()
+    has_std: bool = False
+
+    # ----------------------------------------------------------- to override
+    def _fit(self, demos: Demonstrations) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _generate(self, phase: np.ndarray, start, goal, via, context) -> Generated:  # pragma: no cover
+        raise NotImplementedError
+
+    # ---------------------------------------------------------------- public
+    def fit(self, demos, y=None) -> SequenceLearner:
+        """Learn from demonstrations.
+
+        Parameters
+        ----------
+        demos : Demonstrations, list of (T_i, D) arrays, or a long DataFrame
+            (``demo``, ``t``, one column per dimension).
+        y : ignored
+            Present for scikit-learn compatibility.
+
+        Returns
+        -------
+        self
+        """
+        d = as_demonstrations(demos, min_demos=getattr(self, "min_demos_required", 2))
+        self.dims_ = d.dims
+        self.n_dims_ = d.n_dims
+        self.n_steps_ = int(round(np.mean(d.lengths)))
+        self.duration_ = float(np.mean(d.durations()))
+        self._fit(d)
+        return self
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "dims_"):
+            raise NotFittedError(f"this {type(self).__name__} is not fitted yet; call fit(demos) first")
+
+    def _point(self, value, what):
+        """A start/goal value as a (D,) float array (a dict or Series by dimension name is accepted)."""
+        if value is None:
+            return None
+        import pandas as pd
+
+        if isinstance(value, (dict, pd.Series)):
+            missing = [d for d in self.dims_ if d not in value]
+            if missing:
+                raise DataError(f"{what}: no value for dimension(s) {missing}")
+            value = [value[d] for d in self.dims_]
+        a = np.asarray(value, dtype=float).ravel()
+        if a.shape != (self.n_dims_,):
+            raise DataError(f"{what}: expected {self.n_dims_} values ({', '.join(self.dims_)}), got shape {a.shape}")
+        if not np.isfinite(a).all():
+            raise DataError(f"{what}: value for {self.dims_[int(np.flatnonzero(~np.isfinite(a))[0])]!r} is not finite")
+        return a
+
+    def _via(self, via):
+        """Via-points as a list of (phase, (D,) values) pairs; phase in [0, 1]."""
+        if via is None:
+            return None
+        out = []
+        for k, item in enumerate(via):
+            try:
+                s, v = item
+            except (TypeError, ValueError):
+                raise DataError(f"via-point {k}: expected a (phase, values) pair, got {item!r}") from None
+            s = float(s)
+            if not 0.0 <= s <= 1.0:
+                raise DataError(f"via-point {k}: phase {s!r} is outside [0, 1]")
+            out.append((s, self._point(v, f"via-point {k}")))
+        return out
+
+    def generate(self, n_steps: int | None = None, *, start=None, goal=None, via=None, context=None):
+        """Generate the learned movement.
+
+        Parameters
+        ----------
+        n_steps : int, optional
+            Number of samples, evenly spaced in phase s = 0..1 (default
+            ``n_steps_``, the mean demonstration length).
+        start, goal : array_like of shape (D,) or dict name -> value, optional
+            Where the movement should begin / end (units of the demonstrations).
+        via : sequence of (phase, values) pairs, optional
+            Points the movement should pass through, phase in [0, 1].
+        context : object, optional
+            Learner-specific context (for example which learned sequence to
+            replay, or externally given input dimensions).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``phase`` (0..1), ``t`` (s, phase times the mean demonstration
+            duration), one column per dimension and, for learners with
+            uncertainty, ``<dim>_std`` columns.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        UnsupportedConditioningError
+            For a conditioning argument this learner cannot honour.
+        """
+        import pandas as pd
+
+        self._check_fitted()
+        asked = {k for k, v in (("start", start), ("goal", goal), ("via", via), ("context", context))
+                 if v is not None}
+        unsupported = sorted(asked - set(self.supports))
+        if unsupported:
+            raise UnsupportedConditioningError(
+                f"{type(self).__name__} cannot condition on {', '.join(unsupported)} "
+                f"(it supports: {', '.join(sorted(self.supports)) or 'nothing'})")
+        n = self.n_steps_ if n_steps is None else _check_steps(n_steps)
+        phase = np.linspace(0.0, 1.0, n)
+        g = self._generate(phase, self._point(start, "start"), self._point(goal, "goal"), self._via(via), context)
+        mean = np.asarray(g.mean, dtype=float)
+        if mean.shape != (n, self.n_dims_):
+            raise RuntimeError(f"{type(self).__name__}._generate returned shape {mean.shape}, "
+                               f"expected {(n, self.n_dims_)}")
+        df = pd.DataFrame(mean, columns=list(self.dims_))
+        if g.std is not None:
+            std = np.asarray(g.std, dtype=float)
+            for j, d in enumerate(self.dims_):
+                df[f"{d}_std"] = std[:, j]
+        df.insert(0, "t", phase * self.duration_)
+        df.insert(0, "phase", phase)
+        return df
+
+    def score(self, demos, y=None) -> float:
+        """Mean NRMSE (fraction; lower is better) of the unconditioned generation
+        against each demonstration, compared on the demonstration's own phase
+        samples; per demonstration the mean over dimensions of RMSE / range.
+
+        Note: scikit-learn's model selection maximises ``score``; use
+        ``scoring=`` with a negated NRMSE there.
+        """
+        self._check_fitted()
+        d = as_demonstrations(demos, min_demos=1)
+        if d.dims != self.dims_:
+            raise DataError(f"score: demonstrations have dimensions {list(d.dims)}, the learner {list(self.dims_)}")
+        gen = self.generate(max(d.lengths))
+        mean = gen[list(self.dims_)].to_numpy()
+        s = gen["phase"].to_numpy()
+        errs = []
+        for i, a in enumerate(d):
+            pred = np.column_stack([np.interp(d.phase(i), s, mean[:, j]) for j in range(self.n_dims_)])
+            errs.append(trajectory_nrmse(a, pred))
+        return float(np.mean(errs))
+
+
+def trajectory_nrmse(reference, generated) -> float:
+    """Mean over dimensions of RMSE / (max - min of the reference), a fraction.
+
+    Dimensions where the reference is constant are scored by RMSE / 1 (their
+    range is zero), so a flat dimension cannot divide by zero.
+    """
+    r = np.asarray(reference, dtype=float)
+    g = np.asarray(generated, dtype=float)
+    if r.ndim == 1:
+        r, g = r[:, None], g[:, None]
+    rng = np.ptp(r, axis=0)
+    rng = np.where(rng > 0, rng, 1.0)
+    return float(np.mean(np.sqrt(np.mean((g - r) ** 2, axis=0)) / rng))
+
+
+# ------------------------------------------------------------------ registry
+@dataclass
+class LearnerSpec:
+    """A registered learner.
+
+    Attributes
+    ----------
+    name : str
+        Row label in benchmark tables (``fg``, ``drama``, ``mtrnn``, ``mean`` ...).
+    factory : callable
+        ``factory(**params) -> SequenceLearner`` with the benchmark's settings.
+    test_params : dict
+        Small, fast settings the contract tests use (seconds, not minutes).
+    datasets : tuple of str or None
+        Data sets the benchmark runs it on (None: every data set).
+    """
+
+    name: str
+    factory: Callable[..., SequenceLearner]
+    test_params: dict = field(default_factory=dict)
+    datasets: tuple | None = None
+
+
+_REGISTRY: dict[str, LearnerSpec] = {}
+
+
+def register_learner(name: str, factory: Callable[..., SequenceLearner], *, test_params: dict | None = None,
+                     datasets: Sequence[str] | None = None) -> LearnerSpec:
+    """Register a sequence learner for the contract tests and ``fgkin-bench --suite sequences``."""
+    spec = LearnerSpec(name, factory, dict(test_params or {}), None if datasets is None else tuple(datasets))
+    _REGISTRY[name] = spec
+    return spec
+
+
+def registered_learners() -> dict[str, LearnerSpec]:
+    """Name -> :class:`LearnerSpec` of every registered learner, in registration order."""
+    return dict(_REGISTRY)
+
+
+def get_learner(name: str, **params) -> SequenceLearner:
+    """A new learner of the registered ``name`` with ``params`` on top of its benchmark settings."""
+    if name not in _REGISTRY:
+        raise KeyError(f"no sequence learner {name!r}; registered: {sorted(_REGISTRY)}")
+    return _REGISTRY[name].factory(**params)

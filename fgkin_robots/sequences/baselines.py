@@ -1,0 +1,53 @@
+"""Built-in baseline: the pointwise mean of the phase-aligned demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Generated, SequenceLearner
+from .demos import Demonstrations
+
+__all__ = ["MeanTrajectory"]
+
+
+class MeanTrajectory(SequenceLearner):
+    """The mean of the demonstrations resampled onto a common phase grid, with
+    their pointwise standard deviation as the band.
+
+    Parameters
+    ----------
+    n_grid : int, default 1000
+        Phase samples the demonstrations are resampled onto before averaging.
+    shift_to_start : bool, default True
+        With ``start`` given to :meth:`generate`, shift the whole mean so that it
+        begins there (the "start-shifted mean" anchor); without it ``start`` is
+        refused.
+
+    Attributes
+    ----------
+    mean_ : ndarray of shape (n_grid, D)
+    std_ : ndarray of shape (n_grid, D)
+    """
+
+    has_std = True
+
+    def __init__(self, n_grid: int = 1000, shift_to_start: bool = True):
+        self.n_grid = n_grid
+        self.shift_to_start = shift_to_start
+
+    @property
+    def supports(self):
+        return frozenset({"start"}) if self.shift_to_start else frozenset()
+
+    def _fit(self, demos: Demonstrations) -> None:
+        r = demos.resample(self.n_grid)
+        self.mean_ = r.mean(axis=0)
+        self.std_ = r.std(axis=0)
+
+    def _generate(self, phase, start, goal, via, context) -> Generated:
+        grid = np.linspace(0.0, 1.0, self.mean_.shape[0])
+        mean = np.column_stack([np.interp(phase, grid, self.mean_[:, j]) for j in range(self.n_dims_)])
+        std = np.column_stack([np.interp(phase, grid, self.std_[:, j]) for j in range(self.n_dims_)])
+        if start is not None:
+            mean = mean + (start - mean[0])
+        return Generated(mean, std)

@@ -1,0 +1,249 @@
+"""A container for demonstrations: N trajectories with time stamps and named dimensions."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+
+from fgkin import DataError
+
+__all__ = ["Demonstrations", "as_demonstrations"]
+
+
+class Demonstrations:
+    """N demonstrations of one movement, each a (T_i, D) array with its own time stamps.
+
+    Parameters
+    ----------
+    trajectories : sequence of array_like, each of shape (T_i, D) (or (T_i,) for D = 1)
+        The demonstrated values, one array per demonstration; lengths may differ.
+    times : sequence of array_like of shape (T_i,), optional
+        Strictly increasing time stamps in seconds for each demonstration.
+        Default: ``arange(T_i) / rate``.
+    dims : sequence of str, optional
+        Names of the D dimensions (default ``x0, x1, ...``). Units are the
+        caller's (rad for joints, cm for task space); learners keep them.
+    rate : float, default 100.0
+        Sampling rate in Hz used when ``times`` is not given.
+    min_demos : int, default 2
+        Fewest demonstrations accepted (a learner generalises over several).
+
+    Raises
+    ------
+    DataError
+        Fewer than ``min_demos`` demonstrations, a demonstration with fewer
+        than 2 samples, mismatched dimensions, NaN or infinite values, or time
+        stamps that do not increase; the message names the demo and the row.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d = Demonstrations([np.zeros((5, 2)), np.ones((7, 2))], dims=["q1", "q2"])
+    >>> d.n_demos, d.n_dims, d.lengths
+    (2, 2, (5, 7))
+    >>> d.resample(3).shape
+    (2, 3, 2)
+    """
+
+    def __init__(self, trajectories: Sequence, times: Sequence | None = None, dims: Sequence[str] | None = None,
+                 rate: float = 100.0, min_demos: int = 2):
+        if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
+            trajectories = list(trajectories)
+        trajectories = list(trajectories)
+        if len(trajectories) < min_demos:
+            raise DataError(f"need at least {min_demos} demonstrations, got {len(trajectories)}")
+        if not (np.isfinite(rate) and rate > 0):
+            raise DataError(f"rate must be a positive number of Hz, got {rate!r}")
+        if times is not None and len(times) != len(trajectories):
+            raise DataError(f"{len(times)} time arrays for {len(trajectories)} demonstrations")
+        arrays, stamps = [], []
+        n_dims = None
+        for i, x in enumerate(trajectories):
+            try:
+                a = np.asarray(x, dtype=float)
+            except (TypeError, ValueError) as e:
+                raise DataError(f"demo {i}: values are not numbers ({e})") from None
+            if a.ndim == 1:
+                a = a[:, None]
+            if a.ndim != 2:
+                raise DataError(f"demo {i}: expected a (T, D) array, got shape {a.shape}")
+            if n_dims is None:
+                n_dims = a.shape[1]
+            elif a.shape[1] != n_dims:
+                raise DataError(f"demo {i}: {a.shape[1]} dimensions, demo 0 has {n_dims}")
+            if a.shape[0] < 2:
+                raise DataError(f"demo {i}: {a.shape[0]} sample(s); a demonstration needs at least 2")
+            bad = ~np.isfinite(a).all(axis=1)
+            if bad.any():
+                raise DataError(f"demo {i} row {int(np.flatnonzero(bad)[0])}: NaN or infinite value")
+            if times is None:
+                t = np.arange(a.shape[0]) / float(rate)
+            else:
+                t = np.asarray(times[i], dtype=float).ravel()
+                if t.shape[0] != a.shape[0]:
+                    raise DataError(f"demo {i}: {t.shape[0]} time stamps for {a.shape[0]} rows")
+                if not np.isfinite(t).all():
+                    raise DataError(f"demo {i} row {int(np.flatnonzero(~np.isfinite(t))[0])}: time is not finite")
+                step = np.diff(t) <= 0
+                if step.any():
+                    r = int(np.flatnonzero(step)[0]) + 1
+                    raise DataError(f"demo {i} row {r}: time {t[r]:.6g} does not increase (previous {t[r - 1]:.6g})")
+            a.setflags(write=False)
+            t.setflags(write=False)
+            arrays.append(a)
+            stamps.append(t)
+        if dims is None:
+            dims = [f"x{j}" for j in range(n_dims)]
+        dims = [str(d) for d in dims]
+        if len(dims) != n_dims:
+            raise DataError(f"{len(dims)} dimension names for {n_dims} dimensions")
+        if len(set(dims)) != len(dims):
+            raise DataError(f"duplicate dimension names in {dims}")
+        reserved = {"demo", "t", "phase"}.intersection(dims)
+        if reserved:
+            raise DataError(f"dimension names {sorted(reserved)} are reserved for the frame's index columns")
+        self._x = arrays
+        self._t = stamps
+        self.dims = tuple(dims)
+
+    # ------------------------------------------------------------------ access
+    @property
+    def n_demos(self) -> int:
+        """Number of demonstrations N."""
+        return len(self._x)
+
+    @property
+    def n_dims(self) -> int:
+        """Number of dimensions D."""
+        return len(self.dims)
+
+    @property
+    def lengths(self) -> tuple[int, ...]:
+        """Samples T_i per demonstration."""
+        return tuple(a.shape[0] for a in self._x)
+
+    @property
+    def trajectories(self) -> list[np.ndarray]:
+        """The (T_i, D) value arrays (read-only views)."""
+        return list(self._x)
+
+    @property
+    def times(self) -> list[np.ndarray]:
+        """The (T_i,) time stamps in seconds (read-only views)."""
+        return list(self._t)
+
+    def __len__(self) -> int:
+        return self.n_demos
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        return iter(self._x)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return self._x[i]
+
+    def __repr__(self) -> str:
+        return f"Demonstrations(n_demos={self.n_demos}, dims={list(self.dims)}, lengths={list(self.lengths)})"
+
+    def phase(self, i: int) -> np.ndarray:
+        """Phase s in [0, 1] of demonstration ``i``'s samples (time rescaled linearly), shape (T_i,)."""
+        t = self._t[i]
+        return (t - t[0]) / (t[-1] - t[0])
+
+    def durations(self) -> np.ndarray:
+        """Duration of each demonstration in seconds, shape (N,)."""
+        return np.array([t[-1] - t[0] for t in self._t])
+
+    def subset(self, indices: Sequence[int], min_demos: int = 1) -> Demonstrations:
+        """The demonstrations at ``indices`` (for example leave-one-out folds)."""
+        idx = [int(i) for i in indices]
+        for i in idx:
+            if not -self.n_demos <= i < self.n_demos:
+                raise DataError(f"demo index {i} out of range for {self.n_demos} demonstrations")
+        return Demonstrations([self._x[i] for i in idx], [self._t[i] for i in idx], self.dims, min_demos=min_demos)
+
+    # -------------------------------------------------------------- resampling
+    def resample(self, n_steps: int) -> np.ndarray:
+        """Every demonstration linearly interpolated onto the phase grid
+        ``s = linspace(0, 1, n_steps)``.
+
+        Returns
+        -------
+        ndarray of shape (N, n_steps, D)
+        """
+        n_steps = _check_steps(n_steps)
+        s = np.linspace(0.0, 1.0, n_steps)
+        out = np.empty((self.n_demos, n_steps, self.n_dims))
+        for i, a in enumerate(self._x):
+            si = self.phase(i)
+            for j in range(self.n_dims):
+                out[i, :, j] = np.interp(s, si, a[:, j])
+        return out
+
+    def mean(self, n_steps: int) -> np.ndarray:
+        """Pointwise mean of the phase-aligned demonstrations, shape (n_steps, D)."""
+        return self.resample(n_steps).mean(axis=0)
+
+    # ---------------------------------------------------------------- frames
+    def to_frame(self):
+        """A long DataFrame with columns ``demo, t, phase`` and one column per dimension."""
+        import pandas as pd
+
+        parts = []
+        for i, (t, a) in enumerate(zip(self._t, self._x)):
+            df = pd.DataFrame(a, columns=list(self.dims))
+            df.insert(0, "phase", self.phase(i))
+            df.insert(0, "t", t)
+            df.insert(0, "demo", i)
+            parts.append(df)
+        return pd.concat(parts, ignore_index=True)
+
+    @classmethod
+    def from_frame(cls, frame, dims: Sequence[str] | None = None, demo: str = "demo", t: str = "t",
+                   min_demos: int = 2) -> Demonstrations:
+        """Build from a long DataFrame: one row per sample, a ``demo`` column naming
+        the demonstration, a ``t`` column of time stamps (s) and one column per
+        dimension (default: every other numeric column but ``phase``).
+        Rows keep their order within each demo; demos are taken in order of first appearance.
+        """
+        import pandas as pd
+
+        if not isinstance(frame, pd.DataFrame):
+            raise DataError(f"from_frame needs a pandas DataFrame, got {type(frame).__name__}")
+        for c in (demo, t):
+            if c not in frame.columns:
+                raise DataError(f"demonstration frame has no column {c!r} (columns: {list(frame.columns)})")
+        if dims is None:
+            dims = [c for c in frame.columns if c not in (demo, t, "phase")]
+        missing = [c for c in dims if c not in frame.columns]
+        if missing:
+            raise DataError(f"demonstration frame has no column(s) {missing}")
+        xs, ts = [], []
+        for key in pd.unique(frame[demo]):
+            rows = frame[frame[demo] == key]
+            try:
+                xs.append(rows[list(dims)].to_numpy(dtype=float))
+                ts.append(rows[t].to_numpy(dtype=float))
+            except (TypeError, ValueError) as e:
+                raise DataError(f"demo {key!r}: non-numeric values ({e})") from None
+        return cls(xs, ts, dims, min_demos=min_demos)
+
+
+def _check_steps(n_steps) -> int:
+    if isinstance(n_steps, bool) or int(n_steps) != n_steps or n_steps < 2:
+        raise DataError(f"n_steps must be an integer >= 2, got {n_steps!r}")
+    return int(n_steps)
+
+
+def as_demonstrations(demos, dims: Sequence[str] | None = None, min_demos: int = 2) -> Demonstrations:
+    """``demos`` as :class:`Demonstrations`: passed through, built from a long
+    DataFrame (``demo``, ``t`` and dimension columns) or from a list of (T_i, D) arrays."""
+    import pandas as pd
+
+    if isinstance(demos, Demonstrations):
+        if demos.n_demos < min_demos:
+            raise DataError(f"need at least {min_demos} demonstrations, got {demos.n_demos}")
+        return demos
+    if isinstance(demos, pd.DataFrame):
+        return Demonstrations.from_frame(demos, dims=dims, min_demos=min_demos)
+    return Demonstrations(demos, dims=dims, min_demos=min_demos)

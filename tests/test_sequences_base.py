@@ -1,0 +1,81 @@
+"""The demonstration container and the sequence-learner base class."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from sklearn.base import clone
+
+from fgkin import DataError, NotFittedError
+from fgkin_robots.sequences import Demonstrations, MeanTrajectory, UnsupportedConditioningError, trajectory_nrmse
+
+
+def _ramps():
+    # demo i: x = a_i * s, y = 1 - s, with different lengths and durations
+    out = []
+    for a, n in ((1.0, 11), (2.0, 21), (3.0, 6)):
+        s = np.linspace(0, 1, n)
+        out.append(np.column_stack([a * s, 1 - s]))
+    return out
+
+
+def test_resample_matches_closed_form():
+    d = Demonstrations(_ramps(), dims=["x", "y"])
+    r = d.resample(5)
+    s = np.linspace(0, 1, 5)
+    for i, a in enumerate((1.0, 2.0, 3.0)):
+        np.testing.assert_allclose(r[i, :, 0], a * s, atol=1e-12)
+        np.testing.assert_allclose(r[i, :, 1], 1 - s, atol=1e-12)
+    np.testing.assert_allclose(d.mean(5)[:, 0], 2.0 * s, atol=1e-12)
+
+
+def test_frame_round_trip():
+    rng = np.random.default_rng(0)
+    times = [np.cumsum(rng.uniform(0.01, 0.02, 8)), np.cumsum(rng.uniform(0.01, 0.02, 5))]
+    d = Demonstrations([rng.normal(size=(8, 2)), rng.normal(size=(5, 2))], times, ["a", "b"])
+    f = d.to_frame()
+    assert list(f.columns) == ["demo", "t", "phase", "a", "b"]
+    e = Demonstrations.from_frame(f)
+    assert e.dims == ("a", "b") and e.lengths == (8, 5)
+    for i in range(2):
+        np.testing.assert_array_equal(e[i], d[i])
+        np.testing.assert_array_equal(e.times[i], d.times[i])
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: Demonstrations([np.zeros((4, 2))]), "at least 2"),
+    (lambda: Demonstrations([np.zeros((4, 2)), np.zeros((4, 3))]), "demo 1: 3 dimensions"),
+    (lambda: Demonstrations([np.zeros((4, 2)), np.zeros((1, 2))]), "demo 1: 1 sample"),
+    (lambda: Demonstrations([np.zeros((4, 2)), np.array([[0, 0], [0, np.nan], [1, 1]])]), "demo 1 row 1"),
+    (lambda: Demonstrations([np.zeros((3, 1)), np.zeros((3, 1))], [[0, 1, 2], [0, 2, 2]]), "demo 1 row 2"),
+    (lambda: Demonstrations([np.zeros((3, 1)), np.zeros((3, 1))], dims=["a", "b"]), "2 dimension names"),
+    (lambda: Demonstrations.from_frame(pd.DataFrame({"demo": [0, 0], "x": [1.0, 2.0]})), "no column 't'"),
+])
+def test_bad_demonstrations_are_named(make, match):
+    with pytest.raises(DataError, match=match):
+        make()
+
+
+def test_mean_baseline_contract():
+    m = MeanTrajectory(n_grid=101, shift_to_start=False)
+    with pytest.raises(NotFittedError):
+        m.generate()
+    demos = _ramps()
+    assert m.fit(demos) is m
+    g = m.generate(11)
+    assert list(g.columns) == ["phase", "t", "x0", "x1", "x0_std", "x1_std"]
+    np.testing.assert_allclose(g["x0"], 2.0 * np.linspace(0, 1, 11), atol=1e-12)
+    np.testing.assert_allclose(g["x0_std"], np.std([1.0, 2.0, 3.0]) * np.linspace(0, 1, 11), atol=1e-12)
+    with pytest.raises(UnsupportedConditioningError, match="cannot condition on start"):
+        m.generate(start=[0.0, 0.0])
+    shifted = clone(m).set_params(shift_to_start=True).fit(demos).generate(11, start=[0.5, 1.0])
+    np.testing.assert_allclose(shifted["x0"], 0.5 + 2.0 * np.linspace(0, 1, 11), atol=1e-12)
+    # the mean of three ramps scores its own error against each ramp: |a - 2| * rms(s) / a
+    s = np.linspace(0, 1, 10001)
+    expected = np.mean([abs(a - 2.0) * np.sqrt(np.mean(s ** 2)) / a / 2 for a in (1.0, 2.0, 3.0)])
+    assert abs(m.score([np.column_stack([a * s, 1 - s]) for a in (1.0, 2.0, 3.0)]) - expected) < 1e-4
+
+
+def test_trajectory_nrmse_closed_form():
+    r = np.column_stack([np.linspace(0, 2, 5), np.zeros(5)])
+    g = r + np.array([0.2, 0.1])
+    assert trajectory_nrmse(r, g) == pytest.approx((0.2 / 2 + 0.1 / 1) / 2)
