@@ -112,8 +112,11 @@ def test_cerebellum_settles_into_one_firing_pattern(fitted):
     pattern = m.firing_[1]
     assert pattern == [1, 2, 3, 4, 3, 2, 1]  # four features A B C D, visited A B C D C B A
     assert m.cerebellum_.n_nodes - 1 == 4
-    # firing rates grow with training (Fig. 6): each node's activation at its firings increases
+    # firing grows with training (Fig. 6): each node's activation at a given place in the sequence increases
+    act = np.array(m.activity_[1:])
+    assert (np.diff(act, axis=0) > 0).all()
     rates = m.firing_rates_
+    assert rates.iloc[:, 1:].to_numpy().max() > 0
     assert list(rates.columns) == ["t", "node1", "node2", "node3", "node4"]
     assert len(m.segments_) == 6
 
@@ -229,3 +232,20 @@ def test_registered():
     spec = registered_learners()["drama"]
     assert spec.datasets == ("figure_eight",)
     assert isinstance(get_learner("drama", **spec.test_params), DRAMA)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("period", [2.0, 5.0, 9.0])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_whole_pipeline_across_speeds_and_seeds(period, seed):
+    # segmentation within 10%, one firing pattern from the second presentation, reproduction within the spread
+    f = figure_eight(seed=seed, period=period)
+    m = DRAMA().fit(f.demos)
+    for s, b, P in zip(m.segments_, f.boundaries, f.period):
+        assert len(s.times) == len(b) and np.abs(s.times - b).max() < 0.10 * P
+    assert all(fr == m.firing_[1] for fr in m.firing_[2:])
+    g = m.generate()
+    act = _active(m)
+    mean = f.demos.mean(len(g))[:, act]
+    spread = np.mean([trajectory_nrmse(mean, d[:, act]) for d in f.demos.resample(len(g))])
+    assert trajectory_nrmse(mean, g[list(m.dims_)].to_numpy()[:, act]) < spread

@@ -104,6 +104,8 @@ class DRAMA(SequenceLearner):
         Per demonstration, the cerebellum nodes that fired (recognised, not recruited), in order.
     recognised_ : list of list of int
         Per demonstration, the node that took each segmentation point (recruited or recognised).
+    activity_ : list of list of float
+        Per demonstration, the activation ``w . x`` of that node when it took the point (0 when recruited).
     firing_rates_ : pandas.DataFrame
         Columns ``t`` (s, over the concatenated presentations) and ``node1 ... nodeK``: each node's
         firing rate (its activation ``w . x`` at its firing, leaky-integrated with a 0.1 s time constant).
@@ -120,7 +122,8 @@ class DRAMA(SequenceLearner):
 
     def __init__(self, plant: str = "auto", a: float = 0.1, vigilance: float = 0.9, tolerance: float = 0.2,
                  ratio: float = 1.0 / 16.0, theta_frac: float = 1.0 / 16.0, p_frac: float = 1.0 / 8.0,
-                 smooth: float = 0.05, merge: float = 0.12, dt: float = 1e-3, bandwidth: float = 4.0, arm=None):
+                 smooth: float | None = None, merge: float | None = None, dt: float = 1e-3, bandwidth: float = 4.0,
+                 arm=None):
         self.plant = plant
         self.a = a
         self.vigilance = vigilance
@@ -174,28 +177,31 @@ class DRAMA(SequenceLearner):
         # observe: TC -> PM -> cerebellum; the decision module blocks M1
         decision = DecisionModule("observe")
         cb = Cerebellum(2 * D, a=self.a, vigilance=self.vigilance, tolerance=self.tolerance)
-        firing, recognised, spikes = [], [], []
+        firing, recognised, spikes, activity = [], [], [], []
         offset = 0.0
         mask2 = np.repeat(self.active_, 2).astype(float)
         for s in segs:
             scale = np.repeat(np.where(np.ptp(s.smoothed, axis=0) > 0, np.ptp(s.smoothed, axis=0), 1.0), 2)
             cb.start(s.times[0])
-            fired, took = [], []
+            fired, took, acts = [], [], []
             for k in range(1, len(s.points)):
                 pm, m1 = decision.route(s.tc[k] * mask2, np.zeros(2 * D))
                 assert not m1.any()
                 j, act = cb.present(pm / scale, pm, s.times[k])
                 took.append(j)
+                acts.append(act)
                 if act > 0:
                     fired.append(j)
                 spikes.append((offset + s.times[k] - s.times[0], j, act))
             firing.append(fired)
             recognised.append(took)
+            activity.append(acts)
             offset += s.times[-1] - s.times[0] + 0.5
         self.cerebellum_ = cb
         self.segments_ = segs
         self.firing_ = firing
         self.recognised_ = recognised
+        self.activity_ = activity
         # firing rates for plotting (Fig. 6): each firing as an impulse of its activation, leaky-integrated
         t = np.arange(0.0, offset, 0.01)
         rates = np.zeros((len(t), max(cb.n_nodes - 1, 0)))

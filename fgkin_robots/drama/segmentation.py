@@ -137,13 +137,18 @@ def _dof_points(x, v, rate, theta_m, theta_M, p, T0):
                         n_reversals += 1
                     direction = np.sign(v[i])
         i += 1
-    if moving:
-        pts.append(n - 1)
+    if moving:  # the data end during the motion or inside a quiet window shorter than T_0
+        j = n - 1
+        if below_since is not None:
+            j = below_since
+            while j + 1 < n and speed[j + 1] < speed[j]:
+                j += 1
+        pts.append(j)
     return np.array(sorted(set(pts)), dtype=int)
 
 
 def segment(x, rate: float = 100.0, *, ratio: float = 1.0 / 16.0, theta_frac: float = 1.0 / 16.0,
-            p_frac: float = 1.0 / 8.0, smooth: float = 0.05, merge: float = 0.12) -> Segmentation:
+            p_frac: float = 1.0 / 8.0, smooth: float | None = None, merge: float | None = None) -> Segmentation:
     """Segment one trial (Eqs. 1-5).
 
     Parameters
@@ -158,10 +163,11 @@ def segment(x, rate: float = 100.0, *, ratio: float = 1.0 / 16.0, theta_frac: fl
         ``theta_m`` as a fraction of the DOF's peak speed (Eq. 2; ``theta_M = 2 theta_m``, Eq. 3).
     p_frac : float
         Minimum displacement ``p_j`` between two points, as a fraction of the DOF's range.
-    smooth : float
-        Moving-average window, s.
-    merge : float
-        Points of different DOFs closer than this (s) are merged into the earliest.
+    smooth : float, optional
+        Moving-average window, s (default: 2.5% of the movement's duration, at least 0.05 s).
+    merge : float, optional
+        Points of different DOFs closer than this (s) are merged into the earliest (default: 6% of the
+        movement's duration, at least 0.12 s).
 
     Returns
     -------
@@ -182,6 +188,13 @@ def segment(x, rate: float = 100.0, *, ratio: float = 1.0 / 16.0, theta_frac: fl
         r, c = np.argwhere(bad)[0]
         raise DataError(f"segment: row {r} column {c} is not finite")
     T, D = x.shape
+    if smooth is None or merge is None:
+        # time scale of the movement: the span over which some DOF moves faster than 1/8 of its peak speed
+        v0 = np.abs(np.gradient(_smooth(x, max(1, int(round(0.05 * rate)))), axis=0)) * rate
+        fast = (v0 > v0.max(axis=0) / 8).any(axis=1)
+        span = (np.flatnonzero(fast)[-1] - np.flatnonzero(fast)[0]) / rate if fast.any() else T / rate
+        smooth = max(0.05, 0.025 * span) if smooth is None else smooth
+        merge = max(0.12, 0.06 * span) if merge is None else merge
     xs = _smooth(x, int(round(smooth * rate)))
     v = np.gradient(xs, axis=0) * rate
     active = small_motion_mask(x, ratio)
