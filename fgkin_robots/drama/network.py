@@ -210,7 +210,7 @@ class Cerebellum:
         """Mean raw PM pattern of node j over its recognitions (``amp / (a count)``)."""
         return self.amp[j] / (self.a * max(self.count[j], 1.0))
 
-    def rehearse(self, max_events: int, horizon: float, dt: float = 0.005, rel_threshold: float = 0.6):
+    def rehearse(self, max_events: int, horizon: float, dt: float = 0.005, rel_threshold: float = 0.8):
         """Replay the learned sequence from the start node.
 
         Parameters

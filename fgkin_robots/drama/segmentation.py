@@ -16,7 +16,9 @@
    mean speed over the moving part, and ``T_0 = 2 T``. ``p_j`` defaults to 1/8 of the DOF's range.
    Starts and stops are refined to the nearest minimum of the speed, so the point sits where the
    joint actually leaves or reaches rest rather than where the threshold is crossed.
-   The points of all kept DOFs are merged into one series (points closer than ``merge`` s are one).
+   A start needs the speed to stay above ``theta_m`` for twice the smoothing window (a noise spike does
+   not start a motion). The points of all kept DOFs are merged into one series (points closer than
+   ``merge`` s are one, at the earliest time, except the final stop, at the time the last DOF stops).
 3. Parameterisation (Eq. 5): two TC neurons per DOF (positive and negative direction) whose output
    at segmentation point ``t_k`` is the displacement ``D(t_k) - D(t_{k-1})`` in their direction.
 
@@ -87,7 +89,7 @@ def small_motion_mask(x, ratio: float = 1.0 / 16.0) -> np.ndarray:
     return rng >= ratio * p if p > 0 else np.zeros(x.shape[1], bool)
 
 
-def _dof_points(x, v, rate, theta_m, theta_M, p, T0):
+def _dof_points(x, v, rate, theta_m, theta_M, p, T0, confirm=1):
     """Segmentation points of one DOF (indices), by the hysteresis state machine described in the module."""
     n = len(x)
     speed = np.abs(v)
@@ -101,7 +103,8 @@ def _dof_points(x, v, rate, theta_m, theta_M, p, T0):
     i = 0
     while i < n:
         if not moving:
-            if speed[i] > theta_M:
+            # a motion starts when the speed exceeds theta_M and stays above theta_m for `confirm` samples
+            if speed[i] > theta_M and (speed[i:i + confirm] > theta_m).all():
                 # onset: walk back to the speed minimum before the crossing
                 j = i
                 while j > 0 and speed[j - 1] < speed[j] and (not pts or j - 1 > pts[-1]):
@@ -219,12 +222,14 @@ def segment(x, rate: float = 100.0, *, ratio: float = 1.0 / 16.0, theta_frac: fl
         mean_speed = sp[moving[0]:moving[-1] + 1].mean()
         reach = np.flatnonzero(sp[onset:] >= mean_speed)
         T0[d] = 2.0 * (reach[0] if len(reach) else 1) / rate
-        dof_pts.append(_dof_points(xs[:, d], v[:, d], rate, theta_m[d], theta_M[d], p[d], T0[d]))
+        dof_pts.append(_dof_points(xs[:, d], v[:, d], rate, theta_m[d], theta_M[d], p[d], T0[d], 2 * run))
     allp = np.sort(np.concatenate(dof_pts))
     merged = []
     for k in allp:
         if not merged or (k - merged[-1]) / rate > merge:
             merged.append(int(k))
+    if len(merged) > 1:
+        merged[-1] = int(allp[-1])  # the trial ends when the last DOF stops
     points = np.array(merged, dtype=int)
     return Segmentation(points, points / rate, active, dof_pts, xs, tc_outputs(xs, points, active),
                         theta_m, theta_M, p, T0)
