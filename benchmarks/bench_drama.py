@@ -10,7 +10,8 @@ Prints three tables:
    cache load) and median;
 2. NRMSE of DRAMA's reproduction against the mean demonstration, and (the learners' ``score``) the
    mean NRMSE against each demonstration of DRAMA and of the mean baseline, beside the spread of the
-   demonstrations around their mean;
+   demonstrations around their mean, and the share of DRAMA's samples inside the demonstrations'
+   pointwise envelope (min..max);
 3. the paper's two perturbations scaled to the arm: largest deviation and recovery time to within 5%.
 """
 
@@ -61,7 +62,7 @@ def main(argv=None):
         fitted[label] = (f, m)
     print("\n2. reproduction (SFE, SAA, EB): NRMSE, fraction of each range")
     print(f"{'data':<28}{'DRAMA vs mean demo':>20}{'DRAMA score':>13}{'mean-baseline score':>21}"
-          f"{'demos vs mean demo: mean':>26}{'min':>7}{'max':>7}")
+          f"{'demos vs mean demo: mean':>26}{'min':>7}{'max':>7}{'DRAMA in envelope':>19}")
     for label, (f, m) in fitted.items():
         act = [i for i in range(m.n_dims_) if m.active_[i]]
         g = m.generate()
@@ -78,9 +79,11 @@ def main(argv=None):
             return float(np.mean(errs))
 
         base = MeanTrajectory().fit(f.demos).generate(n)[list(m.dims_)].to_numpy()[:, act]
-        spread = [trajectory_nrmse(ref, d[:, act]) for d in f.demos.resample(n)]
+        r = f.demos.resample(n)[:, :, act]
+        spread = [trajectory_nrmse(ref, d) for d in r]
+        inside = np.mean((gen >= r.min(axis=0)) & (gen <= r.max(axis=0)))
         print(f"{label:<28}{trajectory_nrmse(ref, gen):>20.3f}{score(gen):>13.3f}{score(base):>21.3f}"
-              f"{np.mean(spread):>26.3f}{np.min(spread):>7.3f}{np.max(spread):>7.3f}")
+              f"{np.mean(spread):>26.3f}{np.min(spread):>7.3f}{np.max(spread):>7.3f}{100 * inside:>18.0f}%")
     print("\n3. perturbation during rehearsal (6 x ~3 s data), vertical force at the hand, onset 1.0 s")
     print(f"{'force (N)':>10}{'duration (s)':>14}{'max dev SFE/SAA/EB (rad)':>28}{'max dev (% range)':>19}"
           f"{'recovery (s)':>14}")

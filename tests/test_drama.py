@@ -238,7 +238,7 @@ def test_registered():
     from fgkin_robots.sequences import get_learner, registered_learners
 
     spec = registered_learners()["drama"]
-    assert spec.datasets == ("figure_eight",)
+    assert spec.datasets == ("figure-eight",)
     assert isinstance(get_learner("drama", **spec.test_params), DRAMA)
 
 

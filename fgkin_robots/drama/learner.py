@@ -213,7 +213,8 @@ class DRAMA(SequenceLearner):
         frame.insert(0, "t", t)
         self.firing_rates_ = frame
         # what rehearsal needs: the start posture, the time to the onset, the typical number of firings
-        self.start_ = np.mean([x[0] for x in demos.trajectories], axis=0)
+        # start posture: the mean over demonstrations of the quiet samples before each movement's onset
+        self.start_ = np.mean([x[:s.points[0] + 1].mean(axis=0) for s, x in zip(segs, demos.trajectories)], axis=0)
         self.hold_ = np.mean(allx, axis=0)
         self.onset_ = float(np.mean([s.times[0] - t[0] for s, t in zip(segs, demos.times)]))
         self.n_events_ = int(np.median([len(r) for r in recognised]))

@@ -27,4 +27,4 @@ register_learner("mean", lambda **kw: MeanTrajectory(**{"shift_to_start": False,
 register_learner("mean-start", lambda **kw: MeanTrajectory(**{"shift_to_start": True, **kw}),
                  test_params={"n_grid": 50})
 register_learner("drama", lambda **kw: __import__("fgkin_robots.drama.learner", fromlist=["DRAMA"]).DRAMA(**kw),
-                 test_params={"dt": 2e-3}, datasets=("figure_eight",))
+                 test_params={"dt": 2e-3}, datasets=("figure-eight",))
