@@ -257,3 +257,13 @@ def test_whole_pipeline_across_speeds_and_seeds(period, seed):
     mean = f.demos.mean(len(g))[:, act]
     spread = np.mean([trajectory_nrmse(mean, d[:, act]) for d in f.demos.resample(len(g))])
     assert trajectory_nrmse(mean, g[list(m.dims_)].to_numpy()[:, act]) < spread
+
+
+def test_figure_eight_without_shr_is_learned_on_the_arm():
+    from fgkin_robots.drama import figure_eight_demos
+
+    d = figure_eight_demos(n_reps=3, seed=4, with_shr=False)
+    assert d.dims == ("SFE", "SAA", "EB") and d.n_demos == 3
+    np.testing.assert_array_equal(d[0], figure_eight(n_reps=3, seed=4).demos[0][:, [0, 1, 3]])
+    m = DRAMA().fit(d)
+    assert m.plant_ == "arm" and m.active_.all()

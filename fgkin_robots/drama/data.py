@@ -137,9 +137,18 @@ def figure_eight(n_reps: int = 6, seed: int = 0, rate: float = 100.0, period: fl
     return FigureEight(demos, bounds, amps, periods)
 
 
-def figure_eight_demos(n_reps: int = 6, seed: int = 0, **kw) -> Demonstrations:
-    """The figure-eight recordings as :class:`~fgkin_robots.sequences.Demonstrations` (see :func:`figure_eight`)."""
-    return figure_eight(n_reps, seed, **kw).demos
+def figure_eight_demos(n_reps: int = 6, seed: int = 0, with_shr: bool = True, **kw) -> Demonstrations:
+    """The figure-eight recordings as :class:`~fgkin_robots.sequences.Demonstrations` (see :func:`figure_eight`
+    for the keywords).
+
+    ``with_shr=False`` leaves out the humeral rotation (the DOF that only carries interaction-torque
+    movements and noise), for scores over the voluntary DOFs SFE, SAA, EB only.
+    """
+    d = figure_eight(n_reps, seed, **kw).demos
+    if with_shr:
+        return d
+    keep = [0, 1, 3]
+    return Demonstrations([x[:, keep] for x in d.trajectories], d.times, [d.dims[j] for j in keep], min_demos=1)
 
 
 def figure_eight_boundaries(n_reps: int = 6, seed: int = 0, **kw) -> list:
