@@ -577,6 +577,20 @@ def rnea_np(dh, mass, com, inertia, gravity, q, qd, qdd, eps=1e-6):
     return M @ qdd + Mdot @ qd - dKE + grav
 
 
+def energy_np(dh, mass, com, inertia, gravity, q, qd):
+    """Twin of :func:`energy` from the link velocities: ``sum 1/2 m |v_c|^2 + 1/2 w^T R I R^T w`` and
+    ``-sum m g . c``."""
+    Jv, Jw, R = jacobians_np(dh, com, q)
+    _, o = frames_np(dh, q)
+    qd = np.asarray(qd, float)
+    ke = pe = 0.0
+    for i in range(len(dh)):
+        v, w = Jv[i] @ qd, Jw[i] @ qd
+        ke += 0.5 * mass[i] * v @ v + 0.5 * w @ (R[i + 1] @ inertia[i] @ R[i + 1].T) @ w
+        pe -= mass[i] * np.asarray(gravity) @ (o[i + 1] + R[i + 1] @ com[i])
+    return ke, pe
+
+
 def forward_dynamics_np(arm: SerialChainDynamics, q, qd, tau, fext=(0.0, 0.0, 0.0)):
     """Twin of :func:`forward_dynamics` with ``numpy.linalg.solve`` on the Lagrangian terms."""
     n = arm.n

@@ -17,16 +17,30 @@ import numpy as np
 
 from fgkin import DataError, FgkinError
 
-__all__ = ["arm_mjcf", "MujocoArm", "can_render", "MujocoUnavailableError"]
+__all__ = ["arm_mjcf", "MujocoArm", "can_render", "headless_gl", "MujocoUnavailableError"]
 
 
 class MujocoUnavailableError(FgkinError, ImportError):
     """MuJoCo (the optional ``[sim]`` extra) is not installed, or cannot render here."""
 
 
+def headless_gl() -> str | None:
+    """On a machine without a display, choose MuJoCo's offscreen OpenGL backend (EGL, else OSMesa) when its
+    library is present, before mujoco is first imported (it reads ``MUJOCO_GL`` at import). Returns the
+    choice (None: left to MuJoCo)."""
+    import ctypes.util
+
+    if os.environ.get("DISPLAY") or os.environ.get("MUJOCO_GL"):
+        return os.environ.get("MUJOCO_GL")
+    for backend, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if ctypes.util.find_library(lib):
+            os.environ["MUJOCO_GL"] = backend
+            return backend
+    return None
+
+
 def _mujoco():
-    if not os.environ.get("DISPLAY"):
-        os.environ.setdefault("MUJOCO_GL", "egl")  # headless machines: EGL (read by mujoco at import)
+    headless_gl()
     try:
         import mujoco
     except ImportError as e:  # pragma: no cover - depends on the environment

@@ -235,11 +235,14 @@ def test_motor_loop_matches_numpy_twin():
 
 
 def test_registered():
+    from sklearn.base import clone
+
     from fgkin_robots.sequences import get_learner, registered_learners
 
     spec = registered_learners()["drama"]
     assert spec.datasets == ("figure-eight",)
-    assert isinstance(get_learner("drama", **spec.test_params), DRAMA)
+    m = get_learner("drama", **spec.test_params)
+    assert isinstance(m, DRAMA) and clone(m).get_params()["dt"] == spec.test_params["dt"]
 
 
 @pytest.mark.slow

@@ -7,6 +7,7 @@ from fgkin import DataError
 from fgkin_robots.dynamics import (
     HumanArm,
     SerialChainDynamics,
+    energy_np,
     forward_dynamics_np,
     frames_np,
     mass_matrix_np,
@@ -110,6 +111,8 @@ def test_energy_conserved_without_actuation_or_damping():
     dt, T = 1e-3, 2000
     q, qd = arm.simulate(q0, qd0, np.zeros((T, 3)), dt)
     e = np.array([sum(arm.energy(a, b)) for a, b in zip(q[::50], qd[::50])])
+    np.testing.assert_allclose(arm.energy(q[7], qd[7]), energy_np(arm.dh, arm.mass, arm.com, arm.inertia,
+                                                                   arm.gravity, q[7], qd[7]), atol=1e-12)
     ke0 = arm.energy(q0, qd0)[0]
     assert np.abs(e - e[0]).max() < 1e-6 * (ke0 + 1.0)
     assert np.ptp(q[:, 0]) > 0.5  # it moved

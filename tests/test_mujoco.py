@@ -5,13 +5,12 @@ import os
 import numpy as np
 import pytest
 
-if not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")  # headless: read by mujoco at import time
-mujoco = pytest.importorskip("mujoco")
+from fgkin import DataError
+from fgkin_robots.dynamics import HumanArm
+from fgkin_robots.mujoco_backend import MujocoArm, arm_mjcf, can_render, headless_gl
 
-from fgkin import DataError  # noqa: E402
-from fgkin_robots.dynamics import HumanArm  # noqa: E402
-from fgkin_robots.mujoco_backend import MujocoArm, arm_mjcf, can_render  # noqa: E402
+headless_gl()  # offscreen GL backend chosen before mujoco's import reads MUJOCO_GL
+mujoco = pytest.importorskip("mujoco")
 
 
 @pytest.fixture(scope="module")

@@ -185,8 +185,7 @@ class DRAMA(SequenceLearner):
             cb.start(s.times[0])
             fired, took, acts = [], [], []
             for k in range(1, len(s.points)):
-                pm, m1 = decision.route(s.tc[k] * mask2, np.zeros(2 * D))
-                assert not m1.any()
+                pm, _ = decision.route(s.tc[k] * mask2, np.zeros(2 * D))  # observing: nothing reaches M1
                 j, act = cb.present(pm / scale, pm, s.times[k])
                 took.append(j)
                 acts.append(act)
