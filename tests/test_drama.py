@@ -270,3 +270,12 @@ def test_figure_eight_without_shr_is_learned_on_the_arm():
     np.testing.assert_array_equal(d[0], figure_eight(n_reps=3, seed=4).demos[0][:, [0, 1, 3]])
     m = DRAMA().fit(d)
     assert m.plant_ == "arm" and m.active_.all()
+
+
+def test_figure_eight_cases_for_the_benchmark_registry():
+    pytest.importorskip("fgkin_robots.sequences.datasets")
+    from fgkin_robots.drama.data import figure_eight_cases
+
+    (case,) = figure_eight_cases()
+    assert case.demos.dims == ("SFE", "SAA", "EB") and case.demos.n_demos == 6
+    assert len(case.info["boundaries"]) == 6

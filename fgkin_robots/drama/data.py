@@ -26,7 +26,8 @@ from fgkin import DataError
 
 from ..sequences.demos import Demonstrations
 
-__all__ = ["FigureEight", "figure_eight", "figure_eight_demos", "figure_eight_boundaries", "DIMS", "BOUNDARY_PHASES"]
+__all__ = ["FigureEight", "figure_eight", "figure_eight_demos", "figure_eight_boundaries", "figure_eight_cases", "DIMS",
+           "BOUNDARY_PHASES"]
 
 DIMS = ("SFE", "SAA", "SHR", "EB")
 BOUNDARY_PHASES = np.array([0.0, 0.25, 0.5, 0.75, 1.25, 1.5, 1.75, 2.0]) * np.pi
@@ -154,3 +155,17 @@ def figure_eight_demos(n_reps: int = 6, seed: int = 0, with_shr: bool = True, **
 def figure_eight_boundaries(n_reps: int = 6, seed: int = 0, **kw) -> list:
     """Known segmentation times (s) per repetition, for the same arguments as :func:`figure_eight_demos`."""
     return figure_eight(n_reps, seed, **kw).boundaries
+
+
+def figure_eight_cases(quick: bool = False, with_shr: bool = False) -> list:
+    """Loader for the sequence benchmark's data-set registry: one ``SequenceCase`` with the 6 repetitions
+    (seed 0), the voluntary DOFs only by default (the still humeral rotation would otherwise dominate a
+    range-normalised score). ``quick`` is accepted and changes nothing (the data are small).
+
+    Needs :mod:`fgkin_robots.sequences.datasets` (the benchmark's registry)."""
+    from ..sequences.datasets import SequenceCase
+
+    f = figure_eight(6, 0)
+    demos = figure_eight_demos(6, 0, with_shr=with_shr)
+    return [SequenceCase("figure eight", demos, units="rad",
+                         info={"boundaries": f.boundaries, "amplitude": f.amplitude, "period": f.period})]
