@@ -16,6 +16,7 @@ from .graph import FactorGraph
 from .inference import ConvergenceWarning, InferenceResult, infer
 from .io import read_fg, read_uai, read_uai_evidence, read_uai_marginals, write_fg, write_uai_result
 from .learning import count_table, count_tables, fit_tables, learn_factor, table_from_counts
+from .persist import load, save
 from .selection import bic_n_neurons, fit_som, plot_bic
 from .variables import PopulationCode, Variable
 
@@ -29,3 +30,4 @@ __all__ = [
     "table_from_counts", "EM", "SharedGroup", "read_em", "read_tab", "bic_n_neurons", "fit_som", "plot_bic",
     "chain_inference", "ChainResult", "data_log_likelihood",
 ]
+__all__ += ["save", "load"]

@@ -1,0 +1,349 @@
+"""Saving and loading graphs and estimators (fgkin.save / fgkin.load): exact round trips, safe refusal of bad files."""
+
+import io
+import json
+import os
+import zipfile
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial import cKDTree
+
+import fgkin
+from fgkin import FileFormatError
+from fgkin.persist import FORMAT_VERSION, SaveLoadMixin, UnsupportedTypeError, register_class
+from fgkin_robots import ArmIK, KNNRegressor, Omnibot, OmnibotIK, PlanarArm
+from fgkin_robots.sequences import MeanTrajectory
+
+
+# ------------------------------------------------------------- comparison
+def assert_identical(a, b, where="root", seen=None):
+    """Recursive equality: same types, arrays equal bit for bit (dtype, shape, bytes), floats bit for bit."""
+    seen = {} if seen is None else seen
+    assert type(a) is type(b), f"{where}: {type(a)} vs {type(b)}"
+    if isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape} vs {b.dtype}{b.shape}"
+        assert np.ascontiguousarray(a).tobytes() == np.ascontiguousarray(b).tobytes(), f"{where}: values differ"
+    elif isinstance(a, (float, np.generic)):
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), f"{where}: {a!r} vs {b!r}"
+    elif a is None or isinstance(a, (bool, int, str)):
+        assert a == b, f"{where}: {a!r} vs {b!r}"
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), f"{where}: lengths {len(a)} vs {len(b)}"
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_identical(x, y, f"{where}[{i}]", seen)
+    elif isinstance(a, (set, frozenset)):
+        assert a == b, where
+    elif isinstance(a, dict):
+        assert list(a) == list(b), f"{where}: keys {list(a)} vs {list(b)}"
+        for k in a:
+            assert_identical(a[k], b[k], f"{where}[{k!r}]", seen)
+    elif isinstance(a, cKDTree):
+        assert_identical(np.asarray(a.data), np.asarray(b.data), f"{where}.data", seen)
+        assert a.leafsize == b.leafsize
+    elif isinstance(a, (pd.DataFrame, pd.Series)):
+        pd.testing.assert_frame_equal(a, b) if isinstance(a, pd.DataFrame) else pd.testing.assert_series_equal(a, b)
+    else:
+        if id(a) in seen:
+            assert seen[id(a)] is b, f"{where}: sharing differs"
+            return
+        seen[id(a)] = b
+        da = {k: v for k, v in sorted(vars(a).items()) if k != "_compiled"}   # attributes, in any order
+        db = {k: v for k, v in sorted(vars(b).items()) if k != "_compiled"}
+        assert_identical(da, db, where, seen)
+
+
+def round_trip(obj, tmp_path, name="m.fgz"):
+    path = fgkin.save(obj, tmp_path / name)
+    assert path == tmp_path / name and path.exists()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]   # no temporary file left behind
+    out = fgkin.load(path)
+    assert_identical(obj, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def arm_data():
+    arm = PlanarArm()
+    return arm.babble(6000, seed=0), arm.babble(60, seed=1)[list(PlanarArm.pose)]
+
+
+# --------------------------------------------------------------- the graph
+def test_graph_round_trip_keeps_everything(tmp_path):
+    rng = np.random.default_rng(0)
+    weather = fgkin.Variable("weather", 3, ["sun", "rain", "snow"])
+    temp = fgkin.PopulationCode("temp", -10.0, 35.0, 9, width_factor=0.7, tail=1e-3, clip=True)
+    som = fgkin.fit_som(fgkin.PopulationCode("wind", 0.0, 8.0, 6), np.clip(rng.lognormal(0, 0.6, 500), 0, 8))
+    flag = fgkin.Variable("flag", 2)
+    g = fgkin.FactorGraph([weather, temp, som, flag])
+    g.add_factor(["weather", "temp"], rng.random((3, 9)), name="climate")
+    g.add_factor(["temp", "wind", "flag"], rng.random((9, 6, 2)))          # named f1 by the graph
+    g.add_factor(["flag"], [0.25, 0.75], name="prior")
+    fgkin.infer(g)                                                          # a compiled cache is not saved
+    h = round_trip(g, tmp_path)
+    assert list(h.variables) == ["weather", "temp", "wind", "flag"]
+    assert type(h.variables["temp"]) is fgkin.PopulationCode and type(h.variables["flag"]) is fgkin.Variable
+    assert h.variables["weather"].labels == ["sun", "rain", "snow"]
+    assert h.variables["temp"].clip and h.variables["temp"].tail == 1e-3
+    assert [f.name for f in h.factors] == ["climate", "f1", "prior"]
+    assert h.variables["wind"].decode(h.variables["wind"].encode([2.5])) == som.decode(som.encode([2.5]))
+    a, b = fgkin.infer(g, {"weather": 1}), fgkin.infer(h, {"weather": 1})
+    for v in g.variables:
+        assert np.array_equal(a.marginals[v], b.marginals[v])
+
+
+def test_sparse_tables_are_stored_sparsely_and_exactly(tmp_path):
+    rng = np.random.default_rng(1)
+    t = np.full((40, 40, 40), 1e-9)
+    hit = rng.choice(t.size, 500, replace=False)
+    t.flat[hit] = rng.random(500)
+    t.flat[hit[:3]] = -0.0 + 0.0
+    g = fgkin.FactorGraph([fgkin.Variable(n, 40) for n in "abc"])
+    g.add_factor(["a", "b", "c"], t)
+    odd = np.zeros(5000)
+    odd[:10] = [-0.0, np.nan, np.inf, -np.inf, 5e-324, 1, 2, 3, 4, 5]      # -0.0 and NaN kept bit for bit
+    obj = {"graph": g, "odd": odd, "ints": np.arange(3000) // 1000, "dense": rng.random(2000)}
+    path = fgkin.save(obj, tmp_path / "s.fgz")
+    with zipfile.ZipFile(path) as zf:
+        node = json.loads(zf.read("manifest.json"))["root"]["map"]
+        assert node["graph"]["factors"][0]["values"]["__t__"] == "sparse"
+        assert node["odd"]["__t__"] == "sparse" and node["dense"]["__t__"] == "ndarray"
+        vals = node["graph"]["factors"][0]["values"]
+        stored = zf.getinfo(vals["idx"]).file_size + zf.getinfo(vals["val"]).file_size
+    assert stored < 500 * 12 + 300                    # 500 cells of 64,000 (uint32 index + float64), not 512 kB
+    out = fgkin.load(path)
+    assert_identical(obj, out)
+    assert np.signbit(out["odd"][0]) and np.isnan(out["odd"][1])
+
+
+def test_values_of_every_supported_type(tmp_path):
+    code = fgkin.PopulationCode("x", 0, 1, 4)
+    obj = {"none": None, "t": (1, 2.5, "s", True), "l": [np.float32(1.5), np.int64(7), np.bool_(True)],
+           "nan": float("nan"), "inf": -float("inf"), 3.5: "float key", ("a", 1): {"nested": [code, code]},
+           "set": {1, 2}, "fs": frozenset({"a"}), "big": 2**80,
+           "frame": pd.DataFrame({"a": [1.0, 2.0], "b": ["u", "v"]}, index=[3, 4]),
+           "series": pd.Series([1, 2, 3], name="s"), "strs": np.array(["ab", "c"]),
+           "f_order": np.asfortranarray(np.arange(6.0).reshape(2, 3))}
+    out = round_trip(obj, tmp_path)
+    assert out[("a", 1)]["nested"][0] is out[("a", 1)]["nested"][1]         # shared objects stay shared
+    assert out["f_order"].flags.f_contiguous
+
+
+# ---------------------------------------------------------- the estimators
+@pytest.mark.parametrize("structure,refine", [("decoupled", 0), ("decoupled", 2), ("full", 0), ("full", 1),
+                                              ("markov", 0), ("markov", 1)])
+def test_arm_ik_round_trip_predicts_identically(tmp_path, arm_data, structure, refine):
+    train, q = arm_data
+    m = ArmIK(n_states=6 if structure == "markov" else 10, structure=structure, refine=refine).fit(train)
+    before = m.predict(q)                       # predict after fitting, so that caches exist when saving
+    m2 = round_trip(m, tmp_path)
+    assert type(m2) is ArmIK
+    if hasattr(m, "get_params"):
+        assert m2.get_params() == m.get_params()
+    after = m2.predict(q)
+    assert np.array_equal(before.to_numpy(), after.to_numpy())
+    if structure == "decoupled":                # the pose codes are shared by the model and its graphs
+        assert m2.model_.codes_["x"] is m2.model_.graphs_["theta1"].variables["x"]
+    if structure == "markov":
+        assert np.array_equal(m.n_iter_, m2.n_iter_)
+
+
+def test_unfitted_estimator_round_trip(tmp_path):
+    m = round_trip(ArmIK(n_states=7, structure="decoupled", pose_width_factor=(0.4, 0.6)), tmp_path)
+    assert m.pose_width_factor == (0.4, 0.6) and not hasattr(m, "model_")
+
+
+def test_omnibot_and_knn_round_trip(tmp_path):
+    bot = Omnibot()
+    train, q = bot.babble(4000, seed=0), bot.babble(40, seed=1)[list(Omnibot.body)]
+    ik = OmnibotIK(n_states=9, width_factor=(0.5, 1.0), refine=1).fit(train)
+    assert np.array_equal(ik.predict(q).to_numpy(), round_trip(ik, tmp_path, "ik.fgz").predict(q).to_numpy())
+    knn = KNNRegressor(Omnibot.body, Omnibot.wheels).fit(train)
+    assert np.array_equal(knn.predict(q), round_trip(knn, tmp_path, "knn.fgz").predict(q))
+
+
+def test_em_round_trip(tmp_path):
+    rng = np.random.default_rng(2)
+    a, b = fgkin.Variable("a", 3), fgkin.Variable("b", 2)
+    model = fgkin.FactorGraph([a, b])
+    model.add_factor(["a"], np.ones(3))
+    model.add_factor(["a", "b"], rng.random((3, 2)) + 0.5)
+    sa = rng.choice(3, 400)
+    data = pd.DataFrame({"a": sa.astype(float), "b": (rng.random(400) < 0.3 + 0.2 * sa).astype(float)})
+    data.loc[rng.random(400) < 0.3, "a"] = np.nan
+    groups = [fgkin.SharedGroup([(0, ["a"])], n_target=1), fgkin.SharedGroup([(1, ["b", "a"])], n_target=1)]
+    em = fgkin.EM(model, groups, max_iter=20, progress=False).fit(data)
+    em2 = round_trip(em, tmp_path)
+    assert em2.log_likelihoods_ == em.log_likelihoods_ and em2.groups[1].factors == [(1, ["b", "a"])]
+    assert np.array_equal(fgkin.infer(em2.graph_).marginals["b"], fgkin.infer(em.graph_).marginals["b"])
+
+
+def test_sequence_learner_round_trip(tmp_path):
+    rng = np.random.default_rng(3)
+    demos = [np.cumsum(rng.normal(size=(n, 2)), axis=0) for n in (30, 40, 35)]
+    m = MeanTrajectory(n_grid=50).fit(demos)
+    m2 = round_trip(m, tmp_path)
+    assert m2.get_params() == m.get_params()
+    pd.testing.assert_frame_equal(m.generate(start=[1.0, 2.0]), m2.generate(start=[1.0, 2.0]), check_exact=True)
+
+
+def test_manifest_records_params_and_fitted_attributes(tmp_path, arm_data):
+    m = ArmIK(n_states=8, structure="decoupled").fit(arm_data[0])
+    with zipfile.ZipFile(fgkin.save(m, tmp_path / "m.fgz")) as zf:
+        man = json.loads(zf.read("manifest.json"))
+    assert man["format_version"] == list(FORMAT_VERSION) and man["fgkin_version"] == fgkin.__version__
+    root = man["root"]
+    assert root["class"] == "fgkin_robots.models.ArmIK"
+    assert root["params"]["n_states"] == 8 and root["params"]["structure"] == "decoupled"
+    assert "model_" in root["state"]
+
+
+def test_mixin_and_expected_class(tmp_path):
+    @register_class
+    class Thing(SaveLoadMixin):
+        pass
+
+    t = Thing()
+    t.coef_ = np.arange(3.0)
+    path = t.save(tmp_path / "t.fgz")
+    assert np.array_equal(Thing.load(path).coef_, t.coef_)
+    fgkin.save(fgkin.FactorGraph(), tmp_path / "g.fgz")
+    with pytest.raises(FileFormatError, match="holds a FactorGraph, expected Thing"):
+        Thing.load(tmp_path / "g.fgz")
+
+
+# ------------------------------------------------------------- refusals
+def test_unsupported_attribute_is_named_and_nothing_is_written(tmp_path, arm_data):
+    m = ArmIK(n_states=8, structure="decoupled").fit(arm_data[0])
+    target = tmp_path / "m.fgz"
+    target.write_bytes(b"old contents")
+    m.model_.callback_ = lambda: None
+    with pytest.raises(UnsupportedTypeError, match=r"ArmIK\.model_\.callback_.*function"):
+        fgkin.save(m, target)
+    assert target.read_bytes() == b"old contents"                    # the old file is untouched
+    assert [p.name for p in tmp_path.iterdir()] == ["m.fgz"]         # and no temporary file is left
+    with pytest.raises(UnsupportedTypeError, match=r"\['obj'\].*object"):
+        fgkin.save({"obj": np.array([None, 1], dtype=object)}, target)
+
+
+def _rewrite(path, edit):
+    """Rewrite the manifest of a saved file through ``edit(manifest) -> manifest``."""
+    with zipfile.ZipFile(path) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    members["manifest.json"] = json.dumps(edit(json.loads(members["manifest.json"]))).encode()
+    with zipfile.ZipFile(path, "w") as zf:
+        for n, data in members.items():
+            zf.writestr(n, data)
+
+
+def test_newer_major_version_is_refused_newer_minor_read(tmp_path):
+    path = fgkin.save({"a": np.arange(3)}, tmp_path / "v.fgz")
+    _rewrite(path, lambda m: {**m, "format_version": [FORMAT_VERSION[0], FORMAT_VERSION[1] + 1]})
+    assert np.array_equal(fgkin.load(path)["a"], np.arange(3))
+    _rewrite(path, lambda m: {**m, "format_version": [FORMAT_VERSION[0] + 1, 0], "fgkin_version": "9.0"})
+    with pytest.raises(FileFormatError, match=r"format version 2\.0 \(by fgkin 9\.0\).*upgrade fgkin"):
+        fgkin.load(path)
+
+
+def test_classes_outside_the_allow_list_are_refused(tmp_path, arm_data):
+    path = fgkin.save(ArmIK(n_states=5, structure="decoupled"), tmp_path / "c.fgz")
+    for cls in ["os.system", "subprocess.Popen", "builtins.object", "fgkin.io.write_fg", "fgkin.nothing.Here",
+                "fgkin_robots.models.np"]:
+        _rewrite(path, lambda m, c=cls: {**m, "root": {**m["root"], "class": c}})
+        with pytest.raises(FileFormatError, match="not one that fgkin restores"):
+            fgkin.load(path)
+
+
+def test_not_a_model_file(tmp_path):
+    (tmp_path / "a.fgz").write_text("hello")
+    with pytest.raises(FileFormatError, match="not a zip"):
+        fgkin.load(tmp_path / "a.fgz")
+    with zipfile.ZipFile(tmp_path / "b.fgz", "w") as zf:
+        zf.writestr("other.txt", "x")
+    with pytest.raises(FileFormatError, match="no manifest"):
+        fgkin.load(tmp_path / "b.fgz")
+
+
+def _mutants(raw, rng, n):
+    for i in range(n):
+        kind = i % 3
+        b = bytearray(raw)
+        if kind == 0:                                   # truncated
+            yield bytes(b[: int(rng.integers(0, len(b)))])
+            continue
+        for _ in range(int(rng.integers(1, 6))):        # bytes flipped or replaced
+            j = int(rng.integers(0, len(b)))
+            b[j] = (b[j] ^ (1 << int(rng.integers(0, 8)))) if kind == 1 else int(rng.integers(0, 256))
+        yield bytes(b)
+
+
+def test_fuzzed_files_raise_file_format_error_only(tmp_path):
+    rng = np.random.default_rng(4)
+    g = fgkin.FactorGraph([fgkin.PopulationCode("x", 0, 1, 5), fgkin.Variable("y", 3, ["a", "b", "c"])])
+    g.add_factor(["x", "y"], np.full((5, 3), 0.5) + np.eye(5, 3))
+    raw = fgkin.save({"g": g, "big": np.zeros(3000), "s": "text"}, tmp_path / "src.fgz").read_bytes()
+    target = tmp_path / "mut.fgz"
+    outcomes = {"refused": 0, "loaded": 0}
+    for data in _mutants(raw, rng, 300):
+        target.write_bytes(data)
+        try:
+            fgkin.load(target)
+            outcomes["loaded"] += 1                     # a flip in bytes no reader looks at
+        except FileFormatError:
+            outcomes["refused"] += 1
+    assert outcomes["refused"] > 250, outcomes
+
+
+def test_fuzzed_manifests_raise_file_format_error_only(tmp_path, arm_data):
+    """Structurally valid zips whose manifest is edited: a leaf replaced by a value of another kind."""
+    rng = np.random.default_rng(5)
+    m = ArmIK(n_states=5, structure="decoupled").fit(arm_data[0])
+    src = fgkin.save(m, tmp_path / "src.fgz")
+    with zipfile.ZipFile(src) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    manifest = json.loads(members["manifest.json"])
+
+    def leaves(node, trail=()):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                yield from leaves(v, trail + (k,))
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                yield from leaves(v, trail + (i,))
+        yield trail
+
+    spots = [t for t in leaves(manifest) if t]
+    junk = [None, -1, 10**12, "zz", [], {}, {"__t__": "ref", "id": 99999}, {"__t__": "nope"}, 1.5, True]
+    refused = 0
+    for _ in range(200):
+        man = json.loads(members["manifest.json"])
+        trail = spots[int(rng.integers(len(spots)))]
+        node = man
+        for k in trail[:-1]:
+            node = node[k]
+        node[trail[-1]] = junk[int(rng.integers(len(junk)))]
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w") as zf:
+            for n, data in members.items():
+                zf.writestr(n, json.dumps(man) if n == "manifest.json" else data)
+        (tmp_path / "mut.fgz").write_bytes(buf.getvalue())
+        try:
+            fgkin.load(tmp_path / "mut.fgz")
+        except FileFormatError:
+            refused += 1
+    assert refused > 50
+
+
+def test_save_is_atomic_on_failure_midway(tmp_path, monkeypatch):
+    target = tmp_path / "m.fgz"
+    fgkin.save({"v": 1}, target)
+    before = target.read_bytes()
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", boom)
+    with pytest.raises(OSError, match="disk full"):
+        fgkin.save({"v": 2}, target)
+    assert target.read_bytes() == before and os.listdir(tmp_path) == ["m.fgz"]
