@@ -127,25 +127,84 @@ def _sorted_variables(g):
     return out
 
 
-def write_fg(graph: FactorGraph, path) -> None:
+def write_fg(graph: FactorGraph, path, *, name_map: bool = False) -> dict | None:
     """Write a graph in libDAI ``.fg`` format (all entries, 17 significant digits).
 
-    Variable names must be non-negative integers (as strings) since the
-    format labels variables by integers.
+    Parameters
+    ----------
+    graph : FactorGraph
+    path : str or path-like
+    name_map : bool
+        False (default): variable names must be non-negative integers (as
+        strings), since the format labels variables by integers. True: any
+        names; variable ``i`` of ``graph.variables`` (in order) is written as
+        label ``i``, and the map is written as a comment line at the top of
+        the file (``# fgkin names: {"0": "name", ...}``, JSON; libDAI skips
+        leading ``#`` lines) and returned.
+
+    Returns
+    -------
+    dict or None
+        With ``name_map``: ``{name: label}``. The format keeps only the
+        variables' cardinalities and the tables (no state labels or
+        population codes, and no variable that is in no factor); use
+        :func:`fgkin.save` to keep everything.
+
+    Raises
+    ------
+    ModelError
+        A variable name is not a non-negative integer and ``name_map`` is False.
+
+    Examples
+    --------
+    >>> import json, os, tempfile, fgkin
+    >>> from pathlib import Path
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("rain", 2); _ = g.add_variable("wet grass", 2)
+    >>> _ = g.add_factor(["rain", "wet grass"], [[0.9, 0.1], [0.2, 0.8]])
+    >>> path = os.path.join(tempfile.mkdtemp(), "g.fg")
+    >>> fgkin.write_fg(g, path, name_map=True)
+    {'rain': '0', 'wet grass': '1'}
+    >>> h = fgkin.read_fg(path)
+    >>> first = Path(path).read_text().splitlines()[0]
+    >>> names = json.loads(first.split(":", 1)[1])
+    >>> [names[v] for v in h.factors[0].variables]
+    ['rain', 'wet grass']
     """
-    for n in graph.variables:
-        if not n.isdigit():
-            raise ModelError(f"variable {n!r}: the .fg format needs non-negative integer names")
-    lines = [str(len(graph.factors)), ""]
+    labels = {n: n for n in graph.variables}
+    header = []
+    if name_map:
+        import json
+
+        labels = {n: str(i) for i, n in enumerate(graph.variables)}
+        header = ["# fgkin names: " + json.dumps({lab: n for n, lab in labels.items()})]
+    else:
+        for n in graph.variables:
+            if not n.isdigit():
+                raise ModelError(f"variable {n!r}: the .fg format needs non-negative integer names "
+                                 "(or pass name_map=True)")
+    lines = header + [str(len(graph.factors)), ""]
     for f in graph.factors:
         lines.append(str(len(f.variables)))
-        lines.append(" ".join(f.variables))
+        lines.append(" ".join(labels[v] for v in f.variables))
         lines.append(" ".join(str(k) for k in f.values.shape))
         flat = f.values.ravel(order="F")
         lines.append(str(flat.size))
         lines.extend(f"{k} {v:.17g}" for k, v in enumerate(flat))
         lines.append("")
-    Path(path).write_text("\n".join(lines))
+    import os
+    import tempfile
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:   # atomic: a temporary file in the same folder, renamed into place
+        with os.fdopen(fd, "w") as fh:
+            fh.write("\n".join(lines))
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return labels if name_map else None
 
 
 def read_uai(path) -> FactorGraph:

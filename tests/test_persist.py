@@ -347,3 +347,32 @@ def test_save_is_atomic_on_failure_midway(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         fgkin.save({"v": 2}, target)
     assert target.read_bytes() == before and os.listdir(tmp_path) == ["m.fgz"]
+
+
+# ------------------------------------------------- libDAI export with a name map
+def test_write_fg_name_map_round_trip(tmp_path):
+    rng = np.random.default_rng(6)
+    g = fgkin.FactorGraph([fgkin.Variable("1", 3), fgkin.PopulationCode("wet grass", 0, 1, 4),
+                           fgkin.Variable("0", 2), fgkin.Variable("température", 5, list("abcde"))])
+    g.add_factor(["wet grass", "1"], rng.random((4, 3)))
+    g.add_factor(["0", "température", "wet grass"], rng.random((2, 5, 4)))
+    g.add_factor(["température"], rng.random(5))
+    with pytest.raises(fgkin.ModelError, match="name_map=True"):
+        fgkin.write_fg(g, tmp_path / "g.fg")
+    assert not list(tmp_path.iterdir())
+    labels = fgkin.write_fg(g, tmp_path / "g.fg", name_map=True)
+    assert labels == {"1": "0", "wet grass": "1", "0": "2", "température": "3"}
+    first = (tmp_path / "g.fg").read_text(encoding="utf-8").splitlines()[0]
+    assert first.startswith("# fgkin names: ")
+    names = json.loads(first.split(":", 1)[1])
+    assert names == {lab: n for n, lab in labels.items()}
+    h = fgkin.read_fg(tmp_path / "g.fg")
+    assert {names[v]: h.variables[v].cardinality for v in h.variables} == {
+        n: v.cardinality for n, v in g.variables.items()}
+    for f, e in zip(g.factors, h.factors):
+        assert [names[v] for v in e.variables] == list(f.variables)
+        assert np.array_equal(e.values, f.values)          # 17 significant digits: every float back exactly
+    a = fgkin.infer(g, method="exact")
+    b = fgkin.infer(h, method="exact")
+    for lab, n in names.items():
+        assert np.allclose(a.marginals[n], b.marginals[lab], rtol=1e-14, atol=0)
