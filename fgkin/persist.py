@@ -1,8 +1,6 @@
 """Saving and loading factor graphs and estimators without pickle.
 
-File format (``FORMAT_VERSION`` 1.0)
-------------------------------------
-A file written by :func:`save` is a zip archive holding
+The file format, version 1.0 (``FORMAT_VERSION``): a file written by :func:`save` is a zip archive holding
 
 - ``manifest.json``: a JSON document ``{"format": "fgkin", "format_version":
   [major, minor], "fgkin_version": ..., "root": NODE}``;
@@ -13,32 +11,38 @@ A file written by :func:`save` is a zip archive holding
 finite floats, ``null`` and lists stand for themselves; everything else is a
 JSON object with a ``"__t__"`` tag:
 
-============  ==============================================================
-tag           meaning
-============  ==============================================================
-``float``     a non-finite float, ``{"v": "nan" | "inf" | "-inf"}``
-``tuple``     ``{"items": [NODE, ...]}``; ``set``, ``frozenset`` likewise
-``dict``      ``{"map": {str: NODE}}`` or, with other keys, ``{"items": [[KEY, NODE], ...]}``
-``ndarray``   ``{"npy": "arrays/....npy"}``
-``sparse``    an array stored as its cells that differ from one fill value:
-              ``{"shape", "dtype", "fill" (hex bytes), "idx", "val"}``
-              (flat C-order indices and values, both ``.npy``), used when at
-              least half of the cells share a value; restored bit for bit
-``npscalar``  a numpy scalar, ``{"npy": ...}`` (a 0-d array)
+``float``
+    A non-finite float, ``{"v": "nan" | "inf" | "-inf"}``.
+``tuple``, ``set``, ``frozenset``
+    ``{"items": [NODE, ...]}``.
+``dict``
+    ``{"map": {str: NODE}}`` or, with keys other than strings,
+    ``{"items": [[KEY, NODE], ...]}``.
+``ndarray``
+    ``{"npy": "arrays/NNNNNN.npy"}``.
+``sparse``
+    An array stored as the cells that differ from one fill value,
+    ``{"shape", "dtype", "fill" (its bytes in hex), "idx", "val"}`` (flat
+    C-order indices and their values, both ``.npy``); used when at least half
+    of the cells share a value, and restored bit for bit.
+``npscalar``
+    A numpy scalar, ``{"npy": ...}`` (a 0-d array).
 ``Variable``, ``PopulationCode``, ``Factor``, ``FactorGraph``
-              rebuilt through their constructors (so their checks run)
-``object``    any other class of ``fgkin`` / ``fgkin_robots`` (an estimator):
-              ``{"class": "module.Class", "params": {...}, "state": {...}}``;
-              ``params`` are the constructor parameters (``get_params()``, or
-              the ``__init__`` signature), ``state`` every other instance
-              attribute (the fitted ``trailing_underscore_`` ones included)
-``ckdtree``   a :class:`scipy.spatial.cKDTree`, rebuilt from its data
+    Rebuilt through their constructors, so that their checks run.
+``object``
+    Any other class of ``fgkin`` / ``fgkin_robots`` (an estimator):
+    ``{"class": "module.Class", "params": {...}, "state": {...}}``, where
+    ``params`` are the constructor parameters (from ``get_params()``, or the
+    ``__init__`` signature) and ``state`` every other instance attribute (the
+    fitted ``trailing_underscore_`` ones included).
+``ckdtree``
+    A :class:`scipy.spatial.cKDTree`, rebuilt from its data.
 ``frame``, ``series``
-              a pandas DataFrame / Series (columns or values as nodes)
-``ref``       ``{"id": n}``: the object with ``"id": n`` seen earlier, so an
-              object shared by several attributes (a population code used by
-              a model and by its graphs) is stored once and stays shared
-============  ==============================================================
+    A pandas DataFrame or Series (columns or values as nodes).
+``ref``
+    ``{"id": n}``: the object of the node with ``"id": n`` seen earlier, so
+    that an object shared by several attributes (a population code used by a
+    model and by its graphs) is stored once and stays shared.
 
 Loading never executes code from the file: there is no pickle, and a class is
 only restored if it is defined in the ``fgkin`` or ``fgkin_robots`` packages
