@@ -21,10 +21,12 @@ JSON object with a ``"__t__"`` tag:
 ``ndarray``
     ``{"npy": "arrays/NNNNNN.npy"}``.
 ``sparse``
-    An array stored as the cells that differ from one fill value,
-    ``{"shape", "dtype", "fill" (its bytes in hex), "idx", "val"}`` (flat
-    C-order indices and their values, both ``.npy``); used when at least half
-    of the cells share a value, and restored bit for bit.
+    An array stored as the cells that differ from a fill value,
+    ``{"shape", "dtype", "idx", "val"}`` (flat C-order indices and their
+    values, both ``.npy``) with either ``"fill"`` (one value, its bytes in
+    hex) or ``"fill_axis": a, "fill_npy": ...`` (one value per slice: an array
+    of the table's shape with axis ``a`` of length 1, broadcast along it);
+    used when at most half of the cells differ, and restored bit for bit.
 ``npscalar``
     A numpy scalar, ``{"npy": ...}`` (a 0-d array).
 ``Variable``, ``PopulationCode``, ``Factor``, ``FactorGraph``
@@ -196,22 +198,41 @@ class _Writer:
         return name
 
     def array(self, a: np.ndarray, path: str) -> dict:
-        """Node of an ndarray: sparse (cells that differ from the commonest value) or dense."""
+        """Node of an ndarray: sparse (the cells that differ from a fill value) when that halves it, else dense.
+
+        Fill candidates: the commonest value (sampled), and for tables of two or more axes the minimum
+        along each axis (a normalised count table with a pseudo-count has one background value per
+        slice). Cells are compared by their bits, so -0.0, NaN payloads and the like come back exactly.
+        """
         if a.dtype.hasobject:
             self._npy(a, path)                 # raises the error naming the attribute
-        if (a.size >= _SPARSE_MIN_CELLS and a.flags.c_contiguous and a.dtype.kind in "biuf"
+        if not (a.size >= _SPARSE_MIN_CELLS and a.flags.c_contiguous and a.dtype.kind in "biuf"
                 and a.dtype.itemsize in (1, 2, 4, 8)):
-            bits = a.reshape(-1).view(f"u{a.dtype.itemsize}")
-            sample = bits[:: max(1, bits.size // 1024)]
-            vals, counts = np.unique(sample, return_counts=True)
-            fill = vals[np.argmax(counts)]
-            differ = np.flatnonzero(bits != fill)
-            if differ.size <= bits.size // 2:
-                idx = differ.astype(np.uint32 if bits.size < 2**32 else np.int64)
-                return {"__t__": "sparse", "shape": list(a.shape), "dtype": a.dtype.str,
-                        "fill": np.asarray(fill).tobytes().hex(),
-                        "idx": self._npy(idx, path), "val": self._npy(a.reshape(-1)[differ], path)}
-        return {"__t__": "ndarray", "npy": self._npy(a, path)}
+            return {"__t__": "ndarray", "npy": self._npy(a, path)}
+        ubits = f"u{a.dtype.itemsize}"
+        bits = a.view(ubits)
+        sample = bits.reshape(-1)[:: max(1, a.size // 1024)]
+        vals, counts = np.unique(sample, return_counts=True)
+        best = (np.count_nonzero(bits != vals[np.argmax(counts)]), None, vals[np.argmax(counts)])
+        if a.ndim >= 2:
+            for axis in range(a.ndim):
+                fill = np.ascontiguousarray(a.min(axis=axis, keepdims=True)).view(ubits)
+                n = np.count_nonzero(bits != fill)
+                if n < best[0]:
+                    best = (n, axis, fill)
+        n, axis, fill = best
+        if n > a.size // 2:
+            return {"__t__": "ndarray", "npy": self._npy(a, path)}
+        differ = np.flatnonzero(bits != fill)
+        node = {"__t__": "sparse", "shape": list(a.shape), "dtype": a.dtype.str,
+                "idx": self._npy(differ.astype(np.uint32 if a.size < 2**32 else np.int64), path),
+                "val": self._npy(a.reshape(-1)[differ], path)}
+        if axis is None:
+            node["fill"] = np.asarray(fill).tobytes().hex()
+        else:
+            node["fill_axis"] = axis
+            node["fill_npy"] = self._npy(fill.view(a.dtype), path)
+        return node
 
     def encode(self, obj, path: str):
         if obj is None or isinstance(obj, (bool, str)):
@@ -313,15 +334,26 @@ class _Reader:
         shape = tuple(int(s) for s in node["shape"])
         if any(s < 0 for s in shape):
             self.fail(where, f"negative array shape {shape}")
-        fill = np.frombuffer(bytes.fromhex(node["fill"]), dtype=dtype)
+        if "fill_axis" in node:
+            axis = node["fill_axis"]
+            fill = self.npy(node["fill_npy"], where)
+            if (not isinstance(axis, int) or not 0 <= axis < len(shape) or fill.dtype != dtype
+                    or fill.shape != shape[:axis] + (1,) + shape[axis + 1:]):
+                self.fail(where, "inconsistent fill of a sparse array")
+        else:
+            fill = np.frombuffer(bytes.fromhex(node["fill"]), dtype=dtype)
+            if fill.size != 1:
+                self.fail(where, "inconsistent fill of a sparse array")
+            fill = fill.reshape(())
         idx, val = self.npy(node["idx"], where), self.npy(node["val"], where)
         size = math.prod(shape)
-        if (fill.size != 1 or idx.ndim != 1 or idx.dtype.kind not in "iu" or val.shape != idx.shape
+        if (idx.ndim != 1 or idx.dtype.kind not in "iu" or val.shape != idx.shape
                 or val.dtype != dtype or (idx.size and (idx.min() < 0 or idx.max() >= size))):
             self.fail(where, "inconsistent sparse array")
-        out = np.full(size, fill[0], dtype=dtype)
-        out[idx] = val
-        return out.reshape(shape)
+        out = np.empty(shape, dtype=dtype)
+        out[...] = fill
+        out.reshape(-1)[idx] = val
+        return out
 
     def decode(self, node, where: str):
         if node is None or isinstance(node, (bool, int, float, str)):
@@ -611,8 +643,8 @@ def load(path, expected: type | tuple | None = None):
         raw = fh.read()
     try:
         zf = zipfile.ZipFile(io.BytesIO(raw))
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
-        raise FileFormatError(name, None, f"not an fgkin model file (not a zip archive: {e})") from None
+    except Exception as e:   # BadZipFile, but a mangled directory can raise NotImplementedError, struct.error, ...
+        raise FileFormatError(name, None, f"not an fgkin model file (not a readable zip archive: {e})") from None
     try:
         with zf:
             try:

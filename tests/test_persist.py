@@ -257,7 +257,7 @@ def test_classes_outside_the_allow_list_are_refused(tmp_path, arm_data):
 
 def test_not_a_model_file(tmp_path):
     (tmp_path / "a.fgz").write_text("hello")
-    with pytest.raises(FileFormatError, match="not a zip"):
+    with pytest.raises(FileFormatError, match="not a readable zip"):
         fgkin.load(tmp_path / "a.fgz")
     with zipfile.ZipFile(tmp_path / "b.fgz", "w") as zf:
         zf.writestr("other.txt", "x")
@@ -285,14 +285,14 @@ def test_fuzzed_files_raise_file_format_error_only(tmp_path):
     raw = fgkin.save({"g": g, "big": np.zeros(3000), "s": "text"}, tmp_path / "src.fgz").read_bytes()
     target = tmp_path / "mut.fgz"
     outcomes = {"refused": 0, "loaded": 0}
-    for data in _mutants(raw, rng, 300):
+    for data in _mutants(raw, rng, 600):
         target.write_bytes(data)
         try:
             fgkin.load(target)
             outcomes["loaded"] += 1                     # a flip in bytes no reader looks at
         except FileFormatError:
             outcomes["refused"] += 1
-    assert outcomes["refused"] > 250, outcomes
+    assert outcomes["refused"] > 500, outcomes
 
 
 def test_fuzzed_manifests_raise_file_format_error_only(tmp_path, arm_data):
@@ -376,3 +376,22 @@ def test_write_fg_name_map_round_trip(tmp_path):
     b = fgkin.infer(h, method="exact")
     for lab, n in names.items():
         assert np.allclose(a.marginals[n], b.marginals[lab], rtol=1e-14, atol=0)
+
+
+def test_sparse_with_a_fill_per_slice(tmp_path):
+    """A normalised count table with a pseudo-count: one background value per column, stored as such."""
+    rng = np.random.default_rng(7)
+    counts = np.zeros((20, 300))
+    for j in range(300):
+        counts[rng.choice(20, 3, replace=False), j] = rng.random(3)
+    counts += 1e-3
+    table = counts / counts.sum(axis=0, keepdims=True)         # every column has its own background value
+    table[0, 0] = -0.0 * table[0, 0]                           # a signed zero among them
+    path = fgkin.save({"t": table}, tmp_path / "t.fgz")
+    with zipfile.ZipFile(path) as zf:
+        node = json.loads(zf.read("manifest.json"))["root"]["map"]["t"]
+        assert node["__t__"] == "sparse" and node["fill_axis"] == 0
+        stored = sum(zf.getinfo(node[k]).file_size for k in ("idx", "val", "fill_npy"))
+    assert stored < table.nbytes / 3
+    out = fgkin.load(path)["t"]
+    assert out.tobytes() == table.tobytes()
