@@ -32,13 +32,16 @@ JSON object with a ``"__t__"`` tag:
 ``Variable``, ``PopulationCode``, ``Factor``, ``FactorGraph``
     Rebuilt through their constructors, so that their checks run.
 ``object``
-    Any other class of ``fgkin`` / ``fgkin_robots`` (an estimator):
+    Any other class of ``fgkin`` / ``fgkin_robots`` (an estimator), or a
+    scikit-learn estimator (a subclass of ``sklearn.base.BaseEstimator``):
     ``{"class": "module.Class", "params": {...}, "state": {...}}``, where
     ``params`` are the constructor parameters (from ``get_params()``, or the
     ``__init__`` signature) and ``state`` every other instance attribute (the
     fitted ``trailing_underscore_`` ones included).
 ``ckdtree``
     A :class:`scipy.spatial.cKDTree`, rebuilt from its data.
+``generator``
+    A :class:`numpy.random.Generator`, its bit generator's name and state.
 ``frame``, ``series``
     A pandas DataFrame or Series (columns or values as nodes).
 ``ref``
@@ -47,8 +50,8 @@ JSON object with a ``"__t__"`` tag:
     model and by its graphs) is stored once and stays shared.
 
 Loading never executes code from the file: there is no pickle, and a class is
-only restored if it is defined in the ``fgkin`` or ``fgkin_robots`` packages
-(or registered with :func:`register_class`); such an object is created with
+only restored if it is defined in the ``fgkin`` or ``fgkin_robots`` packages,
+is a scikit-learn estimator, or is registered with :func:`register_class`; such an object is created with
 ``cls.__new__`` and its attributes are set, without calling ``__init__``.
 A file with a newer major format version is refused; a newer minor version
 (additions only) is read. Anything malformed raises
@@ -154,14 +157,19 @@ def _class_path(cls) -> str:
 def _allowed_class(cls) -> bool:
     if _EXTRA_CLASSES.get(_class_path(cls)) is cls:
         return True
-    return cls.__module__.split(".")[0] in _PACKAGES
+    top = cls.__module__.split(".")[0]
+    if top == "sklearn":    # scikit-learn's own estimators (a learner may hold a fitted mixture or scaler)
+        from sklearn.base import BaseEstimator
+
+        return issubclass(cls, BaseEstimator)
+    return top in _PACKAGES
 
 
 def _find_class(path_str: str):
     """The class named ``module.Qualname`` if it is allowed, else None (no module outside the packages is imported)."""
     if path_str in _EXTRA_CLASSES:
         return _EXTRA_CLASSES[path_str]
-    if not isinstance(path_str, str) or path_str.split(".")[0] not in _PACKAGES:
+    if not isinstance(path_str, str) or path_str.split(".")[0] not in _PACKAGES + ("sklearn",):
         return None
     parts = path_str.split(".")
     for i in range(len(parts) - 1, 0, -1):
@@ -277,8 +285,8 @@ class _Writer:
         if not hasattr(obj, "__dict__") or not _allowed_class(cls):
             raise UnsupportedTypeError(
                 f"cannot save {path}: type {_class_path(cls)} is not supported (supported: None, bool, int, float, "
-                "str, list, tuple, set, dict, numpy arrays and scalars, pandas frames, fgkin and fgkin_robots "
-                "objects; see fgkin.persist.register_encoder)")
+                "str, list, tuple, set, dict, numpy arrays, scalars and generators, pandas frames, fgkin and "
+                "fgkin_robots objects, scikit-learn estimators; see fgkin.persist.register_encoder)")
         return _encode_generic(self, obj, path)
 
 
@@ -484,6 +492,23 @@ def _dec_kdtree(r, n, where):
     return cls(r.array(n["data"], where), leafsize=int(n["leafsize"]))
 
 
+_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
+
+
+def _enc_generator(w, g, path):
+    return {"state": w.encode(g.bit_generator.state, f"{path}.state")}
+
+
+def _dec_generator(r, n, where):
+    state = r.decode(n["state"], where)
+    kind = state.get("bit_generator") if isinstance(state, dict) else None
+    if kind not in _BIT_GENERATORS:
+        r.fail(where, f"unknown bit generator {kind!r}")
+    bg = getattr(np.random, kind)()
+    bg.state = state
+    return np.random.Generator(bg)
+
+
 def _enc_frame(w, df, path):
     return {"columns": w.encode(list(df.columns), f"{path}.columns"),
             "index": w.encode(_column(df.index), f"{path}.index"),
@@ -534,6 +559,7 @@ def _register_builtins():
     from scipy.spatial import cKDTree
 
     register_encoder("ckdtree", cKDTree, _enc_kdtree, _dec_kdtree)
+    register_encoder("generator", np.random.Generator, _enc_generator, _dec_generator)
     import pandas as pd
 
     register_encoder("frame", pd.DataFrame, _enc_frame, _dec_frame)

@@ -249,7 +249,7 @@ def test_newer_major_version_is_refused_newer_minor_read(tmp_path):
 def test_classes_outside_the_allow_list_are_refused(tmp_path, arm_data):
     path = fgkin.save(ArmIK(n_states=5, structure="decoupled"), tmp_path / "c.fgz")
     for cls in ["os.system", "subprocess.Popen", "builtins.object", "fgkin.io.write_fg", "fgkin.nothing.Here",
-                "fgkin_robots.models.np"]:
+                "fgkin_robots.models.np", "sklearn.utils._bunch.Bunch"]:
         _rewrite(path, lambda m, c=cls: {**m, "root": {**m["root"], "class": c}})
         with pytest.raises(FileFormatError, match="not one that fgkin restores"):
             fgkin.load(path)
@@ -395,3 +395,40 @@ def test_sparse_with_a_fill_per_slice(tmp_path):
     assert stored < table.nbytes / 3
     out = fgkin.load(path)["t"]
     assert out.tobytes() == table.tobytes()
+
+
+def test_sklearn_estimators_generators_and_excluded_caches(tmp_path):
+    from sklearn.mixture import GaussianMixture
+    from sklearn.preprocessing import StandardScaler
+
+    rng = np.random.default_rng(8)
+    X = np.concatenate([rng.normal(0, 1, (200, 2)), rng.normal(5, 1, (200, 2))])
+    gm = GaussianMixture(2, random_state=0).fit(X)
+    sc = StandardScaler().fit(X)
+
+    @register_class
+    class Holder:
+        _persist_exclude = ("cache_",)
+
+    h = Holder()
+    h.gm_, h.scaler_, h.rng_, h.cache_ = gm, sc, np.random.default_rng(9), {"big": object()}
+    path = fgkin.save(h, tmp_path / "h.fgz")
+    out = fgkin.load(path)
+    assert not hasattr(out, "cache_")                        # a declared cache is neither saved nor restored
+    assert np.array_equal(out.gm_.predict_proba(X), gm.predict_proba(X))
+    assert np.array_equal(out.scaler_.transform(X), sc.transform(X))
+    assert np.array_equal(out.rng_.random(5), np.random.default_rng(9).random(5))   # the same stream
+
+
+@pytest.mark.slow
+def test_fuzzed_estimator_files_many_seeds(tmp_path, arm_data):
+    m = ArmIK(n_states=6, structure="decoupled", refine=1).fit(arm_data[0])
+    raw = fgkin.save(m, tmp_path / "src.fgz").read_bytes()
+    target = tmp_path / "mut.fgz"
+    for seed in range(5):
+        for data in _mutants(raw, np.random.default_rng(100 + seed), 1000):
+            target.write_bytes(data)
+            try:
+                fgkin.load(target)
+            except FileFormatError:
+                pass
