@@ -60,8 +60,9 @@ target's folder and renames it into place, so a failed save leaves no
 half-written file.
 
 New attribute types are supported by :func:`register_encoder`. A class can
-name attributes that are caches (not saved, recomputed when needed) in a
-class attribute ``_persist_exclude``.
+name attributes that are caches in a class attribute ``_persist_exclude``:
+they are not saved, and are ``None`` after loading (a graph's compiled form,
+``FactorGraph._compiled``, is such a cache).
 """
 
 from __future__ import annotations
@@ -304,12 +305,20 @@ def _param_names(obj) -> list[str]:
             if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
 
 
+def _excluded(obj) -> set:
+    out = set(getattr(type(obj), "_persist_exclude", ()))
+    if isinstance(obj, FactorGraph):
+        out.add("_compiled")
+    return out
+
+
 def _encode_generic(w: _Writer, obj, path):
-    exclude = set(getattr(type(obj), "_persist_exclude", ()))
+    exclude = _excluded(obj)
     attrs = {k: v for k, v in vars(obj).items() if k not in exclude}
     names = [n for n in _param_names(obj) if n in attrs]
     params = {n: w.encode(attrs[n], f"{path}.{n}") for n in names}
     state = {k: w.encode(v, f"{path}.{k}") for k, v in attrs.items() if k not in params}
+    state.update({k: None for k in sorted(exclude) if k in vars(obj)})   # caches come back empty
     return {"__t__": "object", "class": _class_path(type(obj)), "params": params, "state": state}
 
 

@@ -117,6 +117,18 @@ def test_sparse_tables_are_stored_sparsely_and_exactly(tmp_path):
     assert np.signbit(out["odd"][0]) and np.isnan(out["odd"][1])
 
 
+def test_graph_with_extra_attributes_is_saved_attribute_by_attribute(tmp_path):
+    g = fgkin.FactorGraph([fgkin.Variable("a", 2), fgkin.Variable("b", 3)])
+    g.add_factor(["a", "b"], np.arange(1.0, 7.0).reshape(2, 3))
+    g.notes = {"source": "test"}
+    g.variables["a"].unit = "m"                                # an extra attribute on a variable too
+    fgkin.infer(g)
+    path = fgkin.save(g, tmp_path / "g.fgz")
+    h = fgkin.load(path)
+    assert h.notes == {"source": "test"} and h.variables["a"].unit == "m" and h._compiled is None
+    assert np.array_equal(fgkin.infer(h).marginals["b"], fgkin.infer(g).marginals["b"])
+
+
 def test_values_of_every_supported_type(tmp_path):
     code = fgkin.PopulationCode("x", 0, 1, 4)
     obj = {"none": None, "t": (1, 2.5, "s", True), "l": [np.float32(1.5), np.int64(7), np.bool_(True)],
@@ -414,7 +426,7 @@ def test_sklearn_estimators_generators_and_excluded_caches(tmp_path):
     h.gm_, h.scaler_, h.rng_, h.cache_ = gm, sc, np.random.default_rng(9), {"big": object()}
     path = fgkin.save(h, tmp_path / "h.fgz")
     out = fgkin.load(path)
-    assert not hasattr(out, "cache_")                        # a declared cache is neither saved nor restored
+    assert out.cache_ is None                                # a declared cache is not saved, and comes back empty
     assert np.array_equal(out.gm_.predict_proba(X), gm.predict_proba(X))
     assert np.array_equal(out.scaler_.transform(X), sc.transform(X))
     assert np.array_equal(out.rng_.random(5), np.random.default_rng(9).random(5))   # the same stream
