@@ -81,6 +81,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._save_mixin import SaveLoadMixin
 from .errors import FgkinError, FileFormatError
 from .factors import Factor
 from .graph import FactorGraph
@@ -91,6 +92,7 @@ __all__ = ["save", "load", "SaveLoadMixin", "register_encoder", "register_class"
 
 FORMAT_VERSION = (1, 0)
 MANIFEST = "manifest.json"
+SaveLoadMixin.__module__ = __name__   # documented here; defined in a leaf module so fgkin's classes can use it
 _PACKAGES = ("fgkin", "fgkin_robots")
 _SPARSE_MIN_CELLS = 1024
 
@@ -708,29 +710,3 @@ def load(path, expected: type | tuple | None = None):
         raise FileFormatError(name, None, f"holds a {type(obj).__name__}, expected "
                                           f"{' or '.join(t.__name__ for t in want)}")
     return obj
-
-
-class SaveLoadMixin:
-    """Gives a class ``obj.save(path)`` and ``Class.load(path)`` (:func:`save` and
-    :func:`load`, the latter refusing a file that holds another class).
-
-    Examples
-    --------
-    >>> class MyModel(SaveLoadMixin):   # in fgkin / fgkin_robots, or registered
-    ...     pass
-    >>> _ = register_class(MyModel)
-    >>> import os, tempfile
-    >>> m = MyModel(); m.weights_ = [1.0, 2.0]
-    >>> path = m.save(os.path.join(tempfile.mkdtemp(), "m.fgz"))
-    >>> MyModel.load(path).weights_
-    [1.0, 2.0]
-    """
-
-    def save(self, path) -> Path:
-        """Write this object to ``path`` (see :func:`fgkin.save`); returns the path."""
-        return save(self, path)
-
-    @classmethod
-    def load(cls, path):
-        """Read an instance of this class from ``path`` (see :func:`fgkin.load`)."""
-        return load(path, expected=cls)
