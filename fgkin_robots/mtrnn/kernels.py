@@ -128,9 +128,15 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
 @njit(**JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
              parent, in_row, fb, tgt, seq, closed, U, C, XIN, LOGY,
-             dW, dWin, db, dWout, dbout, du0, dU, dC, dZ):
-    """Accumulate the gradient of the loss of :func:`forward` (run first, same arguments) into
-    dW, dWin, db, dWout, dbout, du0. dU, dC (n_nodes, N) and dZ (n_nodes, I) are scratch."""
+             du0, dU, dC, dZ):
+    """Back-propagate the loss of :func:`forward` (run first, same arguments) through the nodes.
+
+    On return ``dU[n] / tau`` is the gradient with respect to the drive of node n's
+    step (Eq. 2) and ``dZ[n]`` the gradient with respect to its output logits (both 0
+    on roots), from which the weight and bias gradients are matrix products
+    (see :func:`fgkin_robots.mtrnn.network.loss_and_grad`); the initial-state gradient
+    is accumulated into ``du0`` here. dU, dC (n_nodes, N) and dZ (n_nodes, I) are overwritten.
+    """
     n_nodes = parent.shape[0]
     N = W.shape[0]
     n_in = D * K
@@ -147,6 +153,8 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 dU[n, i] += dC[n, i] * A_OUT * A_IN * (1.0 - th * th)
             for i in range(nf, N):
                 du0[seq[n], i - nf] += dU[n, i]
+            for i in range(N):
+                dU[n, i] = 0.0
             continue
         # output: d loss / d logits = softmax - target (each dimension's target sums to 1)
         t = tgt[n]
@@ -155,9 +163,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             if t >= 0:
                 g += np.exp(LOGY[n, i]) - X[t, i]
             dZ[n, i] = g
-            dbout[i] += g
             for j in range(nf):
-                dWout[i, j] += g * C[n, j]
                 dC[n, j] += Wout[i, j] * g
         for i in range(N):
             th = np.tanh(A_IN * U[n, i])
@@ -165,19 +171,9 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             a[i] = dU[n, i] / tau[i]
         for i in range(N):
             ai = a[i]
-            db[i] += ai
-            for j in range(N):
-                dW[i, j] += ai * C[p, j]
             dU[p, i] += (1.0 - 1.0 / tau[i]) * dU[n, i]
-        for j in range(N):
-            s = 0.0
-            for i in range(N):
-                s += W[i, j] * a[i]
-            dC[p, j] += s
-        for i in range(nf):
-            ai = a[i]
-            for j in range(n_in):
-                dWin[i, j] += ai * XIN[n, j]
+            for j in range(N):
+                dC[p, j] += W[i, j] * ai
         if fb[n]:
             for j in range(n_in):
                 dx[j] = 0.0

@@ -190,5 +190,15 @@ def loss_and_grad(layout: Layout, theta, tau, sigma, batch: Batch, grad: np.ndar
     else:
         grad[:] = 0.0
     g = layout.unpack(grad)
-    kernels.backward(*args, g["W"], g["Win"], g["b"], g["Wout"], g["bout"], g["u0"], batch.dU, batch.dC, batch.dZ)
+    kernels.backward(*args, g["u0"], batch.dU, batch.dC, batch.dZ)
+    # weight and bias gradients: sums over nodes of outer products, as matrix products
+    parent = batch.nodes[0]
+    nf = layout.n_fast
+    A = batch.dU / tau  # roots have dU = 0
+    Cp = batch.C[np.maximum(parent, 0)]
+    g["W"][:] = A.T @ Cp
+    g["b"][:] = A.sum(axis=0)
+    g["Win"][:] = A[:, :nf].T @ batch.XIN
+    g["Wout"][:] = batch.dZ.T @ batch.C[:, :nf]
+    g["bout"][:] = batch.dZ.sum(axis=0)
     return value, grad

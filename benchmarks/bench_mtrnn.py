@@ -1,0 +1,200 @@
+"""One training epoch of the paper's MTRNN over the 9 Dimitri sequences: the numba BPTT against the
+same network in PyTorch (CPU, autograd), side by side in one run.
+
+Epoch = loss and gradient of the open-loop l = 5 step-ahead training loss (Fig. 11A) over all 9
+sequences (40 fast / 20 slow units, 110 coded inputs and outputs, neck angles environment-given),
+plus one Adam update. Every implementation is first checked to give the same loss and gradient as
+the numba kernel (relative difference printed). Two PyTorch versions:
+
+- ``torch step loop``: the straightforward port, time steps and the l - 1 branch steps in Python
+  loops, batched over the 9 sequences;
+- ``torch vectorised``: the teacher-forced chain batched over sequences, then every branch of all
+  sequences advanced together (l - 1 batched steps) -- the fastest way we found to write it.
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_mtrnn.py [--repeat 7]
+
+Needs the ``[bench]`` extra (torch). Times are medians; the first numba call (compilation, or
+loading numba's cache) is reported apart.
+"""
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+T0 = time.perf_counter()
+from fgkin_robots.dimitri import dimitri_gestures  # noqa: E402
+from fgkin_robots.mtrnn import coding  # noqa: E402
+from fgkin_robots.mtrnn.network import Layout, init_params, loss_and_grad, make_batch, open_loop_nodes  # noqa: E402
+
+IMPORT_S = time.perf_counter() - T0
+
+
+def setup(horizon=5):
+    demos = dimitri_gestures(seed=0)
+    x = np.concatenate(demos.trajectories)
+    lo, hi = coding.coding_range(x)
+    logX = coding.log_encode(coding.to_coded(x, lo, hi), 11, coding.SIGMA)
+    lay = Layout(10, 11, 40, 20, 9)
+    theta = init_params(lay, np.random.default_rng(0))
+    theta += np.random.default_rng(1).normal(0, 0.2, theta.size)  # a network that is not near zero
+    tau = np.concatenate([np.full(40, 5.0), np.full(20, 100.0)])
+    closed = np.array([1] * 8 + [0] * 2, np.uint8)
+    nodes = open_loop_nodes(demos.lengths, horizon)
+    return demos, lay, theta, tau, closed, logX, nodes
+
+
+class TorchMTRNN:
+    """The same network and loss in PyTorch, float64."""
+
+    def __init__(self, torch, lay, theta, tau, closed, logX, lengths, horizon):
+        self.t = torch
+        self.lay, self.horizon = lay, horizon
+        p = lay.unpack(theta)
+        self.params = {k: torch.tensor(v.copy(), dtype=torch.float64, requires_grad=True) for k, v in p.items()}
+        self.tau = torch.tensor(tau, dtype=torch.float64)
+        self.refs = torch.tensor(coding.reference_points(lay.n_reference), dtype=torch.float64)
+        self.closed = torch.tensor(closed.astype(bool))
+        S, Tm, n_io = len(lengths), max(lengths), lay.n_io
+        lx = np.zeros((S, Tm, n_io))
+        mask = np.zeros((S, Tm))
+        o = 0
+        for s, T in enumerate(lengths):
+            lx[s, :T] = logX[o:o + T]
+            lx[s, T:] = logX[o + T - 1]
+            mask[s, :T] = 1
+            o += T
+        self.logX = torch.tensor(lx)
+        self.X = self.logX.exp()
+        self.mask = torch.tensor(mask)
+        self.opt = torch.optim.Adam(list(self.params.values()), lr=1e-3)
+
+    def _step(self, u, c, x):
+        p, nf = self.params, self.lay.n_fast
+        drive = c @ p["W"].T + p["b"]
+        drive = drive + self.t.nn.functional.pad(x @ p["Win"].T, (0, self.lay.n_slow))
+        u = (1 - 1 / self.tau) * u + drive / self.tau
+        c = 1.7159 * self.t.tanh(0.667 * u)
+        logy = (c[..., :nf] @ p["Wout"].T + p["bout"]).unflatten(-1, (self.lay.n_dims, self.lay.n_reference))
+        return u, c, self.t.log_softmax(logy, dim=-1)
+
+    def _feedback(self, logy, x_true):
+        K = self.lay.n_reference
+        v = (logy.exp() * self.refs).sum(-1, keepdim=True)
+        code = self.t.softmax(-((self.refs - v) ** 2) / coding.SIGMA, dim=-1)
+        xt = x_true.unflatten(-1, (self.lay.n_dims, K))
+        return self.t.where(self.closed[:, None], code, xt).flatten(-2)
+
+    def _kl(self, logy, t_idx, mask):
+        X, lX = self.X[:, t_idx], self.logX[:, t_idx]
+        return ((X * (lX - logy.flatten(-2))).sum(-1) * mask).sum()
+
+    def _init_state(self):
+        S = self.X.shape[0]
+        u = self.t.cat([self.t.zeros(S, self.lay.n_fast, dtype=self.t.float64), self.params["u0"]], dim=1)
+        return u, 1.7159 * self.t.tanh(0.667 * u)
+
+    def loss_loop(self):
+        t = self.t
+        u, c = self._init_state()
+        Tm, total = self.X.shape[1], t.zeros((), dtype=t.float64)
+        for s in range(Tm - 1):
+            u, c, logy = self._step(u, c, self.X[:, s])
+            total = total + self._kl(logy, s + 1, self.mask[:, s + 1])
+            ub, cb, lb = u, c, logy
+            for k in range(2, min(self.horizon, Tm - 1 - s) + 1):
+                ub, cb, lb = self._step(ub, cb, self._feedback(lb, self.X[:, s + k - 1]))
+                total = total + self._kl(lb, s + k, self.mask[:, s + k])
+        return total
+
+    def loss_vectorised(self):
+        t = self.t
+        u, c = self._init_state()
+        Tm = self.X.shape[1]
+        us, cs, ls = [], [], []
+        for s in range(Tm - 1):
+            u, c, logy = self._step(u, c, self.X[:, s])
+            us.append(u), cs.append(c), ls.append(logy)
+        U, C, L = t.stack(us, 1), t.stack(cs, 1), t.stack(ls, 1)  # (S, Tm - 1, ...): states at t = 1..Tm-1
+        total = ((self.X[:, 1:] * (self.logX[:, 1:] - L.flatten(-2))).sum(-1) * self.mask[:, 1:]).sum()
+        idx = t.arange(Tm - 1)
+        for k in range(2, self.horizon + 1):
+            rows_in = (idx + k - 1).clamp(max=Tm - 1)
+            rows_out = (idx + k).clamp(max=Tm - 1)
+            valid = (idx + k <= Tm - 1).double()[None] * self.mask[:, rows_out]
+            U, C, L = self._step(U, C, self._feedback(L, self.X[:, rows_in]))
+            total = total + ((self.X[:, rows_out] * (self.logX[:, rows_out] - L.flatten(-2))).sum(-1) * valid).sum()
+        return total
+
+    def epoch(self, which):
+        self.opt.zero_grad()
+        value = self.loss_loop() if which == "loop" else self.loss_vectorised()
+        value.backward()
+        self.opt.step()
+        return float(value)
+
+    def loss_and_grad(self, which):
+        for v in self.params.values():
+            v.grad = None
+        value = self.loss_loop() if which == "loop" else self.loss_vectorised()
+        value.backward()
+        g = np.concatenate([self.params[k].grad.numpy().ravel() for k in self.lay.shapes])
+        return float(value), g
+
+
+def median_time(fn, repeat):
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--horizon", type=int, default=5)
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    demos, lay, theta, tau, closed, logX, nodes = setup(args.horizon)
+    batch = make_batch(lay, logX, nodes, closed)
+    t0 = time.perf_counter()
+    value, g = loss_and_grad(lay, theta, tau, coding.SIGMA, batch)
+    first = time.perf_counter() - t0
+    th = theta.copy()
+    m, v = np.zeros_like(th), np.zeros_like(th)
+    state = {"step": 0}
+    grad = np.zeros_like(th)
+
+    def numba_epoch():
+        _, gr = loss_and_grad(lay, th, tau, coding.SIGMA, batch, grad)
+        state["step"] += 1
+        m[:] = 0.9 * m + 0.1 * gr
+        v[:] = 0.999 * v + 0.001 * gr * gr
+        th[:] -= 1e-3 * (m / (1 - 0.9 ** state["step"])) / (np.sqrt(v / (1 - 0.999 ** state["step"])) + 1e-8)
+
+    t_numba = median_time(numba_epoch, args.repeat)
+    rows = [("numba BPTT", t_numba, 0.0, 0.0)]
+    for which, label in (("loop", "torch step loop"), ("vec", "torch vectorised")):
+        tm = TorchMTRNN(torch, lay, theta, tau, closed, logX, demos.lengths, args.horizon)
+        tv, tg = tm.loss_and_grad(which)
+        rel_v = abs(tv - value) / abs(value)
+        rel_g = float(np.linalg.norm(tg - g) / np.linalg.norm(g))
+        rows.append((label, median_time(lambda: tm.epoch(which), args.repeat), rel_v, rel_g))
+    print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {args.horizon}, {batch.n_nodes} network "
+          f"states, {theta.size} parameters; torch {torch.__version__}, 1 thread; median of {args.repeat}")
+    print(f"numba first call (compile or cache load) {first:.2f} s; import {IMPORT_S:.2f} s\n")
+    print(f"{'implementation':<18} {'epoch (ms)':>11} {'numba speed-up':>15} {'loss rel. diff':>15} "
+          f"{'grad rel. diff':>15}")
+    for label, t, rv, rg in rows:
+        print(f"{label:<18} {1e3 * t:>11.1f} {t / t_numba:>14.1f}x {rv:>15.1e} {rg:>15.1e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,62 @@
+"""Train the paper's MTRNN (40 fast / 20 slow units, tau 5 / 100, 11 softmax units per dimension, l = 5)
+on the 9 simulated Dimitri gesture sequences and print, per sequence, the arm-joint NRMSE of the
+semi-closed-loop generation (arms fed back, neck angles from the demonstration) from its learned
+initial state, the fully closed loop's, and the fast/slow rate-of-change ratio.
+
+    OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--epochs 3000] [--save weights.npz]
+"""
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from fgkin_robots.dimitri import ARM_JOINTS, dimitri_gesture_labels, dimitri_gestures  # noqa: E402
+from fgkin_robots.mtrnn import MTRNN  # noqa: E402
+from fgkin_robots.sequences import trajectory_nrmse  # noqa: E402
+
+PAPER = dict(n_fast=40, n_slow=20, tau_fast=5.0, tau_slow=100.0, horizon=5, env_dims=("pan", "tilt"))
+
+
+def per_sequence_table(model, demos):
+    """Rows (label, semi-closed arm NRMSE, closed arm NRMSE, rate ratio) for every training sequence."""
+    arm = [demos.dims.index(j) for j in ARM_JOINTS]
+    rows = []
+    for s, label in enumerate(dimitri_gesture_labels()):
+        ref = demos[s][:, arm]
+        semi = model.run({"sequence": s, "environment": "demo"})["values"][:, arm]
+        closed = model.run({"sequence": s, "environment": None})["values"][:, arm]
+        rows.append((label, trajectory_nrmse(ref, semi), trajectory_nrmse(ref, closed), model.rate_ratio(s)))
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=3000)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--seed", type=int, default=0, help="data set seed")
+    ap.add_argument("--init-seed", type=int, default=0)
+    ap.add_argument("--save", default=None, help="write the trained weights (.npz)")
+    ap.add_argument("--resume", default=None, help="continue from saved weights (.npz)")
+    args = ap.parse_args(argv)
+    demos = dimitri_gestures(seed=args.seed)
+    model = MTRNN(**PAPER, optimizer="adam", learning_rate=args.lr, n_epochs=args.epochs,
+                  random_state=args.init_seed, progress=True)
+    t0 = time.perf_counter()
+    model.fit(demos, init=args.resume)
+    print(f"trained {model.epochs_} epochs in {time.perf_counter() - t0:.0f} s; final loss {model.loss_curve_[-1]:.1f} "
+          f"nats (first {model.loss_curve_[0]:.1f})")
+    if args.save:
+        model.save_weights(args.save)
+    rows = per_sequence_table(model, demos)
+    print(f"\n{'sequence':<10} {'arm NRMSE semi-closed':>22} {'arm NRMSE closed':>17} {'fast/slow rate':>15}")
+    for label, semi, closed, ratio in rows:
+        print(f"{label:<10} {100 * semi:>21.2f}% {100 * closed:>16.2f}% {ratio:>15.1f}")
+    worst = max(r[1] for r in rows)
+    print(f"\nworst semi-closed arm NRMSE {100 * worst:.2f}% (bar 5%); "
+          f"smallest rate ratio {min(r[3] for r in rows):.1f} (bar 5)")
+
+
+if __name__ == "__main__":
+    main()
