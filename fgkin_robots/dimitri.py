@@ -27,12 +27,14 @@ lag; sensor noise on all ten angles. Everything is seeded.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.optimize import least_squares
 
 from fgkin import DataError
 
-from .kinematics import DHChain, UnreachableError, dimitri_right_arm
+from .kinematics import DHChain, UnreachableError, dimitri_right_arm  # noqa: F401 (UnreachableError re-exported)
 from .sequences.demos import Demonstrations
 
 __all__ = ["MirroredChain", "dimitri_left_arm", "dimitri_arms", "ARM_JOINTS", "NECK", "DIMS", "SEQUENCES",
@@ -236,6 +238,12 @@ def dimitri_gestures(seed: int = 0, *, rate: float = 10.0, timing: float = 0.1, 
                     ("neck_noise", neck_noise)):
         if not (np.isfinite(v) and v >= 0) or (name == "timing" and v >= 1):
             raise DataError(f"{name} must be >= 0 (timing < 1), got {v!r}")
+    return _gestures(int(seed), float(rate), float(timing), float(jitter), float(joint_noise), float(neck_noise))
+
+
+@lru_cache(maxsize=8)
+def _gestures(seed, rate, timing, jitter, joint_noise, neck_noise):
+    # cached: the IK takes a few seconds and Demonstrations are read-only
     rng = np.random.default_rng(seed)
     arms = dimitri_arms()
     seqs = [_sequence(s, y, rng, rate, timing, jitter, joint_noise, neck_noise, arms)

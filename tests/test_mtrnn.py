@@ -181,3 +181,167 @@ def test_init_is_uniform_in_one_over_m():
     theta = init_params(lay, np.random.default_rng(0))
     assert np.abs(theta).max() <= 1 / 60
     assert np.abs(theta).max() > 0.99 / 60
+
+
+# ---------------------------------------------------------------- the learner
+from fgkin import FileFormatError, NotFittedError  # noqa: E402
+from fgkin_robots.mtrnn import MTRNN, CodingRangeError, NonFiniteLossError  # noqa: E402
+from fgkin_robots.sequences import trajectory_nrmse  # noqa: E402
+
+SMALL = dict(n_fast=16, n_slow=4, tau_fast=2.0, tau_slow=12.0, horizon=3, learning_rate=0.02, n_epochs=600)
+
+
+def _toy(seed=0):
+    """Three 2-d sequences sharing a start, then going different ways, and an 'environment' dimension."""
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0, 1, 30)
+    out = []
+    for k in range(3):
+        a = np.sin(np.pi * s * (k + 1)) * (1 - s)
+        e = 0.3 * k + 0.1 * s
+        out.append(np.column_stack([a, np.cos(2 * np.pi * s) * 0.5 * (k - 1), e]) + rng.normal(0, 0.003, (30, 3)))
+    return out
+
+
+def test_learner_reproduces_each_sequence_from_its_initial_state():
+    demos = _toy()
+    m = MTRNN(**SMALL).fit(demos)
+    assert m.loss_curve_[-1] < 0.2 * m.loss_curve_[0]
+    errs = [trajectory_nrmse(a, m.run(i)["values"]) for i, a in enumerate(demos)]
+    untrained = MTRNN(**{**SMALL, "n_epochs": 0}).fit(demos)
+    before = [trajectory_nrmse(a, untrained.run(i)["values"]) for i, a in enumerate(demos)]
+    assert max(errs) < 0.1 and min(before) > 2 * max(errs)
+    # the initial state selects the sequence: each generation is closest to its own demonstration
+    for i in range(3):
+        g = m.run(i)["values"]
+        assert np.argmin([trajectory_nrmse(a, g) for a in demos]) == i
+    # generate() follows the SequenceLearner contract; context selects the sequence
+    df = m.generate(30, context=2)
+    assert list(df.columns) == ["phase", "t", "x0", "x1", "x2"]
+    np.testing.assert_allclose(df[["x0", "x1", "x2"]].to_numpy(), m.run(2)["values"], atol=1e-12)
+    assert m.score(demos) == pytest.approx(np.mean(errs))
+
+
+def test_semi_closed_loop_takes_environment_inputs():
+    demos = _toy()
+    m = MTRNN(**dict(SMALL, n_epochs=100), env_dims=["x2"]).fit(demos)
+    env = demos[1][:, 2:]
+    a = m.run({"sequence": 1, "environment": env})
+    b = m.run({"sequence": 1})  # default: the sequence's own demonstrated environment
+    np.testing.assert_allclose(a["values"], b["values"], atol=1e-12)
+    # changing the environment changes the generation; the closed loop ignores it
+    c = m.run({"sequence": 1, "environment": env[::-1].copy()})
+    assert np.abs(c["values"] - a["values"]).max() > 1e-6
+    assert m.run({"sequence": 1, "environment": None})["values"].shape == (30, 3)
+    with pytest.raises(CodingRangeError, match="'x2' row 3"):
+        bad = env.copy()
+        bad[3] = 10.0
+        m.run({"sequence": 1, "environment": bad})
+    with pytest.raises(DataError, match="out of range"):
+        m.run(5)
+    with pytest.raises(DataError, match="environment inputs must be"):
+        m.run({"sequence": 0, "environment": np.zeros((5, 2))})
+
+
+def test_resume_from_saved_weights_equals_one_long_run(tmp_path):
+    demos = _toy()
+    p = dict(SMALL, n_epochs=15)
+    long = MTRNN(**dict(p, n_epochs=30)).fit(demos)
+    first = MTRNN(**p).fit(demos)
+    first.save_weights(tmp_path / "w.npz")
+    resumed = MTRNN(**p).fit(demos, init=tmp_path / "w.npz")
+    np.testing.assert_allclose(resumed.theta_, long.theta_, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(resumed.loss_curve_, long.loss_curve_, rtol=1e-12)
+    assert resumed.epochs_ == 30
+    warm = MTRNN(**p, warm_start=True).fit(demos).fit(demos)
+    np.testing.assert_allclose(warm.theta_, long.theta_, rtol=1e-12, atol=1e-14)
+    with pytest.raises(DataError, match="init has shape"):
+        MTRNN(**dict(p, n_slow=5)).fit(demos, init=tmp_path / "w.npz")
+    (tmp_path / "bad.npz").write_text("not a weight file")
+    with pytest.raises(FileFormatError, match="bad.npz"):
+        MTRNN(**p).fit(demos, init=tmp_path / "bad.npz")
+
+
+def test_non_finite_loss_stops_with_a_clear_error():
+    m = MTRNN(**dict(SMALL, optimizer="momentum", learning_rate=1e308, clip_norm=None, n_epochs=50))
+    with pytest.raises(NonFiniteLossError, match="epoch"):
+        m.fit(_toy())
+    with pytest.raises(NotFittedError):
+        m.run(0)
+
+
+def test_progress_bar_shows_the_loss(capsys):
+    MTRNN(**dict(SMALL, n_epochs=3), progress=True).fit(_toy())
+    assert "loss=" in capsys.readouterr().err
+    MTRNN(**dict(SMALL, n_epochs=3)).fit(_toy())
+    assert "loss=" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("demos, error, match", [
+    (lambda: [np.zeros((10, 2)), np.zeros((10, 3))], DataError, "demo 1: 3 dimensions"),
+    (lambda: [np.zeros((10, 2)), np.full((10, 2), np.nan)], DataError, "demo 1 row 0"),
+])
+def test_bad_training_data_is_named(demos, error, match):
+    with pytest.raises(error, match=match):
+        MTRNN(**SMALL).fit(demos())
+
+
+def test_bad_parameters_are_named():
+    with pytest.raises(DataError, match="env_dims"):
+        MTRNN(**SMALL, env_dims=["neck"]).fit(_toy())
+    with pytest.raises(DataError, match="horizon"):
+        MTRNN(**dict(SMALL, horizon=0)).fit(_toy())
+    with pytest.raises(DataError, match="tau_slow"):
+        MTRNN(**dict(SMALL, tau_slow=0.5)).fit(_toy())
+
+
+# ------------------------------------------------------------ the Dimitri data
+from fgkin_robots import dimitri  # noqa: E402
+from fgkin_robots.kinematics import dimitri_right_arm  # noqa: E402
+
+
+def test_dimitri_gestures_shape_labels_and_seed():
+    d = dimitri.dimitri_gestures(seed=0)
+    assert d.n_demos == 9 and d.dims == dimitri.DIMS and len(dimitri.dimitri_gesture_labels()) == 9
+    assert dimitri.dimitri_gesture_labels()[:3] == ["A-centre", "A-up", "A-down"]
+    assert all(90 <= T <= 180 for T in d.lengths)
+    assert np.abs(np.concatenate(d.trajectories)[:, :8]).max() < np.pi / 2 + 0.05  # joint limits (+ noise)
+    e = dimitri.dimitri_gestures(seed=1)
+    assert d.lengths != e.lengths or not np.allclose(d[0], e[0])
+    # the neck points at the cube: pan follows the cube's y (9 cm up: to the right arm's side)
+    pan0 = [d[i][0, 8] for i in range(3)]  # centre, up, down
+    expected = [np.arctan2(y, dimitri.CUBE_X - dimitri.HEAD[0]) for y in (0.0, 9.0, -9.0)]
+    np.testing.assert_allclose(pan0, expected, atol=0.02)
+    # in sequence A the PUSH moves the cube forward, the tracking neck tilts up; in B the cube stays
+    tilt = [d[i][:, 9] for i in (0, 3)]
+    assert np.ptp(tilt[0]) > 0.05 and np.ptp(tilt[1]) < 0.03
+
+
+def test_left_arm_is_the_mirror_image_and_ik_hits_targets():
+    right, left = dimitri.dimitri_arms()
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-1, 1, (5, 8))
+    pr, pl = right.forward(q), left.forward(q)
+    np.testing.assert_allclose(pl, pr * [1, -1, 1], atol=1e-12)
+    assert np.allclose(right.forward(np.zeros((1, 8))), dimitri_right_arm().forward(np.zeros((1, 8))))
+    target = np.array([28.0, 5.0, dimitri.TABLE_Z + 4.0])
+    for arm, t in ((right, target), (left, target * [1, -1, 1])):
+        q4 = dimitri.solve_ik(arm, t, np.zeros(4))
+        full = np.zeros((1, 8))
+        full[0, list(dimitri.ACTIVE)] = q4
+        assert np.linalg.norm(arm.forward(full)[0] - t) < 0.5
+    with pytest.raises(dimitri.UnreachableError, match="out of reach"):
+        dimitri.solve_ik(right, [200.0, 0.0, 0.0], np.zeros(4))
+
+
+@pytest.mark.slow
+def test_paper_network_reproduces_the_nine_gestures():
+    """The paper's experiment: 40/20 units, tau 5/100, l = 5, trained on the 9 sequences; semi-closed
+    generation (neck from the demonstration) from each learned initial state. Several minutes."""
+    d = dimitri.dimitri_gestures(seed=0)
+    m = MTRNN(env_dims=("pan", "tilt"), learning_rate=2e-3, n_epochs=6000).fit(d)
+    arm = list(range(8))
+    for s in range(9):
+        err = trajectory_nrmse(d[s][:, arm], m.run(s)["values"][:, arm])
+        assert err < 0.05, (dimitri.dimitri_gesture_labels()[s], err)
+        assert m.rate_ratio(s) >= 5

@@ -15,7 +15,7 @@ from ..sequences.demos import Demonstrations
 from . import coding
 from .network import Layout, closed_loop_nodes, init_params, loss, loss_and_grad, make_batch, open_loop_nodes
 
-__all__ = ["MTRNN", "NonFiniteLossError"]
+__all__ = ["MTRNN", "NonFiniteLossError", "BENCHMARK_PARAMS", "mtrnn_benchmark"]
 
 _FORMAT = "fgkin-mtrnn-1"
 
@@ -265,16 +265,17 @@ class MTRNN(SequenceLearner):
                 if norm > self.clip_norm:
                     grad *= self.clip_norm / norm
             step += 1
-            if self.optimizer == "momentum":  # Eqs. 9-10
-                m *= mu
-                m -= rates * grad
-                theta += m
-            else:
-                m *= mu
-                m += (1 - mu) * grad
-                v *= beta2
-                v += (1 - beta2) * grad * grad
-                theta -= rates * (m / (1 - mu ** step)) / (np.sqrt(v / (1 - beta2 ** step)) + eps)
+            with np.errstate(over="ignore", invalid="ignore"):  # a non-finite step is caught at the next epoch
+                if self.optimizer == "momentum":  # Eqs. 9-10
+                    m *= mu
+                    m -= rates * grad
+                    theta += m
+                else:
+                    m *= mu
+                    m += (1 - mu) * grad
+                    v *= beta2
+                    v += (1 - beta2) * grad * grad
+                    theta -= rates * (m / (1 - mu ** step)) / (np.sqrt(v / (1 - beta2 ** step)) + eps)
             curve.append(value)
             if self.progress:
                 bar.set_postfix(loss=f"{value:.4g}", kl_per_dim=f"{value / per:.3g}", refresh=False)
@@ -392,6 +393,27 @@ class MTRNN(SequenceLearner):
         r = self.run(context)
         return float(np.abs(np.diff(r["fast"], axis=0)).mean() / np.abs(np.diff(r["slow"], axis=0)).mean())
 
+    def score(self, demos, y=None) -> float:
+        """Mean NRMSE (fraction) of the generation from each learned initial state against its
+        demonstration: with as many demonstrations as learned sequences, demonstration i is
+        compared with :meth:`run` ``({"sequence": i, "environment": <its env_dims>})`` on its own
+        length (the paper's evaluation); otherwise as :meth:`SequenceLearner.score`."""
+        self._check_fitted()
+        from ..sequences.base import trajectory_nrmse
+        from ..sequences.demos import as_demonstrations
+
+        d = as_demonstrations(demos, min_demos=1)
+        if d.dims != self.dims_:
+            raise DataError(f"score: demonstrations have dimensions {list(d.dims)}, the learner {list(self.dims_)}")
+        if d.n_demos != len(self.lengths_):
+            return super().score(d)
+        env = ~self.closed_.astype(bool)
+        errs = []
+        for i, a in enumerate(d):
+            context = {"sequence": i, "environment": a[:, env] if env.any() else None}
+            errs.append(trajectory_nrmse(a, self.run(context)["values"]))
+        return float(np.mean(errs))
+
     # ------------------------------------------------------------ persistence
     def _state(self) -> dict:
         lay = self.layout_
@@ -435,3 +457,13 @@ def _load_state(init) -> dict:
     if missing:
         raise FileFormatError(where, None, f"MTRNN weights lack {missing}")
     return state
+
+
+#: the settings of the ``mtrnn`` row of ``fgkin-bench --suite sequences`` (on the Dimitri gestures):
+#: the paper's network with the neck angles environment-given, trained with Adam
+BENCHMARK_PARAMS = {"env_dims": ("pan", "tilt"), "optimizer": "adam", "learning_rate": 2e-3, "n_epochs": 6000}
+
+
+def mtrnn_benchmark(**params) -> MTRNN:
+    """An :class:`MTRNN` with :data:`BENCHMARK_PARAMS`, overridden by ``params``."""
+    return MTRNN(**{**BENCHMARK_PARAMS, **params})

@@ -26,3 +26,11 @@ register_learner("mean", lambda **kw: MeanTrajectory(**{"shift_to_start": False,
                  test_params={"n_grid": 50, "shift_to_start": False})
 register_learner("mean-start", lambda **kw: MeanTrajectory(**{"shift_to_start": True, **kw}),
                  test_params={"n_grid": 50})
+register_learner("mtrnn", lambda **kw: _mtrnn(**kw), datasets=("dimitri",),
+                 test_params={"env_dims": None, "n_fast": 8, "n_slow": 4, "horizon": 2, "n_epochs": 30})
+
+
+def _mtrnn(**kw):  # imported on first use: fgkin_robots.mtrnn imports this package
+    from ..mtrnn.learner import mtrnn_benchmark
+
+    return mtrnn_benchmark(**kw)
