@@ -38,11 +38,11 @@ A_IN = 0.667
 
 
 @njit(**JIT)
-def _reencode(logy_p, xin, d0, K, refs, sigma):
-    """xin[d0:d0+K] = softmax code of the expectation of exp(logy_p[d0:d0+K])."""
+def _reencode(y_p, xin, d0, K, refs, sigma):
+    """xin[d0:d0+K] = softmax code of the expectation of y_p[d0:d0+K]."""
     v = 0.0
     for j in range(K):
-        v += np.exp(logy_p[d0 + j]) * refs[j]
+        v += y_p[d0 + j] * refs[j]
     m = -1e300
     for j in range(K):
         a = -(refs[j] - v) * (refs[j] - v) / sigma
@@ -61,8 +61,8 @@ def _reencode(logy_p, xin, d0, K, refs, sigma):
 
 @njit(**JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-            parent, in_row, fb, tgt, seq, closed, U, C, XIN, LOGY):
-    """Run every node; fill U, C (n_nodes, N), XIN, LOGY (n_nodes, I); return the summed KL loss."""
+            parent, in_row, fb, tgt, seq, closed, U, C, XIN, LOGY, Y):
+    """Run every node; fill U, C (n_nodes, N), XIN, LOGY, Y = exp(LOGY) (n_nodes, I); return the summed KL loss."""
     n_nodes = parent.shape[0]
     N = W.shape[0]
     n_in = D * K
@@ -82,7 +82,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         for d in range(D):
             d0 = d * K
             if fb[n] and closed[d]:
-                _reencode(LOGY[p], XIN[n], d0, K, refs, sigma)
+                _reencode(Y[p], XIN[n], d0, K, refs, sigma)
             else:
                 for j in range(K):
                     XIN[n, d0 + j] = X[r, d0 + j]
@@ -114,10 +114,13 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     m = LOGY[n, d0 + j]
             s = 0.0
             for j in range(K):
-                s += np.exp(LOGY[n, d0 + j] - m)
+                e = np.exp(LOGY[n, d0 + j] - m)
+                Y[n, d0 + j] = e
+                s += e
             lse = m + np.log(s)
             for j in range(K):
                 LOGY[n, d0 + j] -= lse
+                Y[n, d0 + j] /= s
         t = tgt[n]
         if t >= 0:
             for i in range(n_in):
@@ -127,7 +130,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
 
 @njit(**JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-             parent, in_row, fb, tgt, seq, closed, U, C, XIN, LOGY,
+             parent, in_row, fb, tgt, seq, closed, U, C, XIN, LOGY, Y,
              du0, dU, dC, dZ):
     """Back-propagate the loss of :func:`forward` (run first, same arguments) through the nodes.
 
@@ -161,7 +164,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         for i in range(n_in):
             g = dZ[n, i]
             if t >= 0:
-                g += np.exp(LOGY[n, i]) - X[t, i]
+                g += Y[n, i] - X[t, i]
             dZ[n, i] = g
             for j in range(nf):
                 dC[n, j] += Wout[i, j] * g
@@ -187,7 +190,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 d0 = d * K
                 v = 0.0
                 for j in range(K):
-                    v += np.exp(LOGY[p, d0 + j]) * refs[j]
+                    v += Y[p, d0 + j] * refs[j]
                 # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
                 # with g_j = 2 (k_j - v) / sigma
                 gbar = 0.0
@@ -198,4 +201,4 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     dv += dx[d0 + j] * XIN[n, d0 + j] * (2.0 * (refs[j] - v) / sigma - gbar)
                 # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
                 for j in range(K):
-                    dZ[p, d0 + j] += dv * np.exp(LOGY[p, d0 + j]) * (refs[j] - v)
+                    dZ[p, d0 + j] += dv * Y[p, d0 + j] * (refs[j] - v)

@@ -377,7 +377,7 @@ class MTRNN(SequenceLearner):
         p["u0"][0] = p["u0"][s]  # the single chain of this run is sequence 0 of the node table
         batch = make_batch(lay, logX, nodes, closed, grad=False)
         loss(lay, theta, self.tau_, self.sigma, batch)
-        zhat = coding.decode(np.exp(batch.LOGY[1:]), lay.n_reference)
+        zhat = coding.decode(batch.Y[1:], lay.n_reference)
         values = np.vstack([self.x0_[s][None], coding.from_coded(zhat, self.lo_, self.hi_)])
         return {"values": values, "fast": batch.C[:, :lay.n_fast].copy(), "slow": batch.C[:, lay.n_fast:].copy(),
                 "sequence": s}

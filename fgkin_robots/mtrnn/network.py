@@ -139,6 +139,7 @@ class Batch:
     C: np.ndarray
     XIN: np.ndarray
     LOGY: np.ndarray
+    Y: np.ndarray
     dU: np.ndarray | None = None
     dC: np.ndarray | None = None
     dZ: np.ndarray | None = None
@@ -162,7 +163,7 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
         raise DataError(f"closed mask must have {layout.n_dims} entries, got {closed.shape}")
     n, N, n_io = nodes[0].shape[0], layout.n_context, layout.n_io
     b = Batch(np.exp(logX), logX, nodes, closed, np.empty((n, N)), np.empty((n, N)), np.zeros((n, n_io)),
-              np.zeros((n, n_io)))
+              np.zeros((n, n_io)), np.zeros((n, n_io)))
     if grad:
         b.dU, b.dC, b.dZ = np.empty((n, N)), np.empty((n, N)), np.empty((n, n_io))
     return b
@@ -173,7 +174,7 @@ def _args(layout: Layout, theta, tau, sigma, batch: Batch):
     parent, in_row, fb, tgt, seq = batch.nodes
     return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, reference_points(layout.n_reference),
             float(sigma), layout.n_dims, layout.n_reference, layout.n_fast, batch.X, batch.logX,
-            parent, in_row, fb, tgt, seq, batch.closed, batch.U, batch.C, batch.XIN, batch.LOGY)
+            parent, in_row, fb, tgt, seq, batch.closed, batch.U, batch.C, batch.XIN, batch.LOGY, batch.Y)
 
 
 def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
