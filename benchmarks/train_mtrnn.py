@@ -3,7 +3,9 @@ on the 9 simulated Dimitri gesture sequences and print, per sequence, the arm-jo
 semi-closed-loop generation (arms fed back, neck angles from the demonstration) from its learned
 initial state, the fully closed loop's, and the fast/slow rate-of-change ratio.
 
-    OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--epochs 3000] [--save weights.npz]
+    OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--save weights.npz]
+
+Schedule (Adam): 1500 epochs at learning rate 1e-3, then 7500 at 2e-3 (about 10 minutes on a free core).
 """
 
 import argparse
@@ -17,6 +19,19 @@ from fgkin_robots.mtrnn import MTRNN  # noqa: E402
 from fgkin_robots.sequences import trajectory_nrmse  # noqa: E402
 
 PAPER = dict(n_fast=40, n_slow=20, tau_fast=5.0, tau_slow=100.0, horizon=5, env_dims=("pan", "tilt"))
+
+
+def train(demos, warmup_epochs=1500, warmup_lr=1e-3, epochs=7500, lr=2e-3, seed=0, init=None, progress=False):
+    """The paper's network trained on ``demos``: a warm-up at ``warmup_lr``, then ``epochs`` at ``lr``
+    (the optimiser state carries over)."""
+    t0 = time.perf_counter()
+    model = MTRNN(**PAPER, optimizer="adam", random_state=seed, progress=progress, warm_start=True)
+    if warmup_epochs:
+        model.set_params(learning_rate=warmup_lr, n_epochs=warmup_epochs).fit(demos, init=init)
+        init = None
+    model.set_params(learning_rate=lr, n_epochs=epochs).fit(demos, init=init)
+    model.train_seconds_ = time.perf_counter() - t0
+    return model
 
 
 def per_sequence_table(model, demos):
@@ -33,19 +48,19 @@ def per_sequence_table(model, demos):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--epochs", type=int, default=3000)
-    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--warmup-epochs", type=int, default=1500)
+    ap.add_argument("--warmup-lr", type=float, default=1e-3)
+    ap.add_argument("--epochs", type=int, default=7500, help="epochs after the warm-up")
+    ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0, help="data set seed")
     ap.add_argument("--init-seed", type=int, default=0)
     ap.add_argument("--save", default=None, help="write the trained weights (.npz)")
     ap.add_argument("--resume", default=None, help="continue from saved weights (.npz)")
     args = ap.parse_args(argv)
     demos = dimitri_gestures(seed=args.seed)
-    model = MTRNN(**PAPER, optimizer="adam", learning_rate=args.lr, n_epochs=args.epochs,
-                  random_state=args.init_seed, progress=True)
-    t0 = time.perf_counter()
-    model.fit(demos, init=args.resume)
-    print(f"trained {model.epochs_} epochs in {time.perf_counter() - t0:.0f} s; final loss {model.loss_curve_[-1]:.1f} "
+    model = train(demos, args.warmup_epochs if args.resume is None else 0, args.warmup_lr, args.epochs, args.lr,
+                  args.init_seed, init=args.resume, progress=True)
+    print(f"trained {model.epochs_} epochs in {model.train_seconds_:.0f} s; final loss {model.loss_curve_[-1]:.1f} "
           f"nats (first {model.loss_curve_[0]:.1f})")
     if args.save:
         model.save_weights(args.save)

@@ -334,14 +334,33 @@ def test_left_arm_is_the_mirror_image_and_ik_hits_targets():
         dimitri.solve_ik(right, [200.0, 0.0, 0.0], np.zeros(4))
 
 
-@pytest.mark.slow
-def test_paper_network_reproduces_the_nine_gestures():
-    """The paper's experiment: 40/20 units, tau 5/100, l = 5, trained on the 9 sequences; semi-closed
-    generation (neck from the demonstration) from each learned initial state. Several minutes."""
+@pytest.fixture(scope="module")
+def paper_network():
+    """The paper's network (40/20 units, tau 5/100, l = 5) trained on the 9 sequences with the
+    schedule of benchmarks/train_mtrnn.py. Tens of minutes."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    from train_mtrnn import train
+
     d = dimitri.dimitri_gestures(seed=0)
-    m = MTRNN(env_dims=("pan", "tilt"), learning_rate=2e-3, n_epochs=6000).fit(d)
+    return d, train(d)
+
+
+@pytest.mark.slow
+def test_paper_network_reproduces_the_nine_gestures(paper_network):
+    """Semi-closed generation (neck angles from the demonstration) from each learned initial state
+    reproduces each sequence's arm joints to 5% NRMSE."""
+    d, m = paper_network
     arm = list(range(8))
     for s in range(9):
         err = trajectory_nrmse(d[s][:, arm], m.run(s)["values"][:, arm])
         assert err < 0.05, (dimitri.dimitri_gesture_labels()[s], err)
-        assert m.rate_ratio(s) >= 5
+
+
+@pytest.mark.slow
+def test_slow_units_change_five_times_slower_than_fast_units(paper_network):
+    """Fig. 12's functional hierarchy, as the ratio of the mean absolute rates of change."""
+    _, m = paper_network
+    assert min(m.rate_ratio(s) for s in range(9)) >= 5
