@@ -46,6 +46,34 @@ def per_sequence_table(model, demos):
     return rows
 
 
+def figure(model, demos, path):
+    """Fig. 12 of the paper for the three centre sequences: generated (dashed) and demonstrated arm
+    joints, the slow units and 10 fast units."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = dimitri_gesture_labels()
+    fig, axes = plt.subplots(3, 3, figsize=(13, 8), sharex="col")
+    for col, s in enumerate((0, 3, 6)):
+        run = model.run(s)
+        t = demos.times[s]
+        for j, name in enumerate(ARM_JOINTS):
+            axes[0, col].plot(t, demos[s][:, j], color=plt.cm.tab10(j), lw=1, alpha=0.5)
+            axes[0, col].plot(t, run["values"][:, j], "--", color=plt.cm.tab10(j), label=name)
+        axes[1, col].plot(t, run["slow"][:, :10])
+        axes[2, col].plot(t, run["fast"][:, :10])
+        axes[0, col].set_title(f"{labels[s]} (fast/slow rate of change {model.rate_ratio(s):.1f})")
+        axes[2, col].set_xlabel("time (s)")
+    axes[0, 0].set_ylabel("arm joint angle (rad)")
+    axes[1, 0].set_ylabel("slow unit activation")
+    axes[2, 0].set_ylabel("fast unit activation")
+    axes[0, 2].legend(fontsize=7, ncol=2, title="dashed: generated")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warmup-epochs", type=int, default=1500)
@@ -55,7 +83,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0, help="data set seed")
     ap.add_argument("--init-seed", type=int, default=0)
     ap.add_argument("--save", default=None, help="write the trained weights (.npz)")
-    ap.add_argument("--resume", default=None, help="continue from saved weights (.npz)")
+    ap.add_argument("--resume", default=None, help="continue from saved weights (.npz); --epochs 0 only evaluates")
+    ap.add_argument("--figure", default=None, help="write a Fig. 12-style plot (.png) of the centre sequences")
     args = ap.parse_args(argv)
     demos = dimitri_gestures(seed=args.seed)
     model = train(demos, args.warmup_epochs if args.resume is None else 0, args.warmup_lr, args.epochs, args.lr,
@@ -64,6 +93,8 @@ def main(argv=None):
           f"nats (first {model.loss_curve_[0]:.1f})")
     if args.save:
         model.save_weights(args.save)
+    if args.figure:
+        figure(model, demos, args.figure)
     rows = per_sequence_table(model, demos)
     print(f"\n{'sequence':<10} {'arm NRMSE semi-closed':>22} {'arm NRMSE closed':>17} {'fast/slow rate':>15}")
     for label, semi, closed, ratio in rows:
