@@ -257,6 +257,8 @@ def test_resume_from_saved_weights_equals_one_long_run(tmp_path):
     np.testing.assert_allclose(warm.theta_, long.theta_, rtol=1e-12, atol=1e-14)
     with pytest.raises(DataError, match="init has shape"):
         MTRNN(**dict(p, n_slow=5)).fit(demos, init=tmp_path / "w.npz")
+    with pytest.raises(DataError, match="time constants"):
+        MTRNN(**dict(p, tau_slow=20.0)).fit(demos, init=tmp_path / "w.npz")
     (tmp_path / "bad.npz").write_text("not a weight file")
     with pytest.raises(FileFormatError, match="bad.npz"):
         MTRNN(**p).fit(demos, init=tmp_path / "bad.npz")

@@ -213,6 +213,8 @@ class MTRNN(SequenceLearner):
                 raise DataError(f"init has shape (dims, references, fast, slow, sequences) = "
                                 f"{tuple(int(v) for v in state['shape'])}, the data and parameters need "
                                 f"{(layout.n_dims, layout.n_reference, layout.n_fast, layout.n_slow, layout.n_seq)}")
+            if "tau" in state and not np.array_equal(np.asarray(state["tau"], float), tau):
+                raise DataError("init was trained with other time constants (tau_fast, tau_slow) than this network's")
             lo, hi = state["lo"], state["hi"]
             theta = state["theta"].copy()
             opt = {k: state[k].copy() for k in ("m", "v")}
