@@ -5,7 +5,8 @@ initial state, the fully closed loop's, and the fast/slow rate-of-change ratio.
 
     OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--save weights.npz]
 
-Schedule (Adam): 1500 epochs at learning rate 1e-3, then 7500 at 2e-3 (about 10 minutes on a free core).
+Schedule (Adam): 1500 epochs at learning rate 1e-3, then 10500 at 2e-3 (12000 in all; about 45 minutes
+on a heavily shared 2-core machine).
 """
 
 import argparse
@@ -21,7 +22,7 @@ from fgkin_robots.sequences import trajectory_nrmse  # noqa: E402
 PAPER = dict(n_fast=40, n_slow=20, tau_fast=5.0, tau_slow=100.0, horizon=5, env_dims=("pan", "tilt"))
 
 
-def train(demos, warmup_epochs=1500, warmup_lr=1e-3, epochs=7500, lr=2e-3, seed=0, init=None, progress=False):
+def train(demos, warmup_epochs=1500, warmup_lr=1e-3, epochs=10500, lr=2e-3, seed=0, init=None, progress=False):
     """The paper's network trained on ``demos``: a warm-up at ``warmup_lr``, then ``epochs`` at ``lr``
     (the optimiser state carries over)."""
     t0 = time.perf_counter()
@@ -78,7 +79,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warmup-epochs", type=int, default=1500)
     ap.add_argument("--warmup-lr", type=float, default=1e-3)
-    ap.add_argument("--epochs", type=int, default=7500, help="epochs after the warm-up")
+    ap.add_argument("--epochs", type=int, default=10500, help="epochs after the warm-up")
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0, help="data set seed")
     ap.add_argument("--init-seed", type=int, default=0)

@@ -463,7 +463,7 @@ def _load_state(init) -> dict:
 
 #: the settings of the ``mtrnn`` row of ``fgkin-bench --suite sequences`` (on the Dimitri gestures):
 #: the paper's network with the neck angles environment-given, trained with Adam
-BENCHMARK_PARAMS = {"env_dims": ("pan", "tilt"), "optimizer": "adam", "learning_rate": 2e-3, "n_epochs": 6000}
+BENCHMARK_PARAMS = {"env_dims": ("pan", "tilt"), "optimizer": "adam", "learning_rate": 2e-3, "n_epochs": 12000}
 
 
 def mtrnn_benchmark(**params) -> MTRNN:
