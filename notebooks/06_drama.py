@@ -96,7 +96,8 @@ act = [0, 1, 3]
 g = model.generate()
 mean = demos.mean(len(g))
 spread = [trajectory_nrmse(mean[:, act], d[:, act]) for d in demos.resample(len(g))]
-print(f"NRMSE against the mean demonstration: DRAMA {trajectory_nrmse(mean[:, act], g.iloc[:, 2:].to_numpy()[:, act]):.3f}"
+drama_err = trajectory_nrmse(mean[:, act], g.iloc[:, 2:].to_numpy()[:, act])
+print(f"NRMSE against the mean demonstration: DRAMA {drama_err:.3f}"
       f", demonstrations {np.mean(spread):.3f} (min {np.min(spread):.3f}, max {np.max(spread):.3f})")
 fig, ax = plt.subplots(2, 3, figsize=(11, 5), sharex=True)
 for k, j in enumerate(act):
