@@ -5,6 +5,7 @@ Every learner is a :class:`SequenceLearner` (``fit(demos)``, ``generate(...)``,
 ``fgkin-bench --suite sequences`` run every one of them on the same data.
 """
 
+from ._builtin_data import lasa_cases, pick_place_cases, pick_place_joint_cases, rectangle_cases
 from .base import (
     LearnerSpec,
     SequenceLearner,
@@ -15,14 +16,34 @@ from .base import (
     trajectory_nrmse,
 )
 from .baselines import MeanTrajectory
+from .datasets import (
+    DatasetSpec,
+    DatasetUnavailableError,
+    SequenceCase,
+    get_dataset,
+    load_dataset,
+    register_dataset,
+    registered_datasets,
+)
 from .demos import Demonstrations, as_demonstrations
 
 __all__ = ["Demonstrations", "as_demonstrations", "SequenceLearner", "UnsupportedConditioningError",
            "LearnerSpec", "register_learner", "registered_learners", "get_learner", "trajectory_nrmse",
-           "MeanTrajectory"]
+           "MeanTrajectory", "SequenceCase", "DatasetSpec", "DatasetUnavailableError", "register_dataset",
+           "registered_datasets", "get_dataset", "load_dataset"]
 
 # Registration: one line per learner module (each learner's module registers itself on import).
 register_learner("mean", lambda **kw: MeanTrajectory(**{"shift_to_start": False, **kw}),
                  test_params={"n_grid": 50, "shift_to_start": False})
 register_learner("mean-start", lambda **kw: MeanTrajectory(**{"shift_to_start": True, **kw}),
                  test_params={"n_grid": 50})
+
+# Data sets of the sequence benchmark: one line each.
+register_dataset("lasa", lasa_cases, protocol="leave-one-out", conditionings=("none", "start"), plot="xy",
+                 description="LASA handwriting, 26 single-pattern shapes x 7 demos x 1000 steps (mm)")
+register_dataset("rectangle", rectangle_cases, protocol="truth", plot="xy",
+                 description="rectangle [10, 30] cm from 5 demos with N(0, 0.5^2) cm noise, scored against the truth")
+register_dataset("pick-place", pick_place_cases, protocol="envelope", conditionings=("none", "start"),
+                 description="pick and place, task space (x, y cm, alpha rad), 7 demos")
+register_dataset("pick-place-joints", pick_place_joint_cases, protocol="envelope", conditionings=("none", "start"),
+                 description="pick and place, joint space (theta1..3 rad), 7 demos")
