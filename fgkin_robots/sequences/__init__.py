@@ -26,17 +26,23 @@ from .datasets import (
     registered_datasets,
 )
 from .demos import Demonstrations, as_demonstrations
+from .fg import FG_SMOOTH, FGTrajectory
 
 __all__ = ["Demonstrations", "as_demonstrations", "SequenceLearner", "UnsupportedConditioningError",
            "LearnerSpec", "register_learner", "registered_learners", "get_learner", "trajectory_nrmse",
-           "MeanTrajectory", "SequenceCase", "DatasetSpec", "DatasetUnavailableError", "register_dataset",
-           "registered_datasets", "get_dataset", "load_dataset"]
+           "MeanTrajectory", "FGTrajectory", "SequenceCase", "DatasetSpec", "DatasetUnavailableError",
+           "register_dataset", "registered_datasets", "get_dataset", "load_dataset"]
 
 # Registration: one line per learner module (each learner's module registers itself on import).
 register_learner("mean", lambda **kw: MeanTrajectory(**{"shift_to_start": False, **kw}),
                  test_params={"n_grid": 50, "shift_to_start": False})
 register_learner("mean-start", lambda **kw: MeanTrajectory(**{"shift_to_start": True, **kw}),
                  test_params={"n_grid": 50})
+register_learner("mean-start-fade", lambda **kw: MeanTrajectory(**{"shift_to_start": True, "fade": True, **kw}),
+                 test_params={"n_grid": 50, "fade": True})
+register_learner("fg", lambda **kw: FGTrajectory(**kw), test_params={"n_states": 15, "n_knots": 10, "n_phase": 8})
+register_learner("fg-smooth", lambda **kw: FGTrajectory(**{**FG_SMOOTH, **kw}),
+                 test_params={**FG_SMOOTH, "n_states": 15, "n_knots": 20, "n_phase": 10})
 
 # Data sets of the sequence benchmark: one line each.
 register_dataset("lasa", lasa_cases, protocol="leave-one-out", conditionings=("none", "start"), plot="xy",

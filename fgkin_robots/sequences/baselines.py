@@ -22,6 +22,10 @@ class MeanTrajectory(SequenceLearner):
         With ``start`` given to :meth:`generate`, shift the whole mean so that it
         begins there (the "start-shifted mean" anchor); without it ``start`` is
         refused.
+    fade : bool, default False
+        With ``shift_to_start``, let the shift fade linearly from the start to
+        zero at the end of the movement (the mean's own goal is kept), the
+        anchor for movements that converge to one goal, such as LASA's.
 
     Attributes
     ----------
@@ -31,9 +35,10 @@ class MeanTrajectory(SequenceLearner):
 
     has_std = True
 
-    def __init__(self, n_grid: int = 1000, shift_to_start: bool = True):
+    def __init__(self, n_grid: int = 1000, shift_to_start: bool = True, fade: bool = False):
         self.n_grid = n_grid
         self.shift_to_start = shift_to_start
+        self.fade = fade
 
     @property
     def supports(self):
@@ -49,5 +54,6 @@ class MeanTrajectory(SequenceLearner):
         mean = np.column_stack([np.interp(phase, grid, self.mean_[:, j]) for j in range(self.n_dims_)])
         std = np.column_stack([np.interp(phase, grid, self.std_[:, j]) for j in range(self.n_dims_)])
         if start is not None:
-            mean = mean + (start - mean[0])
+            weight = (1.0 - phase)[:, None] if self.fade else 1.0
+            mean = mean + weight * (start - mean[0])
         return Generated(mean, std)

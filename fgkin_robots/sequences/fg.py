@@ -1,0 +1,338 @@
+"""Trajectory regression on a dynamic factor graph (the paper's section 4.3, Figs. 16-18).
+
+Each dimension ``x`` of the movement is a chain of population-coded
+variables ``x_1 .. x_T`` over T knots of the phase s = 0..1, with
+
+- a time-indexed factor ``f(s, x)`` over a population-coded phase ``s``,
+  learned by soft counts from every sample of every demonstration; with the
+  knot's phase as evidence it sends each ``x_t`` a message (what the
+  demonstrations did at that phase);
+- transition factors ``f(x_t, x_t+1)`` learned by soft counts from the
+  demonstrations' consecutive knots: either one table shared by every step
+  (``transition="shared"``), or a table that also depends on the phase,
+  ``f(s, x_t, x_t+1)`` (``transition="phase"``, the default), so that a chain
+  started away from the mean follows the demonstrations that started near it.
+
+Generation is inference on the unrolled chain (:func:`fgkin.chain_inference`:
+forward filtering, backward pass, smoothing, in one batched call over the
+generations asked): the decoded posterior mean of every knot and its standard
+deviation, interpolated onto the requested phases. A new start, goal or
+via-point is soft evidence (a Gaussian likelihood over the neurons) on the
+knot it belongs to, and smoothing carries it along the whole trajectory.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fgkin import DataError, PopulationCode, bic_n_neurons, chain_inference, count_table, table_from_counts
+
+from .base import Generated, SequenceLearner
+from .demos import Demonstrations
+
+__all__ = ["FGTrajectory", "FG_SMOOTH"]
+
+#: Settings of the ``fg-smooth`` learner: no centring, the time-indexed factor on
+#: every knot of a long chain (more smoothing along the phase, for noisy
+#: demonstrations of one path such as the rectangle).
+FG_SMOOTH = {"center": False, "time_factor": "all", "n_knots": 160, "n_phase": 160, "n_states": 80}
+
+_TRANSITIONS = ("phase", "shared", "none")
+
+
+class FGTrajectory(SequenceLearner):
+    """Factor-graph trajectory regressor (dynamic factor graph, forward-backward smoothing).
+
+    Each dimension is one chain of population-coded variables over ``n_knots``
+    knots of the phase. With ``center`` (default) the chain codes the
+    deviation of the movement from the demonstrations' pointwise mean, so
+    that the codes resolve how demonstrations differ rather than where the
+    movement goes; the mean is added back after decoding.
+
+    Parameters
+    ----------
+    n_states : int or "bic", default 100
+        Neurons K of each dimension's population code; ``"bic"`` chooses K per
+        dimension with :func:`fgkin.bic_n_neurons` among ``bic_candidates``.
+    n_phase : int, default 15
+        Neurons of the phase code (its tuning width sets how far along the
+        movement the learned tables pool the demonstrations).
+    n_knots : int, default 30
+        Chain length T: knots evenly spaced in phase; generations are
+        interpolated (cubic) from the knots onto the requested phases. Each
+        step of a discrete chain blurs a little, so a short chain carries
+        start and goal evidence further than a long one.
+    transition : {"phase", "shared", "none"}, default "phase"
+        Transition factors: phase-dependent ``f(s, x_t, x_t+1)``, one shared
+        ``f(x_t, x_t+1)``, or none (each knot from the time-indexed factor alone).
+    time_factor : {"first", "all"}, default "first"
+        Where the time-indexed factor ``f(s, x)`` enters the chain: on the
+        first knot only (the chain is then a Markov model whose phase-dependent
+        transitions reproduce the demonstrations' spread), or on every knot
+        (a product with the transitions: more smoothing along the phase, for
+        noisy demonstrations of one path, but start evidence fades sooner).
+    width_factor : float, default 0.7
+        Tuning widths of the value codes in units of their neuron spacing.
+    margin : float, default 0.1
+        The value codes span the coded range widened by this fraction on each
+        side (room for starts and goals outside the demonstrations).
+    evidence_std : float, default 0.5
+        Standard deviation of start / goal / via evidence, in neuron spacings
+        of the dimension's code.
+    pseudo_count : float, default 1e-3
+        Dirichlet pseudo-count (relative to the largest count) added to the
+        time-indexed and shared tables, so that evidence away from every
+        demonstration is unlikely, not impossible.
+    prior_count : float, default 0.5
+        Weight (in soft counts) of the Dirichlet prior of each phase-dependent
+        transition row: rows the demonstrations barely visited at that phase
+        follow the prior.
+    transition_prior : {"shared", "stay"}, default "shared"
+        That prior: the shared transition of every phase, or the value stays
+        where it is (blurred as a learned step is: a deviation from the mean
+        persists, which carries a start beyond the demonstrations' further,
+        but on LASA loses to "shared": 0.060 against 0.054).
+    center : bool, default True
+        Code deviations from the demonstrations' pointwise mean.
+    n_mean : int, default 1000
+        Phase samples of that mean.
+    bic_candidates : sequence of int, default (10, 15, 20, 30, 40, 60, 80, 100)
+
+    Attributes
+    ----------
+    codes_ : list of PopulationCode
+        The value code of each dimension (of the deviations with ``center``).
+    phase_code_ : PopulationCode
+    knots_ : ndarray of shape (T,)
+        Phase of each chain step.
+    mean_ : ndarray of shape (n_mean, D)
+        The demonstrations' pointwise mean (zeros without ``center``).
+    likelihoods_ : list of ndarray of shape (T, K_d)
+        Message of the time-indexed factor to each knot, per dimension (ones
+        after the first knot with ``time_factor="first"``).
+    transitions_ : list of ndarray of shape (T-1, K_d, K_d) or (K_d, K_d) or None
+        The chain's transition tables per dimension (rows: x_t, columns: x_t+1).
+    n_states_ : list of int
+        K per dimension (after BIC).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = np.linspace(0, 1, 200)
+    >>> demos = [np.column_stack([np.sin(3 * s) + 0.05 * k, s]) for k in range(4)]
+    >>> fg = FGTrajectory(n_states=30).fit(demos)
+    >>> out = fg.generate(50, start=[0.2, 0.0])
+    >>> round(float(out["x0"].iloc[0]), 1)
+    0.2
+    """
+
+    supports = frozenset({"start", "goal", "via"})
+    has_std = True
+
+    def __init__(self, n_states: int | str = 100, n_phase: int = 15, n_knots: int = 30, transition: str = "phase",
+                 time_factor: str = "first", width_factor: float = 0.7, margin: float = 0.1,
+                 evidence_std: float = 0.5, pseudo_count: float = 1e-3, prior_count: float = 0.5,
+                 transition_prior: str = "shared", center: bool = True, n_mean: int = 1000,
+                 bic_candidates=(10, 15, 20, 30, 40, 60, 80, 100)):
+        self.n_states = n_states
+        self.n_phase = n_phase
+        self.n_knots = n_knots
+        self.transition = transition
+        self.time_factor = time_factor
+        self.width_factor = width_factor
+        self.margin = margin
+        self.evidence_std = evidence_std
+        self.pseudo_count = pseudo_count
+        self.prior_count = prior_count
+        self.transition_prior = transition_prior
+        self.center = center
+        self.n_mean = n_mean
+        self.bic_candidates = bic_candidates
+
+    # ------------------------------------------------------------------ fit
+    def _check_params(self):
+        if self.transition not in _TRANSITIONS:
+            raise DataError(f"transition must be one of {_TRANSITIONS}, got {self.transition!r}")
+        if self.transition_prior not in ("stay", "shared"):
+            raise DataError(f"transition_prior must be 'stay' or 'shared', got {self.transition_prior!r}")
+        if self.time_factor not in ("first", "all"):
+            raise DataError(f"time_factor must be 'first' or 'all', got {self.time_factor!r}")
+        if self.transition == "none" and self.time_factor == "first":
+            raise DataError("transition='none' needs time_factor='all' (without transitions only the "
+                            "time-indexed factor informs the knots after the first)")
+        if not (self.n_states == "bic" or (isinstance(self.n_states, (int, np.integer)) and self.n_states >= 2)):
+            raise DataError(f"n_states must be an integer >= 2 or 'bic', got {self.n_states!r}")
+        for name in ("n_phase", "n_knots", "n_mean"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 2:
+                raise DataError(f"{name} must be an integer >= 2, got {v!r}")
+        for name in ("width_factor", "evidence_std", "prior_count"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise DataError(f"{name} must be a positive number, got {v!r}")
+        if not (np.isfinite(self.margin) and self.margin >= 0):
+            raise DataError(f"margin must be a non-negative number, got {self.margin!r}")
+        if not (np.isfinite(self.pseudo_count) and self.pseudo_count >= 0):
+            raise DataError(f"pseudo_count must be a non-negative number, got {self.pseudo_count!r}")
+
+    def _fit(self, demos: Demonstrations) -> None:
+        self._check_params()
+        phase = np.concatenate([demos.phase(i) for i in range(demos.n_demos)])
+        values = np.concatenate(demos.trajectories)
+        self.knots_ = np.linspace(0.0, 1.0, self.n_knots)
+        self.mean_grid_ = np.linspace(0.0, 1.0, self.n_mean)
+        grid = demos.resample(self.n_mean)
+        self.mean_ = grid.mean(axis=0) if self.center else np.zeros((self.n_mean, demos.n_dims))
+        values = values - self._mean_at(phase)
+        self.phase_code_ = PopulationCode("s", 0.0, 1.0, self.n_phase)
+        s_knots = self.phase_code_.encode(self.knots_)          # (T, Ks) evidence on the phase at each knot
+        at_knots = demos.resample(self.n_knots) - self._mean_at(self.knots_)[None]   # (N, T, D)
+        self.codes_, self.likelihoods_, self.transitions_, self.n_states_ = [], [], [], []
+        for j, name in enumerate(self.dims_):
+            v = values[:, j]
+            lo, hi = float(v.min()), float(v.max())
+            span = hi - lo if hi > lo else max(1.0, abs(lo))
+            lo, hi = lo - self.margin * span, hi + self.margin * span
+            if self.n_states == "bic":
+                k, _ = bic_n_neurons(v, self.bic_candidates, lo, hi, name=name, width_factor=self.width_factor)
+            else:
+                k = int(self.n_states)
+            code = PopulationCode(name, lo, hi, k, width_factor=self.width_factor)
+            # time-indexed factor f(s, x): P(x | s) from soft counts over every sample
+            c_sx = count_table([self.phase_code_, code], {"s": phase, name: v})
+            p_x_s = table_from_counts(c_sx, child_axes=[1], pseudo_count=self.pseudo_count * c_sx.max())
+            lik = s_knots @ p_x_s                               # message f(s, x) -> x_t with s_t observed
+            if self.time_factor == "first":
+                lik[1:] = 1.0
+            self.likelihoods_.append(lik)
+            self.transitions_.append(self._learn_transition(code, at_knots[:, :, j], s_knots))
+            self.codes_.append(code)
+            self.n_states_.append(k)
+
+    def _learn_transition(self, code, knots_values, s_knots):
+        """Transition tables of one dimension from the demonstrations' consecutive knots (N, T)."""
+        if self.transition == "none":
+            return None
+        prev, nxt = knots_values[:, :-1].ravel(), knots_values[:, 1:].ravel()
+        nxt_code = PopulationCode("next", code.low, code.high, code.cardinality, width_factor=self.width_factor)
+        if self.transition == "shared":
+            c = count_table([code, nxt_code], {code.name: prev, "next": nxt})
+            return table_from_counts(c, child_axes=[1], pseudo_count=self.pseudo_count * c.max())
+        # phase-dependent: f(s, x_t, x_t+1) at the step's mid phase, then each step's table given its phase
+        mid_phase = 0.5 * (self.knots_[:-1] + self.knots_[1:])
+        mid = np.broadcast_to(mid_phase, knots_values[:, :-1].shape).ravel()
+        c = count_table([self.phase_code_, code, nxt_code], {"s": mid, code.name: prev, "next": nxt})
+        s_mid = self.phase_code_.encode(mid_phase)
+        steps = np.einsum("ts,sij->tij", s_mid, c)                              # (T-1, K, K) soft counts
+        # Dirichlet prior of each row: rows the demonstrations barely visited at
+        # this phase follow the prior instead of nothing
+        if self.transition_prior == "stay":
+            # the value stays where it is (blurred as a learned step is): a deviation persists
+            cc = code.centres
+            sd = np.sqrt(2.0) * code.widths[:, None]
+            shared = np.exp(-0.5 * ((cc[None, :] - cc[:, None]) / sd) ** 2) + 1e-12
+            shared /= shared.sum(axis=1, keepdims=True)
+        else:
+            shared = table_from_counts(c.sum(axis=0), child_axes=[1], pseudo_count=self.pseudo_count * c.max())
+        a = self.prior_count
+        return (steps + a * shared[None]) / (steps.sum(axis=2, keepdims=True) + a)
+
+    # ------------------------------------------------------------- generate
+    def _mean_at(self, phase):
+        """The demonstrations' mean (zero without ``center``) at the given phases, shape (n, D)."""
+        return np.column_stack([np.interp(phase, self.mean_grid_, self.mean_[:, j])
+                                for j in range(self.mean_.shape[1])])
+
+    def _evidence(self, code, value):
+        """Gaussian likelihood over the neurons of one value, width evidence_std neuron spacings."""
+        spacing = (code.high - code.low) / (code.cardinality - 1)
+        sd = self.evidence_std * spacing
+        x = np.clip(value, code.low, code.high)
+        e = np.exp(-0.5 * ((code.centres - x) / sd) ** 2)
+        return np.maximum(e, 1e-12)
+
+    def _knot(self, s):
+        return int(np.argmin(np.abs(self.knots_ - s)))
+
+    def _chain_evidence(self, start, goal, via):
+        """List over dimensions of (T, K) likelihoods: time-indexed messages times the conditioning."""
+        out = []
+        for j, code in enumerate(self.codes_):
+            lik = self.likelihoods_[j].copy()
+            points = []
+            if start is not None:
+                points.append((0.0, start[j]))
+            if goal is not None:
+                points.append((1.0, goal[j]))
+            for s, v in via or ():
+                points.append((s, v[j]))
+            points = [(s, v - self._mean_at([s])[0, j]) for s, v in points]
+            for s, v in points:
+                k = self._knot(s)
+                lik[k] = lik[k] * self._evidence(code, v)
+            out.append(lik)
+        return out
+
+    def _smooth(self, j, lik):
+        """Smoothed marginals (B, T, K) of dimension j for a batch of likelihoods (B, T, K)."""
+        code = self.codes_[j]
+        K = code.cardinality
+        trans = self.transitions_[j]
+        if trans is None:
+            p = lik / lik.sum(axis=2, keepdims=True)
+            return p
+        prior = np.full(K, 1.0 / K)
+        return chain_inference(prior, trans, lik).smoothed
+
+    def _decode(self, j, marg):
+        c = self.codes_[j].centres
+        mean = marg @ c
+        var = np.maximum(marg @ (c * c) - mean * mean, 0.0)
+        return mean, np.sqrt(var)
+
+    def _generate(self, phase, start, goal, via, context) -> Generated:
+        means, stds = self._generate_batch(phase, [self._chain_evidence(start, goal, via)])
+        return Generated(means[0], stds[0])
+
+    def _generate_batch(self, phase, evidences):
+        """Mean and std (B, n, D) for B evidence sets (each a list over dimensions of (T, K) likelihoods)."""
+        from scipy.interpolate import CubicSpline
+
+        B = len(evidences)
+        mean = np.empty((B, phase.size, self.n_dims_))
+        std = np.empty_like(mean)
+        for j in range(self.n_dims_):
+            lik = np.stack([e[j] for e in evidences])
+            m, s = self._decode(j, self._smooth(j, lik))       # (B, T)
+            mean[:, :, j] = CubicSpline(self.knots_, m, axis=1)(phase) + self._mean_at(phase)[None, :, j]
+            std[:, :, j] = np.stack([np.interp(phase, self.knots_, r) for r in s])
+        return mean, std
+
+    def generate_batch(self, n_steps: int | None = None, *, starts=None, goals=None):
+        """Several generations in one batched inference per dimension.
+
+        Parameters
+        ----------
+        n_steps : int, optional
+            Samples per generation (default ``n_steps_``).
+        starts, goals : array_like of shape (B, D), optional
+            One start (goal) per generation; at least one of them.
+
+        Returns
+        -------
+        mean, std : ndarray of shape (B, n_steps, D)
+        """
+        self._check_fitted()
+        rows = [None if a is None else np.atleast_2d(np.asarray(a, dtype=float)) for a in (starts, goals)]
+        sizes = {r.shape[0] for r in rows if r is not None}
+        if not sizes:
+            raise DataError("generate_batch needs starts or goals")
+        if len(sizes) > 1:
+            raise DataError(f"starts and goals have different numbers of rows {sorted(sizes)}")
+        B = sizes.pop()
+        n = self.n_steps_ if n_steps is None else int(n_steps)
+        phase = np.linspace(0.0, 1.0, n)
+        ev = [self._chain_evidence(None if rows[0] is None else self._point(rows[0][b], f"starts row {b}"),
+                                   None if rows[1] is None else self._point(rows[1][b], f"goals row {b}"), None)
+              for b in range(B)]
+        return self._generate_batch(phase, ev)
