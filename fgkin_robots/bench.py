@@ -204,7 +204,12 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer samples and sweeps (under 30 s)")
     ap.add_argument("--out", default="bench_out", help="output folder (default bench_out)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--suite", choices=("kinematics", "sequences", "all"), default="kinematics",
+                    help="kinematics (default), sequences (sequence learners, fgkin_robots.bench_sequences) or all")
     args = ap.parse_args(argv)
+    if args.suite == "sequences":
+        from .bench_sequences import main_suite
+        return main_suite(args.quick, args.out, args.seed)
     t0 = time.perf_counter()
     df = run(args.quick, args.out, args.seed, log=sys.stderr)
     s = summary(df)
@@ -218,6 +223,9 @@ def main(argv=None):
           f"analytic FK RMSE {r['analytic_rmse_cm']:.3f} cm, max {r['analytic_max_cm']:.3f} cm; through the learned "
           f"FK RMSE {r['learned_rmse_cm']:.3f} cm, max {r['learned_max_cm']:.3f} cm")
     print(f"\nwrote {args.out}/results.csv, {args.out}/predictions/, plots; total {time.perf_counter() - t0:.1f} s")
+    if args.suite == "all":
+        from .bench_sequences import main_suite
+        return main_suite(args.quick, args.out, args.seed)
     return 0
 
 

@@ -1,0 +1,298 @@
+"""``fgkin-bench --suite sequences``: every registered sequence learner on every registered data set.
+
+Writes ``sequences.csv`` (one row per dataset, shape, learner, fold and
+conditioning: nrmse, rmse, dtw, frechet, inside_envelope, fit_s, generate_s),
+``sequences_summary.csv`` (median over shapes of each shape's mean over folds)
+and one plot per data set (demonstrations, each learner's generated mean and
+the ``fg`` learner's +-1 std band). The anchors gmr / ProMP / DMP join when the
+``[pbd-bench]`` extra is installed. Timings are wall-clock seconds with BLAS on
+one thread; ``fit_s`` and ``generate_s`` are per fold, after a warm-up call
+that compiles the numba kernels.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .sequences import (  # noqa: E402
+    DatasetUnavailableError,
+    get_learner,
+    load_dataset,
+    registered_datasets,
+    registered_learners,
+)
+from .sequences.anchors import register_anchors  # noqa: E402
+from .sequences.metrics import dtw_distance, frechet_distance, nrmse, rmse  # noqa: E402
+
+__all__ = ["run_sequences", "summarise", "main_suite", "COLUMNS"]
+
+COLUMNS = ["dataset", "shape", "learner", "fold", "conditioning", "nrmse", "rmse", "dtw", "frechet",
+           "inside_envelope", "fit_s", "generate_s"]
+QUICK_FOLDS = 1          # leave-one-out folds per shape with --quick
+PLOT_LEARNERS = ("fg", "mean", "mean-start-fade", "gmr-10", "promp-20", "dmp-25")
+
+
+def _atomic_csv(df, path):
+    tmp = path.with_name(path.name + ".tmp")
+    df.to_csv(tmp, index=False)
+    os.replace(tmp, path)
+
+
+def _cells(spec, case, learner, quick):
+    """(fold, train indices, reference, conditioning) of one learner on one case, per the data set's protocol."""
+    d = case.demos
+    conds = [c for c in spec.conditionings if c == "none" or c in learner.supports]
+    if spec.protocol == "leave-one-out":
+        folds = range(min(QUICK_FOLDS, d.n_demos) if quick else d.n_demos)
+        for i in folds:
+            train = [k for k in range(d.n_demos) if k != i]
+            for c in conds:
+                yield str(i), train, d[i], d[i][0], d[i][-1], c
+    else:
+        n = case.truth.shape[0] if case.truth is not None else int(round(np.mean(d.lengths)))
+        ref = case.truth if spec.protocol == "truth" else d.mean(n)
+        first = d.resample(n)[0]
+        for c in conds:
+            yield "all", list(range(d.n_demos)), ref, first[0], first[-1], c
+
+
+def _score(ref, gen, envelope=None):
+    out = {"nrmse": nrmse(ref, gen), "rmse": rmse(ref, gen), "dtw": dtw_distance(ref, gen),
+           "frechet": frechet_distance(ref, gen), "inside_envelope": np.nan}
+    if envelope is not None:
+        lo, hi = envelope
+        out["inside_envelope"] = float(np.mean((gen >= lo - 1e-9) & (gen <= hi + 1e-9)))
+    return out
+
+
+def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, *, learners=None,
+                  datasets=None, log=sys.stderr, progress: bool = True) -> pd.DataFrame:
+    """Run the sequence suite; write ``sequences.csv``, ``sequences_summary.csv`` and plots into ``out``.
+
+    Parameters
+    ----------
+    quick : bool
+        3 LASA shapes, 1 fold each, fewer learners plotted, no IK execution of pick and place.
+    out : path
+        Output folder (created).
+    seed : int
+        Unused by the deterministic learners; passed to none yet (kept for the CLI).
+    learners, datasets : sequence of str, optional
+        Restrict to these registered names.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The rows of ``sequences.csv``; ``attrs["skipped"]`` lists data sets that could not be loaded.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    anchors = register_anchors()
+    if not anchors:
+        print("anchors gmr / ProMP / DMP not installed (pip install 'fgkin[pbd-bench]'): not run", file=log)
+    lspecs = {k: v for k, v in registered_learners().items() if learners is None or k in learners}
+    dspecs = {k: v for k, v in registered_datasets().items() if datasets is None or k in datasets}
+    loaded, skipped = {}, []
+    for name in dspecs:
+        try:
+            loaded[name] = load_dataset(name, quick=quick)
+        except DatasetUnavailableError as e:
+            skipped.append(name)
+            print(f"data set {name!r} skipped: {e}", file=log)
+    plan = []
+    for dname, cases in loaded.items():
+        spec = dspecs[dname]
+        for lname, lspec in lspecs.items():
+            if lspec.datasets is not None and dname not in lspec.datasets:
+                continue
+            for case in cases:
+                plan.append((dname, spec, case, lname))
+    # warm-up: compile numba kernels and import packages outside the timings
+    for lname in lspecs:
+        first = next(iter(loaded.values()))[0] if loaded else None
+        if first is not None:
+            try:
+                get_learner(lname).fit(first.demos).generate(20)
+            except Exception as e:  # noqa: BLE001 - a learner that cannot run on the first data set is reported below
+                print(f"warm-up of {lname!r} failed: {e}", file=log)
+    rows = []
+    bar = tqdm(plan, desc="sequences", unit="cell", disable=not progress, file=log)
+    for dname, spec, case, lname in bar:
+        bar.set_postfix_str(f"{dname}/{case.shape}/{lname}")
+        learner0 = get_learner(lname)
+        R = None
+        fits = {}
+        for fold, train, ref, start, goal, cond in _cells(spec, case, learner0, quick):
+            key = fold
+            if key not in fits:
+                sub = case.demos.subset(train, min_demos=2)
+                t = time.perf_counter()
+                fits[key] = (get_learner(lname).fit(sub), time.perf_counter() - t)
+            model, fit_s = fits[key]
+            kw = {"start": start} if cond == "start" else {"goal": goal} if cond == "goal" else {}
+            t = time.perf_counter()
+            g = model.generate(ref.shape[0], **kw)
+            gen_s = time.perf_counter() - t
+            gen = g[list(case.demos.dims)].to_numpy()
+            env = None
+            if spec.protocol == "envelope":
+                if R is None:
+                    R = case.demos.resample(ref.shape[0])
+                env = (R.min(axis=0), R.max(axis=0))
+            rows.append(dict(dataset=dname, shape=case.shape, learner=lname, fold=fold, conditioning=cond,
+                             **_score(ref, gen, env), fit_s=fit_s, generate_s=gen_s))
+    df = pd.DataFrame(rows, columns=COLUMNS)
+    df.attrs["skipped"] = skipped
+    _atomic_csv(df, out / "sequences.csv")
+    _atomic_csv(summarise(df), out / "sequences_summary.csv")
+    for dname, cases in loaded.items():
+        shown = [n for n in (("fg", "mean") if quick else PLOT_LEARNERS) if n in lspecs]
+        try:
+            plot_dataset(out / f"sequences_{dname}.png", dname, dspecs[dname], cases, shown)
+        except Exception as e:  # noqa: BLE001 - a plot failure must not lose the table
+            print(f"plot of {dname!r} failed: {e}", file=log)
+    if "pick-place" in loaded and "fg" in lspecs and not quick:
+        df.attrs["execution"] = execute_pick_place(loaded["pick-place"][0], log=log)
+    return df
+
+
+def summarise(df: pd.DataFrame) -> pd.DataFrame:
+    """Median over shapes of each shape's mean over folds, per dataset, learner and conditioning;
+    median fit and generate times per fold (s)."""
+    per_shape = df.groupby(["dataset", "learner", "conditioning", "shape"], sort=False).agg(
+        nrmse=("nrmse", "mean"), dtw=("dtw", "mean"), inside_envelope=("inside_envelope", "mean"),
+        fit_s=("fit_s", "median"), generate_s=("generate_s", "median"))
+    s = per_shape.groupby(["dataset", "learner", "conditioning"], sort=False).median()
+    s["n_shapes"] = per_shape.groupby(["dataset", "learner", "conditioning"], sort=False).size()
+    return s.reset_index()
+
+
+def execute_pick_place(case, log=sys.stderr) -> dict:
+    """The ``fg`` pick-and-place path executed through the learned arm IK (``ArmIK``), reached positions
+    from the analytic FK; the fraction of steps within the demonstrations' spread of their mean path."""
+    from .kinematics import PlanarArm
+    from .models import ArmIK
+
+    arm = PlanarArm()
+    n = 200
+    path = get_learner("fg").fit(case.demos).generate(n)[["x", "y", "alpha"]].to_numpy()
+    ik = ArmIK(n_states=50, structure="decoupled").fit(arm.babble(40000, seed=1))
+    reached = np.asarray(arm.forward(np.asarray(ik.predict(path))))
+    R = case.demos.resample(n)
+    mean_path = R.mean(axis=0)[:, :2]
+    spread = np.linalg.norm(R[:, :, :2] - mean_path[None], axis=2).max(axis=0)
+    err = np.linalg.norm(reached[:, :2] - mean_path, axis=1)
+    ik_err = np.linalg.norm(reached[:, :2] - path[:, :2], axis=1)
+    res = {"within_spread": float(np.mean(err <= spread)),
+           "within_spread_plus_ik": float(np.mean(err <= spread + ik_err)),
+           "ik_rmse_cm": float(np.sqrt(np.mean(ik_err ** 2))),
+           "max_dev_from_mean_cm": float(err.max()), "max_spread_cm": float(spread.max())}
+    return res
+
+
+def _band_polygon(xy, sd):
+    """A +-1 std tube around a 2-D path: offsets along the normal by the std projected on it."""
+    d = np.gradient(xy, axis=0)
+    nrm = np.column_stack([-d[:, 1], d[:, 0]])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    w = np.sqrt((sd[:, 0] * nrm[:, 0]) ** 2 + (sd[:, 1] * nrm[:, 1]) ** 2)
+    a, b = xy + nrm * w[:, None], xy - nrm * w[:, None]
+    return np.vstack([a, b[::-1]])
+
+
+def plot_dataset(path, name, spec, cases, learners):
+    """Demonstrations, each learner's generated mean (fit on every demonstration) and fg's +-1 std band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = dict(zip(PLOT_LEARNERS, ("C3", "C0", "C2", "C1", "C4", "C5")))
+    if spec.plot == "xy":
+        n = len(cases)
+        cols = min(n, 6)
+        rows = -(-n // cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(2.8 * cols, 2.8 * rows), squeeze=False)
+        for ax, case in zip(axes.ravel(), cases):
+            d = case.demos
+            for a in d:
+                ax.plot(a[:, 0], a[:, 1], color="0.6", lw=0.7)
+            if case.truth is not None:
+                ax.plot(case.truth[:, 0], case.truth[:, 1], "k--", lw=0.8, label="truth")
+            for lname in learners:
+                g = get_learner(lname).fit(d).generate()
+                xy = g[list(d.dims)].to_numpy()
+                if lname == "fg" and f"{d.dims[0]}_std" in g:
+                    sd = g[[f"{k}_std" for k in d.dims]].to_numpy()
+                    ax.fill(*_band_polygon(xy, sd).T, color=colours[lname], alpha=0.25, lw=0)
+                ax.plot(xy[:, 0], xy[:, 1], color=colours.get(lname, "k"), lw=1.1, label=lname)
+            ax.set_title(case.shape, fontsize=8)
+            ax.set_xlabel(f"{d.dims[0]} ({case.units})", fontsize=7)
+            ax.set_ylabel(f"{d.dims[1]} ({case.units})", fontsize=7)
+            ax.tick_params(labelsize=6)
+            ax.set_aspect("equal", adjustable="datalim")
+        for ax in axes.ravel()[len(cases):]:
+            ax.axis("off")
+        axes.ravel()[0].legend(fontsize=6)
+    else:
+        case = cases[0]
+        d = case.demos
+        units = [u.strip() for u in case.units.split(",")]
+        fig, axes = plt.subplots(1, d.n_dims, figsize=(4 * d.n_dims, 3.2), squeeze=False)
+        for j, ax in enumerate(axes[0]):
+            for i, a in enumerate(d):
+                ax.plot(d.phase(i), a[:, j], color="0.6", lw=0.7)
+            for lname in learners:
+                g = get_learner(lname).fit(d).generate()
+                col = d.dims[j]
+                if lname == "fg" and f"{col}_std" in g:
+                    ax.fill_between(g.phase, g[col] - g[f"{col}_std"], g[col] + g[f"{col}_std"],
+                                    color=colours[lname], alpha=0.25, lw=0)
+                ax.plot(g.phase, g[col], color=colours.get(lname, "k"), lw=1.1, label=lname)
+            unit = units[min(j, len(units) - 1)] if units else ""
+            if d.dims[j].startswith("theta") or d.dims[j] == "alpha":
+                unit = "rad"
+            ax.set_xlabel("phase s (0..1)")
+            ax.set_ylabel(f"{d.dims[j]} ({unit})")
+        axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{name}: {spec.description}", fontsize=9)
+    fig.tight_layout()
+    tmp = Path(str(path) + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0) -> int:
+    """Run the suite and print its summary table (the ``--suite sequences`` part of ``fgkin-bench``)."""
+    t0 = time.perf_counter()
+    df = run_sequences(quick, out, seed)
+    s = summarise(df)
+    with pd.option_context("display.width", 200, "display.max_rows", 300, "display.float_format", "{:.4f}".format):
+        print("Sequence learners: NRMSE (fraction of each dimension's range, mean over dimensions), median over "
+              "shapes of the mean over folds; DTW in data units; fit / generate: median s per fold")
+        print(s.to_string(index=False, na_rep="-"))
+    ex = df.attrs.get("execution")
+    if ex:
+        print(f"\npick-place (task space) fg path executed through the learned ArmIK (decoupled, K=50), analytic FK: "
+              f"{100 * ex['within_spread']:.1f}% of steps within the demonstrations' spread of their mean path, "
+              f"{100 * ex['within_spread_plus_ik']:.1f}% within that spread plus the IK's own error at the step "
+              f"(max deviation {ex['max_dev_from_mean_cm']:.2f} cm, max spread {ex['max_spread_cm']:.2f} cm); "
+              f"IK tracking RMSE {ex['ik_rmse_cm']:.2f} cm")
+    if df.attrs.get("skipped"):
+        print(f"skipped data sets: {', '.join(df.attrs['skipped'])}")
+    print(f"\nwrote {out}/sequences.csv, {out}/sequences_summary.csv, plots; total {time.perf_counter() - t0:.1f} s")
+    return 0

@@ -1,0 +1,40 @@
+"""fgkin-bench --suite sequences on a small restricted run: files, columns, protocols."""
+
+import numpy as np
+import pandas as pd
+
+from fgkin_robots.bench import main
+from fgkin_robots.bench_sequences import COLUMNS, run_sequences, summarise
+
+
+def test_sequence_suite_writes_table_summary_and_plots(tmp_path):
+    df = run_sequences(True, tmp_path, learners=["mean", "mean-start-fade", "fg"],
+                       datasets=["rectangle", "pick-place-joints"], progress=False)
+    assert list(df.columns) == COLUMNS
+    saved = pd.read_csv(tmp_path / "sequences.csv")
+    assert len(saved) == len(df) and set(saved.learner) == {"mean", "mean-start-fade", "fg"}
+    assert (tmp_path / "sequences_rectangle.png").stat().st_size > 1000
+    assert (tmp_path / "sequences_pick-place-joints.png").stat().st_size > 1000
+    rect = df[df.dataset == "rectangle"].set_index("learner")
+    # the truth protocol: the mean's error is the noise of 5 demos (0.5 cm / sqrt(5) over the 20 cm range)
+    assert abs(rect.loc["mean", "nrmse"] - 0.5 / np.sqrt(5) / 20) < 0.002
+    pp = df[df.dataset == "pick-place-joints"]
+    assert set(pp.conditioning) == {"none", "start"} and pp.inside_envelope.notna().all()
+    assert set(pp[pp.learner == "mean"].conditioning) == {"none"}  # the plain mean cannot take a start
+    s = summarise(df)
+    assert {"dataset", "learner", "conditioning", "nrmse", "fit_s", "generate_s", "n_shapes"} <= set(s.columns)
+    assert not list(tmp_path.glob("*.tmp*"))  # outputs written atomically
+
+
+def test_cli_suite_option(tmp_path, monkeypatch, capsys):
+    import fgkin_robots.bench_sequences as bs
+
+    calls = {}
+
+    def fake(quick, out, seed):
+        calls["args"] = (quick, out, seed)
+        return 0
+
+    monkeypatch.setattr(bs, "main_suite", fake)
+    assert main(["--suite", "sequences", "--quick", "--out", str(tmp_path)]) == 0
+    assert calls["args"] == (True, str(tmp_path), 0)
