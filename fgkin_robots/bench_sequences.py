@@ -5,9 +5,9 @@ conditioning: nrmse, rmse, dtw, frechet, inside_envelope, fit_s, generate_s),
 ``sequences_summary.csv`` (median over shapes of each shape's mean over folds)
 and one plot per data set (demonstrations, each learner's generated mean and
 the ``fg`` learner's +-1 std band). The anchors gmr / ProMP / DMP join when the
-``[pbd-bench]`` extra is installed. Timings are wall-clock seconds with BLAS on
-one thread; ``fit_s`` and ``generate_s`` are per fold, after a warm-up call
-that compiles the numba kernels.
+``[pbd-bench]`` extra is installed. Timings are wall-clock seconds with BLAS
+and numba on one thread; ``fit_s`` and ``generate_s`` are per fold, after a
+warm-up call that compiles the numba kernels.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ __all__ = ["run_sequences", "summarise", "main_suite", "COLUMNS"]
 COLUMNS = ["dataset", "shape", "learner", "fold", "conditioning", "nrmse", "rmse", "dtw", "frechet",
            "inside_envelope", "fit_s", "generate_s"]
 QUICK_FOLDS = 1          # leave-one-out folds per shape with --quick
+QUICK_SKIP = ("gmr-10", "fg-smooth")   # the slowest fits (EM; a 160-knot chain), left out of --quick
 PLOT_LEARNERS = ("fg", "mean", "mean-start-fade", "gmr-10", "promp-20", "dmp-25")
 
 
@@ -83,7 +84,8 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     Parameters
     ----------
     quick : bool
-        3 LASA shapes, 1 fold each, fewer learners plotted, no IK execution of pick and place.
+        3 LASA shapes, 1 fold each, without the learners in ``QUICK_SKIP``, fewer learners
+        plotted, no IK execution of pick and place.
     out : path
         Output folder (created).
     seed : int
@@ -96,6 +98,17 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     pandas.DataFrame
         The rows of ``sequences.csv``; ``attrs["skipped"]`` lists data sets that could not be loaded.
     """
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)   # single-threaded timings, as the anchors' (BLAS pinned to one thread)
+    try:
+        return _run(quick, out, seed, learners, datasets, log, progress)
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _run(quick, out, seed, learners, datasets, log, progress):
     from tqdm import tqdm
 
     out = Path(out)
@@ -103,7 +116,8 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     anchors = register_anchors()
     if not anchors:
         print("anchors gmr / ProMP / DMP not installed (pip install 'fgkin[pbd-bench]'): not run", file=log)
-    lspecs = {k: v for k, v in registered_learners().items() if learners is None or k in learners}
+    lspecs = {k: v for k, v in registered_learners().items()
+              if (learners is None and not (quick and k in QUICK_SKIP)) or (learners is not None and k in learners)}
     dspecs = {k: v for k, v in registered_datasets().items() if datasets is None or k in datasets}
     loaded, skipped = {}, []
     for name in dspecs:

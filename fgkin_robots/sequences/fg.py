@@ -37,7 +37,7 @@ __all__ = ["FGTrajectory", "FG_SMOOTH"]
 #: demonstrations of one path such as the rectangle).
 FG_SMOOTH = {"center": False, "time_factor": "all", "n_knots": 160, "n_phase": 160, "n_states": 80}
 
-_TRANSITIONS = ("phase", "shared", "none")
+_TRANSITIONS = ("increment", "phase", "shared", "none")
 
 
 class FGTrajectory(SequenceLearner):
@@ -54,17 +54,20 @@ class FGTrajectory(SequenceLearner):
     n_states : int or "bic", default 100
         Neurons K of each dimension's population code; ``"bic"`` chooses K per
         dimension with :func:`fgkin.bic_n_neurons` among ``bic_candidates``.
-    n_phase : int, default 15
+    n_phase : int, default 10
         Neurons of the phase code (its tuning width sets how far along the
         movement the learned tables pool the demonstrations).
-    n_knots : int, default 30
+    n_knots : int, default 20
         Chain length T: knots evenly spaced in phase; generations are
         interpolated (cubic) from the knots onto the requested phases. Each
         step of a discrete chain blurs a little, so a short chain carries
         start and goal evidence further than a long one.
-    transition : {"phase", "shared", "none"}, default "phase"
-        Transition factors: phase-dependent ``f(s, x_t, x_t+1)``, one shared
-        ``f(x_t, x_t+1)``, or none (each knot from the time-indexed factor alone).
+    transition : {"increment", "phase", "shared", "none"}, default "increment"
+        Transition factors: phase-dependent ``f(s, x_t, x_t+1)`` counted from
+        the demonstrations' steps moved to every neuron near them
+        (``"increment"``, see :meth:`_increment_counts`), the same counted
+        plainly (``"phase"``), one shared ``f(x_t, x_t+1)``, or none (each knot
+        from the time-indexed factor alone).
     time_factor : {"first", "all"}, default "first"
         Where the time-indexed factor ``f(s, x)`` enters the chain: on the
         first knot only (the chain is then a Markov model whose phase-dependent
@@ -83,7 +86,7 @@ class FGTrajectory(SequenceLearner):
         Dirichlet pseudo-count (relative to the largest count) added to the
         time-indexed and shared tables, so that evidence away from every
         demonstration is unlikely, not impossible.
-    prior_count : float, default 0.5
+    prior_count : float, default 0.05
         Weight (in soft counts) of the Dirichlet prior of each phase-dependent
         transition row: rows the demonstrations barely visited at that phase
         follow the prior.
@@ -91,7 +94,11 @@ class FGTrajectory(SequenceLearner):
         That prior: the shared transition of every phase, or the value stays
         where it is (blurred as a learned step is: a deviation from the mean
         persists, which carries a start beyond the demonstrations' further,
-        but on LASA loses to "shared": 0.060 against 0.054).
+        but on LASA loses to "shared").
+    parent_width : float, default 12.0
+        With ``transition="increment"``: tuning width of the current value's
+        code in the transition counts, in neuron spacings (how far a
+        demonstrated step is carried to neighbouring values).
     center : bool, default True
         Code deviations from the demonstrations' pointwise mean.
     n_mean : int, default 1000
@@ -129,10 +136,11 @@ class FGTrajectory(SequenceLearner):
     supports = frozenset({"start", "goal", "via"})
     has_std = True
 
-    def __init__(self, n_states: int | str = 100, n_phase: int = 15, n_knots: int = 30, transition: str = "phase",
-                 time_factor: str = "first", width_factor: float = 0.7, margin: float = 0.1,
-                 evidence_std: float = 0.5, pseudo_count: float = 1e-3, prior_count: float = 0.5,
-                 transition_prior: str = "shared", center: bool = True, n_mean: int = 1000,
+    def __init__(self, n_states: int | str = 100, n_phase: int = 10, n_knots: int = 20,
+                 transition: str = "increment", time_factor: str = "first", width_factor: float = 0.7,
+                 margin: float = 0.1, evidence_std: float = 0.5, pseudo_count: float = 1e-3, prior_count: float = 0.05,
+                 transition_prior: str = "shared", parent_width: float = 12.0, center: bool = True,
+                 n_mean: int = 1000,
                  bic_candidates=(10, 15, 20, 30, 40, 60, 80, 100)):
         self.n_states = n_states
         self.n_phase = n_phase
@@ -145,6 +153,7 @@ class FGTrajectory(SequenceLearner):
         self.pseudo_count = pseudo_count
         self.prior_count = prior_count
         self.transition_prior = transition_prior
+        self.parent_width = parent_width
         self.center = center
         self.n_mean = n_mean
         self.bic_candidates = bic_candidates
@@ -166,7 +175,7 @@ class FGTrajectory(SequenceLearner):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 2:
                 raise DataError(f"{name} must be an integer >= 2, got {v!r}")
-        for name in ("width_factor", "evidence_std", "prior_count"):
+        for name in ("width_factor", "evidence_std", "prior_count", "parent_width"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise DataError(f"{name} must be a positive number, got {v!r}")
@@ -221,7 +230,10 @@ class FGTrajectory(SequenceLearner):
         # phase-dependent: f(s, x_t, x_t+1) at the step's mid phase, then each step's table given its phase
         mid_phase = 0.5 * (self.knots_[:-1] + self.knots_[1:])
         mid = np.broadcast_to(mid_phase, knots_values[:, :-1].shape).ravel()
-        c = count_table([self.phase_code_, code, nxt_code], {"s": mid, code.name: prev, "next": nxt})
+        if self.transition == "increment":
+            c = self._increment_counts(code, nxt_code, mid, prev, nxt)
+        else:
+            c = count_table([self.phase_code_, code, nxt_code], {"s": mid, code.name: prev, "next": nxt})
         s_mid = self.phase_code_.encode(mid_phase)
         steps = np.einsum("ts,sij->tij", s_mid, c)                              # (T-1, K, K) soft counts
         # Dirichlet prior of each row: rows the demonstrations barely visited at
@@ -236,6 +248,28 @@ class FGTrajectory(SequenceLearner):
             shared = table_from_counts(c.sum(axis=0), child_axes=[1], pseudo_count=self.pseudo_count * c.max())
         a = self.prior_count
         return (steps + a * shared[None]) / (steps.sum(axis=2, keepdims=True) + a)
+
+    def _increment_counts(self, code, nxt_code, mid, prev, nxt):
+        """Soft counts of f(s, x_t, x_t+1) that move each demonstrated step to every neuron near it.
+
+        A sample (s, x, x') counts for each parent neuron a that x activates
+        (a wide code, ``parent_width`` spacings) with the child value
+        ``c_a + (x' - x)``: what the demonstrations near this value did next,
+        applied from here. The table is then equivariant to small shifts, so a
+        start between two demonstrations follows their steps, not a mixture of
+        their two paths. Counted by :func:`fgkin.count_table` with the parent
+        as a discrete variable and the activations as sample weights.
+        """
+        from fgkin import Variable
+
+        parent = PopulationCode(code.name, code.low, code.high, code.cardinality,
+                                width_factor=self.parent_width)
+        act = parent.encode(prev)                                   # (M, K) activations, rows sum to 1
+        rows, states = np.nonzero(act)
+        child = np.clip(code.centres[states] + (nxt - prev)[rows], code.low, code.high)
+        data = {"s": mid[rows], "a": states, "next": child}
+        return count_table([self.phase_code_, Variable("a", code.cardinality), nxt_code], data,
+                           weights=act[rows, states])
 
     # ------------------------------------------------------------- generate
     def _mean_at(self, phase):
