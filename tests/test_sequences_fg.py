@@ -214,3 +214,20 @@ def test_increment_counts_equal_a_plain_loop():
             child = nxt.encode([np.clip(code.centres[a] + x2[n] - x[n], -1, 1)])[0]
             want[:, a, :] += act[a] * np.outer(m.phase_code_.encode([s[n]])[0], child)
     np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_ladder_without_coupling_equals_the_chains_and_coupling_is_a_dependence_ratio():
+    from fgkin_robots.sequences import Demonstrations
+    from fgkin_robots.sequences.coupling import CoupledFG
+
+    d = Demonstrations(_wavy(5, seed=6))
+    fg = FGTrajectory(n_states=15, n_knots=8, n_phase=5).fit(d)
+    c = CoupledFG(fg, d)
+    for tabs in c.couplings_.values():
+        for tab in tabs:  # P(x, y) / (P(x) P(y)): its expectation under P(x) P(y) is 1
+            assert np.all(tab > 0)
+    start = fg.generate(20)[["x0", "x1"]].to_numpy()[0] + [0.02, 0.01]
+    for k in c.couplings_:
+        c.couplings_[k] = [np.ones_like(t) for t in c.couplings_[k]]
+    np.testing.assert_allclose(c.generate(20, start=start), fg.generate(20, start=start)[["x0", "x1"]].to_numpy(),
+                               atol=1e-6)
