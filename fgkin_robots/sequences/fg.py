@@ -197,6 +197,7 @@ class FGTrajectory(SequenceLearner):
         s_knots = self.phase_code_.encode(self.knots_)          # (T, Ks) evidence on the phase at each knot
         at_knots = demos.resample(self.n_knots) - self._mean_at(self.knots_)[None]   # (N, T, D)
         self.codes_, self.likelihoods_, self.transitions_, self.n_states_ = [], [], [], []
+        first_knot = (self.phase_code_.encode(phase)[:, s_knots[0] > 0].sum(axis=1) > 0)
         for j, name in enumerate(self.dims_):
             v = values[:, j]
             lo, hi = float(v.min()), float(v.max())
@@ -207,8 +208,10 @@ class FGTrajectory(SequenceLearner):
             else:
                 k = int(self.n_states)
             code = PopulationCode(name, lo, hi, k, width_factor=self.width_factor)
-            # time-indexed factor f(s, x): P(x | s) from soft counts over every sample
-            c_sx = count_table([self.phase_code_, code], {"s": phase, name: v})
+            # time-indexed factor f(s, x): P(x | s) from soft counts (with time_factor="first" only the
+            # samples that share a phase neuron with the first knot reach its message: count those)
+            use = slice(None) if self.time_factor == "all" else first_knot
+            c_sx = count_table([self.phase_code_, code], {"s": phase[use], name: v[use]})
             p_x_s = table_from_counts(c_sx, child_axes=[1], pseudo_count=self.pseudo_count * c_sx.max())
             lik = s_knots @ p_x_s                               # message f(s, x) -> x_t with s_t observed
             if self.time_factor == "first":
@@ -263,7 +266,7 @@ class FGTrajectory(SequenceLearner):
         from fgkin import Variable
 
         parent = PopulationCode(code.name, code.low, code.high, code.cardinality,
-                                width_factor=self.parent_width)
+                                width_factor=self.parent_width, tail=1e-2)
         act = parent.encode(prev)                                   # (M, K) activations, rows sum to 1
         rows, states = np.nonzero(act)
         child = np.clip(code.centres[states] + (nxt - prev)[rows], code.low, code.high)
