@@ -206,7 +206,7 @@ def test_increment_counts_equal_a_plain_loop():
     s, x = rng.uniform(0, 1, 12), rng.uniform(-0.8, 0.8, 12)
     x2 = np.clip(x + rng.normal(0, 0.1, 12), -1, 1)
     got = m._increment_counts(code, nxt, s, x, x2)
-    parent = PopulationCode("p", -1.0, 1.0, 9, width_factor=2.0)
+    parent = PopulationCode("p", -1.0, 1.0, 9, width_factor=2.0, tail=1e-2)
     want = np.zeros((4, 9, 9))
     for n in range(12):
         act = parent.encode([x[n]])[0]
