@@ -42,7 +42,7 @@ plt.show()
 # %% [markdown]
 # ## Learn and generate
 # `FGTrajectory` codes each dimension's deviation from the demonstrations' mean
-# with 100 neurons on a 30-knot chain; `generate` returns the posterior mean and
+# with 100 neurons on a 20-knot chain; `generate` returns the posterior mean and
 # standard deviation of every step.
 
 # %%
