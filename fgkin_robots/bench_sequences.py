@@ -276,9 +276,7 @@ def plot_dataset(path, name, spec, cases, learners):
                     ax.fill_between(g.phase, g[col] - g[f"{col}_std"], g[col] + g[f"{col}_std"],
                                     color=colours[lname], alpha=0.25, lw=0)
                 ax.plot(g.phase, g[col], color=colours.get(lname, "k"), lw=1.1, label=lname)
-            unit = units[min(j, len(units) - 1)] if units else ""
-            if d.dims[j].startswith("theta") or d.dims[j] == "alpha":
-                unit = "rad"
+            unit = units[j] if len(units) == d.n_dims else units[0]   # one unit per dimension, or one for all
             ax.set_xlabel("phase s (0..1)")
             ax.set_ylabel(f"{d.dims[j]} ({unit})")
         axes[0, 0].legend(fontsize=7)

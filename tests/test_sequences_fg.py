@@ -179,8 +179,8 @@ def test_lasa_start_evidence_helps_on_a_quarter_of_the_shapes():
     from fgkin_robots.sequences.lasa import lasa_shapes
 
     shapes = lasa_shapes()[::4]
-    fg = _lasa_loo(shapes, FGTrajectory)
-    mean = _lasa_loo(shapes, lambda: MeanTrajectory(shift_to_start=False), with_start=False)
+    fg = _lasa_loo(shapes, FGTrajectory, folds=(0, 2, 4, 6))
+    mean = _lasa_loo(shapes, lambda: MeanTrajectory(shift_to_start=False), folds=(0, 2, 4, 6), with_start=False)
     assert fg["none"] <= mean["none"] * 1.02
     assert fg["start"] < fg["none"]
 

@@ -16,9 +16,9 @@ def rectangle_cases(quick: bool = False) -> list[SequenceCase]:
 
 
 def pick_place_cases(quick: bool = False) -> list[SequenceCase]:
-    """Pick and place in task space (x, y cm; alpha rad), 7 demonstrations, seed 0."""
+    """Pick and place in task space (x, y cm; alpha rad), 7 demonstrations, seed 0; ``units`` per dimension."""
     demos, info = pick_place_demos(7, seed=0, space="task")
-    return [SequenceCase("task space", demos, units="cm, rad", info={"via": PICK_PLACE_VIA, **info})]
+    return [SequenceCase("task space", demos, units="cm, cm, rad", info={"via": PICK_PLACE_VIA, **info})]
 
 
 def pick_place_joint_cases(quick: bool = False) -> list[SequenceCase]:

@@ -52,7 +52,8 @@ class SequenceCase:
         The true movement sampled on the phase grid ``linspace(0, 1, T)``
         (protocol ``"truth"``).
     units : str
-        Units of the dimensions, for plot labels.
+        Units of the dimensions for plot labels: one for all, or one per
+        dimension separated by commas (``"cm, cm, rad"``).
     info : dict
         Anything else the generator knows (via-points, seeds...).
     """
