@@ -384,12 +384,13 @@ def main(argv=None):
     g, prior, T = chain_model(n, K)
     states = np.random.default_rng(3).integers(0, K, B)
     evb = np.eye(K)[states]
-    res = fgkin.infer(g, {str(n - 1): states})
+    res = fgkin.infer(g, {str(n - 1): fgkin.States(states)})
     ref = numpy_chain(prior, T, evb)
     assert np.allclose(res.marginals["50"], ref[50], atol=1e-10)
     row = {"case": f"chain N={n} K={K}", "B": B}
     row["fgkin"], row["floor"], row["floor_ratio"] = paired_times(
-        lambda: fgkin.infer(g, {str(n - 1): states}), lambda: [forward_backward(prior, T, e) for e in evb], R)
+        lambda: fgkin.infer(g, {str(n - 1): fgkin.States(states)}),
+        lambda: [forward_backward(prior, T, e) for e in evb], R)
     row["numpy"] = median_time(lambda: numpy_chain(prior, T, evb), R)
     run = pyagrum_chain(prior, T, states[:100])
     row["pyagrum"] = None if run is None else median_time(run, 1) * 10  # 100 queries, scaled to B
@@ -435,7 +436,7 @@ def main(argv=None):
 
     # loopy grid, 50 flooding iterations
     g, unary, pairs, P = grid_model()
-    kw = dict(schedule="flooding", max_iter=50, tol=0.0, compute_log_z=False)
+    kw = dict(method="bp", schedule="flooding", max_iter=50, tol=0.0, compute_log_z=False)
     res = fgkin.infer(g, **kw)
     ref = numpy_grid(unary, pairs, P, 50)
     assert np.allclose(res.marginals["465"], ref[465], atol=1e-8)

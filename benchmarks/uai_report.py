@@ -56,7 +56,7 @@ def main(argv=None):
         t = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", fgkin.ConvergenceWarning)
-            bp = fgkin.infer(g, ev, max_iter=3000)
+            bp = fgkin.infer(g, ev, method="bp", max_iter=3000)
         t_bp = time.perf_counter() - t
         berr = max(np.abs(bp.marginals[str(i)] - r).max() for i, r in enumerate(ref))
         print(f"| {path.stem} | {len(g.variables)} | {err:.1e} | {ex.log_z / np.log(10):.4f} | {pr:.4f} | "

@@ -143,7 +143,7 @@ class EM:
             prior = infer(graph, method=self.method, **kw).log_z
             res = infer(graph, ev, method=self.method, factor_beliefs=True, **kw)
         ll = float(np.sum(weights * (res.log_z - prior)))
-        counts = [np.tensordot(weights, fb, axes=(0, 0)) for fb in res.extra["factor_beliefs"]]
+        counts = [np.tensordot(weights, fb, axes=(0, 0)) for fb in res.factor_beliefs]
         return ll, counts
 
     def _mstep(self, graph, groups, counts):

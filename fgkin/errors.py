@@ -14,6 +14,7 @@ __all__ = [
     "FileFormatError",
     "TableSizeError",
     "NotFittedError",
+    "ParameterError",
 ]
 
 
@@ -53,3 +54,9 @@ class TableSizeError(FgkinError, MemoryError):
 
 class NotFittedError(FgkinError, AttributeError):
     """An estimator was used before ``fit``."""
+
+
+class ParameterError(FgkinError, ValueError):
+    """A keyword argument has an invalid value (an unknown method, mode or
+    schedule, a damping outside [0, 1), a negative iteration count, ...); the
+    message names the argument."""

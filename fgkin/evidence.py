@@ -1,110 +1,285 @@
-"""Turning user evidence (hard, soft, batched) into the engine's likelihood matrix."""
+"""Turning user evidence into the engine's likelihood matrix.
+
+What a value means never depends on its dtype:
+
+- an ``int`` (or numpy integer) or a ``str`` label is one hard state;
+- :class:`States` is a batch of hard states, one per query;
+- :class:`Likelihood` is soft evidence, one vector of length K for every
+  query or a (B, K) array, one row per query; a plain *float* array is
+  shorthand for it;
+- a pandas DataFrame is always one query per row (see :func:`evidence_matrix`).
+
+Forms that could mean either (a plain list or array of integers or labels, a
+float scalar) are refused with an :class:`EvidenceError` that says what to
+write instead.
+"""
 
 from __future__ import annotations
+
+import numbers
 
 import numpy as np
 
 from .errors import EvidenceError
 from .variables import PopulationCode
 
-__all__ = ["evidence_matrix"]
+__all__ = ["evidence_matrix", "States", "Likelihood", "resolve_name"]
 
 
-def _as_columns(graph, evidence):
-    """Yield (name, array) pairs; DataFrame columns of population codes are encoded."""
+class States:
+    """A batch of hard evidence: one state per query.
+
+    Parameters
+    ----------
+    states : sequence of int or str, length B
+        State indices (0..K-1) or state labels, one per query. The answer is
+        batched: every result array gets a leading axis of length B.
+
+    Examples
+    --------
+    >>> fgkin.infer(g, {"a": fgkin.States([0, 1, 1])})   # three queries
+    """
+
+    __slots__ = ("states",)
+
+    def __init__(self, states):
+        if isinstance(states, (str, bytes)) or np.ndim(states) != 1:
+            raise EvidenceError(f"States needs a one-dimensional sequence of states, got {states!r}")
+        self.states = list(states) if not isinstance(states, np.ndarray) else states
+
+    def __len__(self):
+        return len(self.states)
+
+    def __repr__(self):
+        return f"States({list(self.states)!r})"
+
+
+class Likelihood:
+    """Soft evidence on one variable: a likelihood over its K states.
+
+    Parameters
+    ----------
+    values : array_like of shape (K,) or (B, K)
+        Non-negative, finite, not all zero (per row). A vector applies to
+        every query; a (B, K) array is a batch, row b for query b.
+    """
+
+    __slots__ = ("values",)
+
+    def __init__(self, values):
+        a = np.asarray(values)
+        if a.dtype.kind not in "iuf" or a.ndim not in (1, 2):
+            raise EvidenceError(
+                f"Likelihood needs a numeric array of shape (K,) or (B, K), got dtype {a.dtype}, shape {a.shape}")
+        self.values = a.astype(np.float64)
+
+    def __repr__(self):
+        return f"Likelihood(shape={self.values.shape})"
+
+
+def resolve_name(graph, key):
+    """The graph's name of variable ``key``, or None: an exact name, or an
+    integer whose decimal string names a variable (graphs read from .fg/.uai
+    files, whose variables are named "0", "1", ...)."""
+    if isinstance(key, str):
+        return key if key in graph.variables else None
+    if isinstance(key, (numbers.Integral, np.integer)) and not isinstance(key, (bool, np.bool_)):
+        name = str(int(key))
+        return name if name in graph.variables else None
+    return None
+
+
+def _lookup(graph, key, what="evidence"):
+    name = resolve_name(graph, key)
+    if name is None:
+        raise EvidenceError(f"{what} for unknown variable {key!r}")
+    return name
+
+
+def _state_index(var, val, where=""):
+    """Index of one hard state given as an integer or a label."""
+    K = var.cardinality
+    if isinstance(val, (str, np.str_)):
+        if var.labels is None:
+            raise EvidenceError(f"evidence for variable {var.name!r}{where}: state {val!r} is a label, but the "
+                                f"variable has no state labels; give its index 0..{K - 1}")
+        try:
+            return var.labels.index(str(val))
+        except ValueError:
+            raise EvidenceError(f"evidence for variable {var.name!r}{where}: no state labelled {val!r} "
+                                f"(labels {var.labels})") from None
+    if isinstance(val, (bool, np.bool_)):
+        raise EvidenceError(f"evidence for variable {var.name!r}{where}: {val!r} is a bool, not a state; "
+                            f"give an index 0..{K - 1}")
+    if isinstance(val, (numbers.Integral, np.integer)):
+        i = int(val)
+        if not 0 <= i < K:
+            raise EvidenceError(f"evidence for variable {var.name!r}{where}: state {i} is not in 0..{K - 1}")
+        return i
+    raise EvidenceError(f"evidence for variable {var.name!r}{where}: {val!r} is not a state "
+                        f"(an int 0..{K - 1} or a label)")
+
+
+def _one_hot(K, states):
+    rows = np.zeros((len(states), K))
+    rows[np.arange(len(states)), np.asarray(states, dtype=np.int64)] = 1.0
+    return rows
+
+
+def _check_likelihood(var, rows):
+    name, K = var.name, var.cardinality
+    if rows.shape[0] == 0:
+        raise EvidenceError(f"soft evidence for variable {name!r} is an empty batch (0 rows)")
+    if rows.shape[1] != K:
+        raise EvidenceError(f"soft evidence for variable {name!r} has length {rows.shape[1]}, expected {K}")
+    if not np.all(np.isfinite(rows)) or np.any(rows < 0):
+        raise EvidenceError(f"soft evidence for variable {name!r} must be finite and non-negative")
+    zero = rows.sum(axis=1) <= 0
+    if zero.any():
+        raise EvidenceError(f"soft evidence for variable {name!r} is all zero (row {int(np.flatnonzero(zero)[0])})")
+    return rows
+
+
+def _value_rows(var, val):
+    """(rows (B or 1, K), batched) for one value of a dict of evidence."""
+    name, K = var.name, var.cardinality
+    if isinstance(val, Likelihood):
+        a = val.values
+        return _check_likelihood(var, np.atleast_2d(a)), a.ndim == 2
+    if isinstance(val, States):
+        if len(val) == 0:
+            raise EvidenceError(f"evidence for variable {name!r} is an empty batch (States([]))")
+        idx = [_state_index(var, s, f" (query {b})") for b, s in enumerate(val.states)]
+        return _one_hot(K, idx), True
+    if isinstance(val, (str, np.str_, numbers.Integral, np.integer)) or isinstance(val, (bool, np.bool_)):
+        return _one_hot(K, [_state_index(var, val)]), False
+    if isinstance(val, (numbers.Real, np.floating)):
+        hint = (f"; for a value of population code {name!r} write fgkin.Likelihood({name}.encode([value])[0]) "
+                f"or pass a DataFrame, whose population-code columns are encoded"
+                if isinstance(var, PopulationCode) else f"; write int(...) for a state 0..{K - 1}")
+        raise EvidenceError(f"evidence for variable {name!r}: a float ({val!r}) is not a state{hint}")
+    if val is None:
+        raise EvidenceError(f"evidence for variable {name!r} is None; leave the variable out for no evidence")
+    try:
+        a = np.asarray(val)
+    except Exception:  # noqa: BLE001 - ragged input: report it as evidence
+        a = np.asarray(val, dtype=object)
+    if a.dtype.kind == "f" and a.ndim in (1, 2):
+        rows = np.atleast_2d(a).astype(np.float64)
+        return _check_likelihood(var, rows), a.ndim == 2
+    if a.dtype.kind in "iub" and a.ndim in (1, 2) or a.dtype.kind in "OUS" and a.ndim == 1:
+        raise EvidenceError(
+            f"evidence for variable {name!r}: a plain list or array of integers or labels is ambiguous; "
+            f"write fgkin.States([...]) for a batch of hard states (one per query) or "
+            f"fgkin.Likelihood([...]) for a likelihood vector of length {K}")
+    raise EvidenceError(
+        f"evidence for variable {name!r}: expected a state (int or label), fgkin.States([...]), "
+        f"fgkin.Likelihood of shape ({K},) or (B, {K}), or a float array of those shapes; "
+        f"got {type(val).__name__} of dtype {a.dtype} and shape {a.shape}")
+
+
+def _frame_rows(var, col, values):
+    """(B, K) likelihood rows of one DataFrame column: one query per row, NaN/None = no evidence."""
+    K = var.cardinality
+    B = values.shape[0]
+    rows = np.ones((B, K))
+    if isinstance(var, PopulationCode):
+        try:
+            x = values.astype(float)
+        except (TypeError, ValueError):
+            raise EvidenceError(f"evidence column {col!r}: population code {var.name!r} needs numbers") from None
+        obs = ~np.isnan(x)
+        if obs.any():
+            rows[obs] = var.encode(x[obs])
+        return rows
+    for b in range(B):
+        v = values[b]
+        if v is None or isinstance(v, (float, np.floating)) and np.isnan(v):
+            continue
+        if isinstance(v, (float, np.floating)):
+            if v != np.round(v):
+                raise EvidenceError(f"evidence column {col!r}, row {b}: {v!r} is not a state 0..{K - 1}")
+            v = int(v)
+        rows[b] = 0.0
+        rows[b, _state_index(var, v, f" (row {b})")] = 1.0
+    return rows
+
+
+def _is_frame(evidence):
     try:
         import pandas as pd
     except ImportError:  # pragma: no cover
-        pd = None
-    if pd is not None and isinstance(evidence, pd.DataFrame):
-        for col in evidence.columns:
-            var = graph.variables.get(col)
-            if var is None:
-                raise EvidenceError(f"evidence column {col!r} is not a variable of the graph")
-            vals = evidence[col].to_numpy()
-            if isinstance(var, PopulationCode):
-                yield col, var.encode(vals.astype(float))
-            else:
-                yield col, np.asarray(vals)
-        return
-    if not hasattr(evidence, "items"):
-        raise EvidenceError(f"evidence must be a dict or a DataFrame, got {type(evidence).__name__}")
-    yield from evidence.items()
+        return False
+    return isinstance(evidence, pd.DataFrame)
 
 
 def evidence_matrix(graph, compiled, evidence):
     """Likelihood matrix of shape (B, n_states) and whether the query is batched.
 
-    Each value of the ``evidence`` mapping (variable name -> value) may be:
-    an int or state label (hard evidence); a float vector of length K (soft
-    evidence, a likelihood); an int vector of length B (hard, batched); a
-    float array (B, K) (soft, batched). A DataFrame is read column by column,
-    population-coded columns being encoded into soft evidence.
+    Parameters
+    ----------
+    graph : FactorGraph
+    compiled : CompiledGraph
+        ``graph.compile()``.
+    evidence : dict, pandas.DataFrame or None
+        A dict maps variable names (or, for graphs whose variables are named
+        by integers, those integers) to: an int or a state label (hard
+        evidence); :class:`States` (a batch of B hard states); :class:`Likelihood`
+        or a float array of shape (K,) (soft evidence for every query) or
+        (B, K) (a batch). A DataFrame is always one query per row (B rows):
+        a discrete column holds states (integers, integral floats or labels),
+        a population-code column holds values, which are encoded into soft
+        evidence; NaN or None means no evidence in that row.
+
+    Returns
+    -------
+    ev : ndarray of shape (B, n_states)
+        Per query, each variable's likelihood in its columns (ones where unobserved).
+    batched : bool
+        True when some value is a batch (or the evidence is a DataFrame).
+
+    Raises
+    ------
+    EvidenceError
+        Unknown variables, states out of range, unknown labels, ambiguous
+        forms, empty batches, batches of different sizes, invalid likelihoods.
     """
     items = []
     B = None
     if evidence is None:
         evidence = {}
-    for name, val in _as_columns(graph, evidence):
-        if name not in graph.variables:
-            raise EvidenceError(f"evidence for unknown variable {name!r}")
-        var = graph.variables[name]
-        K = var.cardinality
-        if isinstance(val, str) or np.isscalar(val) and not isinstance(val, (float, np.floating)):
-            arr = np.array([var.state_index(val) if isinstance(val, str) else _state(var, val)])
-            rows = _one_hot(var, arr)
-            batched = False
-        else:
-            a = np.asarray(val)
-            if a.dtype.kind in "iub" and a.ndim == 1:
-                rows = _one_hot(var, a)
-                batched = True
-            elif a.dtype.kind == "f" and a.ndim in (1, 2):
-                batched = a.ndim == 2
-                rows = np.atleast_2d(a).astype(np.float64)
-                if rows.shape[1] != K:
+    if _is_frame(evidence):
+        if len(evidence) == 0:
+            raise EvidenceError("evidence DataFrame has no rows (an empty batch of queries)")
+        B = len(evidence)
+        for col in evidence.columns:
+            name = _lookup(graph, col, "evidence column")
+            if any(name == n for n, _ in items):
+                raise EvidenceError(f"evidence column {col!r}: variable {name!r} has two columns")
+            var = graph.variables[name]
+            items.append((name, _frame_rows(var, col, evidence[col].to_numpy())))
+        if not items:
+            return np.ones((B, compiled.n_states)), True
+    elif hasattr(evidence, "items"):
+        for key, val in evidence.items():
+            name = _lookup(graph, key)
+            if any(name == n for n, _ in items):
+                raise EvidenceError(f"evidence for variable {name!r} is given twice (as {key!r} and another key)")
+            var = graph.variables[name]
+            rows, batched = _value_rows(var, val)
+            if batched:
+                if B is not None and rows.shape[0] != B:
                     raise EvidenceError(
-                        f"soft evidence for variable {name!r} has length {rows.shape[1]}, expected {K}")
-                if not np.all(np.isfinite(rows)) or np.any(rows < 0):
-                    raise EvidenceError(f"soft evidence for variable {name!r} must be finite and non-negative")
-                zero = rows.sum(axis=1) <= 0
-                if zero.any():
-                    raise EvidenceError(
-                        f"soft evidence for variable {name!r} is all zero (row {int(np.flatnonzero(zero)[0])})")
-            else:
-                hint = (f" (for a value of population code {name!r}, pass {name}.encode([value])[0])"
-                        if isinstance(var, PopulationCode) else "")
-                raise EvidenceError(
-                    f"evidence for variable {name!r}: expected a state, a likelihood vector of length {K}, "
-                    f"or a batch of either; got an array of dtype {a.dtype} and shape {a.shape}{hint}")
-        if batched:
-            if B is not None and rows.shape[0] != B:
-                raise EvidenceError(
-                    f"evidence for variable {name!r} has batch size {rows.shape[0]}, others have {B}")
-            B = rows.shape[0]
-        items.append((compiled.var_names.index(name), rows, batched))
+                        f"evidence for variable {name!r} has batch size {rows.shape[0]}, others have {B}")
+                B = rows.shape[0]
+            items.append((name, rows))
+    else:
+        raise EvidenceError(f"evidence must be a dict or a DataFrame, got {type(evidence).__name__}")
     nb = 1 if B is None else B
     ev = np.ones((nb, compiled.n_states))
-    for vi, rows, _ in items:
+    index = compiled.var_index
+    for name, rows in items:
+        vi = index[name]
         lo, hi = compiled.var_off[vi], compiled.var_off[vi + 1]
         ev[:, lo:hi] = rows
     return ev, B is not None
-
-
-def _state(var, val):
-    try:
-        return var.state_index(val)
-    except Exception as exc:
-        raise EvidenceError(f"evidence for {exc}") from None
-
-
-def _one_hot(var, states):
-    states = np.asarray(states)
-    K = var.cardinality
-    bad = (states < 0) | (states >= K)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise EvidenceError(f"evidence for variable {var.name!r}: state {states[i]} (row {i}) outside 0..{K - 1}")
-    rows = np.zeros((states.shape[0], K))
-    rows[np.arange(states.shape[0]), states.astype(np.int64)] = 1.0
-    return rows

@@ -25,6 +25,7 @@ class CompiledGraph:
     """
 
     var_names: tuple
+    var_index: dict            # name -> position in var_names
     var_card: np.ndarray       # (V,) int64
     var_off: np.ndarray        # (V+1,) offsets of each variable's states
     var_edge_ptr: np.ndarray   # (V+1,) CSR over var_edges
@@ -42,6 +43,8 @@ class CompiledGraph:
     tree_roots: np.ndarray     # one root variable per connected component (forests only)
     flood_sched: np.ndarray
     seq_sched: np.ndarray
+    # factors with positive entries below float64's range relative to their maximum: flushed to 0 in ``tables``
+    lossy: tuple = ()
     # derived structures (pruned tree plans, elimination trees), dropped with the compiled graph
     cache: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -184,13 +187,16 @@ def _compile(g: FactorGraph) -> CompiledGraph:
     var_off = np.concatenate([[0], np.cumsum(var_card)]).astype(np.int64)
     fac_edge_ptr = [0]
     fac_tab_off = [0]
-    edge_var, edge_fac, edge_stride, tables, log_scale = [], [], [], [], []
+    edge_var, edge_fac, edge_stride, tables, log_scale, lossy = [], [], [], [], [], []
     for fi, f in enumerate(g.factors):
         t = f.values
         m = t.max()
         if m <= 0:
             raise ModelError(f"{f._label()}: table is all zero")
-        tables.append((t / m).ravel())
+        scaled = (t / m).ravel()
+        if np.any((scaled < np.finfo(np.float64).tiny) & (t.ravel() > 0)):
+            lossy.append(fi)
+        tables.append(scaled)
         log_scale.append(np.log(m))
         strides = np.cumprod((t.shape + (1,))[::-1])[::-1][1:]  # C-order strides in cells
         for v, s in zip(f.variables, strides):
@@ -221,7 +227,7 @@ def _compile(g: FactorGraph) -> CompiledGraph:
     else:
         tree, roots = np.zeros((2, 0), np.int64), np.zeros(0, np.int64)
     return CompiledGraph(
-        var_names=names, var_card=var_card, var_off=var_off,
+        var_names=names, var_index=vidx, var_card=var_card, var_off=var_off,
         var_edge_ptr=var_edge_ptr, var_edges=var_edges,
         fac_edge_ptr=np.array(fac_edge_ptr, dtype=np.int64),
         fac_tab_off=np.array(fac_tab_off, dtype=np.int64),
@@ -230,6 +236,7 @@ def _compile(g: FactorGraph) -> CompiledGraph:
         tables=np.concatenate(tables) if tables else np.zeros(0),
         log_scale=np.array(log_scale, dtype=np.float64),
         is_forest=forest, tree_sched=tree, tree_roots=roots, flood_sched=flood, seq_sched=seq,
+        lossy=tuple(lossy),
     )
 
 

@@ -1,70 +1,42 @@
-"""The user-facing inference entry point, :func:`infer`."""
+"""The user-facing inference entry point, :func:`infer`, and its result type.
+
+:func:`infer` validates its arguments, turns the evidence into a likelihood
+matrix, picks an engine (``method="auto"``) and hands over to one function
+per engine, :func:`infer_bp` or :func:`infer_exact`, each returning one
+:class:`InferenceResult`.
+"""
 
 from __future__ import annotations
 
+import numbers
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from . import batch_major, kernels
-from .errors import EvidenceError
-from .evidence import evidence_matrix
+from .errors import EvidenceError, ParameterError, TableSizeError
+from .evidence import evidence_matrix, resolve_name
 from .exact import DEFAULT_MAX_CELLS, EliminationTree
 
-__all__ = ["infer", "InferenceResult", "ConvergenceWarning", "Marginals"]
+__all__ = ["infer", "infer_bp", "infer_exact", "choose_method", "run_bp", "InferenceResult", "Marginals",
+           "ConvergenceWarning", "ApproximationWarning"]
+
+METHODS = ("auto", "bp", "exact")
+MODES = ("sum", "max")
+SCHEDULES = ("auto", "tree", "sequential", "flooding")
 
 
 class ConvergenceWarning(UserWarning):
-    """Loopy BP stopped at its iteration cap before reaching its tolerance."""
+    """Loopy BP stopped at its iteration cap before reaching its tolerance (or produced NaN)."""
 
 
-@dataclass
-class InferenceResult:
-    """What :func:`infer` returns.
-
-    Attributes
-    ----------
-    marginals : Mapping of str -> ndarray
-        Per variable (for BP a read-only :class:`Marginals` view of one
-        belief array, for exact inference a dict), the normalised marginal
-        (sum mode); in max mode the normalised max-marginal (BP) or the
-        indicator of the MAP state (exact).
-        Shape (K,), or (B, K) for a batched query.
-    log_z : float or ndarray of shape (B,)
-        Natural log of the partition function under the evidence: exact for
-        ``method="exact"`` and for BP on trees, the Bethe estimate for loopy
-        BP; in max mode the log of the MAP score (exact) or NaN (BP).
-    map_state : dict of str -> int (or ndarray of shape (B,)), or None
-        Most probable joint state (max mode only).
-    converged : bool or ndarray of shape (B,)
-        Whether BP met its tolerance (always True for exact inference and BP on trees).
-    iterations : int or ndarray of shape (B,)
-        BP sweeps run (1 on trees, 0 for exact inference).
-    max_change : float or ndarray
-        Largest message change in the last BP sweep.
-    """
-
-    marginals: dict
-    log_z: object
-    map_state: dict | None
-    converged: object
-    iterations: object
-    max_change: object = 0.0
-    method: str = "bp"
-    mode: str = "sum"
-    batched: bool = False
-    extra: dict = field(default_factory=dict)
-
-    def marginal_frame(self):
-        """Marginals of an unbatched query as a long pandas DataFrame
-        (columns ``variable, state, probability``)."""
-        import pandas as pd
-
-        rows = [(v, k, float(p)) for v, m in self.marginals.items() for k, p in enumerate(np.atleast_1d(m))]
-        return pd.DataFrame(rows, columns=["variable", "state", "probability"])
+class ApproximationWarning(UserWarning):
+    """The answer is approximate: loopy BP on a graph with cycles, or BP on
+    tables whose entries span more than float64's range."""
 
 
 class Marginals(Mapping):
@@ -72,18 +44,28 @@ class Marginals(Mapping):
     array on access (building a dict of views for every variable of a long
     chain costs more than the inference itself).
 
-    ``beliefs`` is (B, n_states) or (n_states,); ``index`` maps each exposed
-    name to its (start, stop) columns.
+    ``beliefs`` is (B, n_states) or (n_states,) and is made read-only (so are
+    the arrays handed out); ``index`` maps each exposed name to its
+    (start, stop) columns. Integer keys find variables named by their
+    decimal string (graphs read from .fg/.uai files).
     """
 
     __slots__ = ("_beliefs", "_index")
 
     def __init__(self, beliefs, index):
+        beliefs.setflags(write=False)
         self._beliefs = beliefs
         self._index = index
 
     def __getitem__(self, name):
-        lo, hi = self._index[name]
+        try:
+            lo, hi = self._index[name]
+        except (KeyError, TypeError):
+            if isinstance(name, (numbers.Integral, np.integer)) and not isinstance(name, (bool, np.bool_)) \
+                    and str(int(name)) in self._index:
+                lo, hi = self._index[str(int(name))]
+            else:
+                raise KeyError(name) from None
         return self._beliefs[..., lo:hi]
 
     def __iter__(self):
@@ -96,19 +78,203 @@ class Marginals(Mapping):
         return f"Marginals({len(self)} variables: {', '.join(list(self._index)[:5])}{', ...' if len(self) > 5 else ''})"
 
 
+@dataclass
+class InferenceResult:
+    """What :func:`infer` returns, whichever engine ran.
+
+    Attributes
+    ----------
+    marginals : Marginals
+        Read-only mapping variable name -> normalised marginal (sum mode);
+        in max mode the normalised max-marginal (BP) or the indicator of the
+        MAP state (exact). Shape (K,), or (B, K) for a batched query.
+    log_z : float or ndarray of shape (B,)
+        Natural log of the partition function under the evidence: exact when
+        ``exact`` is True, the Bethe estimate for loopy BP; in max mode the
+        log of the MAP score (exact) or NaN (BP).
+    map_state : dict of str -> int (or ndarray of shape (B,)), or None
+        Most probable joint state (max mode only), as state indices; see
+        :meth:`map_labels` for labels.
+    converged : bool or ndarray of shape (B,)
+        Whether BP met its tolerance and produced finite numbers (always True
+        for exact inference and BP on trees).
+    iterations : int or ndarray of shape (B,)
+        BP sweeps run (1 on trees, 0 for exact inference).
+    max_change : float or ndarray
+        Largest message change in the last BP sweep.
+    method : {"bp", "exact"}
+        The engine that ran (``method="auto"`` resolved).
+    exact : bool
+        True when the answer is exact (exact inference, or two-pass BP on a
+        forest of representable tables); False for loopy BP.
+    mode : {"sum", "max"}
+    batched : bool
+        Whether the arrays carry a leading batch axis.
+    factor_beliefs : list of ndarray, or None
+        With ``infer(..., factor_beliefs=True)`` (sum mode): each factor's
+        normalised joint posterior, in factor order, of the table's shape
+        (with a leading batch axis for batched queries).
+    """
+
+    marginals: Marginals
+    log_z: object
+    map_state: dict | None
+    converged: object
+    iterations: object
+    max_change: object = 0.0
+    method: str = "bp"
+    exact: bool = False
+    mode: str = "sum"
+    batched: bool = False
+    factor_beliefs: list | None = None
+    variables: dict = field(default_factory=dict, repr=False)
+
+    def _label(self, name, state):
+        var = self.variables.get(name)
+        return var.labels[state] if var is not None and var.labels is not None else state
+
+    def map_labels(self) -> dict:
+        """The MAP state with each variable's state labels (indices for variables without labels).
+
+        Returns
+        -------
+        dict of str -> label (or list of B labels for a batched query)
+
+        Raises
+        ------
+        ParameterError
+            The result is not from ``mode="max"``.
+        """
+        if self.map_state is None:
+            raise ParameterError("map_labels needs a result of infer(..., mode='max')")
+        if self.batched:
+            return {n: [self._label(n, int(s)) for s in st] for n, st in self.map_state.items()}
+        return {n: self._label(n, int(s)) for n, s in self.map_state.items()}
+
+    def marginal_frame(self):
+        """Marginals as a long pandas DataFrame.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``variable, state, label, probability`` (``label`` is the
+            state's label, or the index for variables without labels), with
+            a leading ``query`` column (0..B-1) for batched results.
+        """
+        import pandas as pd
+
+        parts = []
+        for v, m in self.marginals.items():
+            m = np.atleast_2d(m)
+            B, K = m.shape
+            var = self.variables.get(v)
+            labels = var.labels if var is not None and var.labels is not None else list(range(K))
+            parts.append(pd.DataFrame({
+                "query": np.repeat(np.arange(B), K), "variable": v, "state": np.tile(np.arange(K), B),
+                "label": np.tile(np.array(labels, dtype=object), B), "probability": m.ravel()}))
+        cols = ["query", "variable", "state", "label", "probability"]
+        df = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=cols)
+        return df[cols] if self.batched else df[cols[1:]]
+
+
+class BPOutput(NamedTuple):
+    """Raw per-query output of :func:`run_bp`, every array with a leading batch axis."""
+
+    beliefs: np.ndarray       # (B, n_states)
+    log_z: np.ndarray         # (B,)
+    iterations: np.ndarray    # (B,)
+    max_change: np.ndarray    # (B,)
+    converged: np.ndarray     # (B,) bool
+    factor_beliefs: np.ndarray | None  # (B, n_table_cells) or None
+
+
+# ----------------------------------------------------------------------------- argument checks
+def _check_choice(arg, value, choices):
+    if not isinstance(value, str) or value not in choices:
+        raise ParameterError(f"{arg} must be one of {', '.join(repr(c) for c in choices)}; got {value!r}")
+
+
+def _check_int(arg, value, low):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)) \
+            or value < low:
+        raise ParameterError(f"{arg} must be an integer >= {low}; got {value!r}")
+    return int(value)
+
+
+def _check_real(arg, value, low, high, high_open=True):
+    ok = isinstance(value, (numbers.Real, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if ok:
+        v = float(value)
+        ok = np.isfinite(v) and low <= v and (v < high if high_open else v <= high)
+    if not ok:
+        raise ParameterError(f"{arg} must be a number in [{low}, {high}{')' if high_open else ']'}; got {value!r}")
+    return float(value)
+
+
+def _check_options(method, mode, max_iter, tol, damping, schedule, max_cells):
+    _check_choice("method", method, METHODS)
+    _check_choice("mode", mode, MODES)
+    _check_choice("schedule", schedule, SCHEDULES)
+    _check_int("max_iter", max_iter, 1)
+    _check_int("max_cells", max_cells, 1)
+    _check_real("tol", tol, 0.0, np.inf)
+    _check_real("damping", damping, 0.0, 1.0)
+
+
+# ----------------------------------------------------------------------------- method choice
+def _elimination(cg, graph, max_cells):
+    """The cached elimination tree for ``max_cells``, or the cached TableSizeError refusing it."""
+    key = ("elimination", max_cells)
+    if key not in cg.cache:
+        try:
+            cg.cache[key] = EliminationTree.build(cg, graph, max_cells)
+        except TableSizeError as exc:
+            cg.cache[key] = exc
+    return cg.cache[key]
+
+
+def choose_method(graph, max_cells: int = DEFAULT_MAX_CELLS):
+    """The engine ``method="auto"`` runs, and why.
+
+    BP where it is exact (a forest whose tables float64 represents after
+    scaling), else exact inference when its elimination fits under
+    ``max_cells``, else loopy BP (approximate).
+
+    Returns
+    -------
+    method : {"bp", "exact"}
+    reason : str or None
+        Why the answer will be approximate (None when it is exact).
+    """
+    cg = graph.compile()
+    if cg.is_forest and not cg.lossy:
+        return "bp", None
+    tree = _elimination(cg, graph, max_cells)
+    if not isinstance(tree, TableSizeError):
+        return "exact", None
+    why = "the graph has cycles" if not cg.is_forest else _lossy_text(graph, cg)
+    return "bp", f"{why} and exact inference does not fit ({tree}); answered by loopy BP, which is approximate"
+
+
+def _lossy_text(graph, cg):
+    f = graph.factors[cg.lossy[0]]
+    more = f" (and {len(cg.lossy) - 1} more)" if len(cg.lossy) > 1 else ""
+    return (f"{f._label()}{more} has entries below 1e-308 of its maximum, which BP's float64 tables hold "
+            f"as 0")
+
+
+# ----------------------------------------------------------------------------- BP
 def _schedule(cg, schedule):
     if schedule == "auto":
         schedule = "tree" if cg.is_forest else "sequential"
     if schedule == "tree":
         if not cg.is_forest:
-            raise ValueError("schedule='tree' needs a graph without cycles; use 'sequential' or 'flooding'")
+            raise ParameterError("schedule='tree' needs a graph without cycles; use 'sequential' or 'flooding'")
         return cg.tree_sched, cg.tree_roots
     none = np.zeros(0, np.int64)
     if schedule == "sequential":
         return cg.seq_sched, none
-    if schedule == "flooding":
-        return cg.flood_sched, none
-    raise ValueError(f"schedule must be 'auto', 'tree', 'sequential' or 'flooding', got {schedule!r}")
+    return cg.flood_sched, none
 
 
 def _pruned_tree_plan(cg, query_idx):
@@ -128,20 +294,22 @@ def _pruned_tree_plan(cg, query_idx):
     return np.ascontiguousarray(plan[:, keep])
 
 
-def _raise_bad(cg, bad, B):
+def _raise_bad(graph, cg, bad, B):
     if np.any(bad >= 0):
         b = int(np.flatnonzero(bad >= 0)[0])
+        hint = f" ({_lossy_text(graph, cg)}; use method='exact')" if cg.lossy else ""
         raise EvidenceError(
             f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model: "
-            f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it")
+            f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it{hint}")
 
 
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
-           compute_log_z=True, query_idx=None, factor_beliefs=False):
-    """Run the BP kernel on a likelihood matrix ``ev`` (B, n_states); low-level.
+           compute_log_z=True, query_idx=None, factor_beliefs=False) -> BPOutput:
+    """Run the BP kernels on a likelihood matrix ``ev`` (B, n_states); low-level, arguments unchecked.
 
     With ``query_idx`` (variable indices) on a tree, only the beliefs of those
     variables are valid: downward messages towards other variables are skipped.
+    Raises :class:`EvidenceError` for evidence of probability zero.
     """
     cg = graph.compile()
     sched, roots = _schedule(cg, schedule)
@@ -151,8 +319,6 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         if key not in cg.cache:
             cg.cache[key] = _pruned_tree_plan(cg, key[1])
         sched = cg.cache[key]
-    if not 0.0 <= damping < 1.0:
-        raise ValueError(f"damping must be in [0, 1), got {damping}")
     B = ev.shape[0]
     beliefs = np.empty((B, cg.n_states))
     log_z = np.empty(B)
@@ -167,20 +333,21 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         damping = 0.0  # one exact two-pass sweep: damping would only bias it
     ev = np.ascontiguousarray(ev, dtype=np.float64)
     init = np.zeros((0, cg.n_msg))
+    want_logz = bool(compute_log_z and mode == "sum")
     width = batch_major.block_width(cg, B, numba.get_num_threads()) if exact_tree and not factor_beliefs else 0
     if width and "dense" not in cg.cache:
         cg.cache["dense"] = batch_major.eligible(cg)
     if width and cg.cache["dense"]:
         # many evidence sets on a tree of small factors: advance blocks of them together
         batch_major.bp_tree_blocks(ev, width, sched, cg.tree_sched.shape[1] // 2, mode == "max",
-                                   bool(compute_log_z and mode == "sum"), roots, cg.edge_fac, cg.var_off,
+                                   want_logz, roots, cg.edge_fac, cg.var_off,
                                    cg.var_edge_ptr, cg.var_edges, cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var,
                                    cg.edge_off, cg.edge_stride, cg.tables, cg.log_scale, max_arity, beliefs,
                                    log_z, bad)
         iters[:] = 1
         change[:] = 0.0
-        _raise_bad(cg, bad, B)
-        return beliefs, log_z, iters, change, np.ones(B, bool)
+        _raise_bad(graph, cg, bad, B)
+        return BPOutput(beliefs, log_z, iters, change, np.ones(B, bool), None)
     threaded = sched is cg.flood_sched and B < numba.get_num_threads() and numba.get_num_threads() > 1
     if threaded:
         # a single flooding query: split each sweep across threads instead of the batch, then let
@@ -193,7 +360,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
                                         cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var, cg.edge_off,
                                         cg.edge_stride, cg.tables, max_arity, max_card) for b in range(B)]
     kernels.bp_batch(ev, sched, 0 if threaded else n_iter, float(tol),
-                     float(damping), mode == "max", bool(compute_log_z and mode == "sum"),
+                     float(damping), mode == "max", want_logz,
                      roots, cg.tree_sched.shape[1] // 2, cg.edge_fac, cg.var_off, cg.var_edge_ptr,
                      cg.var_edges, cg.fac_edge_ptr,
                      cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
@@ -201,14 +368,123 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     if threaded:
         iters[:] = [it for it, _ in flood]
         change[:] = [ch for _, ch in flood]
-    _raise_bad(cg, bad, B)
+    _raise_bad(graph, cg, bad, B)
     converged = np.ones(B, bool) if exact_tree else change < tol
-    if factor_beliefs:
-        return beliefs, log_z, iters, change, converged, fbel
-    return beliefs, log_z, iters, change, converged
+    return BPOutput(beliefs, log_z, iters, change, converged, fbel if factor_beliefs else None)
 
 
-def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_iter: int = 1000,
+def _columns(cg, query_idx):
+    if "columns" not in cg.cache:
+        off = cg.var_off.tolist()
+        cg.cache["columns"] = {n: (off[i], off[i + 1]) for i, n in enumerate(cg.var_names)}
+    cols = cg.cache["columns"]
+    return cols if query_idx is None else {cg.var_names[i]: cols[cg.var_names[i]] for i in query_idx}
+
+
+def _split_factor_beliefs(graph, cg, flat):
+    return [flat[:, cg.fac_tab_off[i]:cg.fac_tab_off[i + 1]].reshape((-1,) + f.values.shape)
+            for i, f in enumerate(graph.factors)]
+
+
+def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
+             compute_log_z=True, query_idx=None, factor_beliefs=False, warn_stacklevel=2) -> InferenceResult:
+    """Belief propagation on a likelihood matrix ``ev`` (B, n_states) (see :func:`infer`).
+
+    Exact on forests (two-pass schedule); on graphs with cycles loopy BP,
+    which warns (:class:`ApproximationWarning`) that its answer is approximate.
+    """
+    cg = graph.compile()
+    if cg.lossy:
+        warnings.warn(f"{_lossy_text(graph, cg)}: BP's answer is approximate (use method='auto' or 'exact')",
+                      ApproximationWarning, stacklevel=warn_stacklevel)
+    out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping, schedule=schedule,
+                 compute_log_z=compute_log_z, query_idx=query_idx, factor_beliefs=factor_beliefs)
+    conv = out.converged
+    nan = np.isnan(out.beliefs).any(axis=1)
+    if compute_log_z and mode == "sum":
+        nan |= np.isnan(out.log_z)
+    if nan.any():
+        conv = conv & ~nan
+        warnings.warn(f"BP produced NaN in {int(nan.sum())} of {nan.size} queries (reported as not converged); "
+                      f"use method='exact'", ConvergenceWarning, stacklevel=warn_stacklevel)
+    elif not conv.all():
+        warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
+                      f"(largest message change {out.max_change.max():.3g} > tol {tol:g})",
+                      ConvergenceWarning, stacklevel=warn_stacklevel)
+    exact = bool(cg.is_forest and not cg.lossy and conv.all())
+    marg = Marginals(out.beliefs if batched else out.beliefs[0], _columns(cg, query_idx))
+    map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()} if mode == "max" else None
+    fb = _split_factor_beliefs(graph, cg, out.factor_beliefs) if out.factor_beliefs is not None else None
+    res = InferenceResult(marg, out.log_z, map_state, conv, out.iterations, out.max_change, "bp", exact, mode,
+                          batched, fb, graph.variables)
+    return _unbatch(res)
+
+
+# ----------------------------------------------------------------------------- exact
+def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, query_idx=None,
+                factor_beliefs=False) -> InferenceResult:
+    """Exact inference on a min-fill elimination tree for a likelihood matrix ``ev`` (B, n_states).
+
+    Raises :class:`TableSizeError` when a clique would exceed ``max_cells``
+    and :class:`EvidenceError` for evidence of probability zero.
+    """
+    cg = graph.compile()
+    names = cg.var_names
+    B = ev.shape[0]
+    tree = _elimination(cg, graph, max_cells)
+    if isinstance(tree, TableSizeError):
+        raise TableSizeError(str(tree))
+    # evidence sets share numpy operations, in chunks that keep memory under max_cells
+    chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
+    parts = []
+    for lo in range(0, B, chunk):
+        with np.errstate(divide="ignore"):
+            log_ev = [np.log(ev[lo:lo + chunk, cg.var_off[i]:cg.var_off[i + 1]]) for i in range(len(names))]
+        parts.append(tree.run(log_ev, mode, factor_beliefs=factor_beliefs and mode == "sum"))
+    out = {}
+    for key in parts[0]:
+        if isinstance(parts[0][key], list):
+            out[key] = [np.concatenate([p[key][i] for p in parts]) for i in range(len(parts[0][key]))]
+        else:
+            out[key] = np.concatenate([p[key] for p in parts])
+    log_z = out["log_z" if mode == "sum" else "log_max"]
+    if not np.all(np.isfinite(log_z)):
+        b = int(np.flatnonzero(~np.isfinite(log_z))[0])
+        raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
+    map_state = None
+    if mode == "sum":
+        beliefs = np.concatenate(out["marginals"], axis=1) if names else np.zeros((B, 0))
+    else:
+        maps = out["map"]
+        beliefs = np.zeros((B, cg.n_states))
+        rows = np.arange(B)
+        for i in range(len(names)):
+            beliefs[rows, cg.var_off[i] + maps[:, i]] = 1.0
+        map_state = {n: maps[:, i] for i, n in enumerate(names)}
+        if query_idx is not None:
+            map_state = {names[i]: map_state[names[i]] for i in query_idx}
+    marg = Marginals(beliefs if batched else beliefs[0], _columns(cg, query_idx))
+    fb = out.get("factor_beliefs") if factor_beliefs and mode == "sum" else None
+    res = InferenceResult(marg, log_z, map_state, np.ones(B, bool), np.zeros(B, np.int64), np.zeros(B),
+                          "exact", True, mode, batched, fb, graph.variables)
+    return _unbatch(res)
+
+
+def _unbatch(res):
+    if not res.batched:
+        if res.factor_beliefs is not None:
+            res.factor_beliefs = [fb[0] for fb in res.factor_beliefs]
+        res.log_z = float(res.log_z[0])
+        if res.map_state is not None:
+            res.map_state = {n: int(np.asarray(s).reshape(-1)[0]) for n, s in res.map_state.items()}
+        res.converged = bool(res.converged[0])
+        res.iterations = int(res.iterations[0])
+        res.max_change = float(res.max_change[0])
+    return res
+
+
+# ----------------------------------------------------------------------------- entry point
+def infer(graph, evidence=None, *, method: str = "auto", mode: str = "sum", max_iter: int = 1000,
           tol: float = 1e-9, damping: float = 0.0, schedule: str = "auto",
           compute_log_z: bool = True, max_cells: int = DEFAULT_MAX_CELLS,
           query=None, factor_beliefs: bool = False) -> InferenceResult:
@@ -217,124 +493,91 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
     Parameters
     ----------
     graph : FactorGraph
+        At least one variable.
     evidence : dict or pandas.DataFrame, optional
-        Variable name -> hard state (int or label), soft likelihood (float
-        vector of length K), or a batch of either (int vector of length B, or
-        float array (B, K)). A DataFrame gives one batch row per row; its
-        population-coded columns are encoded into soft evidence.
-    method : {"bp", "exact"}
-        Belief propagation (exact on trees, loopy otherwise) or the exact
-        elimination-tree engine.
+        A dict maps variable names to an int or a state label (hard
+        evidence), ``fgkin.States([...])`` (a batch of B hard states, one per
+        query), ``fgkin.Likelihood(v)`` or a float array: shape (K,) soft
+        evidence for every query, (B, K) one row per query. A DataFrame is
+        always one query per row (population-code columns hold values, which
+        are encoded; other columns hold states or labels; NaN = unobserved).
+        Plain lists or arrays of integers or labels are ambiguous and refused.
+        For graphs whose variables are named "0", "1", ... (read from .fg or
+        .uai files) the integers themselves are accepted as keys.
+    method : {"auto", "bp", "exact"}
+        ``auto`` (default) runs BP where it is exact (forests), exact
+        inference where its elimination fits under ``max_cells``, and loopy
+        BP otherwise, with an :class:`ApproximationWarning`. ``bp`` always
+        runs belief propagation (exact on forests; loopy, approximate and
+        warned about, on graphs with cycles); ``exact`` the elimination-tree engine.
     mode : {"sum", "max"}
         Sum-product marginals or max-product (MAP).
-    max_iter, tol, damping : int, float, float
+    max_iter, tol, damping : int >= 1, float >= 0, float in [0, 1)
         Loopy-BP iteration cap, tolerance on the largest message change, and
-        damping in [0, 1) (the weight of the old message). On trees the
-        two-pass schedule is exact in one sweep and ignores ``damping``.
+        damping (the weight of the old message). On trees the two-pass
+        schedule is exact in one sweep and ignores ``damping``.
     schedule : {"auto", "tree", "sequential", "flooding"}
         ``auto`` uses the exact two-pass schedule on trees and forests and the
         sequential schedule on loopy graphs.
     compute_log_z : bool
         Skip the log Z computation when False (saves a pass over the factors).
-    max_cells : int
+    max_cells : int >= 1
         Exact inference refuses (:class:`TableSizeError`) to build a clique
-        table larger than this.
-    query : sequence of str, optional
+        table larger than this; ``auto`` then falls back to loopy BP.
+    query : str or sequence of str, optional
         Only these variables' marginals are returned. On trees BP then skips
         the downward messages that lead elsewhere, which makes queries such as
         inverse kinematics (evidence on many variables, one answer wanted) faster.
     factor_beliefs : bool
-        Also return each factor's normalised joint posterior (``extra["factor_beliefs"]``,
-        a list in factor order, each of the table's shape, with a leading batch
-        axis for batched queries); used by EM's E-step.
+        Also return each factor's normalised joint posterior
+        (:attr:`InferenceResult.factor_beliefs`); used by EM's E-step.
 
     Returns
     -------
     InferenceResult
+        ``method`` says which engine ran and ``exact`` whether the answer is exact.
+
+    Raises
+    ------
+    ParameterError
+        A keyword argument has an invalid value (the message names it).
+    EvidenceError
+        Malformed evidence, an unknown variable, or evidence of probability zero.
+    ModelError
+        The graph has no variables.
+    TableSizeError
+        ``method="exact"`` and a clique exceeds ``max_cells``.
     """
-    if mode not in ("sum", "max"):
-        raise ValueError(f"mode must be 'sum' or 'max', got {mode!r}")
+    from .errors import ModelError
+
+    _check_options(method, mode, max_iter, tol, damping, schedule, max_cells)
+    if not graph.variables:
+        raise ModelError("infer: the graph has no variables")
     cg = graph.compile()
     ev, batched = evidence_matrix(graph, cg, evidence)
-    names = cg.var_names
     query_idx = None
     if query is not None:
-        query = [query] if isinstance(query, str) else list(query)
+        query = [query] if isinstance(query, (str, numbers.Integral, np.integer)) else list(query)
+        resolved = []
         for q in query:
-            if q not in graph.variables:
+            name = resolve_name(graph, q)
+            if name is None:
                 raise EvidenceError(f"query for unknown variable {q!r}")
-        query_idx = [names.index(q) for q in query]
-    if method == "bp":
-        out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping,
-                     schedule=schedule, compute_log_z=compute_log_z, query_idx=query_idx,
-                     factor_beliefs=factor_beliefs)
-        beliefs, log_z, iters, change, conv = out[:5]
-        if not conv.all():
-            warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
-                          f"(largest message change {change.max():.3g} > tol {tol:g})",
-                          ConvergenceWarning, stacklevel=2)
-        rows = beliefs if batched else beliefs[0]
-        if "columns" not in cg.cache:
-            off = cg.var_off.tolist()
-            cg.cache["columns"] = {n: (off[i], off[i + 1]) for i, n in enumerate(names)}
-        cols = cg.cache["columns"]
-        marg = Marginals(rows, cols if query is None else {q: cols[q] for q in query})
-        map_state = None
-        if mode == "max":
-            map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()}
-        res = InferenceResult(marg, log_z, map_state, conv, iters, change, "bp", mode, batched)
-        if factor_beliefs:
-            fb = out[5]
-            res.extra["factor_beliefs"] = [
-                fb[:, cg.fac_tab_off[i]:cg.fac_tab_off[i + 1]].reshape((-1,) + f.values.shape)
-                for i, f in enumerate(graph.factors)]
-    elif method == "exact":
-        B = ev.shape[0]
-        key = ("elimination", max_cells)
-        if key not in cg.cache:
-            cg.cache[key] = EliminationTree.build(cg, graph, max_cells)
-        tree = cg.cache[key]
-        # evidence sets share numpy operations, in chunks that keep memory under max_cells
-        chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
-        parts = []
-        for lo in range(0, B, chunk):
-            with np.errstate(divide="ignore"):
-                log_ev = [np.log(ev[lo:lo + chunk, cg.var_off[i]:cg.var_off[i + 1]]) for i in range(len(names))]
-            parts.append(tree.run(log_ev, mode, factor_beliefs=factor_beliefs and mode == "sum"))
-        out = {}
-        for key in parts[0]:
-            if isinstance(parts[0][key], list):
-                out[key] = [np.concatenate([p[key][i] for p in parts]) for i in range(len(parts[0][key]))]
-            else:
-                out[key] = np.concatenate([p[key] for p in parts])
-        log_z = out["log_z" if mode == "sum" else "log_max"]
-        if not np.all(np.isfinite(log_z)):
-            b = int(np.flatnonzero(~np.isfinite(log_z))[0])
-            raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
-        if mode == "sum":
-            marg = {n: out["marginals"][i] for i, n in enumerate(names)}
-            map_state = None
-        else:
-            maps = out["map"]
-            marg = {n: np.eye(cg.var_card[i])[maps[:, i]] for i, n in enumerate(names)}
-            map_state = {n: maps[:, i] for i, n in enumerate(names)}
-        if query_idx is not None:
-            marg = {names[i]: marg[names[i]] for i in query_idx}
-        res = InferenceResult(marg, log_z, map_state, np.ones(B, bool), np.zeros(B, np.int64),
-                              np.zeros(B), "exact", mode, batched)
-        if factor_beliefs and mode == "sum":
-            res.extra["factor_beliefs"] = out["factor_beliefs"]
-    else:
-        raise ValueError(f"method must be 'bp' or 'exact', got {method!r}")
-    if not batched:
-        if method == "exact":
-            res.marginals = {n: m[0] for n, m in res.marginals.items()}
-        if "factor_beliefs" in res.extra:
-            res.extra["factor_beliefs"] = [fb[0] for fb in res.extra["factor_beliefs"]]
-        res.log_z = float(res.log_z[0])
-        if res.map_state is not None:
-            res.map_state = {n: int(np.asarray(s).reshape(-1)[0]) for n, s in res.map_state.items()}
-        res.converged = bool(res.converged[0])
-        res.iterations = int(res.iterations[0])
-        res.max_change = float(res.max_change[0])
-    return res
+            resolved.append(name)
+        query_idx = [cg.var_index[q] for q in resolved]
+    reason = None
+    if method == "auto":
+        method, reason = choose_method(graph, max_cells)
+    if schedule == "tree" and not cg.is_forest:
+        raise ParameterError("schedule='tree' needs a graph without cycles; use 'sequential' or 'flooding'")
+    if method == "exact":
+        return infer_exact(graph, ev, batched, mode=mode, max_cells=max_cells, query_idx=query_idx,
+                           factor_beliefs=factor_beliefs)
+    if reason is not None:
+        warnings.warn(reason, ApproximationWarning, stacklevel=2)
+    elif not cg.is_forest:
+        warnings.warn("loopy BP on a graph with cycles: the answer is approximate (method='auto' or 'exact' "
+                      "gives exact inference where it fits)", ApproximationWarning, stacklevel=2)
+    return infer_bp(graph, ev, batched, mode=mode, max_iter=max_iter, tol=tol, damping=damping,
+                    schedule=schedule, compute_log_z=compute_log_z, query_idx=query_idx,
+                    factor_beliefs=factor_beliefs, warn_stacklevel=3)

@@ -11,6 +11,9 @@ from fgkin import EvidenceError, FactorGraph
 
 from .naive import map_state, marginals
 
+# loopy BP is asked for on purpose here; its approximation warning is tested in test_auto_method.py
+pytestmark = pytest.mark.filterwarnings("ignore::fgkin.ApproximationWarning")
+
 
 def random_tree(rng, n_vars, max_card=4, max_arity=3, zeros=False):
     """A random factor tree: each new factor joins one old variable to 0-2 new ones."""
@@ -88,7 +91,7 @@ def test_batched_equals_one_at_a_time(seed):
     hard = rng.integers(0, g.variables[names[0]].cardinality, B)
     soft = rng.random((B, g.variables[names[1]].cardinality)) + 0.01
     for method in ("bp", "exact"):
-        batch = fgkin.infer(g, {names[0]: hard, names[1]: soft}, method=method)
+        batch = fgkin.infer(g, {names[0]: fgkin.States(hard), names[1]: soft}, method=method)
         assert batch.marginals[names[2]].shape == (B, g.variables[names[2]].cardinality)
         for b in range(B):
             one = fgkin.infer(g, {names[0]: int(hard[b]), names[1]: soft[b]}, method=method)
@@ -183,7 +186,7 @@ def test_loopy_bp_converges_close_to_exact(schedule, damping):
     rng = np.random.default_rng(4)
     g = loopy_graph(rng)
     ref, logz = marginals(g)
-    res = fgkin.infer(g, schedule=schedule, damping=damping, tol=1e-12)
+    res = fgkin.infer(g, method="bp", schedule=schedule, damping=damping, tol=1e-12)
     assert res.converged and 1 < res.iterations < 1000
     err = max(np.abs(res.marginals[v] - ref[v]).max() for v in g.variables)
     assert err < 0.02
@@ -194,15 +197,15 @@ def test_loopy_bp_reports_non_convergence():
     rng = np.random.default_rng(4)
     g = loopy_graph(rng)
     with pytest.warns(fgkin.ConvergenceWarning, match="did not converge in 2 iterations"):
-        res = fgkin.infer(g, max_iter=2)
+        res = fgkin.infer(g, method="bp", max_iter=2)
     assert not res.converged and res.iterations == 2
 
 
 def test_schedules_reach_the_same_fixed_point():
     rng = np.random.default_rng(6)
     g = loopy_graph(rng, n=5, K=4)
-    a = fgkin.infer(g, schedule="sequential", tol=1e-13)
-    b = fgkin.infer(g, schedule="flooding", tol=1e-13, damping=0.3)
+    a = fgkin.infer(g, method="bp", schedule="sequential", tol=1e-13)
+    b = fgkin.infer(g, method="bp", schedule="flooding", tol=1e-13, damping=0.3)
     for v in g.variables:
         np.testing.assert_allclose(a.marginals[v], b.marginals[v], atol=1e-10)
     assert abs(a.log_z - b.log_z) < 1e-9
@@ -221,7 +224,7 @@ def test_evidence_errors_name_the_variable():
     with pytest.raises(EvidenceError, match="'v1' must be finite"):
         fgkin.infer(g, {"v1": np.full(K, np.nan)})
     with pytest.raises(EvidenceError, match="batch size 2, others have 3"):
-        fgkin.infer(g, {"v0": np.array([0, 1, 0]), "v1": np.array([0, 1])})
+        fgkin.infer(g, {"v0": fgkin.States([0, 1, 0]), "v1": fgkin.States([0, 1])})
 
 
 def test_zero_probability_evidence_is_an_error():
@@ -233,7 +236,7 @@ def test_zero_probability_evidence_is_an_error():
         with pytest.raises(EvidenceError, match="zero probability"):
             fgkin.infer(g, {"a": 0, "b": 1}, method=method)
     with pytest.raises(EvidenceError, match="set 1 has zero probability"):
-        fgkin.infer(g, {"a": np.array([0, 0]), "b": np.array([0, 1])})
+        fgkin.infer(g, {"a": fgkin.States([0, 0]), "b": fgkin.States([0, 1])})
 
 
 def test_exact_refuses_oversized_tables():
@@ -269,7 +272,7 @@ def test_result_frame_and_no_warning_on_trees():
         warnings.simplefilter("error")
         res = fgkin.infer(g)
     df = res.marginal_frame()
-    assert set(df.columns) == {"variable", "state", "probability"}
+    assert list(df.columns) == ["variable", "state", "label", "probability"]
     np.testing.assert_allclose(df.groupby("variable").probability.sum(), 1.0)
 
 
@@ -300,7 +303,7 @@ def test_factor_beliefs_equal_brute_force(seed):
     p = p / p.sum()
     for method in ("bp", "exact"):
         res = fgkin.infer(g, ev, method=method, factor_beliefs=True)
-        for f, fb in zip(g.factors, res.extra["factor_beliefs"]):
+        for f, fb in zip(g.factors, res.factor_beliefs):
             axes = tuple(i for i, n in enumerate(names) if n not in f.variables)
             ref = p.sum(axis=axes)
             kept = [n for n in names if n in f.variables]
@@ -314,7 +317,7 @@ def test_threaded_single_query_flooding_equals_batched_flooding():
     rng = np.random.default_rng(12)
     g = loopy_graph(rng, n=7, K=4)
     soft = rng.random((3, 4)) + 0.1
-    kw = dict(schedule="flooding", tol=1e-11, damping=0.2)
+    kw = dict(method="bp", schedule="flooding", tol=1e-11, damping=0.2)
     batch = fgkin.infer(g, {"x3": soft}, **kw)
     for b in range(3):
         one = fgkin.infer(g, {"x3": soft[b]}, **kw)
@@ -374,8 +377,8 @@ def test_batch_major_blocks_equal_one_at_a_time_and_brute_force(mode):
     soft = rng.random((B, g.variables[names[3]].cardinality)) + 0.01
     cg = g.compile()
     assert batch_major.eligible(cg) and batch_major.block_width(cg, B, numba.get_num_threads()) >= 8
-    batch = fgkin.infer(g, {names[0]: hard, names[3]: soft}, mode=mode)
-    query = fgkin.infer(g, {names[0]: hard, names[3]: soft}, mode=mode, query=[names[5]])
+    batch = fgkin.infer(g, {names[0]: fgkin.States(hard), names[3]: soft}, mode=mode)
+    query = fgkin.infer(g, {names[0]: fgkin.States(hard), names[3]: soft}, mode=mode, query=[names[5]])
     for b in (0, 18, 19, B - 1):
         ev = {names[0]: int(hard[b]), names[3]: soft[b]}
         one = fgkin.infer(g, ev, mode=mode)
@@ -400,7 +403,7 @@ def test_batch_major_zero_probability_set_is_named():
     b = np.zeros(40, np.int64)
     b[27] = 1
     with pytest.raises(EvidenceError, match="set 27"):
-        fgkin.infer(g, {"a": a, "b": b})
+        fgkin.infer(g, {"a": fgkin.States(a), "b": fgkin.States(b)})
 
 
 @settings(max_examples=12, deadline=None)
@@ -417,7 +420,7 @@ def test_batch_major_equals_one_at_a_time_on_random_trees(seed):
     assert batch_major.eligible(g.compile()) and batch_major.block_width(g.compile(), B, numba.get_num_threads()) >= 8
     soft = rng.random((B, g.variables[names[1]].cardinality)) + 0.01
     hard = rng.integers(0, g.variables[names[0]].cardinality, B)
-    batch = fgkin.infer(g, {names[0]: hard, names[1]: soft})
+    batch = fgkin.infer(g, {names[0]: fgkin.States(hard), names[1]: soft})
     for b in rng.choice(B, 4, replace=False):
         one = fgkin.infer(g, {names[0]: int(hard[b]), names[1]: soft[b]})
         for v in names:

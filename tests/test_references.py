@@ -45,7 +45,7 @@ def test_testfast_exact_marginals_match_libdai(testfast):
 @pytest.mark.parametrize("schedule", ["sequential", "flooding"])
 def test_testfast_bp_matches_libdai(testfast, schedule):
     g, ref = testfast
-    bp = fgkin.infer(g, schedule=schedule, tol=1e-12)
+    bp = fgkin.infer(g, method="bp", schedule=schedule, tol=1e-12)
     ex = fgkin.infer(g, method="exact")
     assert bp.converged
     for v, m in ref["BP"][1].items():
@@ -65,7 +65,7 @@ def test_small_libdai_graphs_exact_equals_brute_force(libdai_dir, name):
     ex = fgkin.infer(g, method="exact")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", fgkin.ConvergenceWarning)
-        bp = fgkin.infer(g, damping=0.2)
+        bp = fgkin.infer(g, method="bp", damping=0.2)
     for v in g.variables:
         np.testing.assert_allclose(ex.marginals[v], ref[v], atol=1e-12)
         assert np.abs(bp.marginals[v] - ref[v]).max() < 0.05
@@ -78,7 +78,7 @@ def test_alarm_exact_and_bp(libdai_dir):
     ex = fgkin.infer(g, method="exact")
     # alarm.fg is a Bayesian network written as CPTs rounded to a few digits: Z is 1 up to rounding
     assert abs(ex.log_z) < 1e-3
-    bp = fgkin.infer(g)
+    bp = fgkin.infer(g, method="bp")
     assert bp.converged
     errs = {v: np.abs(bp.marginals[v] - ex.marginals[v]).max() for v in g.variables}
     # Without evidence every upward message of a Bayesian network is constant, so BP
@@ -177,7 +177,7 @@ def test_uai_loopy_bp_error_against_reference(uai_dir, name, bound):
     ref = fgkin.read_uai_marginals(uai_dir / f"{name}.uai.MAR")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", fgkin.ConvergenceWarning)
-        bp = fgkin.infer(g, ev, max_iter=3000)
+        bp = fgkin.infer(g, ev, method="bp", max_iter=3000)
     assert bp.converged
     err = max(np.abs(bp.marginals[str(i)] - r).max() for i, r in enumerate(ref))
     assert err < bound
