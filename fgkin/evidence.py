@@ -96,6 +96,11 @@ def _lookup(graph, key, what="evidence"):
     return name
 
 
+def _show(val):
+    """repr of a value, numpy scalars shown as the Python number they hold."""
+    return repr(val.item() if isinstance(val, np.generic) else val)
+
+
 def _state_index(var, val, where=""):
     """Index of one hard state given as an integer or a label."""
     K = var.cardinality
@@ -109,14 +114,14 @@ def _state_index(var, val, where=""):
             raise EvidenceError(f"evidence for variable {var.name!r}{where}: no state labelled {val!r} "
                                 f"(labels {var.labels})") from None
     if isinstance(val, (bool, np.bool_)):
-        raise EvidenceError(f"evidence for variable {var.name!r}{where}: {val!r} is a bool, not a state; "
+        raise EvidenceError(f"evidence for variable {var.name!r}{where}: {_show(val)} is a bool, not a state; "
                             f"give an index 0..{K - 1}")
     if isinstance(val, (numbers.Integral, np.integer)):
         i = int(val)
         if not 0 <= i < K:
             raise EvidenceError(f"evidence for variable {var.name!r}{where}: state {i} is not in 0..{K - 1}")
         return i
-    raise EvidenceError(f"evidence for variable {var.name!r}{where}: {val!r} is not a state "
+    raise EvidenceError(f"evidence for variable {var.name!r}{where}: {_show(val)} is not a state "
                         f"(an int 0..{K - 1} or a label)")
 
 
@@ -157,7 +162,7 @@ def _value_rows(var, val):
         hint = (f"; for a value of population code {name!r} write fgkin.Likelihood({name}.encode([value])[0]) "
                 f"or pass a DataFrame, whose population-code columns are encoded"
                 if isinstance(var, PopulationCode) else f"; write int(...) for a state 0..{K - 1}")
-        raise EvidenceError(f"evidence for variable {name!r}: a float ({val!r}) is not a state{hint}")
+        raise EvidenceError(f"evidence for variable {name!r}: a float ({_show(val)}) is not a state{hint}")
     if val is None:
         raise EvidenceError(f"evidence for variable {name!r} is None; leave the variable out for no evidence")
     try:
@@ -198,7 +203,7 @@ def _frame_rows(var, col, values):
             continue
         if isinstance(v, (float, np.floating)):
             if v != np.round(v):
-                raise EvidenceError(f"evidence column {col!r}, row {b}: {v!r} is not a state 0..{K - 1}")
+                raise EvidenceError(f"evidence column {col!r}, row {b}: {_show(v)} is not a state 0..{K - 1}")
             v = int(v)
         rows[b] = 0.0
         rows[b, _state_index(var, v, f" (row {b})")] = 1.0
@@ -253,7 +258,9 @@ def evidence_matrix(graph, compiled, evidence):
             raise EvidenceError("evidence DataFrame has no rows (an empty batch of queries)")
         B = len(evidence)
         for col in evidence.columns:
-            name = _lookup(graph, col, "evidence column")
+            name = resolve_name(graph, col)
+            if name is None:
+                raise EvidenceError(f"evidence column {col!r} is not a variable of the graph")
             if any(name == n for n, _ in items):
                 raise EvidenceError(f"evidence column {col!r}: variable {name!r} has two columns")
             var = graph.variables[name]
