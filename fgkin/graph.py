@@ -48,6 +48,23 @@ class CompiledGraph:
     # derived structures (pruned tree plans, elimination trees), dropped with the compiled graph
     cache: dict = field(default_factory=dict, compare=False, repr=False)
 
+    def update_factor(self, fi: int, table: np.ndarray) -> None:
+        """Write factor ``fi``'s new table (same shape, positive maximum) into the
+        flat arrays in place; cached elimination trees are dropped."""
+        m = table.max()
+        scaled = (table / m).ravel()
+        self.tables[self.fac_tab_off[fi]:self.fac_tab_off[fi + 1]] = scaled
+        self.log_scale[fi] = np.log(m)
+        lossy = set(self.lossy) - {fi}
+        if np.any((scaled < np.finfo(np.float64).tiny) & (table.ravel() > 0)):
+            lossy.add(fi)
+        object.__setattr__(self, "lossy", tuple(sorted(lossy)))
+        # elimination trees hold their own (log) tables: rebuild them on next use (a refusal stays valid,
+        # it depends on sizes only)
+        for key in [k for k in self.cache if isinstance(k, tuple) and k[0] == "elimination"]:
+            if not isinstance(self.cache[key], Exception):
+                del self.cache[key]
+
     @property
     def n_vars(self) -> int:
         return len(self.var_names)
@@ -120,13 +137,28 @@ class FactorGraph:
         return factor
 
     def set_factor_values(self, index: int, values) -> None:
-        """Replace the table of factor ``index`` (same shape), e.g. after learning."""
+        """Replace the table of factor ``index`` (same shape), e.g. after learning.
+
+        A compiled graph is updated in place (its flat tables and scales),
+        not recompiled: EM changes every factor in every M-step.
+
+        Raises
+        ------
+        ModelError
+            No such factor, a table of another shape, or an invalid (negative,
+            non-finite, all-zero) table.
+        """
+        if not isinstance(index, (int, np.integer)) or not 0 <= index < len(self.factors):
+            raise ModelError(f"set_factor_values: no factor {index!r} (the graph has {len(self.factors)})")
         f = self.factors[index]
         new = Factor(f.variables, values, f.name)
         if new.values.shape != f.values.shape:
             raise ModelError(f"{f._label()}: new table has shape {new.values.shape}, expected {f.values.shape}")
+        if self._compiled is not None and not new.values.max() > 0:
+            raise ModelError(f"{f._label()}: table is all zero")
         self.factors[index] = new
-        self._compiled = None
+        if self._compiled is not None:
+            self._compiled.update_factor(int(index), new.values)
 
     def copy(self) -> FactorGraph:
         g = FactorGraph()

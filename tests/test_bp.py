@@ -446,3 +446,36 @@ def test_batched_tree_with_a_variable_in_no_factor():
     one = fgkin.infer(g, {"lonely": soft[3]})
     np.testing.assert_allclose(one.marginals["lonely"], res.marginals["lonely"][3], atol=1e-14)
     assert abs(one.log_z - res.log_z[3]) < 1e-12
+
+
+def test_set_factor_values_updates_the_compiled_graph_in_place():
+    """EM changes every table in every M-step: the compiled arrays are rewritten in place
+    (the same CompiledGraph object) and both engines then answer for the new tables."""
+    rng = np.random.default_rng(24)
+    g = loopy_graph(rng, n=5, K=3)
+    cg = g.compile()
+    fgkin.infer(g, method="exact")            # caches an elimination tree built on the old tables
+    fgkin.infer(g, method="bp")
+    for i, f in enumerate(g.factors):
+        g.set_factor_values(i, rng.random(f.values.shape) * 10.0 ** rng.uniform(-5, 5))
+    assert g.compile() is cg
+    ref, logz = marginals(g, {"x1": 2})
+    ex = fgkin.infer(g, {"x1": 2}, method="exact")
+    bp = fgkin.infer(g, {"x1": 2}, method="bp", tol=1e-12)
+    fresh = fgkin.infer(g.copy(), {"x1": 2}, method="bp", tol=1e-12)
+    assert abs(ex.log_z - logz) < 1e-10 and abs(bp.log_z - fresh.log_z) < 1e-12
+    for v in g.variables:
+        np.testing.assert_allclose(ex.marginals[v], ref[v], atol=1e-12)
+        np.testing.assert_allclose(bp.marginals[v], fresh.marginals[v], atol=1e-14)
+    with pytest.raises(fgkin.ModelError, match="shape"):
+        g.set_factor_values(0, np.ones((2, 2)))
+    with pytest.raises(fgkin.ModelError, match="all zero"):
+        g.set_factor_values(0, np.zeros((3, 3)))
+    with pytest.raises(fgkin.ModelError, match="no factor 99"):
+        g.set_factor_values(99, np.ones((3, 3)))
+    # a table beyond float64's range relative to its maximum flags the factor as lossy, a normal one clears it
+    g.set_factor_values(0, np.array([[1e300, 1e-300, 1.0]] * 3))
+
+    assert cg.lossy == (0,)
+    g.set_factor_values(0, np.ones((3, 3)))
+    assert cg.lossy == ()
