@@ -64,9 +64,18 @@ def _normalise_block(m, lo, hi, s, inv, W):
 
 
 @njit(**JIT)
-def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, edge_fac, var_off, var_edge_ptr,
-           var_edges, fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride, tables, log_scale,
-           max_arity, beliefs, log_z, bad):
+def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, G, max_arity, beliefs, log_z, bad):
+    var_off = G.var_off
+    var_edge_ptr = G.var_edge_ptr
+    var_edges = G.var_edges
+    fac_edge_ptr = G.fac_edge_ptr
+    fac_tab_off = G.fac_tab_off
+    edge_var = G.edge_var
+    edge_fac = G.edge_fac
+    edge_off = G.edge_off
+    edge_stride = G.edge_stride
+    tables = G.tables
+    log_scale = G.log_scale
     S = var_off[var_off.shape[0] - 1]
     M = edge_off[edge_off.shape[0] - 1]
     ev = np.empty((S, W))
@@ -209,9 +218,7 @@ def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, edge_fac
 
 
 @njit(**PJIT)
-def bp_tree_blocks(evidence, width, plan, n_up, maxprod, want_logz, tree_roots, edge_fac, var_off, var_edge_ptr,
-                   var_edges, fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride, tables, log_scale,
-                   max_arity, beliefs, log_z, bad):
+def bp_tree_blocks(evidence, width, plan, n_up, maxprod, want_logz, tree_roots, G, max_arity, beliefs, log_z, bad):
     """Two-pass tree BP for B evidence sets (rows of ``evidence``), ``width`` at a
     time, blocks in parallel. Writes beliefs (B, n_states), log Z (B,) (NaN
     unless ``want_logz``) and, per set, the first variable whose belief is all
@@ -221,6 +228,4 @@ def bp_tree_blocks(evidence, width, plan, n_up, maxprod, want_logz, tree_roots, 
     for c in prange(n_blocks):
         b0 = c * width
         W = min(width, B - b0)
-        _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, edge_fac, var_off, var_edge_ptr,
-               var_edges, fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride, tables, log_scale,
-               max_arity, beliefs, log_z, bad)
+        _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, G, max_arity, beliefs, log_z, bad)

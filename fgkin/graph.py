@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import networkx as nx
 import numpy as np
@@ -12,7 +13,26 @@ from .errors import ModelError
 from .factors import Factor
 from .variables import Variable
 
-__all__ = ["FactorGraph", "CompiledGraph"]
+__all__ = ["FactorGraph", "CompiledGraph", "GraphArrays"]
+
+
+class GraphArrays(NamedTuple):
+    """The compiled graph's arrays as the kernels take them: one typed argument
+    (a numba named tuple, read field by field) instead of a dozen positional
+    ones that could be swapped unnoticed. Shares memory with the
+    :class:`CompiledGraph`, so in-place table updates are seen by the kernels."""
+
+    var_off: np.ndarray
+    var_edge_ptr: np.ndarray
+    var_edges: np.ndarray
+    fac_edge_ptr: np.ndarray
+    fac_tab_off: np.ndarray
+    edge_var: np.ndarray
+    edge_fac: np.ndarray
+    edge_off: np.ndarray
+    edge_stride: np.ndarray
+    tables: np.ndarray
+    log_scale: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -64,6 +84,14 @@ class CompiledGraph:
         for key in [k for k in self.cache if isinstance(k, tuple) and k[0] == "elimination"]:
             if not isinstance(self.cache[key], Exception):
                 del self.cache[key]
+
+    @property
+    def arrays(self) -> GraphArrays:
+        """The arrays the kernels read, as one :class:`GraphArrays` (built once)."""
+        a = self.cache.get("arrays")
+        if a is None:
+            a = self.cache["arrays"] = GraphArrays(*(getattr(self, f) for f in GraphArrays._fields))
+        return a
 
     @property
     def n_vars(self) -> int:

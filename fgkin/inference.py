@@ -312,6 +312,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     Raises :class:`EvidenceError` for evidence of probability zero.
     """
     cg = graph.compile()
+    G = cg.arrays
     sched, roots = _schedule(cg, schedule)
     exact_tree = roots.shape[0] > 0
     if exact_tree and query_idx is not None:
@@ -340,10 +341,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     if width and cg.cache["dense"]:
         # many evidence sets on a tree of small factors: advance blocks of them together
         batch_major.bp_tree_blocks(ev, width, sched, cg.tree_sched.shape[1] // 2, mode == "max",
-                                   want_logz, roots, cg.edge_fac, cg.var_off,
-                                   cg.var_edge_ptr, cg.var_edges, cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var,
-                                   cg.edge_off, cg.edge_stride, cg.tables, cg.log_scale, max_arity, beliefs,
-                                   log_z, bad)
+                                   want_logz, roots, G, max_arity, beliefs, log_z, bad)
         iters[:] = 1
         change[:] = 0.0
         _raise_bad(graph, cg, bad, B)
@@ -356,15 +354,10 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         init = np.tile(np.repeat(1.0 / K_e, K_e), (B, 1))
         n_chunks = 4 * numba.get_num_threads()   # a few blocks per thread balance uneven factors
         flood = [kernels.flood_parallel(ev[b], init[b], n_iter, float(tol), float(damping), mode == "max", n_chunks,
-                                        cg.edge_fac, cg.var_off, cg.var_edge_ptr, cg.var_edges,
-                                        cg.fac_edge_ptr, cg.fac_tab_off, cg.edge_var, cg.edge_off,
-                                        cg.edge_stride, cg.tables, max_arity, max_card) for b in range(B)]
-    kernels.bp_batch(ev, sched, 0 if threaded else n_iter, float(tol),
-                     float(damping), mode == "max", want_logz,
-                     roots, cg.tree_sched.shape[1] // 2, cg.edge_fac, cg.var_off, cg.var_edge_ptr,
-                     cg.var_edges, cg.fac_edge_ptr,
-                     cg.fac_tab_off, cg.edge_var, cg.edge_off, cg.edge_stride, cg.tables,
-                     cg.log_scale, max_arity, max_card, beliefs, fbel, log_z, iters, change, bad, init)
+                                        G, max_arity, max_card) for b in range(B)]
+    kernels.bp_batch(ev, sched, 0 if threaded else n_iter, float(tol), float(damping), mode == "max", want_logz,
+                     roots, cg.tree_sched.shape[1] // 2, G, max_arity, max_card, beliefs, fbel, log_z, iters,
+                     change, bad, init)
     if threaded:
         iters[:] = [it for it, _ in flood]
         change[:] = [ch for _, ch in flood]

@@ -1,7 +1,8 @@
 """Numba kernels for belief propagation over a compiled factor graph.
 
-Plain functions over flat arrays (see :class:`fgkin.graph.CompiledGraph` for
-the layout). Messages live in probability space and are normalised after
+Plain functions over flat arrays, passed as one typed structure ``G``
+(:class:`fgkin.graph.GraphArrays`, a namedtuple numba reads field by field;
+see :class:`fgkin.graph.CompiledGraph` for the layout). Messages live in probability space and are normalised after
 every update, so long chains and large cardinalities cannot underflow; the
 table scales are carried in log space for log Z. ``maxprod`` switches the
 reduction from sum to max, so one kernel serves both semirings.
@@ -30,8 +31,13 @@ def _normalise(buf, lo, hi):
 
 
 @njit(inline="always", **JIT)
-def var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off):
+def var_to_factor(e, ev, f2v, v2f, G):
     """Message from the variable of edge ``e`` to its factor; returns its normaliser (0 if all zero)."""
+    var_off = G.var_off
+    var_edge_ptr = G.var_edge_ptr
+    var_edges = G.var_edges
+    edge_var = G.edge_var
+    edge_off = G.edge_off
     v = edge_var[e]
     o = edge_off[e]
     K = edge_off[e + 1] - o
@@ -56,8 +62,11 @@ def var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, e
 
 
 @njit(**JIT)
-def _gather_nonzero(f, skip, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff):
+def _gather_nonzero(f, skip, v2f, G, nz, cnt, sstride, soff):
     """Nonzero states of the incoming messages of factor f (all slots but ``skip``)."""
+    fac_edge_ptr = G.fac_edge_ptr
+    edge_off = G.edge_off
+    edge_stride = G.edge_stride
     m = 0
     for e in range(fac_edge_ptr[f], fac_edge_ptr[f + 1]):
         if e == skip:
@@ -76,12 +85,17 @@ def _gather_nonzero(f, skip, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, 
 
 
 @njit(inline="always", **JIT)
-def _pairwise_dense(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables):
+def _pairwise_dense(f, t, v2f, out, maxprod, G):
     """Message of a pairwise factor f along edge t into ``out[:K_t]`` when the
     incoming message is mostly non-zero: a contiguous, vectorisable loop (dot
     products or axpys over table rows). Returns False (nothing written) for
     other factors, which :func:`factor_to_var` handles. Inlined into the
     drivers: at small K a function call costs as much as the message."""
+    fac_edge_ptr = G.fac_edge_ptr
+    fac_tab_off = G.fac_tab_off
+    edge_off = G.edge_off
+    edge_stride = G.edge_stride
+    tables = G.tables
     e0 = fac_edge_ptr[f]
     if fac_edge_ptr[f + 1] - e0 != 2:
         return False
@@ -132,8 +146,7 @@ def _pairwise_dense(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off
 
 
 @njit(**JIT)
-def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
-                  tables, nz, cnt, pos, sstride, soff):
+def factor_to_var(f, t, v2f, out, maxprod, G, nz, cnt, pos, sstride, soff):
     """Message from factor f along edge t into ``out[:K_t]`` (unnormalised).
 
     Only configurations whose incoming messages are non-zero are visited, so
@@ -141,12 +154,17 @@ def factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, 
     number of active states rather than to the table size. Drivers call
     :func:`_factor_message`, which tries the dense pairwise path first.
     """
+    fac_edge_ptr = G.fac_edge_ptr
+    fac_tab_off = G.fac_tab_off
+    edge_off = G.edge_off
+    edge_stride = G.edge_stride
+    tables = G.tables
     Kt = edge_off[t + 1] - edge_off[t]
     st = edge_stride[t]
     toff = fac_tab_off[f]
     for x in range(Kt):
         out[x] = 0.0
-    m = _gather_nonzero(f, t, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
+    m = _gather_nonzero(f, t, v2f, G, nz, cnt, sstride, soff)
     for j in range(m):
         if cnt[j] == 0:
             return
@@ -213,13 +231,11 @@ def _scratch(max_arity, max_card):
 
 
 @njit(inline="always", **JIT)
-def _factor_message(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
-                    nz, cnt, pos, sstride, soff):
+def _factor_message(f, t, v2f, out, maxprod, G, nz, cnt, pos, sstride, soff):
     """Factor-to-variable message into ``out``: the dense pairwise path
     (inlined) when it applies, else :func:`factor_to_var`."""
-    if not _pairwise_dense(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables):
-        factor_to_var(f, t, v2f, out, maxprod, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
-                      tables, nz, cnt, pos, sstride, soff)
+    if not _pairwise_dense(f, t, v2f, out, maxprod, G):
+        factor_to_var(f, t, v2f, out, maxprod, G, nz, cnt, pos, sstride, soff)
 
 
 @njit(inline="always", **JIT)
@@ -252,14 +268,17 @@ def _store_message(new, msg, damping, track):
 
 
 @njit(**JIT)
-def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
-                  nz, cnt, pos, sstride, soff, logbuf):
+def factor_energy(f, v2f, G, nz, cnt, pos, sstride, soff, logbuf):
     """(s1, s2) = (sum psi*w, sum psi*w*log w), w the product of incoming messages.
 
     The last slot is the inner loop; logs of message entries are taken once
     per entry (``logbuf``), never per table cell.
     """
-    m = _gather_nonzero(f, -1, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
+    fac_edge_ptr = G.fac_edge_ptr
+    fac_tab_off = G.fac_tab_off
+    edge_off = G.edge_off
+    tables = G.tables
+    m = _gather_nonzero(f, -1, v2f, G, nz, cnt, sstride, soff)
     for j in range(m):
         if cnt[j] == 0:
             return 0.0, 0.0
@@ -295,10 +314,11 @@ def factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tabl
 
 
 @njit(**JIT)
-def factor_belief(f, v2f, out, fac_edge_ptr, fac_tab_off, edge_off, edge_stride, tables,
-                  nz, cnt, pos, sstride, soff):
+def factor_belief(f, v2f, out, G, nz, cnt, pos, sstride, soff):
     """Normalised belief psi_f * prod(incoming) of factor f, written into ``out`` (its table layout)."""
-    m = _gather_nonzero(f, -1, v2f, fac_edge_ptr, edge_off, edge_stride, nz, cnt, sstride, soff)
+    fac_tab_off = G.fac_tab_off
+    tables = G.tables
+    m = _gather_nonzero(f, -1, v2f, G, nz, cnt, sstride, soff)
     out[:] = 0.0
     for j in range(m):
         if cnt[j] == 0:
@@ -323,9 +343,8 @@ def factor_belief(f, v2f, out, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
 
 
 @njit(**JIT)
-def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, want_logz,
-              tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
-              edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card):
+def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G,
+              max_arity, max_card):
     """Run BP for one evidence vector ``ev`` (length n_states).
 
     ``tree_roots`` (non-empty only for the exact two-pass tree plan, whose
@@ -337,6 +356,15 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
     Returns (iterations, max_change, bad_variable, log_z): ``bad_variable`` is
     -1 unless some variable's belief is all zero (evidence of probability 0).
     """
+    var_off = G.var_off
+    var_edge_ptr = G.var_edge_ptr
+    var_edges = G.var_edges
+    fac_edge_ptr = G.fac_edge_ptr
+    fac_tab_off = G.fac_tab_off
+    edge_var = G.edge_var
+    edge_fac = G.edge_fac
+    edge_off = G.edge_off
+    log_scale = G.log_scale
     tree = tree_roots.shape[0] > 0
     log_c = 0.0
     prod_c = 1.0
@@ -352,12 +380,11 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
         for u in range(U):
             e = plan[1, u]
             if plan[0, u] == 0:
-                c = var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+                c = var_to_factor(e, ev, f2v, v2f, G)
                 if tree and u < n_up and c > 0.0:
                     prod_c, log_c = accumulate_log(prod_c, log_c, c)
             else:
-                _factor_message(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
-                                edge_stride, tables, nz, cnt, pos, sstride, soff)
+                _factor_message(edge_fac[e], e, v2f, new, maxprod, G, nz, cnt, pos, sstride, soff)
                 o = edge_off[e]
                 s, c = _store_message(new, f2v[o:o + edge_off[e + 1] - o], damping, not tree)
                 change = max(change, c)
@@ -388,11 +415,10 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
     log_z = np.nan
     if fbel.shape[0] > 0 or (want_logz and not tree):
         for e in range(E):
-            var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+            var_to_factor(e, ev, f2v, v2f, G)
     if fbel.shape[0] > 0 and bad < 0:
         for f in range(fac_edge_ptr.shape[0] - 1):
-            factor_belief(f, v2f, fbel[fac_tab_off[f]:fac_tab_off[f + 1]], fac_edge_ptr, fac_tab_off,
-                          edge_off, edge_stride, tables, nz, cnt, pos, sstride, soff)
+            factor_belief(f, v2f, fbel[fac_tab_off[f]:fac_tab_off[f + 1]], G, nz, cnt, pos, sstride, soff)
     if want_logz and bad < 0 and tree:
         log_z = log_c
         for f in range(log_scale.shape[0]):
@@ -402,8 +428,7 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
     elif want_logz and bad < 0:
         log_z = 0.0
         for f in range(fac_edge_ptr.shape[0] - 1):
-            s1, s2 = factor_energy(f, v2f, fac_edge_ptr, fac_tab_off, edge_off, edge_stride,
-                                   tables, nz, cnt, pos, sstride, soff, new)
+            s1, s2 = factor_energy(f, v2f, G, nz, cnt, pos, sstride, soff, new)
             if s1 <= 0.0:
                 log_z = -np.inf
                 break
@@ -419,8 +444,7 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
 
 
 @njit(**PJIT)
-def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, edge_fac, var_off, var_edge_ptr, var_edges,
-                   fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride, tables, max_arity, max_card):
+def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, G, max_arity, max_card):
     """Flooding BP for one evidence vector with every sweep split across threads.
 
     Each sweep computes all variable-to-factor messages from the current
@@ -429,6 +453,9 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, edge_fac, v
     only its own slice; each block has its own scratch buffers). Updates
     ``f2v`` in place; returns (iterations, largest change of the last sweep).
     """
+    edge_var = G.edge_var
+    edge_fac = G.edge_fac
+    edge_off = G.edge_off
     E = edge_var.shape[0]
     M = edge_off[E]
     v2f = np.empty(M)
@@ -438,12 +465,11 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, edge_fac, v
     while it < n_iter:
         it += 1
         for e in prange(E):
-            var_to_factor(e, ev, f2v, v2f, var_off, var_edge_ptr, var_edges, edge_var, edge_off)
+            var_to_factor(e, ev, f2v, v2f, G)
         for c in prange(n_chunks):
             nz, cnt, pos, sstride, soff, new = _scratch(max_arity, max_card)
             for e in range(c * E // n_chunks, (c + 1) * E // n_chunks):
-                _factor_message(edge_fac[e], e, v2f, new, maxprod, fac_edge_ptr, fac_tab_off, edge_off,
-                                edge_stride, tables, nz, cnt, pos, sstride, soff)
+                _factor_message(edge_fac[e], e, v2f, new, maxprod, G, nz, cnt, pos, sstride, soff)
                 o = edge_off[e]
                 ch[e] = _store_message(new, f2v[o:o + edge_off[e + 1] - o], damping, True)[1]
         change = 0.0
@@ -455,15 +481,15 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, edge_fac, v
 
 
 @njit(**PJIT)
-def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
-             tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off,
-             edge_var, edge_off, edge_stride, tables, log_scale, max_arity, max_card,
+def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity, max_card,
              beliefs, fbel, log_z, iters, change, bad, init_f2v):
     """BP for B evidence vectors at once, the batch dimension in parallel.
 
     ``init_f2v`` (B, n_msg) gives starting factor-to-variable messages (with
     ``n_iter = 0``: final ones, for beliefs and log Z); empty means uniform.
     """
+    edge_var = G.edge_var
+    edge_off = G.edge_off
     B = evidence.shape[0]
     M = edge_off[edge_off.shape[0] - 1]
     for b in prange(B):
@@ -478,9 +504,7 @@ def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz,
                     f2v[o + k] = 1.0 / K
         v2f = np.empty(M)
         it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], fbel[b], plan, n_iter, tol, damping,
-                                   maxprod, want_logz, tree_roots, n_up, edge_fac, var_off, var_edge_ptr, var_edges,
-                                   fac_edge_ptr, fac_tab_off, edge_var, edge_off, edge_stride,
-                                   tables, log_scale, max_arity, max_card)
+                                   maxprod, want_logz, tree_roots, n_up, G, max_arity, max_card)
         iters[b] = it
         change[b] = ch
         bad[b] = bv
