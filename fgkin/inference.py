@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from . import batch_major, kernels
+from . import batch_major, kernels, pair_tree
 from .errors import EvidenceError, ParameterError, TableSizeError
 from .evidence import evidence_matrix, resolve_name
 from .exact import DEFAULT_MAX_CELLS, EliminationTree
@@ -346,6 +346,16 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         change[:] = 0.0
         _raise_bad(graph, cg, bad, B)
         return BPOutput(beliefs, log_z, iters, change, np.ones(B, bool), None)
+    if exact_tree and B == 1 and query_idx is None and not factor_beliefs:
+        if "pair_plan" not in cg.cache:
+            cg.cache["pair_plan"] = pair_tree.plan(cg)
+        P = cg.cache["pair_plan"]
+        if P is not None:
+            # one query on a forest of pairwise factors: variable-to-variable messages, little bookkeeping
+            log_z[0], bad[0] = pair_tree.pair_tree(ev[0], P, cg.var_off, cg.tables, cg.log_scale, mode == "max",
+                                                   want_logz, beliefs[0])
+            _raise_bad(graph, cg, bad, B)
+            return BPOutput(beliefs, log_z, np.ones(B, np.int64), np.zeros(B), np.ones(B, bool), None)
     threaded = sched is cg.flood_sched and B < numba.get_num_threads() and numba.get_num_threads() > 1
     if threaded:
         # a single flooding query: split each sweep across threads instead of the batch, then let
@@ -355,9 +365,9 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         n_chunks = 4 * numba.get_num_threads()   # a few blocks per thread balance uneven factors
         flood = [kernels.flood_parallel(ev[b], init[b], n_iter, float(tol), float(damping), mode == "max", n_chunks,
                                         G, max_arity, max_card) for b in range(B)]
-    kernels.bp_batch(ev, sched, 0 if threaded else n_iter, float(tol), float(damping), mode == "max", want_logz,
-                     roots, cg.tree_sched.shape[1] // 2, G, max_arity, max_card, beliefs, fbel, log_z, iters,
-                     change, bad, init)
+    run = kernels.bp_serial if B == 1 else kernels.bp_batch   # one query: no thread pool wake-up
+    run(ev, sched, 0 if threaded else n_iter, float(tol), float(damping), mode == "max", want_logz,
+        roots, cg.tree_sched.shape[1] // 2, G, max_arity, max_card, beliefs, fbel, log_z, iters, change, bad, init)
     if threaded:
         iters[:] = [it for it, _ in flood]
         change[:] = [ch for _, ch in flood]

@@ -480,6 +480,31 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, G, max_arit
     return it, change
 
 
+@njit(inline="always", **JIT)
+def _bp_query(b, evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity, max_card,
+              beliefs, fbel, log_z, iters, change, bad, init_f2v):
+    """BP for evidence set b of a batch (the body shared by :func:`bp_batch` and :func:`bp_serial`)."""
+    edge_var = G.edge_var
+    edge_off = G.edge_off
+    M = edge_off[edge_off.shape[0] - 1]
+    f2v = np.empty(M)
+    if init_f2v.shape[0] > 0:
+        f2v[:] = init_f2v[b]
+    else:
+        for e in range(edge_var.shape[0]):
+            o = edge_off[e]
+            K = edge_off[e + 1] - o
+            for k in range(K):
+                f2v[o + k] = 1.0 / K
+    v2f = np.empty(M)
+    it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], fbel[b], plan, n_iter, tol, damping,
+                               maxprod, want_logz, tree_roots, n_up, G, max_arity, max_card)
+    iters[b] = it
+    change[b] = ch
+    bad[b] = bv
+    log_z[b] = lz
+
+
 @njit(**PJIT)
 def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity, max_card,
              beliefs, fbel, log_z, iters, change, bad, init_f2v):
@@ -488,24 +513,17 @@ def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_root
     ``init_f2v`` (B, n_msg) gives starting factor-to-variable messages (with
     ``n_iter = 0``: final ones, for beliefs and log Z); empty means uniform.
     """
-    edge_var = G.edge_var
-    edge_off = G.edge_off
-    B = evidence.shape[0]
-    M = edge_off[edge_off.shape[0] - 1]
-    for b in prange(B):
-        f2v = np.empty(M)
-        if init_f2v.shape[0] > 0:
-            f2v[:] = init_f2v[b]
-        else:
-            for e in range(edge_var.shape[0]):
-                o = edge_off[e]
-                K = edge_off[e + 1] - o
-                for k in range(K):
-                    f2v[o + k] = 1.0 / K
-        v2f = np.empty(M)
-        it, ch, bv, lz = bp_single(evidence[b], f2v, v2f, beliefs[b], fbel[b], plan, n_iter, tol, damping,
-                                   maxprod, want_logz, tree_roots, n_up, G, max_arity, max_card)
-        iters[b] = it
-        change[b] = ch
-        bad[b] = bv
-        log_z[b] = lz
+    for b in prange(evidence.shape[0]):
+        _bp_query(b, evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity,
+                  max_card, beliefs, fbel, log_z, iters, change, bad, init_f2v)
+
+
+@njit(**JIT)
+def bp_serial(evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity, max_card,
+              beliefs, fbel, log_z, iters, change, bad, init_f2v):
+    """:func:`bp_batch` on the calling thread: for a single query, where waking
+    the thread pool for one iteration costs more than a short chain (and much
+    more on a loaded machine)."""
+    for b in range(evidence.shape[0]):
+        _bp_query(b, evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity,
+                  max_card, beliefs, fbel, log_z, iters, change, bad, init_f2v)

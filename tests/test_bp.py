@@ -479,3 +479,38 @@ def test_set_factor_values_updates_the_compiled_graph_in_place():
     assert cg.lossy == (0,)
     g.set_factor_values(0, np.ones((3, 3)))
     assert cg.lossy == ()
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 12), zeros=st.booleans())
+def test_pairwise_tree_fast_path_equals_brute_force(seed, n, zeros):
+    """One query on a forest of unary and pairwise factors takes fgkin.pair_tree (variable-to-variable
+    messages): marginals, log Z, max-marginals and MAP equal brute force."""
+    from fgkin import pair_tree
+
+    rng = np.random.default_rng(seed)
+    g = random_tree(rng, n, max_card=4, max_arity=2, zeros=zeros)
+    if rng.random() < 0.5 and n > 2:   # a second component
+        g.add_variable("lone", 3)
+        g.add_factor(["lone"], rng.random(3) + 0.1)
+    assert pair_tree.plan(g.compile()) is not None
+    ev = random_evidence(rng, g, int(rng.integers(0, 3)))
+    from .naive import joint
+
+    if joint(g, ev)[1].sum() == 0:
+        with pytest.raises(EvidenceError, match="zero probability"):
+            fgkin.infer(g, ev)
+        return
+    ref, logz = marginals(g, ev)
+    res = fgkin.infer(g, ev)
+    assert res.exact and res.method == "bp"
+    for v in g.variables:
+        np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
+    assert abs(res.log_z - logz) < 1e-10
+    best, logmax, _ = map_state(g, ev)
+    mx = fgkin.infer(g, ev, mode="max")
+    generic = fgkin.infer(g, ev, mode="max", query=list(g.variables))   # the pruned-plan generic kernel
+    if not zeros:   # with exact zeros the maximiser can tie
+        assert mx.map_state == best
+    for v in g.variables:
+        np.testing.assert_allclose(mx.marginals[v], generic.marginals[v], atol=1e-12)
