@@ -321,20 +321,33 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
             cg.cache[key] = _pruned_tree_plan(cg, key[1])
         sched = cg.cache[key]
     B = ev.shape[0]
+    want_logz = bool(compute_log_z and mode == "sum")
     beliefs = np.empty((B, cg.n_states))
+    if exact_tree and B == 1 and query_idx is None and not factor_beliefs:
+        if "pair_plan" not in cg.cache:
+            cg.cache["pair_plan"] = pair_tree.plan(cg)
+        P = cg.cache["pair_plan"]
+        if P is not None:
+            # one query on a forest of pairwise factors: variable-to-variable messages, little bookkeeping
+            lz, bv = pair_tree.pair_tree(ev[0], P, cg.var_off, cg.tables, cg.log_scale, mode == "max", want_logz,
+                                         beliefs[0])
+            if bv >= 0:
+                _raise_bad(graph, cg, np.array([bv]), 1)
+            return BPOutput(beliefs, np.array([lz]), np.ones(1, np.int64), np.zeros(1), np.ones(1, bool), None)
     log_z = np.empty(B)
     iters = np.empty(B, np.int64)
     change = np.empty(B)
     bad = np.empty(B, np.int64)
     fbel = np.empty((B, cg.tables.shape[0] if factor_beliefs else 0))
-    max_arity = int(np.max(np.diff(cg.fac_edge_ptr))) if len(cg.fac_edge_ptr) > 1 else 1
-    max_card = int(cg.var_card.max())
+    if "sizes" not in cg.cache:
+        cg.cache["sizes"] = (int(np.max(np.diff(cg.fac_edge_ptr))) if len(cg.fac_edge_ptr) > 1 else 1,
+                             int(cg.var_card.max()))
+    max_arity, max_card = cg.cache["sizes"]
     n_iter = 1 if exact_tree else int(max_iter)
     if exact_tree:
         damping = 0.0  # one exact two-pass sweep: damping would only bias it
     ev = np.ascontiguousarray(ev, dtype=np.float64)
     init = np.zeros((0, cg.n_msg))
-    want_logz = bool(compute_log_z and mode == "sum")
     width = batch_major.block_width(cg, B, numba.get_num_threads()) if exact_tree and not factor_beliefs else 0
     if width and "dense" not in cg.cache:
         cg.cache["dense"] = batch_major.eligible(cg)
@@ -346,16 +359,6 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         change[:] = 0.0
         _raise_bad(graph, cg, bad, B)
         return BPOutput(beliefs, log_z, iters, change, np.ones(B, bool), None)
-    if exact_tree and B == 1 and query_idx is None and not factor_beliefs:
-        if "pair_plan" not in cg.cache:
-            cg.cache["pair_plan"] = pair_tree.plan(cg)
-        P = cg.cache["pair_plan"]
-        if P is not None:
-            # one query on a forest of pairwise factors: variable-to-variable messages, little bookkeeping
-            log_z[0], bad[0] = pair_tree.pair_tree(ev[0], P, cg.var_off, cg.tables, cg.log_scale, mode == "max",
-                                                   want_logz, beliefs[0])
-            _raise_bad(graph, cg, bad, B)
-            return BPOutput(beliefs, log_z, np.ones(B, np.int64), np.zeros(B), np.ones(B, bool), None)
     threaded = sched is cg.flood_sched and B < numba.get_num_threads() and numba.get_num_threads() > 1
     if threaded:
         # a single flooding query: split each sweep across threads instead of the batch, then let
@@ -403,7 +406,7 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
     out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping, schedule=schedule,
                  compute_log_z=compute_log_z, query_idx=query_idx, factor_beliefs=factor_beliefs)
     conv = out.converged
-    nan = np.isnan(out.beliefs).any(axis=1)
+    nan = np.isnan(out.beliefs.sum(axis=1))   # NaN anywhere in a row makes its sum NaN
     if compute_log_z and mode == "sum":
         nan |= np.isnan(out.log_z)
     if nan.any():

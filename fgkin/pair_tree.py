@@ -113,8 +113,8 @@ def _norm(buf, lo, hi):
 
 
 @njit(inline="always", **JIT)
-def _send(tables, toff, src_first, Ks, Kd, src, so, dst, do, maxprod):
-    """dst[do:do+Kd] = sum (or max) over the source state of table * src[so:so+Ks]; the table is
+def _send_sum(tables, toff, src_first, Ks, Kd, src, so, dst, do):
+    """dst[do:do+Kd] = sum over the source state of table * src[so:so+Ks]; the table is
     (Ks, Kd) when ``src_first`` else (Kd, Ks), C order."""
     x_in = src[so:so + Ks]
     out = dst[do:do + Kd]
@@ -123,15 +123,8 @@ def _send(tables, toff, src_first, Ks, Kd, src, so, dst, do, maxprod):
         out[:] = 0.0
         for j in range(Ks):
             w = x_in[j]
-            if w == 0.0:
-                continue
-            row = tab[j]
-            if maxprod:
-                for x in range(Kd):
-                    val = row[x] * w
-                    if val > out[x]:
-                        out[x] = val
-            else:
+            if w != 0.0:
+                row = tab[j]
                 for x in range(Kd):
                     out[x] += row[x] * w
     else:           # rows are destination states: a dot product per state
@@ -139,15 +132,42 @@ def _send(tables, toff, src_first, Ks, Kd, src, so, dst, do, maxprod):
         for x in range(Kd):
             row = tab[x]
             acc = 0.0
-            if maxprod:
-                for j in range(Ks):
-                    val = row[j] * x_in[j]
-                    if val > acc:
-                        acc = val
-            else:
-                for j in range(Ks):
-                    acc += row[j] * x_in[j]
+            for j in range(Ks):
+                acc += row[j] * x_in[j]
             out[x] = acc
+
+
+@njit(inline="always", **JIT)
+def _send_max(tables, toff, src_first, Ks, Kd, src, so, dst, do):
+    """:func:`_send_sum` with max in place of the sum (max-product)."""
+    x_in = src[so:so + Ks]
+    out = dst[do:do + Kd]
+    if src_first:
+        tab = tables[toff:toff + Ks * Kd].reshape((Ks, Kd))
+        out[:] = 0.0
+        for j in range(Ks):
+            w = x_in[j]
+            if w != 0.0:
+                row = tab[j]
+                for x in range(Kd):
+                    out[x] = max(out[x], row[x] * w)
+    else:
+        tab = tables[toff:toff + Ks * Kd].reshape((Kd, Ks))
+        for x in range(Kd):
+            row = tab[x]
+            acc = 0.0
+            for j in range(Ks):
+                acc = max(acc, row[j] * x_in[j])
+            out[x] = acc
+
+
+@njit(inline="always", **JIT)
+def _send(tables, toff, src_first, Ks, Kd, src, so, dst, do, maxprod):
+    """One message through a pairwise table, the semiring chosen once per message."""
+    if maxprod:
+        _send_max(tables, toff, src_first, Ks, Kd, src, so, dst, do)
+    else:
+        _send_sum(tables, toff, src_first, Ks, Kd, src, so, dst, do)
 
 
 @njit(**JIT)
@@ -161,7 +181,7 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     S = var_off[V]
     local = np.empty(S)      # evidence times unary tables
     acc = np.empty(S)        # local times the children's upward messages, normalised
-    dn = np.ones(S)          # downward message into each variable (ones at roots)
+    dn = np.empty(S)         # downward message into each variable (ones at roots)
     up = np.empty(P.upo[V])
     maxk = 1
     for v in range(V):
@@ -173,14 +193,25 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     for v in range(V):
         lo = var_off[v]
         hi = var_off[v + 1]
-        for k in range(lo, hi):
-            local[k] = ev[k]
-        for i in range(P.un_ptr[v], P.un_ptr[v + 1]):
-            t = P.un_tab[i] - lo
+        u0 = P.un_ptr[v]
+        u1 = P.un_ptr[v + 1]
+        if u1 == u0:
             for k in range(lo, hi):
-                local[k] *= tables[t + k]
-        for k in range(lo, hi):
-            acc[k] = local[k]
+                local[k] = ev[k]
+                acc[k] = ev[k]
+        else:
+            t = P.un_tab[u0] - lo
+            for k in range(lo, hi):
+                local[k] = ev[k] * tables[t + k]
+            for i in range(u0 + 1, u1):
+                t = P.un_tab[i] - lo
+                for k in range(lo, hi):
+                    local[k] *= tables[t + k]
+            for k in range(lo, hi):
+                acc[k] = local[k]
+        if P.parent[v] < 0:
+            for k in range(lo, hi):
+                dn[k] = 1.0
     # upward: children before parents
     for i in range(V - 1, -1, -1):
         c = P.order[i]
@@ -198,13 +229,20 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
         Kp = var_off[p + 1] - plo
         o = P.upo[c]
         _send(tables, P.ptab[c], P.child_first[c] == 1, hi - lo, Kp, acc, lo, up, o, maxprod)
-        s = _norm(up, o, o + Kp)
+        s = 0.0
+        for k in range(o, o + Kp):
+            s += up[k]
         if s > 0.0:
             prod_c, log_c = accumulate_log(prod_c, log_c, s)
+            inv = 1.0 / s
+            for k in range(Kp):   # normalise the message and multiply it into the parent, one pass
+                m = up[o + k] * inv
+                up[o + k] = m
+                acc[plo + k] *= m
         else:
             zero = True
-        for k in range(Kp):
-            acc[plo + k] *= up[o + k]
+            for k in range(Kp):
+                acc[plo + k] = 0.0
     # downward: parents before children
     for i in range(V):
         v = P.order[i]
@@ -220,7 +258,13 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
                     o2 = P.upo[P.ch[j2]]
                     for k in range(K):
                         excl[k] *= up[o2 + k]
-            _norm(excl, 0, K)
+            s = 0.0
+            for k in range(K):
+                s += excl[k]
+            if s > 0.0 and (s < 1e-150 or s > 1e150):   # keep the range; the child's message is normalised anyway
+                inv = 1.0 / s
+                for k in range(K):
+                    excl[k] *= inv
             clo = var_off[c]
             _send(tables, P.ptab[c], P.child_first[c] == 0, K, var_off[c + 1] - clo, excl, 0, dn, clo, maxprod)
             _norm(dn, clo, var_off[c + 1])
@@ -228,9 +272,16 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     for v in range(V):
         lo = var_off[v]
         hi = var_off[v + 1]
+        s = 0.0
         for k in range(lo, hi):
-            belief[k] = acc[k] * dn[k]
-        if _norm(belief, lo, hi) <= 0.0 and bad < 0:
+            b = acc[k] * dn[k]
+            belief[k] = b
+            s += b
+        if s > 0.0:
+            inv = 1.0 / s
+            for k in range(lo, hi):
+                belief[k] *= inv
+        elif bad < 0:
             bad = v
     log_z = np.nan
     if want_logz and bad < 0 and not zero:
