@@ -37,7 +37,15 @@ class States:
 
     Examples
     --------
-    >>> fgkin.infer(g, {"a": fgkin.States([0, 1, 1])})   # three queries
+    >>> import fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("a", 2, ["no", "yes"]), g.add_variable("b", 2)
+    >>> _ = g.add_factor(["a", "b"], [[1.0, 3.0], [1.0, 1.0]])
+    >>> res = fgkin.infer(g, {"a": fgkin.States([0, "yes", 0])})   # three queries
+    >>> res.marginals["b"].shape
+    (3, 2)
+    >>> res.marginals["b"][0].round(2)
+    array([0.25, 0.75])
     """
 
     __slots__ = ("states",)
