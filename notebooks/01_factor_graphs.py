@@ -17,6 +17,7 @@
 
 # %%
 import tempfile
+import warnings
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -105,10 +106,14 @@ for n in "abc":
     cyc.add_variable(n, 3)
 for u, v in ["ab", "bc", "ca"]:
     cyc.add_factor([u, v], rng.random((3, 3)) + 0.2)
-r = fgkin.infer(cyc, damping=0.2)
-print("tree:", cyc.is_tree(), " converged:", r.converged, " iterations:", r.iterations)
+with warnings.catch_warnings(record=True) as caught:   # explicit loopy BP warns that it is approximate
+    warnings.simplefilter("always")
+    r = fgkin.infer(cyc, method="bp", damping=0.2)
+print("tree:", cyc.is_tree(), " converged:", r.converged, " iterations:", r.iterations, " exact:", r.exact)
+print("warned:", [str(w.message)[:70] for w in caught])
 print("BP  ", r.marginals["a"])
-print("exact", fgkin.infer(cyc, method="exact").marginals["a"])
+auto = fgkin.infer(cyc)   # the default, method="auto", runs exact inference where it fits
+print("auto", auto.marginals["a"], "ran", auto.method)
 
 # %% [markdown]
 # ## Saving the graph
