@@ -29,3 +29,8 @@ __all__ = [
     "table_from_counts", "EM", "SharedGroup", "read_em", "read_tab", "bic_n_neurons", "fit_som", "plot_bic",
     "chain_inference", "ChainResult", "data_log_likelihood",
 ]
+
+from .grid import grid_marginals  # noqa: E402
+from .iterative import ReentryResult, chain_marginals, iterate_reentry  # noqa: E402
+
+__all__ += ["grid_marginals", "chain_marginals", "iterate_reentry", "ReentryResult"]

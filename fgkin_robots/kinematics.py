@@ -11,41 +11,14 @@ import numpy as np
 
 from fgkin.errors import DataError
 
+from ._data import as_array as _as_array
+from ._data import to_output as _out
+
 __all__ = ["Omnibot", "PlanarArm", "DHChain", "dimitri_right_arm", "UnreachableError"]
 
 
 class UnreachableError(DataError):
     """A pose the arm cannot reach (with its elbow-down branch and joint limits)."""
-
-
-def _as_array(x, columns, what):
-    try:
-        import pandas as pd
-    except ImportError:  # pragma: no cover
-        pd = None
-    frame = pd is not None and isinstance(x, pd.DataFrame)
-    if frame:
-        missing = [c for c in columns if c not in x.columns]
-        if missing:
-            raise DataError(f"{what}: missing columns {missing}")
-        a = x[list(columns)].to_numpy(dtype=float)
-    else:
-        a = np.atleast_2d(np.asarray(x, dtype=float))
-    if a.ndim != 2 or a.shape[1] != len(columns):
-        raise DataError(f"{what}: expected an (N, {len(columns)}) array with columns {list(columns)}, got {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        raise DataError(f"{what}: column {columns[c]!r} row {r} is {a[r, c]} (NaN or infinite)")
-    return a, frame
-
-
-def _out(a, columns, frame):
-    if frame:
-        import pandas as pd
-
-        return pd.DataFrame(a, columns=list(columns))
-    return a
 
 
 class Omnibot:

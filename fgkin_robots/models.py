@@ -9,31 +9,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import fgkin
-from fgkin import DataError, NotFittedError, PopulationCode
+from fgkin import DataError, NotFittedError
+from fgkin.grid import grid_marginals
 
+from ._data import as_array, make_codes, output_width, rows_in_range, to_output
 from .kinematics import Omnibot, PlanarArm
+from .markov import MarkovChainIK
 
 __all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes", "rows_in_range"]
-
-
-def _frame(x, columns, what):
-    import pandas as pd
-
-    if isinstance(x, pd.DataFrame):
-        missing = [c for c in columns if c not in x.columns]
-        if missing:
-            raise DataError(f"{what}: missing columns {missing}")
-        return x[list(columns)].to_numpy(dtype=float), True
-    a = np.atleast_2d(np.asarray(x, dtype=float))
-    if a.shape[1] != len(columns):
-        raise DataError(f"{what}: expected an (N, {len(columns)}) array ({', '.join(columns)}), got {a.shape}")
-    return a, False
-
-
-def output_width(n_states, at_50):
-    """Output tuning width in spacings: ``at_50`` at K = 50, the same fraction of
-    the range at other K, never below one spacing."""
-    return max(1.0, at_50 * (n_states - 1) / 49)
 
 
 def check_query(code, values):
@@ -45,13 +28,6 @@ def check_query(code, values):
         raise DataError(f"query column {code.name!r} row {i}: {v[i]:.6g} is outside the learned range "
                         f"[{code.low:.6g}, {code.high:.6g}]")
     return v
-
-
-def rows_in_range(codes, frame, columns):
-    """Boolean mask of the rows of ``frame`` whose ``columns`` all lie within
-    the ranges of the learned ``codes`` (a dict name -> code): the queries a
-    model can answer without :func:`check_query` raising."""
-    return np.all([(frame[c] >= codes[c].low) & (frame[c] <= codes[c].high) for c in columns], axis=0)
 
 
 def _fit_forward(model, forward_cls, df):
@@ -78,18 +54,6 @@ def _refined(model, start, target, low=None):
 
     out, model.residual_ = refine_on(model.forward_, start, target, model.refine, low=low)
     return out
-
-
-def make_codes(df, columns, n_states, margin=0.0, width_factor=1.0):
-    """One uniform population code per column, spanning the column's range (plus ``margin`` of it),
-    with tuning widths ``width_factor`` times the spacing of the centres."""
-    codes = []
-    for c in columns:
-        x = df[c].to_numpy(dtype=float)
-        lo, hi = float(np.min(x)), float(np.max(x))
-        pad = (hi - lo) * margin + 1e-9 * max(1.0, abs(hi), abs(lo))
-        codes.append(PopulationCode(c, lo - pad, hi + pad, n_states, width_factor=width_factor))
-    return codes
 
 
 class StarModel:
@@ -191,7 +155,7 @@ class StarModel:
     def beliefs(self, x):
         """Posterior beliefs over each output's neurons: {output: (N, K)}."""
         self._check()
-        a, _ = _frame(x, self.inputs, f"{type(self).__name__}.predict")
+        a, _ = as_array(x, self.inputs, f"{type(self).__name__}.predict")
         ev = {}
         for j, c in enumerate(self.inputs):
             ev[c] = self.codes_[c].encode(check_query(self.codes_[c], a[:, j]))
@@ -200,12 +164,10 @@ class StarModel:
 
     def predict(self, x):
         """Decoded outputs for queries x (N, len(inputs)) or a DataFrame; same type back."""
-        import pandas as pd
-
-        _, frame = _frame(x, self.inputs, f"{type(self).__name__}.predict")
+        _, frame = as_array(x, self.inputs, f"{type(self).__name__}.predict")
         b = self.beliefs(x)
         out = np.column_stack([self.codes_[o].decode(np.atleast_2d(b[o]), self.decode) for o in self.outputs])
-        return pd.DataFrame(out, columns=list(self.outputs)) if frame else out
+        return to_output(out, self.outputs, frame)
 
 
 class OmnibotIK(StarModel):
@@ -247,11 +209,9 @@ class OmnibotIK(StarModel):
     def predict(self, x):
         """Wheel commands for body velocities x (N, 3) or a DataFrame; same type back.
         With ``refine``, the BP answer refined on the learned forward model."""
-        import pandas as pd
-
-        a, frame = _frame(x, self.inputs, "OmnibotIK.predict")
+        a, frame = as_array(x, self.inputs, "OmnibotIK.predict")
         out = _refined(self, super().predict(a), a)
-        return pd.DataFrame(out, columns=list(self.outputs)) if frame else out
+        return to_output(out, self.outputs, frame)
 
 
 class OmnibotFK(StarModel):
@@ -362,8 +322,6 @@ class ArmIK:
             raise ValueError("a sequence of pose_width_factor candidates needs structure='decoupled'")
         _fit_forward(self, ArmFK, df)
         if self.structure == "markov":
-            from .markov import MarkovChainIK
-
             self.model_ = MarkovChainIK(self.n_states, decode=self.decode).fit(df)
         elif self.structure == "decoupled":
             self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, self.n_states, decode=self.decode,
@@ -383,11 +341,11 @@ class ArmIK:
         prior += self.pseudo_count
         if self.elbow_down:
             prior[:, joints[1].centres < 0, :] = 0.0
-        self.prior_ = prior / prior.sum()
+        self.prior_ = (prior / prior.sum()).ravel()
         tabs = []
         for c in counts:
             c += self.pseudo_count
-            c /= c.sum(axis=3, keepdims=True)          # P(p | theta)
+            c /= c.sum(axis=3, keepdims=True)          # P(p | theta), stored p-major: (K, K^3)
             tabs.append(np.ascontiguousarray(c.reshape(-1, K).T))
         self.tables_ = np.stack(tabs)
         self.model_ = None
@@ -396,35 +354,28 @@ class ArmIK:
         if not hasattr(self, "model_"):
             raise NotFittedError("ArmIK: call fit before predict")
 
-    def beliefs(self, x):
-        """Marginal beliefs over each joint's neurons, {joint: (N, K)} (structure 'full')."""
-        from ._kernels import joint_posterior_marginals
+    def beliefs(self, x, *, return_log_z: bool = False):
+        """Marginal beliefs over each joint's neurons, {joint: (N, K)} (structure 'full').
 
+        The exact posterior over the K^3 joint grid given the pose codes
+        (:func:`fgkin.grid.grid_marginals`, what BP on the star with the grid
+        at its centre computes). With ``return_log_z`` also each query's log
+        evidence mass log Z (N,)."""
         self._check()
-        a, _ = _frame(x, PlanarArm.pose, "ArmIK.predict")
-        idx, val, nnz = [], [], []
-        for j, name in enumerate(PlanarArm.pose):
-            code = self.codes_[name]
-            i_, v_, n_ = code.encode_sparse(check_query(code, a[:, j]))
-            idx.append(i_)
-            val.append(v_)
-            nnz.append(n_)
-        W = max(i.shape[1] for i in idx)
-        pad = lambda arrs, dt: np.stack([np.pad(z, ((0, 0), (0, W - z.shape[1]))) for z in arrs]).astype(dt)
+        a, _ = as_array(x, PlanarArm.pose, "ArmIK.predict")
+        ev = [self.codes_[n].encode(check_query(self.codes_[n], a[:, j])) for j, n in enumerate(PlanarArm.pose)]
         K = self.n_states
-        m1, m2, m3, lm = joint_posterior_marginals(self.prior_.ravel(), self.tables_, pad(idx, np.int64),
-                                                   pad(val, np.float64), np.stack(nnz), K, K, K)
-        if not np.all(np.isfinite(lm)):
-            i = int(np.flatnonzero(~np.isfinite(lm))[0])
+        marg, log_z = grid_marginals(self.prior_, self.tables_, ev, (K, K, K))
+        if not return_log_z and not np.all(np.isfinite(log_z)):
+            i = int(np.flatnonzero(~np.isfinite(log_z))[0])
             raise fgkin.EvidenceError(f"query row {i}: pose {tuple(a[i])} has zero probability under the model")
-        return dict(zip(PlanarArm.joints, (m1, m2, m3)))
+        out = dict(zip(PlanarArm.joints, marg))
+        return (out, log_z) if return_log_z else out
 
     def predict(self, x):
         """Joint angles for poses x (N, 3) or a DataFrame (x, y, alpha); same type back."""
-        import pandas as pd
-
         self._check()
-        a, frame = _frame(x, PlanarArm.pose, "ArmIK.predict")
+        a, frame = as_array(x, PlanarArm.pose, "ArmIK.predict")
         if self.model_ is not None:
             out = np.asarray(self.model_.predict(a))
             if self.structure == "markov":
@@ -433,7 +384,7 @@ class ArmIK:
             b = self.beliefs(a)
             out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
         out = _refined(self, out, a, low=self._refine_low())
-        return pd.DataFrame(out, columns=list(PlanarArm.joints)) if frame else out
+        return to_output(out, PlanarArm.joints, frame)
 
     def _refine_low(self):
         """Lower joint bounds of the refinement beyond the learned range: theta2 >= 0 with ``elbow_down``."""
@@ -475,6 +426,6 @@ class KNNRegressor:
         return self
 
     def predict(self, x):
-        a, _ = _frame(x, self.inputs, "KNNRegressor.predict")
+        a, _ = as_array(x, self.inputs, "KNNRegressor.predict")
         _, i = self.tree_.query((a - self.lo_) / self.span_, k=self.k_)
         return self.Y_[i.reshape(len(a), -1)].mean(axis=1)

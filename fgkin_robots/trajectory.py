@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fgkin import DataError
-
+from ._data import as_array
 from .kinematics import PlanarArm
 
 __all__ = ["rectangle", "follow_path", "tracking_error", "plot_path"]
@@ -22,22 +21,8 @@ def rectangle(lo: float = 10.0, hi: float = 30.0, step: float = 0.5, alpha: floa
 
 
 def _path_array(path, alpha):
-    import pandas as pd
-
-    if isinstance(path, pd.DataFrame):
-        cols = ["x", "y", "alpha"] if "alpha" in path.columns else ["x", "y"]
-        missing = [c for c in ("x", "y") if c not in path.columns]
-        if missing:
-            raise DataError(f"path DataFrame needs columns x and y (and optionally alpha); missing {missing}")
-        path = path[cols].to_numpy(dtype=float)
-    p = np.atleast_2d(np.asarray(path, dtype=float))
-    if p.ndim != 2 or p.shape[1] not in (2, 3):
-        raise DataError(f"path must be (N, 2) or (N, 3), got shape {p.shape}")
-    if p.shape[1] == 2:
-        p = np.column_stack([p, np.full(len(p), alpha)])
-    if not np.all(np.isfinite(p)):
-        raise DataError(f"path row {int(np.flatnonzero(~np.isfinite(p).all(axis=1))[0])} is not finite")
-    return p
+    """(N, 3) targets from an (N, 2) / (N, 3) array or a DataFrame with x, y (and optionally alpha)."""
+    return as_array(path, ("x", "y", "alpha"), "path", defaults={"alpha": alpha})[0]
 
 
 def follow_path(ik, path, *, alpha: float = 0.0, learned_fk=None, arm: PlanarArm | None = None):

@@ -44,8 +44,7 @@ def test_algorithm_1_iterations_reduce_the_divergence(babble):
     one = MarkovChainIK(25, max_iter=1).fit(train)
     one.predict(test[list(arm.pose)])
     many = MarkovChainIK(25, max_iter=60, threshold=1e-7)
-    many.T1_, many.T2_, many.T3_, many.N2_ = one.T1_, one.T2_, one.T3_, one.N2_
-    many.pose_codes_, many.joint_codes_ = one.pose_codes_, one.joint_codes_
+    many.graphs_, many.pose_codes_, many.joint_codes_ = one.graphs_, one.pose_codes_, one.joint_codes_
     many.predict(test[list(arm.pose)])
     assert np.median(many.divergence_) < 1e-7 < 1e-2 < np.median(one.divergence_)
 
@@ -66,3 +65,24 @@ def test_rectangle_and_user_paths(babble):
     assert len(out) == 20 and tracking_error(out)["analytic_max_cm"] < 4.0
     with pytest.raises(fgkin.DataError, match=r"\(N, 2\) or \(N, 3\)"):
         follow_path(ik, np.zeros((3, 5)))
+
+
+def test_pose_evidence_reduces_the_counts_as_a_plain_sum_over_grid_cells(babble):
+    """The chain a query sees, from BP on the learned star factors, against the
+    direct sum over the active pose-grid cells of the joint soft counts."""
+    arm, train, test = babble
+    K, p = 8, 1e-6
+    m = MarkovChainIK(K, pose_states=12, pseudo_count=p).fit(train.iloc[:20000])
+    q = test[list(arm.pose)].to_numpy()[:20]
+    q = q[np.all([(q[:, d] >= c.low) & (q[:, d] <= c.high) for d, c in enumerate(m.pose_codes_)], axis=0)]
+    prior, trans = m._reduce(q)
+    pose, (t1, t2, t3) = m.pose_codes_, m.joint_codes_
+    c12, c23 = (c.reshape(12**3, K, K) for c in fgkin.count_tables([pose + [t1, t2], pose + [t2, t3]],
+                                                                    train.iloc[:20000]))
+    zi, zw, nnz = encode_grid(pose, q)
+    for b in range(len(q)):
+        r12 = np.einsum("c,cij->ij", zw[b, :nnz[b]], c12[zi[b, :nnz[b]]])
+        r23 = np.einsum("c,cij->ij", zw[b, :nnz[b]], c23[zi[b, :nnz[b]]])
+        np.testing.assert_allclose(prior[b], r12.sum(axis=1) + p, rtol=1e-9)
+        np.testing.assert_allclose(trans[b, 0], (r12 + p) / (r12.sum(axis=1, keepdims=True) + K * p), rtol=1e-9)
+        np.testing.assert_allclose(trans[b, 1], (r23 + p) / (r23.sum(axis=1, keepdims=True) + K * p), rtol=1e-9)

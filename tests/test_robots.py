@@ -252,3 +252,30 @@ def test_omnibot_factor_graph_beats_knn_at_k50():
     fg = nrmse(truth, OmnibotIK(n_states=50).fit(train).predict(query))
     knn = nrmse(truth, KNNRegressor(bot.body, bot.wheels).fit(train).predict(query))
     assert np.all(fg < knn), (fg, knn)
+
+
+def test_full_arm_model_posterior_equals_a_dense_numpy_posterior():
+    """Fig. 7c's model answered by BP on the engine, against the posterior over
+    the K^3 joint grid written out densely: prior(theta) * prod_p e_p . P(p | theta)."""
+    arm = PlanarArm()
+    train = arm.babble(20000, seed=31)
+    K = 6
+    ik = ArmIK(K, "full").fit(train)
+    q = arm.babble(40, seed=32)
+    q = q[np.all([(q[c] >= ik.codes_[c].low) & (q[c] <= ik.codes_[c].high) for c in arm.pose], axis=0)]
+    bel, log_z = ik.beliefs(q[list(arm.pose)], return_log_z=True)
+    joints, pose = [ik.codes_[j] for j in arm.joints], [ik.codes_[p] for p in arm.pose]
+    prior, *counts = fgkin.count_tables([joints] + [joints + [p] for p in pose], train)
+    prior = prior + ik.pseudo_count
+    prior[:, joints[1].centres < 0, :] = 0.0
+    prior /= prior.sum()
+    cond = [(c + ik.pseudo_count) / (c + ik.pseudo_count).sum(axis=3, keepdims=True) for c in counts]
+    for r in range(len(q)):
+        post = prior.copy()
+        for p, c in zip(pose, cond):
+            post *= c @ p.encode([q[p.name].iloc[r]])[0]
+        z = post.sum()
+        post /= z
+        for j, axes in zip(arm.joints, ((1, 2), (0, 2), (0, 1))):
+            np.testing.assert_allclose(bel[j][r], post.sum(axis=axes), rtol=1e-9, atol=1e-15)
+        assert log_z[r] == pytest.approx(np.log(z), rel=1e-9)

@@ -1,0 +1,163 @@
+"""Exact posteriors over the joint grid of a few parent variables, given soft evidence on their children.
+
+The fully constrained arm model (Fig. 7c of Dearden et al.) conditions every
+observed variable p on all the parents theta = (theta_1, ..., theta_d):
+``P(theta | e) ~ prior(theta) prod_p sum_k e_p[k] P(p = k | theta)``. As a
+factor graph this is a star with the joint grid (prod K_i states) at its
+centre, which BP answers exactly with one message per child; this module is
+that computation specialised to the shape: each child's table is stored
+child-state-major so a message is a few contiguous row sums over the grid
+(only the evidence's active states are visited), and the parents' marginals
+are summed from the grid posterior without materialising it per query.
+:func:`fgkin.infer` on the same graph gives the same answer (the tests check
+it) at several times the cost on grids of 10^4-10^5 cells.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numba import njit, prange
+
+from ._numba import JIT, PJIT
+from .errors import EvidenceError, ModelError
+
+__all__ = ["grid_marginals"]
+
+
+@njit(**JIT)
+def _add_rows(table, idx, val, nnz, acc):
+    """acc = sum over the active states c of val[c] * table[idx[c]] (table (Kp, M))."""
+    acc[:] = 0.0
+    for c in range(nnz):
+        w = val[c]
+        row = table[idx[c]]
+        for m in range(acc.shape[0]):
+            acc[m] += w * row[m]
+
+
+@njit(**PJIT)
+def _grid_kernel(prior, tables, ev_idx, ev_val, ev_nnz, card, out, log_z):
+    P = tables.shape[0]
+    B = ev_idx.shape[1]
+    M = prior.shape[0]
+    D = card.shape[0]
+    offs = np.zeros(D + 1, np.int64)
+    for i in range(D):
+        offs[i + 1] = offs[i] + card[i]
+    for b in prange(B):
+        post = prior.copy()
+        acc = np.empty(M)
+        for p in range(P):
+            _add_rows(tables[p], ev_idx[p, b], ev_val[p, b], ev_nnz[p, b], acc)
+            for m in range(M):
+                post[m] *= acc[m]
+        s = 0.0
+        for m in range(M):
+            s += post[m]
+        if not s > 0.0:
+            log_z[b] = -np.inf
+            continue
+        log_z[b] = np.log(s)
+        inv = 1.0 / s
+        digit = np.zeros(D, np.int64)
+        for m in range(M):
+            v = post[m] * inv
+            for i in range(D):
+                out[b, offs[i] + digit[i]] += v
+            j = D - 1           # next cell in C order: the last parent varies fastest
+            while j >= 0:
+                digit[j] += 1
+                if digit[j] < card[j]:
+                    break
+                digit[j] = 0
+                j -= 1
+
+
+def _sparse(ev):
+    """Active states of each evidence row: idx, val (B, W) and counts (B,)."""
+    nz = ev > 0
+    nnz = nz.sum(axis=1)
+    W = max(1, int(nnz.max()))
+    order = np.argsort(~nz, axis=1, kind="stable")[:, :W]
+    return order, np.take_along_axis(ev, order, axis=1) * (np.arange(W)[None, :] < nnz[:, None]), nnz
+
+
+def grid_marginals(prior, tables: Sequence, evidence: Sequence, cardinalities: Sequence[int]):
+    """Marginals of the parents of a star model given soft evidence on its children.
+
+    Parameters
+    ----------
+    prior : array_like, shape ``cardinalities`` or (M,)
+        Non-negative potential over the parents' joint grid, M = prod K_i
+        cells in C order (the last parent varies fastest).
+    tables : ndarray (P, K, M) or sequence of P arrays (K_p, M)
+        ``tables[p][k, m]`` = P(child p = k | grid cell m) (any non-negative
+        table). A stacked float64 array is used without a copy.
+    evidence : sequence of P arrays, each (B, K_p)
+        Likelihoods of the children's states per query (e.g. population codes).
+    cardinalities : sequence of int
+        K_1, ..., K_d of the parents.
+
+    Returns
+    -------
+    marginals : list of d ndarrays (B, K_i)
+        P(theta_i | e) per query.
+    log_z : ndarray (B,)
+        log sum_theta prior(theta) prod_p e_p . P(p | theta); -inf where the
+        evidence has zero probability (those rows' marginals are all zero).
+
+    Raises
+    ------
+    ModelError
+        Shapes that do not agree, negative or non-finite tables.
+    EvidenceError
+        Evidence of the wrong shape or negative, naming the child.
+    """
+    card = np.asarray(cardinalities, dtype=np.int64)
+    M = int(np.prod(card))
+    prior = np.ascontiguousarray(np.asarray(prior, dtype=np.float64).reshape(-1))
+    if prior.shape != (M,):
+        raise ModelError(f"prior has {prior.size} cells, the grid {M}")
+    if isinstance(tables, np.ndarray) and tables.ndim == 3:
+        T = np.ascontiguousarray(tables, dtype=np.float64)     # no copy for a stacked float64 table
+    else:
+        tabs = [np.asarray(t, dtype=np.float64) for t in tables]
+        for p, t in enumerate(tabs):
+            if t.ndim != 2:
+                raise ModelError(f"table of child {p} has shape {t.shape}, expected (K, {M})")
+        T = np.zeros((len(tabs), max(t.shape[0] for t in tabs), M))
+        for p, t in enumerate(tabs):
+            T[p, :t.shape[0], :t.shape[1]] = t[:, :M]
+            if t.shape[1] != M:
+                raise ModelError(f"table of child {p} has shape {t.shape}, expected (K, {M})")
+    if T.shape[2] != M:
+        raise ModelError(f"tables have {T.shape[2]} grid cells, the grid {M}")
+    if len(evidence) != T.shape[0]:
+        raise ModelError(f"{T.shape[0]} tables but {len(evidence)} evidence arrays (one per child)")
+    if not (T.min() >= 0 and np.isfinite(T.sum())) or not (prior.min() >= 0 and np.isfinite(prior.sum())):
+        raise ModelError("prior and tables must be finite and non-negative")
+    idx, val, nnz = [], [], []
+    B = None
+    for p, e in enumerate(evidence):
+        e = np.asarray(e, dtype=np.float64)
+        if e.ndim != 2 or e.shape[1] > T.shape[1]:
+            raise EvidenceError(f"evidence of child {p} has shape {e.shape}, expected (B, K) with K <= {T.shape[1]}")
+        if B is not None and e.shape[0] != B:
+            raise EvidenceError(f"evidence of child {p} has {e.shape[0]} rows, child 0 has {B}")
+        if not np.all(np.isfinite(e)) or np.any(e < 0):
+            raise EvidenceError(f"evidence of child {p} must be finite and non-negative")
+        B = e.shape[0]
+        i, v, n = _sparse(e)
+        idx.append(i)
+        val.append(v)
+        nnz.append(n)
+    W = max(i.shape[1] for i in idx)
+    pad = lambda arrs, dt: np.stack([np.pad(a, ((0, 0), (0, W - a.shape[1]))) for a in arrs]).astype(dt)
+    out = np.zeros((B, int(card.sum())))
+    log_z = np.empty(B)
+    _grid_kernel(prior, T, pad(idx, np.int64), pad(val, np.float64), np.stack(nnz).astype(np.int64), card, out,
+                 log_z)
+    offs = np.concatenate([[0], np.cumsum(card)])
+    return [out[:, offs[i]:offs[i + 1]] for i in range(len(card))], log_z
