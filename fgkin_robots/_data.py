@@ -54,10 +54,11 @@ def as_array(x, columns: Sequence[str], what: str, *, defaults: Mapping[str, flo
     defaults = dict(defaults or {})
     frame = isinstance(x, pd.DataFrame)
     if frame:
-        missing = [c for c in columns if c not in x.columns and c not in defaults]
+        names = {str(c): c for c in x.columns}     # columns named by numbers are found by their str()
+        missing = [c for c in columns if c not in names and c not in defaults]
         if missing:
             raise DataError(f"{what}: missing columns {missing}")
-        a = np.column_stack([x[c].to_numpy(dtype=float) if c in x.columns else np.full(len(x), defaults[c])
+        a = np.column_stack([x[names[c]].to_numpy(dtype=float) if c in names else np.full(len(x), defaults[c])
                              for c in columns]) if len(columns) else np.zeros((len(x), 0))
     else:
         try:

@@ -134,8 +134,9 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
             for K in ((25,) if quick else (15, 25)):
                 m = _run(rows, preds, "arm", "fg-markov", K, noise, lambda K=K: ArmIK(K, "markov"), train, test,
                          arm.pose, arm.joints)
-                log.write(f"markov K={K}: Algorithm 1 iterations median {np.median(m.n_iter_):.0f}, "
-                          f"max {m.n_iter_.max()}; final KL median {np.median(m.divergence_):.2e}\n")
+                info = m.predict(test[list(arm.pose)].to_numpy(), return_info=True)[1]
+                log.write(f"markov K={K}: Algorithm 1 iterations median {np.median(info['n_iter']):.0f}, "
+                          f"max {info['n_iter'].max()}; final KL median {np.median(info['divergence']):.2e}\n")
                 if K == 25:
                     markov25 = m
             fk = ArmFK(n_states=50, width_factor=0.4, output_width_factor=1.0).fit(train)

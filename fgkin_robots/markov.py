@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 import fgkin
-from fgkin import NotFittedError
 from fgkin.iterative import chain_marginals, iterate_reentry
 
-from ._data import as_array, make_codes, to_output
+from ._data import make_codes
+from ._estimator import KinematicsEstimator, posterior_std
 from .kinematics import PlanarArm
 
 __all__ = ["MarkovChainIK", "encode_grid"]
+
+EPS = 1e-9   # added to every cell of the pair factors (so no pose has zero mass), subtracted from the answers
 
 
 def encode_grid(codes, values):
@@ -35,19 +37,20 @@ def encode_grid(codes, values):
 
 
 def _pair_graph(pose, name, counts):
-    """Star factor graph f(x, y, alpha, (theta_a, theta_b)) holding joint soft counts.
+    """Star factor graph f(x, y, alpha, (theta_a, theta_b)) holding joint soft counts (plus EPS).
 
-    The joint pair is one variable of K*K states, listed first so that it is
-    the root of the two-pass tree schedule: a query with the pose as evidence
-    then costs one factor-to-variable message over the active pose cells."""
+    The joint pair is one variable of K*K states, named so that it sorts first
+    (the two-pass tree schedule's root is the first variable by name): a query
+    with the pose as evidence then costs one factor-to-variable message over
+    the active pose cells."""
     K2 = counts.shape[-1] * counts.shape[-2]
     pair = fgkin.Variable(name, K2)
     g = fgkin.FactorGraph([pair] + list(pose))
-    g.add_factor([c.name for c in pose] + [name], counts.reshape(counts.shape[:-2] + (K2,)), name=f"f{name}")
+    g.add_factor([c.name for c in pose] + [name], counts.reshape(counts.shape[:-2] + (K2,)) + EPS, name=f"f{name}")
     return g
 
 
-class MarkovChainIK:
+class MarkovChainIK(KinematicsEstimator):
     """Inverse kinematics by the Markov chain theta1 -> theta2 -> theta3 with the
     desired pose Z = (x, y, alpha) as evidence (Fig. 8), solved by Algorithm 1.
 
@@ -62,62 +65,132 @@ class MarkovChainIK:
     backward phase and the belief update (eqs. 16-17), re-entering each
     decoded joint as a population-coded factor f_theta_n, until the KL
     divergence between consecutive beliefs (summed over the joints) is below
-    ``threshold`` or ``max_iter`` is reached.
+    ``tol`` or ``max_iter`` is reached.
 
-    Attributes
+    Parameters
     ----------
-    n_iter_ : ndarray of shape (N,)
-        Iterations of Algorithm 1 per query of the last :meth:`predict`.
-    divergence_ : ndarray of shape (N,)
-        The final KL divergence per query.
+    n_states : int
+        Neurons per joint code (K).
+    pose_states : int
+        Neurons per pose code.
+    width_factor, pose_width_factor : float
+        Tuning widths of the joint and pose codes, in spacings.
+    tol : float
+        KL stopping threshold of Algorithm 1 (nats, summed over the joints).
+    max_iter : int
+        Iteration cap of Algorithm 1.
+    pseudo_count : float
+        Added to the reduced counts before conditioning.
+    decode : str
+        Readout of the joints' beliefs.
+    strict : bool
+        Raise on a query beyond the learned range instead of a NaN row.
+
+    Notes
+    -----
+    ``predict(X, return_info=True)`` returns, per query, Algorithm 1's
+    iterations (``n_iter``), final divergence (``divergence``) and whether it
+    met ``tol`` (``converged``).
     """
 
     def __init__(self, n_states: int = 25, *, pose_states: int = 40, width_factor: float = 0.6,
-                 pose_width_factor: float = 0.5, threshold: float = 1e-4, max_iter: int = 30,
-                 pseudo_count: float = 1e-6, decode: str = "peak"):
+                 pose_width_factor: float = 0.5, tol: float = 1e-4, max_iter: int = 30,
+                 pseudo_count: float = 1e-6, decode: str = "peak", strict: bool = False):
         self.n_states = n_states
         self.pose_states = pose_states
         self.width_factor = width_factor
         self.pose_width_factor = pose_width_factor
-        self.threshold = threshold
+        self.tol = tol
         self.max_iter = max_iter
         self.pseudo_count = pseudo_count
         self.decode = decode
+        self.strict = strict
 
-    def fit(self, df):
-        """Learn the chain's factors from a babbling DataFrame; returns self."""
-        pose = make_codes(df, PlanarArm.pose, self.pose_states, 0.0, self.pose_width_factor)
-        joints = make_codes(df, PlanarArm.joints, self.n_states, 0.0, self.width_factor)
+    def _io(self):
+        return PlanarArm.pose, PlanarArm.joints
+
+    def fit(self, X, y=None):
+        """Learn the chain's factors from a babbling DataFrame (or poses X and joints y); returns self."""
+        self._check_params(n_states=self.n_states, decode=self.decode,
+                           widths=(self.width_factor, self.pose_width_factor))
+        self._check_params(n_states=self.pose_states)
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1 or not self.tol >= 0:
+            raise ValueError(f"MarkovChainIK: max_iter must be >= 1 and tol >= 0, got {self.max_iter!r}, "
+                             f"{self.tol!r}")
+        df = self._training_frame(X, y)
+        K, Z = int(self.n_states), int(self.pose_states)
+        self._check_cells("MarkovChainIK", [(Z, Z, Z, K, K)])
+        pose = make_codes(df, PlanarArm.pose, Z, 0.0, self.pose_width_factor)
+        joints = make_codes(df, PlanarArm.joints, K, 0.0, self.width_factor)
         self.pose_codes_, self.joint_codes_ = pose, joints
         t1, t2, t3 = joints
         c12, c23 = fgkin.count_tables([pose + [t1, t2], pose + [t2, t3]], df)
         self.graphs_ = (_pair_graph(pose, "(theta1,theta2)", c12), _pair_graph(pose, "(theta2,theta3)", c23))
         return self
 
-    def _reduce(self, a):
-        """The chain of one query per row of ``a``: prior (B, K) of theta1 and the
-        conditionals (B, 2, K, K), from the pose evidence."""
-        K, p = self.n_states, self.pseudo_count
+    def _input_codes(self):
+        return self.pose_codes_
+
+    def _pairs(self, a):
+        """Per pair factor: the joint pair's soft counts near each pose (B, K, K) and log Z (B,)."""
+        K = int(self.n_states)
         ev = {c.name: c.encode(a[:, d]) for d, c in enumerate(self.pose_codes_)}
-        raw = []
+        out = []
         for g in self.graphs_:
             name = g.compile().var_names[0]
             res = fgkin.infer(g, ev, query=[name])
-            # the joint pair's soft counts near the pose: normalised belief times the evidence mass (log Z)
-            raw.append(np.asarray(res.marginals[name]).reshape(-1, K, K) * np.exp(res.log_z)[:, None, None])
+            # soft counts = normalised belief times the evidence mass, minus the EPS every cell carries
+            raw = np.asarray(res.marginals[name]).reshape(-1, K, K) * np.exp(res.log_z)[:, None, None] - EPS
+            out.append((np.maximum(raw, 0.0), np.asarray(res.log_z)))
+        return out
+
+    def _reduce(self, a):
+        """The chain of one query per row of ``a``: prior (B, K) of theta1 and the
+        conditionals (B, 2, K, K), from the pose evidence."""
+        K, p = int(self.n_states), self.pseudo_count
+        raw = [r for r, _ in self._pairs(a)]
         n1 = raw[0].sum(axis=2)
         trans = np.stack([(r + p) / (r.sum(axis=2, keepdims=True) + K * p) for r in raw], axis=1)
         return n1 + p, trans
 
-    def predict(self, x):
-        """Joint angles for desired poses (N, 3) or a DataFrame (x, y, alpha); same type back."""
-        if not hasattr(self, "graphs_"):
-            raise NotFittedError("MarkovChainIK: call fit before predict")
-        a, frame = as_array(x, PlanarArm.pose, "MarkovChainIK.predict")
-        for d, c in enumerate(self.pose_codes_):
-            c.check_values(a[:, d], f"MarkovChainIK.predict: query column {c.name!r}")
-        prior, trans = self._reduce(a)
+    def _log_z(self, q):
+        return np.mean([lz for _, lz in self._pairs(q)], axis=0)
+
+    def _answer_rows(self, q):
+        """(joints, std, log Z, info) for clipped poses q."""
+        if len(q) == 0:
+            return self._none_answered()
+        prior, trans = self._reduce(q)
         res = iterate_reentry(lambda rows, f: chain_marginals(prior[rows], trans[rows], f)[0], self.joint_codes_,
-                              len(a), threshold=self.threshold, max_iter=self.max_iter, decode=self.decode)
-        self.n_iter_, self.divergence_, self.beliefs_ = res.n_iter, res.divergence, res.beliefs
-        return to_output(res.estimates, PlanarArm.joints, frame)
+                              len(q), threshold=self.tol, max_iter=int(self.max_iter), decode=self.decode)
+        std = np.column_stack([posterior_std(c, res.beliefs[:, n]) for n, c in enumerate(self.joint_codes_)])
+        info = {"n_iter": res.n_iter, "divergence": res.divergence, "converged": res.converged}
+        return res.estimates, std, None, info
+
+    def predict(self, X, return_std: bool = False, return_info: bool = False):
+        """Joint angles (rad) for desired poses (N, 3) or a DataFrame (x, y, alpha); the same type back.
+
+        ``return_std``: the final beliefs' standard deviation per joint (rad);
+        ``return_info``: a dict with ``n_iter``, ``divergence``, ``converged`` and ``outside`` per query."""
+        self._fitted("graphs_")
+        q, ok, frame = self._queries(X, self.pose_codes_, "MarkovChainIK.predict")
+        out, std, _, extra = self._answer_rows(q[ok])
+        info = None
+        if return_info:
+            info = {"outside": ~ok}
+            for k, v in extra.items():
+                v = np.asarray(v)
+                full = np.zeros(len(ok), dtype=v.dtype) if v.dtype.kind != "f" else np.full(len(ok), np.nan)
+                full[ok] = v
+                info[k] = full
+        return self._answer(out, ok, frame, std, info, return_std)
+
+    def score_samples(self, X):
+        """Reachability score per query (N,): the mean log Z of the pose under the two pair factors."""
+        self._fitted("graphs_")
+        q, ok, _ = self._queries(X, self.pose_codes_, "MarkovChainIK.score_samples")
+        s = np.full(len(ok), -np.inf)
+        if not ok.any():
+            return s
+        s[ok] = self._log_z(q[ok])
+        return s

@@ -1,4 +1,16 @@
-"""Factor-graph kinematic models learned from motor babbling (scikit-learn style)."""
+"""Factor-graph kinematic models learned from motor babbling (scikit-learn estimators).
+
+Every estimator here is a scikit-learn regressor: keyword parameters stored by
+``__init__``, ``fit(X, y)`` (arrays or DataFrames) or ``fit(df)`` (a babbling
+DataFrame with the model's named columns) returning ``self``, learned state in
+attributes ending in ``_``, and ``predict`` storing nothing. ``predict(X,
+return_std=True)`` adds the posterior standard deviation of each output;
+``score_samples(X)`` is the reachability score of each query (log Z, the log
+evidence mass of the query under the learned model: the babbling near it);
+queries within a code width of the learned range are answered (clipped into
+it), rows beyond are NaN with an :class:`OutOfRangeWarning` (``strict=True``
+raises instead), and no other row of the batch is lost.
+"""
 
 from __future__ import annotations
 
@@ -9,25 +21,16 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import fgkin
-from fgkin import DataError, NotFittedError
+from fgkin import DataError
 from fgkin.grid import grid_marginals
 
-from ._data import as_array, make_codes, output_width, rows_in_range, to_output
+from ._data import make_codes, output_width, rows_in_range
+from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std
 from .kinematics import Omnibot, PlanarArm
 from .markov import MarkovChainIK
 
-__all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes", "rows_in_range"]
-
-
-def check_query(code, values):
-    """Query values for a learned code, or a DataError naming the column and first row outside its range."""
-    v = np.asarray(values, dtype=float)
-    bad = ~((v >= code.low) & (v <= code.high))
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise DataError(f"query column {code.name!r} row {i}: {v[i]:.6g} is outside the learned range "
-                        f"[{code.low:.6g}, {code.high:.6g}]")
-    return v
+__all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes", "rows_in_range",
+           "OutOfRangeWarning", "MarkovChainIK"]
 
 
 def _fit_forward(model, forward_cls, df):
@@ -43,20 +46,19 @@ def _fit_forward(model, forward_cls, df):
 
 
 def _refined(model, start, target, low=None):
-    """``start`` after ``model.refine`` Gauss-Newton steps on ``model.forward_``
-    (recording ``model.residual_``), or ``start`` itself without refinement."""
+    """(``start`` after ``model.refine`` monotone Gauss-Newton steps on ``model.forward_``,
+    the residuals) or (``start``, None) without refinement."""
     if not model.refine:
-        model.__dict__.pop("residual_", None)   # no stale residuals from an earlier refined call
-        return start
+        return start, None
     if not hasattr(model, "forward_"):
-        raise NotFittedError(f"{type(model).__name__}: refine > 0 needs the forward model; fit with refine > 0")
+        raise NotFittedError(f"{type(model).__name__}: refine > 0 needs the forward model; "
+                                   f"fit with refine > 0")
     from .refine import refine_on
 
-    out, model.residual_ = refine_on(model.forward_, start, target, model.refine, low=low)
-    return out
+    return refine_on(model.forward_, start, target, model.refine, low=low)
 
 
-class StarModel:
+class StarModel(KinematicsEstimator):
     """One star-shaped factor graph per output: f(inputs..., output) learned as
     joint soft counts (Fig. 6's decoupling); a query is exact BP with the
     inputs' population codes as soft evidence, batched over queries.
@@ -67,10 +69,17 @@ class StarModel:
 
     Parameters
     ----------
-    inputs, outputs : sequence of str
-        Column names.
+    inputs, outputs : sequence of str, optional
+        Column names (for ``fit(df)`` on a babbling DataFrame). Without them
+        ``fit(X, y)`` names the columns ``x0, x1, ...`` and ``y0, ...``.
     n_states : int
-        Neurons per population code.
+        Neurons per population code (K); a table has K^(n_inputs + 1) cells.
+    pseudo_count : float
+        Added to every table cell.
+    decode : {"peak", "local", "mean", "argmax"}
+        Readout of the output beliefs (:meth:`fgkin.PopulationCode.decode`).
+    margin : float
+        Codes span each column's range plus this fraction of it.
     width_factor : float or sequence of float
         Tuning width of the input codes relative to the spacing of their
         centres. A sequence is a set of candidates: ``fit`` then picks the one
@@ -79,23 +88,28 @@ class StarModel:
         average the noise out.
     output_width_factor : float, optional
         The same for the output codes (default: ``width_factor``).
-    validation_fraction, max_validation, seed
+    validation_fraction, max_validation, random_state
         The validation split when choosing a width: that fraction of the rows,
-        at most ``max_validation`` of them, drawn with ``seed``.
+        at most ``max_validation`` of them, drawn with ``random_state``.
+    strict : bool
+        Raise :class:`fgkin.DataError` on a query beyond the learned range
+        instead of answering NaN for its row.
 
     Attributes
     ----------
-    codes_, graphs_ : the learned codes and one factor graph per output.
+    codes_, graphs_ : the learned codes (name -> code) and one factor graph per output.
+    inputs_, outputs_ : the column names used.
     width_factor_ : float, the input width used.
     validation_nrmse_ : dict width -> mean validation NRMSE in % (only when choosing).
     """
 
-    def __init__(self, inputs: Sequence[str], outputs: Sequence[str], n_states: int = 50,
-                 pseudo_count: float = 1e-9, decode: str = "peak", margin: float = 0.0,
+    def __init__(self, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
+                 n_states: int = 50, *, pseudo_count: float = 1e-9, decode: str = "peak", margin: float = 0.0,
                  width_factor: float | Sequence[float] = 1.0, output_width_factor: float | None = None,
-                 validation_fraction: float = 0.2, max_validation: int = 2000, seed: int = 0):
-        self.inputs = tuple(inputs)
-        self.outputs = tuple(outputs)
+                 validation_fraction: float = 0.2, max_validation: int = 2000, random_state: int = 0,
+                 strict: bool = False):
+        self.inputs = inputs
+        self.outputs = outputs
         self.n_states = n_states
         self.pseudo_count = pseudo_count
         self.decode = decode
@@ -104,11 +118,19 @@ class StarModel:
         self.output_width_factor = output_width_factor
         self.validation_fraction = validation_fraction
         self.max_validation = max_validation
-        self.seed = seed
+        self.random_state = random_state
+        self.strict = strict
 
-    def fit(self, df):
-        """Learn the tables from a babbling DataFrame; returns self."""
+    def fit(self, X, y=None):
+        """Learn the tables from a babbling DataFrame ``X`` (or inputs X and outputs y); returns self."""
+        self._check_params(n_states=self.n_states, decode=self.decode,
+                           widths=(self.width_factor, self.output_width_factor),
+                           fraction=self.validation_fraction)
+        df = self._training_frame(X, y)
+        K = int(self.n_states)
+        self._check_cells(type(self).__name__, [(K,) * (len(self.inputs_) + 1)])
         widths = [float(w) for w in np.atleast_1d(self.width_factor)]
+        self.__dict__.pop("validation_nrmse_", None)
         if len(widths) > 1:
             self.validation_nrmse_ = self._validate(df, widths)
             self.width_factor_ = min(self.validation_nrmse_, key=self.validation_nrmse_.get)
@@ -120,16 +142,17 @@ class StarModel:
     def _validate(self, df, widths):
         from .metrics import nrmse
 
-        perm = np.random.default_rng(self.seed).permutation(len(df))
+        perm = np.random.default_rng(self.random_state).permutation(len(df))
         nv = max(1, min(self.max_validation, int(len(df) * self.validation_fraction)))
         val, train = df.iloc[perm[:nv]], df.iloc[perm[nv:]]
         scores = {}
         for w in widths:
             probe = copy.copy(self)
             probe._fit_tables(train, w)
-            inside = rows_in_range(probe.codes_, val, self.inputs)
-            pred = StarModel.predict(probe, val.loc[inside, list(self.inputs)].to_numpy())   # the BP answer
-            scores[w] = float(np.mean(nrmse(val.loc[inside, list(self.outputs)].to_numpy(), pred)) * 100)
+            inside = rows_in_range(probe.codes_, val, self.inputs_)
+            b, _ = StarModel._posterior(probe, val.loc[inside, list(self.inputs_)].to_numpy())   # the BP answer
+            pred = np.column_stack([probe.codes_[o].decode(b[o], self.decode) for o in self.outputs_])
+            scores[w] = float(np.mean(nrmse(val.loc[inside, list(self.outputs_)].to_numpy(), pred)) * 100)
         return scores
 
     def _output_width(self, width):
@@ -138,36 +161,87 @@ class StarModel:
 
     def _fit_tables(self, df, width):
         ow = self._output_width(width)
-        codes = (make_codes(df, self.inputs, self.n_states, self.margin, width)
-                 + make_codes(df, self.outputs, self.n_states, self.margin, ow))
+        K = int(self.n_states)
+        codes = (make_codes(df, self.inputs_, K, self.margin, width)
+                 + make_codes(df, self.outputs_, K, self.margin, ow))
         self.codes_ = {c.name: c for c in codes}
         self.graphs_ = {}
-        scopes = [[self.codes_[c] for c in self.inputs + (o,)] for o in self.outputs]
-        for o, scope, counts in zip(self.outputs, scopes, fgkin.count_tables(scopes, df)):
+        scopes = [[self.codes_[c] for c in self.inputs_ + (o,)] for o in self.outputs_]
+        for o, scope, counts in zip(self.outputs_, scopes, fgkin.count_tables(scopes, df)):
             g = fgkin.FactorGraph(scope)
             g.add_factor([c.name for c in scope], counts + self.pseudo_count, name=f"f_{o}")
             self.graphs_[o] = g
 
-    def _check(self):
-        if not hasattr(self, "graphs_"):
-            raise NotFittedError(f"{type(self).__name__}: call fit before predict")
+    def _input_codes(self):
+        return [self.codes_[c] for c in self.inputs_]
 
-    def beliefs(self, x):
-        """Posterior beliefs over each output's neurons: {output: (N, K)}."""
-        self._check()
-        a, _ = as_array(x, self.inputs, f"{type(self).__name__}.predict")
-        ev = {}
-        for j, c in enumerate(self.inputs):
-            ev[c] = self.codes_[c].encode(check_query(self.codes_[c], a[:, j]))
-        return {o: fgkin.infer(g, ev, query=[o], compute_log_z=False).marginals[o]
-                for o, g in self.graphs_.items()}
+    def _posterior(self, q):
+        """Beliefs {output: (N, K)} and log Z (N,), the mean over the outputs' graphs, for clipped queries q."""
+        if len(q) == 0:
+            return {o: np.zeros((0, self.n_states)) for o in self.outputs_}, np.zeros(0)
+        ev = {c: self.codes_[c].encode(q[:, j]) for j, c in enumerate(self.inputs_)}
+        beliefs, log_z = {}, np.zeros(len(q))
+        for o, g in self.graphs_.items():
+            res = fgkin.infer(g, ev, query=[o])
+            beliefs[o] = np.atleast_2d(res.marginals[o])
+            log_z += np.atleast_1d(res.log_z) / len(self.graphs_)
+        return beliefs, log_z
 
-    def predict(self, x):
-        """Decoded outputs for queries x (N, len(inputs)) or a DataFrame; same type back."""
-        _, frame = as_array(x, self.inputs, f"{type(self).__name__}.predict")
-        b = self.beliefs(x)
-        out = np.column_stack([self.codes_[o].decode(np.atleast_2d(b[o]), self.decode) for o in self.outputs])
-        return to_output(out, self.outputs, frame)
+    def beliefs(self, X):
+        """Posterior beliefs over each output's neurons, {output: (N, K)} (NaN rows for flagged queries)."""
+        self._fitted("graphs_")
+        q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.beliefs")
+        b, _ = self._posterior(q[ok])
+        out = {}
+        for o, m in b.items():
+            full = np.full((len(ok), m.shape[1]), np.nan)
+            full[ok] = m
+            out[o] = full
+        return out
+
+    def _bp_answer(self, q):
+        """Decoded outputs (N, n_out), their posterior std and log Z for clipped queries."""
+        if len(q) == 0:
+            return self._none_answered()[:3]
+        b, log_z = self._posterior(q)
+        out = np.column_stack([self.codes_[o].decode(b[o], self.decode) for o in self.outputs_])
+        std = np.column_stack([posterior_std(self.codes_[o], b[o]) for o in self.outputs_])
+        return out, std, log_z
+
+    def predict(self, X, return_std: bool = False):
+        """Decoded outputs for queries X (N, n_inputs) or a DataFrame; the same type back.
+
+        Parameters
+        ----------
+        X : array_like (N, n_inputs) or DataFrame with the input columns
+        return_std : bool
+            Also return the posterior standard deviation of each output (output units).
+
+        Returns
+        -------
+        y : ndarray (N, n_outputs) (or (N,) for a model fitted on a 1-D y) or DataFrame
+            NaN in the rows flagged by :meth:`outside_range`.
+        std : same shape, only with ``return_std``.
+        """
+        self._fitted("graphs_")
+        q, ok, frame = self._queries(X, self._input_codes(), f"{type(self).__name__}.predict")
+        out, std, _ = self._bp_answer(q[ok])
+        return self._answer(out, ok, frame, std, return_std=return_std)
+
+    def score_samples(self, X):
+        """Reachability score per query: log Z, the log of the query's evidence mass under the
+        learned model (high where the babbling was dense, very low where the model never saw
+        data); -inf for the rows flagged by :meth:`outside_range`. Shape (N,)."""
+        self._fitted("graphs_")
+        q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.score_samples")
+        s = np.full(len(ok), -np.inf)
+        if not ok.any():
+            return s
+        s[ok] = self._posterior(q[ok])[1]
+        return s
+
+    def __repr__(self, N_CHAR_MAX=700):
+        return super().__repr__(N_CHAR_MAX)
 
 
 class OmnibotIK(StarModel):
@@ -185,52 +259,112 @@ class OmnibotIK(StarModel):
 
     ``refine`` and ``forward_widths`` work as in :class:`ArmIK`: ``fit`` also
     learns the forward model (:class:`OmnibotFK`, ``forward_``) and ``predict``
-    takes that many Gauss-Newton steps on it from the BP answer, recording
-    ``residual_``. A width validation split scores the BP answer."""
+    takes that many Gauss-Newton steps on it from the BP answer (a step is kept
+    only if it lowers the forward model's residual); ``predict(...,
+    return_info=True)`` returns those residuals. A width validation split
+    scores the BP answer. Other parameters as in :class:`StarModel`."""
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
                  output_width_factor: float | None = None, refine: int = 0,
-                 forward_widths: tuple[float | Sequence[float], float] = (0.5, 2.5), **kw):
-        super().__init__(Omnibot.body, Omnibot.wheels, n_states, width_factor=width_factor,
-                         output_width_factor=output_width_factor, **kw)
+                 forward_widths: tuple = (0.5, 2.5), pseudo_count: float = 1e-9, decode: str = "peak",
+                 margin: float = 0.0, validation_fraction: float = 0.2, max_validation: int = 2000,
+                 random_state: int = 0, strict: bool = False):
+        self.n_states = n_states
+        self.width_factor = width_factor
+        self.output_width_factor = output_width_factor
         self.refine = refine
         self.forward_widths = forward_widths
+        self.pseudo_count = pseudo_count
+        self.decode = decode
+        self.margin = margin
+        self.validation_fraction = validation_fraction
+        self.max_validation = max_validation
+        self.random_state = random_state
+        self.strict = strict
+
+    def _io(self):
+        return Omnibot.body, Omnibot.wheels
 
     def _output_width(self, width):
         if self.output_width_factor is None:
             return output_width(self.n_states, 2.5)
         return self.output_width_factor
 
-    def fit(self, df):
+    def fit(self, X, y=None):
         """Learn the tables (and, with ``refine``, the forward model) from babbling; returns self."""
-        _fit_forward(self, OmnibotFK, df)
-        return super().fit(df)
+        super().fit(X, y)
+        _fit_forward(self, OmnibotFK, self._training_frame(X, y))
+        return self
 
-    def predict(self, x):
-        """Wheel commands for body velocities x (N, 3) or a DataFrame; same type back.
-        With ``refine``, the BP answer refined on the learned forward model."""
-        a, frame = as_array(x, self.inputs, "OmnibotIK.predict")
-        out = _refined(self, super().predict(a), a)
-        return to_output(out, self.outputs, frame)
+    def predict(self, X, return_std: bool = False, return_info: bool = False):
+        """Wheel commands (rpm) for body velocities X (N, 3: cm/s, cm/s, rad/s) or a DataFrame.
+
+        With ``refine``, the BP answer refined on the learned forward model.
+        ``return_std``: the BP posterior's standard deviation per wheel (rpm).
+        ``return_info``: also a dict with ``residual`` (N,), the refined answers'
+        forward-model residual (fractions of the velocity ranges; None unrefined)
+        and ``outside`` (N,), the flagged rows."""
+        self._fitted("graphs_")
+        q, ok, frame = self._queries(X, self._input_codes(), "OmnibotIK.predict")
+        out, std, _ = self._bp_answer(q[ok])
+        out, residual = _refined(self, out, q[ok]) if ok.any() else (out, None if not self.refine else np.zeros(0))
+        info = None
+        if return_info:
+            info = {"outside": ~ok, "residual": None}
+            if residual is not None:
+                info["residual"] = np.full(len(ok), np.nan)
+                info["residual"][ok] = residual
+        return self._answer(out, ok, frame, std, info, return_std)
 
 
 class OmnibotFK(StarModel):
-    """Forward kinematics of the omnidirectional robot: wheels to body velocity."""
+    """Forward kinematics of the omnidirectional robot: wheels (rpm) to body velocity.
+    Parameters as in :class:`StarModel`."""
 
-    def __init__(self, n_states: int = 50, **kw):
-        super().__init__(Omnibot.wheels, Omnibot.body, n_states, **kw)
+    def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
+                 output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
+                 margin: float = 0.0, validation_fraction: float = 0.2, max_validation: int = 2000,
+                 random_state: int = 0, strict: bool = False):
+        self.n_states = n_states
+        self.width_factor = width_factor
+        self.output_width_factor = output_width_factor
+        self.pseudo_count = pseudo_count
+        self.decode = decode
+        self.margin = margin
+        self.validation_fraction = validation_fraction
+        self.max_validation = max_validation
+        self.random_state = random_state
+        self.strict = strict
+
+    def _io(self):
+        return Omnibot.wheels, Omnibot.body
 
 
 class ArmFK(StarModel):
-    """Forward model of the arm, Fig. 7c: each pose variable (x, y, alpha) a
-    factor of the three joints, f(theta1, theta2, theta3, p)."""
+    """Forward model of the arm, Fig. 7c: each pose variable (x, y in cm, alpha in rad)
+    a factor of the three joints, f(theta1, theta2, theta3, p). Parameters as in :class:`StarModel`."""
 
-    def __init__(self, n_states: int = 50, **kw):
-        super().__init__(PlanarArm.joints, PlanarArm.pose, n_states, **kw)
+    def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
+                 output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
+                 margin: float = 0.0, validation_fraction: float = 0.2, max_validation: int = 2000,
+                 random_state: int = 0, strict: bool = False):
+        self.n_states = n_states
+        self.width_factor = width_factor
+        self.output_width_factor = output_width_factor
+        self.pseudo_count = pseudo_count
+        self.decode = decode
+        self.margin = margin
+        self.validation_fraction = validation_fraction
+        self.max_validation = max_validation
+        self.random_state = random_state
+        self.strict = strict
+
+    def _io(self):
+        return PlanarArm.joints, PlanarArm.pose
 
 
-class ArmIK:
-    """Inverse kinematics of the planar arm: gripper pose (x, y, alpha) to joints.
+class ArmIK(KinematicsEstimator):
+    """Inverse kinematics of the planar arm: gripper pose (x, y in cm, alpha in rad) to joints (rad).
 
     Parameters
     ----------
@@ -243,16 +377,14 @@ class ArmIK:
         P(theta) from the babbling times the elbow-down constraint
         (theta2 >= 0). A query puts the pose's population codes on x, y and
         alpha and computes the exact sum-product posterior over the K^3 joint
-        grid (what BP on this loopy graph approximates; K^3 cells are far
-        fewer than loopy BP would visit on these 4-ary factors), then decodes
-        each joint's marginal.
+        grid (:func:`fgkin.grid.grid_marginals`), then decodes each joint's marginal.
         ``"decoupled"``: one star factor f(x, y, alpha, theta_i) per joint
-        (:class:`StarModel`, narrow pose codes), exact BP on each tree; the
-        more accurate of the two in the benchmark.
+        (:class:`StarModel`, narrow pose codes), exact BP on each tree.
         ``"markov"``: the Markov chain theta1 -> theta2 -> theta3 of Fig. 8
         with the pose as evidence, solved by Algorithm 1
-        (:class:`fgkin_robots.markov.MarkovChainIK`); iterations and final
-        KL divergence per query are in ``n_iter_`` and ``divergence_``.
+        (:class:`fgkin_robots.markov.MarkovChainIK`, ``tol`` and ``max_iter``);
+        ``predict(..., return_info=True)`` gives iterations and final KL
+        divergence per query.
     width_factor : float, optional
         Tuning width of the joint codes relative to their spacing; default 0.6
         for ``"full"`` (the joints are its parents) and, for ``"decoupled"``
@@ -260,15 +392,18 @@ class ArmIK:
         mixture), ``max(1, 3.0 (K - 1) / 49)``: 3.0 at K = 50, about 6% of each
         joint's range (validation NRMSE at K = 50: 1.73% at 1.0, 1.47% at 3.0;
         at K = 30: 2.30% at 1.0, 2.17% at 1.8; ``benchmarks/kinematics_choices.py``).
+        ``"markov"`` uses 0.6 by default.
     pose_width_factor : float or sequence of float
         Tuning width of the pose codes relative to their spacing. With
         ``"decoupled"`` a sequence is a set of candidates chosen on a
         validation split (:class:`StarModel`); the choice is then in
-        ``model_.width_factor_``.
+        ``model_.width_factor_``. ``"markov"`` uses 0.5 by default (None).
     decode : str
         Readout of the joints' marginals (see :meth:`fgkin.PopulationCode.decode`).
     elbow_down : bool
         Zero prior mass on theta2 < 0 (and, when refining, theta2 kept >= 0).
+    pseudo_count : float
+        Added to the full model's count tables.
     refine : int
         Gauss-Newton steps on the learned forward model after the BP answer
         (default 0: the paper's models as they are). With ``refine > 0``,
@@ -277,35 +412,37 @@ class ArmIK:
         each BP answer so that the decoded forward model reproduces the queried
         pose (:func:`fgkin_robots.refine.refine_inverse`: finite-difference
         Jacobians of the learned model, damping 1e-3, steps of at most two
-        spacings of the joint codes). The BP posterior has the resolution of
-        its codes and is biased where the inverse bends sharply (near the
-        stretched arm); the forward mapping is smooth over the uniformly
-        babbled joints, so its learned model is several times more accurate
-        (``benchmarks/kinematics_choices.py`` prints the validation figures
-        behind these defaults).
+        spacings of the joint codes, a step kept only if it lowers the
+        forward model's residual, so the refined answer is never worse on the
+        learned forward model than the BP answer it starts from).
     forward_widths : (float or sequence of float, float)
         Tuning widths of that forward model: its joint codes (in spacings; a
         sequence is a set of candidates chosen on a validation split of the
         forward model's own predictions, see :class:`StarModel`) and its pose
         codes (spacings at K = 50, the same fraction of the range at other K,
         see :func:`output_width`).
+    pose_states : int
+        Neurons per pose code of the ``"markov"`` structure (default 40).
+    tol, max_iter : float, int
+        Algorithm 1's KL stopping threshold and iteration cap (``"markov"``).
+    validation_fraction, random_state
+        The validation split when choosing widths (``"decoupled"``).
+    strict : bool
+        Raise on a query beyond the learned range instead of a NaN row.
 
     Attributes
     ----------
     model_ : the fitted decoupled or Markov model (None for ``"full"``).
     forward_ : :class:`ArmFK`, the learned forward model (only with ``refine``).
-    residual_ : ndarray of shape (N,)
-        After a refined ``predict``: the distance between the learned forward
-        model's pose at each answer and the query, in fractions of each pose
-        variable's range (Euclidean over x, y, alpha).
+    codes_ : dict name -> code (``"full"``); prior_, tables_ its grid prior and tables.
     """
 
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
-                 pose_width_factor: float = 0.4, decode: str = "peak", elbow_down: bool = True,
-                 pseudo_count: float = 1e-3, refine: int = 0,
-                 forward_widths: tuple[float | Sequence[float], float] = (0.5, 2.5)):
-        if structure not in ("full", "decoupled", "markov"):
-            raise ValueError(f"structure must be 'full', 'decoupled' or 'markov', got {structure!r}")
+                 pose_width_factor: float | Sequence[float] | None = 0.4, decode: str = "peak",
+                 elbow_down: bool = True, pseudo_count: float = 1e-3, refine: int = 0,
+                 forward_widths: tuple = (0.5, 2.5), pose_states: int = 40, tol: float = 1e-4,
+                 max_iter: int = 30, validation_fraction: float = 0.2, random_state: int = 0,
+                 strict: bool = False):
         self.n_states = n_states
         self.structure = structure
         self.width_factor = width_factor
@@ -315,27 +452,50 @@ class ArmIK:
         self.pseudo_count = pseudo_count
         self.refine = refine
         self.forward_widths = forward_widths
+        self.pose_states = pose_states
+        self.tol = tol
+        self.max_iter = max_iter
+        self.validation_fraction = validation_fraction
+        self.random_state = random_state
+        self.strict = strict
 
-    def fit(self, df):
-        """Learn from a babbling DataFrame (theta1..3, x, y, alpha); returns self."""
+    def _io(self):
+        return PlanarArm.pose, PlanarArm.joints
+
+    def fit(self, X, y=None):
+        """Learn from a babbling DataFrame (theta1..3, x, y, alpha) or poses X and joints y; returns self."""
+        if self.structure not in ("full", "decoupled", "markov"):
+            raise ValueError(f"structure must be 'full', 'decoupled' or 'markov', got {self.structure!r}")
         if self.structure != "decoupled" and np.ndim(self.pose_width_factor):
             raise ValueError("a sequence of pose_width_factor candidates needs structure='decoupled'")
+        self._check_params(n_states=self.n_states, decode=self.decode,
+                           widths=(self.width_factor, self.pose_width_factor), fraction=self.validation_fraction)
+        df = self._training_frame(X, y)
         _fit_forward(self, ArmFK, df)
+        K = int(self.n_states)
         if self.structure == "markov":
-            self.model_ = MarkovChainIK(self.n_states, decode=self.decode).fit(df)
+            pw = 0.5 if self.pose_width_factor is None else self.pose_width_factor
+            self.model_ = MarkovChainIK(K, pose_states=self.pose_states, decode=self.decode, tol=self.tol,
+                                        max_iter=self.max_iter, pose_width_factor=pw,
+                                        width_factor=0.6 if self.width_factor is None else self.width_factor,
+                                        strict=self.strict).fit(df)
         elif self.structure == "decoupled":
-            self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, self.n_states, decode=self.decode,
-                                    width_factor=self.pose_width_factor,
-                                    output_width_factor=(output_width(self.n_states, 3.0) if self.width_factor is None
-                                                         else self.width_factor)).fit(df)
+            self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, K, decode=self.decode,
+                                    width_factor=0.4 if self.pose_width_factor is None else self.pose_width_factor,
+                                    output_width_factor=(output_width(K, 3.0) if self.width_factor is None
+                                                         else self.width_factor),
+                                    validation_fraction=self.validation_fraction,
+                                    random_state=self.random_state, strict=self.strict).fit(df)
         else:
             self._fit_full(df)
         return self
 
     def _fit_full(self, df):
-        K = self.n_states
+        K = int(self.n_states)
+        self._check_cells("ArmIK", [(K, K, K, K)])
         joints = make_codes(df, PlanarArm.joints, K, 0.0, 0.6 if self.width_factor is None else self.width_factor)
-        pose = make_codes(df, PlanarArm.pose, K, 0.0, self.pose_width_factor)
+        pw = 0.4 if self.pose_width_factor is None else self.pose_width_factor
+        pose = make_codes(df, PlanarArm.pose, K, 0.0, pw)
         self.codes_ = {c.name: c for c in joints + pose}
         prior, *counts = fgkin.count_tables([joints] + [joints + [p] for p in pose], df)
         prior += self.pseudo_count
@@ -350,41 +510,112 @@ class ArmIK:
         self.tables_ = np.stack(tabs)
         self.model_ = None
 
-    def _check(self):
-        if not hasattr(self, "model_"):
-            raise NotFittedError("ArmIK: call fit before predict")
+    def _input_codes(self):
+        if self.model_ is None:
+            return [self.codes_[p] for p in PlanarArm.pose]
+        return self.model_._input_codes()
 
-    def beliefs(self, x, *, return_log_z: bool = False):
-        """Marginal beliefs over each joint's neurons, {joint: (N, K)} (structure 'full').
-
-        The exact posterior over the K^3 joint grid given the pose codes
-        (:func:`fgkin.grid.grid_marginals`, what BP on the star with the grid
-        at its centre computes). With ``return_log_z`` also each query's log
-        evidence mass log Z (N,)."""
-        self._check()
-        a, _ = as_array(x, PlanarArm.pose, "ArmIK.predict")
-        ev = [self.codes_[n].encode(check_query(self.codes_[n], a[:, j])) for j, n in enumerate(PlanarArm.pose)]
-        K = self.n_states
+    def _posterior_full(self, q):
+        """Joint marginals {joint: (N, K)} and log Z (N,) of the full model for clipped poses q."""
+        if len(q) == 0:
+            return {j: np.zeros((0, self.n_states)) for j in PlanarArm.joints}, np.zeros(0)
+        ev = [self.codes_[n].encode(q[:, j]) for j, n in enumerate(PlanarArm.pose)]
+        K = int(self.n_states)
         marg, log_z = grid_marginals(self.prior_, self.tables_, ev, (K, K, K))
-        if not return_log_z and not np.all(np.isfinite(log_z)):
-            i = int(np.flatnonzero(~np.isfinite(log_z))[0])
-            raise fgkin.EvidenceError(f"query row {i}: pose {tuple(a[i])} has zero probability under the model")
-        out = dict(zip(PlanarArm.joints, marg))
+        return dict(zip(PlanarArm.joints, marg)), log_z
+
+    def beliefs(self, X, *, return_log_z: bool = False):
+        """Marginal beliefs over each joint's neurons, {joint: (N, K)} (structure 'full');
+        with ``return_log_z`` also each query's log Z (N,)."""
+        self._fitted("model_")
+        if self.model_ is not None:
+            raise ValueError("ArmIK.beliefs is for structure='full'; use model_.beliefs")
+        q, ok, _ = self._queries(X, self._input_codes(), "ArmIK.beliefs")
+        b, lz = self._posterior_full(q[ok])
+        out = {}
+        for j, m in b.items():
+            out[j] = np.full((len(ok), m.shape[1]), np.nan)
+            out[j][ok] = m
+        log_z = np.full(len(ok), -np.inf)
+        log_z[ok] = lz
         return (out, log_z) if return_log_z else out
 
-    def predict(self, x):
-        """Joint angles for poses x (N, 3) or a DataFrame (x, y, alpha); same type back."""
-        self._check()
-        a, frame = as_array(x, PlanarArm.pose, "ArmIK.predict")
-        if self.model_ is not None:
-            out = np.asarray(self.model_.predict(a))
-            if self.structure == "markov":
-                self.n_iter_, self.divergence_ = self.model_.n_iter_, self.model_.divergence_
+    def _bp(self, q):
+        """(joints (N, 3), std (N, 3), log Z (N,), extra info) of the BP answer for clipped poses q."""
+        if len(q) == 0:
+            return self._none_answered()
+        if self.structure == "markov":
+            return self.model_._answer_rows(q)
+        if self.structure == "decoupled":
+            out, std, lz = self.model_._bp_answer(q)
+            return out, std, lz, {}
+        b, lz = self._posterior_full(q)
+        zero = ~np.isfinite(lz)
+        for j in PlanarArm.joints:
+            b[j][zero] = 1.0      # zero-probability poses: flat beliefs, answers replaced by NaN below
+        out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
+        std = np.column_stack([posterior_std(self.codes_[j], b[j]) for j in PlanarArm.joints])
+        out[zero] = np.nan
+        std[zero] = np.nan
+        return out, std, lz, {}
+
+    def predict(self, X, return_std: bool = False, return_info: bool = False):
+        """Joint angles (rad) for poses X (N, 3) or a DataFrame (x, y, alpha); the same type back.
+
+        Parameters
+        ----------
+        X : array_like (N, 3) or DataFrame with columns x, y (cm), alpha (rad)
+        return_std : bool
+            Also the BP posterior's standard deviation of each joint (rad).
+        return_info : bool
+            Also a dict of per-query arrays: ``outside`` (flagged rows),
+            ``residual`` (refined answers' learned-forward residual, fractions of
+            the pose ranges; None unrefined), and for ``"markov"`` ``n_iter``,
+            ``divergence`` and ``converged`` of Algorithm 1.
+
+        Returns
+        -------
+        joints [, std] [, info]; flagged rows (see :meth:`outside_range`) are NaN.
+        """
+        self._fitted("model_")
+        q, ok, frame = self._queries(X, self._input_codes(), "ArmIK.predict")
+        out, std, _, extra = self._bp(q[ok])
+        finite = np.all(np.isfinite(out), axis=1)
+        residual = None
+        if self.refine and finite.any():
+            ref, res = _refined(self, np.where(finite[:, None], out, 0.0)[finite], q[ok][finite],
+                                low=self._refine_low())
+            out[finite] = ref
+            residual = np.full(len(out), np.nan)
+            residual[finite] = res
+        info = None
+        if return_info:
+            info = {"outside": ~ok, "residual": None}
+            if residual is not None:
+                info["residual"] = np.full(len(ok), np.nan)
+                info["residual"][ok] = residual
+            for k, v in extra.items():
+                full = np.full(len(ok), np.nan if v.dtype.kind == "f" else 0, dtype=v.dtype)
+                full[ok] = v
+                info[k] = full
+        return self._answer(out, ok, frame, std, info, return_std)
+
+    def score_samples(self, X):
+        """Reachability score per query (N,): log Z of the pose under the learned model
+        (the evidence mass; the mean over the joints' graphs for ``"decoupled"``, over the
+        two pair factors for ``"markov"``); -inf for flagged rows and zero-probability poses."""
+        self._fitted("model_")
+        q, ok, _ = self._queries(X, self._input_codes(), "ArmIK.score_samples")
+        s = np.full(len(ok), -np.inf)
+        if not ok.any():
+            return s
+        if self.structure == "full":
+            s[ok] = self._posterior_full(q[ok])[1]
+        elif self.structure == "decoupled":
+            s[ok] = self.model_._posterior(q[ok])[1]
         else:
-            b = self.beliefs(a)
-            out = np.column_stack([self.codes_[j].decode(b[j], self.decode) for j in PlanarArm.joints])
-        out = _refined(self, out, a, low=self._refine_low())
-        return to_output(out, PlanarArm.joints, frame)
+            s[ok] = self.model_._log_z(q[ok])
+        return s
 
     def _refine_low(self):
         """Lower joint bounds of the refinement beyond the learned range: theta2 >= 0 with ``elbow_down``."""
@@ -398,34 +629,85 @@ class ArmIK:
         return [-np.inf, 0.0, -np.inf]
 
 
-class KNNRegressor:
+class KNNRegressor(KinematicsEstimator):
     """k-nearest-neighbour regression on range-scaled inputs (scipy KD-tree),
-    k chosen on a validation split: the simple learned baseline."""
+    k chosen on a validation split: the simple learned baseline.
 
-    def __init__(self, inputs, outputs, ks=(1, 2, 3, 5, 8, 13, 21), val_fraction=0.2, seed=0):
-        self.inputs, self.outputs, self.ks = tuple(inputs), tuple(outputs), tuple(ks)
-        self.val_fraction, self.seed = val_fraction, seed
+    Parameters
+    ----------
+    inputs, outputs : sequence of str, optional
+        Column names for ``fit(df)``; without them ``fit(X, y)``.
+    ks : sequence of int
+        Candidate numbers of neighbours.
+    validation_fraction : float
+        Fraction of the rows held out to choose k.
+    random_state : int
+        Seed of that split.
+    strict : bool
+        Raise on a query beyond the training range instead of a NaN row.
+    """
 
-    def fit(self, df):
-        X = df[list(self.inputs)].to_numpy(float)
-        Y = df[list(self.outputs)].to_numpy(float)
-        self.lo_, self.span_ = X.min(0), np.ptp(X, 0) + 1e-12
-        rng = np.random.default_rng(self.seed)
-        perm = rng.permutation(len(X))
-        nv = int(len(X) * self.val_fraction)
+    def __init__(self, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
+                 ks: Sequence[int] = (1, 2, 3, 5, 8, 13, 21), *, validation_fraction: float = 0.2,
+                 random_state: int = 0, strict: bool = False):
+        self.inputs = inputs
+        self.outputs = outputs
+        self.ks = ks
+        self.validation_fraction = validation_fraction
+        self.random_state = random_state
+        self.strict = strict
+
+    def fit(self, X, y=None):
+        """Build the tree and choose k on a validation split; returns self."""
+        self._check_params(fraction=self.validation_fraction)
+        ks = [int(k) for k in self.ks]
+        if not ks or min(ks) < 1:
+            raise ValueError(f"KNNRegressor: ks must be positive integers, got {self.ks!r}")
+        df = self._training_frame(X, y)
+        Xa = df[list(self.inputs_)].to_numpy(float)
+        Y = df[list(self.outputs_)].to_numpy(float)
+        self.lo_, self.span_ = Xa.min(0), np.ptp(Xa, 0) + 1e-12
+        perm = np.random.default_rng(self.random_state).permutation(len(Xa))
+        nv = min(len(Xa) - 1, max(1, int(len(Xa) * self.validation_fraction)))
         va, tr = perm[:nv], perm[nv:]
-        tree = cKDTree((X[tr] - self.lo_) / self.span_)
+        tree = cKDTree((Xa[tr] - self.lo_) / self.span_)
         err = {}
-        for k in self.ks:
-            _, i = tree.query((X[va] - self.lo_) / self.span_, k=k)
+        for k in ks:
+            k_ = min(k, len(tr))
+            _, i = tree.query((Xa[va] - self.lo_) / self.span_, k=k_)
             pred = Y[tr][i.reshape(len(va), -1)].mean(axis=1)
             err[k] = np.mean(((pred - Y[va]) / (np.ptp(Y, 0) + 1e-12)) ** 2)
-        self.k_ = min(err, key=err.get)
-        self.tree_ = cKDTree((X - self.lo_) / self.span_)
+        self.k_ = min(min(err, key=err.get), len(Xa))
+        self.tree_ = cKDTree((Xa - self.lo_) / self.span_)
         self.Y_ = Y
+        self.codes_ = {c: fgkin.PopulationCode(c, lo, lo + max(sp, 1e-9), 2, widths=max(sp, 1e-9) / 49)
+                       for c, lo, sp in zip(self.inputs_, self.lo_, self.span_)}
         return self
 
-    def predict(self, x):
-        a, _ = as_array(x, self.inputs, "KNNRegressor.predict")
-        _, i = self.tree_.query((a - self.lo_) / self.span_, k=self.k_)
-        return self.Y_[i.reshape(len(a), -1)].mean(axis=1)
+    def _input_codes(self):
+        # two-neuron codes spanning the training range, 1/49 of it wide (a K = 50 code's spacing): they
+        # mark the range and "a code width" beyond it, as for the factor graphs
+        return [self.codes_[c] for c in self.inputs_]
+
+    def _neighbours(self, q):
+        d, i = self.tree_.query((q - self.lo_) / self.span_, k=self.k_)
+        return d.reshape(len(q), -1), i.reshape(len(q), -1)
+
+    def predict(self, X, return_std: bool = False):
+        """Mean output of the k nearest training samples; ``return_std``: their standard deviation."""
+        self._fitted("tree_")
+        q, ok, frame = self._queries(X, self._input_codes(), "KNNRegressor.predict")
+        _, i = self._neighbours(q[ok])
+        nb = self.Y_[i].reshape(len(i), -1, len(self.outputs_))
+        return self._answer(nb.mean(axis=1), ok, frame, nb.std(axis=1), return_std=return_std)
+
+    def score_samples(self, X):
+        """Minus the log of the mean scaled distance to the k nearest training samples (N,)."""
+        self._fitted("tree_")
+        q, ok, _ = self._queries(X, self._input_codes(), "KNNRegressor.score_samples")
+        s = np.full(len(ok), -np.inf)
+        if not ok.any():
+            return s
+        d, _ = self._neighbours(q[ok])
+        s[ok] = -np.log(d.mean(axis=1) + 1e-12)
+        return s

@@ -24,7 +24,7 @@ __all__ = ["refine_inverse", "refine_on"]
 
 def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, low, high, *,
                    n_iter: int = 2, damping: float = 1e-3, max_step: float = 0.04, fd_step: float = 0.003,
-                   target_scale=None):
+                   target_scale=None, monotone: bool = True):
     """Refine inverse solutions so that ``forward(x)`` matches ``target``.
 
     Each iteration linearises the forward model by one-sided finite
@@ -33,7 +33,10 @@ def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, l
     at once, in coordinates where each input spans [0, 1] of ``[low, high]``
     and each output is divided by ``target_scale``. A step longer than
     ``max_step`` in any input is shortened to it, and the solution stays
-    inside the bounds.
+    inside the bounds. With ``monotone`` (default) a query keeps a step only
+    if it lowers that query's residual (a rejected step is halved and tried
+    again, twice at most), so the answer is never worse, on the forward
+    model, than ``start``.
 
     Parameters
     ----------
@@ -57,6 +60,8 @@ def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, l
         Scale of each output, e.g. its learned range (default 1: the outputs'
         own units). Fixed per model, so that an answer does not depend on
         which other queries share the batch.
+    monotone : bool
+        Accept a query's step only if its residual falls (default True).
 
     Returns
     -------
@@ -89,8 +94,9 @@ def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, l
     f = lambda v: np.asarray(forward(to_x(v)), dtype=float) / scale
     goal = t / scale
     eye = np.eye(d)
+    f0 = f(u)
+    res = np.linalg.norm(goal - f0, axis=1)
     for _ in range(n_iter):
-        f0 = f(u)
         r = goal - f0
         J = np.empty((n, r.shape[1], d))
         for j in range(d):
@@ -104,11 +110,23 @@ def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, l
         step = np.linalg.solve(A, g[..., None])[..., 0]
         longest = np.abs(step).max(axis=1, keepdims=True)
         step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
-        u = np.clip(u + step, 0.0, 1.0)
-    return to_x(u), np.linalg.norm(goal - f(u), axis=1)
+        todo = np.arange(n)
+        for _half in range(3 if monotone else 1):
+            # a rejected step is halved and tried again (twice at most) on the rows that rejected it
+            u_new = np.clip(u[todo] + step[todo], 0.0, 1.0)
+            f_new = f(u_new)
+            res_new = np.linalg.norm(goal[todo] - f_new, axis=1)
+            keep = res_new < res[todo] if monotone else np.ones(todo.size, bool)
+            rows = todo[keep]
+            u[rows], f0[rows], res[rows] = u_new[keep], f_new[keep], res_new[keep]
+            todo = todo[~keep]
+            if todo.size == 0:
+                break
+            step[todo] *= 0.5
+    return to_x(u), res
 
 
-def refine_on(forward_model, start, target, n_iter: int, *, low=None):
+def refine_on(forward_model, start, target, n_iter: int, *, low=None, monotone: bool = True):
     """:func:`refine_inverse` on a fitted star forward model (:class:`~fgkin_robots.models.StarModel`).
 
     The bounds are the ranges of the model's input codes (raised to ``low``
@@ -117,10 +135,10 @@ def refine_on(forward_model, start, target, n_iter: int, *, low=None):
     Returns ``(x, residual)`` as :func:`refine_inverse` does.
     """
     codes = forward_model.codes_
-    lo = np.array([codes[c].low for c in forward_model.inputs])
-    hi = np.array([codes[c].high for c in forward_model.inputs])
+    lo = np.array([codes[c].low for c in forward_model.inputs_])
+    hi = np.array([codes[c].high for c in forward_model.inputs_])
     if low is not None:
         lo = np.maximum(lo, np.asarray(low, dtype=float))
-    scale = np.array([codes[c].high - codes[c].low for c in forward_model.outputs])
+    scale = np.array([codes[c].high - codes[c].low for c in forward_model.outputs_])
     return refine_inverse(forward_model.predict, start, target, lo, hi, n_iter=int(n_iter), damping=1e-3,
-                          max_step=2.0 / (forward_model.n_states - 1), target_scale=scale)
+                          max_step=2.0 / (forward_model.n_states - 1), target_scale=scale, monotone=monotone)

@@ -28,13 +28,16 @@ def test_grid_evidence_is_the_product_of_the_codes():
 def test_markov_chain_ik_converges_and_is_accurate(babble):
     arm, train, test = babble
     ik = ArmIK(n_states=25, structure="markov").fit(train)
-    pred = ik.predict(test[list(arm.pose)])
+    pred, info = ik.predict(test[list(arm.pose)], return_info=True)
     assert list(pred.columns) == list(arm.joints)
     err = nrmse(test[list(arm.joints)].to_numpy(), pred.to_numpy())
     assert np.all(err < 0.05), err
-    assert ik.n_iter_.shape == (len(test),) and ik.n_iter_.min() >= 1
-    assert np.all(ik.divergence_[ik.n_iter_ < 30] < 1e-4)   # Algorithm 1 stopped on its threshold
-    assert np.median(ik.n_iter_) <= 10
+    n_iter, div = info["n_iter"], info["divergence"]
+    assert n_iter.shape == (len(test),) and n_iter.min() >= 1
+    assert np.all(div[n_iter < 30] < 1e-4)   # Algorithm 1 stopped on its threshold
+    np.testing.assert_array_equal(info["converged"], div < 1e-4)
+    assert np.median(n_iter) <= 10
+    assert not hasattr(ik, "n_iter_") and not hasattr(ik.model_, "n_iter_")   # predict stores nothing
 
 
 def test_algorithm_1_iterations_reduce_the_divergence(babble):
@@ -42,11 +45,10 @@ def test_algorithm_1_iterations_reduce_the_divergence(babble):
     consecutive beliefs falls below the threshold only with the iterations."""
     arm, train, test = babble
     one = MarkovChainIK(25, max_iter=1).fit(train)
-    one.predict(test[list(arm.pose)])
-    many = MarkovChainIK(25, max_iter=60, threshold=1e-7)
-    many.graphs_, many.pose_codes_, many.joint_codes_ = one.graphs_, one.pose_codes_, one.joint_codes_
-    many.predict(test[list(arm.pose)])
-    assert np.median(many.divergence_) < 1e-7 < 1e-2 < np.median(one.divergence_)
+    d1 = one.predict(test[list(arm.pose)], return_info=True)[1]["divergence"]
+    many = one.set_params(max_iter=60, tol=1e-7)      # the same fitted factors, more iterations
+    d2 = many.predict(test[list(arm.pose)], return_info=True)[1]["divergence"]
+    assert np.median(d2) < 1e-7 < 1e-2 < np.median(d1)
 
 
 def test_rectangle_and_user_paths(babble):

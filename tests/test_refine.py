@@ -95,14 +95,14 @@ def test_refined_arm_ik_beats_its_start_and_the_knn(babbling):
     train, test = babbling
     truth, query = test[list(ARM.joints)].to_numpy(), test[list(ARM.pose)].to_numpy()
     ik = ArmIK(30, "decoupled", refine=3).fit(train)
-    pred = ik.predict(query)
+    pred, info = ik.predict(query, return_info=True)
     refined = nrmse(truth, pred)
     plain_pred = ArmIK(30, "decoupled").fit(train).predict(query)
     plain = nrmse(truth, plain_pred)
     knn = nrmse(truth, KNNRegressor(ARM.pose, ARM.joints).fit(train).predict(query))
     assert np.all(refined < knn), (refined, knn)
     assert np.all(refined < 0.6 * plain), (refined, plain)
-    assert ik.residual_.shape == (len(query),) and np.median(ik.residual_) < 1e-3
+    assert info["residual"].shape == (len(query),) and np.median(info["residual"]) < 1e-3
     # elbow-down kept, and the gripper (analytic FK of the answers) much closer to the targets
     assert pred[:, 1].min() >= 0.0
     miss = lambda p: np.median(np.hypot(*(ARM.forward(p)[:, :2] - query[:, :2]).T))
@@ -132,8 +132,9 @@ def test_refinement_improves_every_structure(babbling, structure):
     ik = ArmIK(25, structure, refine=2).fit(train)
     refined = nrmse(truth, ik.predict(query))
     ik.refine = 0                      # the same fitted model, its BP answer alone
-    plain = nrmse(truth, ik.predict(query))
-    assert not hasattr(ik, "residual_")
+    plain_pred, info = ik.predict(query, return_info=True)
+    plain = nrmse(truth, plain_pred)
+    assert info["residual"] is None and not hasattr(ik, "residual_")
     assert np.all(refined < 0.8 * plain), (refined, plain)
 
 
@@ -146,8 +147,8 @@ def test_refined_omnibot_ik_and_refine_needs_the_forward_model():
     ik = OmnibotIK(15, refine=2).fit(train)
     test = test[rows_in_range(ik.codes_, test, bot.body)]
     truth = test[list(bot.wheels)].to_numpy()
-    refined = ik.predict(test[list(bot.body)])                      # DataFrame in, DataFrame out
-    assert list(refined.columns) == list(bot.wheels) and ik.residual_.shape == (len(test),)
+    refined, info = ik.predict(test[list(bot.body)], return_info=True)     # DataFrame in, DataFrame out
+    assert list(refined.columns) == list(bot.wheels) and info["residual"].shape == (len(test),)
     ik.refine = 0
     plain = ik.predict(test[list(bot.body)].to_numpy())
     assert np.all(nrmse(truth, refined.to_numpy()) < 0.8 * nrmse(truth, plain))

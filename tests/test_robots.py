@@ -3,6 +3,7 @@ import pandas as pd
 import pytest
 
 import fgkin
+import fgkin_robots
 from fgkin_robots import (
     ArmIK,
     DHChain,
@@ -126,8 +127,11 @@ def test_estimators_follow_sklearn_habits():
     np.testing.assert_allclose(pred_arr, pred_df.to_numpy())
     err = nrmse(test[list(bot.wheels)].to_numpy(), pred_arr)
     assert np.all(err < 0.04)  # 15 neurons, 20k samples
+    with pytest.warns(fgkin_robots.OutOfRangeWarning, match="outside the learned range"):
+        far = m.predict([[1e6, 0, 0]])
+    assert np.isnan(far).all()
     with pytest.raises(fgkin.DataError, match="outside the learned range"):
-        m.predict([[1e6, 0, 0]])
+        fgkin_robots.OmnibotIK(n_states=15, strict=True).fit(train).predict([[1e6, 0, 0]])
     fk = OmnibotFK(n_states=15).fit(train)
     assert np.all(nrmse(test[list(bot.body)].to_numpy(), fk.predict(test[list(bot.wheels)].to_numpy())) < 0.05)
 
