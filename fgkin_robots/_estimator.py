@@ -39,6 +39,13 @@ def posterior_std(code, beliefs):
     return np.sqrt(np.maximum(var, 0.0))
 
 
+def reach_score(log_z, std, codes):
+    """``log Z - mean_j log(std_j / range_j)`` per query: the evidence mass, and a bonus for a narrow posterior."""
+    span = np.array([c.high - c.low for c in codes])
+    rel = np.maximum(np.asarray(std, dtype=float) / span, 1e-12)
+    return np.asarray(log_z, dtype=float) - np.mean(np.log(rel), axis=1)
+
+
 def query_mask(codes, a):
     """Per row of the queries ``a`` (N, D) for the input ``codes`` (D,): the values
     clipped into each code's range, and a mask of the rows within one tuning

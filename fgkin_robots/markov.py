@@ -8,7 +8,7 @@ import fgkin
 from fgkin.iterative import chain_marginals, iterate_reentry
 
 from ._data import make_codes
-from ._estimator import KinematicsEstimator, posterior_std
+from ._estimator import KinematicsEstimator, posterior_std, reach_score
 from .kinematics import PlanarArm
 
 __all__ = ["MarkovChainIK", "encode_grid"]
@@ -186,11 +186,14 @@ class MarkovChainIK(KinematicsEstimator):
         return self._answer(out, ok, frame, std, info, return_std)
 
     def score_samples(self, X):
-        """Reachability score per query (N,): the mean log Z of the pose under the two pair factors."""
+        """Reachability score per query (N,): the mean log Z of the pose under the two pair
+        factors minus the mean log of the joints' relative posterior spread (see
+        :meth:`fgkin_robots.StarModel.score_samples`); -inf for flagged rows."""
         self._fitted("graphs_")
         q, ok, _ = self._queries(X, self.pose_codes_, "MarkovChainIK.score_samples")
         s = np.full(len(ok), -np.inf)
         if not ok.any():
             return s
-        s[ok] = self._log_z(q[ok])
+        _, std, _, _ = self._answer_rows(q[ok])
+        s[ok] = reach_score(self._log_z(q[ok]), std, self.joint_codes_)
         return s

@@ -25,7 +25,7 @@ from fgkin import DataError
 from fgkin.grid import grid_marginals
 
 from ._data import make_codes, output_width, rows_in_range
-from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std
+from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std, reach_score
 from .kinematics import Omnibot, PlanarArm
 from .markov import MarkovChainIK
 
@@ -229,15 +229,20 @@ class StarModel(KinematicsEstimator):
         return self._answer(out, ok, frame, std, return_std=return_std)
 
     def score_samples(self, X):
-        """Reachability score per query: log Z, the log of the query's evidence mass under the
-        learned model (high where the babbling was dense, very low where the model never saw
-        data); -inf for the rows flagged by :meth:`outside_range`. Shape (N,)."""
+        """Reachability score per query (N,): ``log Z - mean_o log(std_o / range_o)``.
+
+        log Z is the log of the query's evidence mass under the learned model
+        (the mean over the outputs' graphs): high where the babbling was dense,
+        very low where the model never saw data. The second term rewards a
+        narrow posterior (std_o the posterior standard deviation of output o,
+        range_o its learned range). -inf for the rows flagged by :meth:`outside_range`."""
         self._fitted("graphs_")
         q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.score_samples")
         s = np.full(len(ok), -np.inf)
         if not ok.any():
             return s
-        s[ok] = self._posterior(q[ok])[1]
+        _, std, log_z = self._bp_answer(q[ok])
+        s[ok] = reach_score(log_z, std, [self.codes_[o] for o in self.outputs_])
         return s
 
     def __repr__(self, N_CHAR_MAX=700):
@@ -601,20 +606,21 @@ class ArmIK(KinematicsEstimator):
         return self._answer(out, ok, frame, std, info, return_std)
 
     def score_samples(self, X):
-        """Reachability score per query (N,): log Z of the pose under the learned model
-        (the evidence mass; the mean over the joints' graphs for ``"decoupled"``, over the
-        two pair factors for ``"markov"``); -inf for flagged rows and zero-probability poses."""
+        """Reachability score per query (N,): ``log Z - mean_j log(std_j / range_j)``, log Z the
+        log evidence mass of the pose under the learned model (the mean over the joints' graphs
+        for ``"decoupled"``, over the two pair factors for ``"markov"``) and std_j the BP
+        posterior's standard deviation of joint j; -inf for flagged rows and zero-probability poses."""
         self._fitted("model_")
         q, ok, _ = self._queries(X, self._input_codes(), "ArmIK.score_samples")
         s = np.full(len(ok), -np.inf)
         if not ok.any():
             return s
-        if self.structure == "full":
-            s[ok] = self._posterior_full(q[ok])[1]
-        elif self.structure == "decoupled":
-            s[ok] = self.model_._posterior(q[ok])[1]
-        else:
-            s[ok] = self.model_._log_z(q[ok])
+        _, std, log_z, _ = self._bp(q[ok])
+        if log_z is None:
+            log_z = self.model_._log_z(q[ok])
+        codes = self.model_.joint_codes_ if self.structure == "markov" else [
+            (self.codes_ if self.model_ is None else self.model_.codes_)[j] for j in PlanarArm.joints]
+        s[ok] = reach_score(log_z, std, codes)
         return s
 
     def _refine_low(self):
