@@ -686,13 +686,13 @@ class KNNRegressor(KinematicsEstimator):
         self.k_ = min(min(err, key=err.get), len(Xa))
         self.tree_ = cKDTree((Xa - self.lo_) / self.span_)
         self.Y_ = Y
-        self.codes_ = {c: fgkin.PopulationCode(c, lo, lo + max(sp, 1e-9), 2, widths=max(sp, 1e-9) / 49)
+        self.codes_ = {c: fgkin.PopulationCode(c, lo, lo + max(sp, 1e-9), 50)
                        for c, lo, sp in zip(self.inputs_, self.lo_, self.span_)}
         return self
 
     def _input_codes(self):
-        # two-neuron codes spanning the training range, 1/49 of it wide (a K = 50 code's spacing): they
-        # mark the range and "a code width" beyond it, as for the factor graphs
+        # K = 50 codes spanning the training range (never used to encode): they mark the range and
+        # "a code width" beyond it, as for the factor graphs
         return [self.codes_[c] for c in self.inputs_]
 
     def _neighbours(self, q):
