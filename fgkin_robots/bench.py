@@ -14,6 +14,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -21,7 +22,7 @@ import pandas as pd  # noqa: E402
 
 from .kinematics import Omnibot, PlanarArm  # noqa: E402
 from .metrics import nrmse  # noqa: E402
-from .models import ArmFK, ArmIK, KNNRegressor, OmnibotIK  # noqa: E402
+from .models import ArmFK, ArmIK, KNNRegressor, OmnibotIK, OutOfRangeWarning  # noqa: E402
 from .preprocess import average_holds  # noqa: E402
 from .trajectory import follow_path, plot_path, rectangle, tracking_error  # noqa: E402
 
@@ -33,7 +34,62 @@ REFINE = {"arm": 3, "omnibot": 2}   # Gauss-Newton steps on the learned forward 
 HOLD = 100       # samples per held command in the hold-averaged noise sweep
 N_HELD = 40_000  # held commands in that sweep
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
-           "fit_s", "predict_s"]
+           "fit_s", "predict_s", "pos_rmse_cm", "pos_max_cm", "orient_rmse_rad", "n_flagged"]
+UNITS = {"theta1": "rad", "theta2": "rad", "theta3": "rad", "m1": "rpm", "m2": "rpm", "m3": "rpm", "x": "cm",
+         "y": "cm", "alpha": "rad", "vx": "cm/s", "vy": "cm/s", "w": "rad/s"}
+ARM = PlanarArm()
+
+
+def pose_errors(query, joints, arm=ARM):
+    """End-effector errors of arm IK answers through the analytic forward kinematics: position RMSE
+    and maximum (cm), orientation RMSE (rad, wrapped), over the answered (finite) rows."""
+    ok = np.all(np.isfinite(joints), axis=1)
+    if not ok.any():
+        return np.nan, np.nan, np.nan
+    reached = arm.forward(joints[ok])
+    d = np.hypot(reached[:, 0] - query[ok, 0], reached[:, 1] - query[ok, 1])
+    da = (reached[:, 2] - query[ok, 2] + np.pi) % (2 * np.pi) - np.pi
+    return float(np.sqrt(np.mean(d**2))), float(d.max()), float(np.sqrt(np.mean(da**2)))
+
+
+class _Cells:
+    """Progress over the benchmark's cells (a tqdm bar on the full run)."""
+
+    def __init__(self, total, enabled, log):
+        self.bar = None
+        if enabled:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=total, desc="fgkin-bench cells", unit="cell", file=log)
+
+    def done(self, label):
+        if self.bar is not None:
+            self.bar.set_postfix_str(label, refresh=False)
+            self.bar.update(1)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+CELLS = _Cells(0, False, None)
+
+
+def _record(rows, preds, robot, model_name, K, noise, train_n, test, ins, outs, pred, fit_s, predict_s):
+    """Rows of results.csv and the prediction frame (queried inputs, truth, answers) of one cell."""
+    query, truth = test[list(ins)].to_numpy(), test[list(outs)].to_numpy()
+    ok = np.all(np.isfinite(pred), axis=1)
+    err = nrmse(truth[ok], pred[ok]) * 100
+    pos = pose_errors(query, pred) if robot == "arm" else (np.nan, np.nan, np.nan)
+    for j, o in enumerate(outs):
+        rows.append(dict(robot=robot, model=model_name, n_states=K, noise=noise, target=o, nrmse=err[j],
+                         paper_nrmse=PAPER.get((robot, model_name, K), np.nan), n_train=train_n,
+                         n_test=len(test), fit_s=fit_s, predict_s=predict_s, pos_rmse_cm=pos[0], pos_max_cm=pos[1],
+                         orient_rmse_rad=pos[2], n_flagged=int((~ok).sum())))
+    key = f"{robot}_{model_name}_K{K}_noise{int(round(noise * 100))}"
+    preds[key] = pd.DataFrame(np.hstack([query, truth, pred]), columns=list(ins) + [f"{o}_true" for o in outs]
+                              + [f"{o}_pred" for o in outs])
+    CELLS.done(f"{robot} {model_name} K={K} noise={noise:.2f}")
 
 
 def _run(rows, preds, robot, model_name, K, noise, make, train, test, ins, outs):
@@ -41,18 +97,28 @@ def _run(rows, preds, robot, model_name, K, noise, make, train, test, ins, outs)
     model = make().fit(train)
     fit_s = time.perf_counter() - t
     t = time.perf_counter()
-    pred = np.asarray(model.predict(test[list(ins)].to_numpy()))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfRangeWarning)   # flagged rows are counted in n_flagged
+        pred = np.asarray(model.predict(test[list(ins)].to_numpy()))
     predict_s = time.perf_counter() - t
-    truth = test[list(outs)].to_numpy()
-    err = nrmse(truth, pred) * 100
-    for j, o in enumerate(outs):
-        rows.append(dict(robot=robot, model=model_name, n_states=K, noise=noise, target=o, nrmse=err[j],
-                         paper_nrmse=PAPER.get((robot, model_name, K), np.nan), n_train=len(train),
-                         n_test=len(test), fit_s=fit_s, predict_s=predict_s))
-    key = f"{robot}_{model_name}_K{K}_noise{int(round(noise * 100))}"
-    frame = pd.DataFrame(np.hstack([truth, pred]), columns=[f"{o}_true" for o in outs] + [f"{o}_pred" for o in outs])
-    preds[key] = frame
+    _record(rows, preds, robot, model_name, K, noise, len(train), test, ins, outs, pred, fit_s, predict_s)
     return model
+
+
+def _knn_refined(rows, preds, knn, refined_ik, train, test, steps):
+    """The kNN answer refined by the same monotone Gauss-Newton steps on the same learned forward model."""
+    from .refine import refine_on
+
+    query = test[list(ARM.pose)].to_numpy()
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfRangeWarning)
+        start = np.asarray(knn.predict(query))
+    ok = np.all(np.isfinite(start), axis=1)
+    pred = start.copy()
+    pred[ok] = refine_on(refined_ik.forward_, start[ok], query[ok], steps, low=refined_ik._refine_low())[0]
+    predict_s = time.perf_counter() - t
+    _record(rows, preds, "arm", "knn+fk", 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, 0.0, predict_s)
 
 
 def closed_form_rows(rows, robot, solve, test, ins, outs):
@@ -60,37 +126,53 @@ def closed_form_rows(rows, robot, solve, test, ins, outs):
     pred = np.asarray(solve(test[list(ins)].to_numpy()))
     s = time.perf_counter() - t
     err = nrmse(test[list(outs)].to_numpy(), pred) * 100
+    pos = pose_errors(test[list(ins)].to_numpy(), pred) if robot == "arm" else (np.nan, np.nan, np.nan)
     for j, o in enumerate(outs):
         rows.append(dict(robot=robot, model="closed-form", n_states=0, noise=0.0, target=o, nrmse=err[j],
-                         paper_nrmse=np.nan, n_train=0, n_test=len(test), fit_s=0.0, predict_s=s))
+                         paper_nrmse=np.nan, n_train=0, n_test=len(test), fit_s=0.0, predict_s=s,
+                         pos_rmse_cm=pos[0], pos_max_cm=pos[1], orient_rmse_rad=pos[2], n_flagged=0))
 
 
 def correlation_plot(path, frames, target, title):
+    """Estimated against true values of ``target``, one panel per model (so no K hides another)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    for label, f in frames:
-        ax.plot(f[f"{target}_true"], f[f"{target}_pred"], ".", ms=2, alpha=0.5, label=label)
+    unit = UNITS.get(target, "")
     lo = min(f[f"{target}_true"].min() for _, f in frames)
     hi = max(f[f"{target}_true"].max() for _, f in frames)
-    ax.plot([lo, hi], [lo, hi], "k-", lw=1, label="analytic (ideal)")
-    ax.set_xlabel(f"true {target}")
-    ax.set_ylabel(f"estimated {target}")
-    ax.set_title(title)
-    ax.legend(markerscale=6, fontsize=8)
+    fig, axes = plt.subplots(1, len(frames), figsize=(3.6 * len(frames) + 0.6, 3.9), sharex=True, sharey=True,
+                             squeeze=False)
+    for ax, (label, f) in zip(axes[0], frames):
+        ax.plot(f[f"{target}_true"], f[f"{target}_pred"], ".", ms=2, alpha=0.5, label=label)
+        ax.plot([lo, hi], [lo, hi], "k-", lw=1, label="analytic (ideal)")
+        ax.set_xlabel(f"true {target} ({unit})")
+        ax.set_title(label, fontsize=9)
+        ax.legend(markerscale=6, fontsize=7, loc="upper left")
+    axes[0, 0].set_ylabel(f"estimated {target} ({unit})")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
+def n_cells(quick):
+    """Number of model cells :func:`run` measures (for the progress bar)."""
+    noises = 5 if not quick else 2
+    omni = 2 + (1 if quick else 2) + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
+    arm = 3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
+    return omni + arm
+
+
 def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     """Run the whole benchmark; returns the results DataFrame (also written to ``out``)."""
+    global CELLS
     out = Path(out)
     (out / "predictions").mkdir(parents=True, exist_ok=True)
     rows, preds = [], {}
+    CELLS = _Cells(n_cells(quick), not quick, log)
     n_omni, n_arm, n_full, n_test = (40_000, 60_000, 60_000, 1000) if quick else (200_000, 200_000, 600_000, 2000)
     noises = (0.0, 0.15) if quick else (0.0, 0.05, 0.10, 0.15, 0.20)
     avg_noises = () if quick else noises   # the hold-averaged sweep: full run only
@@ -148,11 +230,15 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
             _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
                  arm.pose, arm.joints)
         # the decoupled BP answer refined on the learned forward model (Fig. 7c's factors, ArmIK(refine=...))
+        refined = {}
         for K in (refined_k["arm"] if noise == 0 else ()):
-            _run(rows, preds, "arm", "fg-decoupled+fk", K, noise,
-                 lambda K=K: ArmIK(K, "decoupled", refine=REFINE["arm"]), train, test, arm.pose, arm.joints)
-        _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
-             arm.pose, arm.joints)
+            refined[K] = _run(rows, preds, "arm", "fg-decoupled+fk", K, noise,
+                              lambda K=K: ArmIK(K, "decoupled", refine=REFINE["arm"]), train, test, arm.pose,
+                              arm.joints)
+        knn = _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
+                   arm.pose, arm.joints)
+        if noise == 0:   # the kNN answer refined on the K = 50 refined model's learned forward model
+            _knn_refined(rows, preds, knn, refined[50], train, test, REFINE["arm"])
     for noise in avg_noises:
         train = average_holds(arm.babble(N_HELD * HOLD, hold=HOLD, noise=noise, seed=seed + 7), HOLD, arm.joints)
         _run(rows, preds, "arm", f"fg-decoupled+avg{HOLD}", 50, noise,
@@ -160,6 +246,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
         _run(rows, preds, "arm", f"knn+avg{HOLD}", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train,
              test, arm.pose, arm.joints)
     log.write(f"arm done ({len(rows)} rows)\n")
+    CELLS.close()
 
     df = pd.DataFrame(rows, columns=COLUMNS)
     df.to_csv(out / "results.csv", index=False)
@@ -194,7 +281,8 @@ def summary(df):
     t = df.pivot_table(index=["robot", "model", "n_states", "noise"], columns="target", values="nrmse")
     meta = df.groupby(["robot", "model", "n_states", "noise"]).agg(
         paper=("paper_nrmse", "first"), fit_s=("fit_s", "first"), predict_s=("predict_s", "first"),
-        n_train=("n_train", "first"))
+        n_train=("n_train", "first"), pos_rmse_cm=("pos_rmse_cm", "first"), pos_max_cm=("pos_max_cm", "first"),
+        orient_rmse_rad=("orient_rmse_rad", "first"), n_flagged=("n_flagged", "first"))
     t = t.join(meta).reset_index()
     t["ms_per_query"] = t.predict_s / df.n_test.iloc[0] * 1e3
     return t
@@ -210,9 +298,11 @@ def main(argv=None):
     df = run(args.quick, args.out, args.seed, log=sys.stderr)
     s = summary(df)
     cols = ["robot", "model", "n_states", "noise"] + [c for c in ("m1", "m2", "m3", "theta1", "theta2", "theta3")
-                                                      if c in s.columns] + ["paper", "fit_s", "ms_per_query"]
+                                                      if c in s.columns] + ["paper", "pos_rmse_cm", "pos_max_cm",
+                                                                            "orient_rmse_rad", "fit_s", "ms_per_query"]
     with pd.option_context("display.width", 200, "display.max_rows", 200, "display.float_format", "{:.3f}".format):
-        print("IK NRMSE in % of each target's range (paper: the paper's figure where it gives one)")
+        print("IK NRMSE in % of each target's range (paper: the paper's figure where it gives one); arm rows: "
+              "end-effector position RMSE / max (cm) and orientation RMSE (rad) through the analytic FK")
         print(s[cols].to_string(index=False, na_rep="-"))
     r = df.attrs["rectangle"]
     print(f"\nRectangle [10, 30]^2 cm every 0.5 cm, alpha = 0, Markov-chain IK (K=25): tracking error through the "

@@ -24,7 +24,7 @@ import fgkin
 from fgkin import DataError
 from fgkin.grid import grid_marginals
 
-from ._data import make_codes, output_width, rows_in_range
+from ._data import as_array, make_codes, output_width, rows_in_range
 from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std, reach_score
 from .kinematics import Omnibot, PlanarArm
 from .markov import MarkovChainIK
@@ -312,7 +312,8 @@ class OmnibotIK(StarModel):
         self._fitted("graphs_")
         q, ok, frame = self._queries(X, self._input_codes(), "OmnibotIK.predict")
         out, std, _ = self._bp_answer(q[ok])
-        out, residual = _refined(self, out, q[ok]) if ok.any() else (out, None if not self.refine else np.zeros(0))
+        target = as_array(X, self.inputs_, "OmnibotIK.predict")[0][ok]   # the velocity asked, not clipped
+        out, residual = _refined(self, out, target) if ok.any() else (out, None if not self.refine else np.zeros(0))
         info = None
         if return_info:
             info = {"outside": ~ok, "residual": None}
@@ -402,7 +403,7 @@ class ArmIK(KinematicsEstimator):
         Tuning width of the pose codes relative to their spacing. With
         ``"decoupled"`` a sequence is a set of candidates chosen on a
         validation split (:class:`StarModel`); the choice is then in
-        ``model_.width_factor_``. ``"markov"`` uses 0.5 by default (None).
+        ``model_.width_factor_``. Default (None): 0.4, and 0.5 for ``"markov"``.
     decode : str
         Readout of the joints' marginals (see :meth:`fgkin.PopulationCode.decode`).
     elbow_down : bool
@@ -443,7 +444,7 @@ class ArmIK(KinematicsEstimator):
     """
 
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
-                 pose_width_factor: float | Sequence[float] | None = 0.4, decode: str = "peak",
+                 pose_width_factor: float | Sequence[float] | None = None, decode: str = "peak",
                  elbow_down: bool = True, pseudo_count: float = 1e-3, refine: int = 0,
                  forward_widths: tuple = (0.5, 2.5), pose_states: int = 40, tol: float = 1e-4,
                  max_iter: int = 30, validation_fraction: float = 0.2, random_state: int = 0,
@@ -588,8 +589,8 @@ class ArmIK(KinematicsEstimator):
         finite = np.all(np.isfinite(out), axis=1)
         residual = None
         if self.refine and finite.any():
-            ref, res = _refined(self, np.where(finite[:, None], out, 0.0)[finite], q[ok][finite],
-                                low=self._refine_low())
+            target = as_array(X, PlanarArm.pose, "ArmIK.predict")[0][ok][finite]   # the pose asked, not clipped
+            ref, res = _refined(self, out[finite], target, low=self._refine_low())
             out[finite] = ref
             residual = np.full(len(out), np.nan)
             residual[finite] = res

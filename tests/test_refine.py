@@ -162,3 +162,27 @@ def test_refined_omnibot_ik_and_refine_needs_the_forward_model():
     arm.refine = 1
     with pytest.raises(NotFittedError, match="fit with refine"):
         arm.predict(ARM.babble(3, seed=6)[list(ARM.pose)])
+
+
+def test_refinement_is_never_worse_than_its_start_on_the_forward_model():
+    """Small data (the issue's 20,000-sample case at K = 50 scaled down): every query's
+    learned-forward residual after the monotone steps is at most its residual at the
+    BP answer; without the acceptance test some queries get worse."""
+    train = ARM.babble(8000, seed=71)
+    test = ARM.babble(400, seed=72)
+    ik = ArmIK(30, "decoupled", refine=3).fit(train)
+    query = test[list(ARM.pose)].to_numpy()
+    query = query[~ik.outside_range(query)]
+    fk = ik.forward_
+    scale = np.array([fk.codes_[c].high - fk.codes_[c].low for c in ARM.pose])
+    start = ik.model_.predict(query)
+    lo = np.array([fk.codes_[c].low for c in ARM.joints])
+    start_res = np.linalg.norm((fk.predict(np.clip(start, lo, None)) - query) / scale, axis=1)
+    pred, info = ik.predict(query, return_info=True)
+    assert np.all(info["residual"] <= start_res + 1e-12)
+    np.testing.assert_allclose(info["residual"], np.linalg.norm((fk.predict(pred) - query) / scale, axis=1),
+                               rtol=1e-9, atol=1e-12)
+    from fgkin_robots.refine import refine_on
+
+    _, free = refine_on(fk, start, query, 3, low=ik._refine_low(), monotone=False)
+    assert np.any(free > start_res + 1e-6)

@@ -175,6 +175,17 @@ def test_bench_quick_writes_results(tmp_path, capsys):
         assert (tmp_path / f"{png}.png").exists(), png
     assert len(list((tmp_path / "predictions").glob("*.csv"))) >= 10
     assert "IK NRMSE" in capsys.readouterr().out
+    # end-effector errors beside the joint NRMSE for every arm model, a knn+fk row, inputs in the predictions
+    arm = df[(df.robot == "arm") & (df.model != "closed-form")]
+    assert arm.pos_rmse_cm.notna().all() and (arm.pos_max_cm >= arm.pos_rmse_cm).all()
+    assert arm.orient_rmse_rad.notna().all() and {"knn+fk", "fg-markov", "fg-full"} <= set(arm.model)
+    pred = pd.read_csv(tmp_path / "predictions" / "arm_knn_K0_noise0.csv")
+    truth = pred[["theta1_true", "theta2_true", "theta3_true"]].to_numpy()
+    np.testing.assert_allclose(PlanarArm().forward(truth), pred[["x", "y", "alpha"]].to_numpy(), atol=1e-9)
+    knn = df[(df.robot == "arm") & (df.model == "knn") & (df.noise == 0)].iloc[0]
+    reached = PlanarArm().forward(pred[["theta1_pred", "theta2_pred", "theta3_pred"]].to_numpy())
+    miss = np.hypot(reached[:, 0] - pred.x, reached[:, 1] - pred.y)
+    assert knn.pos_rmse_cm == pytest.approx(np.sqrt(np.mean(miss**2)), rel=1e-9)
 
 
 def test_average_holds_keeps_the_middle_and_reduces_noise():
