@@ -61,18 +61,29 @@ def _grid_kernel(prior, tables, ev_idx, ev_val, ev_nnz, card, out, log_z):
             continue
         log_z[b] = np.log(s)
         inv = 1.0 / s
+        # the parents' marginals, summed in a buffer of this thread's own (rows of ``out`` side by side
+        # would share cache lines between threads); the last parent varies fastest (C order)
+        marg = np.zeros(offs[D])
+        last = card[D - 1]
+        o_last = offs[D - 1]
         digit = np.zeros(D, np.int64)
-        for m in range(M):
-            v = post[m] * inv
-            for i in range(D):
-                out[b, offs[i] + digit[i]] += v
-            j = D - 1           # next cell in C order: the last parent varies fastest
+        for m0 in range(0, M, last):
+            row = 0.0
+            for k in range(last):
+                v = post[m0 + k]
+                marg[o_last + k] += v
+                row += v
+            for i in range(D - 1):
+                marg[offs[i] + digit[i]] += row
+            j = D - 2
             while j >= 0:
                 digit[j] += 1
                 if digit[j] < card[j]:
                     break
                 digit[j] = 0
                 j -= 1
+        for i in range(offs[D]):
+            out[b, i] = marg[i] * inv
 
 
 def _sparse(ev):
