@@ -34,3 +34,8 @@ __all__ = [
     "ApproximationWarning", "Marginals",
 ]
 __all__ += ["save", "load"]
+
+from .grid import grid_marginals  # noqa: E402
+from .iterative import ReentryResult, chain_marginals, iterate_reentry  # noqa: E402
+
+__all__ += ["grid_marginals", "chain_marginals", "iterate_reentry", "ReentryResult"]

@@ -28,13 +28,16 @@ def test_grid_evidence_is_the_product_of_the_codes():
 def test_markov_chain_ik_converges_and_is_accurate(babble):
     arm, train, test = babble
     ik = ArmIK(n_states=25, structure="markov").fit(train)
-    pred = ik.predict(test[list(arm.pose)])
+    pred, info = ik.predict(test[list(arm.pose)], return_info=True)
     assert list(pred.columns) == list(arm.joints)
     err = nrmse(test[list(arm.joints)].to_numpy(), pred.to_numpy())
     assert np.all(err < 0.05), err
-    assert ik.n_iter_.shape == (len(test),) and ik.n_iter_.min() >= 1
-    assert np.all(ik.divergence_[ik.n_iter_ < 30] < 1e-4)   # Algorithm 1 stopped on its threshold
-    assert np.median(ik.n_iter_) <= 10
+    n_iter, div = info["n_iter"], info["divergence"]
+    assert n_iter.shape == (len(test),) and n_iter.min() >= 1
+    assert np.all(div[n_iter < 30] < 1e-4)   # Algorithm 1 stopped on its threshold
+    np.testing.assert_array_equal(info["converged"], div < 1e-4)
+    assert np.median(n_iter) <= 10
+    assert not hasattr(ik, "n_iter_") and not hasattr(ik.model_, "n_iter_")   # predict stores nothing
 
 
 def test_algorithm_1_iterations_reduce_the_divergence(babble):
@@ -42,12 +45,10 @@ def test_algorithm_1_iterations_reduce_the_divergence(babble):
     consecutive beliefs falls below the threshold only with the iterations."""
     arm, train, test = babble
     one = MarkovChainIK(25, max_iter=1).fit(train)
-    one.predict(test[list(arm.pose)])
-    many = MarkovChainIK(25, max_iter=60, threshold=1e-7)
-    many.T1_, many.T2_, many.T3_, many.N2_ = one.T1_, one.T2_, one.T3_, one.N2_
-    many.pose_codes_, many.joint_codes_ = one.pose_codes_, one.joint_codes_
-    many.predict(test[list(arm.pose)])
-    assert np.median(many.divergence_) < 1e-7 < 1e-2 < np.median(one.divergence_)
+    d1 = one.predict(test[list(arm.pose)], return_info=True)[1]["divergence"]
+    many = one.set_params(max_iter=60, tol=1e-7)      # the same fitted factors, more iterations
+    d2 = many.predict(test[list(arm.pose)], return_info=True)[1]["divergence"]
+    assert np.median(d2) < 1e-7 < 1e-2 < np.median(d1)
 
 
 def test_rectangle_and_user_paths(babble):
@@ -66,3 +67,24 @@ def test_rectangle_and_user_paths(babble):
     assert len(out) == 20 and tracking_error(out)["analytic_max_cm"] < 4.0
     with pytest.raises(fgkin.DataError, match=r"\(N, 2\) or \(N, 3\)"):
         follow_path(ik, np.zeros((3, 5)))
+
+
+def test_pose_evidence_reduces_the_counts_as_a_plain_sum_over_grid_cells(babble):
+    """The chain a query sees, from BP on the learned star factors, against the
+    direct sum over the active pose-grid cells of the joint soft counts."""
+    arm, train, test = babble
+    K, p = 8, 1e-6
+    m = MarkovChainIK(K, pose_states=12, pseudo_count=p).fit(train.iloc[:20000])
+    q = test[list(arm.pose)].to_numpy()[:20]
+    q = q[np.all([(q[:, d] >= c.low) & (q[:, d] <= c.high) for d, c in enumerate(m.pose_codes_)], axis=0)]
+    prior, trans = m._reduce(q)
+    pose, (t1, t2, t3) = m.pose_codes_, m.joint_codes_
+    c12, c23 = (c.reshape(12**3, K, K) for c in fgkin.count_tables([pose + [t1, t2], pose + [t2, t3]],
+                                                                    train.iloc[:20000]))
+    zi, zw, nnz = encode_grid(pose, q)
+    for b in range(len(q)):
+        r12 = np.einsum("c,cij->ij", zw[b, :nnz[b]], c12[zi[b, :nnz[b]]])
+        r23 = np.einsum("c,cij->ij", zw[b, :nnz[b]], c23[zi[b, :nnz[b]]])
+        np.testing.assert_allclose(prior[b], r12.sum(axis=1) + p, rtol=1e-9)
+        np.testing.assert_allclose(trans[b, 0], (r12 + p) / (r12.sum(axis=1, keepdims=True) + K * p), rtol=1e-9)
+        np.testing.assert_allclose(trans[b, 1], (r23 + p) / (r23.sum(axis=1, keepdims=True) + K * p), rtol=1e-9)

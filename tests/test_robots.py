@@ -3,6 +3,7 @@ import pandas as pd
 import pytest
 
 import fgkin
+import fgkin_robots
 from fgkin_robots import (
     ArmIK,
     DHChain,
@@ -126,8 +127,11 @@ def test_estimators_follow_sklearn_habits():
     np.testing.assert_allclose(pred_arr, pred_df.to_numpy())
     err = nrmse(test[list(bot.wheels)].to_numpy(), pred_arr)
     assert np.all(err < 0.04)  # 15 neurons, 20k samples
+    with pytest.warns(fgkin_robots.OutOfRangeWarning, match="outside the learned range"):
+        far = m.predict([[1e6, 0, 0]])
+    assert np.isnan(far).all()
     with pytest.raises(fgkin.DataError, match="outside the learned range"):
-        m.predict([[1e6, 0, 0]])
+        fgkin_robots.OmnibotIK(n_states=15, strict=True).fit(train).predict([[1e6, 0, 0]])
     fk = OmnibotFK(n_states=15).fit(train)
     assert np.all(nrmse(test[list(bot.body)].to_numpy(), fk.predict(test[list(bot.wheels)].to_numpy())) < 0.05)
 
@@ -171,6 +175,17 @@ def test_bench_quick_writes_results(tmp_path, capsys):
         assert (tmp_path / f"{png}.png").exists(), png
     assert len(list((tmp_path / "predictions").glob("*.csv"))) >= 10
     assert "IK NRMSE" in capsys.readouterr().out
+    # end-effector errors beside the joint NRMSE for every arm model, a knn+fk row, inputs in the predictions
+    arm = df[(df.robot == "arm") & (df.model != "closed-form")]
+    assert arm.pos_rmse_cm.notna().all() and (arm.pos_max_cm >= arm.pos_rmse_cm).all()
+    assert arm.orient_rmse_rad.notna().all() and {"knn+fk", "fg-markov", "fg-full"} <= set(arm.model)
+    pred = pd.read_csv(tmp_path / "predictions" / "arm_knn_K0_noise0.csv")
+    truth = pred[["theta1_true", "theta2_true", "theta3_true"]].to_numpy()
+    np.testing.assert_allclose(PlanarArm().forward(truth), pred[["x", "y", "alpha"]].to_numpy(), atol=1e-9)
+    knn = df[(df.robot == "arm") & (df.model == "knn") & (df.noise == 0)].iloc[0]
+    reached = PlanarArm().forward(pred[["theta1_pred", "theta2_pred", "theta3_pred"]].to_numpy())
+    miss = np.hypot(reached[:, 0] - pred.x, reached[:, 1] - pred.y)
+    assert knn.pos_rmse_cm == pytest.approx(np.sqrt(np.mean(miss**2)), rel=1e-9)
 
 
 def test_average_holds_keeps_the_middle_and_reduces_noise():
@@ -252,3 +267,30 @@ def test_omnibot_factor_graph_beats_knn_at_k50():
     fg = nrmse(truth, OmnibotIK(n_states=50).fit(train).predict(query))
     knn = nrmse(truth, KNNRegressor(bot.body, bot.wheels).fit(train).predict(query))
     assert np.all(fg < knn), (fg, knn)
+
+
+def test_full_arm_model_posterior_equals_a_dense_numpy_posterior():
+    """Fig. 7c's model answered by BP on the engine, against the posterior over
+    the K^3 joint grid written out densely: prior(theta) * prod_p e_p . P(p | theta)."""
+    arm = PlanarArm()
+    train = arm.babble(20000, seed=31)
+    K = 6
+    ik = ArmIK(K, "full").fit(train)
+    q = arm.babble(40, seed=32)
+    q = q[np.all([(q[c] >= ik.codes_[c].low) & (q[c] <= ik.codes_[c].high) for c in arm.pose], axis=0)]
+    bel, log_z = ik.beliefs(q[list(arm.pose)], return_log_z=True)
+    joints, pose = [ik.codes_[j] for j in arm.joints], [ik.codes_[p] for p in arm.pose]
+    prior, *counts = fgkin.count_tables([joints] + [joints + [p] for p in pose], train)
+    prior = prior + ik.pseudo_count
+    prior[:, joints[1].centres < 0, :] = 0.0
+    prior /= prior.sum()
+    cond = [(c + ik.pseudo_count) / (c + ik.pseudo_count).sum(axis=3, keepdims=True) for c in counts]
+    for r in range(len(q)):
+        post = prior.copy()
+        for p, c in zip(pose, cond):
+            post *= c @ p.encode([q[p.name].iloc[r]])[0]
+        z = post.sum()
+        post /= z
+        for j, axes in zip(arm.joints, ((1, 2), (0, 2), (0, 1))):
+            np.testing.assert_allclose(bel[j][r], post.sum(axis=axes), rtol=1e-9, atol=1e-15)
+        assert log_z[r] == pytest.approx(np.log(z), rel=1e-9)
