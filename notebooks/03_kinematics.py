@@ -66,9 +66,9 @@ plt.show()
 
 # %%
 fine = ArmIK(n_states=50, structure="decoupled", refine=3).fit(train)
-pred_fine = fine.predict(test[["x", "y", "alpha"]])
+pred_fine, info = fine.predict(test[["x", "y", "alpha"]], return_info=True)
 print("NRMSE % per joint:", np.round(100 * nrmse(test[joints].to_numpy(), pred_fine.to_numpy()), 2))
-print("median residual of the learned forward model:", np.median(fine.residual_))
+print("median residual of the learned forward model:", np.median(info["residual"]))
 fig, ax = plt.subplots(figsize=(4.5, 4.5))
 ax.plot(test.theta2, pred.theta2, ".", ms=3, label="BP")
 ax.plot(test.theta2, pred_fine.theta2, ".", ms=3, label="BP + learned FK")

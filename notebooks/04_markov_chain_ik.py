@@ -25,9 +25,9 @@ arm = PlanarArm()
 train = arm.babble(100000, seed=0)
 test = arm.babble(500, seed=1)
 ik = ArmIK(n_states=25, structure="markov").fit(train)
-pred = ik.predict(test[["x", "y", "alpha"]])
+pred, info = ik.predict(test[["x", "y", "alpha"]], return_info=True)
 print("NRMSE % per joint:", np.round(100 * nrmse(test[list(arm.joints)].to_numpy(), pred.to_numpy()), 2))
-print("Algorithm 1 iterations: median", np.median(ik.n_iter_), " max", ik.n_iter_.max())
+print("Algorithm 1 iterations: median", np.median(info["n_iter"]), " max", info["n_iter"].max())
 
 # %% [markdown]
 # ## The iterations converging
@@ -37,10 +37,9 @@ print("Algorithm 1 iterations: median", np.median(ik.n_iter_), " max", ik.n_iter
 chain = ik.model_
 kl = []
 for n in range(1, 8):
-    chain.max_iter, chain.threshold = n, 0.0
-    chain.predict(test[["x", "y", "alpha"]][:100])
-    kl.append(np.median(chain.divergence_))
-chain.max_iter, chain.threshold = 20, 1e-6
+    chain.set_params(max_iter=n, tol=0.0)
+    kl.append(np.median(chain.predict(test[["x", "y", "alpha"]][:100], return_info=True)[1]["divergence"]))
+chain.set_params(max_iter=20, tol=1e-6)
 fig, ax = plt.subplots(figsize=(5, 3.5))
 ax.semilogy(range(1, 8), kl, "o-")
 ax.set_xlabel("iteration of Algorithm 1")
