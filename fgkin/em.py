@@ -7,7 +7,6 @@ import sys
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -39,6 +38,40 @@ class SharedGroup:
     factors: list
     n_target: int = 1
     pseudo_count: float = 0.0
+
+    def __post_init__(self):
+        _check_pseudo_count(self.pseudo_count)
+        if not self.factors:
+            raise ModelError("a shared group needs at least one factor")
+        if isinstance(self.n_target, bool) or not isinstance(self.n_target, (int, np.integer)) or self.n_target < 0:
+            raise ModelError(f"n_target must be a non-negative integer, got {self.n_target!r}")
+
+
+def _check_pseudo_count(pc):
+    try:
+        ok = not isinstance(pc, bool) and np.isfinite(float(pc)) and float(pc) >= 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ModelError(f"pseudo_count must be a finite non-negative number, got {pc!r}")
+    return float(pc)
+
+
+def _check_weights(weights, n):
+    """Sample weights as (n,) float, or a DataError naming what is wrong."""
+    if weights is None:
+        return np.ones(n)
+    try:
+        w = np.asarray(weights, dtype=float)
+    except (TypeError, ValueError):
+        raise DataError("weights must be numbers") from None
+    if w.shape != (n,):
+        raise DataError(f"weights have shape {w.shape}, expected ({n},): one weight per row of the data")
+    bad = ~np.isfinite(w) | (w < 0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataError(f"weight at row {i} is {w[i]}: weights must be finite and non-negative")
+    return w
 
 
 @dataclass
@@ -77,10 +110,28 @@ def evidence_from_data(graph, data) -> dict:
 
 def data_log_likelihood(graph, data, weights=None, *, method: str = "exact") -> float:
     """Log-likelihood of a DataFrame (NaN = missing) under a graph:
-    sum over rows of log Z(row's evidence) - log Z."""
-    return EM(graph, method=method, progress=False)._estep(
-        graph, evidence_from_data(graph, data),
-        np.ones(len(data)) if weights is None else np.asarray(weights, dtype=float))[0]
+    sum over rows of weight * (log Z(row's evidence) - log Z); 0 for no rows.
+
+    Raises
+    ------
+    DataError
+        ``data`` is not a DataFrame, a column is not a variable, a value is
+        not a state, or the weights are not one finite non-negative number per row.
+    """
+    _check_frame(data, "data_log_likelihood")
+    w = _check_weights(weights, len(data))
+    ev = evidence_from_data(graph, data)
+    if len(data) == 0:
+        return 0.0
+    return EM(graph, method=method, progress=False)._estep(graph, ev, w)[0]
+
+
+def _check_frame(data, who):
+    import pandas as pd
+
+    if not isinstance(data, pd.DataFrame):
+        raise DataError(f"{who} needs a pandas DataFrame (columns = variables, NaN = missing), "
+                        f"got {type(data).__name__}")
 
 
 class EM:
@@ -96,11 +147,23 @@ class EM:
     method : {"exact", "bp"}
         Inference used for the E-step.
     max_iter : int
+        At most this many iterations (>= 1).
     tol : float
         Stop when the relative increase of the log-likelihood falls to ``tol``
-        or below (checked from the third iteration on, as libDAI does).
+        or below (checked from the third iteration on, as libDAI does; libDAI's
+        own defaults, used by ``fgkin learn``, are ``max_iter=30, tol=0.01``).
     progress : bool
         Show a tqdm progress bar.
+
+    Warns
+    -----
+    ConvergenceWarning
+        When ``max_iter`` is reached before ``tol``, and when the objective EM
+        maximises (the log-likelihood, plus the Dirichlet log prior of groups
+        with a pseudo-count) falls between two iterations by more than
+        rounding: with an exact E-step and a model whose conditional tables
+        form a Bayesian network it cannot, so a fall means an approximate
+        (BP) E-step or groups that do not define a normalised model.
 
     Attributes
     ----------
@@ -122,18 +185,37 @@ class EM:
         self.progress = progress
         self.inference_kw = inference_kw
 
+    def _check_settings(self):
+        if self.method not in ("exact", "bp"):
+            raise ModelError(f"EM method must be 'exact' or 'bp', got {self.method!r}")
+        mi = self.max_iter
+        if isinstance(mi, bool) or not isinstance(mi, (int, np.integer)) or mi < 1:
+            raise ModelError(f"EM max_iter must be an integer >= 1, got {mi!r}")
+        try:
+            ok = np.isfinite(float(self.tol)) and float(self.tol) >= 0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ModelError(f"EM tol must be a finite non-negative number, got {self.tol!r}")
+
     def _groups(self):
         if self.groups is not None:
             groups = list(self.groups)
         else:
             groups = [SharedGroup([(i, list(f.variables))], n_target=0) for i, f in enumerate(self.graph.factors)]
         for g in groups:
+            if not isinstance(g, SharedGroup):
+                raise ModelError(f"groups must be SharedGroup objects, got {type(g).__name__}")
+            _check_pseudo_count(g.pseudo_count)
             for fi, order in g.factors:
-                if not 0 <= fi < len(self.graph.factors):
+                is_int = isinstance(fi, (int, np.integer)) and not isinstance(fi, bool)
+                if not is_int or not 0 <= fi < len(self.graph.factors):
                     raise ModelError(f"shared group refers to factor {fi}, the graph has {len(self.graph.factors)}")
                 if sorted(order) != sorted(self.graph.factors[fi].variables):
                     raise ModelError(f"shared group lists variables {list(order)} for factor {fi}, "
                                      f"whose variables are {list(self.graph.factors[fi].variables)}")
+                if g.n_target > len(order):
+                    raise ModelError(f"shared group: n_target={g.n_target} but factor {fi} has {len(order)} variables")
         return groups
 
     def _estep(self, graph, ev, weights):
@@ -163,21 +245,35 @@ class EM:
                 f = graph.factors[fi]
                 graph.set_factor_values(fi, np.transpose(table, [list(order).index(v) for v in f.variables]))
 
+    @staticmethod
+    def _log_prior(graph, groups):
+        """Dirichlet log prior (up to a constant) of the groups' current tables."""
+        lp = 0.0
+        for g in groups:
+            if g.pseudo_count:
+                fi, order = g.factors[0]
+                f = graph.factors[fi]
+                with np.errstate(divide="ignore"):
+                    lp += g.pseudo_count * float(np.sum(np.log(f.values)))
+        return lp
+
     def fit(self, data, weights=None, *, out=None):
         """Run EM on a DataFrame whose columns are variables (NaN = missing).
 
         ``out``: a text stream that gets one line ``Iteration N likelihood: L`` per iteration.
         """
-        import pandas as pd
         from tqdm.auto import tqdm
 
-        if not isinstance(data, pd.DataFrame):
-            raise DataError("EM.fit needs a pandas DataFrame (columns = variables, NaN = missing)")
+        _check_frame(data, "EM.fit")
+        self._check_settings()
         groups = self._groups()
+        if len(data) == 0:
+            raise DataError("EM.fit: the data have no rows (nothing to learn from)")
+        w = _check_weights(weights, len(data))
         graph = self.graph.copy()
         ev = evidence_from_data(graph, data)
-        w = np.ones(len(data)) if weights is None else np.asarray(weights, dtype=float)
         self.log_likelihoods_ = []
+        objective = []
         self.converged_ = False
         bar = tqdm(range(self.max_iter), disable=not self.progress, desc="EM", leave=False)
         for it in bar:
@@ -186,6 +282,14 @@ class EM:
             if out is not None:
                 out.write(f"Iteration {it + 1} likelihood: {ll:.6g}\n")
             bar.set_postfix(loglik=f"{ll:.6g}")
+            if it >= 1:  # from the second iteration on the tables are M-step outputs
+                objective.append(ll + self._log_prior(graph, groups))
+                if len(objective) >= 2 and objective[-1] < objective[-2] - 1e-9 * max(1.0, abs(objective[-2])):
+                    what = "log-likelihood" + (" plus log prior" if any(g.pseudo_count for g in groups) else "")
+                    warnings.warn(f"EM: the {what} fell from {objective[-2]:.10g} to {objective[-1]:.10g} at "
+                                  f"iteration {it + 1} (E-step method={self.method!r}; an exact E-step on groups "
+                                  f"that define a normalised model never lowers it)", ConvergenceWarning,
+                                  stacklevel=2)
             self._mstep(graph, groups, counts)
             L = self.log_likelihoods_
             if len(L) >= 3 and L[-2] != 0:
@@ -209,22 +313,43 @@ class EM:
 
 # ----------------------------------------------------------------------------- libDAI files
 def read_tab(path):
-    """Read a libDAI ``.tab`` file: a header of variable labels, a blank line,
-    one tab-separated sample per line, an empty field for a missing value."""
+    """Read a libDAI ``.tab`` file.
+
+    Layout: a header of tab-separated variable labels (non-negative integers),
+    a blank line, then one tab-separated sample per line, an empty field for a
+    missing value. A file with a header and no samples gives a DataFrame with
+    no rows.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One column per label (named by the label as a string), float states,
+        NaN where missing.
+
+    Raises
+    ------
+    FileFormatError
+        Naming file and line: text that is not UTF-8, a label or state not
+        written in ASCII digits, a label given twice, a row with the wrong
+        number of fields.
+    """
     import pandas as pd
 
-    path = Path(path)
-    try:
-        lines = path.read_text().split("\n")
-    except OSError as exc:
-        raise FileFormatError(path, None, f"cannot read: {exc.strerror}") from None
+    from .io import parse_int, read_text
+
+    path, text = read_text(path)
+    lines = text.split("\n")
     if not lines or not lines[0].strip():
         raise FileFormatError(path, 1, "expected a header of variable labels")
-    header = lines[0].rstrip("\r").split("\t")
+    header = [h.strip() for h in lines[0].rstrip("\r").split("\t")]
+    seen = set()
     for h in header:
-        if not h.strip().isdigit():
-            raise FileFormatError(path, 1, f"variable label {h!r} is not a non-negative integer")
-    if len(lines) < 2 or lines[1].strip():
+        if parse_int(h) is None or not h.isdigit():
+            raise FileFormatError(path, 1, f"variable label {h[:40]!r} is not a non-negative integer in ASCII digits")
+        if h in seen:
+            raise FileFormatError(path, 1, f"variable label {h} appears twice in the header")
+        seen.add(h)
+    if len(lines) >= 2 and lines[1].strip():
         raise FileFormatError(path, 2, "expected a blank line after the header")
     rows = []
     for ln, line in enumerate(lines[2:], 3):
@@ -236,40 +361,105 @@ def read_tab(path):
             raise FileFormatError(path, ln, f"{len(fields)} fields for {len(header)} variables")
         row = []
         for h, f in zip(header, fields):
-            if f.strip() == "":
+            f = f.strip()
+            if f == "":
                 row.append(np.nan)
-            elif f.strip().isdigit():
+            elif f.isdigit() and parse_int(f) is not None:
                 row.append(float(f))
             else:
-                raise FileFormatError(path, ln, f"value {f!r} of variable {h} is not a state index")
+                raise FileFormatError(path, ln, f"value {f[:40]!r} of variable {h} is not a state index "
+                                                f"(a non-negative integer in ASCII digits)")
         rows.append(row)
-    return pd.DataFrame(rows, columns=[h.strip() for h in header])
+    return pd.DataFrame(np.array(rows, dtype=float).reshape(len(rows), len(header)), columns=header)
+
+
+def _em_properties(path, ln, spec):
+    """The ``[key=value,...]`` properties of a CondProbEstimation line."""
+    from .io import parse_float, parse_int
+
+    name, bracket, rest = spec.partition("[")
+    if name.strip() != "CondProbEstimation":
+        raise FileFormatError(path, ln, f"unsupported estimation method {name.strip()[:40]!r} "
+                                        f"(only CondProbEstimation is supported)")
+    if not bracket:
+        raise FileFormatError(path, ln, "expected CondProbEstimation [target_dim=<int>,total_dim=<int>,"
+                                        "pseudo_count=<number>]")
+    if not rest.rstrip().endswith("]") or "]" in rest.rstrip()[:-1] or "[" in rest:
+        raise FileFormatError(path, ln, "expected the properties to end with a single ']'")
+    props = {}
+    body = rest.rstrip()[:-1]
+    for kv in body.split(",") if body.strip() else []:
+        k, eq, v = kv.partition("=")
+        k, v = k.strip(), v.strip()
+        if not eq or not k:
+            raise FileFormatError(path, ln, f"expected key=value in the properties, got {kv.strip()[:40]!r}")
+        if k not in ("target_dim", "total_dim", "pseudo_count"):
+            raise FileFormatError(path, ln, f"unknown property {k[:40]!r} (expected target_dim, total_dim, "
+                                            f"pseudo_count)")
+        if k in props:
+            raise FileFormatError(path, ln, f"property {k} given twice")
+        props[k] = v
+    out = {}
+    for k in ("target_dim", "total_dim"):
+        if k in props:
+            out[k] = parse_int(props[k])
+            if out[k] is None or out[k] < 1:
+                raise FileFormatError(path, ln, f"{k} must be a positive integer, got {props[k][:40]!r}")
+    if "target_dim" not in out:
+        raise FileFormatError(path, ln, "CondProbEstimation needs target_dim=<int>")
+    pseudo = parse_float(props.get("pseudo_count", "1"))
+    if pseudo is None or not np.isfinite(pseudo) or pseudo < 0:
+        raise FileFormatError(path, ln, f"pseudo_count must be a finite non-negative number, "
+                                        f"got {props['pseudo_count'][:40]!r}")
+    out["pseudo_count"] = pseudo
+    return out
 
 
 def read_em(path, graph):
-    """Read a libDAI ``.em`` specification into a list of steps, each a list of SharedGroup.
+    """Read a libDAI ``.em`` specification.
 
-    Only ``CondProbEstimation`` (conditional tables with a pseudo-count) is supported.
+    Only ``CondProbEstimation`` (conditional tables with a Dirichlet
+    pseudo-count, default 1) is supported.
+
+    Parameters
+    ----------
+    path : str or Path
+    graph : FactorGraph
+        The model the specification refers to (factor indices, variable labels).
+
+    Returns
+    -------
+    list of list of SharedGroup
+        One list per maximisation step.
+
+    Raises
+    ------
+    FileFormatError
+        Naming file and line: a count not in ASCII digits, an unknown method,
+        properties without their closing ``]``, a group with no factor, a
+        factor or variable label not in the graph, variables that are not the
+        factor's, tables of different shapes in one group, ``target_dim`` not
+        a product of leading cardinalities, ``total_dim`` not the table's size.
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise FileFormatError(path, None, f"cannot read: {exc.strerror}") from None
+    from .io import parse_int, read_text
+
+    path, text = read_text(path)
     lines = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), 1) if ln.strip() and not ln.startswith("#")]
     it = iter(lines)
+    last = max(1, len(text.splitlines()))
 
     def nxt(what):
         try:
             return next(it)
         except StopIteration:
-            raise FileFormatError(path, len(text.splitlines()), f"file ends early: expected {what}") from None
+            raise FileFormatError(path, last, f"file ends early: expected {what}") from None
 
-    def integer(what):
+    def integer(what, lo=0):
         ln, t = nxt(what)
-        if not t.isdigit():
-            raise FileFormatError(path, ln, f"expected {what} (an integer), got {t!r}")
-        return ln, int(t)
+        v = parse_int(t)
+        if v is None or v < lo:
+            raise FileFormatError(path, ln, f"expected {what} (an integer >= {lo} in ASCII digits), got {t[:40]!r}")
+        return ln, v
 
     steps = []
     _, n_steps = integer("the number of maximisation steps")
@@ -277,46 +467,66 @@ def read_em(path, graph):
         groups = []
         _, n_groups = integer("the number of shared-parameter groups")
         for _ in range(n_groups):
-            ln, spec = nxt("an estimation method")
-            if not spec.startswith("CondProbEstimation"):
-                raise FileFormatError(path, ln, f"unsupported estimation method {spec.split('[')[0]!r}")
-            props = {}
-            if "[" in spec:
-                for kv in spec[spec.index("[") + 1:spec.rindex("]")].split(","):
-                    k, _, v = kv.partition("=")
-                    props[k.strip()] = v.strip()
-            try:
-                target_dim = int(props["target_dim"])
-                pseudo = float(props.get("pseudo_count", 1))
-            except (KeyError, ValueError):
-                raise FileFormatError(path, ln, "CondProbEstimation needs target_dim=<int>") from None
-            _, n_fac = integer("the number of factors in the group")
+            ln_spec, spec = nxt("an estimation method")
+            props = _em_properties(path, ln_spec, spec)
+            _, n_fac = integer("the number of factors in the group", lo=1)
             members = []
+            shape0 = None
             for _ in range(n_fac):
                 ln, t = nxt("a factor index and its variable labels")
                 parts = t.split()
-                if not all(p.isdigit() for p in parts) or len(parts) < 2:
-                    raise FileFormatError(path, ln, f"expected a factor index and variable labels, got {t!r}")
-                fi = int(parts[0])
+                nums = [parse_int(p) for p in parts]
+                if len(parts) < 2 or any(x is None or x < 0 for x in nums):
+                    raise FileFormatError(path, ln, f"expected a factor index and variable labels, got {t[:60]!r}")
+                fi = nums[0]
                 if fi >= len(graph.factors):
                     raise FileFormatError(path, ln, f"factor {fi} does not exist (the graph has {len(graph.factors)})")
-                members.append((fi, parts[1:]))
-            fi0, order0 = members[0]
+                order = [str(x) for x in nums[1:]]
+                for v in order:
+                    if v not in graph.variables:
+                        raise FileFormatError(path, ln, f"variable {v} is not in the graph")
+                fvars = list(graph.factors[fi].variables)
+                if sorted(order) != sorted(fvars) or len(set(order)) != len(order):
+                    raise FileFormatError(path, ln, f"variables {order} are not those of factor {fi} ({fvars})")
+                shape = [graph.variables[v].cardinality for v in order]
+                if shape0 is not None and shape != shape0:
+                    raise FileFormatError(path, ln, f"factor {fi}'s table in this order has shape {shape}, "
+                                                    f"the group's first factor {shape0}")
+                shape0 = shape
+                members.append((fi, order))
             prod, n_target = 1, 0
-            for v in order0:
-                if prod >= target_dim:
+            for d in shape0:
+                if prod >= props["target_dim"]:
                     break
-                prod *= graph.variables[v].cardinality
+                prod *= d
                 n_target += 1
-            if prod != target_dim:
-                raise FileFormatError(path, ln, f"target_dim={target_dim} is not a product of leading cardinalities")
-            groups.append(SharedGroup(members, n_target=n_target, pseudo_count=pseudo))
+            if prod != props["target_dim"]:
+                raise FileFormatError(path, ln_spec, f"target_dim={props['target_dim']} is not a product of the "
+                                                     f"leading cardinalities {shape0}")
+            total = int(np.prod(shape0))
+            if "total_dim" in props and props["total_dim"] != total:
+                raise FileFormatError(path, ln_spec, f"total_dim={props['total_dim']}, but the group's tables "
+                                                     f"have {total} cells (cardinalities {shape0})")
+            groups.append(SharedGroup(members, n_target=n_target, pseudo_count=props["pseudo_count"]))
         steps.append(groups)
     return steps
 
 
-def run_em_files(model, data, spec, output=None, *, max_iter=100, tol=1e-9, method="exact", out=sys.stdout):
-    """What ``fgkin learn`` does: EM from libDAI files, one line per iteration."""
+LIBDAI_MAX_ITER = 30
+"""libDAI's EMAlg default iteration cap (``max_iters``)."""
+LIBDAI_TOL = 0.01
+"""libDAI's EMAlg default tolerance on the relative likelihood change (``log_z_tol``)."""
+
+
+def run_em_files(model, data, spec, output=None, *, max_iter=LIBDAI_MAX_ITER, tol=LIBDAI_TOL, method="exact",
+                 out=sys.stdout):
+    """What ``fgkin learn`` does: EM from libDAI files, one line per iteration.
+
+    Stops by libDAI's rule with libDAI's defaults: after at least 3
+    iterations, when the relative likelihood change is at most ``tol``
+    (0.01), or after ``max_iter`` (30) iterations. ``output`` (a ``.fg``) is
+    written atomically.
+    """
     from .io import read_fg, write_fg
 
     graph = read_fg(model)

@@ -6,6 +6,10 @@ Variables read from these files are named by their integer labels as strings
 
 from __future__ import annotations
 
+import math
+import os
+import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +18,40 @@ from .errors import FileFormatError, ModelError
 from .factors import Factor
 from .graph import FactorGraph
 
-__all__ = ["read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result", "read_uai_marginals"]
+__all__ = ["DEFAULT_MAX_CELLS", "read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result",
+           "read_uai_marginals", "write_text_atomic", "check_output_path", "read_text", "parse_int", "parse_float"]
+
+
+DEFAULT_MAX_CELLS = 2**26
+"""Default bound on what a model file may declare: table cells plus variable
+states, summed over the file (2**26, 0.5 GiB of float64). Readers check the
+declared sizes against it before allocating anything; pass ``max_cells=`` to
+read a larger model."""
+
+_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
+_FLOAT = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
+
+
+def parse_int(text: str):
+    """An integer written in ASCII digits with an optional sign, else None.
+
+    Stricter than :func:`int`, which also accepts ``"1_0"`` and non-ASCII
+    digits (Arabic-Indic, full-width, ...).
+    """
+    if len(text) > 40 or not _INT.fullmatch(text):
+        return None
+    return int(text)
+
+
+def parse_float(text: str):
+    """A decimal number (``12``, ``-1.5``, ``.5``, ``2e-3``) in ASCII, else None.
+
+    Stricter than :func:`float`, which also accepts ``"1_0.5"``, ``"nan"``,
+    ``"infinity"`` and non-ASCII digits.
+    """
+    if len(text) > 400 or not _FLOAT.fullmatch(text):
+        return None
+    return float(text)
 
 
 class _Tokens:
@@ -23,12 +60,13 @@ class _Tokens:
     def __init__(self, path, text, comments=True):
         self.path = path
         self.toks = []
-        for ln, line in enumerate(text.splitlines(), 1):
+        lines = text.splitlines()
+        for ln, line in enumerate(lines, 1):
             if comments and line.lstrip().startswith("#"):
                 continue
             self.toks.extend((t, ln) for t in line.split())
         self.i = 0
-        self.last_line = max(1, len(text.splitlines()))
+        self.last_line = max(1, len(lines))
 
     def _next(self, what):
         if self.i >= len(self.toks):
@@ -39,10 +77,9 @@ class _Tokens:
 
     def int(self, what, lo=None, hi=None):
         t, ln = self._next(what)
-        try:
-            v = int(t)
-        except ValueError:
-            raise FileFormatError(self.path, ln, f"expected {what} (an integer), got {t!r}") from None
+        v = parse_int(t)
+        if v is None:
+            raise FileFormatError(self.path, ln, f"expected {what} (an integer in ASCII digits), got {t[:40]!r}")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             rng = f">= {lo}" if hi is None else f"in {lo}..{hi}"
             raise FileFormatError(self.path, ln, f"{what} must be {rng}, got {v}")
@@ -50,12 +87,12 @@ class _Tokens:
 
     def float(self, what):
         t, ln = self._next(what)
-        try:
-            v = float(t)
-        except ValueError:
-            raise FileFormatError(self.path, ln, f"expected {what} (a number), got {t!r}") from None
+        v = parse_float(t)
+        if v is None:
+            raise FileFormatError(self.path, ln,
+                                  f"expected {what} (a finite non-negative decimal number), got {t[:40]!r}")
         if not np.isfinite(v) or v < 0:
-            raise FileFormatError(self.path, ln, f"{what} must be finite and non-negative, got {t}")
+            raise FileFormatError(self.path, ln, f"{what} must be finite and non-negative, got {t[:40]}")
         return v
 
     @property
@@ -65,31 +102,115 @@ class _Tokens:
     def done(self):
         if self.i < len(self.toks):
             t, ln = self.toks[self.i]
-            raise FileFormatError(self.path, ln, f"unexpected extra content {t!r}")
+            raise FileFormatError(self.path, ln, f"unexpected extra content {t[:40]!r}")
 
 
-def _read_text(path):
+class _Budget:
+    """Running total of declared cells, refused past ``max_cells`` before any allocation."""
+
+    def __init__(self, path, max_cells):
+        if isinstance(max_cells, bool) or not isinstance(max_cells, (int, np.integer)) or max_cells < 1:
+            raise ModelError(f"max_cells must be a positive integer, got {max_cells!r}")
+        self.path, self.max_cells, self.used = path, int(max_cells), 0
+
+    def take(self, n, line, what):
+        if n > self.max_cells - self.used:
+            raise FileFormatError(self.path, line, f"{what} declares {n:,} cells, which with the {self.used:,} "
+                                                   f"before it exceeds the limit of {self.max_cells:,} cells "
+                                                   f"(pass max_cells= to read a larger model)")
+        self.used += n
+
+
+def read_text(path):
+    """``(Path, text)`` of a UTF-8 text file; :class:`FileFormatError` naming the
+    line of the first byte that is not UTF-8, or why the file cannot be read."""
     path = Path(path)
     try:
-        return path, path.read_text()
+        data = path.read_bytes()
     except OSError as exc:
-        raise FileFormatError(path, None, f"cannot read: {exc.strerror}") from None
+        raise FileFormatError(path, None, f"cannot read: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise FileFormatError(path, line, f"byte 0x{data[exc.start]:02x} is not UTF-8 text "
+                                          f"(expected a UTF-8 or ASCII text file)") from None
+    return path, text.removeprefix("\ufeff")
 
 
-def read_fg(path) -> FactorGraph:
+def check_output_path(path) -> Path:
+    """``path`` as a Path if a file can be written there (its folder exists and
+    it is not itself a folder), else a :class:`FileFormatError` saying why."""
+    path = Path(path)
+    if str(path) == "" or path.is_dir():
+        raise FileFormatError(path, None, "cannot write: it is a folder")
+    folder = path.parent
+    if not folder.is_dir():
+        why = "is not a folder" if folder.exists() else "does not exist"
+        raise FileFormatError(path, None, f"cannot write: folder {str(folder)!r} {why}")
+    return path
+
+
+def write_text_atomic(path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file in the same folder,
+    flushed to disk, then renamed over ``path``. On any failure the temporary
+    file is removed, an existing ``path`` is left as it was, and a
+    :class:`FileFormatError` names the file and the reason."""
+    path = check_output_path(path)
+    folder = path.parent
+    tmp = None
+    try:
+        mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
+        os.chmod(tmp, mode)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        tmp = None
+    except OSError as exc:
+        raise FileFormatError(path, None, f"cannot write: {exc.strerror or exc}") from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+def read_fg(path, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
     """Read a libDAI factor-graph file.
 
     Tables are stored with the first listed variable changing fastest; omitted
-    entries are zero. Raises :class:`FileFormatError` naming file and line on
-    malformed input, including a variable given two different cardinalities.
+    entries are zero.
+
+    Parameters
+    ----------
+    path : str or Path
+    max_cells : int
+        Refuse a file whose tables and variables declare more than this many
+        cells in all (:data:`DEFAULT_MAX_CELLS`); checked before allocating.
+
+    Returns
+    -------
+    FactorGraph
+        Variables named by their integer labels as strings, in label order.
+
+    Raises
+    ------
+    FileFormatError
+        Naming file and line on malformed input: text that is not UTF-8, a
+        token that is not a number in ASCII digits, a variable given two
+        different cardinalities, a table over the size limit, ...
     """
-    path, text = _read_text(path)
+    path, text = read_text(path)
+    budget = _Budget(path, max_cells)
     tk = _Tokens(path, text)
     nf = tk.int("the number of factors", 0)
     g = FactorGraph()
     cards = {}
     for fi in range(nf):
-        ln = tk.line
         nv = tk.int(f"the number of variables of factor {fi}", 1)
         ln = tk.line
         labels = [tk.int(f"a variable label of factor {fi}", 0) for _ in range(nv)]
@@ -101,16 +222,17 @@ def read_fg(path) -> FactorGraph:
             if cards.setdefault(lab, d) != d:
                 raise FileFormatError(path, dims_line, f"factor {fi}: variable {lab} has cardinality {d}, "
                                                      f"but {cards[lab]} in an earlier factor")
-        size = int(np.prod(dims))
+        size = math.prod(dims)  # exact (Python integers): no overflow
+        budget.take(size, dims_line, f"factor {fi} (cardinalities {dims})")
         nnz = tk.int(f"the number of entries of factor {fi}", 0, size)
         flat = np.zeros(size)
         for _ in range(nnz):
-            ln = tk.line
             k = tk.int(f"an entry index of factor {fi}", 0, size - 1)
             flat[k] = tk.float(f"an entry value of factor {fi}")
         table = flat.reshape(dims, order="F")
         for lab, d in zip(labels, dims):
             if str(lab) not in g.variables:
+                budget.take(d, dims_line, f"variable {lab}")
                 g.add_variable(str(lab), d)
         g.add_factor(Factor([str(x) for x in labels], table, name=f"f{fi}"))
     tk.done()
@@ -131,10 +253,18 @@ def write_fg(graph: FactorGraph, path) -> None:
     """Write a graph in libDAI ``.fg`` format (all entries, 17 significant digits).
 
     Variable names must be non-negative integers (as strings) since the
-    format labels variables by integers.
+    format labels variables by integers. The file is written atomically
+    (:func:`write_text_atomic`): a failure leaves an existing file intact.
+
+    Raises
+    ------
+    ModelError
+        A variable name is not a non-negative integer.
+    FileFormatError
+        The file cannot be written (missing folder, a folder, full disk, ...).
     """
     for n in graph.variables:
-        if not n.isdigit():
+        if not (n.isascii() and n.isdigit()):
             raise ModelError(f"variable {n!r}: the .fg format needs non-negative integer names")
     lines = [str(len(graph.factors)), ""]
     for f in graph.factors:
@@ -145,83 +275,168 @@ def write_fg(graph: FactorGraph, path) -> None:
         lines.append(str(flat.size))
         lines.extend(f"{k} {v:.17g}" for k, v in enumerate(flat))
         lines.append("")
-    Path(path).write_text("\n".join(lines))
+    write_text_atomic(path, "\n".join(lines))
 
 
-def read_uai(path) -> FactorGraph:
+def read_uai(path, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
     """Read a UAI 2014 model file (``MARKOV`` or ``BAYES``).
 
-    Tables are in C order (last scope variable fastest). Raises
-    :class:`FileFormatError` naming file and line on malformed input.
+    Tables are in C order (last scope variable fastest). A function of arity
+    0 (a constant ``c``, as in the competition's PR problems) multiplies the
+    partition function by ``c``; it is kept as a factor over variable 0 whose
+    every entry is ``c``, which multiplies Z by exactly ``c`` and keeps one
+    factor per function of the file.
+
+    Parameters
+    ----------
+    path : str or Path
+    max_cells : int
+        Refuse a file whose functions and variables declare more than this
+        many cells in all (:data:`DEFAULT_MAX_CELLS`); checked before allocating.
+
+    Returns
+    -------
+    FactorGraph
+        Variables named ``"0"``, ``"1"``, ...; factor ``i`` is function ``i``.
+
+    Raises
+    ------
+    FileFormatError
+        Naming file and line on malformed input.
     """
-    path, text = _read_text(path)
+    path, text = read_text(path)
+    budget = _Budget(path, max_cells)
     tk = _Tokens(path, text, comments=False)
     t, ln = tk._next("the network type")
     if t.upper() not in ("MARKOV", "BAYES"):
-        raise FileFormatError(path, ln, f"first token must be MARKOV or BAYES, got {t!r}")
+        raise FileFormatError(path, ln, f"first token must be MARKOV or BAYES, got {t[:40]!r}")
     nv = tk.int("the number of variables", 0)
-    cards = [tk.int(f"the cardinality of variable {i}", 1) for i in range(nv)]
+    cards = []
+    for i in range(nv):
+        ln = tk.line
+        cards.append(tk.int(f"the cardinality of variable {i}", 1))
+        budget.take(cards[-1], ln, f"variable {i}")
     nf = tk.int("the number of functions", 0)
     scopes = []
     for fi in range(nf):
         ln = tk.line
-        k = tk.int(f"the arity of function {fi}", 1)
+        k = tk.int(f"the arity of function {fi}", 0)
         sc = [tk.int(f"a variable index in the scope of function {fi}", 0, nv - 1) for _ in range(k)]
         if len(set(sc)) != k:
             raise FileFormatError(path, ln, f"function {fi} lists a variable twice: {sc}")
+        if not sc and nv == 0:
+            raise FileFormatError(path, ln, f"function {fi} is a constant, but the model has no variable "
+                                            f"to carry it")
+        budget.take(math.prod(cards[v] for v in sc), ln, f"function {fi} (scope {sc})")
         scopes.append(sc)
     g = FactorGraph()
     for i, c in enumerate(cards):
         g.add_variable(str(i), c)
     for fi, sc in enumerate(scopes):
         ln = tk.line
-        size = int(np.prod([cards[v] for v in sc]))
+        size = math.prod(cards[v] for v in sc)
         n = tk.int(f"the number of entries of function {fi}", 0)
         if n != size:
             raise FileFormatError(path, ln, f"function {fi} has {n} entries but its scope "
                                             f"{sc} has {size} configurations")
         vals = np.array([tk.float(f"entry of function {fi}") for _ in range(n)])
-        g.add_factor(Factor([str(v) for v in sc], vals.reshape([cards[v] for v in sc]), name=f"f{fi}"))
+        if sc:
+            g.add_factor(Factor([str(v) for v in sc], vals.reshape([cards[v] for v in sc]), name=f"f{fi}"))
+        else:  # a constant: a factor over variable 0 with every entry equal to it multiplies Z by it
+            g.add_factor(Factor(["0"], np.full(cards[0], vals[0]), name=f"f{fi}"))
     tk.done()
     return g
 
 
-def read_uai_evidence(path, graph: FactorGraph | None = None) -> dict:
-    """Read a UAI evidence file into ``{variable name: state}``.
+def _evidence_samples(path, graph=None):
+    """Samples of a UAI evidence file, each a dict ``{variable name: state}``.
 
-    Accepts the single-sample form (``n v1 s1 v2 s2 ...``) and the older
-    multi-sample form with a leading sample count of 1. States are checked
-    against ``graph`` when given.
+    Two layouts exist: the UAI 2014 one (``n v1 s1 ... vn sn``, one sample)
+    and the older multi-sample one (a sample count, then per sample
+    ``n v1 s1 ...``). A file that fits the first is read as such; otherwise
+    it must fit the second exactly.
     """
-    path, text = _read_text(path)
+    path, text = read_text(path)
     tk = _Tokens(path, text, comments=False)
-    toks = [t for t, _ in tk.toks]
+    toks = tk.toks
     if not toks:
-        return {}
-    n = tk.int("the number of observed variables", 0)
-    if len(toks) == 2 * n + 2 and n == 1:  # multi-sample form with one sample
+        return [{}]
+    first = tk.int("the number of observed variables (or of samples)", 0)
+    if len(toks) == 2 * first + 1:
+        starts = [0]
+    else:
+        starts, i = [], 1
+        for _ in range(first):
+            n = parse_int(toks[i][0]) if i < len(toks) else None
+            if n is None or n < 0 or i + 1 + 2 * n > len(toks):
+                starts = None
+                break
+            starts.append(i)
+            i += 1 + 2 * n
+        if starts is None or i != len(toks):
+            raise FileFormatError(path, toks[0][1], f"expected {first} observations (2 numbers each) after the "
+                                                    f"count, found {len(toks) - 1} numbers; nor do the numbers "
+                                                    f"form {first} samples of the multi-sample layout")
+    samples = []
+    for s, i0 in enumerate(starts):
+        tk.i = i0
         n = tk.int("the number of observed variables", 0)
-    ev = {}
-    for _ in range(n):
-        ln = tk.line
-        v = tk.int("an observed variable index", 0)
-        s = tk.int(f"the observed state of variable {v}", 0)
-        if graph is not None:
+        ev, where = {}, "" if len(starts) == 1 else f" (sample {s})"
+        for _ in range(n):
+            ln = tk.line
+            v = tk.int("an observed variable index", 0)
+            st = tk.int(f"the observed state of variable {v}", 0)
             name = str(v)
-            if name not in graph.variables:
-                raise FileFormatError(path, ln, f"variable {v} is not in the model")
-            k = graph.variables[name].cardinality
-            if s >= k:
-                raise FileFormatError(path, ln, f"variable {v} has {k} states, observed state {s}")
-        ev[str(v)] = s
-    tk.done()
-    return ev
+            if graph is not None:
+                if name not in graph.variables:
+                    raise FileFormatError(path, ln, f"variable {v} is not in the model{where}")
+                k = graph.variables[name].cardinality
+                if st >= k:
+                    raise FileFormatError(path, ln, f"variable {v} has {k} states, observed state {st}{where}")
+            if ev.get(name, st) != st:
+                raise FileFormatError(path, ln, f"contradictory evidence{where}: variable {v} observed in "
+                                                f"state {ev[name]} and in state {st}")
+            ev[name] = st
+        samples.append(ev)
+    return samples
+
+
+def read_uai_evidence(path, graph: FactorGraph | None = None):
+    """Read a UAI evidence file.
+
+    Accepts the UAI 2014 single-sample layout (``n v1 s1 v2 s2 ...``) and the
+    older multi-sample layout (a sample count, then ``n v1 s1 ...`` per
+    sample). States are checked against ``graph`` when given.
+
+    Returns
+    -------
+    dict or pandas.DataFrame
+        One sample: ``{variable name: state}``. Several samples: a DataFrame
+        with one row per sample and one column per observed variable, of
+        pandas' nullable ``Int64`` dtype, ``<NA>`` where a sample does not
+        observe the variable.
+
+    Raises
+    ------
+    FileFormatError
+        Malformed file, a variable or state outside the model, or a
+        variable observed twice in different states (contradictory evidence).
+    """
+    samples = _evidence_samples(path, graph)
+    if len(samples) == 1:
+        return samples[0]
+    import pandas as pd
+
+    cols = list(dict.fromkeys(k for s in samples for k in s))
+    return pd.DataFrame({c: pd.array([s.get(c) for s in samples], dtype="Int64") for c in cols},
+                        index=pd.RangeIndex(len(samples), name="sample"))
 
 
 def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str:
     """Write (and return) a result in the UAI output format: ``MAR``, ``PR``
-    (log10 Z) or ``MAP``, variables in graph order."""
-    task = task.upper()
+    (log10 Z) or ``MAP``, variables in graph order. A path is written
+    atomically (:func:`write_text_atomic`); ``None`` only returns the text."""
+    task = str(task).upper()
     names = list(graph.variables)
     if task == "MAR":
         parts = [str(len(names))]
@@ -234,23 +449,23 @@ def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str
     elif task == "MAP":
         body = "MAP\n" + " ".join([str(len(names))] + [str(result.map_state[n]) for n in names]) + "\n"
     else:
-        raise ValueError(f"task must be MAR, PR or MAP, got {task!r}")
+        raise ModelError(f"task must be MAR, PR or MAP, got {task!r}")
     if path_or_file is not None:
         if hasattr(path_or_file, "write"):
             path_or_file.write(body)
         else:
-            Path(path_or_file).write_text(body)
+            write_text_atomic(path_or_file, body)
     return body
 
 
 def read_uai_marginals(path) -> list:
     """Read a UAI ``MAR`` result file (as :func:`write_uai_result` writes and the
     UAI 2014 solutions ship): one probability vector per variable, in order."""
-    path, text = _read_text(path)
+    path, text = read_text(path)
     tk = _Tokens(path, text, comments=False)
     t, ln = tk._next("the MAR header")
     if t != "MAR":
-        raise FileFormatError(path, ln, f"expected 'MAR', got {t!r}")
+        raise FileFormatError(path, ln, f"expected 'MAR', got {t[:40]!r}")
     n = tk.int("the number of variables", 0)
     out = []
     for i in range(n):

@@ -18,6 +18,28 @@ def _check_name(name) -> str:
     return name
 
 
+def _integer(value, what):
+    """``value`` as an int if it is an integral number (not a bool, NaN or infinity), else a ModelError."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ModelError(f"{what} must be an integer, got {value!r}")
+    if isinstance(value, (float, np.floating)) and not (np.isfinite(value) and float(value).is_integer()):
+        raise ModelError(f"{what} must be an integer, got {value!r}")
+    return int(value)
+
+
+def _real(value, what):
+    """``value`` as a finite float, else a ModelError."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ModelError(f"{what} must be a finite number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ModelError(f"{what} must be a finite number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ModelError(f"{what} must be a finite number, got {value!r}")
+    return v
+
+
 class Variable:
     """A discrete random variable.
 
@@ -28,37 +50,65 @@ class Variable:
     cardinality : int
         Number of states, at least 1.
     labels : sequence of str, optional
-        One label per state.
+        One distinct label per state.
+
+    Raises
+    ------
+    ModelError
+        The name is not a non-empty string, the cardinality is not a positive
+        integer (NaN, infinity, None, a bool or a fraction), or the labels are
+        not one distinct string per state.
     """
 
     def __init__(self, name: str, cardinality: int, labels: Sequence[str] | None = None):
         self.name = _check_name(name)
-        if int(cardinality) != cardinality or cardinality < 1:
-            raise ModelError(
-                f"variable {name!r}: cardinality must be a positive integer, got {cardinality!r}"
-            )
-        self.cardinality = int(cardinality)
+        card = _integer(cardinality, f"variable {name!r}: cardinality")
+        if card < 1:
+            raise ModelError(f"variable {name!r}: cardinality must be a positive integer, got {cardinality!r}")
+        self.cardinality = card
         if labels is not None:
-            labels = [str(s) for s in labels]
+            if isinstance(labels, (str, bytes)):
+                raise ModelError(f"variable {name!r}: labels must be a sequence of strings, not one string")
+            try:
+                labels = [str(s) for s in labels]
+            except TypeError:
+                raise ModelError(f"variable {name!r}: labels must be a sequence of strings") from None
             if len(labels) != self.cardinality:
                 raise ModelError(
                     f"variable {name!r}: {len(labels)} labels given for "
                     f"{self.cardinality} states"
                 )
+            if len(set(labels)) != len(labels):
+                dup = next(x for x in labels if labels.count(x) > 1)
+                raise ModelError(f"variable {name!r}: label {dup!r} is given to two states")
         self.labels = labels
 
     def __repr__(self) -> str:
         return f"Variable({self.name!r}, {self.cardinality})"
 
     def state_index(self, state) -> int:
-        """Index of a state given as an integer or a label."""
-        if self.labels is not None and isinstance(state, str):
+        """Index of a state given as an integer or a label.
+
+        Raises
+        ------
+        ModelError
+            A label the variable does not have (or any string when it has no
+            labels), or a value that is not an integer in ``0..K-1``.
+        """
+        if isinstance(state, str):
+            if self.labels is None:
+                raise ModelError(f"variable {self.name!r} has no state labels, so state {state!r} means nothing "
+                                 f"(give a state index 0..{self.cardinality - 1})")
             try:
                 return self.labels.index(state)
             except ValueError:
                 raise ModelError(f"variable {self.name!r} has no state labelled {state!r}") from None
-        i = int(state)
-        if i != state or not 0 <= i < self.cardinality:
+        try:
+            i = _integer(state, f"variable {self.name!r}: state")
+        except ModelError:
+            raise ModelError(f"variable {self.name!r}: state {state!r} is not a state index "
+                             f"0..{self.cardinality - 1}" + (" or a label" if self.labels else "")) from None
+        if not 0 <= i < self.cardinality:
             raise ModelError(
                 f"variable {self.name!r}: state {state!r} is not in 0..{self.cardinality - 1}"
             )
@@ -93,10 +143,17 @@ class PopulationCode(Variable):
     width_factor : float
         Scale of the default widths.
     tail : float
-        Relative activation below which a neuron is treated as silent.
+        Relative activation in [0, 1] below which a neuron is treated as
+        silent (0: no neuron is silent).
     clip : bool
         If False (default) encoding a value outside ``[low, high]`` raises
         :class:`DataError`; if True such values are clipped to the range.
+
+    Raises
+    ------
+    ModelError
+        A name, number of neurons, range, tail, width factor, centres or
+        widths that are not valid (non-finite, out of range, wrong type).
     """
 
     def __init__(
@@ -113,15 +170,22 @@ class PopulationCode(Variable):
         clip: bool = False,
     ):
         super().__init__(name, n_neurons)
-        if n_neurons < 2:
+        if self.cardinality < 2:
             raise ModelError(f"population code {name!r} needs at least 2 neurons, got {n_neurons}")
-        low, high = float(low), float(high)
-        if not (np.isfinite(low) and np.isfinite(high) and low < high):
+        low = _real(low, f"population code {name!r}: low")
+        high = _real(high, f"population code {name!r}: high")
+        if not low < high:
             raise ModelError(f"population code {name!r}: need finite low < high, got [{low}, {high}]")
         self.low, self.high = low, high
-        self.tail = float(tail)
+        tail = _real(tail, f"population code {name!r}: tail")
+        if not 0 <= tail <= 1:
+            raise ModelError(f"population code {name!r}: tail must be in [0, 1] (a fraction of the peak "
+                             f"response below which a neuron is silent), got {tail}")
+        self.tail = tail
         self.clip = bool(clip)
-        self.width_factor = float(width_factor)
+        self.width_factor = _real(width_factor, f"population code {name!r}: width_factor")
+        if self.width_factor <= 0:
+            raise ModelError(f"population code {name!r}: width_factor must be positive, got {width_factor}")
         self.set_tuning(centres, widths)
 
     def set_tuning(self, centres=None, widths=None) -> PopulationCode:
@@ -129,7 +193,10 @@ class PopulationCode(Variable):
         K = self.cardinality
         if centres is None:
             centres = np.linspace(self.low, self.high, K)
-        centres = np.asarray(centres, dtype=float)
+        try:
+            centres = np.asarray(centres, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelError(f"population code {self.name!r}: centres must be {K} finite values") from None
         if centres.shape != (K,) or not np.all(np.isfinite(centres)):
             raise ModelError(f"population code {self.name!r}: centres must be {K} finite values")
         if np.any(np.diff(centres) <= 0):
@@ -139,7 +206,11 @@ class PopulationCode(Variable):
             left = np.concatenate([gaps[:1], gaps])
             right = np.concatenate([gaps, gaps[-1:]])
             widths = 0.5 * (left + right) * self.width_factor
-        widths = np.broadcast_to(np.asarray(widths, dtype=float), (K,)).copy()
+        try:
+            widths = np.broadcast_to(np.asarray(widths, dtype=float), (K,)).copy()
+        except (TypeError, ValueError):
+            raise ModelError(f"population code {self.name!r}: widths must be a positive number or {K} of them") \
+                from None
         if not np.all(np.isfinite(widths)) or np.any(widths <= 0):
             raise ModelError(f"population code {self.name!r}: widths must be positive")
         self.centres = centres
@@ -152,8 +223,11 @@ class PopulationCode(Variable):
 
     def check_values(self, values, what: str | None = None) -> np.ndarray:
         """Validate values (finite, within range unless ``clip``); return a float array."""
-        x = np.asarray(values, dtype=float)
         label = what or f"population code {self.name!r}"
+        try:
+            x = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            raise DataError(f"{label}: values must be numbers") from None
         bad = ~np.isfinite(x)
         if bad.any():
             i = int(np.flatnonzero(bad.ravel())[0])
@@ -215,8 +289,12 @@ class PopulationCode(Variable):
         neurons near each value are evaluated.
         """
         x = self.check_values(values).reshape(-1)
-        reach = np.sqrt(2.0 * np.log(1.0 / self.tail)) * self.widths.max()
-        h = int(np.ceil(reach / np.diff(self.centres).min())) + 1
+        K = self.cardinality
+        if self.tail > 0:
+            reach = np.sqrt(2.0 * np.log(1.0 / self.tail)) * self.widths.max()
+            h = int(min(K, np.ceil(reach / np.diff(self.centres).min()) + 1))
+        else:
+            h = K  # no tail cut: every neuron is active
         return sparse_window_code(np.ascontiguousarray(x, dtype=np.float64), self.centres, self.widths,
                                   self.tail, h)
 
@@ -246,9 +324,28 @@ class PopulationCode(Variable):
         Returns
         -------
         ndarray of shape (N,) (or a float for a single (K,) input)
+
+        Raises
+        ------
+        ModelError
+            An unknown ``method`` or a negative ``window``.
+        DataError
+            Beliefs of the wrong shape, negative, non-finite, or a row summing to zero.
         """
-        p = np.asarray(probabilities, dtype=float)
+        if method not in DECODERS:
+            raise ModelError(f"population code {self.name!r}: decode method must be one of {DECODERS}, "
+                             f"got {method!r}")
+        if window is not None:
+            window = _integer(window, "decode window")
+            if window < 0:
+                raise ModelError(f"decode window must be >= 0, got {window}")
+        try:
+            p = np.asarray(probabilities, dtype=float)
+        except (TypeError, ValueError):
+            raise DataError(f"population code {self.name!r}: beliefs must be numbers") from None
         single = p.ndim == 1
+        if p.ndim not in (1, 2):
+            raise DataError(f"population code {self.name!r}: beliefs must have shape (K,) or (N, K), got {p.shape}")
         p = np.atleast_2d(p)
         K = self.cardinality
         if p.shape[1] != K:
@@ -264,7 +361,7 @@ class PopulationCode(Variable):
             out = p @ self.centres
         elif method == "argmax":
             out = self.centres[np.argmax(p, axis=1)]
-        elif method in ("local", "peak"):
+        else:  # "local" or "peak"
             w = 2 if window is None else int(window)
             peak = np.argmax(p, axis=1)
             idx = peak[:, None] + np.arange(-w, w + 1)[None, :]
@@ -274,6 +371,4 @@ class PopulationCode(Variable):
             out = (pw * self.centres[idx]).sum(axis=1) / pw.sum(axis=1)
             if method == "peak":
                 out = self._parabolic_peak(p, peak, out)
-        else:
-            raise ValueError(f"decode method must be one of {DECODERS}, got {method!r}")
         return float(out[0]) if single else out
