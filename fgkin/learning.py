@@ -39,9 +39,13 @@ def sparse_code(var: Variable, values, column: str | None = None):
     """
     col = column or var.name
     if isinstance(var, PopulationCode):
-        x = np.asarray(values, dtype=float)
-        return var.encode_sparse(var.check_values(x, what=f"column {col!r}"))
+        x = var.check_values(values, what=f"column {col!r}")
+        if x.ndim != 1:
+            raise DataError(f"column {col!r}: expected one value per sample, got shape {x.shape}")
+        return var.encode_sparse(x)
     v = np.asarray(values)
+    if v.ndim != 1:
+        raise DataError(f"column {col!r}: expected one value per sample, got shape {v.shape}")
     if v.dtype.kind == "f":
         bad = ~np.isfinite(v)
         if bad.any():
@@ -67,12 +71,23 @@ def _drop_incomplete(data, names):
     import pandas as pd
 
     if isinstance(data, pd.DataFrame):
+        missing = [n for n in names if n not in data.columns]
+        if missing:
+            raise DataError(f"data has no column {missing[0]!r} (columns: {list(data.columns)[:10]})")
         return data.dropna(subset=list(names))
-    keep = np.ones(len(next(iter(data.values()))), bool)
-    for n in names:
-        col = np.asarray(data[n], dtype=float)
-        keep &= np.isfinite(col)
-    return {k: np.asarray(v)[keep] for k, v in data.items()}
+    if not isinstance(data, dict):
+        raise DataError(f"data must be a pandas DataFrame or a dict of columns, got {type(data).__name__}")
+    cols = {n: np.asarray(_column(data, n)) for n in names}
+    lengths = {len(c) if c.ndim else 1 for c in cols.values()}
+    if len(lengths) > 1:
+        raise DataError(f"columns {list(names)} have different lengths {sorted(lengths)}")
+    keep = np.ones(lengths.pop() if lengths else 0, bool)
+    for col in cols.values():
+        if col.dtype.kind == "f":
+            keep &= np.isfinite(col)
+        elif col.dtype.kind == "O":
+            keep &= np.array([not (x is None or (isinstance(x, float) and np.isnan(x))) for x in col], bool)
+    return {k: (np.asarray(v)[keep] if k in cols else v) for k, v in data.items()}
 
 
 def count_table(variables: Sequence[Variable], data, weights=None, *, columns=None, dropna=False):
@@ -84,7 +99,15 @@ def count_table(variables: Sequence[Variable], data, weights=None, *, columns=No
     number of samples, exploiting the sparsity of the codes; the samples are
     split across numba threads.
     """
+    variables = list(variables)
+    if not variables:
+        raise ModelError("count_table needs at least one variable")
+    for v in variables:
+        if not isinstance(v, Variable):
+            raise ModelError(f"count_table needs Variable objects, got {type(v).__name__}")
     columns = list(columns or [v.name for v in variables])
+    if len(columns) != len(variables):
+        raise ModelError(f"{len(columns)} columns given for {len(variables)} variables")
     if dropna:
         data = _drop_incomplete(data, columns)
     codes = [sparse_code(v, _column(data, c), c) for v, c in zip(variables, columns)]
@@ -96,8 +119,13 @@ def count_tables(scopes: Sequence[Sequence[Variable]], data, weights=None) -> li
     variable's column encoded once (a model whose factors share variables,
     e.g. one star factor per output over the same inputs)."""
     codes = {}
+    scopes = [list(sc) for sc in scopes]
     for scope in scopes:
+        if not scope:
+            raise ModelError("count_tables: every scope needs at least one variable")
         for v in scope:
+            if not isinstance(v, Variable):
+                raise ModelError(f"count_tables needs Variable objects, got {type(v).__name__}")
             if id(v) not in codes:
                 codes[id(v)] = sparse_code(v, _column(data, v.name), v.name)
     return [_counts(scope, [codes[id(v)] for v in scope], weights) for scope in scopes]
@@ -106,6 +134,9 @@ def count_tables(scopes: Sequence[Sequence[Variable]], data, weights=None) -> li
 def _counts(variables, codes, weights):
     """Count table of the variables from their sparse codes (see :func:`count_table`)."""
     N = codes[0][0].shape[0] if codes else 0
+    for var, c in zip(variables, codes):
+        if c[0].shape[0] != N:
+            raise DataError(f"column {var.name!r} has {c[0].shape[0]} values, column {variables[0].name!r} {N}")
     if weights is None:
         w = np.ones(N)
     else:
@@ -133,14 +164,33 @@ def _counts(variables, codes, weights):
 def table_from_counts(counts, *, child_axes: Sequence[int] | None = None, pseudo_count: float = 0.0):
     """Turn counts into a table: a joint distribution, or P(child | parents)
     normalised over ``child_axes`` for every parent configuration (Dirichlet
-    pseudo-count added to every cell). Empty parent configurations become uniform."""
-    c = np.asarray(counts, dtype=float) + pseudo_count
+    pseudo-count added to every cell). Empty parent configurations become uniform.
+
+    Raises
+    ------
+    DataError
+        Counts that are negative or not finite, a negative or NaN
+        ``pseudo_count``, child axes out of range, or all-zero counts for a joint table.
+    """
+    try:
+        pc = float(pseudo_count)
+        c = np.asarray(counts, dtype=float)
+    except (TypeError, ValueError):
+        raise DataError("counts and pseudo_count must be numbers") from None
+    if isinstance(pseudo_count, bool) or not np.isfinite(pc) or pc < 0:
+        raise DataError(f"pseudo_count must be a finite non-negative number, got {pseudo_count!r}")
+    if not np.all(np.isfinite(c)) or np.any(c < 0):
+        raise DataError("counts must be finite and non-negative")
+    c = c + pc
     if child_axes is None:
         s = c.sum()
         if s <= 0:
             raise DataError("no data: every count is zero (add a pseudo-count)")
         return c / s
     axes = tuple(child_axes)
+    if not axes or any(isinstance(a, bool) or not isinstance(a, (int, np.integer)) or not 0 <= a < c.ndim
+                       for a in axes) or len(set(axes)) != len(axes):
+        raise DataError(f"child_axes must be distinct axes in 0..{c.ndim - 1}, got {list(axes)}")
     s = c.sum(axis=axes, keepdims=True)
     n_child = int(np.prod([c.shape[a] for a in axes]))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -167,11 +217,14 @@ def learn_factor(variables: Sequence[Variable], data, *, child: str | Sequence[s
         Drop rows with a missing value in the factor's columns (otherwise a
         missing value is an error naming the column and row).
     """
+    variables = list(variables)
     counts = count_table(variables, data, weights, dropna=dropna)
     names = [v.name for v in variables]
     axes = None
     if child is not None:
         kids = [child] if isinstance(child, str) else list(child)
+        if not kids:
+            raise ModelError("child: give at least one variable name (or None for a joint potential)")
         for k in kids:
             if k not in names:
                 raise ModelError(f"child {k!r} is not one of the factor's variables {names}")

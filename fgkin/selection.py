@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import DataError
-from .variables import PopulationCode
+from .errors import DataError, ModelError
+from .variables import PopulationCode, _integer, _real
 
 __all__ = ["bic_n_neurons", "plot_bic", "fit_som", "n_params"]
 
@@ -19,7 +19,10 @@ def n_params(n_neurons: int, dim: int = 1) -> float:
 
 
 def _check(values, name):
-    x = np.asarray(values, dtype=float).reshape(-1)
+    try:
+        x = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise DataError(f"{name}: values must be numbers") from None
     bad = ~np.isfinite(x)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -63,8 +66,14 @@ def bic_n_neurons(values, candidates: Sequence[int], low: float, high: float, *,
     import pandas as pd
 
     x = _check(values, name)
+    try:
+        cands = [_integer(k, "a candidate number of neurons") for k in candidates]
+    except TypeError:
+        raise ModelError("candidates must be a sequence of integers") from None
+    if not cands:
+        raise ModelError("bic_n_neurons needs at least one candidate number of neurons")
     rows = []
-    for k in candidates:
+    for k in cands:
         code = PopulationCode(name, low, high, int(k), **code_kw)
         L = code_log_likelihood(code, x)
         p = n_params(int(k), 1)
@@ -102,6 +111,17 @@ def fit_som(code: PopulationCode, values, *, n_epochs: int = 100, sigma0: float 
     Deterministic for a given ``seed`` (which only breaks exact ties of a
     degenerate start). Returns a new code; ``code`` is left unchanged.
     """
+    if not isinstance(code, PopulationCode):
+        raise ModelError(f"fit_som needs a PopulationCode, got {type(code).__name__}")
+    n_epochs = _integer(n_epochs, "fit_som n_epochs")
+    if n_epochs < 0:
+        raise ModelError(f"fit_som n_epochs must be >= 0, got {n_epochs}")
+    sigma_end = _real(sigma_end, "fit_som sigma_end")
+    if sigma0 is not None:
+        sigma0 = _real(sigma0, "fit_som sigma0")
+    if sigma_end <= 0 or (sigma0 is not None and sigma0 <= 0):
+        raise ModelError(f"fit_som: sigma0 and sigma_end must be positive, got {sigma0}, {sigma_end}")
+    seed = _integer(seed, "fit_som seed")
     x = code.check_values(_check(values, code.name))
     K = code.cardinality
     rng = np.random.default_rng(seed)
