@@ -49,7 +49,8 @@ class SharedGroup:
 
 def _check_pseudo_count(pc):
     try:
-        ok = not isinstance(pc, bool) and np.isfinite(float(pc)) and float(pc) >= 0
+        ok = (isinstance(pc, (int, float, np.integer, np.floating)) and not isinstance(pc, bool)
+              and np.isfinite(float(pc)) and float(pc) >= 0)
     except (TypeError, ValueError):
         ok = False
     if not ok:

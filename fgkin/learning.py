@@ -177,7 +177,7 @@ def table_from_counts(counts, *, child_axes: Sequence[int] | None = None, pseudo
         c = np.asarray(counts, dtype=float)
     except (TypeError, ValueError):
         raise DataError("counts and pseudo_count must be numbers") from None
-    if isinstance(pseudo_count, bool) or not np.isfinite(pc) or pc < 0:
+    if (isinstance(pseudo_count, (bool, str, bytes)) or not np.isfinite(pc) or pc < 0):
         raise DataError(f"pseudo_count must be a finite non-negative number, got {pseudo_count!r}")
     if not np.all(np.isfinite(c)) or np.any(c < 0):
         raise DataError("counts must be finite and non-negative")

@@ -62,7 +62,10 @@ class Variable:
 
     def __init__(self, name: str, cardinality: int, labels: Sequence[str] | None = None):
         self.name = _check_name(name)
-        card = _integer(cardinality, f"variable {name!r}: cardinality")
+        try:
+            card = _integer(cardinality, "cardinality")
+        except ModelError:
+            card = 0
         if card < 1:
             raise ModelError(f"variable {name!r}: cardinality must be a positive integer, got {cardinality!r}")
         self.cardinality = card

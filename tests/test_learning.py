@@ -125,8 +125,9 @@ def test_em_reproduces_libdai_testem(libdai_dir, tmp_path, k, capsys):
     ref = parse_testem(libdai_dir / "testem.out")[k]
     m, t, e = RUNS[k]
     out = tmp_path / "learned.fg"
+    # no flags: libDAI's own stopping rule and defaults (relative change 0.01, at most 30 iterations)
     assert main(["learn", str(libdai_dir / f"{m}.fg"), str(libdai_dir / f"{t}.tab"),
-                 str(libdai_dir / f"{e}.em"), "--output", str(out), "--max-iter", "3"]) == 0
+                 str(libdai_dir / f"{e}.em"), "--output", str(out)]) == 0
     printed = re.findall(r"Iteration \d+ likelihood: (\S+)", capsys.readouterr().out)
     assert printed == ref["ll"]  # every iteration, to libDAI's printed digits
     learned = fgkin.read_fg(out)
@@ -268,3 +269,132 @@ def test_som_is_deterministic_and_helps_skewed_data():
     assert rmse(s1, x) < 0.7 * rmse(u, x)          # quantisation error about 40% lower
     xu = rng.uniform(0, 8, 20000)
     assert rmse(fgkin.fit_som(u, xu), xu) < 1.01 * rmse(u, xu)
+
+
+# ----------------------------------------------------------------------------- issue 13: EM input validation
+def _ab_graph():
+    g = fgkin.FactorGraph()
+    g.add_variable("0", 2)
+    g.add_variable("1", 2)
+    g.add_factor(["0", "1"], np.ones((2, 2)))
+    return g
+
+
+def test_em_refuses_zero_rows_and_bad_weights(tmp_path):
+    g = _ab_graph()
+    em = fgkin.EM(g, progress=False)
+    with pytest.raises(DataError, match="no rows"):
+        em.fit(pd.DataFrame({"0": [], "1": []}, dtype=float))
+    p = tmp_path / "h.tab"
+    p.write_text("0\t1\n\n")                                   # header only: a valid file with no samples
+    df = fgkin.read_tab(p)
+    assert list(df.columns) == ["0", "1"] and len(df) == 0
+    with pytest.raises(DataError, match="no rows"):
+        em.fit(df)
+    data = pd.DataFrame({"0": [0.0, 1.0, 1.0], "1": [1.0, 0.0, np.nan]})
+    for w, msg in [([1.0, 2.0], r"shape \(2,\), expected \(3,\)"), ([1, -1, 1], "row 1 is -1"),
+                   ([1, np.nan, 1], "row 1 is nan"), (np.ones((3, 1)), "expected \\(3,\\)")]:
+        with pytest.raises(DataError, match=msg):
+            fgkin.EM(g, progress=False).fit(data, weights=w)
+        with pytest.raises(DataError, match=msg):
+            fgkin.data_log_likelihood(g, data, weights=w)
+    assert fgkin.data_log_likelihood(g, data.iloc[:0]) == 0.0     # no rows: an empty sum
+    with pytest.raises(DataError, match="DataFrame"):
+        em.fit({"0": [0.0]})
+    for kw, msg in [({"max_iter": -1}, "max_iter"), ({"max_iter": 2.5}, "max_iter"), ({"tol": np.nan}, "tol"),
+                    ({"method": "magic"}, "method")]:
+        with pytest.raises(fgkin.ModelError, match=msg):
+            fgkin.EM(g, progress=False, **kw).fit(data)
+
+
+@pytest.mark.parametrize("pc", [-1.0, np.nan, np.inf, "1", None])
+def test_negative_or_nan_pseudo_count_is_an_error(pc):
+    """Today a negative or NaN pseudo-count silently gives uniform tables."""
+    with pytest.raises(fgkin.ModelError, match="pseudo_count"):
+        fgkin.SharedGroup([(0, ["0", "1"])], n_target=1, pseudo_count=pc)
+    with pytest.raises(DataError, match="pseudo_count"):
+        fgkin.table_from_counts(np.ones((2, 2)), child_axes=[0], pseudo_count=pc)
+    x = Variable("x", 2)
+    with pytest.raises((DataError, fgkin.ModelError), match="pseudo_count"):
+        fgkin.learn_factor([x], {"x": np.array([0, 1, 1])}, child="x", pseudo_count=pc)
+
+
+def test_em_warns_when_the_likelihood_falls():
+    """Conditional tables on a graph with an extra potential are not a Bayesian network: the M-step is then not
+    an ascent step, and here the log-likelihood falls from iteration 2 to 3. A warning says so; a real Bayesian
+    network (h -> a, h -> b with h hidden) never warns."""
+    from fgkin.em import SharedGroup
+
+    rng = np.random.default_rng(2)
+    g = fgkin.FactorGraph()
+    for n in "hab":
+        g.add_variable(n, 2)
+    g.add_factor(["h"], rng.uniform(.2, 1, 2))
+    g.add_factor(["a", "h"], rng.uniform(.2, 1, (2, 2)))
+    g.add_factor(["b", "h"], rng.uniform(.2, 1, (2, 2)))
+    g.add_factor(["a", "b"], rng.uniform(.2, 1, (2, 2)))
+    groups = [SharedGroup([(1, ["a", "h"])], 1), SharedGroup([(2, ["b", "h"])], 1), SharedGroup([(0, ["h"])], 1)]
+    df = pd.DataFrame({"a": rng.integers(0, 2, 12).astype(float), "b": rng.integers(0, 2, 12).astype(float)})
+    with pytest.warns(fgkin.ConvergenceWarning, match="log-likelihood fell") as rec:
+        em = fgkin.EM(g, groups, max_iter=3, tol=0, progress=False).fit(df)
+    L = em.log_likelihoods_
+    assert L[2] < L[1] - 1e-6                       # it did fall
+    from .naive import marginals
+
+    logz = marginals(g)[1]                          # the first value is the data's log-likelihood (brute force)
+    assert L[0] == pytest.approx(sum(marginals(g, {"a": int(r.a), "b": int(r.b)})[1] - logz
+                                     for r in df.itertuples()), abs=1e-10)
+    assert sum("fell" in str(w.message) for w in rec) == 1
+    bn = fgkin.FactorGraph()
+    for n in "hab":
+        bn.add_variable(n, 2)
+    bn.add_factor(["h"], [0.5, 0.5])
+    bn.add_factor(["a", "h"], rng.dirichlet([1, 1], 2).T)
+    bn.add_factor(["b", "h"], rng.dirichlet([1, 1], 2).T)
+    import warnings
+
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        em = fgkin.EM(bn, groups[:3], max_iter=8, tol=0, progress=False).fit(df)
+    assert np.all(np.diff(em.log_likelihoods_) > -1e-9)
+    assert not [w for w in rec if "fell" in str(w.message)]
+
+
+def test_em_file_errors(tmp_path):
+    g = _ab_graph()
+    e = tmp_path / "s.em"
+    head = "1\n\n1\n"
+    cpe = "CondProbEstimation "
+    cases = [
+        (cpe + "[target_dim=2,total_dim=4,pseudo_count=1\n1\n0 0 1\n", "line 4: expected the properties to end"),
+        (cpe + "[target_dim=2,total_dim=4]\n0\n", "line 5: expected the number of factors in the group .an int"),
+        (cpe + "[target_dim=2,total_dim=4]\n1\n0 0 7\n", "line 6: variable 7 is not in the graph"),
+        (cpe + "[target_dim=2,total_dim=8]\n1\n0 0 1\n", "line 4: total_dim=8, but the group's tables have 4"),
+        (cpe + "[target_dim=3]\n1\n0 0 1\n", "target_dim=3 is not a product"),
+        (cpe + "[target_dim=2,pseudo_count=-1]\n1\n0 0 1\n", "pseudo_count must be a finite non-negative"),
+        (cpe + "[target_dim=2,pseudo_count=nan]\n1\n0 0 1\n", "pseudo_count must be a finite non-negative"),
+        (cpe + "[target_dim=2,bogus=1]\n1\n0 0 1\n", "unknown property 'bogus'"),
+        (cpe + "[target_dim=2]\n1\n0 0 0\n", "are not those of factor 0"),
+        (cpe + "[target_dim=2]\n1\n0 0\n", "are not those of factor 0"),
+        (cpe + "[target_dim=2]\n2\n0 0 1\n", "file ends early"),
+    ]
+    for body, msg in cases:
+        e.write_text(head + body)
+        with pytest.raises(fgkin.FileFormatError, match=msg):
+            fgkin.read_em(e, g)
+    e.write_text(head + "CondProbEstimation [target_dim=2,total_dim=4]\n1\n0 1 0\n")
+    [[grp]] = fgkin.read_em(e, g)
+    assert grp.factors == [(0, ["1", "0"])] and grp.n_target == 1 and grp.pseudo_count == 1.0
+
+
+def test_tab_duplicate_label_and_non_ascii_digits(tmp_path):
+    p = tmp_path / "d.tab"
+    p.write_text("0\t0\n\n1\t1\n")
+    with pytest.raises(fgkin.FileFormatError, match="line 1: variable label 0 appears twice"):
+        fgkin.read_tab(p)
+    p.write_text("0\t1\n\n1\t\u0663\n")        # Arabic-Indic three: str.isdigit() says yes
+    with pytest.raises(fgkin.FileFormatError, match="line 3: value '\u0663' of variable 1 is not a state index"):
+        fgkin.read_tab(p)
+    p.write_text("0\t1\n\n1\t1_0\n")
+    with pytest.raises(fgkin.FileFormatError, match="line 3"):
+        fgkin.read_tab(p)

@@ -159,3 +159,66 @@ def test_draw_puts_every_node_on_the_axes():
     n_points = sum(len(c.get_offsets()) for c in ax.collections if isinstance(c, PathCollection))
     assert n_points == 5  # 3 variables + 2 factors
     plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- issue 13: validation
+@pytest.mark.parametrize("card", [np.nan, np.inf, -np.inf, None, "3", True, 2.5, 0, -1, [2]])
+def test_variable_cardinality_must_be_a_positive_integer(card):
+    with pytest.raises(fgkin.ModelError, match="'a': cardinality must be a positive integer"):
+        fgkin.Variable("a", card)
+
+
+def test_variable_accepts_integral_numbers_and_checks_labels():
+    assert fgkin.Variable("a", np.int64(3)).cardinality == 3
+    assert fgkin.Variable("a", 3.0).cardinality == 3
+    with pytest.raises(fgkin.ModelError, match="label 'x' is given to two states"):
+        fgkin.Variable("a", 2, ["x", "x"])
+    with pytest.raises(fgkin.ModelError, match="not one string"):
+        fgkin.Variable("a", 2, "xy")
+
+
+@pytest.mark.parametrize("state", ["on", np.nan, np.inf, None, 1.5, "1", [1]])
+def test_state_index_errors_are_model_errors(state):
+    v = fgkin.Variable("a", 3)
+    with pytest.raises(fgkin.ModelError, match="'a'"):
+        v.state_index(state)
+
+
+@pytest.mark.parametrize("kw,msg", [
+    ({"tail": 2.0}, r"tail must be in \[0, 1\]"), ({"tail": -0.1}, "tail"), ({"tail": np.nan}, "tail"),
+    ({"tail": None}, "tail"), ({"width_factor": 0.0}, "width_factor"), ({"width_factor": np.inf}, "width_factor"),
+    ({"low": None}, "low"), ({"high": "x"}, "high"), ({"low": np.nan}, "low"), ({"n_neurons": np.nan}, "cardinality"),
+    ({"n_neurons": 1}, "at least 2 neurons"), ({"centres": ["a"] * 5}, "centres"), ({"widths": "w"}, "widths"),
+])
+def test_population_code_parameters_are_validated(kw, msg):
+    args = {"low": 0.0, "high": 1.0, "n_neurons": 5} | kw
+    with pytest.raises(fgkin.ModelError, match=msg):
+        fgkin.PopulationCode("x", args.pop("low"), args.pop("high"), args.pop("n_neurons"), **args)
+
+
+def test_tail_2_no_longer_encodes_to_nan_and_tail_0_is_dense():
+    with pytest.raises(fgkin.ModelError, match="tail"):
+        fgkin.PopulationCode("x", 0, 1, 5, tail=2.0)
+    c = fgkin.PopulationCode("x", 0, 1, 9, tail=0.0)
+    x = np.array([0.0, 0.3, 1.0])
+    dense = c.encode(x)
+    assert np.all(dense > 0) and np.allclose(dense.sum(axis=1), 1)
+    idx, val, nnz = c.encode_sparse(x)
+    assert np.all(nnz == 9)
+    for n in range(3):
+        np.testing.assert_allclose(val[n, :9], dense[n, idx[n, :9]], rtol=1e-12)
+
+
+def test_decoder_names_and_arguments_are_validated():
+    c = fgkin.PopulationCode("x", 0, 1, 5)
+    b = c.encode([0.4])
+    with pytest.raises(fgkin.ModelError, match="decode method must be one of"):
+        c.decode(b, "median")
+    with pytest.raises(fgkin.ModelError, match="window"):
+        c.decode(b, "local", window=-1)
+    with pytest.raises(fgkin.DataError, match="numbers"):
+        c.decode([["a"] * 5])
+    with pytest.raises(fgkin.DataError, match="shape"):
+        c.decode(np.ones((1, 1, 5)))
+    with pytest.raises(fgkin.DataError, match="numbers"):
+        c.encode(["a"])
