@@ -134,15 +134,23 @@ def test_uai_exact_marginals(uai_dir, uai_exact, name):
     assert err < 1e-4
 
 
+@pytest.mark.parametrize("name", UAI)
+def test_uai_log10_z_matches_the_pr_solutions(uai_dir, uai_exact, name):
+    """log10 Z under the evidence (the probability of evidence for the Bayesian
+    networks) against the competition's PR-task solutions for the same
+    instances, which give 6 significant digits (Grids_11's 169.408 is the
+    widest rounding step, 5e-4)."""
+    g, ev, res = uai_exact(name)
+    toks = (uai_dir / f"{name}.uai.PR").read_text().split()
+    assert toks[0] == "PR" and len(toks) == 2
+    assert abs(res.log_z / np.log(10) - float(toks[1])) < 1e-3
+
+
 @pytest.mark.parametrize("name", ["Promedus_24"])
 def test_uai_log_z_is_probability_of_evidence_by_chain_rule(uai_exact, name):
     """log Z under evidence equals log P(e) = sum_i log P(e_i | e_<i), each factor
-    an exact marginal (marginals that match the .MAR reference above).
-
-    The ``.PR`` files shipped with these problems disagree with this (and with
-    the Bethe estimate) by amounts that vary per problem, so they belong to
-    other versions of the instances; see the README.
-    """
+    an exact marginal (marginals that match the .MAR reference above): a check
+    of log Z that does not rest on the .PR files."""
     g, ev, res = uai_exact(name)
     items = list(ev.items())[:8]
     lp, cur = 0.0, {}
