@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .errors import FgkinError
 from .io import (
+    DEFAULT_MAX_CELLS,
     _evidence_samples,
     check_output_path,
     read_fg,
@@ -27,13 +28,13 @@ from .io import (
 __all__ = ["main", "build_parser", "read_model"]
 
 
-def read_model(path):
+def read_model(path, max_cells=DEFAULT_MAX_CELLS):
     """Read a ``.fg`` (libDAI) or ``.uai`` model, chosen by the file's ending."""
     p = Path(path)
     if p.suffix == ".fg":
-        return read_fg(p)
+        return read_fg(p, max_cells=max_cells)
     if p.suffix == ".uai":
-        return read_uai(p)
+        return read_uai(p, max_cells=max_cells)
     raise FgkinError(f"{path}: unknown model format (expected a .fg or .uai file)")
 
 
@@ -70,7 +71,7 @@ def _infer_one(graph, evidence, args, task):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = infer(graph, evidence or None, method=args.method, mode="max" if task == "MAP" else "sum",
-                    max_iter=args.max_iter, tol=args.tol, damping=args.damping)
+                    max_iter=args.max_iter, tol=args.tol, damping=args.damping, max_cells=args.max_cells)
     for w in caught:
         sys.stderr.write(f"fgkin: warning: {str(w.message).splitlines()[0]}\n")
     return res
@@ -79,7 +80,7 @@ def _infer_one(graph, evidence, args, task):
 def _cmd_infer(args):
     if args.output:
         check_output_path(args.output)
-    graph = read_model(args.model)
+    graph = read_model(args.model, args.max_cells)
     samples = _evidence_samples(args.evidence, graph) if args.evidence else [{}]
     task = args.task.upper()
     bodies = [write_uai_result(None, task, _infer_one(graph, ev, args, task), graph) for ev in samples]
@@ -98,7 +99,7 @@ def _cmd_learn(args):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         run_em_files(args.model, args.data, args.spec, args.output, max_iter=args.max_iter,
-                     tol=args.tol, method=args.method, out=sys.stdout)
+                     tol=args.tol, method=args.method, out=sys.stdout, max_cells=args.max_cells)
     for w in caught:
         sys.stderr.write(f"fgkin: warning: {str(w.message).splitlines()[0]}\n")
     return 0
@@ -133,6 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--max-iter", type=_number(int, 1, what="--max-iter"), default=1000)
     q.add_argument("--tol", type=_number(float, 0, what="--tol"), default=1e-9)
     q.add_argument("--damping", type=_number(float, 0, 1, hi_open=True, what="--damping"), default=0.0)
+    q.add_argument("--max-cells", type=_number(int, 1, what="--max-cells"), default=DEFAULT_MAX_CELLS,
+                   help="largest model a file may declare and largest clique exact inference may build, in "
+                        f"table cells (default {DEFAULT_MAX_CELLS:,})")
     q.set_defaults(func=_cmd_infer)
     lr = sub.add_parser("learn", help="EM parameter learning, as libDAI's testem")
     lr.add_argument("model", help="a .fg model")
@@ -145,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("--tol", type=_number(float, 0, what="--tol"), default=LIBDAI_TOL,
                     help="stop when the relative change of the likelihood is at most this, from the third "
                          f"iteration on (libDAI's rule and default, {LIBDAI_TOL})")
+    lr.add_argument("--max-cells", type=_number(int, 1, what="--max-cells"), default=DEFAULT_MAX_CELLS,
+                    help=f"largest model the .fg file may declare, in table cells (default {DEFAULT_MAX_CELLS:,})")
     lr.set_defaults(func=_cmd_learn)
     return p
 

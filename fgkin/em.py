@@ -41,8 +41,13 @@ class SharedGroup:
 
     def __post_init__(self):
         _check_pseudo_count(self.pseudo_count)
-        if not self.factors:
-            raise ModelError("a shared group needs at least one factor")
+        if not isinstance(self.factors, (list, tuple)) or not self.factors:
+            raise ModelError(f"a shared group needs a non-empty list of (factor index, variable names), "
+                             f"got {self.factors!r:.60}")
+        for m in self.factors:
+            if (not isinstance(m, (list, tuple)) or len(m) != 2 or not isinstance(m[1], (list, tuple))
+                    or not all(isinstance(v, str) for v in m[1])):
+                raise ModelError(f"a shared group member must be (factor index, [variable names]), got {m!r:.60}")
         if isinstance(self.n_target, bool) or not isinstance(self.n_target, (int, np.integer)) or self.n_target < 0:
             raise ModelError(f"n_target must be a non-negative integer, got {self.n_target!r}")
 
@@ -187,7 +192,7 @@ class EM:
         self.inference_kw = inference_kw
 
     def _check_settings(self):
-        if self.method not in ("exact", "bp"):
+        if not isinstance(self.method, str) or self.method not in ("exact", "bp"):
             raise ModelError(f"EM method must be 'exact' or 'bp', got {self.method!r}")
         mi = self.max_iter
         if isinstance(mi, bool) or not isinstance(mi, (int, np.integer)) or mi < 1:
@@ -276,8 +281,9 @@ class EM:
         self.log_likelihoods_ = []
         objective = []
         self.converged_ = False
-        bar = tqdm(range(self.max_iter), disable=not self.progress, desc="EM", leave=False)
-        for it in bar:
+        bar = tqdm(total=self.max_iter, disable=not self.progress, desc="EM", leave=False)
+        for it in range(self.max_iter):
+            bar.update(1)
             ll, counts = self._estep(graph, ev, w)
             self.log_likelihoods_.append(ll)
             if out is not None:
@@ -520,17 +526,18 @@ LIBDAI_TOL = 0.01
 
 
 def run_em_files(model, data, spec, output=None, *, max_iter=LIBDAI_MAX_ITER, tol=LIBDAI_TOL, method="exact",
-                 out=sys.stdout):
+                 out=sys.stdout, max_cells=None):
     """What ``fgkin learn`` does: EM from libDAI files, one line per iteration.
 
     Stops by libDAI's rule with libDAI's defaults: after at least 3
     iterations, when the relative likelihood change is at most ``tol``
     (0.01), or after ``max_iter`` (30) iterations. ``output`` (a ``.fg``) is
-    written atomically.
+    written atomically; ``max_cells`` bounds what the ``.fg`` file may
+    declare (:data:`fgkin.io.DEFAULT_MAX_CELLS` by default).
     """
     from .io import read_fg, write_fg
 
-    graph = read_fg(model)
+    graph = read_fg(model) if max_cells is None else read_fg(model, max_cells=max_cells)
     df = read_tab(data)
     steps = read_em(spec, graph)
     groups = [g for step in steps for g in step]

@@ -124,11 +124,13 @@ class _Budget:
 def read_text(path):
     """``(Path, text)`` of a UTF-8 text file; :class:`FileFormatError` naming the
     line of the first byte that is not UTF-8, or why the file cannot be read."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise FileFormatError(repr(path), None, f"expected a file path, got {type(path).__name__}")
     path = Path(path)
     try:
         data = path.read_bytes()
-    except OSError as exc:
-        raise FileFormatError(path, None, f"cannot read: {exc.strerror or exc}") from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL character in the path
+        raise FileFormatError(path, None, f"cannot read: {getattr(exc, 'strerror', None) or exc}") from None
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -141,6 +143,8 @@ def read_text(path):
 def check_output_path(path) -> Path:
     """``path`` as a Path if a file can be written there (its folder exists and
     it is not itself a folder), else a :class:`FileFormatError` saying why."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise FileFormatError(repr(path), None, f"expected a file path, got {type(path).__name__}")
     path = Path(path)
     if str(path) == "" or path.is_dir():
         raise FileFormatError(path, None, "cannot write: it is a folder")
@@ -169,8 +173,8 @@ def write_text_atomic(path, text: str) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
         tmp = None
-    except OSError as exc:
-        raise FileFormatError(path, None, f"cannot write: {exc.strerror or exc}") from None
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(path, None, f"cannot write: {getattr(exc, 'strerror', None) or exc}") from None
     finally:
         if tmp is not None:
             try:

@@ -67,6 +67,19 @@ def sparse_code(var: Variable, values, column: str | None = None):
     return v[:, None], np.ones((v.size, 1)), np.ones(v.size, np.int64)
 
 
+def _variable_list(variables, who):
+    """``variables`` as a non-empty list of Variable objects, or a ModelError."""
+    if isinstance(variables, Variable) or isinstance(variables, (str, bytes)) or not hasattr(variables, "__iter__"):
+        raise ModelError(f"{who} needs a sequence of Variable objects, got {type(variables).__name__}")
+    variables = list(variables)
+    if not variables:
+        raise ModelError(f"{who} needs at least one variable")
+    for v in variables:
+        if not isinstance(v, Variable):
+            raise ModelError(f"{who} needs Variable objects, got {type(v).__name__}")
+    return variables
+
+
 def _drop_incomplete(data, names):
     import pandas as pd
 
@@ -99,12 +112,7 @@ def count_table(variables: Sequence[Variable], data, weights=None, *, columns=No
     number of samples, exploiting the sparsity of the codes; the samples are
     split across numba threads.
     """
-    variables = list(variables)
-    if not variables:
-        raise ModelError("count_table needs at least one variable")
-    for v in variables:
-        if not isinstance(v, Variable):
-            raise ModelError(f"count_table needs Variable objects, got {type(v).__name__}")
+    variables = _variable_list(variables, "count_table")
     columns = list(columns or [v.name for v in variables])
     if len(columns) != len(variables):
         raise ModelError(f"{len(columns)} columns given for {len(variables)} variables")
@@ -119,13 +127,11 @@ def count_tables(scopes: Sequence[Sequence[Variable]], data, weights=None) -> li
     variable's column encoded once (a model whose factors share variables,
     e.g. one star factor per output over the same inputs)."""
     codes = {}
-    scopes = [list(sc) for sc in scopes]
+    if isinstance(scopes, (str, bytes)) or not isinstance(scopes, Sequence):
+        raise ModelError(f"count_tables needs a sequence of scopes, got {type(scopes).__name__}")
+    scopes = [_variable_list(sc, "count_tables") for sc in scopes]
     for scope in scopes:
-        if not scope:
-            raise ModelError("count_tables: every scope needs at least one variable")
         for v in scope:
-            if not isinstance(v, Variable):
-                raise ModelError(f"count_tables needs Variable objects, got {type(v).__name__}")
             if id(v) not in codes:
                 codes[id(v)] = sparse_code(v, _column(data, v.name), v.name)
     return [_counts(scope, [codes[id(v)] for v in scope], weights) for scope in scopes]
@@ -140,7 +146,10 @@ def _counts(variables, codes, weights):
     if weights is None:
         w = np.ones(N)
     else:
-        w = np.asarray(weights, dtype=float)
+        try:
+            w = np.asarray(weights, dtype=float)
+        except (TypeError, ValueError):
+            raise DataError(f"sample weights must be {N} finite non-negative numbers") from None
         if w.shape != (N,) or not np.all(np.isfinite(w)) or np.any(w < 0):
             raise DataError(f"sample weights must be {N} finite non-negative numbers")
     # visit samples sorted by their first active states, so that consecutive
@@ -187,6 +196,8 @@ def table_from_counts(counts, *, child_axes: Sequence[int] | None = None, pseudo
         if s <= 0:
             raise DataError("no data: every count is zero (add a pseudo-count)")
         return c / s
+    if not isinstance(child_axes, (list, tuple, np.ndarray, range)):
+        raise DataError(f"child_axes must be a sequence of axes, got {child_axes!r:.60}")
     axes = tuple(child_axes)
     if not axes or any(isinstance(a, bool) or not isinstance(a, (int, np.integer)) or not 0 <= a < c.ndim
                        for a in axes) or len(set(axes)) != len(axes):
@@ -217,12 +228,17 @@ def learn_factor(variables: Sequence[Variable], data, *, child: str | Sequence[s
         Drop rows with a missing value in the factor's columns (otherwise a
         missing value is an error naming the column and row).
     """
-    variables = list(variables)
+    variables = _variable_list(variables, "learn_factor")
     counts = count_table(variables, data, weights, dropna=dropna)
     names = [v.name for v in variables]
     axes = None
     if child is not None:
-        kids = [child] if isinstance(child, str) else list(child)
+        if isinstance(child, str):
+            kids = [child]
+        elif isinstance(child, (list, tuple)) and all(isinstance(k, str) for k in child):
+            kids = list(child)
+        else:
+            raise ModelError(f"child must be a variable name or a list of names, got {child!r:.60}")
         if not kids:
             raise ModelError("child: give at least one variable name (or None for a joint potential)")
         for k in kids:

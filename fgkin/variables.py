@@ -119,6 +119,8 @@ class Variable:
 
 
 DECODERS = ("peak", "local", "mean", "argmax")
+MAX_NEURONS = 2**26
+"""Most neurons a population code may have (each neuron's centre and width are stored)."""
 
 
 class PopulationCode(Variable):
@@ -175,6 +177,8 @@ class PopulationCode(Variable):
         super().__init__(name, n_neurons)
         if self.cardinality < 2:
             raise ModelError(f"population code {name!r} needs at least 2 neurons, got {n_neurons}")
+        if self.cardinality > MAX_NEURONS:
+            raise ModelError(f"population code {name!r}: {n_neurons} neurons is more than {MAX_NEURONS:,}")
         low = _real(low, f"population code {name!r}: low")
         high = _real(high, f"population code {name!r}: high")
         if not low < high:
@@ -335,7 +339,7 @@ class PopulationCode(Variable):
         DataError
             Beliefs of the wrong shape, negative, non-finite, or a row summing to zero.
         """
-        if method not in DECODERS:
+        if not isinstance(method, str) or method not in DECODERS:
             raise ModelError(f"population code {self.name!r}: decode method must be one of {DECODERS}, "
                              f"got {method!r}")
         if window is not None:
@@ -365,7 +369,7 @@ class PopulationCode(Variable):
         elif method == "argmax":
             out = self.centres[np.argmax(p, axis=1)]
         else:  # "local" or "peak"
-            w = 2 if window is None else int(window)
+            w = 2 if window is None else min(int(window), K)
             peak = np.argmax(p, axis=1)
             idx = peak[:, None] + np.arange(-w, w + 1)[None, :]
             valid = (idx >= 0) & (idx < K)
