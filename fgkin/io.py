@@ -253,33 +253,77 @@ def _sorted_variables(g):
     return out
 
 
-def write_fg(graph: FactorGraph, path) -> None:
+def write_fg(graph: FactorGraph, path, *, name_map: bool = False) -> dict | None:
     """Write a graph in libDAI ``.fg`` format (all entries, 17 significant digits).
 
-    Variable names must be non-negative integers (as strings) since the
-    format labels variables by integers. The file is written atomically
-    (:func:`write_text_atomic`): a failure leaves an existing file intact.
+    Parameters
+    ----------
+    graph : FactorGraph
+    path : str or path-like
+        Written atomically (:func:`write_text_atomic`): a failure leaves an
+        existing file intact.
+    name_map : bool
+        False (default): variable names must be non-negative integers (as
+        strings), since the format labels variables by integers. True: any
+        names; variable ``i`` of ``graph.variables`` (in order) is written as
+        label ``i``, and the map is written as a comment line at the top of
+        the file (``# fgkin names: {"0": "name", ...}``, JSON; libDAI skips
+        leading ``#`` lines) and returned.
+
+    Returns
+    -------
+    dict or None
+        With ``name_map``: ``{name: label}``. The format keeps only the
+        variables' cardinalities and the tables (no state labels or
+        population codes, and no variable that is in no factor); use
+        :func:`fgkin.save` to keep everything.
 
     Raises
     ------
     ModelError
-        A variable name is not a non-negative integer.
+        A variable name is not a non-negative integer and ``name_map`` is False.
     FileFormatError
         The file cannot be written (missing folder, a folder, full disk, ...).
+
+    Examples
+    --------
+    >>> import json, os, tempfile, fgkin
+    >>> from pathlib import Path
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("rain", 2); _ = g.add_variable("wet grass", 2)
+    >>> _ = g.add_factor(["rain", "wet grass"], [[0.9, 0.1], [0.2, 0.8]])
+    >>> path = os.path.join(tempfile.mkdtemp(), "g.fg")
+    >>> fgkin.write_fg(g, path, name_map=True)
+    {'rain': '0', 'wet grass': '1'}
+    >>> h = fgkin.read_fg(path)
+    >>> first = Path(path).read_text().splitlines()[0]
+    >>> names = json.loads(first.split(":", 1)[1])
+    >>> [names[v] for v in h.factors[0].variables]
+    ['rain', 'wet grass']
     """
-    for n in graph.variables:
-        if not (n.isascii() and n.isdigit()):
-            raise ModelError(f"variable {n!r}: the .fg format needs non-negative integer names")
-    lines = [str(len(graph.factors)), ""]
+    labels = {n: n for n in graph.variables}
+    header = []
+    if name_map:
+        import json
+
+        labels = {n: str(i) for i, n in enumerate(graph.variables)}
+        header = ["# fgkin names: " + json.dumps({lab: n for n, lab in labels.items()})]
+    else:
+        for n in graph.variables:
+            if not (n.isascii() and n.isdigit()):
+                raise ModelError(f"variable {n!r}: the .fg format needs non-negative integer names "
+                                 "(or pass name_map=True)")
+    lines = header + [str(len(graph.factors)), ""]
     for f in graph.factors:
         lines.append(str(len(f.variables)))
-        lines.append(" ".join(f.variables))
+        lines.append(" ".join(labels[v] for v in f.variables))
         lines.append(" ".join(str(k) for k in f.values.shape))
         flat = f.values.ravel(order="F")
         lines.append(str(flat.size))
         lines.extend(f"{k} {v:.17g}" for k, v in enumerate(flat))
         lines.append("")
     write_text_atomic(path, "\n".join(lines))
+    return labels if name_map else None
 
 
 def read_uai(path, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:

@@ -294,12 +294,14 @@ def _fuzz_calls(tmp_path, n_rounds, seed):
             must_not_crash(call, f"{name}, seed {seed}, round {r}")
 
 
-def test_fuzz_bad_calls(tmp_path):
+def test_fuzz_bad_calls(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)            # a bad path such as "x" is a valid relative one: keep it here
     _fuzz_calls(tmp_path, 12, seed=11)
 
 
 @pytest.mark.slow
-def test_fuzz_bad_calls_long(tmp_path):
+def test_fuzz_bad_calls_long(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     _fuzz_calls(tmp_path, 300, seed=12)
 
 
