@@ -236,6 +236,11 @@ def _calls(rng, tmp_path):
     def b():
         return BAD[int(rng.integers(0, len(BAD)))]
 
+    def b_count():
+        """A bad value for an iteration count: a huge count is valid, and would only run long."""
+        v = b()
+        return -5 if isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 1000 else v
+
     return [
         ("Variable(name)", lambda: fgkin.Variable(b(), 2)),
         ("Variable(card)", lambda: fgkin.Variable("a", b())),
@@ -273,7 +278,8 @@ def _calls(rng, tmp_path):
         ("bic_n_neurons", lambda: fgkin.bic_n_neurons(b(), [3, 5], 0.0, 1.0)),
         ("bic_n_neurons(candidates)", lambda: fgkin.bic_n_neurons([0.1, 0.5, 0.7], b(), 0.0, 1.0)),
         ("fit_som", lambda: fgkin.fit_som(x, b())),
-        ("fit_som(settings)", lambda: fgkin.fit_som(x, [0.1, 0.5, 0.7], n_epochs=b(), sigma0=b(), sigma_end=b())),
+        ("fit_som(settings)", lambda: fgkin.fit_som(x, [0.1, 0.5, 0.7], n_epochs=b_count(), sigma0=b(),
+                                                          sigma_end=b())),
         ("read_fg(path)", lambda: fgkin.read_fg(b())),
         ("read_fg(max_cells)", lambda: fgkin.read_fg(good_fg, max_cells=b())),
         ("read_uai(path)", lambda: fgkin.read_uai(b())),
