@@ -8,57 +8,83 @@ mode) and back down (giving every marginal), so all marginals cost two passes.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import TableSizeError
+from .triangulation import CRITERIA, TooLarge, best_order, greedy_order
 
-__all__ = ["EliminationTree", "min_fill_order", "DEFAULT_MAX_CELLS"]
+__all__ = ["EliminationTree", "min_fill_order", "plan_order", "DEFAULT_MAX_CELLS"]
 
-DEFAULT_MAX_CELLS = 2**26  # about 0.5 GB of float64 in the largest clique
+DEFAULT_MAX_CELLS = 2**27  # 1 GiB of float64: bound on each clique and on all cliques together
 
 
 def min_fill_order(n_vars, scopes, cards):
-    """Greedy min-fill elimination order (ties broken by clique weight).
+    """Greedy min-fill elimination order (ties broken by clique cells, then index).
 
     Returns the order and the clique (variable and its neighbours when it is
     eliminated) of each variable.
     """
-    adj = [set() for _ in range(n_vars)]
-    for sc in scopes:
-        for a in sc:
-            adj[a].update(b for b in sc if b != a)
-    logc = np.log(np.asarray(cards, dtype=float))
-
-    def score(v):
-        nb = list(adj[v])
-        fill = 0
-        for i, a in enumerate(nb):
-            for b in nb[i + 1:]:
-                if b not in adj[a]:
-                    fill += 1
-        return (fill, logc[v] + sum(logc[b] for b in nb), v)
-
-    scores = {v: score(v) for v in range(n_vars)}
-    order, cliques = [], []
-    while scores:
-        v = min(scores, key=scores.__getitem__)
-        nb = adj[v]
-        order.append(v)
-        cliques.append((v,) + tuple(sorted(nb)))
-        touched = set(nb)
-        for a in nb:
-            adj[a].discard(v)
-            adj[a].update(b for b in nb if b != a)
-        for a in nb:
-            touched.update(adj[a])
-        del scores[v]
-        adj[v] = set()
-        for a in touched:
-            if a in scores:
-                scores[a] = score(a)
+    order, cliques, _ = greedy_order(n_vars, scopes, cards, "min-fill")
     return order, cliques
+
+
+def available_memory():
+    """Bytes of memory available to this process (MemAvailable on Linux, else physical memory; None if unknown)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return None
+
+
+def _gib(cells):
+    return f"{cells * 8 / 2**30:.3g} GiB"
+
+
+def plan_order(names, scopes, cards, max_cells):
+    """The best elimination order within ``max_cells`` (see :func:`fgkin.triangulation.best_order`).
+
+    Raises
+    ------
+    TableSizeError
+        As soon as every heuristic has crossed the bound (each stops at its
+        first clique over the limit or its first running total over it), or
+        when the tables, within the limit, would not fit in the machine's memory.
+    """
+    try:
+        order, cliques, total, crit = best_order(len(names), scopes, cards, max_clique=max_cells,
+                                                 max_total=max_cells)
+    except TooLarge as exc:
+        shown = [names[v] for v in exc.clique]
+        more = f" and {len(shown) - 12} more" if len(shown) > 12 else ""
+        what = (f"a clique of {exc.cells:,} cells" if exc.cells > max_cells else
+                f"{exc.total:,} cells in all its cliques (more than the limit; this clique: {exc.cells:,})")
+        err = TableSizeError(
+            f"exact inference refused: with the best of {len(CRITERIA)} elimination heuristics it needs {what} "
+            f"when eliminating {names[exc.clique[0]]!r} (clique {shown[:12]}{more}), after {exc.eliminated} of "
+            f"{len(names)} variables; the limit is {max_cells:,} cells (max_cells, {_gib(max_cells)} of float64) "
+            f"for each clique and for all cliques together (raise max_cells, or use method='bp')")
+        err.cells, err.total, err.eliminated, err.n_vars = exc.cells, exc.total, exc.eliminated, len(names)
+        raise err from None
+    avail = available_memory()
+    if avail is not None and total * 8 > avail:
+        err = TableSizeError(
+            f"exact inference needs {total:,} cells ({_gib(total)}) for its clique tables, within "
+            f"max_cells={max_cells:,} but more than the {avail / 2**30:.3g} GiB of memory available "
+            f"(lower max_cells to refuse earlier, or use method='bp')")
+        err.cells, err.total, err.eliminated, err.n_vars = max(
+            int(np.prod([cards[v] for v in c], dtype=float)) for c in cliques), total, len(order), len(names)
+        raise err
+    return order, cliques, total, crit
 
 
 def _lse(a, axes):
@@ -109,22 +135,12 @@ class EliminationTree:
     @classmethod
     def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS):
         names = compiled.var_names
-        idx = {n: i for i, n in enumerate(names)}
         cards = np.asarray(compiled.var_card)
-        scopes, tabs = [], []
-        for f in graph.factors:
-            sc = tuple(idx[v] for v in f.variables)
-            scopes.append(sc)
-            with np.errstate(divide="ignore"):
-                tabs.append((sc, np.log(f.values)))
-        order, cliques = min_fill_order(len(names), scopes, cards)
-        sizes = [int(np.prod([cards[v] for v in c], dtype=float)) for c in cliques]
-        big = int(np.argmax(sizes)) if sizes else 0
-        if sizes and (sizes[big] > max_cells or sum(sizes) > 4 * max_cells):
-            raise TableSizeError(
-                f"exact inference needs a clique of {sizes[big]:,} cells (variables "
-                f"{[names[v] for v in cliques[big]][:12]}...) and {sum(sizes):,} in all; the limit is "
-                f"{max_cells:,} per clique (raise max_cells, or use method='bp')")
+        ev, ptr = compiled.edge_var.tolist(), compiled.fac_edge_ptr.tolist()
+        scopes = [tuple(ev[ptr[i]:ptr[i + 1]]) for i in range(len(ptr) - 1)]
+        order, cliques, total, _ = plan_order(names, scopes, cards, max_cells)  # refuses before any table work
+        with np.errstate(divide="ignore"):
+            tabs = [(sc, np.log(f.values)) for sc, f in zip(scopes, graph.factors)]
         pos = {v: i for i, v in enumerate(order)}
         parent = []
         for c in cliques:
@@ -137,7 +153,7 @@ class EliminationTree:
         assigned = [[] for _ in cliques]
         for fi, sc in enumerate(scopes):
             assigned[min(pos[v] for v in sc)].append(fi)
-        return cls(cards, order, cliques, parent, children, assigned, tabs, int(sum(sizes)))
+        return cls(cards, order, cliques, parent, children, assigned, tabs, int(total))
 
     def _upward(self, log_ev, mode):
         psi, up = [], []
@@ -171,6 +187,18 @@ class EliminationTree:
         dict with ``log_z`` (B,) and ``marginals`` (list of (B, K) arrays) in sum
         mode, or ``log_max`` (B,) and ``map`` (B, V) int array in max mode.
         """
+        try:
+            return self._run(log_ev, mode, factor_beliefs)
+        except MemoryError as exc:
+            if isinstance(exc, TableSizeError):
+                raise
+            B = log_ev[0].shape[0] if log_ev else 1
+            raise TableSizeError(
+                f"exact inference ran out of memory for {B} evidence set(s) x {self.total_cells:,} clique cells "
+                f"({_gib(B * self.total_cells)}; {available_memory() or 0:,} bytes available): lower max_cells "
+                f"or the batch size") from None
+
+    def _run(self, log_ev, mode, factor_beliefs):
         psi, up = self._upward(log_ev, mode)
         roots = [i for i, p in enumerate(self.parent) if p < 0]
         B = psi[0].shape[0] if psi else 1
