@@ -1,5 +1,7 @@
 """fgkin: probabilistic inference on discrete factor graphs, numba-accelerated."""
 
+from .bayesnet import BayesianNetwork, cpd_table
+from .bif import read_bif, write_bif
 from .chain import ChainResult, chain_inference
 from .em import EM, SharedGroup, data_log_likelihood, read_em, read_tab
 from .errors import (
@@ -28,4 +30,5 @@ __all__ = [
     "FileFormatError", "TableSizeError", "NotFittedError", "count_table", "count_tables", "fit_tables", "learn_factor",
     "table_from_counts", "EM", "SharedGroup", "read_em", "read_tab", "bic_n_neurons", "fit_som", "plot_bic",
     "chain_inference", "ChainResult", "data_log_likelihood",
+    "BayesianNetwork", "cpd_table", "read_bif", "write_bif",
 ]
