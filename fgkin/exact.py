@@ -246,3 +246,104 @@ class EliminationTree:
         if factor_beliefs:
             out["factor_beliefs"] = fbel
         return out
+
+
+def elimination_tree(graph, compiled, max_cells=DEFAULT_MAX_CELLS):
+    """The cached :class:`EliminationTree` of a compiled graph (built, or refused, once per ``max_cells``)."""
+    key = ("elimination", max_cells)
+    if key not in compiled.cache:
+        compiled.cache[key] = EliminationTree.build(compiled, graph, max_cells)
+    return compiled.cache[key]
+
+
+def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_cells=DEFAULT_MAX_CELLS):
+    """Exact sum-product marginals and log Z for a batch of likelihood rows, doing only the work the evidence leaves.
+
+    Parameters
+    ----------
+    graph : FactorGraph (a :class:`~fgkin.BayesianNetwork` also prunes barren variables)
+    compiled : CompiledGraph
+    ev : ndarray, shape (B, n_states)
+        Likelihood of each state per evidence set: a variable's block of ones is
+        unobserved (the marker -1 of a batch of hard states becomes such a
+        block), a block with one non-zero entry is hard evidence (absorbed
+        into the tables), anything else is soft evidence.
+    query_idx : sequence of int, optional
+        Only these variables' marginals are computed (the others are None).
+    compute_log_z : bool
+        With a query and ``compute_log_z=False``, parts of the graph separated
+        from the query by the evidence are skipped and log Z is NaN.
+    max_cells : int
+        The limit of :class:`EliminationTree` (each clique and all cliques together, per evidence set).
+
+    Returns
+    -------
+    log_z : ndarray (B,)
+    marginals : list of (B, K) arrays (None for variables not queried), in variable order.
+
+    Raises
+    ------
+    TableSizeError
+        When the elimination does not fit ``max_cells``.
+    EvidenceError
+        When an evidence set has zero probability.
+    """
+    from .errors import EvidenceError
+    from .jtree import _CHUNK_CELLS, JunctionEngine
+
+    tree = elimination_tree(graph, compiled, max_cells)
+    key = ("junction", max_cells)
+    if key not in compiled.cache:
+        compiled.cache[key] = JunctionEngine(tree, graph, compiled)
+    eng = compiled.cache[key]
+    B, V = ev.shape[0], eng.n_vars
+    off = compiled.var_off
+    query = None if query_idx is None else tuple(sorted(set(int(q) for q in query_idx)))
+    need_logz = bool(compute_log_z) or query is None
+    wanted = range(V) if query is None else query
+    log_z = np.full(B, np.nan)
+    marg = [None] * V
+    for v in wanted:
+        marg[v] = np.empty((B, eng.cards[v]))
+
+    def log_engine(rows):
+        out = tree.run([np.log(ev[rows, off[i]:off[i + 1]]) for i in range(V)], "sum")
+        log_z[rows] = out["log_z"]
+        for v in wanted:
+            marg[v][rows] = out["marginals"][v]
+
+    if not eng.linear:
+        chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
+        with np.errstate(divide="ignore"):
+            for lo in range(0, B, chunk):
+                log_engine(np.arange(lo, min(B, lo + chunk)))
+    else:
+        status, states, lw = eng.classify(ev)
+        if B == 1:
+            groups = [(status[0], np.zeros(1, np.int64))]
+        else:
+            uniq, inv = np.unique(status, axis=0, return_inverse=True)
+            inv = inv.reshape(-1)
+            groups = [(uniq[g], np.flatnonzero(inv == g)) for g in range(len(uniq))]
+        for pattern, rows in groups:
+            plan = eng.plan(pattern, query, need_logz)
+            chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
+                               max_cells // max(1, plan["cells"])))
+            for lo in range(0, len(rows), chunk):
+                r = rows[lo:lo + chunk]
+                lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz)
+                log_z[r] = lz if need_logz else np.nan
+                for v in wanted:
+                    if v in mg:
+                        marg[v][r] = mg[v]
+                    elif pattern[v] == 1:
+                        marg[v][r] = 0.0
+                        marg[v][r, states[r, v]] = 1.0
+                if not ok.all():   # underflow or zero probability: the log-space engine decides
+                    with np.errstate(divide="ignore"):
+                        log_engine(r[~ok])
+    bad = np.isneginf(log_z) | (np.isnan(log_z) & need_logz)
+    if bad.any():
+        b = int(np.flatnonzero(bad)[0])
+        raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
+    return log_z, marg

@@ -12,7 +12,7 @@ import numpy as np
 from . import batch_major, kernels
 from .errors import EvidenceError
 from .evidence import evidence_matrix
-from .exact import DEFAULT_MAX_CELLS, EliminationTree
+from .exact import DEFAULT_MAX_CELLS, elimination_tree, exact_sum
 
 __all__ = ["infer", "InferenceResult", "ConvergenceWarning", "Marginals"]
 
@@ -290,29 +290,31 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
                 for i, f in enumerate(graph.factors)]
     elif method == "exact":
         B = ev.shape[0]
-        key = ("elimination", max_cells)
-        if key not in cg.cache:
-            cg.cache[key] = EliminationTree.build(cg, graph, max_cells)
-        tree = cg.cache[key]
-        # evidence sets share numpy operations, in chunks that keep memory under max_cells
-        chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
-        parts = []
-        for lo in range(0, B, chunk):
-            with np.errstate(divide="ignore"):
-                log_ev = [np.log(ev[lo:lo + chunk, cg.var_off[i]:cg.var_off[i + 1]]) for i in range(len(names))]
-            parts.append(tree.run(log_ev, mode, factor_beliefs=factor_beliefs and mode == "sum"))
-        out = {}
-        for key in parts[0]:
-            if isinstance(parts[0][key], list):
-                out[key] = [np.concatenate([p[key][i] for p in parts]) for i in range(len(parts[0][key]))]
-            else:
-                out[key] = np.concatenate([p[key] for p in parts])
+        if mode == "sum" and not factor_beliefs:   # evidence absorbed, pruned, linear space (fgkin.jtree)
+            lz, margs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=compute_log_z,
+                                  max_cells=max_cells)
+            out = {"log_z": lz, "marginals": margs}
+        else:
+            tree = elimination_tree(graph, cg, max_cells)
+            # evidence sets share numpy operations, in chunks that keep memory under max_cells
+            chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
+            parts = []
+            for lo in range(0, B, chunk):
+                with np.errstate(divide="ignore"):
+                    log_ev = [np.log(ev[lo:lo + chunk, cg.var_off[i]:cg.var_off[i + 1]]) for i in range(len(names))]
+                parts.append(tree.run(log_ev, mode, factor_beliefs=factor_beliefs and mode == "sum"))
+            out = {}
+            for key in parts[0]:
+                if isinstance(parts[0][key], list):
+                    out[key] = [np.concatenate([p[key][i] for p in parts]) for i in range(len(parts[0][key]))]
+                else:
+                    out[key] = np.concatenate([p[key] for p in parts])
         log_z = out["log_z" if mode == "sum" else "log_max"]
-        if not np.all(np.isfinite(log_z)):
+        if np.any(np.isneginf(log_z)) or (mode == "max" and not np.all(np.isfinite(log_z))):
             b = int(np.flatnonzero(~np.isfinite(log_z))[0])
             raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
         if mode == "sum":
-            marg = {n: out["marginals"][i] for i, n in enumerate(names)}
+            marg = {n: out["marginals"][i] for i, n in enumerate(names) if out["marginals"][i] is not None}
             map_state = None
         else:
             maps = out["map"]

@@ -97,3 +97,124 @@ def test_limit_past_the_machines_memory_is_a_named_memory_error():
         fgkin.infer(g, method="exact", max_cells=2**62)
     assert isinstance(err.value, fgkin.FgkinError)
     assert err.value.total > 2**40
+
+
+# -- the evidence-absorbing engine against brute force ---------------------------------------------------------
+
+def random_bn(rng, n=7, max_parents=3):
+    bn = fgkin.BayesianNetwork()
+    for i in range(n):
+        bn.add_variable(f"v{i}", int(rng.integers(2, 4)))
+    for i in range(n):
+        parents = [f"v{j}" for j in rng.choice(i, size=min(i, int(rng.integers(0, max_parents + 1))), replace=False)]
+        k = bn.variables[f"v{i}"].cardinality
+        n_conf = int(np.prod([bn.variables[p].cardinality for p in parents]))
+        t = rng.dirichlet(np.ones(k) * 0.7, size=n_conf).T
+        bn.add_cpd(f"v{i}", parents, t)
+    return bn
+
+
+def brute_force(graph, ev_rows):
+    """Joint table times the likelihood rows: marginals and log Z, per evidence set."""
+    names = list(graph.variables)
+    joint = np.ones([graph.variables[n].cardinality for n in names])
+    for f in graph.factors:
+        joint = joint * _expand(f, names)
+    out = []
+    for lik in ev_rows:
+        p = joint.copy()
+        for i, n in enumerate(names):
+            shape = [1] * len(names)
+            shape[i] = -1
+            p = p * lik[n].reshape(shape)
+        z = p.sum()
+        out.append((np.log(z), {n: p.sum(axis=tuple(a for a in range(len(names)) if a != i)) / z
+                                for i, n in enumerate(names)}))
+    return out
+
+
+def _expand(f, names):
+    perm = sorted(range(len(f.variables)), key=lambda a: names.index(f.variables[a]))
+    t = f.values.transpose(perm)
+    shape = [f.values.shape[f.variables.index(n)] if n in f.variables else 1 for n in names]
+    return t.reshape(shape)
+
+
+def random_evidence(rng, graph, B):
+    """B evidence sets observing different variables: hard (as batches of states with -1 where unobserved
+    turned into likelihood rows), soft, or nothing."""
+    rows = []
+    for _ in range(B):
+        lik = {}
+        for n, v in graph.variables.items():
+            u = rng.random()
+            if u < 0.3:
+                e = np.zeros(v.cardinality)
+                e[rng.integers(v.cardinality)] = 1.0
+            elif u < 0.4:
+                e = rng.random(v.cardinality) + 0.05
+            else:
+                e = np.ones(v.cardinality)
+            lik[n] = e
+        rows.append(lik)
+    return rows
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_junction_engine_equals_brute_force_on_random_networks(seed):
+    rng = np.random.default_rng(seed)
+    bn = random_bn(rng)
+    rows = random_evidence(rng, bn, 12)
+    ref = brute_force(bn, rows)
+    ev = {n: np.array([r[n] for r in rows]) for n in bn.variables}
+    res = fgkin.infer(bn, ev, method="exact")
+    for b, (lz, marg) in enumerate(ref):
+        assert abs(res.log_z[b] - lz) < 1e-11
+        for n in bn.variables:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+    # single queries give the batch's answers
+    for b in (0, 5):
+        one = fgkin.infer(bn, {n: rows[b][n] for n in bn.variables}, method="exact")
+        assert abs(one.log_z - ref[b][0]) < 1e-11
+    # a query on a few variables: barren ones pruned; without log Z, separated parts too
+    q = ["v2", "v5"]
+    for lzflag in (True, False):
+        part = fgkin.infer(bn, ev, method="exact", query=q, compute_log_z=lzflag)
+        for b, (lz, marg) in enumerate(ref):
+            for n in q:
+                np.testing.assert_allclose(part.marginals[n][b], marg[n], atol=1e-13)
+            if lzflag:
+                assert abs(part.log_z[b] - lz) < 1e-11
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed):
+    rng = np.random.default_rng(100 + seed)
+    g = grid(3, seed=seed, card=3)
+    rows = random_evidence(rng, g, 10)
+    ref = brute_force(g, rows)
+    ev = {n: np.array([r[n] for r in rows]) for n in g.variables}
+    res = fgkin.infer(g, ev, method="exact", query=["x4", "x8"], compute_log_z=False)
+    full = fgkin.infer(g, ev, method="exact")
+    for b, (lz, marg) in enumerate(ref):
+        assert abs(full.log_z[b] - lz) < 1e-11
+        for n in g.variables:
+            np.testing.assert_allclose(full.marginals[n][b], marg[n], atol=1e-13)
+        for n in ("x4", "x8"):
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+
+
+def test_zero_probability_and_underflow_fall_back_to_log_space():
+    g = fgkin.FactorGraph()
+    for n in "abc":
+        g.add_variable(n, 2)
+    g.add_factor(["a", "b"], [[1e300, 1e-300], [1e-300, 1e-300]])
+    g.add_factor(["b", "c"], [[1e-300, 1e-300], [1e-300, 1e300]])
+    res = fgkin.infer(g, method="exact")       # entries spanning 1e600: the log-space engine
+    # Z = sum_b (sum_a f1) (sum_c f2) = (1e300 + 1e-300) 2e-300 + 2e-300 (1e-300 + 1e300) = 4
+    assert abs(res.log_z - np.log(4.0)) < 1e-12
+    np.testing.assert_allclose(res.marginals["b"], [0.5, 0.5], atol=1e-12)
+    bn = random_bn(np.random.default_rng(3), n=4)
+    bn.set_factor_values(0, np.eye(bn.variables["v0"].cardinality)[0])   # v0 is surely in state 0
+    with pytest.raises(fgkin.EvidenceError, match="set 1 has zero probability"):
+        fgkin.infer(bn, {"v0": np.array([0, 1])}, method="exact")

@@ -1,0 +1,312 @@
+"""Sum-product exact inference that does only the work the evidence leaves.
+
+Built on an :class:`~fgkin.exact.EliminationTree` (the elimination order is
+chosen once per graph), each evidence *pattern* (which variables are observed
+hard, which carry soft evidence, which are queried) gets its own plan, cached:
+
+1. Pruning. In a :class:`~fgkin.BayesianNetwork` with a query, only the
+   ancestors of the query and evidence variables are kept (the rest are
+   barren: their CPDs sum to 1). In any graph, hard evidence cuts the graph
+   into parts; without ``compute_log_z`` the parts holding no queried variable
+   (d-separated from the query by the evidence) are dropped.
+2. Absorption. Hard evidence slices every table at the observed state, so the
+   observed variables leave every clique (each evidence set of a batch is
+   sliced at its own states).
+3. Junction tree. The elimination order restricted to the remaining
+   variables gives cliques (subsets of the evidence-free ones); cliques
+   inside a neighbour are merged into it.
+
+Tables are in linear space, each factor scaled to a maximum of 1 and every
+message divided by its maximum (the logarithms of the scales add up to log Z),
+so nothing overflows; a query whose messages underflow to zero is answered
+again by the log-space engine, which also decides whether the evidence has
+zero probability. Tables whose entries span more than 1e250 use the
+log-space engine directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["JunctionEngine", "UNOBSERVED"]
+
+UNOBSERVED = -1  # the marker of an unobserved variable in a matrix of hard states
+
+_CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique stays under this (8 MiB)
+
+
+class _Node:
+    __slots__ = ("scope", "shape", "elim", "sep", "parent", "children", "fixed", "batched", "soft",
+                 "child_align", "sum_axes", "down_align", "child_sum", "marg_axes")
+
+
+class JunctionEngine:
+    """Exact sum-product answers for batches of evidence on one graph.
+
+    Parameters
+    ----------
+    tree : EliminationTree
+        The evidence-free elimination structure (its order is reused).
+    graph : FactorGraph
+    compiled : CompiledGraph
+    """
+
+    def __init__(self, tree, graph, compiled):
+        self.tree = tree
+        self.cards = [int(c) for c in compiled.var_card]
+        self.var_off = compiled.var_off
+        self.n_vars = len(self.cards)
+        self.pos = [0] * self.n_vars
+        for i, v in enumerate(tree.order):
+            self.pos[v] = i
+        self.clique_of = [None] * self.n_vars
+        for c in tree.cliques:
+            self.clique_of[c[0]] = c
+        self.scopes = [sc for sc, _ in tree.log_tables]
+        self.tables, self.log_scale = [], np.zeros(len(graph.factors))
+        self.linear = True
+        for i, f in enumerate(graph.factors):
+            m = float(f.values.max())
+            t = f.values / m
+            pos = t[t > 0]
+            if pos.size and pos.min() < 1e-250:
+                self.linear = False
+            self.tables.append(t)
+            self.log_scale[i] = np.log(m)
+        self.factors_of = [[] for _ in range(self.n_vars)]
+        for fi, sc in enumerate(self.scopes):
+            for v in sc:
+                self.factors_of[v].append(fi)
+        # directed structure: the CPD of each variable, parents as indices
+        self.cpd_of = None
+        bn_parents = getattr(graph, "parents", None)
+        if bn_parents is not None and getattr(graph, "is_complete", False):
+            idx = {n: i for i, n in enumerate(compiled.var_names)}
+            self.cpd_of = [graph._cpd_index[n] for n in compiled.var_names]
+            self.parents_of = [[idx[p] for p in bn_parents[n]] for n in compiled.var_names]
+        self.plans = {}
+
+    # -- classification of the evidence ------------------------------------------------------------------------
+    def classify(self, ev):
+        """Per evidence set and variable: 0 unobserved (all ones), 1 hard (one non-zero entry), 2 soft;
+        and the observed state (argmax) with the log of its likelihood."""
+        off = self.var_off[:-1]
+        K = np.diff(self.var_off)
+        ones = np.add.reduceat(ev == 1.0, off, axis=1) == K
+        nz = np.add.reduceat(ev != 0.0, off, axis=1)
+        status = np.where(ones, 0, np.where(nz == 1, 1, 2)).astype(np.int8)
+        # the state of a hard observation: index of the non-zero entry
+        col = np.arange(ev.shape[1])
+        hit = np.where(ev != 0.0, col, ev.shape[1])
+        first = np.minimum.reduceat(hit, off, axis=1)
+        states = first - off
+        states[status != 1] = 0
+        with np.errstate(divide="ignore"):
+            lw = np.log(np.take_along_axis(ev, np.minimum(first, ev.shape[1] - 1), axis=1))
+        lw[status != 1] = 0.0
+        return status, states, lw
+
+    # -- plans ---------------------------------------------------------------------------------------------------
+    def plan(self, status, query, need_logz):
+        key = (status.tobytes(), query, need_logz)
+        p = self.plans.get(key)
+        if p is None:
+            if len(self.plans) > 256:
+                self.plans.clear()
+            p = self.plans[key] = self._build_plan(status, query, need_logz)
+        return p
+
+    def _build_plan(self, status, query, need_logz):
+        n = self.n_vars
+        st = status.tolist()
+        # 1. barren variables (networks with a query)
+        if self.cpd_of is not None and query is not None:
+            keep_var = [False] * n
+            stack = list(query) + [v for v in range(n) if st[v] != 0]
+            while stack:
+                v = stack.pop()
+                if not keep_var[v]:
+                    keep_var[v] = True
+                    stack.extend(self.parents_of[v])
+            factors = [self.cpd_of[v] for v in range(n) if keep_var[v]]
+        else:
+            keep_var = [True] * n
+            factors = list(range(len(self.scopes)))
+        free = [keep_var[v] and st[v] != 1 for v in range(n)]
+        reduced = {fi: tuple(v for v in self.scopes[fi] if free[v]) for fi in factors}
+        # 2. parts cut off from the query by the hard evidence
+        if query is not None and not need_logz:
+            root = list(range(n))
+
+            def find(x):
+                while root[x] != x:
+                    root[x] = root[root[x]]
+                    x = root[x]
+                return x
+            for r in reduced.values():
+                for v in r[1:]:
+                    a, b = find(r[0]), find(v)
+                    if a != b:
+                        root[a] = b
+            wanted = {find(q) for q in query if free[q]}
+            factors = [fi for fi in factors if reduced[fi] and find(reduced[fi][0]) in wanted]
+            free = [free[v] and find(v) in wanted for v in range(n)]
+        consts = [fi for fi in factors if not reduced[fi]]
+        live = [fi for fi in factors if reduced[fi]]
+        # 3. cliques of the restricted order, non-maximal ones merged into a child
+        U = sorted((v for v in range(n) if free[v]), key=self.pos.__getitem__)
+        pos = self.pos
+        scope_of, pvar, node_of, nodes, top = {}, {}, {}, [], []
+        child_len = {}
+        for v in U:
+            sc = tuple(x for x in self.clique_of[v] if free[x])
+            scope_of[v] = sc
+            pvar[v] = min(sc[1:], key=pos.__getitem__) if len(sc) > 1 else None
+            u = child_len.get(v)
+            if u is not None and len(scope_of[u]) == len(sc) + 1:   # this clique lies inside u's
+                k = node_of[u]
+                nodes[k].elim.append(v)
+                top[k] = v
+            else:
+                k = len(nodes)
+                nd = _Node()
+                nd.scope, nd.elim = tuple(sorted(sc)), [v]   # axes in variable order everywhere
+                nodes.append(nd)
+                top.append(v)
+            node_of[v] = k
+            p = pvar[v]
+            if p is not None and (p not in child_len or len(scope_of[child_len[p]]) < len(sc)):
+                child_len[p] = v
+        # nodes, children before parents (by the position of their last eliminated variable)
+        rank = sorted(range(len(nodes)), key=lambda k: pos[top[k]])
+        renum = {k: i for i, k in enumerate(rank)}
+        nodes = [nodes[k] for k in rank]
+        top = [top[k] for k in rank]
+        node_of = {v: renum[k] for v, k in node_of.items()}
+        for i, nd in enumerate(nodes):
+            t = top[i]
+            nd.sep = tuple(sorted(scope_of[t][1:]))
+            nd.parent = node_of[pvar[t]] if pvar[t] is not None else -1
+            nd.children, nd.fixed, nd.batched, nd.soft = [], [], [], []
+            nd.shape = tuple(self.cards[v] for v in nd.scope)
+        for i, nd in enumerate(nodes):
+            if nd.parent >= 0:
+                nodes[nd.parent].children.append(i)
+        # operands: each live factor at the node of its first eliminated free variable
+        for fi in live:
+            r = reduced[fi]
+            nd = nodes[node_of[min(r, key=pos.__getitem__)]]
+            sc = self.scopes[fi]
+            h = [a for a, v in enumerate(sc) if st[v] == 1]
+            ordered = sorted(range(len(sc)), key=lambda a: nd.scope.index(sc[a]) if st[sc[a]] != 1 else -1)
+            free_axes = [a for a in ordered if st[sc[a]] != 1]
+            shape = [self.cards[v] if v in r else 1 for v in nd.scope]
+            t = self.tables[fi].transpose(h + free_axes)
+            if h:
+                nd.batched.append((t, [sc[a] for a in h], shape))
+            else:
+                nd.fixed.append(np.ascontiguousarray(t).reshape([1] + shape))
+        for v in U:
+            if st[v] == 2:
+                nd = nodes[node_of[v]]
+                nd.soft.append((v, [self.cards[x] if x == v else 1 for x in nd.scope]))
+        for nd in nodes:
+            nd.sum_axes = tuple(1 + nd.scope.index(v) for v in nd.elim)
+            nd.child_align = []
+            for j in nd.children:
+                sj = nodes[j].sep
+                nd.child_align.append((j, [self.cards[x] if x in sj else 1 for x in nd.scope]))
+            if nd.parent >= 0:
+                par = nodes[nd.parent]
+                nd.child_sum = tuple(1 + a for a, x in enumerate(par.scope) if x not in nd.sep)
+                nd.down_align = [self.cards[x] if x in nd.sep else 1 for x in nd.scope]
+            nd.marg_axes = {v: tuple(1 + a for a, x in enumerate(nd.scope) if x != v) for v in nd.elim}
+        const = [(self.tables[fi], list(self.scopes[fi])) for fi in consts]
+        log_scale = float(sum(self.log_scale[fi] for fi in factors))
+        if query is None:
+            need = set(range(len(nodes)))
+        else:
+            need = set()
+            for q in query:
+                if q in node_of:
+                    k = node_of[q]
+                    while k >= 0 and k not in need:
+                        need.add(k)
+                        k = nodes[k].parent
+        wanted_vars = set(range(n)) if query is None else set(query)
+        return dict(nodes=nodes, const=const, log_scale=log_scale, need=need, wanted=wanted_vars,
+                    cells=sum(int(np.prod(nd.shape, dtype=np.int64)) for nd in nodes),
+                    largest=max((int(np.prod(nd.shape, dtype=np.int64)) for nd in nodes), default=1))
+
+    # -- numbers -------------------------------------------------------------------------------------------------
+    def run(self, plan, ev, states, lw, need_logz):
+        """Answers for evidence sets sharing one plan: (log_z (B,), {var: (B, K) marginal}, ok (B,) bool)."""
+        B = ev.shape[0]
+        nodes = plan["nodes"]
+        log_z = np.full(B, plan["log_scale"]) + lw.sum(axis=1)
+        ok = np.ones(B, bool)
+        for t, sc in plan["const"]:
+            val = t[tuple(states[:, v] for v in sc)]
+            ok &= val > 0
+            with np.errstate(divide="ignore"):
+                log_z += np.log(val)
+        psi, up = [None] * len(nodes), [None] * len(nodes)
+        off = self.var_off
+        for i, nd in enumerate(nodes):
+            ops = list(nd.fixed)
+            for t, hv, shape in nd.batched:
+                ops.append(t[tuple(states[:, v] for v in hv)].reshape([B] + shape))
+            for v, shape in nd.soft:
+                ops.append(ev[:, off[v]:off[v + 1]].reshape([B] + shape))
+            for j, shape in nd.child_align:
+                ops.append(up[j].reshape([B] + shape))
+            full = (B,) + nd.shape
+            if not ops:
+                p = np.ones(full)
+            elif len(ops) == 1:
+                p = np.broadcast_to(ops[0], full).copy() if ops[0].shape != full else ops[0].copy()
+            else:
+                ops.sort(key=lambda a: -a.size)
+                p = ops[0] * ops[1]
+                if p.shape != full:
+                    p = np.broadcast_to(p, full).copy()
+                for o in ops[2:]:
+                    p *= o
+            psi[i] = p
+            m = p.sum(axis=nd.sum_axes) if nd.sum_axes else p
+            mx = m.reshape(B, -1).max(axis=1)
+            zero = ~(mx > 0)
+            if zero.any():
+                ok &= ~zero
+                mx = np.where(zero, 1.0, mx)
+            with np.errstate(divide="ignore"):
+                log_z += np.log(mx)
+            up[i] = m / mx.reshape((B,) + (1,) * (m.ndim - 1))
+        marg = {}
+        need, wanted = plan["need"], plan["wanted"]
+        down = [None] * len(nodes)
+        for i in range(len(nodes) - 1, -1, -1):
+            if i not in need:
+                continue
+            nd = nodes[i]
+            bel = psi[i]
+            if down[i] is not None:
+                bel = bel * down[i].reshape([B] + nd.down_align)
+            for j, _ in nd.child_align:
+                if j not in need:
+                    continue
+                c = nodes[j]
+                s = bel.sum(axis=c.child_sum) if c.child_sum else bel
+                u = up[j]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    d = np.where(u > 0, s / u, 0.0)
+                mx = d.reshape(B, -1).max(axis=1)
+                mx = np.where(mx > 0, mx, 1.0)
+                down[j] = d / mx.reshape((B,) + (1,) * (d.ndim - 1))
+            for v in nd.elim:
+                if v in wanted:
+                    mv = bel.sum(axis=nd.marg_axes[v]) if nd.marg_axes[v] else bel
+                    tot = mv.sum(axis=1, keepdims=True)
+                    with np.errstate(invalid="ignore", divide="ignore"):
+                        marg[v] = mv / tot
+        return log_z, marg, ok
