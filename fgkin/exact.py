@@ -18,7 +18,7 @@ from .triangulation import CRITERIA, TooLarge, best_order, greedy_order
 
 __all__ = ["EliminationTree", "min_fill_order", "plan_order", "DEFAULT_MAX_CELLS"]
 
-DEFAULT_MAX_CELLS = 2**27  # 1 GiB of float64: bound on each clique and on all cliques together
+DEFAULT_MAX_CELLS = 2**28  # 2 GiB of float64: bound on each clique and on the tables held at once
 
 
 def min_fill_order(n_vars, scopes, cards):
@@ -27,7 +27,7 @@ def min_fill_order(n_vars, scopes, cards):
     Returns the order and the clique (variable and its neighbours when it is
     eliminated) of each variable.
     """
-    order, cliques, _ = greedy_order(n_vars, scopes, cards, "min-fill")
+    order, cliques, _, _ = greedy_order(n_vars, scopes, cards, "min-fill")
     return order, cliques
 
 
@@ -51,40 +51,51 @@ def _gib(cells):
 
 
 def plan_order(names, scopes, cards, max_cells):
-    """The best elimination order within ``max_cells`` (see :func:`fgkin.triangulation.best_order`).
+    """The elimination order with the smallest total table size among those within ``max_cells``.
+
+    See :func:`fgkin.triangulation.best_order`. The limit bounds each clique
+    and the cells held at once: the largest clique plus the messages both ways
+    (the sum-product engine keeps one clique table at a time when all of them
+    do not fit; max mode and factor beliefs keep them all and are refused at
+    run time when they exceed the limit).
+
+    Returns
+    -------
+    order, cliques, total (cells of all maximal cliques), held (largest clique + 2 x separators)
 
     Raises
     ------
     TableSizeError
         As soon as every heuristic has crossed the bound (each stops at its
-        first clique over the limit or its first running total over it), or
-        when the tables, within the limit, would not fit in the machine's memory.
+        first clique over the limit), or when the tables, within the limit,
+        would not fit in the machine's memory.
     """
     try:
-        order, cliques, total, crit = best_order(len(names), scopes, cards, max_clique=max_cells,
-                                                 max_total=max_cells)
+        order, cliques, total, crit, held = best_order(len(names), scopes, cards, max_clique=max_cells,
+                                                       max_held=max_cells)
     except TooLarge as exc:
         shown = [names[v] for v in exc.clique]
         more = f" and {len(shown) - 12} more" if len(shown) > 12 else ""
         what = (f"a clique of {exc.cells:,} cells" if exc.cells > max_cells else
-                f"{exc.total:,} cells in all its cliques (more than the limit; this clique: {exc.cells:,})")
+                f"{exc.held:,} cells at once (its largest clique and the messages; this clique: {exc.cells:,})")
         err = TableSizeError(
             f"exact inference refused: with the best of {len(CRITERIA)} elimination heuristics it needs {what} "
             f"when eliminating {names[exc.clique[0]]!r} (clique {shown[:12]}{more}), after {exc.eliminated} of "
             f"{len(names)} variables; the limit is {max_cells:,} cells (max_cells, {_gib(max_cells)} of float64) "
-            f"for each clique and for all cliques together (raise max_cells, or use method='bp')")
-        err.cells, err.total, err.eliminated, err.n_vars = exc.cells, exc.total, exc.eliminated, len(names)
+            f"for each clique and for all tables held at once (raise max_cells, or use method='bp')")
+        err.cells, err.total, err.held, err.eliminated, err.n_vars = (exc.cells, exc.total, exc.held, exc.eliminated,
+                                                                      len(names))
         raise err from None
     avail = available_memory()
-    if avail is not None and total * 8 > avail:
+    if avail is not None and held * 8 > avail:
         err = TableSizeError(
-            f"exact inference needs {total:,} cells ({_gib(total)}) for its clique tables, within "
+            f"exact inference needs {held:,} cells ({_gib(held)}) at once for its tables, within "
             f"max_cells={max_cells:,} but more than the {avail / 2**30:.3g} GiB of memory available "
             f"(lower max_cells to refuse earlier, or use method='bp')")
-        err.cells, err.total, err.eliminated, err.n_vars = max(
-            int(np.prod([cards[v] for v in c], dtype=float)) for c in cliques), total, len(order), len(names)
+        err.cells = max(int(np.prod([cards[v] for v in c], dtype=float)) for c in cliques)
+        err.total, err.held, err.eliminated, err.n_vars = total, held, len(order), len(names)
         raise err
-    return order, cliques, total, crit
+    return order, cliques, total, held
 
 
 def _lse(a, axes):
@@ -130,7 +141,10 @@ class EliminationTree:
     children: list
     assigned: list         # factor indices assigned to each clique
     log_tables: list       # (scope, log-table) per factor
-    total_cells: int = 0   # cells of all cliques, per evidence set
+    total_cells: int = 0   # cells of all maximal cliques, per evidence set
+    held_cells: int = 0    # largest clique + 2 x separators: what the sum-product engine needs at least
+    log_cells: int = 0     # cells of every clique: what this log-space engine holds per evidence set
+    max_cells: int = DEFAULT_MAX_CELLS
 
     @classmethod
     def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS):
@@ -138,7 +152,7 @@ class EliminationTree:
         cards = np.asarray(compiled.var_card)
         ev, ptr = compiled.edge_var.tolist(), compiled.fac_edge_ptr.tolist()
         scopes = [tuple(ev[ptr[i]:ptr[i + 1]]) for i in range(len(ptr) - 1)]
-        order, cliques, total, _ = plan_order(names, scopes, cards, max_cells)  # refuses before any table work
+        order, cliques, total, held = plan_order(names, scopes, cards, max_cells)  # refuses before any table work
         with np.errstate(divide="ignore"):
             tabs = [(sc, np.log(f.values)) for sc, f in zip(scopes, graph.factors)]
         pos = {v: i for i, v in enumerate(order)}
@@ -153,7 +167,9 @@ class EliminationTree:
         assigned = [[] for _ in cliques]
         for fi, sc in enumerate(scopes):
             assigned[min(pos[v] for v in sc)].append(fi)
-        return cls(cards, order, cliques, parent, children, assigned, tabs, int(total))
+        unmerged = int(sum(np.prod([cards[v] for v in c], dtype=float) for c in cliques))
+        return cls(cards, order, cliques, parent, children, assigned, tabs, int(total), int(held), unmerged,
+                   int(max_cells))
 
     def _upward(self, log_ev, mode):
         psi, up = [], []
@@ -194,11 +210,18 @@ class EliminationTree:
                 raise
             B = log_ev[0].shape[0] if log_ev else 1
             raise TableSizeError(
-                f"exact inference ran out of memory for {B} evidence set(s) x {self.total_cells:,} clique cells "
-                f"({_gib(B * self.total_cells)}; {available_memory() or 0:,} bytes available): lower max_cells "
+                f"exact inference ran out of memory for {B} evidence set(s) x {self.log_cells:,} clique cells "
+                f"({_gib(B * self.log_cells)}; {available_memory() or 0:,} bytes available): lower max_cells "
                 f"or the batch size") from None
 
     def _run(self, log_ev, mode, factor_beliefs):
+        B = log_ev[0].shape[0] if log_ev else 1
+        if B * self.log_cells > self.max_cells:
+            raise TableSizeError(
+                f"exact inference in {mode} mode{' with factor beliefs' if factor_beliefs else ''} keeps every "
+                f"clique table: {B} x {self.log_cells:,} cells, over the limit of {self.max_cells:,} "
+                f"(max_cells; sum-product marginals need only {self.held_cells:,}); raise max_cells or use "
+                f"method='bp'")
         psi, up = self._upward(log_ev, mode)
         roots = [i for i, p in enumerate(self.parent) if p < 0]
         B = psi[0].shape[0] if psi else 1
@@ -313,7 +336,7 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             marg[v][rows] = out["marginals"][v]
 
     if not eng.linear:
-        chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
+        chunk = max(1, min(B, max_cells // max(1, tree.log_cells)))
         with np.errstate(divide="ignore"):
             for lo in range(0, B, chunk):
                 log_engine(np.arange(lo, min(B, lo + chunk)))
@@ -329,9 +352,12 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             plan = eng.plan(pattern, query, need_logz)
             chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
                                max_cells // max(1, plan["cells"])))
+            # keep every clique table between the passes when they fit (with the evidence-free ones cached
+            # across queries), else one at a time: within max_cells either way (see plan_order)
+            keep = chunk * plan["cells"] + eng._static_cells <= max_cells
             for lo in range(0, len(rows), chunk):
                 r = rows[lo:lo + chunk]
-                lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz)
+                lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
                 log_z[r] = lz if need_logz else np.nan
                 for v in wanted:
                     if v in mg:

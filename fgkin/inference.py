@@ -297,7 +297,7 @@ def infer(graph, evidence=None, *, method: str = "bp", mode: str = "sum", max_it
         else:
             tree = elimination_tree(graph, cg, max_cells)
             # evidence sets share numpy operations, in chunks that keep memory under max_cells
-            chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
+            chunk = max(1, min(B, max_cells // max(1, tree.log_cells)))
             parts = []
             for lo in range(0, B, chunk):
                 with np.errstate(divide="ignore"):

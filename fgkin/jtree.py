@@ -37,7 +37,7 @@ _CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique 
 
 class _Node:
     __slots__ = ("scope", "shape", "elim", "sep", "parent", "children", "fixed", "batched", "soft",
-                 "child_align", "sum_axes", "down_align", "child_sum", "marg_axes")
+                 "child_align", "sum_axes", "down_align", "child_sum", "marg_axes", "sep_axes", "static")
 
 
 class JunctionEngine:
@@ -85,6 +85,8 @@ class JunctionEngine:
             self.cpd_of = [graph._cpd_index[n] for n in compiled.var_names]
             self.parents_of = [[idx[p] for p in bn_parents[n]] for n in compiled.var_names]
         self.plans = {}
+        self.static, self._static_cells = {}, 0
+        self.static_limit = max(tree.total_cells, 2**16)   # cells of evidence-free tables kept across queries
 
     # -- classification of the evidence ------------------------------------------------------------------------
     def classify(self, ev):
@@ -220,7 +222,24 @@ class JunctionEngine:
                 par = nodes[nd.parent]
                 nd.child_sum = tuple(1 + a for a, x in enumerate(par.scope) if x not in nd.sep)
                 nd.down_align = [self.cards[x] if x in nd.sep else 1 for x in nd.scope]
-            nd.marg_axes = {v: tuple(1 + a for a, x in enumerate(nd.scope) if x != v) for v in nd.elim}
+            # marginals: sum the separator out once, then each eliminated variable from the small table
+            nd.sep_axes = tuple(1 + a for a, x in enumerate(nd.scope) if x in nd.sep)
+            rest = [x for x in nd.scope if x not in nd.sep]
+            nd.marg_axes = {v: tuple(1 + a for a, x in enumerate(rest) if x != v) for v in nd.elim}
+        # a node whose subtree holds no evidence has the same table and message for every query: key it by
+        # its structure (scope, eliminated variables, factors, children's keys) to reuse them
+        if query is None:
+            fixed_ids = [[] for _ in nodes]
+            for fi in live:
+                if not any(st[v] == 1 for v in self.scopes[fi]):
+                    fixed_ids[node_of[min(reduced[fi], key=pos.__getitem__)]].append(fi)
+            for nd, ids in zip(nodes, fixed_ids):
+                kids = [nodes[j].static for j in nd.children]
+                free_of_evidence = not nd.batched and not nd.soft and all(k is not None for k in kids)
+                nd.static = (nd.scope, tuple(nd.elim), tuple(ids), tuple(kids)) if free_of_evidence else None
+        else:
+            for nd in nodes:
+                nd.static = None
         const = [(self.tables[fi], list(self.scopes[fi])) for fi in consts]
         log_scale = float(sum(self.log_scale[fi] for fi in factors))
         if query is None:
@@ -239,8 +258,37 @@ class JunctionEngine:
                     largest=max((int(np.prod(nd.shape, dtype=np.int64)) for nd in nodes), default=1))
 
     # -- numbers -------------------------------------------------------------------------------------------------
-    def run(self, plan, ev, states, lw, need_logz):
-        """Answers for evidence sets sharing one plan: (log_z (B,), {var: (B, K) marginal}, ok (B,) bool)."""
+    def _table(self, nd, ev, states, up):
+        """The product of a node's factors, evidence and children's messages, shape (B or 1,) + node shape."""
+        B = ev.shape[0]
+        off = self.var_off
+        ops = list(nd.fixed)
+        for t, hv, shape in nd.batched:
+            ops.append(t[tuple(states[:, v] for v in hv)].reshape([B] + shape))
+        for v, shape in nd.soft:
+            ops.append(ev[:, off[v]:off[v + 1]].reshape([B] + shape))
+        for j, shape in nd.child_align:
+            ops.append(up[j].reshape([-1] + shape))
+        full = (max((o.shape[0] for o in ops), default=1),) + nd.shape
+        if not ops:
+            return np.ones(full)
+        if len(ops) == 1:
+            return np.broadcast_to(ops[0], full).copy() if ops[0].shape != full else ops[0].copy()
+        ops.sort(key=lambda a: -a.size)
+        p = ops[0] * ops[1]
+        if p.shape != full:
+            p = np.broadcast_to(p, full).copy()
+        for o in ops[2:]:
+            p *= o
+        return p
+
+    def run(self, plan, ev, states, lw, need_logz, keep_tables=True):
+        """Answers for evidence sets sharing one plan: (log_z (B,), {var: (B, K) marginal}, ok (B,) bool).
+
+        With ``keep_tables=False`` only the messages are kept between the two
+        passes and each clique table is computed again on the way down (half
+        the speed, a fraction of the memory).
+        """
         B = ev.shape[0]
         nodes = plan["nodes"]
         log_z = np.full(B, plan["log_scale"]) + lw.sum(axis=1)
@@ -251,37 +299,29 @@ class JunctionEngine:
             with np.errstate(divide="ignore"):
                 log_z += np.log(val)
         psi, up = [None] * len(nodes), [None] * len(nodes)
-        off = self.var_off
+        static = self.static if keep_tables else {}
         for i, nd in enumerate(nodes):
-            ops = list(nd.fixed)
-            for t, hv, shape in nd.batched:
-                ops.append(t[tuple(states[:, v] for v in hv)].reshape([B] + shape))
-            for v, shape in nd.soft:
-                ops.append(ev[:, off[v]:off[v + 1]].reshape([B] + shape))
-            for j, shape in nd.child_align:
-                ops.append(up[j].reshape([B] + shape))
-            full = (B,) + nd.shape
-            if not ops:
-                p = np.ones(full)
-            elif len(ops) == 1:
-                p = np.broadcast_to(ops[0], full).copy() if ops[0].shape != full else ops[0].copy()
-            else:
-                ops.sort(key=lambda a: -a.size)
-                p = ops[0] * ops[1]
-                if p.shape != full:
-                    p = np.broadcast_to(p, full).copy()
-                for o in ops[2:]:
-                    p *= o
-            psi[i] = p
+            if nd.static is not None and nd.static in static:
+                psi[i], up[i], lmx = static[nd.static]
+                log_z += lmx
+                continue
+            p = self._table(nd, ev, states, up)
             m = p.sum(axis=nd.sum_axes) if nd.sum_axes else p
-            mx = m.reshape(B, -1).max(axis=1)
+            lead = m.shape[0]
+            mx = m.reshape(lead, -1).max(axis=1)
             zero = ~(mx > 0)
             if zero.any():
                 ok &= ~zero
                 mx = np.where(zero, 1.0, mx)
             with np.errstate(divide="ignore"):
-                log_z += np.log(mx)
-            up[i] = m / mx.reshape((B,) + (1,) * (m.ndim - 1))
+                lmx = np.log(mx)
+            log_z += lmx
+            up[i] = m / mx.reshape((-1,) + (1,) * (m.ndim - 1))
+            if keep_tables:
+                psi[i] = p
+                if nd.static is not None and self._static_cells + p.size <= self.static_limit:
+                    static[nd.static] = (p, up[i], lmx)
+                    self._static_cells += p.size
         marg = {}
         need, wanted = plan["need"], plan["wanted"]
         down = [None] * len(nodes)
@@ -290,8 +330,16 @@ class JunctionEngine:
                 continue
             nd = nodes[i]
             bel = psi[i]
-            if down[i] is not None:
-                bel = bel * down[i].reshape([B] + nd.down_align)
+            if bel is None:   # tables not kept: compute it again, and multiply the message in place
+                bel = self._table(nd, ev, states, up)
+                if down[i] is not None:
+                    d = down[i].reshape([-1] + nd.down_align)
+                    if d.shape[0] <= bel.shape[0]:
+                        bel *= d
+                    else:
+                        bel = bel * d
+            elif down[i] is not None:
+                bel = bel * down[i].reshape([-1] + nd.down_align)
             for j, _ in nd.child_align:
                 if j not in need:
                     continue
@@ -303,10 +351,12 @@ class JunctionEngine:
                 mx = d.reshape(B, -1).max(axis=1)
                 mx = np.where(mx > 0, mx, 1.0)
                 down[j] = d / mx.reshape((B,) + (1,) * (d.ndim - 1))
-            for v in nd.elim:
-                if v in wanted:
-                    mv = bel.sum(axis=nd.marg_axes[v]) if nd.marg_axes[v] else bel
-                    tot = mv.sum(axis=1, keepdims=True)
-                    with np.errstate(invalid="ignore", divide="ignore"):
-                        marg[v] = mv / tot
+            if any(v in wanted for v in nd.elim):
+                small = bel.sum(axis=nd.sep_axes) if nd.sep_axes else bel
+                for v in nd.elim:
+                    if v in wanted:
+                        mv = small.sum(axis=nd.marg_axes[v]) if nd.marg_axes[v] else small
+                        tot = mv.sum(axis=1, keepdims=True)
+                        with np.errstate(invalid="ignore", divide="ignore"):
+                            marg[v] = mv / tot
         return log_z, marg, ok

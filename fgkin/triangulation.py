@@ -18,8 +18,11 @@ generator (the ``rng`` argument). :func:`best_order` runs several criteria and
 tie-breaks and keeps the order with the smallest total clique cells.
 
 Every run stops as soon as one clique exceeds ``max_clique`` cells or the
-running total exceeds ``max_total``, so an impossible problem is refused after
-a few eliminations, not after a complete order.
+cells held at once exceed ``max_held`` (the largest clique so far plus twice
+the separators so far: one table at a time and the messages both ways), so
+an impossible problem is refused after a few eliminations, not after a
+complete order. ``max_work`` stops a run whose total of maximal-clique cells
+already exceeds the best order found.
 """
 
 from __future__ import annotations
@@ -43,9 +46,9 @@ class TooLarge(Exception):
     variables had been eliminated before it), ``criterion``.
     """
 
-    def __init__(self, clique, cells, total, eliminated, criterion):
+    def __init__(self, clique, cells, total, eliminated, criterion, held=0):
         super().__init__(f"clique of {cells} cells")
-        self.clique, self.cells, self.total = clique, cells, total
+        self.clique, self.cells, self.total, self.held = clique, cells, total, held
         self.eliminated, self.criterion = eliminated, criterion
 
 
@@ -60,7 +63,7 @@ def _adjacency(n_vars, scopes):
 
 
 def greedy_order_python(n_vars, scopes, cards, criterion="min-fill", rng=None, max_clique=math.inf,
-                        max_total=math.inf):
+                        max_held=math.inf, max_work=math.inf):
     """One greedy elimination order, plain Python (the twin of :func:`greedy_order`, for tests).
 
     Parameters
@@ -74,9 +77,10 @@ def greedy_order_python(n_vars, scopes, cards, criterion="min-fill", rng=None, m
         One of :data:`CRITERIA`.
     rng : numpy.random.Generator, optional
         Random tie-breaking (deterministic by index without it).
-    max_clique, max_total : int or float
+    max_clique, max_held, max_work : int or float
         Stop (raising :class:`TooLarge`) when a clique exceeds ``max_clique``
-        cells or the running total of maximal-clique cells exceeds ``max_total``.
+        cells, the largest clique plus twice the separators so far exceeds
+        ``max_held``, or the running total of maximal-clique cells exceeds ``max_work``.
 
     Returns
     -------
@@ -85,6 +89,9 @@ def greedy_order_python(n_vars, scopes, cards, criterion="min-fill", rng=None, m
         ``cliques[i]`` is ``order[i]`` followed by its neighbours (sorted) when it is eliminated.
     total : int
         Sum of the cells of the maximal cliques (a clique inside an earlier one adds nothing).
+    held : int
+        Largest clique plus twice the sum of the separators (an upper bound on
+        the cells an inference holds at once when it keeps one clique table at a time).
     """
     if criterion not in CRITERIA:
         raise ValueError(f"unknown triangulation criterion {criterion!r}; expected one of {CRITERIA}")
@@ -117,7 +124,7 @@ def greedy_order_python(n_vars, scopes, cards, criterion="min-fill", rng=None, m
     heap = list(current)
     heapq.heapify(heap)
     alive = [True] * n_vars
-    order, cliques, total = [], [], 0
+    order, cliques, total, biggest, msg, held = [], [], 0, 0, 0, 0
     seps = []  # (set of live separator members) of each clique, to tell maximal cliques
     fill_based = criterion in ("min-fill", "weighted-min-fill")
     while heap:
@@ -131,12 +138,15 @@ def greedy_order_python(n_vars, scopes, cards, criterion="min-fill", rng=None, m
             cells *= cards[b]
         if not any(v in sp and len(sp) == len(nb) + 1 for sp in seps):
             total += cells
+        biggest = max(biggest, cells)
+        msg += cells // cards[v]
+        held = biggest + 2 * msg
         for sp in seps:
             sp.discard(v)
         seps.append(set(nb))
         clique = (v,) + tuple(sorted(nb))
-        if cells > max_clique or total > max_total:
-            raise TooLarge(clique, cells, total, len(order), criterion)
+        if cells > max_clique or held > max_held or total > max_work:
+            raise TooLarge(clique, cells, total, len(order), criterion, held)
         order.append(v)
         cliques.append(clique)
         alive[v] = False
@@ -156,7 +166,7 @@ def greedy_order_python(n_vars, scopes, cards, criterion="min-fill", rng=None, m
                 if ka != current[a]:
                     current[a] = ka
                     heapq.heappush(heap, ka)
-    return order, cliques, total
+    return order, cliques, total, held
 
 
 def _csr(n_vars, scopes):
@@ -178,8 +188,8 @@ def _csr(n_vars, scopes):
     return ptr, dst.astype(np.int64)
 
 
-def greedy_order(n_vars, scopes, cards, criterion="min-fill", rng=None, max_clique=math.inf, max_total=math.inf,
-                 _csr_cache=None):
+def greedy_order(n_vars, scopes, cards, criterion="min-fill", rng=None, max_clique=math.inf, max_held=math.inf,
+                 max_work=math.inf, _csr_cache=None):
     """One greedy elimination order (numba kernel).
 
     Parameters
@@ -193,9 +203,10 @@ def greedy_order(n_vars, scopes, cards, criterion="min-fill", rng=None, max_cliq
         One of :data:`CRITERIA`.
     rng : numpy.random.Generator, optional
         Random tie-breaking (deterministic by index without it).
-    max_clique, max_total : int or float
+    max_clique, max_held, max_work : int or float
         Stop (raising :class:`TooLarge`) when a clique exceeds ``max_clique``
-        cells or the running total of maximal-clique cells exceeds ``max_total``.
+        cells, the largest clique plus twice the separators so far exceeds
+        ``max_held``, or the running total of maximal-clique cells exceeds ``max_work``.
 
     Returns
     -------
@@ -204,6 +215,9 @@ def greedy_order(n_vars, scopes, cards, criterion="min-fill", rng=None, max_cliq
         ``cliques[i]`` is ``order[i]`` followed by its neighbours (sorted) when it is eliminated.
     total : int
         Sum of the cells of the maximal cliques (a clique inside an earlier one adds nothing).
+    held : int
+        Largest clique plus twice the sum of the separators (an upper bound on
+        the cells an inference holds at once when it keeps one clique table at a time).
 
     Raises
     ------
@@ -214,18 +228,18 @@ def greedy_order(n_vars, scopes, cards, criterion="min-fill", rng=None, max_cliq
         raise ValueError(f"unknown triangulation criterion {criterion!r}; expected one of {CRITERIA}")
     ptr, idx = _csr_cache if _csr_cache is not None else _csr(n_vars, scopes)
     tie = rng.random(n_vars) if rng is not None else np.zeros(n_vars)
-    status, order, cptr, cidx, total, cells = _greedy_kernel(
+    status, order, cptr, cidx, total, cells, held = _greedy_kernel(
         n_vars, ptr, idx, np.asarray(cards, np.int64), CRITERIA.index(criterion), tie,
-        float(max_clique), float(max_total))
+        float(max_clique), float(max_held), float(max_work))
     cidx = cidx.tolist()
     cptr = cptr.tolist()
     cliques = [tuple(cidx[cptr[i]:cptr[i + 1]]) for i in range(len(cptr) - 1)]
     if status:
-        raise TooLarge(cliques[-1], int(cells), int(total), len(order) - 1, criterion)
-    return order.tolist(), cliques, int(total)
+        raise TooLarge(cliques[-1], int(cells), int(total), len(order) - 1, criterion, int(held))
+    return order.tolist(), cliques, int(total), int(held)
 
 
-def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_total=math.inf, n_random=4, seed=0):
+def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_held=math.inf, n_random=4, seed=0):
     """The order with the smallest total clique cells over several heuristics.
 
     Runs every criterion of :data:`CRITERIA` with deterministic ties, then
@@ -236,7 +250,7 @@ def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_total=math.inf
 
     Returns
     -------
-    (order, cliques, total, criterion) of the best run.
+    (order, cliques, total, criterion, held) of the best run (smallest total).
 
     Raises
     ------
@@ -252,15 +266,16 @@ def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_total=math.inf
     for crit, r in runs:
         if best is None and r is not None:
             break  # every deterministic criterion failed: random ties only refine a feasible order
-        bound = max_total if best is None else min(max_total, best[2])
+        work = math.inf if best is None else best[2]
         try:
-            order, cliques, total = greedy_order(n_vars, scopes, cards, crit, r, max_clique, bound, _csr_cache=csr)
+            order, cliques, total, held = greedy_order(n_vars, scopes, cards, crit, r, max_clique, max_held, work,
+                                                       _csr_cache=csr)
         except TooLarge as exc:
-            if first_fail is None:
+            if first_fail is None and exc.total <= work:
                 first_fail = exc
             continue
         if best is None or total < best[2]:
-            best = (order, cliques, total, crit if r is None else crit + " (random ties)")
+            best = (order, cliques, total, crit if r is None else crit + " (random ties)", held)
     if best is None:
         raise first_fail
     return best
@@ -343,8 +358,8 @@ def _key(x, crit, pool, start, deg, cards, tie, mark, stamp):
 
 
 @njit(cache=True)
-def _greedy_kernel(n, adj_ptr, adj_idx, cards, crit, tie, max_clique, max_total):
-    """Returns (status, order, clique_ptr, clique_idx, total, fail_cells); status 1 = stopped at a bound
+def _greedy_kernel(n, adj_ptr, adj_idx, cards, crit, tie, max_clique, max_held, max_work):
+    """Returns (status, order, clique_ptr, clique_idx, total, fail_cells, held); status 1 = stopped at a bound
     (the last clique recorded is the offending one)."""
     cap = np.empty(n, np.int64)
     start = np.empty(n, np.int64)
@@ -382,6 +397,9 @@ def _greedy_kernel(n, adj_ptr, adj_idx, cards, crit, tie, max_clique, max_total)
     cl_idx = np.empty(4 * n + 16, np.int64)
     n_done = 0
     total = 0.0
+    biggest = 0.0
+    msg = 0.0
+    held = 0.0
     nb = np.empty(n, np.int64)
     touched = np.empty(n, np.int64)
     # maximality: clique j's separator members that are still alive (sep_alive[j]); each vertex links the cliques
@@ -420,6 +438,9 @@ def _greedy_kernel(n, adj_ptr, adj_idx, cards, crit, tie, max_clique, max_total)
             p = rev_next[p]
         if maximal:
             total += cells
+        biggest = max(biggest, cells)
+        msg += cells / cards[v]
+        held = biggest + 2.0 * msg
         # record the clique (v, sorted neighbours)
         lo = cl_ptr[n_done]
         if lo + d + 1 > cl_idx.shape[0]:
@@ -443,8 +464,8 @@ def _greedy_kernel(n, adj_ptr, adj_idx, cards, crit, tie, max_clique, max_total)
             rev_next[q] = rev_head[x]
             rev_head[x] = q
         order[n_done] = v
-        if cells > max_clique or total > max_total:
-            return 1, order[:n_done + 1], cl_ptr[:n_done + 2], cl_idx[:lo + 1 + d], total, cells
+        if cells > max_clique or held > max_held or total > max_work:
+            return 1, order[:n_done + 1], cl_ptr[:n_done + 2], cl_idx[:lo + 1 + d], total, cells, held
         n_done += 1
         alive[v] = False
         # drop v from its neighbours' lists
@@ -530,4 +551,4 @@ def _greedy_kernel(n, adj_ptr, adj_idx, cards, crit, tie, max_clique, max_total)
                 h1[hs], h2[hs], h3[hs], hv[hs] = a1, a2, a3, x
                 hs += 1
                 _heap_sift_up(h1, h2, h3, hv, hs - 1)
-    return 0, order[:n_done], cl_ptr[:n_done + 1], cl_idx[:cl_ptr[n_done]], total, 0.0
+    return 0, order[:n_done], cl_ptr[:n_done + 1], cl_idx[:cl_ptr[n_done]], total, 0.0, held

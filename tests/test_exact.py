@@ -49,7 +49,7 @@ def test_triangulation_is_an_elimination_and_total_counts_maximal_cliques(seed):
     n = int(rng.integers(5, 30))
     scopes = random_scopes(rng, n)
     cards = rng.integers(2, 4, size=n).tolist()
-    order, cliques, total, _ = tri.best_order(n, scopes, cards)
+    order, cliques, total, _, held = tri.best_order(n, scopes, cards)
     assert sorted(order) == list(range(n))
     # replay the elimination independently: each clique is the variable and its current neighbours
     adj = {v: set() for v in range(n)}
@@ -65,30 +65,39 @@ def test_triangulation_is_an_elimination_and_total_counts_maximal_cliques(seed):
     sets = [set(c) for c in cliques]
     maximal = [c for i, c in enumerate(sets) if not any(c < d for j, d in enumerate(sets) if j != i)]
     assert total == sum(int(np.prod([cards[v] for v in c])) for c in maximal)
+    sizes = [int(np.prod([cards[x] for x in c])) for c in cliques]
+    assert held == max(sizes) + 2 * sum(sz // cards[v] for v, sz in zip(order, sizes))
 
 
 def test_refusal_stops_during_ordering():
     g = grid(40)
     n = len(g.variables)
-    with pytest.raises(fgkin.TableSizeError, match="for each clique and for all cliques together") as err:
+    with pytest.raises(fgkin.TableSizeError, match="for each clique and for all tables held at once") as err:
         fgkin.infer(g, method="exact", max_cells=2**14)
     # the heuristics stopped at their first oversized clique, long before completing an order
     assert err.value.eliminated < n // 2
-    assert err.value.cells > 2**14 or err.value.total > 2**14
+    assert err.value.cells > 2**14 or err.value.held > 2**14
 
 
-def test_limit_bounds_the_total_of_all_cliques():
+def test_limit_bounds_the_tables_held_at_once():
     rng = np.random.default_rng(3)
     g = fgkin.FactorGraph()
     for i in range(16):
         g.add_variable(f"v{i}", 100)
-    for i in range(0, 16, 2):   # 8 independent pairs: 8 maximal cliques of 10,000 cells
+    for i in range(15):   # a chain: cliques of 10,000 cells, separators of 100
         g.add_factor([f"v{i}", f"v{i + 1}"], rng.random((100, 100)) + 0.01)
-    with pytest.raises(fgkin.TableSizeError, match="in all its cliques"):
-        fgkin.infer(g, method="exact", max_cells=50_000)
-    res = fgkin.infer(g, method="exact", max_cells=80_000)
-    bp = fgkin.infer(g)
+    # held at once: the largest clique and the messages both ways, 10,000 + 2 x (15 x 100 + 1) = 13,002 in all;
+    # the ordering stops when the running count passes the limit (10,000 + 2 x 11 x 100 = 12,200)
+    with pytest.raises(fgkin.TableSizeError, match="12,200 cells at once"):
+        fgkin.infer(g, method="exact", max_cells=12_000)
+    res = fgkin.infer(g, {"v3": 7}, method="exact", max_cells=14_000)
+    bp = fgkin.infer(g, {"v3": 7})
     assert abs(res.log_z - bp.log_z) < 1e-9
+    for n in g.variables:
+        np.testing.assert_allclose(res.marginals[n], bp.marginals[n], atol=1e-12)
+    # max mode keeps every clique table (150,100 cells here): refused under the same limit, with the reason
+    with pytest.raises(fgkin.TableSizeError, match="keeps every clique table"):
+        fgkin.infer(g, method="exact", mode="max", max_cells=14_000)
 
 
 def test_limit_past_the_machines_memory_is_a_named_memory_error():
@@ -96,7 +105,7 @@ def test_limit_past_the_machines_memory_is_a_named_memory_error():
     with pytest.raises(MemoryError, match="GiB of memory available") as err:
         fgkin.infer(g, method="exact", max_cells=2**62)
     assert isinstance(err.value, fgkin.FgkinError)
-    assert err.value.total > 2**40
+    assert err.value.held > 2**40
 
 
 # -- the evidence-absorbing engine against brute force ---------------------------------------------------------
