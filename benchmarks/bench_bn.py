@@ -6,6 +6,9 @@ Per network: ``--sets`` evidence sets, each observing its own random ``--observe
 variables (at least one) at states drawn by forward sampling (so every set has positive probability).
 A query is all posterior marginals under one evidence set.
 
+Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
+limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
+
 Columns (milliseconds per query, medians over the sets):
   fgkin 1    ``fgkin.infer(bn, evidence, method="exact")``, one evidence set per call
   fgkin B    one call for all sets (a batch of likelihood rows; unobserved variables are rows of ones)
@@ -96,49 +99,51 @@ def batch_rows(bn, sets):
 
 
 def bench_network(path, args):
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
     bn = fgkin.read_bif(path)
     names = list(bn.variables)
     sets = evidence_sets(bn, args.sets, args.observe, args.seed)
     row = {"net": path.name.split(".")[0], "V": len(names)}
     # fgkin single
-    t = time.perf_counter()
+    t = clock()
     try:
         fgkin.infer(bn, sets[0], method="exact")
     except fgkin.TableSizeError as exc:
         row["fgkin"] = f"refused ({str(exc)[:60]}...)"
         return row
-    row["setup"] = time.perf_counter() - t
+    row["setup"] = clock() - t
     times, singles = [], []
     for s in sets:
-        t = time.perf_counter()
+        t = clock()
         r = fgkin.infer(bn, s, method="exact")
-        times.append(time.perf_counter() - t)
+        times.append(clock() - t)
         singles.append(r.marginals)
     row["fgkin 1"] = statistics.median(times)
     ev = batch_rows(bn, sets)
     bt = []
     for _ in range(args.batch_repeats):
-        t = time.perf_counter()
+        t = clock()
         rb = fgkin.infer(bn, ev, method="exact")
-        bt.append((time.perf_counter() - t) / len(sets))
+        bt.append((clock() - t) / len(sets))
     row["fgkin B"] = statistics.median(bt)
     row["err B"] = max(float(np.abs(rb.marginals[n][b] - singles[b][n]).max()) for b in range(len(sets)) for n in names)
     if not args.no_pyagrum:
         import pyagrum as gum
 
+        gum.setNumberOfThreads(1)
         g = to_pyagrum(bn)
         ie = gum.LazyPropagation(g)
-        t = time.perf_counter()
+        t = clock()
         ie.makeInference()
-        row["pa setup"] = time.perf_counter() - t
+        row["pa setup"] = clock() - t
         times, err = [], 0.0
         for b, s in enumerate(sets):
-            t = time.perf_counter()
+            t = clock()
             ie.eraseAllEvidence()
             ie.setEvidence({n: int(v) for n, v in s.items()})
             ie.makeInference()
             post = {n: ie.posterior(n).toarray() for n in names}
-            times.append(time.perf_counter() - t)
+            times.append(clock() - t)
             err = max(err, max(float(np.abs(post[n] - singles[b][n]).max()) for n in names))
         row["pyAgrum"] = statistics.median(times)
         row["err"] = err
@@ -147,16 +152,16 @@ def bench_network(path, args):
 
         m = to_pgmpy(bn)
         ve = VariableElimination(m)
-        times, err, start = [], 0.0, time.perf_counter()
+        times, err, start = [], 0.0, clock()
         for b, s in enumerate(sets):
             lab = {n: bn.variables[n].labels[v] for n, v in s.items()}
-            t = time.perf_counter()
+            t = clock()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 q = ve.query([n for n in names if n not in s], evidence=lab, joint=False, show_progress=False)
-            times.append(time.perf_counter() - t)
+            times.append(clock() - t)
             err = max(err, max(float(np.abs(q[n].values - singles[b][n]).max()) for n in q))
-            if time.perf_counter() - start > args.pgmpy_budget:
+            if clock() - start > args.pgmpy_budget:
                 break
         row["pgmpy VE"] = statistics.median(times)
         row["pgmpy n"] = len(times)
@@ -178,6 +183,7 @@ def main(argv=None):
     ap.add_argument("--nets", default="", help="comma-separated network names (default: all)")
     ap.add_argument("--batch-repeats", type=int, default=3)
     ap.add_argument("--no-pyagrum", action="store_true")
+    ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu")
     ap.add_argument("--no-pgmpy", action="store_true")
     ap.add_argument("--pgmpy-max-vars", type=int, default=250)
     ap.add_argument("--pgmpy-budget", type=float, default=20.0, help="seconds of pgmpy queries per network")

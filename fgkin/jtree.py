@@ -28,11 +28,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from .triangulation import TooLarge, best_order
+
 __all__ = ["JunctionEngine", "UNOBSERVED"]
 
 UNOBSERVED = -1  # the marker of an unobserved variable in a matrix of hard states
 
+_RETRIANGULATE_CELLS = 2**14  # plans with more cells than this try a new order of the evidence-reduced graph
 _CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique stays under this (8 MiB)
+
+
+def _merged_cells(U, cliques, pos, cards):
+    """Cells of the maximal cliques of an elimination (``cliques[v]`` = v and its later neighbours)."""
+    total, inner = 0, set()
+    for v in U:
+        sc = cliques[v]
+        if len(sc) > 1:
+            p = min(sc[1:], key=pos.__getitem__)
+            if len(cliques[p]) == len(sc) - 1:
+                inner.add(p)
+    for v in U:
+        if v not in inner:
+            total += int(np.prod([cards[x] for x in cliques[v]], dtype=np.int64))
+    return total
 
 
 class _Node:
@@ -85,6 +103,7 @@ class JunctionEngine:
             self.cpd_of = [graph._cpd_index[n] for n in compiled.var_names]
             self.parents_of = [[idx[p] for p in bn_parents[n]] for n in compiled.var_names]
         self.plans = {}
+        self.max_cells = tree.max_cells
         self.static, self._static_cells = {}, 0
         self.static_limit = max(tree.total_cells, 2**16)   # cells of evidence-free tables kept across queries
 
@@ -155,13 +174,29 @@ class JunctionEngine:
             free = [free[v] and find(v) in wanted for v in range(n)]
         consts = [fi for fi in factors if not reduced[fi]]
         live = [fi for fi in factors if reduced[fi]]
-        # 3. cliques of the restricted order, non-maximal ones merged into a child
+        # 3. cliques: the evidence-free order restricted to the free variables, or (when the evidence makes a
+        #    better one possible and the work is worth it) a new order of the reduced graph; non-maximal cliques
+        #    merged into a child
         U = sorted((v for v in range(n) if free[v]), key=self.pos.__getitem__)
+        cliques = {v: tuple(x for x in self.clique_of[v] if free[x]) for v in U}
         pos = self.pos
+        cost = _merged_cells(U, cliques, pos, self.cards)
+        if cost > _RETRIANGULATE_CELLS and U:
+            idx = {v: i for i, v in enumerate(U)}
+            red = [tuple(idx[v] for v in reduced[fi]) for fi in live]
+            try:
+                order, cl, total, _, _ = best_order(len(U), red, [self.cards[v] for v in U], max_clique=self.max_cells,
+                                                    max_held=self.max_cells, n_random=2)
+            except TooLarge:
+                total = cost
+            if total < cost:
+                cliques = {U[i]: tuple(U[j] for j in c) for i, c in zip(order, cl)}
+                U = [U[i] for i in order]
+                pos = {v: i for i, v in enumerate(U)}
         scope_of, pvar, node_of, nodes, top = {}, {}, {}, [], []
         child_len = {}
         for v in U:
-            sc = tuple(x for x in self.clique_of[v] if free[x])
+            sc = cliques[v]
             scope_of[v] = sc
             pvar[v] = min(sc[1:], key=pos.__getitem__) if len(sc) > 1 else None
             u = child_len.get(v)

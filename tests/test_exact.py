@@ -169,8 +169,11 @@ def random_evidence(rng, graph, B):
     return rows
 
 
-@pytest.mark.parametrize("seed", range(8))
-def test_junction_engine_equals_brute_force_on_random_networks(seed):
+@pytest.mark.parametrize("retriangulate", [False, True])
+@pytest.mark.parametrize("seed", range(6))
+def test_junction_engine_equals_brute_force_on_random_networks(seed, retriangulate, monkeypatch):
+    if retriangulate:   # a new elimination order for every evidence pattern, however small the plan
+        monkeypatch.setattr(fgkin.jtree, "_RETRIANGULATE_CELLS", 0)
     rng = np.random.default_rng(seed)
     bn = random_bn(rng)
     rows = random_evidence(rng, bn, 12)
@@ -197,7 +200,8 @@ def test_junction_engine_equals_brute_force_on_random_networks(seed):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed):
+def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed, monkeypatch):
+    monkeypatch.setattr(fgkin.jtree, "_RETRIANGULATE_CELLS", 0 if seed % 2 else 2**40)
     rng = np.random.default_rng(100 + seed)
     g = grid(3, seed=seed, card=3)
     rows = random_evidence(rng, g, 10)
