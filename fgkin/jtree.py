@@ -53,6 +53,26 @@ def _merged_cells(U, cliques, pos, cards):
     return total
 
 
+def _premultiply(ops, full):
+    """Multiply small tables together (greedily, the pair with the smallest product first) while the product
+    stays under an eighth of the clique: many small factors then cost a few passes over the clique, not one each."""
+    ops = list(ops)
+    limit = max(full // 8, 1)
+    while len(ops) > 1:
+        best = None
+        for i in range(len(ops)):
+            for j in range(i + 1, len(ops)):
+                size = int(np.prod(np.broadcast_shapes(ops[i].shape, ops[j].shape), dtype=np.int64))
+                if size <= limit and (best is None or size < best[0]):
+                    best = (size, i, j)
+        if best is None:
+            break
+        _, i, j = best
+        merged = ops[i] * ops[j]
+        ops = [o for k, o in enumerate(ops) if k not in (i, j)] + [merged]
+    return ops
+
+
 class _Node:
     __slots__ = ("scope", "shape", "elim", "sep", "parent", "children", "fixed", "batched", "soft",
                  "child_align", "sum_axes", "down_align", "child_sum", "marg_axes", "sep_axes", "static")
@@ -243,6 +263,8 @@ class JunctionEngine:
                 nd.batched.append((t, [sc[a] for a in h], shape))
             else:
                 nd.fixed.append(np.ascontiguousarray(t).reshape([1] + shape))
+        for nd in nodes:
+            nd.fixed = _premultiply(nd.fixed, int(np.prod(nd.shape, dtype=np.int64)))
         for v in U:
             if st[v] == 2:
                 nd = nodes[node_of[v]]
@@ -305,16 +327,16 @@ class JunctionEngine:
         for j, shape in nd.child_align:
             ops.append(up[j].reshape([-1] + shape))
         full = (max((o.shape[0] for o in ops), default=1),) + nd.shape
+        p = np.empty(full)
         if not ops:
-            return np.ones(full)
-        if len(ops) == 1:
-            return np.broadcast_to(ops[0], full).copy() if ops[0].shape != full else ops[0].copy()
-        ops.sort(key=lambda a: -a.size)
-        p = ops[0] * ops[1]
-        if p.shape != full:
-            p = np.broadcast_to(p, full).copy()
-        for o in ops[2:]:
-            p *= o
+            p.fill(1.0)
+        elif len(ops) == 1:
+            np.copyto(p, ops[0])
+        else:
+            ops.sort(key=lambda a: -a.size)
+            np.multiply(ops[0], ops[1], out=p)   # broadcasting straight into the clique table
+            for o in ops[2:]:
+                p *= o
         return p
 
     def run(self, plan, ev, states, lw, need_logz, keep_tables=True):
@@ -374,7 +396,11 @@ class JunctionEngine:
                     else:
                         bel = bel * d
             elif down[i] is not None:
-                bel = bel * down[i].reshape([-1] + nd.down_align)
+                d = down[i].reshape([-1] + nd.down_align)
+                if nd.static is None and d.shape[0] <= bel.shape[0]:
+                    bel *= d   # this query's own table, not needed after: in place
+                else:
+                    bel = bel * d
             for j, _ in nd.child_align:
                 if j not in need:
                     continue
