@@ -54,23 +54,29 @@ def _merged_cells(U, cliques, pos, cards):
 
 
 def _premultiply(ops, full):
-    """Multiply small tables together (greedily, the pair with the smallest product first) while the product
-    stays under an eighth of the clique: many small factors then cost a few passes over the clique, not one each."""
-    ops = list(ops)
+    """Multiply small tables together (first fit, smallest first) while each product stays under an eighth of
+    the clique: many small factors then cost a few passes over the clique, not one each."""
     limit = max(full // 8, 1)
-    while len(ops) > 1:
-        best = None
-        for i in range(len(ops)):
-            for j in range(i + 1, len(ops)):
-                size = int(np.prod(np.broadcast_shapes(ops[i].shape, ops[j].shape), dtype=np.int64))
-                if size <= limit and (best is None or size < best[0]):
-                    best = (size, i, j)
-        if best is None:
-            break
-        _, i, j = best
-        merged = ops[i] * ops[j]
-        ops = [o for k, o in enumerate(ops) if k not in (i, j)] + [merged]
-    return ops
+    groups = []   # [shape, [tables]]
+    for o in sorted(ops, key=lambda a: a.size):
+        for g in groups:
+            shape = tuple(max(x, y) for x, y in zip(g[0], o.shape))
+            size = 1
+            for x in shape:
+                size *= x
+            if size <= limit:
+                g[0] = shape
+                g[1].append(o)
+                break
+        else:
+            groups.append([o.shape, [o]])
+    out = []
+    for _, tabs in groups:
+        t = tabs[0]
+        for o in tabs[1:]:
+            t = t * o
+        out.append(t)
+    return out
 
 
 class _Node:
