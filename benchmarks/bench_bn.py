@@ -11,7 +11,8 @@ limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine
 
 Columns (milliseconds per query, medians over the sets):
   fgkin 1    ``fgkin.infer(bn, evidence, method="exact")``, one evidence set per call
-  fgkin B    one call for all sets (a batch of likelihood rows; unobserved variables are rows of ones)
+  fgkin 1 (mean)  the same, mean (comparable with fgkin B, a total divided by the number of sets)
+  fgkin B    one call for all sets (a batch of likelihood rows; unobserved variables are rows of ones), mean
   pyAgrum    LazyPropagation: setEvidence, makeInference, posterior of every variable
   pgmpy VE   VariableElimination.query(all unobserved variables, joint=False) (a time budget per network)
   setup      fgkin's first query (triangulation, plan, compilation of nothing: numpy only) and
@@ -119,6 +120,7 @@ def bench_network(path, args):
         times.append(clock() - t)
         singles.append(r.marginals)
     row["fgkin 1"] = statistics.median(times)
+    row["fgkin 1 mean"] = statistics.fmean(times)
     ev = batch_rows(bn, sets)
     bt = []
     for _ in range(args.batch_repeats):
@@ -127,7 +129,7 @@ def bench_network(path, args):
         bt.append((clock() - t) / len(sets))
     row["fgkin B"] = statistics.median(bt)
     row["err B"] = max(float(np.abs(rb.marginals[n][b] - singles[b][n]).max()) for b in range(len(sets)) for n in names)
-    if not args.no_pyagrum:
+    if not args.no_pyagrum and row["net"] not in args.skip_pyagrum.split(","):
         import pyagrum as gum
 
         gum.setNumberOfThreads(1)
@@ -183,6 +185,7 @@ def main(argv=None):
     ap.add_argument("--nets", default="", help="comma-separated network names (default: all)")
     ap.add_argument("--batch-repeats", type=int, default=3)
     ap.add_argument("--no-pyagrum", action="store_true")
+    ap.add_argument("--skip-pyagrum", default="link", help="networks where pyAgrum runs out of memory")
     ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu")
     ap.add_argument("--no-pgmpy", action="store_true")
     ap.add_argument("--pgmpy-max-vars", type=int, default=250)
@@ -194,9 +197,9 @@ def main(argv=None):
         files = [f for f in files if f.name.split(".")[0] in want]
     print(f"{args.sets} evidence sets per network, each observing {args.observe:.0%} of the variables; "
           "ms per query (medians); setup in s")
-    print("| network | vars | fgkin 1 | fgkin B | pyAgrum | pgmpy VE | fgkin 1 / pyAgrum | fgkin B / pyAgrum "
-          "| setup fgkin / pyAgrum (s) | max err vs pyAgrum | batched vs single |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| network | vars | fgkin 1 | fgkin 1 (mean) | fgkin B (mean) | pyAgrum | pgmpy VE | fgkin 1 / pyAgrum "
+          "| fgkin B / pyAgrum | setup fgkin / pyAgrum (s) | max err vs pyAgrum | batched vs single |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in files:
         r = bench_network(f, args)
         if "fgkin 1" not in r:
@@ -206,7 +209,8 @@ def main(argv=None):
         ratio1 = f"{r['fgkin 1'] / pa:.2f}" if pa else "-"
         ratiob = f"{r['fgkin B'] / pa:.2f}" if pa else "-"
         pg = fmt_ms(r.get("pgmpy VE")) + (f" ({r['pgmpy n']})" if r.get("pgmpy n", args.sets) < args.sets else "")
-        print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(r['fgkin B'])} | {fmt_ms(pa)} | {pg} | "
+        print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(r['fgkin 1 mean'])} | "
+              f"{fmt_ms(r['fgkin B'])} | {fmt_ms(pa)} | {pg} | "
               f"{ratio1} | {ratiob} | {r['setup']:.2f} / {r.get('pa setup', float('nan')):.2f} | "
               f"{r.get('err', float('nan')):.1e} | {r['err B']:.1e} |", flush=True)
     return 0

@@ -30,9 +30,44 @@ import numpy as np
 
 from .triangulation import TooLarge, best_order
 
-__all__ = ["JunctionEngine", "UNOBSERVED"]
+__all__ = ["JunctionEngine", "UNOBSERVED", "hard_rows"]
 
-UNOBSERVED = -1  # the marker of an unobserved variable in a matrix of hard states
+UNOBSERVED = -1  # the marker of an unobserved variable in a batch of hard states
+
+
+def hard_rows(states, cardinality: int) -> np.ndarray:
+    """Likelihood rows of a batch of hard states in which some evidence sets do not observe the variable.
+
+    Parameters
+    ----------
+    states : array_like of int, shape (B,)
+        A state per evidence set, or :data:`UNOBSERVED` (-1) where that set leaves the variable unobserved.
+    cardinality : int
+
+    Returns
+    -------
+    ndarray of float64, shape (B, cardinality): one-hot rows, and rows of ones for the unobserved entries
+    (which the exact engine reads as "not observed" and groups by pattern).
+
+    Raises
+    ------
+    EvidenceError
+        A state outside ``-1 .. cardinality - 1``.
+    """
+    from .errors import EvidenceError
+
+    s = np.asarray(states)
+    if s.ndim != 1 or s.dtype.kind not in "iu":
+        raise EvidenceError(f"hard states must be a 1-D integer array, got dtype {s.dtype} and shape {s.shape}")
+    bad = (s < UNOBSERVED) | (s >= cardinality)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise EvidenceError(f"state {s[i]} (row {i}) outside 0..{cardinality - 1} (or {UNOBSERVED} for unobserved)")
+    rows = np.zeros((s.shape[0], cardinality))
+    seen = s != UNOBSERVED
+    rows[np.flatnonzero(seen), s[seen]] = 1.0
+    rows[~seen] = 1.0
+    return rows
 
 _RETRIANGULATE_CELLS = 2**14  # plans with more cells than this try a new order of the evidence-reduced graph
 _CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique stays under this (8 MiB)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import fgkin
+from fgkin import jtree
 from fgkin import triangulation as tri
 
 
@@ -173,7 +174,7 @@ def random_evidence(rng, graph, B):
 @pytest.mark.parametrize("seed", range(6))
 def test_junction_engine_equals_brute_force_on_random_networks(seed, retriangulate, monkeypatch):
     if retriangulate:   # a new elimination order for every evidence pattern, however small the plan
-        monkeypatch.setattr(fgkin.jtree, "_RETRIANGULATE_CELLS", 0)
+        monkeypatch.setattr(jtree, "_RETRIANGULATE_CELLS", 0)
     rng = np.random.default_rng(seed)
     bn = random_bn(rng)
     rows = random_evidence(rng, bn, 12)
@@ -201,7 +202,7 @@ def test_junction_engine_equals_brute_force_on_random_networks(seed, retriangula
 
 @pytest.mark.parametrize("seed", range(4))
 def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed, monkeypatch):
-    monkeypatch.setattr(fgkin.jtree, "_RETRIANGULATE_CELLS", 0 if seed % 2 else 2**40)
+    monkeypatch.setattr(jtree, "_RETRIANGULATE_CELLS", 0 if seed % 2 else 2**40)
     rng = np.random.default_rng(100 + seed)
     g = grid(3, seed=seed, card=3)
     rows = random_evidence(rng, g, 10)
@@ -231,3 +232,19 @@ def test_zero_probability_and_underflow_fall_back_to_log_space():
     bn.set_factor_values(0, np.eye(bn.variables["v0"].cardinality)[0])   # v0 is surely in state 0
     with pytest.raises(fgkin.EvidenceError, match="set 1 has zero probability"):
         fgkin.infer(bn, {"v0": np.array([0, 1])}, method="exact")
+
+
+def test_unobserved_marker_in_a_batch_of_hard_states():
+    bn = random_bn(np.random.default_rng(11), n=6)
+    names = list(bn.variables)
+    states = np.array([[0, -1, 1, -1, -1, 0], [-1, -1, -1, -1, -1, -1], [1, 0, -1, 1, -1, -1]])
+    ev = {n: jtree.hard_rows(states[:, i], bn.variables[n].cardinality) for i, n in enumerate(names)}
+    res = fgkin.infer(bn, ev, method="exact")
+    for b in range(len(states)):
+        single = {n: int(states[b, i]) for i, n in enumerate(names) if states[b, i] >= 0}
+        one = fgkin.infer(bn, single, method="exact")
+        assert abs(res.log_z[b] - one.log_z) < 1e-12
+        for n in names:
+            np.testing.assert_allclose(res.marginals[n][b], one.marginals[n], atol=1e-14)
+    with pytest.raises(fgkin.EvidenceError, match="outside"):
+        jtree.hard_rows([0, -2], 2)
