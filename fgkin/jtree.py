@@ -387,6 +387,10 @@ class JunctionEngine:
         passes and each clique table is computed again on the way down (half
         the speed, a fraction of the memory).
         """
+        with np.errstate(divide="ignore", invalid="ignore"):   # zeros are flagged in ``ok``, never raised
+            return self._run(plan, ev, states, lw, need_logz, keep_tables)
+
+    def _run(self, plan, ev, states, lw, need_logz, keep_tables):
         B = ev.shape[0]
         nodes = plan["nodes"]
         log_z = np.full(B, plan["log_scale"]) + lw.sum(axis=1)
@@ -394,8 +398,7 @@ class JunctionEngine:
         for t, sc in plan["const"]:
             val = t[tuple(states[:, v] for v in sc)]
             ok &= val > 0
-            with np.errstate(divide="ignore"):
-                log_z += np.log(val)
+            log_z += np.log(val)
         psi, up = [None] * len(nodes), [None] * len(nodes)
         static = self.static if keep_tables else {}
         for i, nd in enumerate(nodes):
@@ -411,8 +414,7 @@ class JunctionEngine:
             if zero.any():
                 ok &= ~zero
                 mx = np.where(zero, 1.0, mx)
-            with np.errstate(divide="ignore"):
-                lmx = np.log(mx)
+            lmx = np.log(mx)
             log_z += lmx
             up[i] = m / mx.reshape((-1,) + (1,) * (m.ndim - 1))
             if keep_tables:
@@ -448,17 +450,15 @@ class JunctionEngine:
                 c = nodes[j]
                 s = bel.sum(axis=c.child_sum) if c.child_sum else bel
                 u = up[j]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    d = np.where(u > 0, s / u, 0.0)
-                mx = d.reshape(B, -1).max(axis=1)
+                d = np.where(u > 0, s / u, 0.0)
+                mx = d.reshape(d.shape[0], -1).max(axis=1)
                 mx = np.where(mx > 0, mx, 1.0)
-                down[j] = d / mx.reshape((B,) + (1,) * (d.ndim - 1))
+                down[j] = d / mx.reshape((-1,) + (1,) * (d.ndim - 1))
             if any(v in wanted for v in nd.elim):
                 small = bel.sum(axis=nd.sep_axes) if nd.sep_axes else bel
                 for v in nd.elim:
                     if v in wanted:
                         mv = small.sum(axis=nd.marg_axes[v]) if nd.marg_axes[v] else small
                         tot = mv.sum(axis=1, keepdims=True)
-                        with np.errstate(invalid="ignore", divide="ignore"):
-                            marg[v] = mv / tot
+                        marg[v] = mv / tot
         return log_z, marg, ok

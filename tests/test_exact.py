@@ -248,3 +248,14 @@ def test_unobserved_marker_in_a_batch_of_hard_states():
             np.testing.assert_allclose(res.marginals[n][b], one.marginals[n], atol=1e-14)
     with pytest.raises(fgkin.EvidenceError, match="outside"):
         jtree.hard_rows([0, -2], 2)
+
+
+def test_batch_without_evidence_reuses_evidence_free_tables():
+    bn = random_bn(np.random.default_rng(12), n=8)
+    k0 = bn.variables["v0"].cardinality
+    ref = fgkin.infer(bn, method="exact")
+    for _ in range(2):   # the second time from the tables cached across queries
+        res = fgkin.infer(bn, {"v0": np.ones((3, k0))}, method="exact")
+        for n in bn.variables:
+            np.testing.assert_allclose(res.marginals[n], np.tile(ref.marginals[n], (3, 1)), atol=1e-14)
+        np.testing.assert_allclose(res.log_z, ref.log_z, atol=1e-12)
