@@ -326,16 +326,21 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     wanted = range(V) if query is None else query
     log_z = np.full(B, np.nan)
     marg = [None] * V
-    for v in wanted:
-        marg[v] = np.empty((B, eng.cards[v]))
+
+    def allocate():
+        for v in wanted:
+            if marg[v] is None:
+                marg[v] = np.empty((B, eng.cards[v]))
 
     def log_engine(rows):
+        allocate()
         out = tree.run([np.log(ev[rows, off[i]:off[i + 1]]) for i in range(V)], "sum")
         log_z[rows] = out["log_z"]
         for v in wanted:
             marg[v][rows] = out["marginals"][v]
 
     if not eng.linear:
+        allocate()
         chunk = max(1, min(B, max_cells // max(1, tree.log_cells)))
         with np.errstate(divide="ignore"):
             for lo in range(0, B, chunk):
@@ -359,6 +364,15 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
                 r = rows[lo:lo + chunk]
                 lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
                 log_z[r] = lz if need_logz else np.nan
+                if B == 1 and ok.all():   # one query: hand the engine's arrays over
+                    for v in wanted:
+                        if v in mg:
+                            marg[v] = mg[v]
+                        else:
+                            marg[v] = np.zeros((1, eng.cards[v]))
+                            marg[v][0, states[0, v]] = 1.0
+                    continue
+                allocate()
                 for v in wanted:
                     if v in mg:
                         marg[v][r] = mg[v]
