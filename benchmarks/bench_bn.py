@@ -158,14 +158,18 @@ def bench_network(path, args):
         for b, s in enumerate(sets):
             lab = {n: bn.variables[n].labels[v] for n, v in s.items()}
             t = clock()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                q = ve.query([n for n in names if n not in s], evidence=lab, joint=False, show_progress=False)
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    q = ve.query([n for n in names if n not in s], evidence=lab, joint=False, show_progress=False)
+            except MemoryError:
+                row["pgmpy fail"] = "out of memory"
+                break
             times.append(clock() - t)
             err = max(err, max(float(np.abs(q[n].values - singles[b][n]).max()) for n in q))
             if clock() - start > args.pgmpy_budget:
                 break
-        row["pgmpy VE"] = statistics.median(times)
+        row["pgmpy VE"] = statistics.median(times) if times else row.get("pgmpy fail")
         row["pgmpy n"] = len(times)
         row["err pgmpy"] = err
     return row
@@ -208,7 +212,8 @@ def main(argv=None):
         pa = r.get("pyAgrum")
         ratio1 = f"{r['fgkin 1'] / pa:.2f}" if pa else "-"
         ratiob = f"{r['fgkin B'] / pa:.2f}" if pa else "-"
-        pg = fmt_ms(r.get("pgmpy VE")) + (f" ({r['pgmpy n']})" if r.get("pgmpy n", args.sets) < args.sets else "")
+        pg = fmt_ms(r.get("pgmpy VE")) + (f" ({r['pgmpy n']} sets)" if 0 < r.get("pgmpy n", args.sets) < args.sets
+                                          else "")
         print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(r['fgkin 1 mean'])} | "
               f"{fmt_ms(r['fgkin B'])} | {fmt_ms(pa)} | {pg} | "
               f"{ratio1} | {ratiob} | {r['setup']:.2f} / {r.get('pa setup', float('nan')):.2f} | "
