@@ -8,57 +8,94 @@ mode) and back down (giving every marginal), so all marginals cost two passes.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import TableSizeError
+from .triangulation import CRITERIA, TooLarge, best_order, greedy_order
 
-__all__ = ["EliminationTree", "min_fill_order", "DEFAULT_MAX_CELLS"]
+__all__ = ["EliminationTree", "min_fill_order", "plan_order", "DEFAULT_MAX_CELLS"]
 
-DEFAULT_MAX_CELLS = 2**26  # about 0.5 GB of float64 in the largest clique
+DEFAULT_MAX_CELLS = 2**28  # 2 GiB of float64: bound on each clique and on the tables held at once
 
 
 def min_fill_order(n_vars, scopes, cards):
-    """Greedy min-fill elimination order (ties broken by clique weight).
+    """Greedy min-fill elimination order (ties broken by clique cells, then index).
 
     Returns the order and the clique (variable and its neighbours when it is
     eliminated) of each variable.
     """
-    adj = [set() for _ in range(n_vars)]
-    for sc in scopes:
-        for a in sc:
-            adj[a].update(b for b in sc if b != a)
-    logc = np.log(np.asarray(cards, dtype=float))
-
-    def score(v):
-        nb = list(adj[v])
-        fill = 0
-        for i, a in enumerate(nb):
-            for b in nb[i + 1:]:
-                if b not in adj[a]:
-                    fill += 1
-        return (fill, logc[v] + sum(logc[b] for b in nb), v)
-
-    scores = {v: score(v) for v in range(n_vars)}
-    order, cliques = [], []
-    while scores:
-        v = min(scores, key=scores.__getitem__)
-        nb = adj[v]
-        order.append(v)
-        cliques.append((v,) + tuple(sorted(nb)))
-        touched = set(nb)
-        for a in nb:
-            adj[a].discard(v)
-            adj[a].update(b for b in nb if b != a)
-        for a in nb:
-            touched.update(adj[a])
-        del scores[v]
-        adj[v] = set()
-        for a in touched:
-            if a in scores:
-                scores[a] = score(a)
+    order, cliques, _, _ = greedy_order(n_vars, scopes, cards, "min-fill")
     return order, cliques
+
+
+def available_memory():
+    """Bytes of memory available to this process (MemAvailable on Linux, else physical memory; None if unknown)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return None
+
+
+def _gib(cells):
+    return f"{cells * 8 / 2**30:.3g} GiB"
+
+
+def plan_order(names, scopes, cards, max_cells):
+    """The elimination order with the smallest total table size among those within ``max_cells``.
+
+    See :func:`fgkin.triangulation.best_order`. The limit bounds each clique
+    and the cells held at once: the largest clique plus the messages both ways
+    (the sum-product engine keeps one clique table at a time when all of them
+    do not fit; max mode and factor beliefs keep them all and are refused at
+    run time when they exceed the limit).
+
+    Returns
+    -------
+    order, cliques, total (cells of all maximal cliques), held (largest clique + 2 x separators)
+
+    Raises
+    ------
+    TableSizeError
+        As soon as every heuristic has crossed the bound (each stops at its
+        first clique over the limit), or when the tables, within the limit,
+        would not fit in the machine's memory.
+    """
+    try:
+        order, cliques, total, crit, held = best_order(len(names), scopes, cards, max_clique=max_cells,
+                                                       max_held=max_cells)
+    except TooLarge as exc:
+        shown = [names[v] for v in exc.clique]
+        more = f" and {len(shown) - 12} more" if len(shown) > 12 else ""
+        what = (f"a clique of {exc.cells:,} cells" if exc.cells > max_cells else
+                f"{exc.held:,} cells at once (its largest clique and the messages; this clique: {exc.cells:,})")
+        err = TableSizeError(
+            f"exact inference refused: with the best of {len(CRITERIA)} elimination heuristics it needs {what} "
+            f"when eliminating {names[exc.clique[0]]!r} (clique {shown[:12]}{more}), after {exc.eliminated} of "
+            f"{len(names)} variables; the limit is {max_cells:,} cells (max_cells, {_gib(max_cells)} of float64) "
+            f"for each clique and for all tables held at once (raise max_cells, or use method='bp')")
+        err.cells, err.total, err.held, err.eliminated, err.n_vars = (exc.cells, exc.total, exc.held, exc.eliminated,
+                                                                      len(names))
+        raise err from None
+    avail = available_memory()
+    if avail is not None and held * 8 > avail:
+        err = TableSizeError(
+            f"exact inference needs {held:,} cells ({_gib(held)}) at once for its tables, within "
+            f"max_cells={max_cells:,} but more than the {avail / 2**30:.3g} GiB of memory available "
+            f"(lower max_cells to refuse earlier, or use method='bp')")
+        err.cells = max(int(np.prod([cards[v] for v in c], dtype=float)) for c in cliques)
+        err.total, err.held, err.eliminated, err.n_vars = total, held, len(order), len(names)
+        raise err
+    return order, cliques, total, held
 
 
 def _lse(a, axes):
@@ -104,27 +141,20 @@ class EliminationTree:
     children: list
     assigned: list         # factor indices assigned to each clique
     log_tables: list       # (scope, log-table) per factor
-    total_cells: int = 0   # cells of all cliques, per evidence set
+    total_cells: int = 0   # cells of all maximal cliques, per evidence set
+    held_cells: int = 0    # largest clique + 2 x separators: what the sum-product engine needs at least
+    log_cells: int = 0     # cells of every clique: what this log-space engine holds per evidence set
+    max_cells: int = DEFAULT_MAX_CELLS
 
     @classmethod
     def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS):
         names = compiled.var_names
-        idx = {n: i for i, n in enumerate(names)}
         cards = np.asarray(compiled.var_card)
-        scopes, tabs = [], []
-        for f in graph.factors:
-            sc = tuple(idx[v] for v in f.variables)
-            scopes.append(sc)
-            with np.errstate(divide="ignore"):
-                tabs.append((sc, np.log(f.values)))
-        order, cliques = min_fill_order(len(names), scopes, cards)
-        sizes = [int(np.prod([cards[v] for v in c], dtype=float)) for c in cliques]
-        big = int(np.argmax(sizes)) if sizes else 0
-        if sizes and (sizes[big] > max_cells or sum(sizes) > 4 * max_cells):
-            raise TableSizeError(
-                f"exact inference needs a clique of {sizes[big]:,} cells (variables "
-                f"{[names[v] for v in cliques[big]][:12]}...) and {sum(sizes):,} in all; the limit is "
-                f"{max_cells:,} per clique (raise max_cells, or use method='bp')")
+        ev, ptr = compiled.edge_var.tolist(), compiled.fac_edge_ptr.tolist()
+        scopes = [tuple(ev[ptr[i]:ptr[i + 1]]) for i in range(len(ptr) - 1)]
+        order, cliques, total, held = plan_order(names, scopes, cards, max_cells)  # refuses before any table work
+        with np.errstate(divide="ignore"):
+            tabs = [(sc, np.log(f.values)) for sc, f in zip(scopes, graph.factors)]
         pos = {v: i for i, v in enumerate(order)}
         parent = []
         for c in cliques:
@@ -137,7 +167,9 @@ class EliminationTree:
         assigned = [[] for _ in cliques]
         for fi, sc in enumerate(scopes):
             assigned[min(pos[v] for v in sc)].append(fi)
-        return cls(cards, order, cliques, parent, children, assigned, tabs, int(sum(sizes)))
+        unmerged = int(sum(np.prod([cards[v] for v in c], dtype=float) for c in cliques))
+        return cls(cards, order, cliques, parent, children, assigned, tabs, int(total), int(held), unmerged,
+                   int(max_cells))
 
     def _upward(self, log_ev, mode):
         psi, up = [], []
@@ -171,6 +203,25 @@ class EliminationTree:
         dict with ``log_z`` (B,) and ``marginals`` (list of (B, K) arrays) in sum
         mode, or ``log_max`` (B,) and ``map`` (B, V) int array in max mode.
         """
+        try:
+            return self._run(log_ev, mode, factor_beliefs)
+        except MemoryError as exc:
+            if isinstance(exc, TableSizeError):
+                raise
+            B = log_ev[0].shape[0] if log_ev else 1
+            raise TableSizeError(
+                f"exact inference ran out of memory for {B} evidence set(s) x {self.log_cells:,} clique cells "
+                f"({_gib(B * self.log_cells)}; {available_memory() or 0:,} bytes available): lower max_cells "
+                f"or the batch size") from None
+
+    def _run(self, log_ev, mode, factor_beliefs):
+        B = log_ev[0].shape[0] if log_ev else 1
+        if B * self.log_cells > self.max_cells:
+            raise TableSizeError(
+                f"exact inference in {mode} mode{' with factor beliefs' if factor_beliefs else ''} keeps every "
+                f"clique table: {B} x {self.log_cells:,} cells, over the limit of {self.max_cells:,} "
+                f"(max_cells; sum-product marginals need only {self.held_cells:,}); raise max_cells or use "
+                f"method='bp'")
         psi, up = self._upward(log_ev, mode)
         roots = [i for i, p in enumerate(self.parent) if p < 0]
         B = psi[0].shape[0] if psi else 1
@@ -218,3 +269,121 @@ class EliminationTree:
         if factor_beliefs:
             out["factor_beliefs"] = fbel
         return out
+
+
+def elimination_tree(graph, compiled, max_cells=DEFAULT_MAX_CELLS):
+    """The cached :class:`EliminationTree` of a compiled graph (built, or refused, once per ``max_cells``)."""
+    key = ("elimination", max_cells)
+    if key not in compiled.cache:
+        compiled.cache[key] = EliminationTree.build(compiled, graph, max_cells)
+    return compiled.cache[key]
+
+
+def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_cells=DEFAULT_MAX_CELLS):
+    """Exact sum-product marginals and log Z for a batch of likelihood rows, doing only the work the evidence leaves.
+
+    Parameters
+    ----------
+    graph : FactorGraph (a :class:`~fgkin.BayesianNetwork` also prunes barren variables)
+    compiled : CompiledGraph
+    ev : ndarray, shape (B, n_states)
+        Likelihood of each state per evidence set: a variable's block of ones is
+        unobserved (the marker -1 of a batch of hard states becomes such a
+        block), a block with one non-zero entry is hard evidence (absorbed
+        into the tables), anything else is soft evidence.
+    query_idx : sequence of int, optional
+        Only these variables' marginals are computed (the others are None).
+    compute_log_z : bool
+        With a query and ``compute_log_z=False``, parts of the graph separated
+        from the query by the evidence are skipped and log Z is NaN.
+    max_cells : int
+        The limit of :class:`EliminationTree` (each clique and all cliques together, per evidence set).
+
+    Returns
+    -------
+    log_z : ndarray (B,)
+    marginals : list of (B, K) arrays (None for variables not queried), in variable order.
+
+    Raises
+    ------
+    TableSizeError
+        When the elimination does not fit ``max_cells``.
+    EvidenceError
+        When an evidence set has zero probability.
+    """
+    from .errors import EvidenceError
+    from .jtree import _CHUNK_CELLS, JunctionEngine
+
+    tree = elimination_tree(graph, compiled, max_cells)
+    key = ("junction", max_cells)
+    if key not in compiled.cache:
+        compiled.cache[key] = JunctionEngine(tree, graph, compiled)
+    eng = compiled.cache[key]
+    B, V = ev.shape[0], eng.n_vars
+    off = compiled.var_off
+    query = None if query_idx is None else tuple(sorted(set(int(q) for q in query_idx)))
+    need_logz = bool(compute_log_z) or query is None
+    wanted = range(V) if query is None else query
+    log_z = np.full(B, np.nan)
+    marg = [None] * V
+
+    def allocate():
+        for v in wanted:
+            if marg[v] is None:
+                marg[v] = np.empty((B, eng.cards[v]))
+
+    def log_engine(rows):
+        allocate()
+        out = tree.run([np.log(ev[rows, off[i]:off[i + 1]]) for i in range(V)], "sum")
+        log_z[rows] = out["log_z"]
+        for v in wanted:
+            marg[v][rows] = out["marginals"][v]
+
+    if not eng.linear:
+        allocate()
+        chunk = max(1, min(B, max_cells // max(1, tree.log_cells)))
+        with np.errstate(divide="ignore"):
+            for lo in range(0, B, chunk):
+                log_engine(np.arange(lo, min(B, lo + chunk)))
+    else:
+        status, states, lw = eng.classify(ev)
+        if B == 1:
+            groups = [(status[0], np.zeros(1, np.int64))]
+        else:
+            uniq, inv = np.unique(status, axis=0, return_inverse=True)
+            inv = inv.reshape(-1)
+            groups = [(uniq[g], np.flatnonzero(inv == g)) for g in range(len(uniq))]
+        for pattern, rows in groups:
+            plan = eng.plan(pattern, query, need_logz)
+            chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
+                               max_cells // max(1, plan["cells"])))
+            # keep every clique table between the passes when they fit (with the evidence-free ones cached
+            # across queries), else one at a time: within max_cells either way (see plan_order)
+            keep = chunk * plan["cells"] + eng._static_cells <= max_cells
+            for lo in range(0, len(rows), chunk):
+                r = rows[lo:lo + chunk]
+                lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
+                log_z[r] = lz if need_logz else np.nan
+                if B == 1 and ok.all():   # one query: hand the engine's arrays over
+                    for v in wanted:
+                        if v in mg:
+                            marg[v] = mg[v]
+                        else:
+                            marg[v] = np.zeros((1, eng.cards[v]))
+                            marg[v][0, states[0, v]] = 1.0
+                    continue
+                allocate()
+                for v in wanted:
+                    if v in mg:
+                        marg[v][r] = mg[v]
+                    elif pattern[v] == 1:
+                        marg[v][r] = 0.0
+                        marg[v][r, states[r, v]] = 1.0
+                if not ok.all():   # underflow or zero probability: the log-space engine decides
+                    with np.errstate(divide="ignore"):
+                        log_engine(r[~ok])
+    bad = np.isneginf(log_z) | (np.isnan(log_z) & need_logz)
+    if bad.any():
+        b = int(np.flatnonzero(bad)[0])
+        raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
+    return log_z, marg

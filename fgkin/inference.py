@@ -20,7 +20,7 @@ import numpy as np
 from . import batch_major, kernels, pair_tree
 from .errors import EvidenceError, ParameterError, TableSizeError
 from .evidence import evidence_matrix, resolve_name
-from .exact import DEFAULT_MAX_CELLS, EliminationTree
+from .exact import DEFAULT_MAX_CELLS, EliminationTree, exact_sum
 
 __all__ = ["infer", "infer_bp", "infer_exact", "choose_method", "run_bp", "InferenceResult", "Marginals",
            "ConvergenceWarning", "ApproximationWarning"]
@@ -440,8 +440,18 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
     tree = _elimination(cg, graph, max_cells)
     if isinstance(tree, TableSizeError):
         raise TableSizeError(str(tree))
+    if mode == "sum" and not factor_beliefs:   # evidence absorbed, pruned, linear space (fgkin.jtree)
+        lz, margs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=True, max_cells=max_cells)
+        beliefs = np.zeros((B, cg.n_states))
+        for i, m in enumerate(margs):
+            if m is not None:
+                beliefs[:, cg.var_off[i]:cg.var_off[i + 1]] = m
+        marg = Marginals(beliefs if batched else beliefs[0], _columns(cg, query_idx))
+        res = InferenceResult(marg, np.asarray(lz, dtype=float), None, np.ones(B, bool), np.zeros(B, np.int64),
+                              np.zeros(B), "exact", True, mode, batched, None, graph.variables)
+        return _unbatch(res)
     # evidence sets share numpy operations, in chunks that keep memory under max_cells
-    chunk = max(1, min(B, max_cells // max(1, tree.total_cells)))
+    chunk = max(1, min(B, max_cells // max(1, tree.log_cells)))
     parts = []
     for lo in range(0, B, chunk):
         with np.errstate(divide="ignore"):
@@ -454,7 +464,7 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
         else:
             out[key] = np.concatenate([p[key] for p in parts])
     log_z = out["log_z" if mode == "sum" else "log_max"]
-    if not np.all(np.isfinite(log_z)):
+    if np.any(np.isneginf(log_z)) or (mode == "max" and not np.all(np.isfinite(log_z))):
         b = int(np.flatnonzero(~np.isfinite(log_z))[0])
         raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
     map_state = None

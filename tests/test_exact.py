@@ -1,0 +1,261 @@
+"""Exact inference: triangulation heuristics, fast refusals, memory bounds, pruning, batches."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import fgkin
+from fgkin import jtree
+from fgkin import triangulation as tri
+
+
+def grid(n, seed=0, card=2):
+    rng = np.random.default_rng(seed)
+    g = fgkin.FactorGraph()
+    for i in range(n * n):
+        g.add_variable(f"x{i}", card)
+    for i in range(n):
+        for j in range(n):
+            if i + 1 < n:
+                g.add_factor([f"x{i * n + j}", f"x{(i + 1) * n + j}"], rng.random((card, card)) + 0.1)
+            if j + 1 < n:
+                g.add_factor([f"x{i * n + j}", f"x{i * n + j + 1}"], rng.random((card, card)) + 0.1)
+    return g
+
+
+def random_scopes(rng, n):
+    return [tuple(rng.choice(n, size=min(n, int(rng.integers(1, 5))), replace=False).tolist())
+            for _ in range(int(rng.integers(0, 50)))]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_numba_triangulation_equals_python_twin(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 40))
+    scopes = random_scopes(rng, n)
+    cards = rng.integers(1, 5, size=n).tolist()
+    for crit in tri.CRITERIA:
+        for ties in (None, seed + 100):
+            r1 = None if ties is None else np.random.default_rng(ties)
+            r2 = None if ties is None else np.random.default_rng(ties)
+            assert tri.greedy_order(n, scopes, cards, crit, r1) == tri.greedy_order_python(n, scopes, cards, crit, r2)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_triangulation_is_an_elimination_and_total_counts_maximal_cliques(seed):
+    rng = np.random.default_rng(50 + seed)
+    n = int(rng.integers(5, 30))
+    scopes = random_scopes(rng, n)
+    cards = rng.integers(2, 4, size=n).tolist()
+    order, cliques, total, _, held = tri.best_order(n, scopes, cards)
+    assert sorted(order) == list(range(n))
+    # replay the elimination independently: each clique is the variable and its current neighbours
+    adj = {v: set() for v in range(n)}
+    for sc in scopes:
+        for a, b in itertools.permutations(sc, 2):
+            adj[a].add(b)
+    for v, c in zip(order, cliques):
+        assert c == (v,) + tuple(sorted(adj[v]))
+        for a in adj[v]:
+            adj[a] |= adj[v] - {a}
+            adj[a].discard(v)
+        del adj[v]
+    sets = [set(c) for c in cliques]
+    maximal = [c for i, c in enumerate(sets) if not any(c < d for j, d in enumerate(sets) if j != i)]
+    assert total == sum(int(np.prod([cards[v] for v in c])) for c in maximal)
+    sizes = [int(np.prod([cards[x] for x in c])) for c in cliques]
+    assert held == max(sizes) + 2 * sum(sz // cards[v] for v, sz in zip(order, sizes))
+
+
+def test_refusal_stops_during_ordering():
+    g = grid(40)
+    n = len(g.variables)
+    with pytest.raises(fgkin.TableSizeError, match="for each clique and for all tables held at once") as err:
+        fgkin.infer(g, method="exact", max_cells=2**14)
+    # the heuristics stopped at their first oversized clique, long before completing an order
+    assert err.value.eliminated < n // 2
+    assert err.value.cells > 2**14 or err.value.held > 2**14
+
+
+def test_limit_bounds_the_tables_held_at_once():
+    rng = np.random.default_rng(3)
+    g = fgkin.FactorGraph()
+    for i in range(16):
+        g.add_variable(f"v{i}", 100)
+    for i in range(15):   # a chain: cliques of 10,000 cells, separators of 100
+        g.add_factor([f"v{i}", f"v{i + 1}"], rng.random((100, 100)) + 0.01)
+    # held at once: the largest clique and the messages both ways, 10,000 + 2 x (15 x 100 + 1) = 13,002 in all;
+    # the ordering stops when the running count passes the limit (10,000 + 2 x 11 x 100 = 12,200)
+    with pytest.raises(fgkin.TableSizeError, match="12,200 cells at once"):
+        fgkin.infer(g, method="exact", max_cells=12_000)
+    res = fgkin.infer(g, {"v3": 7}, method="exact", max_cells=14_000)
+    bp = fgkin.infer(g, {"v3": 7})
+    assert abs(res.log_z - bp.log_z) < 1e-9
+    for n in g.variables:
+        np.testing.assert_allclose(res.marginals[n], bp.marginals[n], atol=1e-12)
+    # max mode keeps every clique table (150,100 cells here): refused under the same limit, with the reason
+    with pytest.raises(fgkin.TableSizeError, match="keeps every clique table"):
+        fgkin.infer(g, method="exact", mode="max", max_cells=14_000)
+
+
+def test_limit_past_the_machines_memory_is_a_named_memory_error():
+    g = grid(40)   # treewidth 40: cliques of 2**41 cells once nothing stops the ordering
+    with pytest.raises(MemoryError, match="GiB of memory available") as err:
+        fgkin.infer(g, method="exact", max_cells=2**62)
+    assert isinstance(err.value, fgkin.FgkinError)
+    assert err.value.held > 2**40
+
+
+# -- the evidence-absorbing engine against brute force ---------------------------------------------------------
+
+def random_bn(rng, n=7, max_parents=3):
+    bn = fgkin.BayesianNetwork()
+    for i in range(n):
+        bn.add_variable(f"v{i}", int(rng.integers(2, 4)))
+    for i in range(n):
+        parents = [f"v{j}" for j in rng.choice(i, size=min(i, int(rng.integers(0, max_parents + 1))), replace=False)]
+        k = bn.variables[f"v{i}"].cardinality
+        n_conf = int(np.prod([bn.variables[p].cardinality for p in parents]))
+        t = rng.dirichlet(np.ones(k) * 0.7, size=n_conf).T
+        bn.add_cpd(f"v{i}", parents, t)
+    return bn
+
+
+def brute_force(graph, ev_rows):
+    """Joint table times the likelihood rows: marginals and log Z, per evidence set."""
+    names = list(graph.variables)
+    joint = np.ones([graph.variables[n].cardinality for n in names])
+    for f in graph.factors:
+        joint = joint * _expand(f, names)
+    out = []
+    for lik in ev_rows:
+        p = joint.copy()
+        for i, n in enumerate(names):
+            shape = [1] * len(names)
+            shape[i] = -1
+            p = p * lik[n].reshape(shape)
+        z = p.sum()
+        out.append((np.log(z), {n: p.sum(axis=tuple(a for a in range(len(names)) if a != i)) / z
+                                for i, n in enumerate(names)}))
+    return out
+
+
+def _expand(f, names):
+    perm = sorted(range(len(f.variables)), key=lambda a: names.index(f.variables[a]))
+    t = f.values.transpose(perm)
+    shape = [f.values.shape[f.variables.index(n)] if n in f.variables else 1 for n in names]
+    return t.reshape(shape)
+
+
+def random_evidence(rng, graph, B):
+    """B evidence sets observing different variables: hard (as batches of states with -1 where unobserved
+    turned into likelihood rows), soft, or nothing."""
+    rows = []
+    for _ in range(B):
+        lik = {}
+        for n, v in graph.variables.items():
+            u = rng.random()
+            if u < 0.3:
+                e = np.zeros(v.cardinality)
+                e[rng.integers(v.cardinality)] = 1.0
+            elif u < 0.4:
+                e = rng.random(v.cardinality) + 0.05
+            else:
+                e = np.ones(v.cardinality)
+            lik[n] = e
+        rows.append(lik)
+    return rows
+
+
+@pytest.mark.parametrize("retriangulate", [False, True])
+@pytest.mark.parametrize("seed", range(6))
+def test_junction_engine_equals_brute_force_on_random_networks(seed, retriangulate, monkeypatch):
+    if retriangulate:   # a new elimination order for every evidence pattern, however small the plan
+        monkeypatch.setattr(jtree, "_RETRIANGULATE_CELLS", 0)
+    rng = np.random.default_rng(seed)
+    bn = random_bn(rng)
+    rows = random_evidence(rng, bn, 12)
+    ref = brute_force(bn, rows)
+    ev = {n: np.array([r[n] for r in rows]) for n in bn.variables}
+    res = fgkin.infer(bn, ev, method="exact")
+    for b, (lz, marg) in enumerate(ref):
+        assert abs(res.log_z[b] - lz) < 1e-11
+        for n in bn.variables:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+    # single queries give the batch's answers
+    for b in (0, 5):
+        one = fgkin.infer(bn, {n: rows[b][n] for n in bn.variables}, method="exact")
+        assert abs(one.log_z - ref[b][0]) < 1e-11
+    # a query on a few variables: barren ones pruned; without log Z, separated parts too
+    q = ["v2", "v5"]
+    for lzflag in (True, False):
+        part = fgkin.infer(bn, ev, method="exact", query=q, compute_log_z=lzflag)
+        for b, (lz, marg) in enumerate(ref):
+            for n in q:
+                np.testing.assert_allclose(part.marginals[n][b], marg[n], atol=1e-13)
+            if lzflag:
+                assert abs(part.log_z[b] - lz) < 1e-11
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed, monkeypatch):
+    monkeypatch.setattr(jtree, "_RETRIANGULATE_CELLS", 0 if seed % 2 else 2**40)
+    rng = np.random.default_rng(100 + seed)
+    g = grid(3, seed=seed, card=3)
+    rows = random_evidence(rng, g, 10)
+    ref = brute_force(g, rows)
+    ev = {n: np.array([r[n] for r in rows]) for n in g.variables}
+    res = fgkin.infer(g, ev, method="exact", query=["x4", "x8"], compute_log_z=False)
+    full = fgkin.infer(g, ev, method="exact")
+    for b, (lz, marg) in enumerate(ref):
+        assert abs(full.log_z[b] - lz) < 1e-11
+        for n in g.variables:
+            np.testing.assert_allclose(full.marginals[n][b], marg[n], atol=1e-13)
+        for n in ("x4", "x8"):
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+
+
+def test_zero_probability_and_underflow_fall_back_to_log_space():
+    g = fgkin.FactorGraph()
+    for n in "abc":
+        g.add_variable(n, 2)
+    g.add_factor(["a", "b"], [[1e300, 1e-300], [1e-300, 1e-300]])
+    g.add_factor(["b", "c"], [[1e-300, 1e-300], [1e-300, 1e300]])
+    res = fgkin.infer(g, method="exact")       # entries spanning 1e600: the log-space engine
+    # Z = sum_b (sum_a f1) (sum_c f2) = (1e300 + 1e-300) 2e-300 + 2e-300 (1e-300 + 1e300) = 4
+    assert abs(res.log_z - np.log(4.0)) < 1e-12
+    np.testing.assert_allclose(res.marginals["b"], [0.5, 0.5], atol=1e-12)
+    bn = random_bn(np.random.default_rng(3), n=4)
+    bn.set_factor_values(0, np.eye(bn.variables["v0"].cardinality)[0])   # v0 is surely in state 0
+    with pytest.raises(fgkin.EvidenceError, match="set 1 has zero probability"):
+        fgkin.infer(bn, {"v0": np.array([0, 1])}, method="exact")
+
+
+def test_unobserved_marker_in_a_batch_of_hard_states():
+    bn = random_bn(np.random.default_rng(11), n=6)
+    names = list(bn.variables)
+    states = np.array([[0, -1, 1, -1, -1, 0], [-1, -1, -1, -1, -1, -1], [1, 0, -1, 1, -1, -1]])
+    ev = {n: jtree.hard_rows(states[:, i], bn.variables[n].cardinality) for i, n in enumerate(names)}
+    res = fgkin.infer(bn, ev, method="exact")
+    for b in range(len(states)):
+        single = {n: int(states[b, i]) for i, n in enumerate(names) if states[b, i] >= 0}
+        one = fgkin.infer(bn, single, method="exact")
+        assert abs(res.log_z[b] - one.log_z) < 1e-12
+        for n in names:
+            np.testing.assert_allclose(res.marginals[n][b], one.marginals[n], atol=1e-14)
+    with pytest.raises(fgkin.EvidenceError, match="outside"):
+        jtree.hard_rows([0, -2], 2)
+
+
+def test_batch_without_evidence_reuses_evidence_free_tables():
+    bn = random_bn(np.random.default_rng(12), n=8)
+    k0 = bn.variables["v0"].cardinality
+    ref = fgkin.infer(bn, method="exact")
+    for _ in range(2):   # the second time from the tables cached across queries
+        res = fgkin.infer(bn, {"v0": np.ones((3, k0))}, method="exact")
+        for n in bn.variables:
+            np.testing.assert_allclose(res.marginals[n], np.tile(ref.marginals[n], (3, 1)), atol=1e-14)
+        np.testing.assert_allclose(res.log_z, ref.log_z, atol=1e-12)
