@@ -26,13 +26,19 @@ from .variables import PopulationCode
 __all__ = ["evidence_matrix", "States", "Likelihood", "resolve_name"]
 
 
+UNOBSERVED = -1
+"""The state marking "not observed in this query" in a :class:`States` batch."""
+
+
 class States:
     """A batch of hard evidence: one state per query.
 
     Parameters
     ----------
-    states : sequence of int or str, length B
-        State indices (0..K-1) or state labels, one per query. The answer is
+    states : sequence of int, str or None, length B
+        State indices (0..K-1) or state labels, one per query; ``-1``
+        (:data:`UNOBSERVED`) or None where that query does not observe the
+        variable, so one batch can observe different variables. The answer is
         batched: every result array gets a leading axis of length B.
 
     Examples
@@ -133,6 +139,13 @@ def _state_index(var, val, where=""):
                         f"(an int 0..{K - 1} or a label)")
 
 
+def _is_unobserved(s):
+    if s is None:
+        return True
+    integral = isinstance(s, (numbers.Integral, np.integer)) and not isinstance(s, (bool, np.bool_))
+    return integral and int(s) == UNOBSERVED
+
+
 def _one_hot(K, states):
     rows = np.zeros((len(states), K))
     rows[np.arange(len(states)), np.asarray(states, dtype=np.int64)] = 1.0
@@ -162,8 +175,12 @@ def _value_rows(var, val):
     if isinstance(val, States):
         if len(val) == 0:
             raise EvidenceError(f"evidence for variable {name!r} is an empty batch (States([]))")
-        idx = [_state_index(var, s, f" (query {b})") for b, s in enumerate(val.states)]
-        return _one_hot(K, idx), True
+        unobserved = [_is_unobserved(s) for s in val.states]
+        idx = [0 if u else _state_index(var, s, f" (query {b})")
+               for b, (s, u) in enumerate(zip(val.states, unobserved))]
+        rows = _one_hot(K, idx)
+        rows[np.asarray(unobserved, dtype=bool)] = 1.0   # a row of ones: this query does not observe the variable
+        return rows, True
     if isinstance(val, (str, np.str_, numbers.Integral, np.integer)) or isinstance(val, (bool, np.bool_)):
         return _one_hot(K, [_state_index(var, val)]), False
     if isinstance(val, (numbers.Real, np.floating)):

@@ -186,3 +186,18 @@ def test_infer_on_an_empty_graph_and_tree_schedule_on_a_loop():
     g.add_factor(["a", "c"], [[1.0, 2.0], [3.0, 4.0]])
     with pytest.raises(ParameterError, match="schedule='tree'"):
         fgkin.infer(g, method="bp", schedule="tree")
+
+
+def test_unobserved_marker_in_states_equals_single_queries():
+    rng = np.random.default_rng(7)
+    g = fgkin.FactorGraph()
+    for n in "abc":
+        g.add_variable(n, 3)
+    g.add_factor(["a", "b"], rng.random((3, 3)) + 0.1)
+    g.add_factor(["b", "c"], rng.random((3, 3)) + 0.1)
+    res = fgkin.infer(g, {"a": fgkin.States([2, -1, None]), "c": fgkin.States([-1, 1, 0])})
+    singles = [{"a": 2}, {"c": 1}, {"c": 0}]
+    for b, ev in enumerate(singles):
+        one = fgkin.infer(g, ev)
+        np.testing.assert_allclose(res.marginals["b"][b], one.marginals["b"], atol=1e-12)
+        assert abs(res.log_z[b] - one.log_z) < 1e-12

@@ -231,7 +231,7 @@ def test_zero_probability_and_underflow_fall_back_to_log_space():
     bn = random_bn(np.random.default_rng(3), n=4)
     bn.set_factor_values(0, np.eye(bn.variables["v0"].cardinality)[0])   # v0 is surely in state 0
     with pytest.raises(fgkin.EvidenceError, match="set 1 has zero probability"):
-        fgkin.infer(bn, {"v0": np.array([0, 1])}, method="exact")
+        fgkin.infer(bn, {"v0": fgkin.States([0, 1])}, method="exact")
 
 
 def test_unobserved_marker_in_a_batch_of_hard_states():
