@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import networkx as nx
 import numpy as np
@@ -12,7 +13,26 @@ from .errors import ModelError
 from .factors import Factor
 from .variables import Variable
 
-__all__ = ["FactorGraph", "CompiledGraph"]
+__all__ = ["FactorGraph", "CompiledGraph", "GraphArrays"]
+
+
+class GraphArrays(NamedTuple):
+    """The compiled graph's arrays as the kernels take them: one typed argument
+    (a numba named tuple, read field by field) instead of a dozen positional
+    ones that could be swapped unnoticed. Shares memory with the
+    :class:`CompiledGraph`, so in-place table updates are seen by the kernels."""
+
+    var_off: np.ndarray
+    var_edge_ptr: np.ndarray
+    var_edges: np.ndarray
+    fac_edge_ptr: np.ndarray
+    fac_tab_off: np.ndarray
+    edge_var: np.ndarray
+    edge_fac: np.ndarray
+    edge_off: np.ndarray
+    edge_stride: np.ndarray
+    tables: np.ndarray
+    log_scale: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -25,6 +45,7 @@ class CompiledGraph:
     """
 
     var_names: tuple
+    var_index: dict            # name -> position in var_names
     var_card: np.ndarray       # (V,) int64
     var_off: np.ndarray        # (V+1,) offsets of each variable's states
     var_edge_ptr: np.ndarray   # (V+1,) CSR over var_edges
@@ -42,8 +63,35 @@ class CompiledGraph:
     tree_roots: np.ndarray     # one root variable per connected component (forests only)
     flood_sched: np.ndarray
     seq_sched: np.ndarray
+    # factors with positive entries below float64's range relative to their maximum: flushed to 0 in ``tables``
+    lossy: tuple = ()
     # derived structures (pruned tree plans, elimination trees), dropped with the compiled graph
     cache: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def update_factor(self, fi: int, table: np.ndarray) -> None:
+        """Write factor ``fi``'s new table (same shape, positive maximum) into the
+        flat arrays in place; cached elimination trees are dropped."""
+        m = table.max()
+        scaled = (table / m).ravel()
+        self.tables[self.fac_tab_off[fi]:self.fac_tab_off[fi + 1]] = scaled
+        self.log_scale[fi] = np.log(m)
+        lossy = set(self.lossy) - {fi}
+        if np.any((scaled < np.finfo(np.float64).tiny) & (table.ravel() > 0)):
+            lossy.add(fi)
+        object.__setattr__(self, "lossy", tuple(sorted(lossy)))
+        # elimination trees hold their own (log) tables: rebuild them on next use (a refusal stays valid,
+        # it depends on sizes only)
+        for key in [k for k in self.cache if isinstance(k, tuple) and k[0] == "elimination"]:
+            if not isinstance(self.cache[key], Exception):
+                del self.cache[key]
+
+    @property
+    def arrays(self) -> GraphArrays:
+        """The arrays the kernels read, as one :class:`GraphArrays` (built once)."""
+        a = self.cache.get("arrays")
+        if a is None:
+            a = self.cache["arrays"] = GraphArrays(*(getattr(self, f) for f in GraphArrays._fields))
+        return a
 
     @property
     def n_vars(self) -> int:
@@ -117,13 +165,28 @@ class FactorGraph:
         return factor
 
     def set_factor_values(self, index: int, values) -> None:
-        """Replace the table of factor ``index`` (same shape), e.g. after learning."""
+        """Replace the table of factor ``index`` (same shape), e.g. after learning.
+
+        A compiled graph is updated in place (its flat tables and scales),
+        not recompiled: EM changes every factor in every M-step.
+
+        Raises
+        ------
+        ModelError
+            No such factor, a table of another shape, or an invalid (negative,
+            non-finite, all-zero) table.
+        """
+        if not isinstance(index, (int, np.integer)) or not 0 <= index < len(self.factors):
+            raise ModelError(f"set_factor_values: no factor {index!r} (the graph has {len(self.factors)})")
         f = self.factors[index]
         new = Factor(f.variables, values, f.name)
         if new.values.shape != f.values.shape:
             raise ModelError(f"{f._label()}: new table has shape {new.values.shape}, expected {f.values.shape}")
+        if self._compiled is not None and not new.values.max() > 0:
+            raise ModelError(f"{f._label()}: table is all zero")
         self.factors[index] = new
-        self._compiled = None
+        if self._compiled is not None:
+            self._compiled.update_factor(int(index), new.values)
 
     def copy(self) -> FactorGraph:
         g = FactorGraph()
@@ -184,13 +247,16 @@ def _compile(g: FactorGraph) -> CompiledGraph:
     var_off = np.concatenate([[0], np.cumsum(var_card)]).astype(np.int64)
     fac_edge_ptr = [0]
     fac_tab_off = [0]
-    edge_var, edge_fac, edge_stride, tables, log_scale = [], [], [], [], []
+    edge_var, edge_fac, edge_stride, tables, log_scale, lossy = [], [], [], [], [], []
     for fi, f in enumerate(g.factors):
         t = f.values
         m = t.max()
         if m <= 0:
             raise ModelError(f"{f._label()}: table is all zero")
-        tables.append((t / m).ravel())
+        scaled = (t / m).ravel()
+        if np.any((scaled < np.finfo(np.float64).tiny) & (t.ravel() > 0)):
+            lossy.append(fi)
+        tables.append(scaled)
         log_scale.append(np.log(m))
         strides = np.cumprod((t.shape + (1,))[::-1])[::-1][1:]  # C-order strides in cells
         for v, s in zip(f.variables, strides):
@@ -221,7 +287,7 @@ def _compile(g: FactorGraph) -> CompiledGraph:
     else:
         tree, roots = np.zeros((2, 0), np.int64), np.zeros(0, np.int64)
     return CompiledGraph(
-        var_names=names, var_card=var_card, var_off=var_off,
+        var_names=names, var_index=vidx, var_card=var_card, var_off=var_off,
         var_edge_ptr=var_edge_ptr, var_edges=var_edges,
         fac_edge_ptr=np.array(fac_edge_ptr, dtype=np.int64),
         fac_tab_off=np.array(fac_tab_off, dtype=np.int64),
@@ -230,6 +296,7 @@ def _compile(g: FactorGraph) -> CompiledGraph:
         tables=np.concatenate(tables) if tables else np.zeros(0),
         log_scale=np.array(log_scale, dtype=np.float64),
         is_forest=forest, tree_sched=tree, tree_roots=roots, flood_sched=flood, seq_sched=seq,
+        lossy=tuple(lossy),
     )
 
 
