@@ -20,11 +20,13 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import sys  # noqa: E402
 import time  # noqa: E402
+from functools import partial  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .cluster import run_cells  # noqa: E402
 from .sequences import (  # noqa: E402
     DatasetUnavailableError,
     get_learner,
@@ -78,7 +80,7 @@ def _score(ref, gen, envelope=None):
 
 
 def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, *, learners=None,
-                  datasets=None, log=sys.stderr, progress: bool = True) -> pd.DataFrame:
+                  datasets=None, log=sys.stderr, progress: bool = True, scheduler=None) -> pd.DataFrame:
     """Run the sequence suite; write ``sequences.csv``, ``sequences_summary.csv`` and plots into ``out``.
 
     Parameters
@@ -92,6 +94,9 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
         Unused by the deterministic learners; passed to none yet (kept for the CLI).
     learners, datasets : sequence of str, optional
         Restrict to these registered names.
+    scheduler : str, optional
+        Run each (data set, shape, learner) cell as a Dask task: ``local[:N]`` or a
+        scheduler address (:func:`fgkin_robots.cluster.run_cells`); the rows are the same.
 
     Returns
     -------
@@ -103,14 +108,12 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     threads = numba.get_num_threads()
     numba.set_num_threads(1)   # single-threaded timings, as the anchors' (BLAS pinned to one thread)
     try:
-        return _run(quick, out, seed, learners, datasets, log, progress)
+        return _run(quick, out, seed, learners, datasets, log, progress, scheduler)
     finally:
         numba.set_num_threads(threads)
 
 
-def _run(quick, out, seed, learners, datasets, log, progress):
-    from tqdm import tqdm
-
+def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     anchors = register_anchors()
@@ -135,39 +138,17 @@ def _run(quick, out, seed, learners, datasets, log, progress):
             for case in cases:
                 plan.append((dname, spec, case, lname))
     # warm-up: compile numba kernels and import packages outside the timings
+    first = next(iter(loaded.values()))[0] if loaded else None
     for lname in lspecs:
-        first = next(iter(loaded.values()))[0] if loaded else None
         if first is not None:
             try:
                 get_learner(lname).fit(first.demos).generate(20)
             except Exception as e:  # noqa: BLE001 - a learner that cannot run on the first data set is reported below
                 print(f"warm-up of {lname!r} failed: {e}", file=log)
-    rows = []
-    bar = tqdm(plan, desc="sequences", unit="cell", disable=not progress, file=log)
-    for dname, spec, case, lname in bar:
-        bar.set_postfix_str(f"{dname}/{case.shape}/{lname}")
-        learner0 = get_learner(lname)
-        R = None
-        fits = {}
-        for fold, train, ref, start, goal, cond in _cells(spec, case, learner0, quick):
-            key = fold
-            if key not in fits:
-                sub = case.demos.subset(train, min_demos=2)
-                t = time.perf_counter()
-                fits[key] = (get_learner(lname).fit(sub), time.perf_counter() - t)
-            model, fit_s = fits[key]
-            kw = {"start": start} if cond == "start" else {"goal": goal} if cond == "goal" else {}
-            t = time.perf_counter()
-            g = model.generate(ref.shape[0], **kw)
-            gen_s = time.perf_counter() - t
-            gen = g[list(case.demos.dims)].to_numpy()
-            env = None
-            if spec.protocol == "envelope":
-                if R is None:
-                    R = case.demos.resample(ref.shape[0])
-                env = (R.min(axis=0), R.max(axis=0))
-            rows.append(dict(dataset=dname, shape=case.shape, learner=lname, fold=fold, conditioning=cond,
-                             **_score(ref, gen, env), fit_s=fit_s, generate_s=gen_s))
+    setup = None if scheduler is None else partial(_worker_setup, list(lspecs), first)
+    per_cell = run_cells(plan, partial(_cell_rows, quick=quick), scheduler, setup=setup, progress=progress,
+                         desc="sequences", file=log, name=lambda c: f"{c[0]}/{c[2].shape}/{c[3]}")
+    rows = [r for cell_rows in per_cell for r in cell_rows]
     df = pd.DataFrame(rows, columns=COLUMNS)
     df.attrs["skipped"] = skipped
     _atomic_csv(df, out / "sequences.csv")
@@ -181,6 +162,49 @@ def _run(quick, out, seed, learners, datasets, log, progress):
     if "pick-place" in loaded and "fg" in lspecs and not quick:
         df.attrs["execution"] = execute_pick_place(loaded["pick-place"][0], log=log)
     return df
+
+
+def _worker_setup(lnames, first):
+    """Once per worker process: the anchors' learners registered, numba on one thread, kernels compiled."""
+    import numba
+
+    register_anchors()
+    numba.set_num_threads(1)
+    for lname in lnames:
+        if first is not None:
+            try:
+                get_learner(lname).fit(first.demos).generate(20)
+            except Exception:  # noqa: BLE001, S110 - the same failure is reported by the client's warm-up
+                pass
+
+
+def _cell_rows(cell, quick):
+    """The rows of one (data set, shape, learner) cell: every fold and conditioning."""
+    dname, spec, case, lname = cell
+    rows = []
+    learner0 = get_learner(lname)
+    R = None
+    fits = {}
+    for fold, train, ref, start, goal, cond in _cells(spec, case, learner0, quick):
+        key = fold
+        if key not in fits:
+            sub = case.demos.subset(train, min_demos=2)
+            t = time.perf_counter()
+            fits[key] = (get_learner(lname).fit(sub), time.perf_counter() - t)
+        model, fit_s = fits[key]
+        kw = {"start": start} if cond == "start" else {"goal": goal} if cond == "goal" else {}
+        t = time.perf_counter()
+        g = model.generate(ref.shape[0], **kw)
+        gen_s = time.perf_counter() - t
+        gen = g[list(case.demos.dims)].to_numpy()
+        env = None
+        if spec.protocol == "envelope":
+            if R is None:
+                R = case.demos.resample(ref.shape[0])
+            env = (R.min(axis=0), R.max(axis=0))
+        rows.append(dict(dataset=dname, shape=case.shape, learner=lname, fold=fold, conditioning=cond,
+                         **_score(ref, gen, env), fit_s=fit_s, generate_s=gen_s))
+    return rows
 
 
 def summarise(df: pd.DataFrame) -> pd.DataFrame:
@@ -290,10 +314,10 @@ def plot_dataset(path, name, spec, cases, learners):
     os.replace(tmp, path)
 
 
-def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0) -> int:
+def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, scheduler=None) -> int:
     """Run the suite and print its summary table (the ``--suite sequences`` part of ``fgkin-bench``)."""
     t0 = time.perf_counter()
-    df = run_sequences(quick, out, seed)
+    df = run_sequences(quick, out, seed, scheduler=scheduler)
     s = summarise(df)
     with pd.option_context("display.width", 200, "display.max_rows", 300, "display.float_format", "{:.4f}".format):
         print("Sequence learners: NRMSE (fraction of each dimension's range, mean over dimensions), median over "

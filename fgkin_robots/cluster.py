@@ -1,0 +1,387 @@
+"""Independent benchmark cells run locally or as Dask tasks, with failures named by cell.
+
+:func:`run_cells` is the whole interface most callers need: a list of cells,
+a function of one cell, and ``scheduler=None`` (a plain local loop),
+``"local"`` / ``"local:N"`` (a ``LocalCluster`` of N worker processes, one
+thread each) or the address of a running Dask scheduler
+(``tcp://host:8786``). Results come back in cell order; a cell that raises
+is reported by name (its model, K, seed ...) after every other cell has
+finished (:class:`CellsFailedError`); a task whose worker dies is re-run by
+Dask (the scheduler reschedules it, ``retries`` re-runs a task that raised).
+Workers only compute: the client collects the results and writes the output
+files, each atomically (:func:`write_atomic`), so an interrupted sweep leaves
+no half-written file.
+
+:class:`CellExecutor` is the lower-level form (submit now, collect later),
+and :func:`predict_dask` the estimator-level one: ``predict`` of a fitted
+model over the partitions of a Dask DataFrame.
+
+Dask is the optional extra ``fgkin[dask]``; nothing here imports it unless a
+scheduler is given.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import traceback
+import uuid
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fgkin.errors import FgkinError, ParameterError
+
+__all__ = ["run_cells", "CellExecutor", "CellsFailedError", "CellFailure", "connect", "write_atomic",
+           "write_csv_atomic", "predict_dask"]
+
+SCATTER_BYTES = 1 << 20   # arguments larger than this are sent to the cluster once, not once per task
+
+
+@dataclass
+class CellFailure:
+    """One cell that did not produce a result: its name, the error and its traceback text."""
+
+    name: str
+    error: BaseException
+    traceback: str = ""
+
+    def __str__(self):
+        return f"{self.name}: {type(self.error).__name__}: {self.error}"
+
+
+class CellsFailedError(FgkinError, RuntimeError):
+    """Some cells failed (every other cell ran to completion).
+
+    Attributes
+    ----------
+    failures : list of CellFailure
+        The failed cells, in cell order.
+    results : list
+        Every cell's result in cell order, None for the failed ones.
+    """
+
+    def __init__(self, failures, results):
+        self.failures = list(failures)
+        self.results = results
+        n = len(results)
+        lines = "\n".join(f"  {f}" for f in self.failures)
+        super().__init__(f"{len(self.failures)} of {n} cells failed (the other {n - len(self.failures)} "
+                         f"finished):\n{lines}")
+
+
+def _dask():
+    try:
+        import distributed
+    except ImportError:   # pragma: no cover - depends on the environment
+        raise ParameterError("--scheduler needs Dask: pip install 'fgkin[dask]'") from None
+    return distributed
+
+
+def connect(scheduler: str):
+    """A Dask client for ``scheduler``; the LocalCluster it started, if any.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``"local"`` (one worker process per core), ``"local:N"`` (N worker
+        processes) or a scheduler address such as ``tcp://10.0.0.5:8786``.
+
+    Returns
+    -------
+    client : distributed.Client
+    cluster : distributed.LocalCluster or None
+        To be closed by the caller (after the client).
+
+    Raises
+    ------
+    ParameterError
+        A malformed ``local:N``, or Dask is not installed.
+    """
+    distributed = _dask()
+    if not isinstance(scheduler, str) or not scheduler:
+        raise ParameterError(f"scheduler must be 'local', 'local:N' or a scheduler address, got {scheduler!r}")
+    m = re.fullmatch(r"local(?::(\d+))?", scheduler)
+    if m:
+        n = int(m.group(1)) if m.group(1) else (os.cpu_count() or 1)
+        if n < 1:
+            raise ParameterError(f"scheduler {scheduler!r}: the number of workers must be >= 1")
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0")
+        return distributed.Client(cluster), cluster
+    if scheduler.startswith("local"):
+        raise ParameterError(f"scheduler {scheduler!r}: expected 'local' or 'local:N' with N an integer")
+    return distributed.Client(scheduler), None
+
+
+_SETUP_DONE: set = set()   # per process: the setup keys already run (on a worker, once per worker process)
+
+
+def _call(setup, setup_key, fn, args, kwargs):
+    """What a task runs: the per-process setup once, then the cell function."""
+    if setup is not None and setup_key not in _SETUP_DONE:
+        setup()
+        _SETUP_DONE.add(setup_key)
+    return fn(*args, **kwargs)
+
+
+def _large(x):
+    import pandas as pd
+
+    if isinstance(x, np.ndarray):
+        return x.nbytes >= SCATTER_BYTES
+    if isinstance(x, (pd.DataFrame, pd.Series)):
+        return x.memory_usage(deep=False).sum() >= SCATTER_BYTES if isinstance(x, pd.DataFrame) \
+            else x.memory_usage(deep=False) >= SCATTER_BYTES
+    return False
+
+
+class CellHandle:
+    """A submitted cell: its name and, once known, its result or failure."""
+
+    def __init__(self, executor, name, future=None, value=None, failure=None):
+        self.executor, self.name, self.future, self._value, self.failure = executor, name, future, value, failure
+        self._done = future is None
+
+    def _resolve(self):
+        if not self._done:
+            try:
+                self._value = self.future.result()
+            except Exception as e:  # noqa: BLE001 - reported by cell name
+                tb = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+                self.failure = CellFailure(self.name, e, tb)
+            self.future = None   # the cluster may free the result
+            self._done = True
+
+    def result(self):
+        """The cell's result; raises :class:`CellsFailedError` (naming the cell) if it failed."""
+        self._resolve()
+        if self.failure is not None:
+            raise CellsFailedError([self.failure], [None])
+        return self._value
+
+
+class CellExecutor:
+    """Submit cells now, collect their results later; locally or on a Dask cluster.
+
+    Parameters
+    ----------
+    scheduler : str or None
+        None: each cell runs when submitted, in this process. Otherwise as
+        for :func:`connect` (or an existing ``distributed.Client``).
+    retries : int
+        Dask re-runs a task that raised this many times (a task whose worker
+        died is rescheduled by the scheduler in any case, up to its
+        ``allowed-failures``).
+    setup : callable, optional
+        Run once in each process before its first cell (numba warm-up,
+        registering plugins' learners); on a cluster once per worker process.
+    setup_key : str
+        Identifies ``setup`` across submissions (default: a fresh one per executor).
+
+    Use as a context manager; a LocalCluster it started is closed on exit.
+    """
+
+    def __init__(self, scheduler=None, *, retries: int = 1, setup: Callable | None = None,
+                 setup_key: str | None = None):
+        if isinstance(retries, bool) or not isinstance(retries, (int, np.integer)) or retries < 0:
+            raise ParameterError(f"retries must be an integer >= 0, got {retries!r}")
+        self.scheduler, self.retries, self.setup = scheduler, int(retries), setup
+        self.setup_key = setup_key or uuid.uuid4().hex
+        self.client = self._cluster = None
+        self._own_client = False
+        self._scattered = {}   # id(arg) -> (arg, future): big arguments sent once
+
+    @property
+    def distributed(self) -> bool:
+        return self.client is not None
+
+    def __enter__(self):
+        if self.scheduler is None:
+            return self
+        if isinstance(self.scheduler, str):
+            self.client, self._cluster = connect(self.scheduler)
+            self._own_client = True
+        else:
+            self.client = self.scheduler
+        return self
+
+    def __exit__(self, *exc):
+        self._scattered.clear()
+        if self._own_client:
+            self.client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+        self.client = self._cluster = None
+        return False
+
+    def _arg(self, x):
+        if not _large(x):
+            return x
+        if id(x) not in self._scattered:
+            self._scattered[id(x)] = (x, self.client.scatter(x, broadcast=False, hash=False))
+        return self._scattered[id(x)][1]
+
+    def submit(self, name: str, fn: Callable, *args, **kwargs) -> CellHandle:
+        """Run ``fn(*args, **kwargs)`` as the cell ``name``; a handle to its result."""
+        name = str(name)
+        if not self.distributed:
+            if self.setup is not None and self.setup_key not in _SETUP_DONE:
+                self.setup()
+                _SETUP_DONE.add(self.setup_key)
+            try:
+                return CellHandle(self, name, value=fn(*args, **kwargs))
+            except Exception as e:  # noqa: BLE001 - reported by cell name
+                tb = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+                return CellHandle(self, name, failure=CellFailure(name, e, tb))
+        args = tuple(self._arg(a) for a in args)
+        kwargs = {k: self._arg(v) for k, v in kwargs.items()}
+        key = f"{re.sub(r'[^A-Za-z0-9_.=+-]+', '_', name)[:80]}-{uuid.uuid4().hex[:12]}"
+        fut = self.client.submit(_call, self.setup, self.setup_key, fn, args, kwargs, key=key, pure=False,
+                                 retries=self.retries)
+        return CellHandle(self, name, future=fut)
+
+    def gather(self, handles, *, progress: bool = False, desc: str = "cells", file=sys.stderr) -> list:
+        """Results of ``handles`` in their order, waiting for every one.
+
+        Raises
+        ------
+        CellsFailedError
+            Naming every failed cell, once all cells have finished.
+        """
+        handles = list(handles)
+        pending = [h for h in handles if not h._done]
+        if pending and progress:
+            from distributed import as_completed
+            from tqdm import tqdm
+
+            by_key = {h.future.key: h for h in pending}
+            with tqdm(total=len(pending), desc=desc, unit="cell", file=file) as bar:
+                for fut in as_completed([h.future for h in pending]):
+                    h = by_key[fut.key]
+                    h._resolve()
+                    bar.update(1)
+                    bar.set_postfix_str(h.name[:40])
+        for h in handles:
+            h._resolve()
+        failures = [h.failure for h in handles if h.failure is not None]
+        results = [h._value if h.failure is None else None for h in handles]
+        if failures:
+            raise CellsFailedError(failures, results)
+        return results
+
+
+def run_cells(cells: Iterable, fn: Callable, scheduler=None, *, name: Callable = str, retries: int = 1,
+              setup: Callable | None = None, progress: bool = False, desc: str = "cells",
+              file=sys.stderr) -> list:
+    """``[fn(cell) for cell in cells]``, locally or one Dask task per cell.
+
+    Parameters
+    ----------
+    cells : iterable
+        Independent units of work (picklable when a scheduler is given).
+    fn : callable
+        Function of one cell; importable or picklable by cloudpickle.
+    scheduler : str, distributed.Client or None
+        None for a plain loop in this process; ``"local"``, ``"local:N"``
+        or a scheduler address (see :func:`connect`); or a connected client.
+    name : callable
+        Cell -> the name failures are reported by (default ``str``).
+    retries : int
+        Re-runs of a task that raised (worker deaths are rescheduled by Dask).
+    setup : callable, optional
+        Run once per process before its first cell (see :class:`CellExecutor`).
+    progress : bool
+        A tqdm bar over finished cells.
+
+    Returns
+    -------
+    list
+        ``fn(cell)`` for each cell, in cell order.
+
+    Raises
+    ------
+    CellsFailedError
+        After every cell finished, naming each one that raised (its
+        ``results`` holds the others' results).
+    """
+    cells = list(cells)
+    with CellExecutor(scheduler, retries=retries, setup=setup) as ex:
+        if not ex.distributed and progress:
+            from tqdm import tqdm
+
+            handles = []
+            for c in tqdm(cells, desc=desc, unit="cell", file=file):
+                handles.append(ex.submit(name(c), fn, c))
+        else:
+            handles = [ex.submit(name(c), fn, c) for c in cells]
+        return ex.gather(handles, progress=progress, desc=desc, file=file)
+
+
+def write_atomic(path, write: Callable) -> Path:
+    """Call ``write(tmp_path)`` on a temporary file in the target's folder, then move it into place.
+
+    A crash or interruption leaves the previous file (or none), never a partial one.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def write_csv_atomic(df, path, **kw) -> Path:
+    """``df.to_csv(path, index=False, **kw)``, atomically."""
+    kw.setdefault("index", False)
+    return write_atomic(path, lambda p: df.to_csv(p, **kw))
+
+
+def predict_dask(model, targets, *, columns=None):
+    """``model.predict`` over the partitions of a Dask DataFrame (lazy), in row order.
+
+    Parameters
+    ----------
+    model : fitted estimator
+        ``predict`` accepts a DataFrame of its input columns and returns a
+        DataFrame (the robot IK models do). It becomes one graph key, sent
+        to each worker once rather than once per partition.
+    targets : dask.dataframe.DataFrame or pandas.DataFrame
+        The model's input columns (a pandas frame is split into partitions
+        of about 10,000 rows).
+    columns : list of str, optional
+        The output columns; by default found by predicting the first row.
+
+    Returns
+    -------
+    dask.dataframe.DataFrame
+        The predictions, with the targets' index; ``.compute()`` to get them.
+    """
+    import dask
+    import dask.dataframe as dd
+    import pandas as pd
+
+    if isinstance(targets, pd.DataFrame):
+        targets = dd.from_pandas(targets, chunksize=10_000)
+    if not isinstance(targets, dd.DataFrame):
+        raise ParameterError(f"predict_dask needs a (Dask) DataFrame of targets, got {type(targets).__name__}")
+    if columns is None:
+        columns = list(pd.DataFrame(model.predict(targets.head(1, npartitions=-1))).columns)
+    meta = pd.DataFrame({c: pd.Series(dtype=float) for c in columns})
+    return targets.map_partitions(_predict_part, dask.delayed(model), list(columns), meta=meta)
+
+
+def _predict_part(part, model, columns):
+    import pandas as pd
+
+    if len(part) == 0:
+        return pd.DataFrame({c: pd.Series(dtype=float) for c in columns}, index=part.index)
+    out = pd.DataFrame(np.asarray(model.predict(part)), columns=columns)
+    out.index = part.index
+    return out
