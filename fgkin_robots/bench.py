@@ -19,6 +19,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .cluster import CellExecutor, CellHandle, write_csv_atomic  # noqa: E402
 from .kinematics import Omnibot, PlanarArm  # noqa: E402
 from .metrics import nrmse  # noqa: E402
 from .models import ArmFK, ArmIK, KNNRegressor, OmnibotIK  # noqa: E402
@@ -34,9 +35,29 @@ HOLD = 100       # samples per held command in the hold-averaged noise sweep
 N_HELD = 40_000  # held commands in that sweep
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
            "fit_s", "predict_s"]
+_CELLS = None    # the CellExecutor of a run with --scheduler
 
 
 def _run(rows, preds, robot, model_name, K, noise, make, train, test, ins, outs):
+    if _CELLS is not None:   # --scheduler: one task per cell; its rows and predictions filled in by _collect
+        h = _CELLS.submit(f"{robot}/{model_name}/K={K}/noise={noise}", _cell, robot, model_name, K, noise, make,
+                          train, test, ins, outs)
+        rows.append(h)
+        preds[_pred_key(robot, model_name, K, noise)] = h
+        return _LazyModel(h)
+    cell_rows, key, frame, model = _cell(robot, model_name, K, noise, make, train, test, ins, outs)
+    rows.extend(cell_rows)
+    preds[key] = frame
+    return model
+
+
+def _pred_key(robot, model_name, K, noise):
+    return f"{robot}_{model_name}_K{K}_noise{int(round(noise * 100))}"
+
+
+def _cell(robot, model_name, K, noise, make, train, test, ins, outs):
+    """One (robot, model, K, noise) cell: its result rows, predictions key and frame, the fitted model."""
+    rows = []
     t = time.perf_counter()
     model = make().fit(train)
     fit_s = time.perf_counter() - t
@@ -49,10 +70,31 @@ def _run(rows, preds, robot, model_name, K, noise, make, train, test, ins, outs)
         rows.append(dict(robot=robot, model=model_name, n_states=K, noise=noise, target=o, nrmse=err[j],
                          paper_nrmse=PAPER.get((robot, model_name, K), np.nan), n_train=len(train),
                          n_test=len(test), fit_s=fit_s, predict_s=predict_s))
-    key = f"{robot}_{model_name}_K{K}_noise{int(round(noise * 100))}"
+    key = _pred_key(robot, model_name, K, noise)
     frame = pd.DataFrame(np.hstack([truth, pred]), columns=[f"{o}_true" for o in outs] + [f"{o}_pred" for o in outs])
-    preds[key] = frame
-    return model
+    return rows, key, frame, model
+
+
+class _LazyModel:
+    """The fitted model of a submitted cell, fetched from the cluster on first use."""
+
+    def __init__(self, handle):
+        self._handle = handle
+
+    def __getattr__(self, name):
+        return getattr(self._handle.result()[3], name)
+
+
+def _collect(rows, preds):
+    """Rows and predictions with every submitted cell's results in place, in order (no-op for a local run).
+
+    Raises CellsFailedError naming each failed cell once all have finished."""
+    handles = [r for r in rows if isinstance(r, CellHandle)]
+    if not handles:
+        return rows, preds
+    _CELLS.gather(handles, progress=True, desc="kinematics")
+    flat = [x for r in rows for x in (r.result()[0] if isinstance(r, CellHandle) else [r])]
+    return flat, {k: (v.result()[2] if isinstance(v, CellHandle) else v) for k, v in preds.items()}
 
 
 def closed_form_rows(rows, robot, solve, test, ins, outs):
@@ -86,8 +128,21 @@ def correlation_plot(path, frames, target, title):
     plt.close(fig)
 
 
-def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
-    """Run the whole benchmark; returns the results DataFrame (also written to ``out``)."""
+def run(quick=False, out="bench_out", seed=0, log=sys.stdout, scheduler=None):
+    """Run the whole benchmark; returns the results DataFrame (also written to ``out``).
+
+    With ``scheduler`` (``local[:N]`` or a Dask scheduler address) each (robot, model, K, noise) cell is a
+    Dask task; the rows are the same, the files are written here, atomically."""
+    global _CELLS
+    with CellExecutor(scheduler) as ex:
+        _CELLS = ex if ex.distributed else None
+        try:
+            return _run_suite(quick, out, seed, log)
+        finally:
+            _CELLS = None
+
+
+def _run_suite(quick, out, seed, log):
     out = Path(out)
     (out / "predictions").mkdir(parents=True, exist_ok=True)
     rows, preds = [], {}
@@ -141,7 +196,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
             fk = ArmFK(n_states=50, width_factor=0.4, output_width_factor=1.0).fit(train)
             path = follow_path(markov25, rectangle(), learned_fk=fk, arm=arm)
             cols = ["x_target", "y_target", "x_learned_fk", "y_learned_fk", "x_analytic_fk", "y_analytic_fk"]
-            path[cols].to_csv(out / "rectangle.csv", index=False)
+            write_csv_atomic(path[cols], out / "rectangle.csv")
             rect_err = tracking_error(path)
         for K in ((15, 30, 50) if noise == 0 else (50,)):
             _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
@@ -160,9 +215,10 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
              test, arm.pose, arm.joints)
     log.write(f"arm done ({len(rows)} rows)\n")
 
+    rows, preds = _collect(rows, preds)
     df = pd.DataFrame(rows, columns=COLUMNS)
-    df.to_csv(out / "results.csv", index=False)
-    pd.DataFrame([rect_err]).to_csv(out / "rectangle_error.csv", index=False)
+    write_csv_atomic(df, out / "results.csv")
+    write_csv_atomic(pd.DataFrame([rect_err]), out / "rectangle_error.csv")
     df.attrs["rectangle"] = rect_err
     import matplotlib
 
@@ -175,7 +231,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     fig.savefig(out / "rectangle.png", dpi=110)
     plt.close(fig)
     for k, f in preds.items():
-        f.to_csv(out / "predictions" / f"{k}.csv", index=False)
+        write_csv_atomic(f, out / "predictions" / f"{k}.csv")
     omni_frames = [(f"K={K}", preds[f"omnibot_fg_K{K}_noise0"]) for K in (15, 50)]
     correlation_plot(out / "omnibot_ik_m1.png", omni_frames, "m1", "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
     arm_frames = [(f"K={K}", preds[f"arm_fg-decoupled_K{K}_noise0"]) for K in (50, 30, 15)]
@@ -206,12 +262,15 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--suite", choices=("kinematics", "sequences", "all"), default="kinematics",
                     help="kinematics (default), sequences (sequence learners, fgkin_robots.bench_sequences) or all")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run each cell as a Dask task: a scheduler address (tcp://host:8786) or local[:N] "
+                         "(a LocalCluster of N worker processes); needs fgkin[dask]")
     args = ap.parse_args(argv)
     if args.suite == "sequences":
         from .bench_sequences import main_suite
-        return main_suite(args.quick, args.out, args.seed)
+        return main_suite(args.quick, args.out, args.seed, args.scheduler)
     t0 = time.perf_counter()
-    df = run(args.quick, args.out, args.seed, log=sys.stderr)
+    df = run(args.quick, args.out, args.seed, log=sys.stderr, scheduler=args.scheduler)
     s = summary(df)
     cols = ["robot", "model", "n_states", "noise"] + [c for c in ("m1", "m2", "m3", "theta1", "theta2", "theta3")
                                                       if c in s.columns] + ["paper", "fit_s", "ms_per_query"]
@@ -225,7 +284,7 @@ def main(argv=None):
     print(f"\nwrote {args.out}/results.csv, {args.out}/predictions/, plots; total {time.perf_counter() - t0:.1f} s")
     if args.suite == "all":
         from .bench_sequences import main_suite
-        return main_suite(args.quick, args.out, args.seed)
+        return main_suite(args.quick, args.out, args.seed, args.scheduler)
     return 0
 
 

@@ -165,11 +165,8 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
 
 
 def _worker_setup(lnames, first):
-    """Once per worker process: the anchors' learners registered, numba on one thread, kernels compiled."""
-    import numba
-
+    """Once per worker process: the anchors' learners registered, the kernels compiled (or loaded from cache)."""
     register_anchors()
-    numba.set_num_threads(1)
     for lname in lnames:
         if first is not None:
             try:

@@ -8,8 +8,11 @@ thread each) or the address of a running Dask scheduler
 is reported by name (its model, K, seed ...) after every other cell has
 finished (:class:`CellsFailedError`); a task whose worker dies is re-run by
 Dask (the scheduler reschedules it, ``retries`` re-runs a task that raised).
-Workers only compute: the client collects the results and writes the output
-files, each atomically (:func:`write_atomic`), so an interrupted sweep leaves
+Each task runs with the client's numba thread count (the fits' parallel
+reductions round according to it), so the numbers equal the local run's
+where the workers have at least that many cores. Workers only compute: the
+client collects the results and writes the output files, each atomically
+(:func:`write_atomic`), so an interrupted sweep leaves
 no half-written file.
 
 :class:`CellExecutor` is the lower-level form (submit now, collect later),
@@ -120,12 +123,20 @@ def connect(scheduler: str):
 _SETUP_DONE: set = set()   # per process: the setup keys already run (on a worker, once per worker process)
 
 
-def _call(setup, setup_key, fn, args, kwargs):
-    """What a task runs: the per-process setup once, then the cell function."""
+def _call(setup, setup_key, threads, fn, args, kwargs):
+    """What a task runs: the per-process setup once, then the cell function with the client's numba thread
+    count (parallel reductions round by their thread count: the same count gives the same numbers)."""
+    import numba
+
     if setup is not None and setup_key not in _SETUP_DONE:
         setup()
         _SETUP_DONE.add(setup_key)
-    return fn(*args, **kwargs)
+    old = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        numba.set_num_threads(old)
 
 
 def _large(x):
@@ -240,8 +251,10 @@ class CellExecutor:
         args = tuple(self._arg(a) for a in args)
         kwargs = {k: self._arg(v) for k, v in kwargs.items()}
         key = f"{re.sub(r'[^A-Za-z0-9_.=+-]+', '_', name)[:80]}-{uuid.uuid4().hex[:12]}"
-        fut = self.client.submit(_call, self.setup, self.setup_key, fn, args, kwargs, key=key, pure=False,
-                                 retries=self.retries)
+        import numba
+
+        fut = self.client.submit(_call, self.setup, self.setup_key, numba.get_num_threads(), fn, args, kwargs,
+                                 key=key, pure=False, retries=self.retries)
         return CellHandle(self, name, future=fut)
 
     def gather(self, handles, *, progress: bool = False, desc: str = "cells", file=sys.stderr) -> list:
