@@ -1,0 +1,200 @@
+"""Dask scale-out on a 2-worker LocalCluster (processes): the same answers as one process.
+
+Sweeps (the sequence suite and kinematics cells), batched inference of 100,000 rows, EM with the E-step over
+partitions, cells that raise or whose worker dies.
+"""
+
+import io
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+distributed = pytest.importorskip("distributed")
+dd = pytest.importorskip("dask.dataframe")
+
+import fgkin  # noqa: E402
+from fgkin.distributed import fit_em_dask, infer_dask  # noqa: E402
+from fgkin.em import SharedGroup  # noqa: E402
+from fgkin_robots.cluster import CellExecutor, CellsFailedError, predict_dask, run_cells  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+# ----------------------------------------------------------------------------- sweeps
+def test_sequence_sweep_rows_equal_the_local_run(client, tmp_path):
+    from fgkin_robots.bench_sequences import run_sequences
+
+    kw = dict(learners=["mean", "fg"], datasets=["rectangle", "pick-place-joints"],
+              progress=False)
+    local = run_sequences(True, tmp_path / "local", **kw)
+    dist = run_sequences(True, tmp_path / "dask", scheduler=client, **kw)
+    cols = [c for c in local.columns if c not in ("fit_s", "generate_s")]   # timings differ, nothing else
+    assert len(local) >= 5
+    pd.testing.assert_frame_equal(local[cols], dist[cols], check_exact=True)
+    saved = pd.read_csv(tmp_path / "dask" / "sequences.csv")
+    pd.testing.assert_frame_equal(saved[cols], pd.read_csv(tmp_path / "local" / "sequences.csv")[cols])
+    assert (tmp_path / "dask" / "sequences_rectangle.png").stat().st_size > 1000
+    assert not list((tmp_path / "dask").glob("*.tmp*"))
+
+
+def test_kinematics_cells_equal_the_local_run(client):
+    from fgkin_robots import bench
+    from fgkin_robots.kinematics import Omnibot, PlanarArm
+    from fgkin_robots.models import ArmIK, KNNRegressor, OmnibotIK
+
+    omni, arm = Omnibot(), PlanarArm()
+    o_train, o_test = omni.babble(4000, noise=0.1, seed=0), omni.babble(200, seed=1000)
+    a_train, a_test = arm.babble(6000, seed=0), arm.babble(200, seed=1000)
+
+    def sweep():
+        rows, preds = [], {}
+        bench._run(rows, preds, "omnibot", "fg", 15, 0.1, lambda: OmnibotIK(n_states=15), o_train, o_test,
+                   omni.body, omni.wheels)
+        bench._run(rows, preds, "omnibot", "knn", 0, 0.1, lambda: KNNRegressor(omni.body, omni.wheels), o_train,
+                   o_test, omni.body, omni.wheels)
+        m = bench._run(rows, preds, "arm", "fg-markov", 10, 0.0, lambda: ArmIK(10, "markov"), a_train, a_test,
+                       arm.pose, arm.joints)
+        bench._run(rows, preds, "arm", "fg-decoupled", 15, 0.0, lambda: ArmIK(15, "decoupled"), a_train, a_test,
+                   arm.pose, arm.joints)
+        n_iter = np.asarray(m.n_iter_)        # the fitted model, fetched from the cluster on use
+        return (*bench._collect(rows, preds), n_iter)
+
+    rows, preds, n_iter = sweep()
+    with CellExecutor(client) as ex:
+        bench._CELLS = ex
+        try:
+            d_rows, d_preds, d_n_iter = sweep()
+        finally:
+            bench._CELLS = None
+    cols = [c for c in bench.COLUMNS if c not in ("fit_s", "predict_s")]
+    pd.testing.assert_frame_equal(pd.DataFrame(rows)[cols], pd.DataFrame(d_rows)[cols], check_exact=True)
+    assert list(preds) == list(d_preds) and len(rows) == 12
+    for k in preds:
+        pd.testing.assert_frame_equal(preds[k], d_preds[k], check_exact=True)
+    np.testing.assert_array_equal(n_iter, d_n_iter)
+
+
+# ----------------------------------------------------------------------------- batched inference
+def _small_model(rng):
+    x = fgkin.PopulationCode("x", 0.0, 1.0, 7)
+    g = fgkin.FactorGraph([x])
+    g.add_variable("a", 3, labels=["lo", "mid", "hi"])
+    g.add_variable("b", 2)
+    g.add_factor(["x", "a"], rng.uniform(0.1, 1, (7, 3)))
+    g.add_factor(["a", "b"], rng.uniform(0.1, 1, (3, 2)))
+    return g
+
+
+def test_batched_inference_of_100k_rows_equals_the_local_call(client):
+    rng = np.random.default_rng(14)
+    g = _small_model(rng)
+    n = 100_000
+    df = pd.DataFrame({"x": rng.uniform(0, 1, n), "a": rng.choice(np.array(["lo", "mid", "hi", None], object), n),
+                       "b": rng.choice([0.0, 1.0, np.nan], n)})
+    df.loc[rng.random(n) < 0.2, "x"] = np.nan
+    local = fgkin.infer(g, df)
+    dist = infer_dask(g, df, client, block_rows=30_000)
+    assert dist.batched and dist.method == local.method and dist.exact == local.exact
+    for v in ("x", "a", "b"):
+        assert dist.marginals[v].shape == (n, g.variables[v].cardinality)
+        np.testing.assert_array_equal(dist.marginals[v], local.marginals[v])
+    np.testing.assert_array_equal(dist.log_z, local.log_z)
+    # MAP on a Dask DataFrame (uneven partitions), one query variable
+    ddf = dd.from_pandas(df.iloc[:40_000], npartitions=3)
+    lmap = fgkin.infer(g, df.iloc[:40_000], mode="max", query="a")
+    dmap = infer_dask(g, ddf, client, mode="max", query="a")
+    np.testing.assert_array_equal(dmap.map_state["a"], lmap.map_state["a"])
+    assert dmap.map_labels()["a"][:50] == lmap.map_labels()["a"][:50]
+    with pytest.raises(fgkin.DataError, match="rows 0..9"):
+        infer_dask(g, pd.DataFrame({"x": [2.0] * 10}), client)
+
+
+def test_ik_predict_on_a_dask_dataframe_of_targets(client):
+    from fgkin_robots.kinematics import PlanarArm
+    from fgkin_robots.models import ArmIK
+
+    arm = PlanarArm()
+    train = arm.babble(5000, seed=3)
+    ik = ArmIK(12, "decoupled").fit(train)
+    targets = train.iloc[:3000][list(arm.pose)]   # inside the learned range
+    want = ik.predict(targets)
+    got = predict_dask(ik, dd.from_pandas(targets, npartitions=4)).compute(scheduler=client.get)
+    assert list(got.columns) == list(arm.joints)
+    np.testing.assert_array_equal(got.to_numpy(), np.asarray(want))
+    np.testing.assert_array_equal(got.index.to_numpy(), targets.index.to_numpy())
+
+
+# ----------------------------------------------------------------------------- EM
+def test_em_over_partitions_equals_single_process_em(client):
+    rng = np.random.default_rng(7)
+    g = fgkin.FactorGraph()
+    for v in "hab":
+        g.add_variable(v, 3 if v == "h" else 2)
+    g.add_factor(["h"], rng.uniform(0.2, 1, 3))
+    g.add_factor(["a", "h"], rng.uniform(0.2, 1, (2, 3)))
+    g.add_factor(["b", "h"], rng.uniform(0.2, 1, (2, 3)))
+    groups = [SharedGroup([(0, ["h"])], 1), SharedGroup([(1, ["a", "h"])], 1, pseudo_count=0.5),
+              SharedGroup([(2, ["b", "h"])], 1)]
+    n = 3000
+    df = pd.DataFrame({"a": rng.integers(0, 2, n).astype(float), "b": rng.integers(0, 2, n).astype(float)})
+    df.loc[rng.random(n) < 0.3, "b"] = np.nan
+    w = rng.uniform(0.5, 2, n)
+    local = fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False).fit(df, w)
+    buf = io.StringIO()
+    dist = fit_em_dask(fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False), df, client, weights=w,
+                       block_rows=700, out=buf)
+    assert dist.n_iter_ == local.n_iter_ and dist.converged_ == local.converged_
+    np.testing.assert_allclose(dist.log_likelihoods_, local.log_likelihoods_, rtol=1e-10, atol=0)
+    assert len(set(np.round(local.log_likelihoods_, 6))) > 3      # EM moved
+    for fd, fl in zip(dist.graph_.factors, local.graph_.factors):
+        np.testing.assert_allclose(fd.values, fl.values, rtol=1e-10, atol=1e-300)
+    assert buf.getvalue().count("likelihood:") == dist.n_iter_
+    # a Dask DataFrame with the weights in a column gives the same history
+    ddf = dd.from_pandas(df.assign(w=w), npartitions=3)
+    d2 = fit_em_dask(fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False), ddf, client, weights="w")
+    np.testing.assert_allclose(d2.log_likelihoods_, local.log_likelihoods_, rtol=1e-10, atol=0)
+    with pytest.raises(fgkin.DataError, match="partition 0.*column 'a'"):
+        fit_em_dask(fgkin.EM(g, groups, progress=False), dd.from_pandas(df.assign(a=5.0), npartitions=2), client)
+
+
+# ----------------------------------------------------------------------------- failures
+def _cell(c):
+    if c["K"] == 30:
+        raise ValueError("no convergence")
+    return c["K"] * 10 + c["seed"]
+
+
+@pytest.mark.parametrize("where", ["local", "dask"])
+def test_a_cell_that_raises_is_named_and_the_others_finish(client, where):
+    cells = [dict(model="fg", K=K, seed=s) for K in (15, 30, 50) for s in (0, 1)]
+    with pytest.raises(CellsFailedError) as info:
+        run_cells(cells, _cell, None if where == "local" else client, retries=0,
+                  name=lambda c: f"model={c['model']} K={c['K']} seed={c['seed']}")
+    err = info.value
+    assert [f.name for f in err.failures] == ["model=fg K=30 seed=0", "model=fg K=30 seed=1"]
+    assert "K=30 seed=1: ValueError: no convergence" in str(err) and "2 of 6 cells failed" in str(err)
+    assert err.results == [150, 151, None, None, 500, 501]
+
+
+def _die_once(args):
+    marker, c = args
+    if c == 2 and not os.path.exists(marker):
+        open(marker, "w").close()
+        os._exit(1)   # the worker process dies mid-task
+    return c * c
+
+
+def test_a_task_whose_worker_dies_is_rerun(client, tmp_path):
+    marker = str(tmp_path / "died")
+    out = run_cells([(marker, c) for c in range(4)], _die_once, client)
+    assert out == [0, 1, 4, 9] and os.path.exists(marker)
+    client.wait_for_workers(2, timeout=60)
