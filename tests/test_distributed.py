@@ -162,7 +162,7 @@ def test_em_over_partitions_equals_single_process_em(client):
     ddf = dd.from_pandas(df.assign(w=w), npartitions=3)
     d2 = fit_em_dask(fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False), ddf, client, weights="w")
     np.testing.assert_allclose(d2.log_likelihoods_, local.log_likelihoods_, rtol=1e-10, atol=0)
-    with pytest.raises(fgkin.DataError, match="partition 0.*column 'a'"):
+    with pytest.raises(fgkin.DataError, match=r"data partition \d: column 'a'"):
         fit_em_dask(fgkin.EM(g, groups, progress=False), dd.from_pandas(df.assign(a=5.0), npartitions=2), client)
 
 

@@ -31,7 +31,7 @@ def test_cli_suite_option(tmp_path, monkeypatch, capsys):
 
     calls = {}
 
-    def fake(quick, out, seed):
+    def fake(quick, out, seed, scheduler=None):
         calls["args"] = (quick, out, seed)
         return 0
 
