@@ -266,6 +266,14 @@ def main(argv=None):
                     help="run each cell as a Dask task: a scheduler address (tcp://host:8786) or local[:N] "
                          "(a LocalCluster of N worker processes); needs fgkin[dask]")
     args = ap.parse_args(argv)
+    if args.scheduler is not None:
+        from fgkin.errors import FgkinError
+
+        from .cluster import check_scheduler
+        try:
+            check_scheduler(args.scheduler)
+        except FgkinError as e:
+            ap.error(str(e))
     if args.suite == "sequences":
         from .bench_sequences import main_suite
         return main_suite(args.quick, args.out, args.seed, args.scheduler)

@@ -38,7 +38,7 @@ import numpy as np
 
 from fgkin.errors import FgkinError, ParameterError
 
-__all__ = ["run_cells", "CellExecutor", "CellsFailedError", "CellFailure", "connect", "write_atomic",
+__all__ = ["run_cells", "CellExecutor", "CellsFailedError", "CellFailure", "connect", "check_scheduler", "write_atomic",
            "write_csv_atomic", "predict_dask"]
 
 SCATTER_BYTES = 1 << 20   # arguments larger than this are sent to the cluster once, not once per task
@@ -84,6 +84,16 @@ def _dask():
     return distributed
 
 
+def check_scheduler(scheduler: str) -> str:
+    """``scheduler`` if it is ``local``, ``local:N`` (N >= 1) or an address and Dask imports; else ParameterError."""
+    _dask()
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise ParameterError(f"scheduler must be 'local', 'local:N' or a scheduler address, got {scheduler!r}")
+    if scheduler.startswith("local") and not re.fullmatch(r"local(?::0*[1-9]\d*)?", scheduler):
+        raise ParameterError(f"scheduler {scheduler!r}: expected 'local' or 'local:N' with N an integer >= 1")
+    return scheduler
+
+
 def connect(scheduler: str):
     """A Dask client for ``scheduler``; the LocalCluster it started, if any.
 
@@ -105,18 +115,13 @@ def connect(scheduler: str):
         A malformed ``local:N``, or Dask is not installed.
     """
     distributed = _dask()
-    if not isinstance(scheduler, str) or not scheduler:
-        raise ParameterError(f"scheduler must be 'local', 'local:N' or a scheduler address, got {scheduler!r}")
+    check_scheduler(scheduler)
     m = re.fullmatch(r"local(?::(\d+))?", scheduler)
     if m:
         n = int(m.group(1)) if m.group(1) else (os.cpu_count() or 1)
-        if n < 1:
-            raise ParameterError(f"scheduler {scheduler!r}: the number of workers must be >= 1")
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                            dashboard_address=":0")
         return distributed.Client(cluster), cluster
-    if scheduler.startswith("local"):
-        raise ParameterError(f"scheduler {scheduler!r}: expected 'local' or 'local:N' with N an integer")
     return distributed.Client(scheduler), None
 
 

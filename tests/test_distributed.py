@@ -198,3 +198,11 @@ def test_a_task_whose_worker_dies_is_rerun(client, tmp_path):
     out = run_cells([(marker, c) for c in range(4)], _die_once, client)
     assert out == [0, 1, 4, 9] and os.path.exists(marker)
     client.wait_for_workers(2, timeout=60)
+
+
+def test_bad_scheduler_is_a_usage_error(capsys):
+    from fgkin_robots.bench import main
+
+    with pytest.raises(SystemExit):
+        main(["--scheduler", "local:0", "--quick"])
+    assert "local:N' with N an integer >= 1" in capsys.readouterr().err
