@@ -148,10 +148,12 @@ def test_em_over_partitions_equals_single_process_em(client):
     df = pd.DataFrame({"a": rng.integers(0, 2, n).astype(float), "b": rng.integers(0, 2, n).astype(float)})
     df.loc[rng.random(n) < 0.3, "b"] = np.nan
     w = rng.uniform(0.5, 2, n)
-    local = fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False).fit(df, w)
+    with pytest.warns(fgkin.ConvergenceWarning, match="max_iter=25"):
+        local = fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False).fit(df, w)
     buf = io.StringIO()
-    dist = fit_em_dask(fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False), df, client, weights=w,
-                       block_rows=700, out=buf)
+    with pytest.warns(fgkin.ConvergenceWarning, match="max_iter=25"):   # the same warning
+        dist = fit_em_dask(fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False), df, client, weights=w,
+                           block_rows=700, out=buf)
     assert dist.n_iter_ == local.n_iter_ and dist.converged_ == local.converged_
     np.testing.assert_allclose(dist.log_likelihoods_, local.log_likelihoods_, rtol=1e-10, atol=0)
     assert len(set(np.round(local.log_likelihoods_, 6))) > 3      # EM moved
@@ -160,7 +162,8 @@ def test_em_over_partitions_equals_single_process_em(client):
     assert buf.getvalue().count("likelihood:") == dist.n_iter_
     # a Dask DataFrame with the weights in a column gives the same history
     ddf = dd.from_pandas(df.assign(w=w), npartitions=3)
-    d2 = fit_em_dask(fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False), ddf, client, weights="w")
+    with pytest.warns(fgkin.ConvergenceWarning, match="max_iter=25"):
+        d2 = fit_em_dask(fgkin.EM(g, groups, max_iter=25, tol=1e-12, progress=False), ddf, client, weights="w")
     np.testing.assert_allclose(d2.log_likelihoods_, local.log_likelihoods_, rtol=1e-10, atol=0)
     with pytest.raises(fgkin.DataError, match=r"data partition \d: column 'a'"):
         fit_em_dask(fgkin.EM(g, groups, progress=False), dd.from_pandas(df.assign(a=5.0), npartitions=2), client)
