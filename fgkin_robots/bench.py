@@ -295,10 +295,25 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--suite", choices=("kinematics", "sequences", "all"), default="kinematics",
                     help="kinematics (default), sequences (sequence learners, fgkin_robots.bench_sequences) or all")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run each cell of the sequences suite as a Dask task: a scheduler address "
+                         "(tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); needs fgkin[dask]. "
+                         "The kinematics suite runs in this process.")
     args = ap.parse_args(argv)
+    if args.scheduler is not None:
+        from fgkin.errors import FgkinError
+
+        from .cluster import check_scheduler
+        try:
+            check_scheduler(args.scheduler)
+        except FgkinError as e:
+            ap.error(str(e))
+        if args.suite == "kinematics":
+            ap.error("--scheduler distributes the sequences suite (--suite sequences or all); "
+                     "the kinematics suite runs in this process")
     if args.suite == "sequences":
         from .bench_sequences import main_suite
-        return main_suite(args.quick, args.out, args.seed)
+        return main_suite(args.quick, args.out, args.seed, args.scheduler)
     t0 = time.perf_counter()
     df = run(args.quick, args.out, args.seed, log=sys.stderr)
     s = summary(df)
@@ -316,7 +331,7 @@ def main(argv=None):
     print(f"\nwrote {args.out}/results.csv, {args.out}/predictions/, plots; total {time.perf_counter() - t0:.1f} s")
     if args.suite == "all":
         from .bench_sequences import main_suite
-        return main_suite(args.quick, args.out, args.seed)
+        return main_suite(args.quick, args.out, args.seed, args.scheduler)
     return 0
 
 
