@@ -239,7 +239,8 @@ def _calls(rng, tmp_path):
     def b_count():
         """A bad value for an iteration count: a huge count is valid, and would only run long."""
         v = b()
-        return -5 if isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 1000 else v
+        big = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and v > 1000
+        return -5 if big else v
 
     return [
         ("Variable(name)", lambda: fgkin.Variable(b(), 2)),
