@@ -413,7 +413,11 @@ class MTRNN(SequenceLearner):
         errs = []
         for i, a in enumerate(d):
             context = {"sequence": i, "environment": a[:, env] if env.any() else None}
-            errs.append(trajectory_nrmse(a, self.run(context)["values"]))
+            gen = self.run(context)["values"]
+            if len(gen) != len(a):   # a free-running replay has the learned length: compare on a common phase grid
+                s_gen, s_a = np.linspace(0, 1, len(gen)), np.linspace(0, 1, len(a))
+                gen = np.column_stack([np.interp(s_a, s_gen, gen[:, j]) for j in range(gen.shape[1])])
+            errs.append(trajectory_nrmse(a, gen))
         return float(np.mean(errs))
 
     # ------------------------------------------------------------ persistence
