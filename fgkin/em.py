@@ -159,7 +159,7 @@ class EM:
         or below (checked from the third iteration on, as libDAI does; libDAI's
         own defaults, used by ``fgkin learn``, are ``max_iter=30, tol=0.01``).
     progress : bool
-        Show a tqdm progress bar.
+        Show a tqdm progress bar (off by default: library calls draw no bar unless asked).
 
     Warns
     -----
@@ -182,7 +182,7 @@ class EM:
     """
 
     def __init__(self, graph, groups: Sequence[SharedGroup] | None = None, *, method: str = "exact",
-                 max_iter: int = 100, tol: float = 1e-9, progress: bool = True, inference_kw=None):
+                 max_iter: int = 100, tol: float = 1e-9, progress: bool = False, inference_kw=None):
         self.graph = graph
         self.groups = groups
         self.method = method
