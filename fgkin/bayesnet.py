@@ -117,9 +117,9 @@ class BayesianNetwork(FactorGraph):
     Examples
     --------
     >>> bn = BayesianNetwork()
-    >>> bn.add_variable("rain", 2, ["no", "yes"]); bn.add_variable("wet", 2, ["dry", "wet"])
-    >>> bn.add_cpd("rain", [], [0.8, 0.2])
-    >>> bn.add_cpd("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]])   # columns: rain = no, yes
+    >>> _ = bn.add_variable("rain", 2, ["no", "yes"]), bn.add_variable("wet", 2, ["dry", "wet"])
+    >>> _ = bn.add_cpd("rain", [], [0.8, 0.2])
+    >>> _ = bn.add_cpd("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]])   # columns: rain = no, yes
     """
 
     def __init__(self, variables=(), tol: float = CPD_TOL):

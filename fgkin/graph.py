@@ -81,7 +81,7 @@ class CompiledGraph:
         object.__setattr__(self, "lossy", tuple(sorted(lossy)))
         # elimination trees hold their own (log) tables: rebuild them on next use (a refusal stays valid,
         # it depends on sizes only)
-        for key in [k for k in self.cache if isinstance(k, tuple) and k[0] == "elimination"]:
+        for key in [k for k in self.cache if isinstance(k, tuple) and k[0] in ("elimination", "junction")]:
             if not isinstance(self.cache[key], Exception):
                 del self.cache[key]
 

@@ -8,7 +8,6 @@ per engine, :func:`infer_bp` or :func:`infer_exact`, each returning one
 
 from __future__ import annotations
 
-import copy
 import numbers
 import warnings
 from collections.abc import Mapping
@@ -440,7 +439,9 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
     B = ev.shape[0]
     tree = _elimination(cg, graph, max_cells)
     if isinstance(tree, TableSizeError):
-        raise copy.copy(tree).with_traceback(None)   # the cached refusal, with its sizes
+        err = type(tree)(*tree.args)   # the cached refusal, with its sizes
+        err.__dict__.update(tree.__dict__)
+        raise err
     if mode == "sum" and not factor_beliefs:   # evidence absorbed, pruned, linear space (fgkin.jtree)
         lz, margs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=True, max_cells=max_cells)
         beliefs = np.zeros((B, cg.n_states))

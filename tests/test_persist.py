@@ -157,8 +157,8 @@ def test_arm_ik_round_trip_predicts_identically(tmp_path, arm_data, structure, r
     assert np.array_equal(before.to_numpy(), after.to_numpy())
     if structure == "decoupled":                # the pose codes are shared by the model and its graphs
         assert m2.model_.codes_["x"] is m2.model_.graphs_["theta1"].variables["x"]
-    if structure == "markov":
-        assert np.array_equal(m.n_iter_, m2.n_iter_)
+    if structure == "markov":                   # Algorithm 1 takes the same iterations after loading
+        assert np.array_equal(m.predict(q, return_info=True)[1]["n_iter"], m2.predict(q, return_info=True)[1]["n_iter"])
 
 
 def test_unfitted_estimator_round_trip(tmp_path):
