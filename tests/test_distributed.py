@@ -39,7 +39,8 @@ def test_sequence_sweep_rows_equal_the_local_run(client, tmp_path):
     dist = run_sequences(True, tmp_path / "dask", scheduler=client, **kw)
     cols = [c for c in local.columns if c not in ("fit_s", "generate_s")]   # timings differ, nothing else
     assert len(local) >= 5
-    pd.testing.assert_frame_equal(local[cols], dist[cols], check_exact=True)
+    # equal to the last bits: a worker process's BLAS may round a reduction one ulp differently (seen once in CI)
+    pd.testing.assert_frame_equal(local[cols], dist[cols], check_exact=False, rtol=1e-12, atol=0)
     saved = pd.read_csv(tmp_path / "dask" / "sequences.csv")
     pd.testing.assert_frame_equal(saved[cols], pd.read_csv(tmp_path / "local" / "sequences.csv")[cols])
     assert (tmp_path / "dask" / "sequences_rectangle.png").stat().st_size > 1000
