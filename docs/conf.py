@@ -129,6 +129,8 @@ _gallery()
 # whose warnings are let through; every other warning fails the build. Remove an entry once it is fixed.
 KNOWN_WARNINGS = [
     ("fgkin_robots.trajectory.follow_path", "Inline literal start-string without end-string"),
+    # re-exported from fgkin_robots, documented in both places
+    ("fgkin_robots._estimator.OutOfRangeWarning", "duplicate object description"),
 ]
 
 

@@ -268,7 +268,7 @@ def simulate(dh, mass, com, inertia, gravity, damping, tool, q0, qd0, tau_seq, f
 
 @njit(cache=True)
 def energy(dh, mass, com, inertia, gravity, q, qd):
-    """Kinetic and potential energy (J) at state ``(q, qd)``; potential ``-sum m_i g . c_i``."""
+    """Kinetic and potential energy (J) at state ``(q, qd)``; potential ``-sum_i m_i g^T c_i``."""
     n = dh.shape[0]
     M = np.empty((n, n))
     mass_matrix(dh, mass, com, inertia, q, M)
@@ -579,7 +579,7 @@ def rnea_np(dh, mass, com, inertia, gravity, q, qd, qdd, eps=1e-6):
 
 def energy_np(dh, mass, com, inertia, gravity, q, qd):
     """Twin of :func:`energy` from the link velocities: ``sum 1/2 m |v_c|^2 + 1/2 w^T R I R^T w`` and
-    ``-sum m g . c``."""
+    ``-sum m g^T c``."""
     Jv, Jw, R = jacobians_np(dh, com, q)
     _, o = frames_np(dh, q)
     qd = np.asarray(qd, float)

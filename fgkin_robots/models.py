@@ -440,7 +440,7 @@ class ArmIK(KinematicsEstimator):
     ----------
     model_ : the fitted decoupled or Markov model (None for ``"full"``).
     forward_ : :class:`ArmFK`, the learned forward model (only with ``refine``).
-    codes_ : dict name -> code (``"full"``); prior_, tables_ its grid prior and tables.
+    codes_ : dict name -> code (``"full"``); ``prior_``, ``tables_`` its grid prior and tables.
     """
 
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,

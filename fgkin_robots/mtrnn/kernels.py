@@ -15,7 +15,7 @@ space as ``sum x (log x - log_softmax(a))``.
 Open-loop training with ``l``-step-ahead prediction (Fig. 11A) is a teacher-forced
 main chain with a branch of ``l - 1`` fed-back steps hanging off every state;
 closed-loop generation is a single chain from the root; both are just node
-tables (see :mod:`.network`). Parents precede children, so the forward pass
+tables (see :mod:`fgkin_robots.mtrnn.network`). Parents precede children, so the forward pass
 runs over the nodes in order and the backward pass in reverse order.
 
 Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
