@@ -24,15 +24,14 @@ from __future__ import annotations
 
 import gzip
 import io
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .bayesnet import CPD_TOL, BayesianNetwork
 from .errors import FileFormatError, ModelError
+from .io import write_bytes_atomic
 from .variables import Variable
 
 __all__ = ["read_bif", "write_bif"]
@@ -312,17 +311,4 @@ def write_bif(bn, path, name: str | None = None) -> None:
     path = Path(path)
     if path.suffix == ".gz":
         data = gzip.compress(data, mtime=0)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=path.name + ".", suffix=".tmp")
-    except OSError as exc:
-        raise FileFormatError(path, None, f"cannot write here: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    write_bytes_atomic(path, data)

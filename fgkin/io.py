@@ -19,7 +19,8 @@ from .factors import Factor
 from .graph import FactorGraph
 
 __all__ = ["DEFAULT_MAX_CELLS", "read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result",
-           "read_uai_marginals", "write_text_atomic", "check_output_path", "read_text", "parse_int", "parse_float"]
+           "read_uai_marginals", "write_text_atomic", "write_bytes_atomic",
+           "check_output_path", "read_text", "parse_int", "parse_float"]
 
 
 DEFAULT_MAX_CELLS = 2**26
@@ -156,7 +157,12 @@ def check_output_path(path) -> Path:
 
 
 def write_text_atomic(path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: a temporary file in the same folder,
+    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`write_bytes_atomic`."""
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_bytes_atomic(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: a temporary file in the same folder,
     flushed to disk, then renamed over ``path``. On any failure the temporary
     file is removed, an existing ``path`` is left as it was, and a
     :class:`FileFormatError` names the file and the reason."""
@@ -167,8 +173,8 @@ def write_text_atomic(path, text: str) -> None:
         mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
         os.chmod(tmp, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

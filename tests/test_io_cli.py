@@ -387,7 +387,7 @@ def test_cli_version(capsys):
 
 
 def _failing_open(real_open):
-    """An ``open`` whose text files for writing write half of what they are given, then fail (a full disk)."""
+    """An ``open`` whose files opened for writing write half of what they are given, then fail (a full disk)."""
     import errno
 
     class Half:
@@ -410,7 +410,7 @@ def _failing_open(real_open):
 
     def fake(file, mode="r", *args, **kw):
         f = real_open(file, mode, *args, **kw)
-        return Half(f) if "w" in mode and "b" not in mode else f
+        return Half(f) if "w" in mode else f
     return fake
 
 
