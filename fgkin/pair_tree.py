@@ -101,36 +101,40 @@ def plan(cg):
 
 
 @njit(inline="always", **JIT)
-def _norm(buf, lo, hi):
+def _norm(b):
+    """Scale the view ``b`` to sum 1; return the sum before scaling (nothing done when it is 0)."""
     s = 0.0
-    for k in range(lo, hi):
-        s += buf[k]
+    for k in range(b.shape[0]):
+        s += b[k]
     if s > 0.0:
         inv = 1.0 / s
-        for k in range(lo, hi):
-            buf[k] *= inv
+        for k in range(b.shape[0]):
+            b[k] *= inv
     return s
 
 
+# Every loop below runs over 1-D slice views with indices from 0: numba then
+# knows no index is negative and vectorises the inner loops (flat offset
+# indexing such as ``tables[toff + j]`` keeps a wrap-around check per access and
+# runs at less than half the speed; ``reshape`` per message costs a third more).
 @njit(inline="always", **JIT)
-def _send_sum(tables, toff, src_first, Ks, Kd, src, so, dst, do):
-    """dst[do:do+Kd] = sum over the source state of table * src[so:so+Ks]; the table is
-    (Ks, Kd) when ``src_first`` else (Kd, Ks), C order."""
-    x_in = src[so:so + Ks]
-    out = dst[do:do + Kd]
+def _send_sum(tables, toff, src_first, x_in, out):
+    """out = sum over the source state of table * x_in; the table at ``toff`` is
+    (len(x_in), len(out)) when ``src_first`` else (len(out), len(x_in)), C order."""
+    Ks = x_in.shape[0]
+    Kd = out.shape[0]
     if src_first:   # rows are source states: axpy over contiguous rows
-        tab = tables[toff:toff + Ks * Kd].reshape((Ks, Kd))
         out[:] = 0.0
         for j in range(Ks):
             w = x_in[j]
-            if w != 0.0:
-                row = tab[j]
-                for x in range(Kd):
-                    out[x] += row[x] * w
+            if w == 0.0:   # (not ``if w != 0.0:`` around the loop, which numba does not vectorise: 3x slower)
+                continue
+            row = tables[toff + j * Kd:toff + (j + 1) * Kd]
+            for x in range(Kd):
+                out[x] += row[x] * w
     else:           # rows are destination states: a dot product per state
-        tab = tables[toff:toff + Ks * Kd].reshape((Kd, Ks))
         for x in range(Kd):
-            row = tab[x]
+            row = tables[toff + x * Ks:toff + (x + 1) * Ks]
             acc = 0.0
             for j in range(Ks):
                 acc += row[j] * x_in[j]
@@ -138,23 +142,22 @@ def _send_sum(tables, toff, src_first, Ks, Kd, src, so, dst, do):
 
 
 @njit(inline="always", **JIT)
-def _send_max(tables, toff, src_first, Ks, Kd, src, so, dst, do):
+def _send_max(tables, toff, src_first, x_in, out):
     """:func:`_send_sum` with max in place of the sum (max-product)."""
-    x_in = src[so:so + Ks]
-    out = dst[do:do + Kd]
+    Ks = x_in.shape[0]
+    Kd = out.shape[0]
     if src_first:
-        tab = tables[toff:toff + Ks * Kd].reshape((Ks, Kd))
         out[:] = 0.0
         for j in range(Ks):
             w = x_in[j]
-            if w != 0.0:
-                row = tab[j]
-                for x in range(Kd):
-                    out[x] = max(out[x], row[x] * w)
+            if w == 0.0:
+                continue
+            row = tables[toff + j * Kd:toff + (j + 1) * Kd]
+            for x in range(Kd):
+                out[x] = max(out[x], row[x] * w)
     else:
-        tab = tables[toff:toff + Ks * Kd].reshape((Kd, Ks))
         for x in range(Kd):
-            row = tab[x]
+            row = tables[toff + x * Ks:toff + (x + 1) * Ks]
             acc = 0.0
             for j in range(Ks):
                 acc = max(acc, row[j] * x_in[j])
@@ -162,12 +165,12 @@ def _send_max(tables, toff, src_first, Ks, Kd, src, so, dst, do):
 
 
 @njit(inline="always", **JIT)
-def _send(tables, toff, src_first, Ks, Kd, src, so, dst, do, maxprod):
+def _send(tables, toff, src_first, x_in, out, maxprod):
     """One message through a pairwise table, the semiring chosen once per message."""
     if maxprod:
-        _send_max(tables, toff, src_first, Ks, Kd, src, so, dst, do)
+        _send_max(tables, toff, src_first, x_in, out)
     else:
-        _send_sum(tables, toff, src_first, Ks, Kd, src, so, dst, do)
+        _send_sum(tables, toff, src_first, x_in, out)
 
 
 @njit(**JIT)
@@ -187,37 +190,41 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     for v in range(V):
         maxk = max(maxk, var_off[v + 1] - var_off[v])
     excl = np.empty(maxk)
+    tmp = np.empty(maxk)
     prod_c = 1.0
     log_c = 0.0
     zero = False
     for v in range(V):
         lo = var_off[v]
         hi = var_off[v + 1]
+        loc = local[lo:hi]
+        a = acc[lo:hi]
+        src = ev[lo:hi]
         u0 = P.un_ptr[v]
         u1 = P.un_ptr[v + 1]
         if u1 == u0:
-            for k in range(lo, hi):
-                local[k] = ev[k]
-                acc[k] = ev[k]
+            for k in range(hi - lo):
+                loc[k] = src[k]
+                a[k] = src[k]
         else:
-            t = P.un_tab[u0] - lo
-            for k in range(lo, hi):
-                local[k] = ev[k] * tables[t + k]
+            t = P.un_tab[u0]
+            tab = tables[t:t + hi - lo]
+            for k in range(hi - lo):
+                loc[k] = src[k] * tab[k]
             for i in range(u0 + 1, u1):
-                t = P.un_tab[i] - lo
-                for k in range(lo, hi):
-                    local[k] *= tables[t + k]
-            for k in range(lo, hi):
-                acc[k] = local[k]
+                t = P.un_tab[i]
+                tab = tables[t:t + hi - lo]
+                for k in range(hi - lo):
+                    loc[k] *= tab[k]
+            for k in range(hi - lo):
+                a[k] = loc[k]
         if P.parent[v] < 0:
-            for k in range(lo, hi):
-                dn[k] = 1.0
+            dn[lo:hi] = 1.0
     # upward: children before parents
     for i in range(V - 1, -1, -1):
         c = P.order[i]
-        lo = var_off[c]
-        hi = var_off[c + 1]
-        s = _norm(acc, lo, hi)
+        a = acc[var_off[c]:var_off[c + 1]]
+        s = _norm(a)
         if s > 0.0:
             prod_c, log_c = accumulate_log(prod_c, log_c, s)
         else:
@@ -225,62 +232,75 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
         p = P.parent[c]
         if p < 0:
             continue
-        plo = var_off[p]
-        Kp = var_off[p + 1] - plo
+        ap = acc[var_off[p]:var_off[p + 1]]
+        Kp = ap.shape[0]
         o = P.upo[c]
-        _send(tables, P.ptab[c], P.child_first[c] == 1, hi - lo, Kp, acc, lo, up, o, maxprod)
+        msg = up[o:o + Kp]
+        _send(tables, P.ptab[c], P.child_first[c] == 1, a, msg, maxprod)
         s = 0.0
-        for k in range(o, o + Kp):
-            s += up[k]
+        for k in range(Kp):
+            s += msg[k]
         if s > 0.0:
             prod_c, log_c = accumulate_log(prod_c, log_c, s)
             inv = 1.0 / s
             for k in range(Kp):   # normalise the message and multiply it into the parent, one pass
-                m = up[o + k] * inv
-                up[o + k] = m
-                acc[plo + k] *= m
+                m = msg[k] * inv
+                msg[k] = m
+                ap[k] *= m
         else:
             zero = True
-            for k in range(Kp):
-                acc[plo + k] = 0.0
+            ap[:] = 0.0
     # downward: parents before children
     for i in range(V):
         v = P.order[i]
         lo = var_off[v]
         hi = var_off[v + 1]
         K = hi - lo
+        loc = local[lo:hi]
+        dv = dn[lo:hi]
+        ex = excl[:K]
         for j in range(P.ch_ptr[v], P.ch_ptr[v + 1]):
             c = P.ch[j]
             for k in range(K):
-                excl[k] = local[lo + k] * dn[lo + k]
+                ex[k] = loc[k] * dv[k]
             for j2 in range(P.ch_ptr[v], P.ch_ptr[v + 1]):
                 if j2 != j:
                     o2 = P.upo[P.ch[j2]]
+                    m2 = up[o2:o2 + K]
                     for k in range(K):
-                        excl[k] *= up[o2 + k]
+                        ex[k] *= m2[k]
             s = 0.0
             for k in range(K):
-                s += excl[k]
+                s += ex[k]
             if s > 0.0 and (s < 1e-150 or s > 1e150):   # keep the range; the child's message is normalised anyway
                 inv = 1.0 / s
                 for k in range(K):
-                    excl[k] *= inv
-            clo = var_off[c]
-            _send(tables, P.ptab[c], P.child_first[c] == 0, K, var_off[c + 1] - clo, excl, 0, dn, clo, maxprod)
-            _norm(dn, clo, var_off[c + 1])
+                    ex[k] *= inv
+            dc = dn[var_off[c]:var_off[c + 1]]
+            t = tmp[:dc.shape[0]]   # a scratch target: accumulating into dn itself runs 2-3x slower
+            _send(tables, P.ptab[c], P.child_first[c] == 0, ex, t, maxprod)
+            s = 0.0
+            for k in range(t.shape[0]):
+                s += t[k]
+            inv = 1.0 / s if s > 0.0 else 0.0
+            for k in range(t.shape[0]):
+                dc[k] = t[k] * inv
     bad = -1
     for v in range(V):
         lo = var_off[v]
         hi = var_off[v + 1]
+        a = acc[lo:hi]
+        dv = dn[lo:hi]
+        bv = belief[lo:hi]
         s = 0.0
-        for k in range(lo, hi):
-            b = acc[k] * dn[k]
-            belief[k] = b
+        for k in range(hi - lo):
+            b = a[k] * dv[k]
+            bv[k] = b
             s += b
         if s > 0.0:
             inv = 1.0 / s
-            for k in range(lo, hi):
-                belief[k] *= inv
+            for k in range(hi - lo):
+                bv[k] *= inv
         elif bad < 0:
             bad = v
     log_z = np.nan
