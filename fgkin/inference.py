@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from . import batch_major, kernels, pair_tree
+from . import batch_major, kernels, logbp, pair_tree
 from .errors import EvidenceError, ParameterError, TableSizeError
 from .evidence import evidence_matrix, resolve_name
 from .exact import DEFAULT_MAX_CELLS, EliminationTree, exact_sum
@@ -35,8 +35,7 @@ class ConvergenceWarning(UserWarning):
 
 
 class ApproximationWarning(UserWarning):
-    """The answer is approximate: loopy BP on a graph with cycles, or BP on
-    tables whose entries span more than float64's range."""
+    """The answer is approximate: loopy BP on a graph with cycles."""
 
 
 class Marginals(Mapping):
@@ -106,7 +105,7 @@ class InferenceResult:
         The engine that ran (``method="auto"`` resolved).
     exact : bool
         True when the answer is exact (exact inference, or two-pass BP on a
-        forest of representable tables); False for loopy BP.
+        forest); False for loopy BP.
     mode : {"sum", "max"}
     batched : bool
         Whether the arrays carry a leading batch axis.
@@ -236,9 +235,10 @@ def _elimination(cg, graph, max_cells):
 def choose_method(graph, max_cells: int = DEFAULT_MAX_CELLS):
     """The engine ``method="auto"`` runs, and why.
 
-    BP where it is exact (a forest whose tables float64 represents after
-    scaling), else exact inference when its elimination fits under
-    ``max_cells``, else loopy BP (approximate).
+    BP where it is exact and fast (a forest whose tables float64 represents
+    after scaling), else exact inference when its elimination fits under
+    ``max_cells``, else BP: exact on a forest (in log space when a table's
+    entries span more than float64's range), loopy and approximate otherwise.
 
     Returns
     -------
@@ -252,15 +252,10 @@ def choose_method(graph, max_cells: int = DEFAULT_MAX_CELLS):
     tree = _elimination(cg, graph, max_cells)
     if not isinstance(tree, TableSizeError):
         return "exact", None
-    why = "the graph has cycles" if not cg.is_forest else _lossy_text(graph, cg)
-    return "bp", f"{why} and exact inference does not fit ({tree}); answered by loopy BP, which is approximate"
-
-
-def _lossy_text(graph, cg):
-    f = graph.factors[cg.lossy[0]]
-    more = f" (and {len(cg.lossy) - 1} more)" if len(cg.lossy) > 1 else ""
-    return (f"{f._label()}{more} has entries below 1e-308 of its maximum, which BP's float64 tables hold "
-            f"as 0")
+    if cg.is_forest:
+        return "bp", None
+    return "bp", f"the graph has cycles and exact inference does not fit ({tree}); answered by loopy BP, " \
+                 f"which is approximate"
 
 
 # ----------------------------------------------------------------------------- BP
@@ -297,24 +292,55 @@ def _pruned_tree_plan(cg, query_idx):
 def _raise_bad(graph, cg, bad, B):
     if np.any(bad >= 0):
         b = int(np.flatnonzero(bad >= 0)[0])
-        hint = f" ({_lossy_text(graph, cg)}; use method='exact')" if cg.lossy else ""
         raise EvidenceError(
             f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model: "
-            f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it{hint}")
+            f"no state of variable {cg.var_names[bad[b]]!r} is consistent with it")
+
+
+def _log_tables(graph, cg):
+    """The factors' own tables, logged, in the flat layout of ``cg.tables`` (no scaling, nothing flushed)."""
+    with np.errstate(divide="ignore"):
+        return np.concatenate([np.log(f.values).ravel() for f in graph.factors]) if graph.factors else np.zeros(0)
+
+
+def _run_log(graph, cg, ev, sched, roots, n_iter, tol, damping, maxprod, want_logz, factor_beliefs):
+    """run_bp's log-space path (:mod:`fgkin.logbp`), for graphs with lossy factors."""
+    B = ev.shape[0]
+    beliefs = np.empty((B, cg.n_states))
+    fbel = np.empty((B, cg.tables.shape[0] if factor_beliefs else 0))
+    log_z = np.empty(B)
+    iters = np.empty(B, np.int64)
+    change = np.empty(B)
+    bad = np.empty(B, np.int64)
+    with np.errstate(divide="ignore"):
+        lev = np.log(np.ascontiguousarray(ev, dtype=np.float64))
+    logbp.bp_log(lev, _log_tables(graph, cg), sched, n_iter, float(tol), float(damping), maxprod, want_logz,
+                 roots, cg.tree_sched.shape[1] // 2, cg.arrays, int(cg.var_card.max()), beliefs, fbel, log_z,
+                 iters, change, bad)
+    _raise_bad(graph, cg, bad, B)
+    converged = np.ones(B, bool) if roots.shape[0] > 0 else change < tol
+    return BPOutput(beliefs, log_z, iters, change, converged, fbel if factor_beliefs else None)
 
 
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
-           compute_log_z=True, query_idx=None, factor_beliefs=False) -> BPOutput:
+           compute_log_z=True, query_idx=None, factor_beliefs=False, log_space=None) -> BPOutput:
     """Run the BP kernels on a likelihood matrix ``ev`` (B, n_states); low-level, arguments unchecked.
 
     With ``query_idx`` (variable indices) on a tree, only the beliefs of those
     variables are valid: downward messages towards other variables are skipped.
+    Graphs with a factor whose entries span more than float64's range
+    (``cg.lossy``) run in log space (:mod:`fgkin.logbp`), exact on forests;
+    ``log_space=True`` forces that path (tests), False forbids it.
     Raises :class:`EvidenceError` for evidence of probability zero.
     """
     cg = graph.compile()
     G = cg.arrays
     sched, roots = _schedule(cg, schedule)
     exact_tree = roots.shape[0] > 0
+    if log_space or (log_space is None and cg.lossy):
+        return _run_log(graph, cg, ev, sched, roots, 1 if exact_tree else int(max_iter), tol,
+                        0.0 if exact_tree else damping, mode == "max", bool(compute_log_z and mode == "sum"),
+                        factor_beliefs)
     if exact_tree and query_idx is not None:
         key = ("plan", tuple(sorted(query_idx)))
         if key not in cg.cache:
@@ -400,9 +426,6 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
     which warns (:class:`ApproximationWarning`) that its answer is approximate.
     """
     cg = graph.compile()
-    if cg.lossy:
-        warnings.warn(f"{_lossy_text(graph, cg)}: BP's answer is approximate (use method='auto' or 'exact')",
-                      ApproximationWarning, stacklevel=warn_stacklevel)
     out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping, schedule=schedule,
                  compute_log_z=compute_log_z, query_idx=query_idx, factor_beliefs=factor_beliefs)
     conv = out.converged
@@ -417,7 +440,7 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
         warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
                       f"(largest message change {out.max_change.max():.3g} > tol {tol:g})",
                       ConvergenceWarning, stacklevel=warn_stacklevel)
-    exact = bool(cg.is_forest and not cg.lossy and conv.all())
+    exact = bool(cg.is_forest and conv.all())
     marg = Marginals(out.beliefs if batched else out.beliefs[0], _columns(cg, query_idx))
     map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()} if mode == "max" else None
     fb = _split_factor_beliefs(graph, cg, out.factor_beliefs) if out.factor_beliefs is not None else None

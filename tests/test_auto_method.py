@@ -140,18 +140,89 @@ def test_tables_spanning_more_than_float_range_give_exact_answers(make):
         assert abs(res.log_z - 1.386) < 1e-3        # the issue's figure, log 4
 
 
-def test_explicit_bp_on_extreme_tables_warns_and_never_claims_nan_converged():
+def test_explicit_bp_on_extreme_tables_is_exact_on_forests():
+    """method="bp" keeps such tables in log space (fgkin.logbp): the issue's chain gives log 4 and the
+    brute-force marginals and MAP, with no approximation warning."""
     g = extreme_chain()
-    with pytest.warns(fgkin.ApproximationWarning, match="below 1e-308"):
-        with pytest.raises(fgkin.EvidenceError, match="use method='exact'"):
-            fgkin.infer(g, method="bp")
-    g = extreme_grid()
+    log_z, ref = log_brute_force(g)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("error")
         res = fgkin.infer(g, method="bp")
-    assert not res.exact
-    bad = np.isnan(res.log_z) or any(np.isnan(m).any() for m in res.marginals.values())
-    assert not (bad and res.converged)
+        mx = fgkin.infer(g, method="bp", mode="max")
+    assert res.exact and res.method == "bp" and res.converged
+    assert abs(res.log_z - log_z) < 1e-12 and abs(res.log_z - np.log(4.0)) < 1e-12
+    for v in g.variables:
+        np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-14)
+    assert mx.map_state == {"a": 0, "b": 0, "c": 0} or mx.map_state == {"a": 0, "b": 1, "c": 1}
+    # evidence: c = 0 leaves a = 0, b = 0 (weight 1e300 * 1e-300 = 1) against three terms of ~1e-600
+    res = fgkin.infer(g, {"c": 0}, method="bp")
+    log_zc, refc = log_brute_force_evidence(g, {"c": 0})
+    assert abs(res.log_z - log_zc) < 1e-12
+    for v in g.variables:
+        np.testing.assert_allclose(res.marginals[v], refc[v], atol=1e-14)
+
+
+def log_brute_force_evidence(g, evidence):
+    h = g.copy()
+    for v, s in evidence.items():
+        h.add_factor([v], np.eye(g.variables[v].cardinality)[s])
+    return log_brute_force(h)
+
+
+def test_loopy_bp_on_extreme_tables_is_finite_and_honest():
+    """Loopy BP on the issue's 3x3 grid (entries 1e-300..1e300) runs in log space: finite marginals and
+    log Z, an approximation warning, never NaN with converged=True; here it converges to the brute-force
+    answer (one configuration dominates)."""
+    g = extreme_grid()
+    log_z, ref = log_brute_force(g)
+    with pytest.warns(fgkin.ApproximationWarning, match="approximate"):
+        res = fgkin.infer(g, method="bp")
+    assert not res.exact and res.converged and np.isfinite(res.log_z)
+    assert abs(res.log_z - log_z) < 1e-9 * abs(log_z)
+    for v in g.variables:
+        assert np.all(np.isfinite(res.marginals[v]))
+        np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-9)
+
+
+def test_log_space_bp_equals_probability_space_bp_on_normal_tables():
+    """The log-space kernel (forced) against the probability-space kernels on a loopy graph with a
+    ternary factor and on a forest: beliefs, log Z (Bethe / exact), factor beliefs, iterations, for
+    sum and max, damped or not, sequential and flooding, batched evidence."""
+    from fgkin.inference import run_bp
+
+    rng = np.random.default_rng(11)
+    loopy = FactorGraph()
+    for i in range(6):
+        loopy.add_variable(str(i), 3)
+    for a, b in [(0, 1), (1, 2), (2, 0), (2, 3), (3, 4)]:
+        loopy.add_factor([str(a), str(b)], rng.random((3, 3)))
+    loopy.add_factor(["3", "4", "5"], rng.random((3, 3, 3)))
+    tree = FactorGraph()
+    for i in range(5):
+        tree.add_variable(str(i), 2 + i % 3)
+    for a, b in [(0, 1), (1, 2), (1, 3)]:
+        tree.add_factor([str(a), str(b)], rng.random((2 + a % 3, 2 + b % 3)))
+    tree.add_factor(["3", "4"], rng.random((2, 3)) * (rng.random((2, 3)) > 0.3) + np.eye(2, 3))
+    cases = [(loopy, s, m, d) for s in ("sequential", "flooding") for m in ("sum", "max") for d in (0.0, 0.3)]
+    cases += [(tree, "tree", m, 0.0) for m in ("sum", "max")]
+    for g, schedule, mode, damping in cases:
+        ev = rng.random((2, g.compile().n_states))
+        kw = dict(mode=mode, schedule=schedule, damping=damping, factor_beliefs=mode == "sum")
+        a = run_bp(g, ev, **kw)
+        b = run_bp(g, ev, log_space=True, **kw)
+        np.testing.assert_allclose(b.beliefs, a.beliefs, atol=1e-13)
+        np.testing.assert_array_equal(b.iterations, a.iterations)
+        assert b.converged.all() and a.converged.all()
+        if mode == "sum":
+            np.testing.assert_allclose(b.log_z, a.log_z, rtol=1e-13)
+            np.testing.assert_allclose(b.factor_beliefs, a.factor_beliefs, atol=1e-13)
+
+
+def test_log_space_bp_refuses_zero_probability_evidence():
+    g = extreme_chain()
+    g.add_factor(["c"], [1.0, 0.0])
+    with pytest.raises(fgkin.EvidenceError, match="zero probability"):
+        fgkin.infer(g, {"c": 1}, method="bp")
 
 
 def test_nan_beliefs_are_reported_as_not_converged(monkeypatch):
