@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from . import batch_major, kernels, logbp, pair_tree
-from .errors import EvidenceError, ParameterError, TableSizeError
+from .errors import EvidenceError, ModelError, ParameterError, TableSizeError
 from .evidence import evidence_matrix, resolve_name
 from .exact import DEFAULT_MAX_CELLS, EliminationTree, exact_sum
 
@@ -210,7 +210,14 @@ def _check_real(arg, value, low, high, high_open=True):
     return float(value)
 
 
+_DEFAULT_OPTIONS = ("auto", "sum", 1000, 1e-9, 0.0, "auto", DEFAULT_MAX_CELLS)
+_DEFAULT_TYPES = tuple(type(v) for v in _DEFAULT_OPTIONS)
+
+
 def _check_options(method, mode, max_iter, tol, damping, schedule, max_cells):
+    opts = (method, mode, max_iter, tol, damping, schedule, max_cells)
+    if opts == _DEFAULT_OPTIONS and all(type(v) is t for v, t in zip(opts, _DEFAULT_TYPES)):
+        return   # the defaults (most calls): valid; the checks below cost as much as a short chain's BP
     _check_choice("method", method, METHODS)
     _check_choice("mode", mode, MODES)
     _check_choice("schedule", schedule, SCHEDULES)
@@ -589,8 +596,6 @@ def infer(graph, evidence=None, *, method: str = "auto", mode: str = "sum", max_
     TableSizeError
         ``method="exact"`` and a clique exceeds ``max_cells``.
     """
-    from .errors import ModelError
-
     _check_options(method, mode, max_iter, tol, damping, schedule, max_cells)
     if not graph.variables:
         raise ModelError("infer: the graph has no variables")

@@ -6,14 +6,16 @@ factor-to-variable message, its normalisation, each looked up through the
 edge arrays. At small cardinalities (K = 15) that bookkeeping costs as much
 as the arithmetic. On forests whose factors are all unary or pairwise (chains,
 HMMs, the kinematic trees) this kernel instead walks the variables in
-breadth-first order, as a hand-written forward-backward does: unary tables
-are folded into each variable's local potential once, the upward pass sends
-one message per variable to its parent (a dot product or an axpy over the
-pairwise table's contiguous rows), and the downward pass one per variable to
-each child, with the parent's other children's messages multiplied in.
-Messages are normalised to sum 1 and the normalisers summed in log space, so
-log Z is exact and nothing underflows on long chains. Answers equal the
-generic kernel's (same normalisation, same semiring switch ``maxprod``).
+breadth-first order, as a hand-written forward-backward does: the upward pass
+multiplies each variable's evidence, unary tables and its children's messages
+in one pass and sends one message to its parent (a dot product or an axpy
+over the pairwise table's contiguous rows), and the downward pass one per
+variable to each child, with the parent's other children's messages
+multiplied in. Every message's normaliser is summed in log space (upward
+messages are scaled by it where they are used, downward ones normalised to
+sum 1), so log Z is exact and nothing underflows on long chains; a product
+whose message leaves a safe range is normalised first. Answers equal the
+generic kernel's to rounding (same semiring switch ``maxprod``).
 """
 
 from __future__ import annotations
@@ -173,6 +175,25 @@ def _send(tables, toff, src_first, x_in, out, maxprod):
         _send_sum(tables, toff, src_first, x_in, out)
 
 
+#: The upward pass sends each variable's product of evidence and incoming messages unnormalised; when a
+#: message's sum leaves [1/SAFE, SAFE] the product is normalised first and the message sent again, so
+#: nothing loses range (in the common case that saves a pass per variable).
+SAFE = 1e30
+
+
+@njit(inline="always", **JIT)
+def _local(ev, tables, P, v, lo, out):
+    """out = evidence of variable v times its unary tables."""
+    src = ev[lo:lo + out.shape[0]]
+    for k in range(out.shape[0]):
+        out[k] = src[k]
+    for i in range(P.un_ptr[v], P.un_ptr[v + 1]):
+        t = P.un_tab[i]
+        tab = tables[t:t + out.shape[0]]
+        for k in range(out.shape[0]):
+            out[k] *= tab[k]
+
+
 @njit(**JIT)
 def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     """Beliefs (into ``belief``, length n_states) and log Z for one evidence vector.
@@ -182,10 +203,10 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     """
     V = P.order.shape[0]
     S = var_off[V]
-    local = np.empty(S)      # evidence times unary tables
-    acc = np.empty(S)        # local times the children's upward messages, normalised
-    dn = np.empty(S)         # downward message into each variable (ones at roots)
-    up = np.empty(P.upo[V])
+    acc = np.empty(S)        # evidence x unary tables x the children's (normalised) upward messages
+    dn = np.empty(S)         # downward message into each variable, normalised (ones at roots)
+    up = np.empty(P.upo[V])  # upward message of each variable to its parent, unnormalised
+    inv = np.empty(V)        # 1 / the sum of that message
     maxk = 1
     for v in range(V):
         maxk = max(maxk, var_off[v + 1] - var_off[v])
@@ -194,97 +215,83 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     prod_c = 1.0
     log_c = 0.0
     zero = False
-    for v in range(V):
-        lo = var_off[v]
-        hi = var_off[v + 1]
-        loc = local[lo:hi]
-        a = acc[lo:hi]
-        src = ev[lo:hi]
-        u0 = P.un_ptr[v]
-        u1 = P.un_ptr[v + 1]
-        if u1 == u0:
-            for k in range(hi - lo):
-                loc[k] = src[k]
-                a[k] = src[k]
-        else:
-            t = P.un_tab[u0]
-            tab = tables[t:t + hi - lo]
-            for k in range(hi - lo):
-                loc[k] = src[k] * tab[k]
-            for i in range(u0 + 1, u1):
-                t = P.un_tab[i]
-                tab = tables[t:t + hi - lo]
-                for k in range(hi - lo):
-                    loc[k] *= tab[k]
-            for k in range(hi - lo):
-                a[k] = loc[k]
-        if P.parent[v] < 0:
-            dn[lo:hi] = 1.0
     # upward: children before parents
     for i in range(V - 1, -1, -1):
         c = P.order[i]
-        a = acc[var_off[c]:var_off[c + 1]]
-        s = _norm(a)
-        if s > 0.0:
-            prod_c, log_c = accumulate_log(prod_c, log_c, s)
-        else:
-            zero = True
+        lo = var_off[c]
+        a = acc[lo:var_off[c + 1]]
+        _local(ev, tables, P, c, lo, a)
+        for j in range(P.ch_ptr[c], P.ch_ptr[c + 1]):
+            u = P.ch[j]
+            m = up[P.upo[u]:P.upo[u] + a.shape[0]]
+            w = inv[u]
+            for k in range(a.shape[0]):
+                a[k] *= m[k] * w
         p = P.parent[c]
         if p < 0:
+            dn[lo:var_off[c + 1]] = 1.0
+            s = _norm(a)
+            if s > 0.0:
+                prod_c, log_c = accumulate_log(prod_c, log_c, s)
+            else:
+                zero = True
             continue
-        ap = acc[var_off[p]:var_off[p + 1]]
-        Kp = ap.shape[0]
         o = P.upo[c]
-        msg = up[o:o + Kp]
+        msg = up[o:o + var_off[p + 1] - var_off[p]]
         _send(tables, P.ptab[c], P.child_first[c] == 1, a, msg, maxprod)
         s = 0.0
-        for k in range(Kp):
+        for k in range(msg.shape[0]):
             s += msg[k]
+        if not (s > 1.0 / SAFE and s < SAFE):   # out of the safe range (or underflowed to 0): normalise, resend
+            sa = _norm(a)
+            if sa > 0.0:
+                prod_c, log_c = accumulate_log(prod_c, log_c, sa)
+                _send(tables, P.ptab[c], P.child_first[c] == 1, a, msg, maxprod)
+                s = 0.0
+                for k in range(msg.shape[0]):
+                    s += msg[k]
         if s > 0.0:
             prod_c, log_c = accumulate_log(prod_c, log_c, s)
-            inv = 1.0 / s
-            for k in range(Kp):   # normalise the message and multiply it into the parent, one pass
-                m = msg[k] * inv
-                msg[k] = m
-                ap[k] *= m
+            inv[c] = 1.0 / s
         else:
             zero = True
-            ap[:] = 0.0
+            inv[c] = 0.0
     # downward: parents before children
     for i in range(V):
         v = P.order[i]
         lo = var_off[v]
         hi = var_off[v + 1]
         K = hi - lo
-        loc = local[lo:hi]
         dv = dn[lo:hi]
         ex = excl[:K]
         for j in range(P.ch_ptr[v], P.ch_ptr[v + 1]):
             c = P.ch[j]
+            _local(ev, tables, P, v, lo, ex)
             for k in range(K):
-                ex[k] = loc[k] * dv[k]
+                ex[k] *= dv[k]
             for j2 in range(P.ch_ptr[v], P.ch_ptr[v + 1]):
                 if j2 != j:
-                    o2 = P.upo[P.ch[j2]]
-                    m2 = up[o2:o2 + K]
+                    u = P.ch[j2]
+                    m2 = up[P.upo[u]:P.upo[u] + K]
+                    w = inv[u]
                     for k in range(K):
-                        ex[k] *= m2[k]
+                        ex[k] *= m2[k] * w
             s = 0.0
             for k in range(K):
                 s += ex[k]
             if s > 0.0 and (s < 1e-150 or s > 1e150):   # keep the range; the child's message is normalised anyway
-                inv = 1.0 / s
+                r = 1.0 / s
                 for k in range(K):
-                    ex[k] *= inv
+                    ex[k] *= r
             dc = dn[var_off[c]:var_off[c + 1]]
             t = tmp[:dc.shape[0]]   # a scratch target: accumulating into dn itself runs 2-3x slower
             _send(tables, P.ptab[c], P.child_first[c] == 0, ex, t, maxprod)
             s = 0.0
             for k in range(t.shape[0]):
                 s += t[k]
-            inv = 1.0 / s if s > 0.0 else 0.0
+            r = 1.0 / s if s > 0.0 else 0.0
             for k in range(t.shape[0]):
-                dc[k] = t[k] * inv
+                dc[k] = t[k] * r
     bad = -1
     for v in range(V):
         lo = var_off[v]
@@ -298,9 +305,9 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
             bv[k] = b
             s += b
         if s > 0.0:
-            inv = 1.0 / s
+            r = 1.0 / s
             for k in range(hi - lo):
-                bv[k] *= inv
+                bv[k] *= r
         elif bad < 0:
             bad = v
     log_z = np.nan

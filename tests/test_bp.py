@@ -514,3 +514,38 @@ def test_pairwise_tree_fast_path_equals_brute_force(seed, n, zeros):
         assert mx.map_state == best
     for v in g.variables:
         np.testing.assert_allclose(mx.marginals[v], generic.marginals[v], atol=1e-12)
+
+
+@pytest.mark.parametrize("K", [15, 50])
+def test_pairwise_fast_path_equals_generic_kernel_on_long_chains_and_trees(K):
+    """Where brute force cannot go (hundreds of variables, K = 15 and 50: the vectorised loops' remainders,
+    zero entries skipped in the axpys, unnormalised upward products), fgkin.pair_tree equals the generic
+    edge-by-edge kernel: marginals, max-marginals and log Z, also with likelihoods of 1e-200 and 1e200 on
+    many variables (products that leave the safe range are renormalised and resent)."""
+    from fgkin import pair_tree
+
+    rng = np.random.default_rng(K)
+    g = FactorGraph()
+    n = 300
+    for i in range(n):
+        g.add_variable(str(i), K)
+    g.add_factor(["0"], rng.random(K) + 0.1)
+    for i in range(1, n):
+        parent = i - 1 if i % 7 else int(rng.integers(0, i))   # a chain with branches
+        t = rng.random((K, K)) * (rng.random((K, K)) > 0.2) + np.eye(K)
+        g.add_factor([str(parent), str(i)] if i % 2 else [str(i), str(parent)], t if i % 2 else t.T)
+        if i % 11 == 0:
+            g.add_factor([str(i)], rng.random(K) + 0.01)
+    assert pair_tree.plan(g.compile()) is not None
+    scale = {str(i): fgkin.Likelihood((rng.random(K) + 0.01) * (1e-200 if i % 3 else 1e200))
+             for i in range(0, n, 2)}
+    hard = {str(i): int(rng.integers(0, K)) for i in range(5, n, 37)}
+    everyone = list(g.variables)
+    for ev in ({}, hard, scale, {**scale, **hard}):
+        for mode in ("sum", "max"):
+            fast = fgkin.infer(g, ev, mode=mode)
+            generic = fgkin.infer(g, ev, mode=mode, query=everyone)   # the generic kernel (pruned plan)
+            for v in everyone:
+                np.testing.assert_allclose(fast.marginals[v], generic.marginals[v], rtol=1e-9, atol=1e-13)
+            if mode == "sum":
+                assert abs(fast.log_z - generic.log_z) < 1e-9 * max(1.0, abs(generic.log_z))
