@@ -355,18 +355,18 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         sched = cg.cache[key]
     B = ev.shape[0]
     want_logz = bool(compute_log_z and mode == "sum")
-    beliefs = np.empty((B, cg.n_states))
     if exact_tree and B == 1 and query_idx is None and not factor_beliefs:
         if "pair_plan" not in cg.cache:
             cg.cache["pair_plan"] = pair_tree.plan(cg)
         P = cg.cache["pair_plan"]
         if P is not None:
             # one query on a forest of pairwise factors: variable-to-variable messages, little bookkeeping
-            lz, bv = pair_tree.pair_tree(ev[0], P, cg.var_off, cg.tables, cg.log_scale, mode == "max", want_logz,
-                                         beliefs[0])
+            lz, bv, belief = pair_tree.pair_tree(ev[0], P, cg.var_off, cg.tables, cg.log_scale, mode == "max",
+                                                 want_logz)
             if bv >= 0:
                 _raise_bad(graph, cg, np.array([bv]), 1)
-            return BPOutput(beliefs, np.array([lz]), np.ones(1, np.int64), np.zeros(1), np.ones(1, bool), None)
+            return BPOutput(belief[None], np.array([lz]), np.ones(1, np.int64), np.zeros(1), np.ones(1, bool), None)
+    beliefs = np.empty((B, cg.n_states))
     log_z = np.empty(B)
     iters = np.empty(B, np.int64)
     change = np.empty(B)

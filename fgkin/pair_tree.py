@@ -195,11 +195,13 @@ def _local(ev, tables, P, v, lo, out):
 
 
 @njit(**JIT)
-def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
-    """Beliefs (into ``belief``, length n_states) and log Z for one evidence vector.
+def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz):
+    """Beliefs and log Z for one evidence vector ``ev`` (length n_states).
 
-    Returns (log_z, bad): ``bad`` is the first variable whose belief is all
-    zero (evidence of probability zero), or -1; log Z is NaN unless ``want_logz``.
+    Returns (log_z, bad, belief): ``bad`` is the first variable whose belief
+    is all zero (evidence of probability zero), or -1; log Z is NaN unless
+    ``want_logz``; ``belief`` (length n_states) is written over the upward
+    products (one array fewer to allocate and touch).
     """
     V = P.order.shape[0]
     S = var_off[V]
@@ -296,12 +298,11 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
     for v in range(V):
         lo = var_off[v]
         hi = var_off[v + 1]
-        a = acc[lo:hi]
+        bv = acc[lo:hi]
         dv = dn[lo:hi]
-        bv = belief[lo:hi]
         s = 0.0
         for k in range(hi - lo):
-            b = a[k] * dv[k]
+            b = bv[k] * dv[k]
             bv[k] = b
             s += b
         if s > 0.0:
@@ -315,4 +316,4 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
         log_z = log_c + np.log(prod_c)
         for f in range(log_scale.shape[0]):
             log_z += log_scale[f]
-    return log_z, bad
+    return log_z, bad, acc
