@@ -8,6 +8,7 @@ per engine, :func:`infer_bp` or :func:`infer_exact`, each returning one
 
 from __future__ import annotations
 
+import math
 import numbers
 import warnings
 from collections.abc import Mapping
@@ -436,9 +437,13 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
     out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping, schedule=schedule,
                  compute_log_z=compute_log_z, query_idx=query_idx, factor_beliefs=factor_beliefs)
     conv = out.converged
-    nan = np.isnan(out.beliefs.sum(axis=1))   # NaN anywhere in a row makes its sum NaN
-    if compute_log_z and mode == "sum":
-        nan |= np.isnan(out.log_z)
+    if out.beliefs.shape[0] == 1:   # one query: the same test with less numpy machinery
+        nan = np.array([math.isnan(out.beliefs.sum()) or
+                        (compute_log_z and mode == "sum" and math.isnan(out.log_z[0]))])
+    else:
+        nan = np.isnan(out.beliefs.sum(axis=1))   # NaN anywhere in a row makes its sum NaN
+        if compute_log_z and mode == "sum":
+            nan |= np.isnan(out.log_z)
     if nan.any():
         conv = conv & ~nan
         warnings.warn(f"BP produced NaN in {int(nan.sum())} of {nan.size} queries (reported as not converged); "
