@@ -217,7 +217,7 @@ _DEFAULT_TYPES = tuple(type(v) for v in _DEFAULT_OPTIONS)
 
 def _check_options(method, mode, max_iter, tol, damping, schedule, max_cells):
     opts = (method, mode, max_iter, tol, damping, schedule, max_cells)
-    if opts == _DEFAULT_OPTIONS and all(type(v) is t for v, t in zip(opts, _DEFAULT_TYPES)):
+    if all(type(v) is t for v, t in zip(opts, _DEFAULT_TYPES)) and opts == _DEFAULT_OPTIONS:
         return   # the defaults (most calls): valid; the checks below cost as much as a short chain's BP
     _check_choice("method", method, METHODS)
     _check_choice("mode", mode, MODES)
