@@ -18,7 +18,7 @@ from numba import njit, prange
 from ._numba import JIT, PJIT
 from .errors import EvidenceError, ModelError
 
-__all__ = ["ChainResult", "chain_inference"]
+__all__ = ["Chain", "ChainResult", "chain_inference"]
 
 
 @njit(**PJIT)
@@ -111,6 +111,105 @@ class ChainResult:
     log_likelihood: np.ndarray
 
 
+class Chain:
+    """A chain's prior and transition tables, checked once, for repeated inference.
+
+    Building it validates the tables (shapes, finite, non-negative) and keeps
+    contiguous float64 copies; :meth:`infer` then checks only the
+    likelihoods, so a model that runs many inferences on the same chain (a
+    trajectory generator, EM) does not re-read its whole transition tensor on
+    every call. :func:`chain_inference` is ``Chain(prior, transitions).infer(likelihoods)``.
+
+    Parameters
+    ----------
+    prior : array_like of shape (K,)
+        Distribution (or potential) of the first state.
+    transitions : array_like of shape (K, K) or (T-1, K, K)
+        ``transitions[t][i, j]`` is the table between x_t = i and x_t+1 = j,
+        shared by every step when 2-D.
+
+    Attributes
+    ----------
+    prior : ndarray of shape (K,)
+    transitions : ndarray of shape (1, K, K) or (T-1, K, K)
+    shared : bool
+        Whether one table serves every step (then any chain length T >= 1 is accepted).
+    n_states : int
+
+    Raises
+    ------
+    ModelError
+        For a transition tensor that is not (K, K) or (T-1, K, K), a prior of
+        another length, or tables with negative or non-finite entries.
+    """
+
+    def __init__(self, prior, transitions):
+        prior = np.ascontiguousarray(prior, dtype=np.float64)
+        A = np.ascontiguousarray(transitions, dtype=np.float64)
+        shared = A.ndim == 2
+        if shared:
+            A = A[None]
+        if A.ndim != 3 or A.shape[1] != A.shape[2]:
+            raise ModelError(f"transitions must have shape (K, K) or (T-1, K, K), got {np.shape(transitions)}")
+        K = A.shape[1]
+        if prior.shape != (K,):
+            raise ModelError(f"prior has shape {prior.shape}, the transitions have {K} states")
+        for name, arr in (("prior", prior), ("transitions", A)):
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ModelError(f"{name} must be finite and non-negative")
+        self.prior = prior
+        self.transitions = A
+        self.shared = bool(shared)
+        self.n_states = K
+
+    def infer(self, likelihoods) -> ChainResult:
+        """Forward filtering, backward pass and smoothing for a batch of observation sequences.
+
+        Parameters
+        ----------
+        likelihoods : array_like of shape (T, K) or (B, T, K)
+            Likelihood of each step's observation given the state (ones where
+            nothing is observed); T must be one more than the number of
+            per-step tables unless the table is shared.
+
+        Returns
+        -------
+        ChainResult
+            As :func:`chain_inference`.
+
+        Raises
+        ------
+        EvidenceError
+            Likelihoods of the wrong shape, negative or not finite, or
+            observations with zero probability under the chain (the sequence
+            and time step are named).
+        """
+        L = np.asarray(likelihoods, dtype=np.float64)
+        single = L.ndim == 2
+        L = np.ascontiguousarray(L[None] if single else L)
+        K = self.n_states
+        if L.ndim != 3:
+            raise EvidenceError(f"likelihoods must have shape (T, K) or (B, T, K), got {np.shape(likelihoods)}")
+        B, T, KL = L.shape
+        if KL != K:
+            raise ModelError(f"the likelihoods have {KL} states, the chain {K}")
+        if not self.shared and self.transitions.shape[0] != T - 1:
+            raise ModelError(f"transitions must have shape ({K}, {K}) or ({T - 1}, {K}, {K}) for {T} steps, "
+                             f"got {self.transitions.shape}")
+        if not np.all(np.isfinite(L)) or np.any(L < 0):
+            raise EvidenceError("likelihoods must be finite and non-negative")
+        filt, back, smooth = np.empty((B, T, K)), np.empty((B, T, K)), np.empty((B, T, K))
+        ll = np.full(B, -np.inf)
+        bad = np.empty(B, np.int64)
+        _chain_kernel(self.prior, self.transitions, self.shared, L, filt, back, smooth, ll, bad)
+        if np.any(bad >= 0):
+            b = int(np.flatnonzero(bad >= 0)[0])
+            raise EvidenceError(f"sequence {b}: the observations up to time step {bad[b]} have zero probability")
+        if single:
+            return ChainResult(filt[0], back[0], smooth[0], ll[0])
+        return ChainResult(filt, back, smooth, ll)
+
+
 def chain_inference(prior, transitions, likelihoods) -> ChainResult:
     """Forward filtering, backward pass and smoothing on a chain, batched.
 
@@ -131,33 +230,27 @@ def chain_inference(prior, transitions, likelihoods) -> ChainResult:
         ``filtered`` P(x_t | y_1..t), ``backward`` (normalised) P(y_t+1..T | x_t),
         ``smoothed`` P(x_t | y_1..T) and ``log_likelihood`` log P(y_1..T)
         (the log of the chain's partition function under the evidence).
+
+    Raises
+    ------
+    ModelError
+        Tables of inconsistent shapes, negative or not finite.
+    EvidenceError
+        Likelihoods of the wrong shape, negative or not finite, or with zero
+        probability under the chain.
+
+    See Also
+    --------
+    Chain : the same with the tables checked once, for many inferences on one chain.
     """
-    prior = np.ascontiguousarray(prior, dtype=np.float64)
     L = np.asarray(likelihoods, dtype=np.float64)
-    single = L.ndim == 2
-    L = np.ascontiguousarray(L[None] if single else L)
-    if L.ndim != 3:
+    if L.ndim not in (2, 3):
         raise EvidenceError(f"likelihoods must have shape (T, K) or (B, T, K), got {np.shape(likelihoods)}")
-    B, T, K = L.shape
-    A = np.ascontiguousarray(transitions, dtype=np.float64)
-    shared = A.ndim == 2
-    if shared:
-        A = A[None]
-    if prior.shape != (K,):
-        raise ModelError(f"prior has shape {prior.shape}, the likelihoods have {K} states")
-    if A.shape[1:] != (K, K) or (not shared and A.shape[0] != T - 1):
+    A = np.asarray(transitions)
+    K = L.shape[-1]
+    T = L.shape[-2]
+    if A.ndim not in (2, 3) or A.shape[-2:] != (K, K) or (A.ndim == 3 and A.shape[0] != T - 1):
         raise ModelError(f"transitions must have shape ({K}, {K}) or ({T - 1}, {K}, {K}), got {A.shape}")
-    for name, arr in (("prior", prior), ("transitions", A), ("likelihoods", L)):
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-            raise ModelError(f"{name} must be finite and non-negative")
-    filt, back, smooth = np.empty((B, T, K)), np.empty((B, T, K)), np.empty((B, T, K))
-    ll = np.full(B, -np.inf)
-    bad = np.empty(B, np.int64)
-    _chain_kernel(prior, A, shared, L, filt, back, smooth, ll, bad)
-    if np.any(bad >= 0):
-        b = int(np.flatnonzero(bad >= 0)[0])
-        raise EvidenceError(f"sequence {b}: the observations up to time step {bad[b]} have zero probability")
-    res = ChainResult(filt, back, smooth, ll)
-    if single:
-        res = ChainResult(filt[0], back[0], smooth[0], ll[0])
-    return res
+    if np.shape(prior) != (K,):
+        raise ModelError(f"prior has shape {np.shape(prior)}, the likelihoods have {K} states")
+    return Chain(prior, transitions).infer(L)

@@ -65,3 +65,27 @@ def test_chain_errors():
     L = np.array([[1.0, 0.0], [0.0, 1.0]])
     with pytest.raises(EvidenceError, match="sequence 0: .* time step 1 have zero probability"):
         chain_inference(np.ones(2), A, L)
+
+
+def test_prepared_chain_equals_chain_inference_and_checks_once():
+    from fgkin.chain import Chain
+
+    rng = np.random.default_rng(7)
+    K, T = 4, 6
+    prior, A, L = rng.random(K) + 0.1, rng.random((T - 1, K, K)) + 0.05, rng.random((2, T, K)) + 0.01
+    chain = Chain(prior, A)
+    ref = chain_inference(prior, A, L)
+    for a, b in zip((chain.infer(L).smoothed, chain.infer(L[1]).filtered), (ref.smoothed, ref.filtered[1])):
+        np.testing.assert_array_equal(a, b)
+    shared = Chain(prior, A[0])
+    assert shared.infer(L[:, :3]).smoothed.shape == (2, 3, K)   # a shared table serves any length
+    bad = A.copy()
+    bad[2, 1, 1] = np.nan
+    with pytest.raises(fgkin.ModelError, match="transitions must be finite"):
+        Chain(prior, bad)
+    with pytest.raises(fgkin.ModelError, match="prior has shape"):
+        Chain(prior[:2], A)
+    with pytest.raises(fgkin.ModelError, match=r"for 4 steps"):
+        chain.infer(L[:, :4])
+    with pytest.raises(EvidenceError, match="finite and non-negative"):
+        chain.infer(-L)

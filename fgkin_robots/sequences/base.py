@@ -173,13 +173,12 @@ class SequenceLearner(BaseEstimator):
         if mean.shape != (n, self.n_dims_):
             raise RuntimeError(f"{type(self).__name__}._generate returned shape {mean.shape}, "
                                f"expected {(n, self.n_dims_)}")
-        df = pd.DataFrame(mean, columns=list(self.dims_))
+        blocks, names = [phase[:, None], phase[:, None] * self.duration_, mean], ["phase", "t", *self.dims_]
         if g.std is not None:
-            std = np.asarray(g.std, dtype=float)
-            for j, d in enumerate(self.dims_):
-                df[f"{d}_std"] = std[:, j]
-        df.insert(0, "t", phase * self.duration_)
-        df.insert(0, "phase", phase)
+            blocks.append(np.asarray(g.std, dtype=float).reshape(n, self.n_dims_))
+            names += [f"{d}_std" for d in self.dims_]
+        # one float block: a frame built column by column costs more than the inference
+        df = pd.DataFrame(np.hstack(blocks), columns=names)
         return df
 
     def score(self, demos, y=None) -> float:

@@ -13,7 +13,7 @@ variables ``x_1 .. x_T`` over T knots of the phase s = 0..1, with
   ``f(s, x_t, x_t+1)`` (``transition="phase"``, the default), so that a chain
   started away from the mean follows the demonstrations that started near it.
 
-Generation is inference on the unrolled chain (:func:`fgkin.chain_inference`:
+Generation is inference on the unrolled chain (:class:`fgkin.chain.Chain`:
 forward filtering, backward pass, smoothing, in one batched call over the
 generations asked): the decoded posterior mean of every knot and its standard
 deviation, interpolated onto the requested phases. A new start, goal or
@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fgkin import DataError, PopulationCode, bic_n_neurons, chain_inference, count_table, table_from_counts
+from fgkin import DataError, PopulationCode, bic_n_neurons, count_table, table_from_counts
+from fgkin.chain import Chain
 
 from .base import Generated, SequenceLearner
 from .demos import Demonstrations
@@ -121,6 +122,8 @@ class FGTrajectory(SequenceLearner):
         The chain's transition tables per dimension (rows: x_t, columns: x_t+1).
     n_states_ : list of int
         K per dimension (after BIC).
+    chains_ : list of fgkin.chain.Chain or None
+        Each dimension's chain (uniform prior, ``transitions_``), checked once at fit.
 
     Examples
     --------
@@ -196,7 +199,7 @@ class FGTrajectory(SequenceLearner):
         self.phase_code_ = PopulationCode("s", 0.0, 1.0, self.n_phase)
         s_knots = self.phase_code_.encode(self.knots_)          # (T, Ks) evidence on the phase at each knot
         at_knots = demos.resample(self.n_knots) - self._mean_at(self.knots_)[None]   # (N, T, D)
-        self.codes_, self.likelihoods_, self.transitions_, self.n_states_ = [], [], [], []
+        self.codes_, self.likelihoods_, self.transitions_, self.n_states_, self.chains_ = [], [], [], [], []
         first_knot = (self.phase_code_.encode(phase)[:, s_knots[0] > 0].sum(axis=1) > 0)
         for j, name in enumerate(self.dims_):
             v = values[:, j]
@@ -217,7 +220,10 @@ class FGTrajectory(SequenceLearner):
             if self.time_factor == "first":
                 lik[1:] = 1.0
             self.likelihoods_.append(lik)
-            self.transitions_.append(self._learn_transition(code, at_knots[:, :, j], s_knots))
+            trans = self._learn_transition(code, at_knots[:, :, j], s_knots)
+            self.transitions_.append(trans)
+            # the chain's tables checked once here, not on every generation
+            self.chains_.append(None if trans is None else Chain(np.full(k, 1.0 / k), trans))
             self.codes_.append(code)
             self.n_states_.append(k)
 
@@ -312,14 +318,10 @@ class FGTrajectory(SequenceLearner):
 
     def _smooth(self, j, lik):
         """Smoothed marginals (B, T, K) of dimension j for a batch of likelihoods (B, T, K)."""
-        code = self.codes_[j]
-        K = code.cardinality
-        trans = self.transitions_[j]
-        if trans is None:
-            p = lik / lik.sum(axis=2, keepdims=True)
-            return p
-        prior = np.full(K, 1.0 / K)
-        return chain_inference(prior, trans, lik).smoothed
+        chain = self.chains_[j]
+        if chain is None:
+            return lik / lik.sum(axis=2, keepdims=True)
+        return chain.infer(lik).smoothed
 
     def _decode(self, j, marg):
         c = self.codes_[j].centres
