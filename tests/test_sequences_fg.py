@@ -20,7 +20,8 @@ def _wavy(n_demos=5, seed=0, n=300):
             for _ in range(n_demos)]
 
 
-@pytest.mark.parametrize("kw", [{}, {"time_factor": "all"}, {"transition": "shared", "time_factor": "all"}])
+@pytest.mark.parametrize("kw", [{}, {"time_factor": "first"}, {"time_factor": "all"},
+                                {"transition": "shared", "time_factor": "all"}])
 def test_chain_marginals_equal_brute_force_enumeration(kw):
     """Generation is exact inference on the unrolled chain: compare with summing the joint over every state."""
     m = FGTrajectory(n_states=5, n_knots=4, n_phase=4, **kw).fit(_wavy())
@@ -38,9 +39,13 @@ def test_chain_marginals_equal_brute_force_enumeration(kw):
         joint /= joint.sum()
         marg = np.stack([joint.sum(axis=tuple(a for a in range(4) if a != t)) for t in range(4)])
         np.testing.assert_allclose(m._smooth(j, lik[None])[0], marg, atol=1e-12)
-        # the decoded mean at the knots is the posterior mean of the centres (plus the centring mean)
-        out = m._generate_batch(m.knots_, [ev])[0][0, :, j]
-        np.testing.assert_allclose(out, marg @ m.codes_[j].centres + m._mean_at(m.knots_)[:, j], atol=1e-9)
+        # the decoded mean and std at the knots are the posterior's moments over the centres (data units;
+        # the mean plus the centring mean), from the enumerated joint, not from the code's widths
+        mean, std = (a[0, :, j] for a in m._generate_batch(m.knots_, [ev]))
+        c = m.codes_[j].centres
+        mu = marg @ c
+        np.testing.assert_allclose(mean, mu + m._mean_at(m.knots_)[:, j], atol=1e-9)
+        np.testing.assert_allclose(std, np.sqrt(marg @ c ** 2 - mu ** 2), atol=1e-9)
 
 
 def test_learned_tables_are_conditionals():
@@ -93,6 +98,23 @@ def test_std_columns_follow_the_demonstrations_spread():
     assert g["x0_std"].iloc[-1] > 1.8 * g["x0_std"].iloc[5]  # the demos' spread grows 10x; the code blurs it
 
 
+def test_std_band_at_constrained_ends_is_the_demonstrations_spread():
+    """Pick and place starts and ends at the same poses (spread: the sensor noise, 0.06 cm / 0.003 rad): the band
+    there must be of that size, not the spread of the neighbouring phases or a pseudo-count floor over the range."""
+    d, _ = pick_place_demos(7, seed=0, space="task")
+    R = d.resample(200)
+    sd = R.std(axis=0)
+    m = FGTrajectory().fit(d)
+    np.testing.assert_allclose(m.noise_std_, [0.06, 0.06, 0.003], rtol=0.1)   # the demos' sensor noise
+    g = m.generate(200)
+    band = g[["x_std", "y_std", "alpha_std"]].to_numpy()
+    for k in (0, -1):
+        assert np.all(band[k] < 2.5 * sd[k]), (k, band[k], sd[k])
+    assert np.all(band[100] > 0.5 * sd[100])   # and the movement's own spread in the middle is kept
+    old = FGTrajectory(time_factor="first", pseudo_count=1e-3, denoise=False).fit(d).generate(200)
+    assert np.all(old[["x_std", "y_std", "alpha_std"]].to_numpy()[-1] > 5 * sd[-1])   # what it was before
+
+
 def test_generate_batch_matches_one_at_a_time():
     demos = _wavy(5, seed=2)
     m = FGTrajectory(n_states=30).fit(demos)
@@ -113,6 +135,7 @@ def test_bic_chooses_per_dimension():
 @pytest.mark.parametrize("kw, match", [({"transition": "markov"}, "transition"), ({"n_states": 1}, "n_states"),
                                        ({"time_factor": "some"}, "time_factor"),
                                        ({"transition": "none"}, "needs time_factor='all'"),
+                                       ({"pseudo_count": -1.0}, "pseudo_count"),
                                        ({"evidence_std": 0.0}, "evidence_std"), ({"n_knots": 1}, "n_knots")])
 def test_bad_parameters_are_named(kw, match):
     with pytest.raises(DataError, match=match):
@@ -231,3 +254,14 @@ def test_ladder_without_coupling_equals_the_chains_and_coupling_is_a_dependence_
         c.couplings_[k] = [np.ones_like(t) for t in c.couplings_[k]]
     np.testing.assert_allclose(c.generate(20, start=start), fg.generate(20, start=start)[["x0", "x1"]].to_numpy(),
                                atol=1e-6)
+
+
+def test_sensor_noise_estimate_against_known_noise():
+    from fgkin_robots.sequences import Demonstrations
+
+    rng = np.random.default_rng(11)
+    s = np.linspace(0, 1, 400)
+    smooth = [np.column_stack([np.sin(3 * s + 0.1 * k), s ** 2]) for k in range(6)]
+    assert np.all(FGTrajectory._sensor_noise(Demonstrations(smooth)) < 1e-3)   # noise-free: (almost) zero
+    noisy = [a + rng.normal(0, [0.02, 0.005], a.shape) for a in smooth]
+    np.testing.assert_allclose(FGTrajectory._sensor_noise(Demonstrations(noisy)), [0.02, 0.005], rtol=0.1)

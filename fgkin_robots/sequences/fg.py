@@ -69,12 +69,17 @@ class FGTrajectory(SequenceLearner):
         (``"increment"``, see :meth:`_increment_counts`), the same counted
         plainly (``"phase"``), one shared ``f(x_t, x_t+1)``, or none (each knot
         from the time-indexed factor alone).
-    time_factor : {"first", "all"}, default "first"
+    time_factor : {"ends", "first", "all"}, default "ends"
         Where the time-indexed factor ``f(s, x)`` enters the chain: on the
-        first knot only (the chain is then a Markov model whose phase-dependent
-        transitions reproduce the demonstrations' spread), or on every knot
-        (a product with the transitions: more smoothing along the phase, for
-        noisy demonstrations of one path, but start evidence fades sooner).
+        first and last knots (``"ends"``: the demonstrations' values at s = 0
+        and s = 1, so that a movement whose demonstrations share a start or a
+        goal keeps their spread there and the chain is a bridge between them),
+        on the first knot only (``"first"``; in both cases the chain is a
+        Markov model whose phase-dependent transitions reproduce the
+        demonstrations' spread in between), or on every knot (``"all"``, from
+        soft counts with the phase code: a product with the transitions, more
+        smoothing along the phase for noisy demonstrations of one path, but
+        start evidence fades sooner).
     width_factor : float, default 0.7
         Tuning widths of the value codes in units of their neuron spacing.
     margin : float, default 0.1
@@ -83,10 +88,12 @@ class FGTrajectory(SequenceLearner):
     evidence_std : float, default 0.5
         Standard deviation of start / goal / via evidence, in neuron spacings
         of the dimension's code.
-    pseudo_count : float, default 1e-3
+    pseudo_count : float, default 1e-6
         Dirichlet pseudo-count (relative to the largest count) added to the
         time-indexed and shared tables, so that evidence away from every
-        demonstration is unlikely, not impossible.
+        demonstration is unlikely, not impossible. It is a floor under the
+        whole range: a large one (1e-3 holds several percent of the mass with
+        K = 100) widens the reported std far beyond the demonstrations' spread.
     prior_count : float, default 0.05
         Weight (in soft counts) of the Dirichlet prior of each phase-dependent
         transition row: rows the demonstrations barely visited at that phase
@@ -104,6 +111,12 @@ class FGTrajectory(SequenceLearner):
         Code deviations from the demonstrations' pointwise mean.
     n_mean : int, default 1000
         Phase samples of that mean.
+    denoise : bool, default True
+        Estimate white measurement noise on the demonstrations
+        (:meth:`_sensor_noise`, ``noise_std_``) and count the transitions from
+        steps with its share of the spread removed, so that the chain does not
+        take sensor noise for movement variability (a random walk that widens
+        the band along the movement).
     bic_candidates : sequence of int, default (10, 15, 20, 30, 40, 60, 80, 100)
 
     Attributes
@@ -117,7 +130,9 @@ class FGTrajectory(SequenceLearner):
         The demonstrations' pointwise mean (zeros without ``center``).
     likelihoods_ : list of ndarray of shape (T, K_d)
         Message of the time-indexed factor to each knot, per dimension (ones
-        after the first knot with ``time_factor="first"``).
+        on the knots it does not enter).
+    noise_std_ : ndarray of shape (D,)
+        Estimated measurement noise per dimension (zeros without ``denoise``).
     transitions_ : list of ndarray of shape (T-1, K_d, K_d) or (K_d, K_d) or None
         The chain's transition tables per dimension (rows: x_t, columns: x_t+1).
     n_states_ : list of int
@@ -140,10 +155,11 @@ class FGTrajectory(SequenceLearner):
     has_std = True
 
     def __init__(self, n_states: int | str = 100, n_phase: int = 10, n_knots: int = 20,
-                 transition: str = "increment", time_factor: str = "first", width_factor: float = 0.7,
-                 margin: float = 0.1, evidence_std: float = 0.5, pseudo_count: float = 1e-3, prior_count: float = 0.05,
+                 transition: str = "increment", time_factor: str = "ends", width_factor: float = 0.7,
+                 margin: float = 0.1, evidence_std: float = 0.5, pseudo_count: float = 1e-6,
+                 prior_count: float = 0.05,
                  transition_prior: str = "shared", parent_width: float = 12.0, center: bool = True,
-                 n_mean: int = 1000,
+                 n_mean: int = 1000, denoise: bool = True,
                  bic_candidates=(10, 15, 20, 30, 40, 60, 80, 100)):
         self.n_states = n_states
         self.n_phase = n_phase
@@ -159,6 +175,7 @@ class FGTrajectory(SequenceLearner):
         self.parent_width = parent_width
         self.center = center
         self.n_mean = n_mean
+        self.denoise = denoise
         self.bic_candidates = bic_candidates
 
     # ------------------------------------------------------------------ fit
@@ -167,9 +184,9 @@ class FGTrajectory(SequenceLearner):
             raise DataError(f"transition must be one of {_TRANSITIONS}, got {self.transition!r}")
         if self.transition_prior not in ("stay", "shared"):
             raise DataError(f"transition_prior must be 'stay' or 'shared', got {self.transition_prior!r}")
-        if self.time_factor not in ("first", "all"):
-            raise DataError(f"time_factor must be 'first' or 'all', got {self.time_factor!r}")
-        if self.transition == "none" and self.time_factor == "first":
+        if self.time_factor not in ("first", "ends", "all"):
+            raise DataError(f"time_factor must be 'first', 'ends' or 'all', got {self.time_factor!r}")
+        if self.transition == "none" and self.time_factor != "all":
             raise DataError("transition='none' needs time_factor='all' (without transitions only the "
                             "time-indexed factor informs the knots after the first)")
         if not (self.n_states == "bic" or (isinstance(self.n_states, (int, np.integer)) and self.n_states >= 2)):
@@ -196,11 +213,11 @@ class FGTrajectory(SequenceLearner):
         grid = demos.resample(self.n_mean)
         self.mean_ = grid.mean(axis=0) if self.center else np.zeros((self.n_mean, demos.n_dims))
         values = values - self._mean_at(phase)
+        self.noise_std_ = self._sensor_noise(demos) if self.denoise else np.zeros(demos.n_dims)
         self.phase_code_ = PopulationCode("s", 0.0, 1.0, self.n_phase)
         s_knots = self.phase_code_.encode(self.knots_)          # (T, Ks) evidence on the phase at each knot
         at_knots = demos.resample(self.n_knots) - self._mean_at(self.knots_)[None]   # (N, T, D)
         self.codes_, self.likelihoods_, self.transitions_, self.n_states_, self.chains_ = [], [], [], [], []
-        first_knot = (self.phase_code_.encode(phase)[:, s_knots[0] > 0].sum(axis=1) > 0)
         for j, name in enumerate(self.dims_):
             v = values[:, j]
             lo, hi = float(v.min()), float(v.max())
@@ -211,27 +228,73 @@ class FGTrajectory(SequenceLearner):
             else:
                 k = int(self.n_states)
             code = PopulationCode(name, lo, hi, k, width_factor=self.width_factor)
-            # time-indexed factor f(s, x): P(x | s) from soft counts (with time_factor="first" only the
-            # samples that share a phase neuron with the first knot reach its message: count those)
-            use = slice(None) if self.time_factor == "all" else first_knot
-            c_sx = count_table([self.phase_code_, code], {"s": phase[use], name: v[use]})
-            p_x_s = table_from_counts(c_sx, child_axes=[1], pseudo_count=self.pseudo_count * c_sx.max())
-            lik = s_knots @ p_x_s                               # message f(s, x) -> x_t with s_t observed
-            if self.time_factor == "first":
-                lik[1:] = 1.0
+            if self.time_factor == "all":
+                # time-indexed factor f(s, x): P(x | s) from soft counts over every sample, its message
+                # to each knot with the knot's phase observed
+                c_sx = count_table([self.phase_code_, code], {"s": phase, name: v})
+                p_x_s = table_from_counts(c_sx, child_axes=[1], pseudo_count=self.pseudo_count * c_sx.max())
+                lik = s_knots @ p_x_s
+            else:
+                # the same factor where it enters the chain (the first knot, and the last with "ends"), at
+                # exactly the knot's phase: P(x | s_t) from the demonstrations' values at s_t (a phase
+                # neuron's window would mix in the spread of the neighbouring phases)
+                lik = np.ones((self.n_knots, k))
+                for t in (0, self.n_knots - 1) if self.time_factor == "ends" else (0,):
+                    lik[t] = self._knot_density(code, at_knots[:, t, j])
             self.likelihoods_.append(lik)
-            trans = self._learn_transition(code, at_knots[:, :, j], s_knots)
+            trans = self._learn_transition(code, at_knots[:, :, j], s_knots, self.noise_std_[j] ** 2)
             self.transitions_.append(trans)
             # the chain's tables checked once here, not on every generation
             self.chains_.append(None if trans is None else Chain(np.full(k, 1.0 / k), trans))
             self.codes_.append(code)
             self.n_states_.append(k)
 
-    def _learn_transition(self, code, knots_values, s_knots):
-        """Transition tables of one dimension from the demonstrations' consecutive knots (N, T)."""
+    def _knot_density(self, code, x):
+        """P(x) over the neurons from the N demonstrations' values at one knot: soft counts with the
+        code's tuning widened to a kernel density bandwidth (Silverman's rule, 1.06 sd N^-1/5), so
+        that a few demonstrations give a smooth density rather than N spikes one neuron wide."""
+        spacing = (code.high - code.low) / (code.cardinality - 1)
+        h = 1.06 * np.std(x) * len(x) ** -0.2
+        width = np.sqrt((self.width_factor * spacing) ** 2 + h * h) / spacing
+        wide = PopulationCode(code.name, code.low, code.high, code.cardinality, width_factor=width)
+        c = wide.encode(np.clip(x, code.low, code.high)).sum(axis=0)
+        return table_from_counts(c, pseudo_count=self.pseudo_count * c.max())
+
+    @staticmethod
+    def _sensor_noise(demos):
+        """Standard deviation (D,) of white measurement noise on the demonstrations, from their own samples.
+
+        The second differences d_k = y_k+2 - 2 y_k+1 + y_k of a movement sampled finely are
+        nearly zero, while white noise of variance sigma^2 makes consecutive ones
+        anti-correlated, cov(d_k, d_k+1) = -4 sigma^2; so sigma^2 = max(0, -mean(d_k d_k+1)) / 4,
+        pooled over every demonstration (zero for noise-free demonstrations).
+        """
+        num, cnt = np.zeros(demos.n_dims), 0
+        for a in demos:
+            if a.shape[0] >= 4:
+                d2 = np.diff(a, n=2, axis=0)
+                num += np.sum(d2[:-1] * d2[1:], axis=0)
+                cnt += d2.shape[0] - 1
+        return np.sqrt(np.maximum(-num / max(cnt, 1), 0.0) / 4.0)
+
+    def _learn_transition(self, code, knots_values, s_knots, noise_var=0.0):
+        """Transition tables of one dimension from the demonstrations' consecutive knots (N, T).
+
+        With measurement noise of variance ``noise_var``, each demonstrated step holds
+        ``2 noise_var`` of it (the noise of both knots): the steps are shrunk towards the
+        demonstrations' mean step so that their spread is the movement's own, not the noise's.
+        """
         if self.transition == "none":
             return None
-        prev, nxt = knots_values[:, :-1].ravel(), knots_values[:, 1:].ravel()
+        prev = knots_values[:, :-1]
+        step = np.diff(knots_values, axis=1)
+        if noise_var > 0 and knots_values.shape[0] > 1:
+            n = knots_values.shape[0]
+            mean_step = step.mean(axis=0, keepdims=True)
+            spread = np.mean((step - mean_step) ** 2)
+            keep = np.sqrt(max(0.0, 1.0 - 2.0 * noise_var * (n - 1) / n / max(spread, 1e-300)))
+            step = mean_step + keep * (step - mean_step)
+        prev, nxt = prev.ravel(), (prev + step).ravel()
         nxt_code = PopulationCode("next", code.low, code.high, code.cardinality, width_factor=self.width_factor)
         if self.transition == "shared":
             c = count_table([code, nxt_code], {code.name: prev, "next": nxt})
