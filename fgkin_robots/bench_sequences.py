@@ -43,6 +43,9 @@ COLUMNS = ["dataset", "shape", "learner", "fold", "conditioning", "nrmse", "rmse
            "inside_envelope", "fit_s", "generate_s"]
 QUICK_FOLDS = 1          # leave-one-out folds per shape with --quick
 QUICK_SKIP = ("gmr-10", "fg-smooth", "mtrnn")   # the slowest fits (EM; a 160-knot chain; BPTT), not in --quick
+#: Data sets --quick leaves out: the joint-space twin of pick and place (the task-space one stays; ProMP's fit on it
+#: was half of the quick run's time)
+QUICK_SKIP_DATASETS = ("pick-place-joints",)
 PLOT_LEARNERS = ("fg", "mean", "mean-start-fade", "gmr-10", "promp-20", "dmp-25")
 
 
@@ -92,8 +95,8 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     Parameters
     ----------
     quick : bool
-        3 LASA shapes, 1 fold each, without the learners in ``QUICK_SKIP``, fewer learners
-        plotted, no IK execution of pick and place.
+        3 LASA shapes, 1 fold each, without the learners in ``QUICK_SKIP`` and the data sets in
+        ``QUICK_SKIP_DATASETS``, fewer learners plotted, no IK execution of pick and place.
     out : path
         Output folder (created).
     seed : int
@@ -127,7 +130,9 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
         print("anchors gmr / ProMP / DMP not installed (pip install 'fgkin[pbd-bench]'): not run", file=log)
     lspecs = {k: v for k, v in registered_learners().items()
               if (learners is None and not (quick and k in QUICK_SKIP)) or (learners is not None and k in learners)}
-    dspecs = {k: v for k, v in registered_datasets().items() if datasets is None or k in datasets}
+    dspecs = {k: v for k, v in registered_datasets().items()
+              if (datasets is None and not (quick and k in QUICK_SKIP_DATASETS)) or (datasets is not None
+                                                                                   and k in datasets)}
     loaded, skipped = {}, []
     for name in dspecs:
         try:
