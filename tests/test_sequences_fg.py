@@ -265,3 +265,21 @@ def test_sensor_noise_estimate_against_known_noise():
     assert np.all(FGTrajectory._sensor_noise(Demonstrations(smooth)) < 1e-3)   # noise-free: (almost) zero
     noisy = [a + rng.normal(0, [0.02, 0.005], a.shape) for a in smooth]
     np.testing.assert_allclose(FGTrajectory._sensor_noise(Demonstrations(noisy)), [0.02, 0.005], rtol=0.1)
+
+
+def test_knot_density_is_a_kernel_density_with_silvermans_bandwidth():
+    from fgkin import PopulationCode
+
+    x = np.array([-0.3, -0.1, 0.05, 0.2, 0.4])
+    m = FGTrajectory(n_states=400, pseudo_count=0.0)
+    code = PopulationCode("x", -3.0, 3.0, 400, width_factor=m.width_factor)
+    p = m._knot_density(code, x)
+    spacing = 6.0 / 399
+    h = 1.06 * x.std() * 5 ** -0.2
+    mu = p @ code.centres
+    # a mixture of Gaussians of variance h^2 + (tuning width)^2 at the values, closed form
+    np.testing.assert_allclose(mu, x.mean(), atol=1e-4)   # the code cuts tails below 1e-3 of the peak
+    np.testing.assert_allclose(p @ code.centres ** 2 - mu ** 2, x.var() + h ** 2 + (m.width_factor * spacing) ** 2,
+                               rtol=0.02)
+    spiky = FGTrajectory(n_states=400, pseudo_count=0.0, kde=False)._knot_density(code, x)
+    assert spiky.max() > 3 * p.max()

@@ -111,6 +111,13 @@ class FGTrajectory(SequenceLearner):
         Code deviations from the demonstrations' pointwise mean.
     n_mean : int, default 1000
         Phase samples of that mean.
+    kde : bool, default True
+        Count the time-indexed factor with the value code's tuning widened to
+        a kernel density bandwidth for the number of demonstrations
+        (Silverman's rule on their spread about the pointwise mean), so that
+        P(x | s) from a few demonstrations is a smooth density rather than
+        one spike per demonstration (spikes pull the posterior onto single
+        demonstrations instead of averaging them).
     denoise : bool, default True
         Estimate white measurement noise on the demonstrations
         (:meth:`_sensor_noise`, ``noise_std_``) and count the transitions from
@@ -159,7 +166,7 @@ class FGTrajectory(SequenceLearner):
                  margin: float = 0.1, evidence_std: float = 0.5, pseudo_count: float = 1e-6,
                  prior_count: float = 0.05,
                  transition_prior: str = "shared", parent_width: float = 12.0, center: bool = True,
-                 n_mean: int = 1000, denoise: bool = True,
+                 n_mean: int = 1000, denoise: bool = True, kde: bool = True,
                  bic_candidates=(10, 15, 20, 30, 40, 60, 80, 100)):
         self.n_states = n_states
         self.n_phase = n_phase
@@ -176,6 +183,7 @@ class FGTrajectory(SequenceLearner):
         self.center = center
         self.n_mean = n_mean
         self.denoise = denoise
+        self.kde = kde
         self.bic_candidates = bic_candidates
 
     # ------------------------------------------------------------------ fit
@@ -231,7 +239,8 @@ class FGTrajectory(SequenceLearner):
             if self.time_factor == "all":
                 # time-indexed factor f(s, x): P(x | s) from soft counts over every sample, its message
                 # to each knot with the knot's phase observed
-                c_sx = count_table([self.phase_code_, code], {"s": phase, name: v})
+                kde = self._kde_code(code, at_knots[:, :, j], demos.n_demos) if self.kde else code
+                c_sx = count_table([self.phase_code_, kde], {"s": phase, name: v})
                 p_x_s = table_from_counts(c_sx, child_axes=[1], pseudo_count=self.pseudo_count * c_sx.max())
                 lik = s_knots @ p_x_s
             else:
@@ -249,14 +258,19 @@ class FGTrajectory(SequenceLearner):
             self.codes_.append(code)
             self.n_states_.append(k)
 
-    def _knot_density(self, code, x):
-        """P(x) over the neurons from the N demonstrations' values at one knot: soft counts with the
-        code's tuning widened to a kernel density bandwidth (Silverman's rule, 1.06 sd N^-1/5), so
-        that a few demonstrations give a smooth density rather than N spikes one neuron wide."""
+    def _kde_code(self, code, x, n):
+        """The value code with its tuning widened to a kernel density bandwidth for n samples of spread
+        sd(x) about their mean (Silverman's rule, 1.06 sd n^-1/5), x of shape (n, ...)."""
         spacing = (code.high - code.low) / (code.cardinality - 1)
-        h = 1.06 * np.std(x) * len(x) ** -0.2
+        h = 1.06 * float(np.sqrt(np.mean(np.var(x, axis=0)))) * n ** -0.2
         width = np.sqrt((self.width_factor * spacing) ** 2 + h * h) / spacing
-        wide = PopulationCode(code.name, code.low, code.high, code.cardinality, width_factor=width)
+        return PopulationCode(code.name, code.low, code.high, code.cardinality, width_factor=width)
+
+    def _knot_density(self, code, x):
+        """P(x) over the neurons from the N demonstrations' values x at one knot (soft counts with the
+        kernel density code of :meth:`_kde_code` when ``kde``: a few demonstrations give a smooth density
+        rather than N spikes one neuron wide)."""
+        wide = self._kde_code(code, x[:, None], len(x)) if self.kde else code
         c = wide.encode(np.clip(x, code.low, code.high)).sum(axis=0)
         return table_from_counts(c, pseudo_count=self.pseudo_count * c.max())
 
