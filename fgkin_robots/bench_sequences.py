@@ -148,15 +148,19 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
                 continue
             for case in cases:
                 plan.append((dname, spec, case, lname))
-    # warm-up: compile numba kernels and import packages outside the timings
+    # warm-up: compile numba kernels and import packages outside the timings (each learner on the first
+    # loaded data set it runs on)
     first = next(iter(loaded.values()))[0] if loaded else None
-    for lname in lspecs:
-        if first is not None:
+    for lname, lspec in lspecs.items():
+        own = [c[0] for d, c in loaded.items() if lspec.datasets is None or d in lspec.datasets]
+        if own:
             try:
-                get_learner(lname).fit(first.demos).generate(20)
+                get_learner(lname).fit(own[0].demos).generate(20)
             except Exception as e:  # noqa: BLE001 - a learner that cannot run on the first data set is reported below
                 print(f"warm-up of {lname!r} failed: {e}", file=log)
-    setup = None if scheduler is None else partial(_worker_setup, list(lspecs), first)
+    first_name = next(iter(loaded), None)
+    warm = [n for n, sp in lspecs.items() if sp.datasets is None or first_name in sp.datasets]
+    setup = None if scheduler is None else partial(_worker_setup, warm, first)
     per_cell = run_cells(plan, partial(_cell_rows, quick=quick), scheduler, setup=setup, progress=progress,
                          desc="sequences", file=log, name=lambda c: f"{c[0]}/{c[2].shape}/{c[3]}")
     rows = [r for cell_rows in per_cell for r in cell_rows]

@@ -27,10 +27,12 @@ from .datasets import (
 )
 from .demos import Demonstrations, as_demonstrations
 from .fg import FG_SMOOTH, FGTrajectory
+from .fg_velocity import FGVelocityTrajectory
 
 __all__ = ["Demonstrations", "as_demonstrations", "SequenceLearner", "UnsupportedConditioningError",
            "LearnerSpec", "register_learner", "registered_learners", "get_learner", "trajectory_nrmse",
-           "MeanTrajectory", "FGTrajectory", "SequenceCase", "DatasetSpec", "DatasetUnavailableError",
+           "MeanTrajectory", "FGTrajectory", "FGVelocityTrajectory", "SequenceCase", "DatasetSpec",
+           "DatasetUnavailableError",
            "register_dataset", "registered_datasets", "get_dataset", "load_dataset"]
 
 # Registration: one line per learner module (each learner's module registers itself on import).
@@ -43,6 +45,8 @@ register_learner("mean-start-fade", lambda **kw: MeanTrajectory(**{"shift_to_sta
 register_learner("fg", lambda **kw: FGTrajectory(**kw), test_params={"n_states": 15, "n_knots": 10, "n_phase": 8})
 register_learner("fg-smooth", lambda **kw: FGTrajectory(**{**FG_SMOOTH, **kw}),
                  test_params={**FG_SMOOTH, "n_states": 15, "n_knots": 20, "n_phase": 10})
+register_learner("fg-velocity", lambda **kw: FGVelocityTrajectory(**kw), datasets=("rectangle",),
+                 test_params={"n_states": 12, "n_velocity": 5})
 register_learner("drama", lambda **kw: __import__("fgkin_robots.drama.learner", fromlist=["DRAMA"]).DRAMA(**kw),
                  test_params={"dt": 2e-3}, datasets=("figure-eight",))
 register_learner("mtrnn", lambda **kw: _mtrnn(**kw), datasets=("dimitri",),
