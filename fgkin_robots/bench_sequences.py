@@ -42,7 +42,7 @@ __all__ = ["run_sequences", "summarise", "main_suite", "COLUMNS"]
 COLUMNS = ["dataset", "shape", "learner", "fold", "conditioning", "nrmse", "rmse", "dtw", "frechet",
            "inside_envelope", "fit_s", "generate_s"]
 QUICK_FOLDS = 1          # leave-one-out folds per shape with --quick
-QUICK_SKIP = ("gmr-10", "fg-smooth", "mtrnn")   # the slowest fits (EM; a 160-knot chain; BPTT), not in --quick
+QUICK_SKIP = ("gmr-10", "fg-smooth", "fg-velocity", "mtrnn")   # the slowest fits (EM; 160-knot chains; BPTT)
 #: Data sets --quick leaves out: the joint-space twin of pick and place (the task-space one stays; ProMP's fit on it
 #: was half of the quick run's time)
 QUICK_SKIP_DATASETS = ("pick-place-joints",)
