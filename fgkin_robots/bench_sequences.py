@@ -42,7 +42,10 @@ __all__ = ["run_sequences", "summarise", "main_suite", "COLUMNS"]
 COLUMNS = ["dataset", "shape", "learner", "fold", "conditioning", "nrmse", "rmse", "dtw", "frechet",
            "inside_envelope", "fit_s", "generate_s"]
 QUICK_FOLDS = 1          # leave-one-out folds per shape with --quick
-QUICK_SKIP = ("gmr-10", "fg-smooth", "mtrnn")   # the slowest fits (EM; a 160-knot chain; BPTT), not in --quick
+QUICK_SKIP = ("gmr-10", "fg-smooth", "fg-velocity", "mtrnn")   # the slowest fits (EM; 160-knot chains; BPTT)
+#: Data sets --quick leaves out: the joint-space twin of pick and place (the task-space one stays; ProMP's fit on it
+#: was half of the quick run's time)
+QUICK_SKIP_DATASETS = ("pick-place-joints",)
 PLOT_LEARNERS = ("fg", "mean", "mean-start-fade", "gmr-10", "promp-20", "dmp-25")
 
 
@@ -92,8 +95,8 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     Parameters
     ----------
     quick : bool
-        3 LASA shapes, 1 fold each, without the learners in ``QUICK_SKIP``, fewer learners
-        plotted, no IK execution of pick and place.
+        3 LASA shapes, 1 fold each, without the learners in ``QUICK_SKIP`` and the data sets in
+        ``QUICK_SKIP_DATASETS``, fewer learners plotted, no IK execution of pick and place.
     out : path
         Output folder (created).
     seed : int
@@ -127,7 +130,9 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
         print("anchors gmr / ProMP / DMP not installed (pip install 'fgkin[pbd-bench]'): not run", file=log)
     lspecs = {k: v for k, v in registered_learners().items()
               if (learners is None and not (quick and k in QUICK_SKIP)) or (learners is not None and k in learners)}
-    dspecs = {k: v for k, v in registered_datasets().items() if datasets is None or k in datasets}
+    dspecs = {k: v for k, v in registered_datasets().items()
+              if (datasets is None and not (quick and k in QUICK_SKIP_DATASETS)) or (datasets is not None
+                                                                                   and k in datasets)}
     loaded, skipped = {}, []
     for name in dspecs:
         try:
@@ -143,15 +148,19 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
                 continue
             for case in cases:
                 plan.append((dname, spec, case, lname))
-    # warm-up: compile numba kernels and import packages outside the timings
+    # warm-up: compile numba kernels and import packages outside the timings (each learner on the first
+    # loaded data set it runs on)
     first = next(iter(loaded.values()))[0] if loaded else None
-    for lname in lspecs:
-        if first is not None:
+    for lname, lspec in lspecs.items():
+        own = [c[0] for d, c in loaded.items() if lspec.datasets is None or d in lspec.datasets]
+        if own:
             try:
-                get_learner(lname).fit(first.demos).generate(20)
+                get_learner(lname).fit(own[0].demos).generate(20)
             except Exception as e:  # noqa: BLE001 - a learner that cannot run on the first data set is reported below
                 print(f"warm-up of {lname!r} failed: {e}", file=log)
-    setup = None if scheduler is None else partial(_worker_setup, list(lspecs), first)
+    first_name = next(iter(loaded), None)
+    warm = [n for n, sp in lspecs.items() if sp.datasets is None or first_name in sp.datasets]
+    setup = None if scheduler is None else partial(_worker_setup, warm, first)
     per_cell = run_cells(plan, partial(_cell_rows, quick=quick), scheduler, setup=setup, progress=progress,
                          desc="sequences", file=log, name=lambda c: f"{c[0]}/{c[2].shape}/{c[3]}")
     rows = [r for cell_rows in per_cell for r in cell_rows]
