@@ -3,25 +3,39 @@ same network in PyTorch (CPU, autograd), side by side in one run.
 
 Epoch = loss and gradient of the open-loop l = 5 step-ahead training loss (Fig. 11A) over all 9
 sequences (40 fast / 20 slow units, 110 coded inputs and outputs, neck angles environment-given),
-plus one Adam update. Every implementation is first checked to give the same loss and gradient as
-the numba kernel (relative difference printed). Two PyTorch versions:
+plus one Adam update, all in float64. Every implementation is first checked to give the same loss
+and gradient as the numba kernel (relative difference printed). Three PyTorch versions, all batched
+over the 9 sequences (padded to the longest, masked):
 
 - ``torch step loop``: the straightforward port, time steps and the l - 1 branch steps in Python
-  loops, batched over the 9 sequences;
-- ``torch vectorised``: the teacher-forced chain batched over sequences, then every branch of all
-  sequences advanced together (l - 1 batched steps) -- the fastest way we found to write it.
+  loops;
+- ``torch vectorised``: the teacher-forced chain in a Python loop, then every branch of all
+  sequences advanced together (l - 1 batched steps);
+- ``torch hoisted``: as ``vectorised``, with the input and output layers of the teacher-forced chain
+  taken out of the time loop (one matrix product each over all time steps; the loop keeps only the
+  recurrence) -- the fastest formulation we found.
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_mtrnn.py [--repeat 7]
+The implementations are timed in turn, round after round (paired under the same machine load);
+the table gives medians of the wall-clock time and, with one thread, of the process CPU time (less
+distorted by other processes on a shared machine). The speed-up is against each, and the last line
+against the fastest PyTorch formulation.
 
-Needs the ``[bench]`` extra (torch). Times are medians; the first numba call (compilation, or
-loading numba's cache) is reported apart.
+    python benchmarks/bench_mtrnn.py [--repeat 7] [--threads 1 2]
+
+Each thread count runs in its own process, with BLAS (numpy/numba and PyTorch's) and PyTorch's
+intra-op pool pinned to it. Needs the ``[bench]`` extra (torch). The first numba call (compilation,
+or loading numba's cache) is reported apart.
 """
 
 import argparse
 import os
+import subprocess
+import sys
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+if __name__ == "__main__" and "--worker" in sys.argv:  # pin BLAS before numpy loads it
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = sys.argv[sys.argv.index("--worker") + 1]
 
 import numpy as np  # noqa: E402
 
@@ -129,40 +143,69 @@ class TorchMTRNN:
             total = total + ((self.X[:, rows_out] * (self.logX[:, rows_out] - L.flatten(-2))).sum(-1) * valid).sum()
         return total
 
+    def loss_hoisted(self):
+        t = self.t
+        p, nf, ns = self.params, self.lay.n_fast, self.lay.n_slow
+        u, c = self._init_state()
+        Tm = self.X.shape[1]
+        # the chain's input drive (Win x + b) / tau for every step at once; the loop keeps the recurrence
+        xin = (t.nn.functional.pad(self.X[:, :-1] @ p["Win"].T, (0, ns)) + p["b"]) / self.tau
+        decay, Wt = 1 - 1 / self.tau, p["W"].T / self.tau
+        us, cs = [], []
+        for s in range(Tm - 1):
+            u = decay * u + c @ Wt + xin[:, s]
+            c = 1.7159 * t.tanh(0.667 * u)
+            us.append(u), cs.append(c)
+        U, C = t.stack(us, 1), t.stack(cs, 1)
+        L = t.log_softmax((C[..., :nf] @ p["Wout"].T + p["bout"]).unflatten(-1, (self.lay.n_dims,
+                                                                                self.lay.n_reference)), -1)
+        total = ((self.X[:, 1:] * (self.logX[:, 1:] - L.flatten(-2))).sum(-1) * self.mask[:, 1:]).sum()
+        idx = t.arange(Tm - 1)
+        for k in range(2, self.horizon + 1):
+            rows_in = (idx + k - 1).clamp(max=Tm - 1)
+            rows_out = (idx + k).clamp(max=Tm - 1)
+            valid = (idx + k <= Tm - 1).double()[None] * self.mask[:, rows_out]
+            U, C, L = self._step(U, C, self._feedback(L, self.X[:, rows_in]))
+            total = total + ((self.X[:, rows_out] * (self.logX[:, rows_out] - L.flatten(-2))).sum(-1) * valid).sum()
+        return total
+
+    def _loss(self, which):
+        return {"loop": self.loss_loop, "vec": self.loss_vectorised, "hoist": self.loss_hoisted}[which]()
+
     def epoch(self, which):
         self.opt.zero_grad()
-        value = self.loss_loop() if which == "loop" else self.loss_vectorised()
+        value = self._loss(which)
         value.backward()
         self.opt.step()
-        return float(value)
+        return float(value.detach())
 
     def loss_and_grad(self, which):
         for v in self.params.values():
             v.grad = None
-        value = self.loss_loop() if which == "loop" else self.loss_vectorised()
+        value = self._loss(which)
         value.backward()
         g = np.concatenate([self.params[k].grad.numpy().ravel() for k in self.lay.shapes])
-        return float(value), g
+        return float(value.detach()), g
 
 
-def median_time(fn, repeat):
-    out = []
+def timed_rounds(fns, repeat):
+    """Wall and CPU seconds of every function, called in turn ``repeat`` times: medians."""
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return float(np.median(out))
+        for k, fn in fns.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            cpu[k].append(time.process_time() - c0)
+            wall[k].append(time.perf_counter() - w0)
+    return {k: float(np.median(v)) for k, v in wall.items()}, {k: float(np.median(v)) for k, v in cpu.items()}
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
-    ap.add_argument("--horizon", type=int, default=5)
-    args = ap.parse_args(argv)
+def run(threads, repeat, horizon, loop):
     import torch
 
-    torch.set_num_threads(1)
-    demos, lay, theta, tau, closed, logX, nodes = setup(args.horizon)
+    torch.set_num_threads(threads)
+    demos, lay, theta, tau, closed, logX, nodes = setup(horizon)
     batch = make_batch(lay, logX, nodes, closed)
     t0 = time.perf_counter()
     value, g = loss_and_grad(lay, theta, tau, coding.SIGMA, batch)
@@ -179,21 +222,49 @@ def main(argv=None):
         v[:] = 0.999 * v + 0.001 * gr * gr
         th[:] -= 1e-3 * (m / (1 - 0.9 ** state["step"])) / (np.sqrt(v / (1 - 0.999 ** state["step"])) + 1e-8)
 
-    t_numba = median_time(numba_epoch, args.repeat)
-    rows = [("numba BPTT", t_numba, 0.0, 0.0)]
-    for which, label in (("loop", "torch step loop"), ("vec", "torch vectorised")):
-        tm = TorchMTRNN(torch, lay, theta, tau, closed, logX, demos.lengths, args.horizon)
+    labels = {"loop": "torch step loop", "vec": "torch vectorised", "hoist": "torch hoisted"}
+    kinds = (["loop"] if loop else []) + ["vec", "hoist"]
+    fns, diffs = {"numba": numba_epoch}, {"numba": (0.0, 0.0)}
+    for which in kinds:
+        tm = TorchMTRNN(torch, lay, theta, tau, closed, logX, demos.lengths, horizon)
         tv, tg = tm.loss_and_grad(which)
-        rel_v = abs(tv - value) / abs(value)
-        rel_g = float(np.linalg.norm(tg - g) / np.linalg.norm(g))
-        rows.append((label, median_time(lambda: tm.epoch(which), args.repeat), rel_v, rel_g))
-    print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {args.horizon}, {batch.n_nodes} network "
-          f"states, {theta.size} parameters; torch {torch.__version__}, 1 thread; median of {args.repeat}")
+        diffs[which] = (abs(tv - value) / abs(value), float(np.linalg.norm(tg - g) / np.linalg.norm(g)))
+        fns[which] = (lambda tm=tm, which=which: tm.epoch(which))
+    wall, cpu = timed_rounds(fns, repeat)
+    print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {horizon}, {batch.n_nodes} network "
+          f"states, {theta.size} parameters, float64; torch {torch.__version__}, {threads} thread(s) "
+          f"(BLAS and torch); median of {repeat} paired rounds")
     print(f"numba first call (compile or cache load) {first:.2f} s; import {IMPORT_S:.2f} s\n")
-    print(f"{'implementation':<18} {'epoch (ms)':>11} {'numba speed-up':>15} {'loss rel. diff':>15} "
+    cpu_head = f" {'CPU (ms)':>9} {'CPU speed-up':>13}" if threads == 1 else ""
+    print(f"{'implementation':<18} {'wall (ms)':>10} {'speed-up':>9}{cpu_head} {'loss rel. diff':>15} "
           f"{'grad rel. diff':>15}")
-    for label, t, rv, rg in rows:
-        print(f"{label:<18} {1e3 * t:>11.1f} {t / t_numba:>14.1f}x {rv:>15.1e} {rg:>15.1e}")
+    for k in fns:
+        rv, rg = diffs[k]
+        cpu_col = f" {1e3 * cpu[k]:>9.1f} {cpu[k] / cpu['numba']:>12.1f}x" if threads == 1 else ""
+        print(f"{labels.get(k, 'numba BPTT'):<18} {1e3 * wall[k]:>10.1f} {wall[k] / wall['numba']:>8.1f}x{cpu_col} "
+              f"{rv:>15.1e} {rg:>15.1e}")
+    best = min(kinds, key=lambda k: wall[k])
+    extra = f", CPU time {cpu[min(kinds, key=lambda k: cpu[k])] / cpu['numba']:.1f}x" if threads == 1 else ""
+    print(f"\nnumba against the fastest PyTorch formulation ({labels[best]}): {wall[best] / wall['numba']:.1f}x "
+          f"wall{extra} (bar 5x)")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--horizon", type=int, default=5)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--no-loop", action="store_true", help="skip the slow step-by-step PyTorch port")
+    ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker is not None:
+        run(args.worker, args.repeat, args.horizon, not args.no_loop)
+        return
+    for n in args.threads:
+        cmd = [sys.executable, __file__, "--worker", str(n), "--repeat", str(args.repeat), "--horizon",
+               str(args.horizon)] + (["--no-loop"] if args.no_loop else [])
+        subprocess.run(cmd, check=True)
+        print()
 
 
 if __name__ == "__main__":

@@ -109,7 +109,7 @@ def test_numba_forward_matches_numpy_twin(mode):
     if mode == "closed":
         # the generated codes, node by node
         outs = numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, z[0], closed, p["u0"][0], mode)[1]
-        np.testing.assert_allclose(np.exp(b.LOGY[1:len(z[0])]), np.array(outs), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(np.exp(b.LOGY[b.rows[1:len(z[0])]]), np.array(outs), rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("mode", ["open", "closed"])

@@ -15,13 +15,29 @@ space as ``sum x (log x - log_softmax(a))``.
 Open-loop training with ``l``-step-ahead prediction (Fig. 11A) is a teacher-forced
 main chain with a branch of ``l - 1`` fed-back steps hanging off every state;
 closed-loop generation is a single chain from the root; both are just node
-tables (see :mod:`fgkin_robots.mtrnn.network`). Parents precede children, so the forward pass
-runs over the nodes in order and the backward pass in reverse order.
+tables (see :mod:`fgkin_robots.mtrnn.network`).
+
+**Schedule.** The rows are sorted into *waves* and *groups*
+(:func:`fgkin_robots.mtrnn.network.schedule`): a wave is every node with the same
+number of fed-back steps behind it (open-loop training: the teacher-forced chains,
+then the first, second, ... branch step of every state), a group the nodes of a wave
+at the same step. All nodes of a group advance together by one matrix product
+``C_parent @ W.T`` (the 9 sequences' states at one time step; a whole branch step
+in one product); the input products ``XIN @ Win.T`` and the output products
+``C_fast @ Wout.T`` of a whole wave are one matrix product each (by BLAS), since
+the inputs of a wave read only the outputs of earlier waves. The backward pass walks
+waves and groups in reverse with the transposed products; the weight gradients are
+sums of outer products over all nodes, one matrix product each at the end. The
+exponentials (softmax, tanh, re-encoding) run over whole blocks through
+:func:`exp_block`, a branch-free exponential the compiler vectorises.
 
 Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 ``W`` (N, N) context -> context, ``Win`` (nf, I) input -> fast, ``b`` (N,),
 ``Wout`` (I, nf) fast -> output, ``bout`` (I,), ``u0`` (S, ns) learned slow
-initial states, ``tau`` (N,) time constants.
+initial states, ``tau`` (N,) time constants. Per node (rows in schedule order):
+``U``, ``C`` (n, N) potentials and activations, ``CP`` (n, N) the parent's
+activations, ``CF`` (n, nf) the fast activations, ``DX`` (n, nf) the input drive ``Win @ x``,
+``XIN``, ``LOGY``, ``Y`` (n, I).
 """
 
 from __future__ import annotations
@@ -31,159 +47,323 @@ from numba import njit
 
 from fgkin._numba import JIT
 
-__all__ = ["forward", "backward", "A_OUT", "A_IN"]
+__all__ = ["forward", "backward", "A_OUT", "A_IN", "exp_block"]
 
 A_OUT = 1.7159  # activation 1.7159 tanh(0.667 u)
 A_IN = 0.667
 
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 split in two (fdlibm): k * _LN2_HI is exact for |k| < 2**11
+_LN2_LO = 1.90821492927058770002e-10
+_EXP_MIN = -708.0  # exp(-708) = 3.3e-308, the smallest power we build from exponent bits
+
 
 @njit(**JIT)
-def _reencode(y_p, xin, d0, K, refs, sigma):
-    """xin[d0:d0+K] = softmax code of the expectation of y_p[d0:d0+K]."""
-    v = 0.0
-    for j in range(K):
-        v += y_p[d0 + j] * refs[j]
-    m = -1e300
-    for j in range(K):
-        a = -(refs[j] - v) * (refs[j] - v) / sigma
-        xin[d0 + j] = a
-        if a > m:
-            m = a
-    s = 0.0
-    for j in range(K):
-        e = np.exp(xin[d0 + j] - m)
-        xin[d0 + j] = e
-        s += e
-    for j in range(K):
-        xin[d0 + j] /= s
-    return v
+def exp_block(z, bits):
+    """``z[:] = exp(z[:])`` for a 1-d contiguous ``z`` with every entry <= 0 (``bits``: int64 scratch,
+    at least as long).
+
+    Range reduction ``x = k ln 2 + r`` (|r| <= ln 2 / 2), a degree-13 Taylor polynomial for ``exp(r)``
+    (truncation error below 5e-18 relative) and ``2**k`` assembled in the exponent bits: relative error
+    a few 1e-16, like the C library's ``exp``, but written without branches or calls, so that the
+    loop runs in SIMD registers. Arguments below -708 give 3.3e-308 instead of a smaller number (all
+    callers normalise by a sum that includes exp(0) = 1, or compute tanh from it).
+    """
+    n = z.shape[0]
+    for i in range(n):
+        x = z[i]
+        x = x if x > _EXP_MIN else _EXP_MIN
+        k = np.floor(x * _LOG2E + 0.5)
+        r = (x - k * _LN2_HI) - k * _LN2_LO
+        p = 1.0 / 6227020800.0
+        p = p * r + 1.0 / 479001600.0
+        p = p * r + 1.0 / 39916800.0
+        p = p * r + 1.0 / 3628800.0
+        p = p * r + 1.0 / 362880.0
+        p = p * r + 1.0 / 40320.0
+        p = p * r + 1.0 / 5040.0
+        p = p * r + 1.0 / 720.0
+        p = p * r + 1.0 / 120.0
+        p = p * r + 1.0 / 24.0
+        p = p * r + 1.0 / 6.0
+        p = p * r + 0.5
+        p = p * r + 1.0
+        p = p * r + 1.0
+        z[i] = p
+        bits[i] = (np.int64(k) + 1023) << 52
+    scale = bits[:n].view(np.float64)
+    for i in range(n):
+        z[i] *= scale[i]
+
+
+@njit(**JIT)
+def _activate(U, C, bits):
+    """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, tanh(|x|) = (1 - e) / (1 + e), e = exp(-2 |x|)."""
+    n = U.shape[0]
+    for i in range(n):
+        C[i] = -2.0 * A_IN * abs(U[i])
+    exp_block(C, bits)
+    for i in range(n):
+        e = C[i]
+        th = A_OUT * (1.0 - e) / (1.0 + e)
+        C[i] = th if U[i] >= 0.0 else -th
+
+
+@njit(**JIT)
+def _log_softmax_rows(LOGY, Y, D, K, bits):
+    """Each K-group of the logits block LOGY (rows, D * K) becomes its log-softmax; Y its softmax.
+
+    The exponentials are taken of the logits minus their row's maximum when the row spans less than
+    700 (then no group underflows), else minus each group's maximum.
+    """
+    rows, n_in = LOGY.shape
+    for r in range(rows):
+        lo = LOGY[r, 0]
+        hi = LOGY[r, 0]
+        for i in range(n_in):
+            lo = min(lo, LOGY[r, i])
+            hi = max(hi, LOGY[r, i])
+        if hi - lo < 700.0:
+            for i in range(n_in):
+                LOGY[r, i] -= hi
+                Y[r, i] = LOGY[r, i]
+        else:
+            for d in range(D):
+                d0 = d * K
+                m = LOGY[r, d0]
+                for j in range(1, K):
+                    m = max(m, LOGY[r, d0 + j])
+                for j in range(K):
+                    LOGY[r, d0 + j] -= m
+                    Y[r, d0 + j] = LOGY[r, d0 + j]
+    exp_block(Y.reshape(-1), bits)
+    for r in range(rows):
+        for d in range(D):
+            d0 = d * K
+            s = 0.0
+            for j in range(K):
+                s += Y[r, d0 + j]
+            ls = np.log(s)
+            inv = 1.0 / s
+            for j in range(K):
+                LOGY[r, d0 + j] -= ls
+                Y[r, d0 + j] *= inv
+
+
+@njit(**JIT)
+def _encode_input(n, p, r, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
+    """Fill XIN[n]: the demonstration row r, or for fed-back closed dimensions the softmax code of the
+    expectation of the parent's output Y[p] (inverse softmax transform, then softmax transform)."""
+    n_in = D * K
+    if not fb[n]:
+        for j in range(n_in):
+            XIN[n, j] = X[r, j]
+        return
+    row = XIN[n]
+    for d in range(D):
+        d0 = d * K
+        if closed[d]:
+            v = 0.0
+            for j in range(K):
+                v += Y[p, d0 + j] * refs[j]
+            # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only if that
+            # bound could underflow
+            for j in range(K):
+                row[d0 + j] = -(refs[j] - v) * (refs[j] - v) / sigma
+            if 4.0 / sigma > 700.0:
+                m = row[d0]
+                for j in range(1, K):
+                    m = max(m, row[d0 + j])
+                for j in range(K):
+                    row[d0 + j] -= m
+        else:
+            for j in range(K):
+                row[d0 + j] = logX[r, d0 + j]
+    exp_block(row, bits)
+    for d in range(D):
+        if closed[d]:
+            d0 = d * K
+            s = 0.0
+            for j in range(K):
+                s += row[d0 + j]
+            inv = 1.0 / s
+            for j in range(K):
+                row[d0 + j] *= inv
 
 
 @njit(**JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-            parent, in_row, fb, tgt, seq, closed, U, C, XIN, LOGY, Y):
-    """Run every node; fill U, C (n_nodes, N), XIN, LOGY, Y = exp(LOGY) (n_nodes, I); return the summed KL loss."""
-    n_nodes = parent.shape[0]
+            parent, in_row, fb, tgt, seq, closed, waves, groups, U, C, CP, CF, DX, XIN, LOGY, Y):
+    """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), XIN, LOGY, Y; return the
+    summed KL loss."""
     N = W.shape[0]
     n_in = D * K
+    n_waves = waves.shape[0] - 1
+    max_w, max_g = 1, 1
+    for w in range(n_waves):
+        max_w = max(max_w, groups[waves[w + 1]] - groups[waves[w]])
+    for g in range(groups.shape[0] - 1):
+        max_g = max(max_g, groups[g + 1] - groups[g])
+    drive = np.empty((max_g, N))
+    bits = np.empty(max_w * max(N, n_in), np.int64)
+    decay = 1.0 - 1.0 / tau
+    itau = 1.0 / tau
+    WT, WinT, WoutT = W.T, Win.T, Wout.T
     loss = 0.0
-    acc = np.empty(N)
-    for n in range(n_nodes):
-        p = parent[n]
-        if p < 0:
-            for i in range(nf):
-                U[n, i] = 0.0
-            for i in range(nf, N):
-                U[n, i] = u0[seq[n], i - nf]
-            for i in range(N):
-                C[n, i] = A_OUT * np.tanh(A_IN * U[n, i])
-            continue
-        r = in_row[n]
-        for d in range(D):
-            d0 = d * K
-            if fb[n] and closed[d]:
-                _reencode(Y[p], XIN[n], d0, K, refs, sigma)
+    for w in range(n_waves):
+        g0, g1 = waves[w], waves[w + 1]
+        r0, r1 = groups[g0], groups[g1]
+        # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
+        for n in range(r0, r1):
+            p = parent[n]
+            if p < 0:
+                for i in range(n_in):
+                    XIN[n, i] = 0.0
             else:
-                for j in range(K):
-                    XIN[n, d0 + j] = X[r, d0 + j]
-        # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau
-        for i in range(N):
-            s = b[i]
-            for j in range(N):
-                s += W[i, j] * C[p, j]
-            acc[i] = s
-        for i in range(nf):
-            s = 0.0
-            for j in range(n_in):
-                s += Win[i, j] * XIN[n, j]
-            acc[i] += s
-        for i in range(N):
-            U[n, i] = (1.0 - 1.0 / tau[i]) * U[p, i] + acc[i] / tau[i]
-            C[n, i] = A_OUT * np.tanh(A_IN * U[n, i])
+                _encode_input(n, p, in_row[n], X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
+        np.dot(XIN[r0:r1], WinT, DX[r0:r1])
+        for g in range(g0, g1):
+            a, e = groups[g], groups[g + 1]
+            if parent[a] < 0:
+                # the roots: fast units 0, slow units the sequence's learned initial state
+                for n in range(a, e):
+                    for i in range(nf):
+                        U[n, i] = 0.0
+                    for i in range(nf, N):
+                        U[n, i] = u0[seq[n], i - nf]
+                    for i in range(N):
+                        CP[n, i] = 0.0
+            else:
+                B = e - a
+                for n in range(a, e):
+                    p = parent[n]
+                    for i in range(N):
+                        CP[n, i] = C[p, i]
+                # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau
+                np.dot(CP[a:e], WT, drive[:B])
+                for q in range(B):
+                    n = a + q
+                    p = parent[n]
+                    for i in range(nf):
+                        U[n, i] = decay[i] * U[p, i] + itau[i] * (drive[q, i] + DX[n, i] + b[i])
+                    for i in range(nf, N):
+                        U[n, i] = decay[i] * U[p, i] + itau[i] * (drive[q, i] + b[i])
+            _activate(U[a:e].reshape(-1), C[a:e].reshape(-1), bits)
         # Eqs. 6-7: a softmax per dimension over the fast units, kept as log-softmax
-        for i in range(n_in):
-            s = bout[i]
-            for j in range(nf):
-                s += Wout[i, j] * C[n, j]
-            LOGY[n, i] = s
-        for d in range(D):
-            d0 = d * K
-            m = -1e300
-            for j in range(K):
-                if LOGY[n, d0 + j] > m:
-                    m = LOGY[n, d0 + j]
-            s = 0.0
-            for j in range(K):
-                e = np.exp(LOGY[n, d0 + j] - m)
-                Y[n, d0 + j] = e
-                s += e
-            lse = m + np.log(s)
-            for j in range(K):
-                LOGY[n, d0 + j] -= lse
-                Y[n, d0 + j] /= s
-        t = tgt[n]
-        if t >= 0:
+        for n in range(r0, r1):
+            for i in range(nf):
+                CF[n, i] = C[n, i]
+        np.dot(CF[r0:r1], WoutT, LOGY[r0:r1])
+        for n in range(r0, r1):
             for i in range(n_in):
-                loss += X[t, i] * (logX[t, i] - LOGY[n, i])
+                LOGY[n, i] += bout[i]
+        _log_softmax_rows(LOGY[r0:r1], Y[r0:r1], D, K, bits)
+        for n in range(r0, r1):
+            t = tgt[n]
+            if t >= 0:
+                for i in range(n_in):
+                    loss += X[t, i] * (logX[t, i] - LOGY[n, i])
     return loss
 
 
 @njit(**JIT)
-def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-             parent, in_row, fb, tgt, seq, closed, U, C, XIN, LOGY, Y,
-             du0, dU, dC, dZ):
-    """Back-propagate the loss of :func:`forward` (run first, same arguments) through the nodes.
+def _zero_rows(M, a, e):
+    for n in range(a, e):
+        for i in range(M.shape[1]):
+            M[n, i] = 0.0
 
-    On return ``dU[n] / tau`` is the gradient with respect to the drive of node n's
-    step (Eq. 2) and ``dZ[n]`` the gradient with respect to its output logits (both 0
-    on roots), from which the weight and bias gradients are matrix products
-    (see :func:`fgkin_robots.mtrnn.network.loss_and_grad`); the initial-state gradient
-    is accumulated into ``du0`` here. dU, dC (n_nodes, N) and dZ (n_nodes, I) are overwritten.
+
+@njit(**JIT)
+def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
+             parent, in_row, fb, tgt, seq, closed, waves, groups, U, C, CP, CF, DX, XIN, LOGY, Y,
+             gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
+    """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
+    last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
+
+    Scratch, (n, N) or (n, I): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the
+    activations), ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part), ``dZ`` (the output logits).
     """
-    n_nodes = parent.shape[0]
     N = W.shape[0]
     n_in = D * K
-    dU[:, :] = 0.0
-    dC[:, :] = 0.0
-    dZ[:, :] = 0.0
-    a = np.empty(N)
-    dx = np.empty(n_in)
-    for n in range(n_nodes - 1, -1, -1):
-        p = parent[n]
-        if p < 0:
-            for i in range(N):
-                th = np.tanh(A_IN * U[n, i])
-                dU[n, i] += dC[n, i] * A_OUT * A_IN * (1.0 - th * th)
-            for i in range(nf, N):
-                du0[seq[n], i - nf] += dU[n, i]
-            for i in range(N):
-                dU[n, i] = 0.0
-            continue
+    n_waves = waves.shape[0] - 1
+    max_w, max_g = 1, 1
+    for w in range(n_waves):
+        max_w = max(max_w, groups[waves[w + 1]] - groups[waves[w]])
+    for g in range(groups.shape[0] - 1):
+        max_g = max(max_g, groups[g + 1] - groups[g])
+    dcf = np.empty((max_w, nf))
+    dcp = np.empty((max_g, N))
+    dx = np.empty((max_w, n_in))
+    decay = 1.0 - 1.0 / tau
+    itau = 1.0 / tau
+    fp_a = A_IN * A_OUT
+    fp_b = A_IN / A_OUT
+    gu0[:, :] = 0.0
+    for w in range(n_waves - 1, -1, -1):
+        g0, g1 = waves[w], waves[w + 1]
+        r0, r1 = groups[g0], groups[g1]
+        if w == n_waves - 1:
+            for M in (dU, dC):
+                _zero_rows(M, r0, r1)
+            _zero_rows(dZ, r0, r1)
+        if w > 0:  # a node's parent is in its own wave or the one before
+            p0 = groups[waves[w - 1]]
+            for M in (dU, dC):
+                _zero_rows(M, p0, r0)
+            _zero_rows(dZ, p0, r0)
         # output: d loss / d logits = softmax - target (each dimension's target sums to 1)
-        t = tgt[n]
-        for i in range(n_in):
-            g = dZ[n, i]
+        for n in range(r0, r1):
+            t = tgt[n]
             if t >= 0:
-                g += Y[n, i] - X[t, i]
-            dZ[n, i] = g
-            for j in range(nf):
-                dC[n, j] += Wout[i, j] * g
-        for i in range(N):
-            th = np.tanh(A_IN * U[n, i])
-            dU[n, i] += dC[n, i] * A_OUT * A_IN * (1.0 - th * th)
-            a[i] = dU[n, i] / tau[i]
-        for i in range(N):
-            ai = a[i]
-            dU[p, i] += (1.0 - 1.0 / tau[i]) * dU[n, i]
-            for j in range(N):
-                dC[p, j] += W[i, j] * ai
-        if fb[n]:
-            for j in range(n_in):
-                dx[j] = 0.0
+                for i in range(n_in):
+                    dZ[n, i] += Y[n, i] - X[t, i]
+        np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
+        for n in range(r0, r1):
             for i in range(nf):
-                ai = a[i]
-                for j in range(n_in):
-                    dx[j] += Win[i, j] * ai
+                dC[n, i] += dcf[n - r0, i]
+        for g in range(g1 - 1, g0 - 1, -1):
+            a, e = groups[g], groups[g + 1]
+            # f'(u) = 0.667 * 1.7159 (1 - tanh^2) = 0.667 (1.7159 - c^2 / 1.7159)
+            for n in range(a, e):
+                for i in range(N):
+                    c = C[n, i]
+                    dU[n, i] += dC[n, i] * (fp_a - fp_b * c * c)
+            if parent[a] < 0:
+                # the roots: initial-state gradient (the fast initial states are fixed at 0)
+                for n in range(a, e):
+                    for i in range(N):
+                        A[n, i] = 0.0
+                    for i in range(nf):
+                        AF[n, i] = 0.0
+                    for i in range(nf, N):
+                        gu0[seq[n], i - nf] += dU[n, i]
+                continue
+            B = e - a
+            for n in range(a, e):
+                for i in range(N):
+                    A[n, i] = dU[n, i] * itau[i]
+                for i in range(nf):
+                    AF[n, i] = A[n, i]
+            np.dot(A[a:e], W, dcp[:B])
+            for q in range(B):
+                n = a + q
+                p = parent[n]
+                for i in range(N):
+                    dC[p, i] += dcp[q, i]
+                    dU[p, i] += decay[i] * dU[n, i]
+        has_fb = False
+        for n in range(r0, r1):
+            if fb[n]:
+                has_fb = True
+                break
+        if not has_fb:
+            continue
+        np.dot(AF[r0:r1], Win, dx[:r1 - r0])
+        for n in range(r0, r1):
+            if not fb[n]:
+                continue
+            q = n - r0
+            p = parent[n]
             for d in range(D):
                 if not closed[d]:
                     continue
@@ -198,7 +378,20 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     gbar += XIN[n, d0 + j] * 2.0 * (refs[j] - v) / sigma
                 dv = 0.0
                 for j in range(K):
-                    dv += dx[d0 + j] * XIN[n, d0 + j] * (2.0 * (refs[j] - v) / sigma - gbar)
+                    dv += dx[q, d0 + j] * XIN[n, d0 + j] * (2.0 * (refs[j] - v) / sigma - gbar)
                 # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
                 for j in range(K):
                     dZ[p, d0 + j] += dv * Y[p, d0 + j] * (refs[j] - v)
+    # weight and bias gradients: sums over nodes of outer products (roots have A = 0)
+    np.dot(A.T, CP, gW)
+    np.dot(AF.T, XIN, gWin)
+    np.dot(dZ.T, CF, gWout)
+    for i in range(N):
+        gb[i] = 0.0
+    for i in range(n_in):
+        gbout[i] = 0.0
+    for n in range(A.shape[0]):
+        for i in range(N):
+            gb[i] += A[n, i]
+        for i in range(n_in):
+            gbout[i] += dZ[n, i]

@@ -14,7 +14,7 @@ from . import kernels
 from .coding import reference_points
 
 __all__ = ["Layout", "Batch", "open_loop_nodes", "closed_loop_nodes", "make_batch", "loss", "loss_and_grad",
-           "init_params"]
+           "init_params", "schedule"]
 
 
 @dataclass(frozen=True)
@@ -127,22 +127,69 @@ def _as_arrays(parent, in_row, fb, tgt, seq):
             np.asarray(tgt, np.int64), np.asarray(seq, np.int64))
 
 
+def schedule(parent, fb):
+    """The order in which the kernels run the nodes of a node table.
+
+    A node's *wave* is the number of fed-back steps on its path from the root (its parent's wave,
+    plus one if it feeds back); within a wave, its *step* is 0 if its parent lies in an earlier wave
+    (or it is a root) and its parent's step plus one otherwise. The nodes of one (wave, step) group
+    depend only on earlier groups, so they advance together; the inputs (which read the outputs of
+    an earlier wave) and the outputs of a whole wave are computed at once.
+
+    Returns
+    -------
+    order : ndarray of int
+        ``order[k]`` is the node placed at row ``k`` (sorted by wave, then step, stably).
+    waves : ndarray of int
+        Groups ``waves[w]:waves[w + 1]`` make up wave ``w``.
+    groups : ndarray of int
+        Rows ``groups[g]:groups[g + 1]`` make up group ``g``.
+    """
+    parent = np.asarray(parent, np.int64)
+    fb = np.asarray(fb).astype(np.int64)
+    n = parent.shape[0]
+    wave = np.zeros(n, np.int64)
+    step = np.zeros(n, np.int64)
+    for k in range(n):
+        p = parent[k]
+        if p >= k:
+            raise DataError(f"node table: node {k} has parent {p}; parents must precede their children")
+        if p >= 0:
+            wave[k] = wave[p] + fb[k]
+            step[k] = step[p] + 1 if wave[k] == wave[p] else 0
+    order = np.lexsort((step, wave))
+    key_w, key_s = wave[order], step[order]
+    new_group = np.ones(n, bool)
+    new_group[1:] = (key_w[1:] != key_w[:-1]) | (key_s[1:] != key_s[:-1])
+    starts = np.flatnonzero(new_group)
+    groups = np.append(starts, n).astype(np.int64)
+    gw = key_w[starts]
+    waves = np.searchsorted(gw, np.arange(gw[-1] + 2) if n else [0]).astype(np.int64)
+    return order, waves, groups
+
+
 @dataclass
 class Batch:
-    """Coded data, a node table and the kernels' scratch, allocated once and reused every epoch."""
+    """Coded data, a node table in the kernels' order (:func:`schedule`) and their scratch, allocated
+    once and reused every epoch. ``rows[i]`` is the row of node ``i`` of the table passed to
+    :func:`make_batch`."""
 
     X: np.ndarray
     logX: np.ndarray
     nodes: tuple
+    waves: np.ndarray
+    groups: np.ndarray
+    rows: np.ndarray
     closed: np.ndarray
     U: np.ndarray
     C: np.ndarray
+    CP: np.ndarray
+    CF: np.ndarray
+    DX: np.ndarray
     XIN: np.ndarray
     LOGY: np.ndarray
     Y: np.ndarray
-    dU: np.ndarray | None = None
-    dC: np.ndarray | None = None
-    dZ: np.ndarray | None = None
+    scratch: tuple | None = None
 
     @property
     def n_nodes(self) -> int:
@@ -154,18 +201,25 @@ class Batch:
 
 
 def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = True) -> Batch:
-    """A :class:`Batch` for log-coded rows ``logX`` (rows, I) and a node table."""
+    """A :class:`Batch` for log-coded rows ``logX`` (rows, I) and a node table (reordered, see
+    :func:`schedule`)."""
     logX = np.ascontiguousarray(logX, dtype=np.float64)
     if logX.ndim != 2 or logX.shape[1] != layout.n_io:
         raise DataError(f"coded data must have shape (rows, {layout.n_io}), got {logX.shape}")
     closed = np.ascontiguousarray(closed, dtype=np.uint8)
     if closed.shape != (layout.n_dims,):
         raise DataError(f"closed mask must have {layout.n_dims} entries, got {closed.shape}")
-    n, N, n_io = nodes[0].shape[0], layout.n_context, layout.n_io
-    b = Batch(np.exp(logX), logX, nodes, closed, np.empty((n, N)), np.empty((n, N)), np.zeros((n, n_io)),
-              np.zeros((n, n_io)), np.zeros((n, n_io)))
-    if grad:
-        b.dU, b.dC, b.dZ = np.empty((n, N)), np.empty((n, N)), np.empty((n, n_io))
+    order, waves, groups = schedule(nodes[0], nodes[2])
+    rows = np.empty_like(order)
+    rows[order] = np.arange(order.shape[0])
+    parent = np.where(nodes[0] >= 0, rows[np.maximum(nodes[0], 0)], -1)[order]
+    nodes = (np.ascontiguousarray(parent),) + tuple(np.ascontiguousarray(a[order]) for a in nodes[1:])
+    n, N, nf, n_io = order.shape[0], layout.n_context, layout.n_fast, layout.n_io
+    b = Batch(np.exp(logX), logX, nodes, waves, groups, rows, closed, np.zeros((n, N)), np.zeros((n, N)),
+              np.zeros((n, N)), np.zeros((n, nf)), np.zeros((n, nf)), np.zeros((n, n_io)), np.zeros((n, n_io)),
+              np.zeros((n, n_io)))
+    if grad:  # dU, dC, A, AF, dZ
+        b.scratch = (np.zeros((n, N)), np.zeros((n, N)), np.zeros((n, N)), np.zeros((n, nf)), np.zeros((n, n_io)))
     return b
 
 
@@ -174,7 +228,8 @@ def _args(layout: Layout, theta, tau, sigma, batch: Batch):
     parent, in_row, fb, tgt, seq = batch.nodes
     return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, reference_points(layout.n_reference),
             float(sigma), layout.n_dims, layout.n_reference, layout.n_fast, batch.X, batch.logX,
-            parent, in_row, fb, tgt, seq, batch.closed, batch.U, batch.C, batch.XIN, batch.LOGY, batch.Y)
+            parent, in_row, fb, tgt, seq, batch.closed, batch.waves, batch.groups, batch.U, batch.C, batch.CP,
+            batch.CF, batch.DX, batch.XIN, batch.LOGY, batch.Y)
 
 
 def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
@@ -184,22 +239,12 @@ def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
 
 def loss_and_grad(layout: Layout, theta, tau, sigma, batch: Batch, grad: np.ndarray | None = None):
     """Loss and its gradient with respect to ``theta`` (BPTT); ``grad`` is overwritten if given."""
+    if batch.scratch is None:
+        raise DataError("this batch was made with grad=False")
     args = _args(layout, theta, tau, sigma, batch)
     value = float(kernels.forward(*args))
     if grad is None:
-        grad = np.zeros_like(theta)
-    else:
-        grad[:] = 0.0
+        grad = np.empty_like(theta)
     g = layout.unpack(grad)
-    kernels.backward(*args, g["u0"], batch.dU, batch.dC, batch.dZ)
-    # weight and bias gradients: sums over nodes of outer products, as matrix products
-    parent = batch.nodes[0]
-    nf = layout.n_fast
-    A = batch.dU / tau  # roots have dU = 0
-    Cp = batch.C[np.maximum(parent, 0)]
-    g["W"][:] = A.T @ Cp
-    g["b"][:] = A.sum(axis=0)
-    g["Win"][:] = A[:, :nf].T @ batch.XIN
-    g["Wout"][:] = batch.dZ.T @ batch.C[:, :nf]
-    g["bout"][:] = batch.dZ.sum(axis=0)
+    kernels.backward(*args, g["W"], g["Win"], g["b"], g["Wout"], g["bout"], g["u0"], *batch.scratch)
     return value, grad
