@@ -3,8 +3,9 @@ same network in PyTorch (CPU, autograd), side by side in one run.
 
 Epoch = loss and gradient of the open-loop l = 5 step-ahead training loss (Fig. 11A) over all 9
 sequences (40 fast / 20 slow units, 110 coded inputs and outputs, neck angles environment-given),
-plus one Adam update, all in float64. Every implementation is first checked to give the same loss
-and gradient as the numba kernel (relative difference printed). Three PyTorch versions, all batched
+plus one Adam update, in float64 and in float32 (each implementation against the others in the same
+float type). Every implementation is first checked to give the same loss and gradient as the float64
+numba kernel (relative difference printed). Three PyTorch versions, all batched
 over the 9 sequences (padded to the longest, masked):
 
 - ``torch step loop``: the straightforward port, time steps and the l - 1 branch steps in Python
@@ -62,15 +63,16 @@ def setup(horizon=5):
 
 
 class TorchMTRNN:
-    """The same network and loss in PyTorch, float64."""
+    """The same network and loss in PyTorch (float64 or float32)."""
 
-    def __init__(self, torch, lay, theta, tau, closed, logX, lengths, horizon):
+    def __init__(self, torch, lay, theta, tau, closed, logX, lengths, horizon, dtype="float64"):
         self.t = torch
+        self.dt = dt = getattr(torch, dtype)
         self.lay, self.horizon = lay, horizon
         p = lay.unpack(theta)
-        self.params = {k: torch.tensor(v.copy(), dtype=torch.float64, requires_grad=True) for k, v in p.items()}
-        self.tau = torch.tensor(tau, dtype=torch.float64)
-        self.refs = torch.tensor(coding.reference_points(lay.n_reference), dtype=torch.float64)
+        self.params = {k: torch.tensor(v.copy(), dtype=dt, requires_grad=True) for k, v in p.items()}
+        self.tau = torch.tensor(tau, dtype=dt)
+        self.refs = torch.tensor(coding.reference_points(lay.n_reference), dtype=dt)
         self.closed = torch.tensor(closed.astype(bool))
         S, Tm, n_io = len(lengths), max(lengths), lay.n_io
         lx = np.zeros((S, Tm, n_io))
@@ -81,9 +83,9 @@ class TorchMTRNN:
             lx[s, T:] = logX[o + T - 1]
             mask[s, :T] = 1
             o += T
-        self.logX = torch.tensor(lx)
+        self.logX = torch.tensor(lx, dtype=dt)
         self.X = self.logX.exp()
-        self.mask = torch.tensor(mask)
+        self.mask = torch.tensor(mask, dtype=dt)
         self.opt = torch.optim.Adam(list(self.params.values()), lr=1e-3)
 
     def _step(self, u, c, x):
@@ -108,13 +110,13 @@ class TorchMTRNN:
 
     def _init_state(self):
         S = self.X.shape[0]
-        u = self.t.cat([self.t.zeros(S, self.lay.n_fast, dtype=self.t.float64), self.params["u0"]], dim=1)
+        u = self.t.cat([self.t.zeros(S, self.lay.n_fast, dtype=self.dt), self.params["u0"]], dim=1)
         return u, 1.7159 * self.t.tanh(0.667 * u)
 
     def loss_loop(self):
         t = self.t
         u, c = self._init_state()
-        Tm, total = self.X.shape[1], t.zeros((), dtype=t.float64)
+        Tm, total = self.X.shape[1], t.zeros((), dtype=self.dt)
         for s in range(Tm - 1):
             u, c, logy = self._step(u, c, self.X[:, s])
             total = total + self._kl(logy, s + 1, self.mask[:, s + 1])
@@ -138,7 +140,7 @@ class TorchMTRNN:
         for k in range(2, self.horizon + 1):
             rows_in = (idx + k - 1).clamp(max=Tm - 1)
             rows_out = (idx + k).clamp(max=Tm - 1)
-            valid = (idx + k <= Tm - 1).double()[None] * self.mask[:, rows_out]
+            valid = (idx + k <= Tm - 1).to(self.dt)[None] * self.mask[:, rows_out]
             U, C, L = self._step(U, C, self._feedback(L, self.X[:, rows_in]))
             total = total + ((self.X[:, rows_out] * (self.logX[:, rows_out] - L.flatten(-2))).sum(-1) * valid).sum()
         return total
@@ -164,7 +166,7 @@ class TorchMTRNN:
         for k in range(2, self.horizon + 1):
             rows_in = (idx + k - 1).clamp(max=Tm - 1)
             rows_out = (idx + k).clamp(max=Tm - 1)
-            valid = (idx + k <= Tm - 1).double()[None] * self.mask[:, rows_out]
+            valid = (idx + k <= Tm - 1).to(self.dt)[None] * self.mask[:, rows_out]
             U, C, L = self._step(U, C, self._feedback(L, self.X[:, rows_in]))
             total = total + ((self.X[:, rows_out] * (self.logX[:, rows_out] - L.flatten(-2))).sum(-1) * valid).sum()
         return total
@@ -201,52 +203,58 @@ def timed_rounds(fns, repeat):
     return {k: float(np.median(v)) for k, v in wall.items()}, {k: float(np.median(v)) for k, v in cpu.items()}
 
 
-def run(threads, repeat, horizon, loop):
+def run(threads, repeat, horizon, loop, dtypes):
     import torch
 
     torch.set_num_threads(threads)
     demos, lay, theta, tau, closed, logX, nodes = setup(horizon)
-    batch = make_batch(lay, logX, nodes, closed)
+    ref = make_batch(lay, logX, nodes, closed)
     t0 = time.perf_counter()
-    value, g = loss_and_grad(lay, theta, tau, coding.SIGMA, batch)
+    value, g = loss_and_grad(lay, theta, tau, coding.SIGMA, ref)
     first = time.perf_counter() - t0
-    th = theta.copy()
-    m, v = np.zeros_like(th), np.zeros_like(th)
-    state = {"step": 0}
-    grad = np.zeros_like(th)
-
-    def numba_epoch():
-        _, gr = loss_and_grad(lay, th, tau, coding.SIGMA, batch, grad)
-        state["step"] += 1
-        m[:] = 0.9 * m + 0.1 * gr
-        v[:] = 0.999 * v + 0.001 * gr * gr
-        th[:] -= 1e-3 * (m / (1 - 0.9 ** state["step"])) / (np.sqrt(v / (1 - 0.999 ** state["step"])) + 1e-8)
-
     labels = {"loop": "torch step loop", "vec": "torch vectorised", "hoist": "torch hoisted"}
     kinds = (["loop"] if loop else []) + ["vec", "hoist"]
-    fns, diffs = {"numba": numba_epoch}, {"numba": (0.0, 0.0)}
-    for which in kinds:
-        tm = TorchMTRNN(torch, lay, theta, tau, closed, logX, demos.lengths, horizon)
-        tv, tg = tm.loss_and_grad(which)
-        diffs[which] = (abs(tv - value) / abs(value), float(np.linalg.norm(tg - g) / np.linalg.norm(g)))
-        fns[which] = (lambda tm=tm, which=which: tm.epoch(which))
-    wall, cpu = timed_rounds(fns, repeat)
-    print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {horizon}, {batch.n_nodes} network "
-          f"states, {theta.size} parameters, float64; torch {torch.__version__}, {threads} thread(s) "
-          f"(BLAS and torch); median of {repeat} paired rounds")
-    print(f"numba first call (compile or cache load) {first:.2f} s; import {IMPORT_S:.2f} s\n")
-    cpu_head = f" {'CPU (ms)':>9} {'CPU speed-up':>13}" if threads == 1 else ""
-    print(f"{'implementation':<18} {'wall (ms)':>10} {'speed-up':>9}{cpu_head} {'loss rel. diff':>15} "
-          f"{'grad rel. diff':>15}")
-    for k in fns:
-        rv, rg = diffs[k]
-        cpu_col = f" {1e3 * cpu[k]:>9.1f} {cpu[k] / cpu['numba']:>12.1f}x" if threads == 1 else ""
-        print(f"{labels.get(k, 'numba BPTT'):<18} {1e3 * wall[k]:>10.1f} {wall[k] / wall['numba']:>8.1f}x{cpu_col} "
-              f"{rv:>15.1e} {rg:>15.1e}")
-    best = min(kinds, key=lambda k: wall[k])
-    extra = f", CPU time {cpu[min(kinds, key=lambda k: cpu[k])] / cpu['numba']:.1f}x" if threads == 1 else ""
-    print(f"\nnumba against the fastest PyTorch formulation ({labels[best]}): {wall[best] / wall['numba']:.1f}x "
-          f"wall{extra} (bar 5x)")
+    print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {horizon}, {ref.n_nodes} network "
+          f"states, {theta.size} parameters; torch {torch.__version__}, {threads} thread(s) (BLAS and torch); "
+          f"median of {repeat} paired rounds")
+    print(f"numba first call (compile or cache load) {first:.2f} s; import {IMPORT_S:.2f} s")
+    print("loss and gradient differences are relative to the float64 numba BPTT (checked against finite "
+          "differences in tests/test_mtrnn.py)")
+    for dtype in dtypes:
+        batch = make_batch(lay, logX, nodes, closed, dtype=dtype)
+        th = theta.copy()
+        m, v = np.zeros_like(th), np.zeros_like(th)
+        state = {"step": 0}
+        grad = np.zeros_like(th)
+        v32, g32 = loss_and_grad(lay, th, tau, coding.SIGMA, batch)
+
+        def numba_epoch(batch=batch, th=th, m=m, v=v, state=state, grad=grad):
+            _, gr = loss_and_grad(lay, th, tau, coding.SIGMA, batch, grad)
+            state["step"] += 1
+            m[:] = 0.9 * m + 0.1 * gr
+            v[:] = 0.999 * v + 0.001 * gr * gr
+            th[:] -= 1e-3 * (m / (1 - 0.9 ** state["step"])) / (np.sqrt(v / (1 - 0.999 ** state["step"])) + 1e-8)
+
+        fns = {"numba": numba_epoch}
+        diffs = {"numba": (abs(v32 - value) / abs(value), float(np.linalg.norm(g32 - g) / np.linalg.norm(g)))}
+        for which in kinds:
+            tm = TorchMTRNN(torch, lay, theta, tau, closed, logX, demos.lengths, horizon, dtype)
+            tv, tg = tm.loss_and_grad(which)
+            diffs[which] = (abs(tv - value) / abs(value), float(np.linalg.norm(tg - g) / np.linalg.norm(g)))
+            fns[which] = (lambda tm=tm, which=which: tm.epoch(which))
+        wall, cpu = timed_rounds(fns, repeat)
+        cpu_head = f" {'CPU (ms)':>9} {'CPU speed-up':>13}" if threads == 1 else ""
+        print(f"\n{dtype}:\n{'implementation':<18} {'wall (ms)':>10} {'speed-up':>9}{cpu_head} {'loss rel. diff':>15} "
+              f"{'grad rel. diff':>15}")
+        for k in fns:
+            rv, rg = diffs[k]
+            cpu_col = f" {1e3 * cpu[k]:>9.1f} {cpu[k] / cpu['numba']:>12.1f}x" if threads == 1 else ""
+            print(f"{labels.get(k, 'numba BPTT'):<18} {1e3 * wall[k]:>10.1f} {wall[k] / wall['numba']:>8.1f}x"
+                  f"{cpu_col} {rv:>15.1e} {rg:>15.1e}")
+        best = min(kinds, key=lambda k: wall[k])
+        extra = f", CPU time {min(cpu[k] for k in kinds) / cpu['numba']:.1f}x" if threads == 1 else ""
+        print(f"numba against the fastest PyTorch formulation ({labels[best]}), {dtype}, {threads} thread(s): "
+              f"{wall[best] / wall['numba']:.1f}x wall{extra} (bar 5x)")
 
 
 def main(argv=None):
@@ -255,14 +263,15 @@ def main(argv=None):
     ap.add_argument("--horizon", type=int, default=5)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--no-loop", action="store_true", help="skip the slow step-by-step PyTorch port")
+    ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"], choices=["float64", "float32"])
     ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker is not None:
-        run(args.worker, args.repeat, args.horizon, not args.no_loop)
+        run(args.worker, args.repeat, args.horizon, not args.no_loop, args.dtypes)
         return
     for n in args.threads:
         cmd = [sys.executable, __file__, "--worker", str(n), "--repeat", str(args.repeat), "--horizon",
-               str(args.horizon)] + (["--no-loop"] if args.no_loop else [])
+               str(args.horizon), "--dtypes", *args.dtypes] + (["--no-loop"] if args.no_loop else [])
         subprocess.run(cmd, check=True)
         print()
 

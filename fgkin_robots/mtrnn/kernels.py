@@ -151,44 +151,68 @@ def _log_softmax_rows(LOGY, Y, D, K, bits):
 
 
 @njit(**JIT)
-def _encode_input(n, p, r, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
-    """Fill XIN[n]: the demonstration row r, or for fed-back closed dimensions the softmax code of the
-    expectation of the parent's output Y[p] (inverse softmax transform, then softmax transform)."""
+def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
+    """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
+    closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
+    transform, then softmax transform). With any fed-back row in the wave, every row is first written
+    in log space (log codes of the data, softmax arguments of the re-encoded values) and the block
+    exponentiated at once."""
     n_in = D * K
-    if not fb[n]:
-        for j in range(n_in):
-            XIN[n, j] = X[r, j]
-        return
-    row = XIN[n]
-    for d in range(D):
-        d0 = d * K
-        if closed[d]:
-            v = 0.0
-            for j in range(K):
-                v += Y[p, d0 + j] * refs[j]
-            # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only if that
-            # bound could underflow
-            for j in range(K):
-                row[d0 + j] = -(refs[j] - v) * (refs[j] - v) / sigma
-            if 4.0 / sigma > 700.0:
-                m = row[d0]
-                for j in range(1, K):
-                    m = max(m, row[d0 + j])
-                for j in range(K):
-                    row[d0 + j] -= m
+    any_fb = False
+    for n in range(r0, r1):
+        if fb[n]:
+            any_fb = True
+            break
+    for n in range(r0, r1):
+        r = in_row[n]
+        if parent[n] < 0:
+            for j in range(n_in):
+                XIN[n, j] = 0.0 if not any_fb else -1e300
+        elif not any_fb:
+            for j in range(n_in):
+                XIN[n, j] = X[r, j]
+        elif not fb[n]:
+            for j in range(n_in):
+                XIN[n, j] = logX[r, j]
         else:
-            for j in range(K):
-                row[d0 + j] = logX[r, d0 + j]
-    exp_block(row, bits)
-    for d in range(D):
-        if closed[d]:
-            d0 = d * K
-            s = 0.0
-            for j in range(K):
-                s += row[d0 + j]
-            inv = 1.0 / s
-            for j in range(K):
-                row[d0 + j] *= inv
+            p = parent[n]
+            for d in range(D):
+                d0 = d * K
+                if closed[d]:
+                    v = 0.0
+                    for j in range(K):
+                        v += Y[p, d0 + j] * refs[j]
+                    # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
+                    # if that bound could underflow
+                    for j in range(K):
+                        XIN[n, d0 + j] = -(refs[j] - v) * (refs[j] - v) / sigma
+                    if 4.0 / sigma > 700.0:
+                        m = XIN[n, d0]
+                        for j in range(1, K):
+                            m = max(m, XIN[n, d0 + j])
+                        for j in range(K):
+                            XIN[n, d0 + j] -= m
+                else:
+                    for j in range(K):
+                        XIN[n, d0 + j] = logX[r, d0 + j]
+    if not any_fb:
+        return
+    exp_block(XIN[r0:r1].reshape(-1), bits)
+    for n in range(r0, r1):
+        if parent[n] < 0:
+            for j in range(n_in):
+                XIN[n, j] = 0.0
+        if not fb[n]:
+            continue
+        for d in range(D):
+            if closed[d]:
+                d0 = d * K
+                s = 0.0
+                for j in range(K):
+                    s += XIN[n, d0 + j]
+                inv = 1.0 / s
+                for j in range(K):
+                    XIN[n, d0 + j] *= inv
 
 
 @njit(**JIT)
@@ -204,7 +228,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         max_w = max(max_w, groups[waves[w + 1]] - groups[waves[w]])
     for g in range(groups.shape[0] - 1):
         max_g = max(max_g, groups[g + 1] - groups[g])
-    drive = np.empty((max_g, N))
+    drive = np.empty((max_g, N), W.dtype)
     bits = np.empty(max_w * max(N, n_in), np.int64)
     decay = 1.0 - 1.0 / tau
     itau = 1.0 / tau
@@ -214,13 +238,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
-        for n in range(r0, r1):
-            p = parent[n]
-            if p < 0:
-                for i in range(n_in):
-                    XIN[n, i] = 0.0
-            else:
-                _encode_input(n, p, in_row[n], X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
+        _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
         np.dot(XIN[r0:r1], WinT, DX[r0:r1])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
@@ -267,10 +285,18 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
 
 
 @njit(**JIT)
-def _zero_rows(M, a, e):
+def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
     for n in range(a, e):
-        for i in range(M.shape[1]):
-            M[n, i] = 0.0
+        for i in range(dU.shape[1]):
+            dU[n, i] = 0.0
+            dC[n, i] = 0.0
+        t = tgt[n]
+        if t >= 0:
+            for i in range(dZ.shape[1]):
+                dZ[n, i] = Y[n, i] - X[t, i]
+        else:
+            for i in range(dZ.shape[1]):
+                dZ[n, i] = 0.0
 
 
 @njit(**JIT)
@@ -291,9 +317,9 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         max_w = max(max_w, groups[waves[w + 1]] - groups[waves[w]])
     for g in range(groups.shape[0] - 1):
         max_g = max(max_g, groups[g + 1] - groups[g])
-    dcf = np.empty((max_w, nf))
-    dcp = np.empty((max_g, N))
-    dx = np.empty((max_w, n_in))
+    dcf = np.empty((max_w, nf), W.dtype)
+    dcp = np.empty((max_g, N), W.dtype)
+    dx = np.empty((max_w, n_in), W.dtype)
     decay = 1.0 - 1.0 / tau
     itau = 1.0 / tau
     fp_a = A_IN * A_OUT
@@ -302,21 +328,13 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     for w in range(n_waves - 1, -1, -1):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
+        # rows start from their own terms: d loss / d logits = softmax - target (each dimension's
+        # target sums to 1), 0 for the potentials and activations; the children add theirs (a node's
+        # parent is in its own wave or the one before, so the rows of wave w - 1 start here)
         if w == n_waves - 1:
-            for M in (dU, dC):
-                _zero_rows(M, r0, r1)
-            _zero_rows(dZ, r0, r1)
-        if w > 0:  # a node's parent is in its own wave or the one before
-            p0 = groups[waves[w - 1]]
-            for M in (dU, dC):
-                _zero_rows(M, p0, r0)
-            _zero_rows(dZ, p0, r0)
-        # output: d loss / d logits = softmax - target (each dimension's target sums to 1)
-        for n in range(r0, r1):
-            t = tgt[n]
-            if t >= 0:
-                for i in range(n_in):
-                    dZ[n, i] += Y[n, i] - X[t, i]
+            _start_rows(dU, dC, dZ, Y, X, tgt, r0, r1)
+        if w > 0:
+            _start_rows(dU, dC, dZ, Y, X, tgt, groups[waves[w - 1]], r0)
         np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
         for n in range(r0, r1):
             for i in range(nf):

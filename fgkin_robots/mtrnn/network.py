@@ -200,9 +200,17 @@ class Batch:
         return int((self.nodes[3] >= 0).sum())
 
 
-def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = True) -> Batch:
+def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = True, dtype=np.float64) -> Batch:
     """A :class:`Batch` for log-coded rows ``logX`` (rows, I) and a node table (reordered, see
-    :func:`schedule`)."""
+    :func:`schedule`).
+
+    ``dtype`` float64 (default) or float32: the float type of the network's arithmetic (weights are
+    rounded to it every call; the loss is summed and the optimiser runs in float64 either way). The
+    float32 gradient agrees with the float64 one to about 1e-5 relative (``tests/test_mtrnn.py``).
+    """
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float64, np.float32):
+        raise DataError(f"dtype must be float64 or float32, got {dtype}")
     logX = np.ascontiguousarray(logX, dtype=np.float64)
     if logX.ndim != 2 or logX.shape[1] != layout.n_io:
         raise DataError(f"coded data must have shape (rows, {layout.n_io}), got {logX.shape}")
@@ -215,15 +223,20 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
     parent = np.where(nodes[0] >= 0, rows[np.maximum(nodes[0], 0)], -1)[order]
     nodes = (np.ascontiguousarray(parent),) + tuple(np.ascontiguousarray(a[order]) for a in nodes[1:])
     n, N, nf, n_io = order.shape[0], layout.n_context, layout.n_fast, layout.n_io
-    b = Batch(np.exp(logX), logX, nodes, waves, groups, rows, closed, np.zeros((n, N)), np.zeros((n, N)),
-              np.zeros((n, N)), np.zeros((n, nf)), np.zeros((n, nf)), np.zeros((n, n_io)), np.zeros((n, n_io)),
-              np.zeros((n, n_io)))
+
+    def z(m):
+        return np.zeros((n, m), dtype)
+
+    b = Batch(np.exp(logX).astype(dtype), logX.astype(dtype), nodes, waves, groups, rows, closed, z(N), z(N), z(N),
+              z(nf), z(nf), z(n_io), z(n_io), z(n_io))
     if grad:  # dU, dC, A, AF, dZ
-        b.scratch = (np.zeros((n, N)), np.zeros((n, N)), np.zeros((n, N)), np.zeros((n, nf)), np.zeros((n, n_io)))
+        b.scratch = (z(N), z(N), z(N), z(nf), z(n_io))
     return b
 
 
 def _args(layout: Layout, theta, tau, sigma, batch: Batch):
+    if theta.dtype != batch.U.dtype:
+        theta = theta.astype(batch.U.dtype)
     p = layout.unpack(theta)
     parent, in_row, fb, tgt, seq = batch.nodes
     return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, reference_points(layout.n_reference),
@@ -245,6 +258,9 @@ def loss_and_grad(layout: Layout, theta, tau, sigma, batch: Batch, grad: np.ndar
     value = float(kernels.forward(*args))
     if grad is None:
         grad = np.empty_like(theta)
-    g = layout.unpack(grad)
+    out = grad if grad.dtype == batch.U.dtype else np.empty(grad.shape, batch.U.dtype)
+    g = layout.unpack(out)
     kernels.backward(*args, g["W"], g["Win"], g["b"], g["Wout"], g["bout"], g["u0"], *batch.scratch)
+    if out is not grad:
+        grad[:] = out
     return value, grad
