@@ -89,11 +89,11 @@ def _small(seed, D=3, K=5, nf=4, ns=3, lengths=(7, 5)):
     return lay, theta, tau, z, closed
 
 
-def _batch(lay, z, closed, mode, sigma, horizon=5, grad=True):
+def _batch(lay, z, closed, mode, sigma, horizon=5, grad=True, dtype=np.float64):
     lengths = [len(a) for a in z]
     nodes = open_loop_nodes(lengths, horizon) if mode == "open" else closed_loop_nodes(lengths)
     logX = coding.log_encode(np.concatenate(z), lay.n_reference, sigma)
-    return make_batch(lay, logX, nodes, closed, grad=grad)
+    return make_batch(lay, logX, nodes, closed, grad=grad, dtype=dtype)
 
 
 @pytest.mark.parametrize("mode", ["open", "closed"])
@@ -133,6 +133,20 @@ def test_bptt_gradient_matches_central_differences(mode):
         assert np.linalg.norm(g[sl] - fd[sl]) / np.linalg.norm(fd[sl]) < 1e-6, name
 
 
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_float32_bptt_matches_the_float64_gradient(mode):
+    # float32 cannot be checked by finite differences; the float64 gradient (checked above) is the reference
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(3)
+    v64, g64 = loss_and_grad(lay, theta, tau, sigma, _batch(lay, z, closed, mode, sigma, horizon=3))
+    b32 = _batch(lay, z, closed, mode, sigma, horizon=3, dtype=np.float32)
+    v32, g32 = loss_and_grad(lay, theta, tau, sigma, b32)
+    assert b32.U.dtype == np.float32 and g32.dtype == np.float64
+    assert v32 == pytest.approx(v64, rel=1e-5)
+    assert np.linalg.norm(g32 - g64) / np.linalg.norm(g64) < 1e-4
+    assert np.linalg.norm(g32 - g64) / np.linalg.norm(g64) > 1e-12  # it did run in float32
+
+
 def test_open_loop_horizon_one_is_teacher_forcing():
     # with horizon 1 the open-loop table is the teacher-forced chain only: rows in, next rows out
     parent, in_row, fb, tgt, seq = open_loop_nodes([4, 3], 1)
@@ -144,6 +158,27 @@ def test_open_loop_horizon_one_is_teacher_forcing():
     parent, in_row, fb, tgt, seq = open_loop_nodes([4], 3)
     assert len(parent) == 4 + 2 + 1  # root + 3 chain nodes, branches of 2 (from t=0) and 1 (from t=1)
     assert tgt[fb == 1].tolist() == [2, 3, 3]
+
+
+def test_schedule_runs_parents_before_children_and_batches_branches():
+    from fgkin_robots.mtrnn.network import schedule
+
+    parent, in_row, fb, tgt, seq = open_loop_nodes([6, 4], 3)
+    order, waves, groups = schedule(parent, fb)
+    assert sorted(order.tolist()) == list(range(len(parent)))
+    group_of = np.empty(len(parent), int)
+    for g in range(len(groups) - 1):
+        group_of[order[groups[g]:groups[g + 1]]] = g
+    wave_of_group = np.repeat(np.arange(len(waves) - 1), np.diff(waves))
+    for n, p in enumerate(parent):
+        if p >= 0:
+            assert group_of[p] < group_of[n]
+            # a fed-back step starts the next wave; a teacher-forced one stays in its parent's
+            assert wave_of_group[group_of[n]] == wave_of_group[group_of[p]] + fb[n]
+    # wave 0: the roots, then one group per time step of both chains; each branch step one group
+    assert len(waves) - 1 == 3 and np.diff(waves).tolist() == [6, 1, 1]
+    # (chains of 6 and 4 states; 4 + 2 branches of 2 steps, 3 + 1 of them reach a second step)
+    assert np.diff(groups).tolist() == [2, 2, 2, 2, 1, 1, 4 + 2, 3 + 1]
 
 
 def test_coding_round_trip_and_log_space():

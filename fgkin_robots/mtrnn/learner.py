@@ -81,6 +81,11 @@ class MTRNN(SequenceLearner):
         A second ``fit`` continues from the current weights and optimiser state.
     progress : bool
         Show a tqdm progress bar with the loss.
+    dtype : {"float64", "float32"}
+        Float type of the forward pass and BPTT in training (generation always runs in float64).
+        float32 is about 1.5x faster; its gradient agrees with the float64 one to about 1e-6
+        relative on the paper's network (``tests/test_mtrnn.py`` asserts below 1e-4 on a small one);
+        the weights, the optimiser and the summed loss stay float64.
 
     Attributes
     ----------
@@ -108,7 +113,7 @@ class MTRNN(SequenceLearner):
                  horizon: int | str = 5, env_dims: Sequence[str] | None = None, optimizer: str = "adam",
                  learning_rate: float | None = None, initial_state_lr: float | None = None, momentum: float = 0.9,
                  clip_norm: float | None = 100.0, n_epochs: int = 2000, random_state: int = 0,
-                 warm_start: bool = False, progress: bool = False):
+                 warm_start: bool = False, progress: bool = False, dtype: str = "float64"):
         self.n_fast = n_fast
         self.n_slow = n_slow
         self.tau_fast = tau_fast
@@ -127,6 +132,7 @@ class MTRNN(SequenceLearner):
         self.random_state = random_state
         self.warm_start = warm_start
         self.progress = progress
+        self.dtype = dtype
 
     # ------------------------------------------------------------- validation
     def _check_params(self):
@@ -147,6 +153,8 @@ class MTRNN(SequenceLearner):
             raise DataError(f"horizon must be an integer >= 1 or 'closed', got {self.horizon!r}")
         if not 0 <= self.momentum < 1:
             raise DataError(f"momentum must be in [0, 1), got {self.momentum!r}")
+        if self.dtype not in ("float64", "float32"):
+            raise DataError(f"dtype must be 'float64' or 'float32', got {self.dtype!r}")
         if self.clip_norm is not None and not self.clip_norm > 0:
             raise DataError(f"clip_norm must be positive or None, got {self.clip_norm!r}")
 
@@ -231,7 +239,7 @@ class MTRNN(SequenceLearner):
         lengths = demos.lengths
         nodes = (closed_loop_nodes(lengths) if self.horizon == "closed" else
                  open_loop_nodes(lengths, int(self.horizon)))
-        batch = make_batch(layout, logX, nodes, closed)
+        batch = make_batch(layout, logX, nodes, closed, dtype=self.dtype)
         rates = np.where(layout.initial_state_mask(), lr0, lr)
         theta, opt, step, curve = self._train(layout, tau, batch, theta, opt, step, curve, rates)
         self.layout_ = layout
