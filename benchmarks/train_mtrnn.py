@@ -5,8 +5,10 @@ initial state, the fully closed loop's, and the fast/slow rate-of-change ratio.
 
     OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--save weights.npz]
 
-Schedule (Adam): 1500 epochs at learning rate 1e-3, then 10500 at 2e-3 (12000 in all; about 45 minutes
-on a heavily shared 2-core machine).
+Schedule: the benchmark's (``fgkin_robots.mtrnn.learner.BENCHMARK_PARAMS``): Adam, 12,000 epochs at
+learning rate 2e-3 from scratch (about 19 minutes on the shared 2-core machine under load 8-13; an
+epoch takes 35-100 ms depending on the load). ``--warmup-epochs N --warmup-lr LR`` adds a first phase
+at another learning rate; ``--resume W.npz`` continues saved weights.
 """
 
 import argparse
@@ -22,7 +24,7 @@ from fgkin_robots.sequences import trajectory_nrmse  # noqa: E402
 PAPER = dict(n_fast=40, n_slow=20, tau_fast=5.0, tau_slow=100.0, horizon=5, env_dims=("pan", "tilt"))
 
 
-def train(demos, warmup_epochs=1500, warmup_lr=1e-3, epochs=10500, lr=2e-3, seed=0, init=None, progress=False):
+def train(demos, warmup_epochs=0, warmup_lr=1e-3, epochs=12000, lr=2e-3, seed=0, init=None, progress=False):
     """The paper's network trained on ``demos``: a warm-up at ``warmup_lr``, then ``epochs`` at ``lr``
     (the optimiser state carries over)."""
     t0 = time.perf_counter()
@@ -77,9 +79,9 @@ def figure(model, demos, path):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--warmup-epochs", type=int, default=1500)
+    ap.add_argument("--warmup-epochs", type=int, default=0)
     ap.add_argument("--warmup-lr", type=float, default=1e-3)
-    ap.add_argument("--epochs", type=int, default=10500, help="epochs after the warm-up")
+    ap.add_argument("--epochs", type=int, default=12000, help="epochs (after the warm-up, if any)")
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0, help="data set seed")
     ap.add_argument("--init-seed", type=int, default=0)

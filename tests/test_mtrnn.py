@@ -374,7 +374,8 @@ def test_left_arm_is_the_mirror_image_and_ik_hits_targets():
 @pytest.fixture(scope="module")
 def paper_network():
     """The paper's network (40/20 units, tau 5/100, l = 5) trained on the 9 sequences with the
-    schedule of benchmarks/train_mtrnn.py. Tens of minutes."""
+    schedule of benchmarks/train_mtrnn.py (the benchmark's: 12,000 Adam epochs at 2e-3). About 8-20
+    minutes on 2 cores."""
     import sys
     from pathlib import Path
 
@@ -397,8 +398,9 @@ def test_paper_network_reproduces_the_nine_gestures(paper_network):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="measured 2.7-3.8 on the 12,000-epoch network (saturated fast units move little); "
-                          "the issue's bar of 5 is not reached yet", strict=False)
+@pytest.mark.xfail(reason="measured 3.2-4.8 on the 12,000-epoch network and 3.1-4.5 after 20,000 epochs "
+                          "(about half the fast units saturated); the issue's bar of 5 is not reached",
+                   strict=False)
 def test_slow_units_change_five_times_slower_than_fast_units(paper_network):
     """Fig. 12's functional hierarchy, as the ratio of the mean absolute rates of change."""
     _, m = paper_network
