@@ -63,7 +63,7 @@ def exp_block(z, bits):
     """``z[:] = exp(z[:])`` for a 1-d contiguous ``z`` with every entry <= 0 (``bits``: int64 scratch,
     at least as long).
 
-    Range reduction ``x = k ln 2 + r`` (|r| <= ln 2 / 2), a degree-13 Taylor polynomial for ``exp(r)``
+    Range reduction ``x = k ln 2 + r`` (``|r| <= ln 2 / 2``), a degree-13 Taylor polynomial for ``exp(r)``
     (truncation error below 5e-18 relative) and ``2**k`` assembled in the exponent bits: relative error
     a few 1e-16, like the C library's ``exp``, but written without branches or calls, so that the
     loop runs in SIMD registers. Arguments below -708 give 3.3e-308 instead of a smaller number (all
@@ -98,7 +98,7 @@ def exp_block(z, bits):
 
 @njit(**JIT)
 def _activate(U, C, bits):
-    """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, tanh(|x|) = (1 - e) / (1 + e), e = exp(-2 |x|)."""
+    """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``."""
     n = U.shape[0]
     for i in range(n):
         C[i] = -2.0 * A_IN * abs(U[i])
