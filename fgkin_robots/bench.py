@@ -12,6 +12,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import re  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
@@ -20,6 +21,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .cluster import CellExecutor, Sweep, write_atomic, write_csv_atomic  # noqa: E402
 from .kinematics import Omnibot, PlanarArm  # noqa: E402
 from .metrics import nrmse  # noqa: E402
 from .models import ArmFK, ArmIK, KNNRegressor, OmnibotIK, OutOfRangeWarning  # noqa: E402
@@ -73,6 +75,13 @@ class _Cells:
 
 
 CELLS = _Cells(0, False, None)
+SWEEP = Sweep(CellExecutor(None))   # where the cells of a run go: this process, or Dask tasks (--scheduler)
+SEED = 0                            # the run's seed, in the cells' names
+
+
+def _name(robot, model_name, K, noise):
+    """A cell's name in progress and failure reports."""
+    return f"{robot}/{model_name}/K={K}/noise={noise:g}/seed={SEED}"
 
 
 def _record(rows, preds, robot, model_name, K, noise, train_n, test, ins, outs, pred, fit_s, predict_s):
@@ -93,6 +102,12 @@ def _record(rows, preds, robot, model_name, K, noise, train_n, test, ins, outs, 
 
 
 def _run(rows, preds, robot, model_name, K, noise, make, train, test, ins, outs):
+    """The cell (robot, model, K, noise): run here or submitted (:data:`SWEEP`); its fitted model or a stand-in."""
+    return SWEEP.cell(rows, preds, _name(robot, model_name, K, noise), _fit_cell, robot, model_name, K, noise, make,
+                      train, test, ins, outs)
+
+
+def _fit_cell(rows, preds, robot, model_name, K, noise, make, train, test, ins, outs):
     t = time.perf_counter()
     model = make().fit(train)
     fit_s = time.perf_counter() - t
@@ -119,6 +134,23 @@ def _knn_refined(rows, preds, knn, refined_ik, train, test, steps):
     pred[ok] = refine_on(refined_ik.forward_, start[ok], query[ok], steps, low=refined_ik._refine_low())[0]
     predict_s = time.perf_counter() - t
     _record(rows, preds, "arm", "knn+fk", 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, 0.0, predict_s)
+
+
+def _markov_iterations(model, test, pose, K):
+    info = model.predict(test[list(pose)].to_numpy(), return_info=True)[1]
+    return (f"markov K={K}: Algorithm 1 iterations median {np.median(info['n_iter']):.0f}, "
+            f"max {info['n_iter'].max()}; final KL median {np.median(info['divergence']):.2e}\n")
+
+
+def _rectangle(markov, train, arm):
+    """Fig. 15a's rectangle followed by the Markov-chain IK, through a learned and the analytic FK."""
+    fk = ArmFK(n_states=50, width_factor=0.4, output_width_factor=1.0).fit(train)
+    return follow_path(markov, rectangle(), learned_fk=fk, arm=arm)
+
+
+def _held(robot, outs, noise, seed):
+    """Training set of the hold-averaged sweep: each command held, the middle half of its motion averaged."""
+    return average_holds(robot.babble(N_HELD * HOLD, hold=HOLD, noise=noise, seed=seed), HOLD, outs)
 
 
 def closed_form_rows(rows, robot, solve, test, ins, outs):
@@ -154,7 +186,7 @@ def correlation_plot(path, frames, target, title):
     axes[0, 0].set_ylabel(f"estimated {target} ({unit})")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    write_atomic(path, lambda p: fig.savefig(p, dpi=110))
     plt.close(fig)
 
 
@@ -166,13 +198,50 @@ def n_cells(quick):
     return omni + arm
 
 
-def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
-    """Run the whole benchmark; returns the results DataFrame (also written to ``out``)."""
-    global CELLS
+def run(quick=False, out="bench_out", seed=0, log=sys.stdout, scheduler=None, cells=None):
+    """Run the whole benchmark; returns the results DataFrame (also written to ``out``).
+
+    Parameters
+    ----------
+    quick : bool
+        Fewer samples and sweeps.
+    out : path
+        Output folder: results.csv, predictions/, plots (each file written atomically).
+    seed : int
+        Seed of the babbling (training sets ``seed``, test set ``seed + 1000``).
+    log : file
+        Progress and notes.
+    scheduler : str or distributed.Client, optional
+        Run each (robot, model, K, noise) cell as a Dask task: ``local[:N]``, a
+        scheduler address or a client (:class:`fgkin_robots.cluster.CellExecutor`).
+        The training sets are made on the workers; the rows and files are the
+        same as a local run's.
+    cells : str, optional
+        Run only the cells whose name (``robot/model/K=../noise=../seed=..``) matches this regular expression.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The rows of results.csv; ``attrs["rectangle"]`` the rectangle's tracking errors (None if not run),
+        ``attrs["failures"]`` the cells that raised (:class:`fgkin_robots.cluster.CellFailure`, also written
+        to failures.csv; the other cells' rows and files are written as usual).
+    """
+    global CELLS, SWEEP, SEED
+    select = None if cells is None else re.compile(cells).search
+    with CellExecutor(scheduler) as ex:
+        CELLS = _Cells(n_cells(quick), not quick and not ex.distributed, log)
+        SWEEP, SEED = Sweep(ex, log, select=select), seed
+        try:
+            return _run_all(quick, out, seed, log)
+        finally:
+            CELLS.close()
+            CELLS, SWEEP, SEED = _Cells(0, False, None), Sweep(CellExecutor(None)), 0
+
+
+def _run_all(quick, out, seed, log):
     out = Path(out)
     (out / "predictions").mkdir(parents=True, exist_ok=True)
     rows, preds = [], {}
-    CELLS = _Cells(n_cells(quick), not quick, log)
     n_omni, n_arm, n_full, n_test = (40_000, 60_000, 60_000, 1000) if quick else (200_000, 200_000, 600_000, 2000)
     noises = (0.0, 0.15) if quick else (0.0, 0.05, 0.10, 0.15, 0.20)
     avg_noises = () if quick else noises   # the hold-averaged sweep: full run only
@@ -182,7 +251,7 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     test = omni.babble(n_test, seed=seed + 1000)
     closed_form_rows(rows, "omnibot", lambda v: omni.inverse(v), test, omni.body, omni.wheels)
     for noise in noises:
-        train = omni.babble(n_omni, noise=noise, seed=seed)
+        train = SWEEP.data(f"data/omnibot/noise={noise:g}/seed={seed}", omni.babble, n_omni, noise=noise, seed=seed)
         for K in ((15, 50) if noise == 0 else (50,)):
             _run(rows, preds, "omnibot", "fg", K, noise, lambda K=K: OmnibotIK(n_states=K), train, test,
                  omni.body, omni.wheels)
@@ -192,8 +261,8 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
         _run(rows, preds, "omnibot", "knn", 0, noise, lambda: KNNRegressor(omni.body, omni.wheels), train, test,
              omni.body, omni.wheels)
     for noise in avg_noises:   # the paper's pre-processing: each command held, the middle half of its motion averaged
-        train = average_holds(omni.babble(N_HELD * HOLD, hold=HOLD, noise=noise, seed=seed + 7), HOLD,
-                              omni.wheels)
+        train = SWEEP.data(f"data/omnibot/avg{HOLD}/noise={noise:g}/seed={seed + 7}", _held, omni, omni.wheels,
+                           noise, seed + 7)
         _run(rows, preds, "omnibot", f"fg+avg{HOLD}", 50, noise,
              lambda: OmnibotIK(n_states=50, width_factor=(0.5, 0.75, 1.0)), train, test, omni.body, omni.wheels)
         _run(rows, preds, "omnibot", f"knn+avg{HOLD}", 0, noise, lambda: KNNRegressor(omni.body, omni.wheels),
@@ -204,11 +273,12 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
     test = arm.babble(n_test, seed=seed + 1000)
     closed_form_rows(rows, "arm", lambda p: arm.inverse(p, check_limits=False), test, arm.pose, arm.joints)
     for noise in noises:
-        train = arm.babble(n_arm, noise=noise, seed=seed)
+        train = SWEEP.data(f"data/arm/noise={noise:g}/seed={seed}", arm.babble, n_arm, noise=noise, seed=seed)
         if noise == 0:
             # Fig. 7c's K^3 joint grid needs more babbling than the star models (n_full samples; the first
             # n_arm of them are the other models' training set)
-            big = arm.babble(n_full, seed=seed) if n_full > n_arm else train
+            big = SWEEP.data(f"data/arm/n={n_full}/seed={seed}", arm.babble, n_full, seed=seed) \
+                if n_full > n_arm else train
             for K in (15, 30, 50):
                 _run(rows, preds, "arm", "fg-full", K, noise, lambda K=K: ArmIK(K, "full"), big, test,
                      arm.pose, arm.joints)
@@ -216,16 +286,11 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
             for K in ((25,) if quick else (15, 25)):
                 m = _run(rows, preds, "arm", "fg-markov", K, noise, lambda K=K: ArmIK(K, "markov"), train, test,
                          arm.pose, arm.joints)
-                info = m.predict(test[list(arm.pose)].to_numpy(), return_info=True)[1]
-                log.write(f"markov K={K}: Algorithm 1 iterations median {np.median(info['n_iter']):.0f}, "
-                          f"max {info['n_iter'].max()}; final KL median {np.median(info['divergence']):.2e}\n")
+                SWEEP.log(_name("arm", "fg-markov", K, noise) + "/iterations", _markov_iterations, m, test,
+                          arm.pose, K)
                 if K == 25:
                     markov25 = m
-            fk = ArmFK(n_states=50, width_factor=0.4, output_width_factor=1.0).fit(train)
-            path = follow_path(markov25, rectangle(), learned_fk=fk, arm=arm)
-            cols = ["x_target", "y_target", "x_learned_fk", "y_learned_fk", "x_analytic_fk", "y_analytic_fk"]
-            path[cols].to_csv(out / "rectangle.csv", index=False)
-            rect_err = tracking_error(path)
+            path = SWEEP.value(f"arm/rectangle/fg-markov/K=25/seed={seed}", _rectangle, markov25, train, arm)
         for K in ((15, 30, 50) if noise == 0 else (50,)):
             _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
                  arm.pose, arm.joints)
@@ -238,42 +303,73 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
         knn = _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
                    arm.pose, arm.joints)
         if noise == 0:   # the kNN answer refined on the K = 50 refined model's learned forward model
-            _knn_refined(rows, preds, knn, refined[50], train, test, REFINE["arm"])
+            SWEEP.cell(rows, preds, _name("arm", "knn+fk", 0, 0.0), _knn_refined, knn, refined[50], train, test,
+                       REFINE["arm"])
     for noise in avg_noises:
-        train = average_holds(arm.babble(N_HELD * HOLD, hold=HOLD, noise=noise, seed=seed + 7), HOLD, arm.joints)
+        train = SWEEP.data(f"data/arm/avg{HOLD}/noise={noise:g}/seed={seed + 7}", _held, arm, arm.joints, noise,
+                           seed + 7)
         _run(rows, preds, "arm", f"fg-decoupled+avg{HOLD}", 50, noise,
              lambda: ArmIK(50, "decoupled", pose_width_factor=(0.4, 0.6, 0.8)), train, test, arm.pose, arm.joints)
         _run(rows, preds, "arm", f"knn+avg{HOLD}", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train,
              test, arm.pose, arm.joints)
     log.write(f"arm done ({len(rows)} rows)\n")
     CELLS.close()
+    rows, preds = SWEEP.collect(rows, preds, progress=not quick, desc="fgkin-bench cells", file=log)
+    path = SWEEP.result(path)
 
     df = pd.DataFrame(rows, columns=COLUMNS)
-    df.to_csv(out / "results.csv", index=False)
-    pd.DataFrame([rect_err]).to_csv(out / "rectangle_error.csv", index=False)
-    df.attrs["rectangle"] = rect_err
+    write_csv_atomic(df, out / "results.csv")
+    df.attrs["failures"] = list(SWEEP.failures)
+    _write_failures(out, SWEEP.failures, log)
+    df.attrs["rectangle"] = None
+    if path is not None:
+        cols = ["x_target", "y_target", "x_learned_fk", "y_learned_fk", "x_analytic_fk", "y_analytic_fk"]
+        write_csv_atomic(path[cols], out / "rectangle.csv")
+        rect_err = tracking_error(path)
+        write_csv_atomic(pd.DataFrame([rect_err]), out / "rectangle_error.csv")
+        df.attrs["rectangle"] = rect_err
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 5))
-    plot_path(path, ax, "Rectangle by Markov-chain IK, K=25 (Fig. 15a)")
-    fig.tight_layout()
-    fig.savefig(out / "rectangle.png", dpi=110)
-    plt.close(fig)
+    if path is not None:
+        fig, ax = plt.subplots(figsize=(5, 5))
+        plot_path(path, ax, "Rectangle by Markov-chain IK, K=25 (Fig. 15a)")
+        fig.tight_layout()
+        write_atomic(out / "rectangle.png", lambda p: fig.savefig(p, dpi=110))
+        plt.close(fig)
     for k, f in preds.items():
-        f.to_csv(out / "predictions" / f"{k}.csv", index=False)
-    omni_frames = [(f"K={K}", preds[f"omnibot_fg_K{K}_noise0"]) for K in (15, 50)]
-    correlation_plot(out / "omnibot_ik_m1.png", omni_frames, "m1", "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
-    arm_frames = [(f"K={K}", preds[f"arm_fg-decoupled_K{K}_noise0"]) for K in (50, 30, 15)]
-    correlation_plot(out / "arm_ik_theta1.png", arm_frames, "theta1", "Arm IK, theta1 (Fig. 14a)")
-    refined = [("BP, K=50", preds["arm_fg-decoupled_K50_noise0"]),
-               ("BP + learned FK, K=50", preds["arm_fg-decoupled+fk_K50_noise0"])]
-    correlation_plot(out / "arm_ik_refined_theta2.png", refined, "theta2", "Arm IK refined on the learned FK")
-    correlation_plot(out / "arm_markov_theta1.png", [("K=25", preds["arm_fg-markov_K25_noise0"])], "theta1",
-                     "Arm IK, Markov chain (Fig. 14b)")
+        write_csv_atomic(f, out / "predictions" / f"{k}.csv")
+
+    def plot(path, frames, *a):   # drawn when every panel's cell ran
+        if all(k in preds for _, k in frames):
+            correlation_plot(path, [(label, preds[k]) for label, k in frames], *a)
+
+    plot(out / "omnibot_ik_m1.png", [(f"K={K}", f"omnibot_fg_K{K}_noise0") for K in (15, 50)], "m1",
+         "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
+    plot(out / "arm_ik_theta1.png", [(f"K={K}", f"arm_fg-decoupled_K{K}_noise0") for K in (50, 30, 15)], "theta1",
+         "Arm IK, theta1 (Fig. 14a)")
+    refined = [("BP, K=50", "arm_fg-decoupled_K50_noise0"), ("BP + learned FK, K=50", "arm_fg-decoupled+fk_K50_noise0")]
+    plot(out / "arm_ik_refined_theta2.png", refined, "theta2", "Arm IK refined on the learned FK")
+    plot(out / "arm_markov_theta1.png", [("K=25", "arm_fg-markov_K25_noise0")], "theta1",
+         "Arm IK, Markov chain (Fig. 14b)")
     return df
+
+
+def _write_failures(out, failures, log):
+    """failures.csv naming each failed cell (removed after a run without failures) and a line each on the log."""
+    path = out / "failures.csv"
+    if not failures:
+        if path.exists():
+            path.unlink()
+        return
+    write_csv_atomic(pd.DataFrame({"cell": [f.name for f in failures],
+                                   "error": [type(f.error).__name__ for f in failures],
+                                   "message": [str(f.error) for f in failures]}), path)
+    log.write(f"{len(failures)} cells failed (the others finished and are written; list in {path}):\n")
+    for f in failures:
+        log.write(f"  {f}\n")
 
 
 def summary(df):
@@ -296,10 +392,18 @@ def main(argv=None):
     ap.add_argument("--suite", choices=("kinematics", "sequences", "all"), default="kinematics",
                     help="kinematics (default), sequences (sequence learners, fgkin_robots.bench_sequences) or all")
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="run each cell of the sequences suite as a Dask task: a scheduler address "
-                         "(tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); needs fgkin[dask]. "
-                         "The kinematics suite runs in this process.")
+                    help="run each cell (robot, model, K, noise / data set, shape, learner) as a Dask task: a "
+                         "scheduler address (tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); "
+                         "needs fgkin[dask]. The files are the same as a local run's.")
+    ap.add_argument("--cells", default=None, metavar="REGEX",
+                    help="kinematics suite: run only the cells whose name (robot/model/K=../noise=../seed=..) "
+                         "matches REGEX")
     args = ap.parse_args(argv)
+    if args.cells is not None:
+        try:
+            re.compile(args.cells)
+        except re.error as e:
+            ap.error(f"--cells {args.cells!r} is not a regular expression: {e}")
     if args.scheduler is not None:
         from fgkin.errors import FgkinError
 
@@ -308,14 +412,11 @@ def main(argv=None):
             check_scheduler(args.scheduler)
         except FgkinError as e:
             ap.error(str(e))
-        if args.suite == "kinematics":
-            ap.error("--scheduler distributes the sequences suite (--suite sequences or all); "
-                     "the kinematics suite runs in this process")
     if args.suite == "sequences":
         from .bench_sequences import main_suite
         return main_suite(args.quick, args.out, args.seed, args.scheduler)
     t0 = time.perf_counter()
-    df = run(args.quick, args.out, args.seed, log=sys.stderr)
+    df = run(args.quick, args.out, args.seed, log=sys.stderr, scheduler=args.scheduler, cells=args.cells)
     s = summary(df)
     cols = ["robot", "model", "n_states", "noise"] + [c for c in ("m1", "m2", "m3", "theta1", "theta2", "theta3")
                                                       if c in s.columns] + ["paper", "pos_rmse_cm", "pos_max_cm",
@@ -325,14 +426,21 @@ def main(argv=None):
               "end-effector position RMSE / max (cm) and orientation RMSE (rad) through the analytic FK")
         print(s[cols].to_string(index=False, na_rep="-"))
     r = df.attrs["rectangle"]
-    print(f"\nRectangle [10, 30]^2 cm every 0.5 cm, alpha = 0, Markov-chain IK (K=25): tracking error through the "
-          f"analytic FK RMSE {r['analytic_rmse_cm']:.3f} cm, max {r['analytic_max_cm']:.3f} cm; through the learned "
-          f"FK RMSE {r['learned_rmse_cm']:.3f} cm, max {r['learned_max_cm']:.3f} cm")
+    if r is not None:
+        print(f"\nRectangle [10, 30]^2 cm every 0.5 cm, alpha = 0, Markov-chain IK (K=25): tracking error through "
+              f"the analytic FK RMSE {r['analytic_rmse_cm']:.3f} cm, max {r['analytic_max_cm']:.3f} cm; through the "
+              f"learned FK RMSE {r['learned_rmse_cm']:.3f} cm, max {r['learned_max_cm']:.3f} cm")
     print(f"\nwrote {args.out}/results.csv, {args.out}/predictions/, plots; total {time.perf_counter() - t0:.1f} s")
+    failures = df.attrs["failures"]
+    if failures:
+        print(f"{len(failures)} cells FAILED (listed in {args.out}/failures.csv):")
+        for f in failures:
+            print(f"  {f}")
+    code = 1 if failures else 0
     if args.suite == "all":
         from .bench_sequences import main_suite
-        return main_suite(args.quick, args.out, args.seed, args.scheduler)
-    return 0
+        return max(code, main_suite(args.quick, args.out, args.seed, args.scheduler))
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

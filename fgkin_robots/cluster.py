@@ -38,8 +38,8 @@ import numpy as np
 
 from fgkin.errors import FgkinError, ParameterError
 
-__all__ = ["run_cells", "CellExecutor", "CellsFailedError", "CellFailure", "connect", "check_scheduler", "write_atomic",
-           "write_csv_atomic", "predict_dask"]
+__all__ = ["run_cells", "Sweep", "CellExecutor", "CellsFailedError", "CellFailure", "connect", "check_scheduler",
+           "write_atomic", "write_csv_atomic", "predict_dask"]
 
 SCATTER_BYTES = 1 << 20   # arguments larger than this are sent to the cluster once, not once per task
 
@@ -123,6 +123,10 @@ def connect(scheduler: str):
                                            dashboard_address=":0")
         return distributed.Client(cluster), cluster
     return distributed.Client(scheduler), None
+
+
+def _key(name):
+    return re.sub(r"[^A-Za-z0-9_.=+-]+", "_", name)[:80]
 
 
 _SETUP_DONE: set = set()   # per process: the setup keys already run (on a worker, once per worker process)
@@ -255,7 +259,7 @@ class CellExecutor:
                 return CellHandle(self, name, failure=CellFailure(name, e, tb))
         args = tuple(self._arg(a) for a in args)
         kwargs = {k: self._arg(v) for k, v in kwargs.items()}
-        key = f"{re.sub(r'[^A-Za-z0-9_.=+-]+', '_', name)[:80]}-{uuid.uuid4().hex[:12]}"
+        key = f"{_key(name)}-{uuid.uuid4().hex[:12]}"
         import numba
 
         fut = self.client.submit(_call, self.setup, self.setup_key, numba.get_num_threads(), fn, args, kwargs,
@@ -403,3 +407,210 @@ def _predict_part(part, model, columns):
     out = pd.DataFrame(np.asarray(model.predict(part)), columns=columns)
     out.index = part.index
     return out
+
+
+class _Failed:
+    """Stands for the model or value of a cell that failed (or was not run) in a local sweep."""
+
+    def __init__(self, name):
+        self.name = name
+
+
+class _Skipped(_Failed):
+    """Stands for the model or value of a cell left out of the sweep (``select``)."""
+
+
+class _Remote:
+    """A value kept on the cluster (a fitted model, a training set), passed to later cells as a Dask future."""
+
+    def __init__(self, future, name):
+        self.future, self.name = future, name
+
+
+class _Pending:
+    """Rows and predictions of a submitted cell, filled in by :meth:`Sweep.collect`."""
+
+    def __init__(self, handle):
+        self.handle = handle
+
+
+def _cell_task(fn, *args):
+    """What a sweep's cell runs (in this process or on a worker): ``fn(rows, preds, *args)`` with rows and
+    predictions of its own; returns them and fn's return value (its fitted model, kept apart)."""
+    rows, preds = [], {}
+    value = fn(rows, preds, *args)
+    return (rows, preds), value
+
+
+def _pick(x, i):
+    return x[i]
+
+
+class Sweep:
+    """Cells that append result rows and prediction frames, run in this process or one Dask task each.
+
+    A cell is a function ``fn(rows, preds, *args)`` that appends its rows to
+    ``rows``, puts its prediction frames into the dict ``preds`` and returns
+    its fitted model (or None). :meth:`cell` runs it now (no scheduler) or
+    submits it; either way the caller's ``rows`` gets the cell's rows at the
+    same place and ``preds`` its frames once :meth:`collect` has run, so the
+    output is the same, in the same order. What a cell returns can be passed
+    to later cells (and :meth:`value` calls): on a cluster it stays on the
+    workers as a Dask future (a model is not sent to the client). A cell
+    that raises is named in :attr:`failures` and every other cell still
+    runs; a cell given the model of a failed cell is not run and is named
+    too.
+
+    Parameters
+    ----------
+    executor : CellExecutor
+        Entered; local when it has no scheduler.
+    log : file
+        Where :meth:`log` lines go (at once locally, at :meth:`collect` on a cluster).
+    select : callable, optional
+        Cell name -> whether to run it (default: all). A cell given the
+        model of a left-out cell is left out too.
+    """
+
+    def __init__(self, executor: CellExecutor, log=sys.stderr, select: Callable | None = None):
+        self.ex, self.log_file, self.select = executor, log, select
+        self.failures: list[CellFailure] = []
+        self._handles = []   # (handle, dependency names, on_value) in submission order
+        self._data = []      # (name, future) of data made on the cluster
+
+    @property
+    def distributed(self) -> bool:
+        return self.ex.distributed
+
+    def _blocked(self, name, args):
+        """A stand-in if the cell ``name`` does not run (left out, or an input failed); else None."""
+        if any(isinstance(a, _Skipped) for a in args) or (self.select is not None and not self.select(name)):
+            return _Skipped(name)
+        missing = [a.name for a in args if isinstance(a, _Failed)]
+        return self._not_run(name, missing) if missing else None
+
+    def _remote_args(self, args):
+        return tuple(a.future if isinstance(a, _Remote) else a for a in args), \
+            [a.name for a in args if isinstance(a, _Remote)]
+
+    def _not_run(self, name, missing):
+        err = RuntimeError(f"not run: it needs {', '.join(missing)}, which failed")
+        self.failures.append(CellFailure(name, err))
+        return _Failed(name)
+
+    def cell(self, rows: list, preds: dict, name: str, fn: Callable, *args):
+        """Run (or submit) the cell ``name``: ``fn(rows, preds, *args)``; its return value (or a stand-in)."""
+        blocked = self._blocked(name, args)
+        if blocked is not None:
+            return blocked
+        if not self.distributed:
+            h = self.ex.submit(name, _cell_task, fn, *args)
+            if h.failure is not None:
+                self.failures.append(h.failure)
+                return _Failed(name)
+            (r, p), value = h._value
+            rows.extend(r)
+            preds.update(p)
+            return value
+        args, deps = self._remote_args(args)
+        full = self.ex.submit(name, _cell_task, fn, *args)
+        client = self.ex.client
+        out = client.submit(_pick, full.future, 0, key=f"{full.future.key}-rows", pure=False)
+        value = client.submit(_pick, full.future, 1, key=f"{full.future.key}-value", pure=False)
+        h = CellHandle(self.ex, name, future=out)
+        self._handles.append((h, deps, None))
+        rows.append(_Pending(h))
+        return _Remote(value, name)
+
+    def value(self, name: str, fn: Callable, *args, on_value: Callable | None = None):
+        """``fn(*args)`` run (or submitted) as the task ``name``; its value, or on a cluster a stand-in for it.
+
+        ``on_value(value)`` is called with the value here: at once locally, at :meth:`collect` on a cluster.
+        """
+        blocked = self._blocked(name, args)
+        if blocked is not None:
+            return blocked
+        if not self.distributed:
+            h = self.ex.submit(name, fn, *args)
+            if h.failure is not None:
+                self.failures.append(h.failure)
+                return _Failed(name)
+            if on_value is not None:
+                on_value(h._value)
+            return h._value
+        args, deps = self._remote_args(args)
+        h = self.ex.submit(name, fn, *args)
+        self._handles.append((h, deps, on_value))
+        return _Remote(h.future, name)
+
+    def data(self, name: str, fn: Callable, *args, **kwargs):
+        """``fn(*args, **kwargs)`` (a training set): here, or made on a worker and left there for the cells
+        it is passed to (not sent to the client)."""
+        if not self.distributed:
+            return fn(*args, **kwargs)
+        import numba
+
+        fut = self.ex.client.submit(_call, None, None, numba.get_num_threads(), fn, args, kwargs, pure=False,
+                                    key=f"{_key(name)}-{uuid.uuid4().hex[:12]}")
+        self._data.append((name, fut))
+        return _Remote(fut, name)
+
+    def log(self, name: str, fn: Callable, *args):
+        """Write the line ``fn(*args)`` (a str) to the log, computed as the task ``name``."""
+        self.value(name, fn, *args, on_value=lambda line: self.log_file.write(line))
+
+    def result(self, value):
+        """The value of a :meth:`value` call here (None if it failed), after :meth:`collect` on a cluster."""
+        if isinstance(value, _Failed):
+            return None
+        if isinstance(value, _Remote):
+            for h, _, _ in self._handles:
+                if h.name == value.name:
+                    return None if h.failure is not None else h._value
+            return None
+        return value
+
+    def collect(self, rows: list, preds: dict, *, progress: bool = False, desc: str = "cells", file=sys.stderr):
+        """Wait for every submitted cell; put their rows and predictions in place (in submission order).
+
+        Returns
+        -------
+        rows, preds
+            The rows with every finished cell's rows at its place (failed cells' rows left out), and the
+            prediction frames. Failed cells are in :attr:`failures`, in submission order.
+        """
+        if not self.distributed or not self._handles:
+            return rows, preds
+        from distributed import wait
+
+        failed = set()
+        for name, fut in self._data:   # waited for, not fetched
+            wait([fut])
+            if fut.status == "error":
+                failed.add(name)
+                self.failures.append(CellFailure(name, fut.exception()))
+        self._data = []
+        try:
+            self.ex.gather([h for h, _, _ in self._handles], progress=progress, desc=desc, file=file)
+        except CellsFailedError:
+            pass
+        for h, deps, on_value in self._handles:
+            if h.failure is not None:
+                missing = [d for d in deps if d in failed]
+                if missing:   # the dependency's error, raised again here: say which cell it came from
+                    h.failure = CellFailure(h.name, RuntimeError(f"not run: it needs {', '.join(missing)}, "
+                                                                 "which failed"))
+                failed.add(h.name)
+                self.failures.append(h.failure)
+            elif on_value is not None:
+                on_value(h._value)
+        flat = []
+        for r in rows:
+            if isinstance(r, _Pending):
+                if r.handle.failure is None:
+                    cell_rows, cell_preds = r.handle._value
+                    flat.extend(cell_rows)
+                    preds.update(cell_preds)
+            else:
+                flat.append(r)
+        return flat, preds

@@ -47,6 +47,105 @@ def test_sequence_sweep_rows_equal_the_local_run(client, tmp_path):
     assert not list((tmp_path / "dask").glob("*.tmp*"))
 
 
+# the kinematics suite: a subset covering models passed between cells (knn+fk uses the knn and the refined
+# K = 50 models, made on the workers) and a plot, with smaller arm models; the whole --quick run is the slow variant
+KIN_CELLS = r"^(arm/(knn|knn\+fk|fg-decoupled|fg-decoupled\+fk)/K=(0|50)|omnibot/fg/K=15)/noise=0/"
+
+
+def _same_outputs(a, b, n_pred):
+    timing = ["fit_s", "predict_s"]
+    ra, rb = pd.read_csv(a / "results.csv"), pd.read_csv(b / "results.csv")
+    assert len(ra) > 0 and list(ra.columns) == list(rb.columns)
+    pd.testing.assert_frame_equal(ra.drop(columns=timing), rb.drop(columns=timing), check_exact=False, rtol=1e-12,
+                                  atol=0)
+    pa = sorted(p.name for p in (a / "predictions").glob("*.csv"))
+    assert pa == sorted(p.name for p in (b / "predictions").glob("*.csv")) and len(pa) == n_pred
+    for name in pa:
+        pd.testing.assert_frame_equal(pd.read_csv(a / "predictions" / name), pd.read_csv(b / "predictions" / name),
+                                      check_exact=False, rtol=1e-12, atol=0)
+    assert sorted(p.name for p in a.glob("*.png")) == sorted(p.name for p in b.glob("*.png"))
+    for d in (a, b):
+        assert not list(d.rglob(".*.tmp*")) and not (d / "failures.csv").exists()
+    return ra
+
+
+def test_kinematics_cells_on_the_cluster_equal_the_local_run(client, tmp_path, monkeypatch):
+    from fgkin_robots import bench
+    from fgkin_robots.models import ArmIK
+
+    def small_arm_ik(K, *args, **kw):   # defined here: sent to the workers by value
+        return ArmIK(12, *args, **kw)
+
+    monkeypatch.setattr(bench, "ArmIK", small_arm_ik)
+    local = bench.run(True, tmp_path / "local", log=io.StringIO(), cells=KIN_CELLS)
+    dist = bench.run(True, tmp_path / "dask", log=io.StringIO(), scheduler=client, cells=KIN_CELLS)
+    assert local.attrs["failures"] == [] and dist.attrs["failures"] == []
+    rows = _same_outputs(tmp_path / "local", tmp_path / "dask", n_pred=5)
+    cells = rows[rows.model != "closed-form"].groupby(["robot", "model", "n_states", "noise"]).size()
+    assert len(cells) == 5 and ("arm", "knn+fk", 0, 0.0) in cells.index   # made from two other cells' models
+    refined = pd.read_csv(tmp_path / "dask" / "predictions" / "arm_knn+fk_K0_noise0.csv")
+    knn = pd.read_csv(tmp_path / "dask" / "predictions" / "arm_knn_K0_noise0.csv")
+    assert np.abs(refined.theta2_pred - knn.theta2_pred).median() > 1e-4   # the refinement moved the kNN answers
+    assert (tmp_path / "dask" / "arm_ik_refined_theta2.png").stat().st_size > 1000
+    assert not (tmp_path / "dask" / "rectangle.csv").exists()   # its Markov cell was not selected
+
+
+@pytest.mark.slow
+def test_kinematics_quick_run_on_the_cluster_equals_the_local_run(client, tmp_path):
+    from fgkin_robots import bench
+
+    local = bench.run(True, tmp_path / "local", log=io.StringIO())
+    dist = bench.run(True, tmp_path / "dask", log=io.StringIO(), scheduler=client)
+    _same_outputs(tmp_path / "local", tmp_path / "dask", n_pred=bench.n_cells(True))
+    assert dist.attrs["rectangle"] == pytest.approx(local.attrs["rectangle"], rel=1e-12)
+    for f in ("rectangle.csv", "rectangle_error.csv"):
+        pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "local" / f), pd.read_csv(tmp_path / "dask" / f),
+                                      check_exact=False, rtol=1e-12, atol=0)
+    assert len(list((tmp_path / "dask").glob("*.png"))) == 5
+
+
+@pytest.mark.parametrize("where", ["local", "dask"])
+def test_a_failing_kinematics_cell_is_named_and_the_others_are_written(client, tmp_path, monkeypatch, capsys, where):
+    from fgkin_robots import bench
+    from fgkin_robots.models import ArmIK
+
+    class FailingRefinedIK(ArmIK):   # defined here: sent to the workers by value
+        def fit(self, X, y=None):
+            if self.refine:
+                raise FloatingPointError("injected failure")
+            return super().fit(X, y)
+
+    monkeypatch.setattr(bench, "ArmIK", FailingRefinedIK)
+    (tmp_path / "predictions").mkdir()
+    (tmp_path / "predictions" / "arm_fg-decoupled+fk_K50_noise0.csv").write_text("from an older run\n")
+    cells = r"^(arm/(knn|knn\+fk|fg-decoupled\+fk)|omnibot/fg/K=15)/.*noise=0/"
+    failed = ["arm/fg-decoupled+fk/K=50/noise=0/seed=0", "arm/knn+fk/K=0/noise=0/seed=0"]
+    if where == "local":   # through the command line: a summary line per failure, exit code 1
+        assert bench.main(["--quick", "--out", str(tmp_path), "--cells", cells]) == 1
+        out = capsys.readouterr().out
+        assert "2 cells FAILED" in out and f"{failed[0]}: FloatingPointError: injected failure" in out
+    else:
+        df = bench.run(True, tmp_path, log=io.StringIO(), scheduler=client, cells=cells)
+        assert [x.name for x in df.attrs["failures"]] == failed
+    f = pd.read_csv(tmp_path / "failures.csv")
+    assert list(f.cell) == failed
+    assert list(f.error) == ["FloatingPointError", "RuntimeError"]
+    assert f.message[0] == "injected failure"
+    assert f.message[1] == "not run: it needs arm/fg-decoupled+fk/K=50/noise=0/seed=0, which failed"
+    rows = pd.read_csv(tmp_path / "results.csv")   # the cells that ran, and the closed-form rows
+    ran = rows[rows.model != "closed-form"]
+    assert sorted(set(zip(ran.robot, ran.model))) == [("arm", "knn"), ("omnibot", "fg")] and len(ran) == 6
+    assert {p.name for p in (tmp_path / "predictions").glob("*.csv")} == {
+        "arm_knn_K0_noise0.csv", "omnibot_fg_K15_noise0.csv", "arm_fg-decoupled+fk_K50_noise0.csv"}
+    assert (tmp_path / "predictions" / "arm_fg-decoupled+fk_K50_noise0.csv").read_text() == "from an older run\n"
+    assert len(pd.read_csv(tmp_path / "predictions" / "arm_knn_K0_noise0.csv")) == 1000
+    assert not list(tmp_path.rglob(".*.tmp*"))
+    # the same run without the failure: failures.csv goes
+    monkeypatch.setattr(bench, "ArmIK", ArmIK)
+    bench.run(True, tmp_path, log=io.StringIO(), cells=r"^omnibot/fg/K=15/noise=0/")
+    assert not (tmp_path / "failures.csv").exists()
+
+
 def _small_model(rng):
     x = fgkin.PopulationCode("x", 0.0, 1.0, 7)
     g = fgkin.FactorGraph([x])
