@@ -21,7 +21,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .cluster import CellExecutor, Sweep, write_atomic, write_csv_atomic  # noqa: E402
+from .cluster import CellExecutor, Sweep, write_atomic, write_csv_atomic, write_failures  # noqa: E402
 from .kinematics import Omnibot, PlanarArm  # noqa: E402
 from .metrics import nrmse  # noqa: E402
 from .models import ArmFK, ArmIK, KNNRegressor, OmnibotIK, OutOfRangeWarning  # noqa: E402
@@ -359,17 +359,11 @@ def _run_all(quick, out, seed, log):
 
 def _write_failures(out, failures, log):
     """failures.csv naming each failed cell (removed after a run without failures) and a line each on the log."""
-    path = out / "failures.csv"
-    if not failures:
-        if path.exists():
-            path.unlink()
-        return
-    write_csv_atomic(pd.DataFrame({"cell": [f.name for f in failures],
-                                   "error": [type(f.error).__name__ for f in failures],
-                                   "message": [str(f.error) for f in failures]}), path)
-    log.write(f"{len(failures)} cells failed (the others finished and are written; list in {path}):\n")
-    for f in failures:
-        log.write(f"  {f}\n")
+    path = write_failures(out / "failures.csv", failures)
+    if path is not None:
+        log.write(f"{len(failures)} cells failed (the others finished and are written; list in {path}):\n")
+        for f in failures:
+            log.write(f"  {f}\n")
 
 
 def summary(df):

@@ -26,7 +26,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .cluster import run_cells  # noqa: E402
+from .cluster import CellsFailedError, run_cells, write_failures  # noqa: E402
 from .sequences import (  # noqa: E402
     DatasetUnavailableError,
     get_learner,
@@ -152,11 +152,18 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
             except Exception as e:  # noqa: BLE001 - a learner that cannot run on the first data set is reported below
                 print(f"warm-up of {lname!r} failed: {e}", file=log)
     setup = None if scheduler is None else partial(_worker_setup, list(lspecs), first)
-    per_cell = run_cells(plan, partial(_cell_rows, quick=quick), scheduler, setup=setup, progress=progress,
-                         desc="sequences", file=log, name=lambda c: f"{c[0]}/{c[2].shape}/{c[3]}")
+    try:
+        per_cell, failures = run_cells(plan, partial(_cell_rows, quick=quick), scheduler, setup=setup,
+                                       progress=progress, desc="sequences", file=log,
+                                       name=lambda c: f"{c[0]}/{c[2].shape}/{c[3]}"), []
+    except CellsFailedError as e:   # the other cells' rows are still written; the failed ones listed
+        per_cell, failures = [r or [] for r in e.results], e.failures
+        print(f"{e}\n(list in {out / 'sequences_failures.csv'})", file=log)
     rows = [r for cell_rows in per_cell for r in cell_rows]
     df = pd.DataFrame(rows, columns=COLUMNS)
     df.attrs["skipped"] = skipped
+    df.attrs["failures"] = failures
+    write_failures(out / "sequences_failures.csv", failures)
     _atomic_csv(df, out / "sequences.csv")
     _atomic_csv(summarise(df), out / "sequences_summary.csv")
     for dname, cases in loaded.items():
@@ -335,4 +342,10 @@ def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0
     if df.attrs.get("skipped"):
         print(f"skipped data sets: {', '.join(df.attrs['skipped'])}")
     print(f"\nwrote {out}/sequences.csv, {out}/sequences_summary.csv, plots; total {time.perf_counter() - t0:.1f} s")
+    failures = df.attrs.get("failures")
+    if failures:
+        print(f"{len(failures)} cells FAILED (listed in {out}/sequences_failures.csv):")
+        for f in failures:
+            print(f"  {f}")
+        return 1
     return 0

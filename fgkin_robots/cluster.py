@@ -39,7 +39,7 @@ import numpy as np
 from fgkin.errors import FgkinError, ParameterError
 
 __all__ = ["run_cells", "Sweep", "CellExecutor", "CellsFailedError", "CellFailure", "connect", "check_scheduler",
-           "write_atomic", "write_csv_atomic", "predict_dask"]
+           "write_atomic", "write_csv_atomic", "write_failures", "predict_dask"]
 
 SCATTER_BYTES = 1 << 20   # arguments larger than this are sent to the cluster once, not once per task
 
@@ -287,8 +287,20 @@ class CellExecutor:
                     h._resolve()
                     bar.update(1)
                     bar.set_postfix_str(h.name[:40])
+        pending = [h for h in handles if not h._done]
+        if pending:   # the finished results in one round trip, not one per cell
+            from distributed import wait
+
+            wait([h.future for h in pending])
+            ok = [h for h in pending if h.future.status == "finished"]
+            try:
+                values = self.client.gather([h.future for h in ok])
+            except Exception:  # noqa: BLE001 - e.g. a result lost with its worker: fetched one by one below
+                values = None
+            for h, v in zip(ok, values or []):
+                h._value, h.future, h._done = v, None, True
         for h in handles:
-            h._resolve()
+            h._resolve()   # the failed ones: their error and traceback
         failures = [h.failure for h in handles if h.failure is not None]
         results = [h._value if h.failure is None else None for h in handles]
         if failures:
@@ -357,6 +369,20 @@ def write_atomic(path, write: Callable) -> Path:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def write_failures(path, failures) -> Path | None:
+    """The failed cells as a CSV (columns cell, error, message), atomically; with no failures, remove
+    the file a previous run may have left. Returns the path written, or None."""
+    import pandas as pd
+
+    path = Path(path)
+    if not failures:
+        path.unlink(missing_ok=True)
+        return None
+    return write_csv_atomic(pd.DataFrame({"cell": [f.name for f in failures],
+                                          "error": [type(f.error).__name__ for f in failures],
+                                          "message": [str(f.error) for f in failures]}), path)
 
 
 def write_csv_atomic(df, path, **kw) -> Path:

@@ -38,3 +38,28 @@ def test_cli_suite_option(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(bs, "main_suite", fake)
     assert main(["--suite", "sequences", "--quick", "--out", str(tmp_path)]) == 0
     assert calls["args"] == (True, str(tmp_path), 0)
+
+
+def test_a_failing_learner_is_listed_and_the_other_rows_are_written(tmp_path, monkeypatch):
+    import fgkin_robots.sequences.base as base
+
+    mean_cls = type(base.get_learner("mean"))
+
+    class Boom(mean_cls):
+        def fit(self, demos):
+            raise ArithmeticError("injected failure")
+
+    monkeypatch.setitem(base._REGISTRY, "boom", base.LearnerSpec("boom", Boom, {}, None))
+    (tmp_path / "sequences_failures.csv").write_text("from an older run\n")
+    df = run_sequences(True, tmp_path, learners=["mean", "boom"], datasets=["rectangle", "pick-place-joints"],
+                       progress=False, log=__import__("io").StringIO())
+    saved = pd.read_csv(tmp_path / "sequences.csv")
+    assert len(saved) == len(df) > 0 and set(saved.learner) == {"mean"}
+    f = pd.read_csv(tmp_path / "sequences_failures.csv")
+    assert sorted(f.cell) == sorted(x.name for x in df.attrs["failures"]) and len(f) == 2
+    assert all(c.endswith("/boom") for c in f.cell) and {c.split("/")[0] for c in f.cell} == {
+        "rectangle", "pick-place-joints"}
+    assert set(f.error) == {"ArithmeticError"} and set(f.message) == {"injected failure"}
+    assert not list(tmp_path.glob("*.tmp*"))
+    run_sequences(True, tmp_path, learners=["mean"], datasets=["rectangle"], progress=False)
+    assert not (tmp_path / "sequences_failures.csv").exists()
