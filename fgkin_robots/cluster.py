@@ -288,17 +288,11 @@ class CellExecutor:
                     bar.update(1)
                     bar.set_postfix_str(h.name[:40])
         pending = [h for h in handles if not h._done]
-        if pending:   # the finished results in one round trip, not one per cell
-            from distributed import wait
-
-            wait([h.future for h in pending])
-            ok = [h for h in pending if h.future.status == "finished"]
-            try:
-                values = self.client.gather([h.future for h in ok])
-            except Exception:  # noqa: BLE001 - e.g. a result lost with its worker: fetched one by one below
-                values = None
-            for h, v in zip(ok, values or []):
-                h._value, h.future, h._done = v, None, True
+        if pending:   # the results in one round trip, not one per cell (None for a failed cell)
+            values = self.client.gather({i: h.future for i, h in enumerate(pending)}, errors="skip")
+            for i, h in enumerate(pending):
+                if h.future.status == "finished" and i in values:
+                    h._value, h.future, h._done = values[i], None, True
         for h in handles:
             h._resolve()   # the failed ones: their error and traceback
         failures = [h.failure for h in handles if h.failure is not None]
@@ -607,14 +601,12 @@ class Sweep:
         """
         if not self.distributed or not self._handles:
             return rows, preds
-        from distributed import wait
-
         failed = set()
         for name, fut in self._data:   # waited for, not fetched
-            wait([fut])
-            if fut.status == "error":
+            error = fut.exception()
+            if error is not None:
                 failed.add(name)
-                self.failures.append(CellFailure(name, fut.exception()))
+                self.failures.append(CellFailure(name, error))
         self._data = []
         try:
             self.ex.gather([h for h, _, _ in self._handles], progress=progress, desc=desc, file=file)

@@ -76,7 +76,12 @@ def test_kinematics_cells_on_the_cluster_equal_the_local_run(client, tmp_path, m
     def small_arm_ik(K, *args, **kw):   # defined here: sent to the workers by value
         return ArmIK(12, *args, **kw)
 
+    class SmallArm(bench.PlanarArm):   # 20,000 babbling samples
+        def babble(self, n, **kw):
+            return super().babble(min(n, 20_000), **kw)
+
     monkeypatch.setattr(bench, "ArmIK", small_arm_ik)
+    monkeypatch.setattr(bench, "PlanarArm", SmallArm)
     local = bench.run(True, tmp_path / "local", log=io.StringIO(), cells=KIN_CELLS)
     dist = bench.run(True, tmp_path / "dask", log=io.StringIO(), scheduler=client, cells=KIN_CELLS)
     assert local.attrs["failures"] == [] and dist.attrs["failures"] == []
