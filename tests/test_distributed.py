@@ -263,10 +263,38 @@ def _die_once(args):
     return c * c
 
 
+@pytest.mark.slow   # the default run has the same through Sweep (below), with a model passed on
 def test_a_task_whose_worker_dies_is_rerun(client, tmp_path):
     marker = str(tmp_path / "died")
     out = run_cells([(marker, c) for c in range(4)], _die_once, client)
     assert out == [0, 1, 4, 9] and os.path.exists(marker)
+    client.wait_for_workers(2, timeout=60)
+
+
+def _square_dying_once(rows, preds, marker, x):
+    if not os.path.exists(marker):
+        open(marker, "w").close()
+        os._exit(1)   # the worker process dies mid-cell
+    rows.append({"x": x, "y": x * x})
+    preds[f"p{x}"] = x
+    return np.arange(x)   # the cell's "model", used by the next cell on the cluster
+
+
+def _uses(rows, preds, model, k):
+    rows.append({"x": k, "y": int(model.sum())})
+
+
+def test_a_sweep_cell_whose_worker_dies_is_rerun_and_its_model_still_reaches_the_next_cell(client, tmp_path):
+    from fgkin_robots.cluster import CellExecutor, Sweep
+
+    with CellExecutor(client) as ex:
+        sweep = Sweep(ex)
+        rows, preds = [{"x": -1, "y": 0}], {}
+        model = sweep.cell(rows, preds, "square/x=5", _square_dying_once, str(tmp_path / "died"), 5)
+        sweep.cell(rows, preds, "uses/x=5", _uses, model, 7)
+        rows, preds = sweep.collect(rows, preds)
+    assert sweep.failures == [] and os.path.exists(tmp_path / "died")
+    assert rows == [{"x": -1, "y": 0}, {"x": 5, "y": 25}, {"x": 7, "y": 10}] and preds == {"p5": 5}
     client.wait_for_workers(2, timeout=60)
 
 
@@ -276,3 +304,6 @@ def test_bad_scheduler_is_a_usage_error(capsys):
     with pytest.raises(SystemExit):
         main(["--scheduler", "local:0", "--quick"])
     assert "local:N' with N an integer >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--cells", "arm/(", "--quick"])
+    assert "--cells 'arm/(' is not a regular expression" in capsys.readouterr().err
