@@ -15,9 +15,13 @@ client collects the results and writes the output files, each atomically
 (:func:`write_atomic`), so an interrupted sweep leaves
 no half-written file.
 
-:class:`CellExecutor` is the lower-level form (submit now, collect later),
-and :func:`predict_dask` the estimator-level one: ``predict`` of a fitted
-model over the partitions of a Dask DataFrame.
+:class:`CellExecutor` is the lower-level form (submit now, collect later);
+:class:`Sweep` runs cells that append result rows and prediction frames and
+return fitted models that later cells use (``fgkin-bench``'s kinematics
+suite): on a cluster the training sets are made and the models kept on the
+workers, passed between tasks as futures; and :func:`predict_dask` is the
+estimator-level form: ``predict`` of a fitted model over the partitions of a
+Dask DataFrame.
 
 Dask is the optional extra ``fgkin[dask]``; nothing here imports it unless a
 scheduler is given.
