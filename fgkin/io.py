@@ -6,11 +6,14 @@ Variables read from these files are named by their integer labels as strings
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -19,7 +22,7 @@ from .factors import Factor
 from .graph import FactorGraph
 
 __all__ = ["DEFAULT_MAX_CELLS", "read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result",
-           "read_uai_marginals", "write_text_atomic", "write_bytes_atomic",
+           "read_uai_marginals", "write_text_atomic", "write_bytes_atomic", "atomic_open",
            "check_output_path", "read_text", "parse_int", "parse_float"]
 
 
@@ -156,31 +159,133 @@ def check_output_path(path) -> Path:
     return path
 
 
-def write_text_atomic(path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`write_bytes_atomic`."""
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write text (UTF-8) to a file atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write; its folder must exist.
+    text : str
+        The whole content, encoded as UTF-8.
+
+    Raises
+    ------
+    FileFormatError
+        The file cannot be written (see :func:`atomic_open`); an existing
+        file is left as it was.
+
+    See Also
+    --------
+    atomic_open, write_bytes_atomic
+    """
     write_bytes_atomic(path, text.encode("utf-8"))
 
 
-def write_bytes_atomic(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same folder,
-    flushed to disk, then renamed over ``path``. On any failure the temporary
-    file is removed, an existing ``path`` is left as it was, and a
-    :class:`FileFormatError` names the file and the reason."""
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write bytes to a file atomically (through :func:`atomic_open`).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write; its folder must exist.
+    data : bytes
+        The whole content.
+
+    Raises
+    ------
+    FileFormatError
+        The file cannot be written (missing folder, a folder, no permission,
+        full disk, ...); the message names the file and the reason. An
+        existing file is left as it was and no temporary file remains.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from fgkin.io import write_bytes_atomic
+    >>> path = os.path.join(tempfile.mkdtemp(), "x.bin")
+    >>> write_bytes_atomic(path, b"abc")
+    >>> open(path, "rb").read()
+    b'abc'
+    """
+    with atomic_open(path, "wb") as f:
+        f.write(data)
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "wb", *, encoding: str | None = None) -> Iterator[IO]:
+    """Open a file for writing so that it appears whole or not at all.
+
+    The ``with`` block writes to a temporary file in the target's folder
+    (created with the permissions of the file it replaces, else 0o644); when
+    the block ends normally the file is flushed to disk (``fsync``) and
+    renamed over ``path`` (``os.replace``). If the block or the writing
+    fails, the temporary file is removed and an existing ``path`` is left as
+    it was.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write; its folder must exist.
+    mode : {"wb", "w"}
+        Binary or text.
+    encoding : str, optional
+        Text mode only (default UTF-8).
+
+    Yields
+    ------
+    file object
+        The open temporary file.
+
+    Raises
+    ------
+    FileFormatError
+        The file cannot be written (missing folder, a folder, no permission,
+        full disk, ...): an ``OSError`` while opening, writing, syncing or
+        renaming, reported with the file's name and the reason. Any other
+        exception raised inside the block propagates unchanged (after the
+        clean-up).
+    ValueError
+        ``mode`` is neither ``"wb"`` nor ``"w"``, or ``encoding`` is given
+        with ``"wb"``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from fgkin.io import atomic_open
+    >>> path = os.path.join(tempfile.mkdtemp(), "out.txt")
+    >>> with atomic_open(path, "w") as f:
+    ...     _ = f.write("all or nothing\\n")
+    >>> open(path).read()
+    'all or nothing\\n'
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_open: mode must be 'wb' or 'w', not {mode!r}")
+    if mode == "wb" and encoding is not None:
+        raise ValueError("atomic_open: encoding is for text mode ('w')")
     path = check_output_path(path)
-    folder = path.parent
+
+    def failed(exc):
+        return FileFormatError(path, None, f"cannot write: {getattr(exc, 'strerror', None) or exc}")
+
     tmp = None
     try:
-        mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
-        os.chmod(tmp, mode)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        tmp = None
-    except (OSError, ValueError) as exc:
-        raise FileFormatError(path, None, f"cannot write: {getattr(exc, 'strerror', None) or exc}") from None
+        try:
+            perm = path.stat().st_mode & 0o777 if path.exists() else 0o644
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            os.chmod(tmp, perm)
+            f = os.fdopen(fd, mode, **({"encoding": encoding or "utf-8"} if mode == "w" else {}))
+        except (OSError, ValueError) as exc:
+            raise failed(exc) from None
+        try:
+            with f:
+                yield f
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+            tmp = None
+        except OSError as exc:
+            raise failed(exc) from None
     finally:
         if tmp is not None:
             try:

@@ -72,8 +72,6 @@ import inspect
 import io
 import json
 import math
-import os
-import tempfile
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -85,6 +83,7 @@ from ._save_mixin import SaveLoadMixin
 from .errors import FgkinError, FileFormatError
 from .factors import Factor
 from .graph import FactorGraph
+from .io import atomic_open
 from .variables import PopulationCode, Variable
 
 __all__ = ["save", "load", "SaveLoadMixin", "register_encoder", "register_class", "FORMAT_VERSION",
@@ -602,7 +601,10 @@ def save(obj, path) -> Path:
     ------
     UnsupportedTypeError
         An attribute has a type the format cannot store; the message names it
-        (for example ``ArmIK.model_.tree_``).
+        (for example ``ArmIK.model_.tree_``). Nothing is written.
+    FileFormatError
+        The file cannot be written (missing folder, no permission, full
+        disk, ...): the message names it; an existing file is left as it was.
 
     Examples
     --------
@@ -620,25 +622,13 @@ def save(obj, path) -> Path:
     from . import __version__
 
     path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-                w = _Writer(zf)
-                root = w.encode(obj, type(obj).__name__)
-                manifest = {"format": "fgkin", "format_version": list(FORMAT_VERSION), "fgkin_version": __version__,
-                            "root": root}
-                zf.writestr(MANIFEST, json.dumps(manifest, indent=1, allow_nan=False))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_open(path, "wb") as fh:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+            w = _Writer(zf)
+            root = w.encode(obj, type(obj).__name__)
+            manifest = {"format": "fgkin", "format_version": list(FORMAT_VERSION), "fgkin_version": __version__,
+                        "root": root}
+            zf.writestr(MANIFEST, json.dumps(manifest, indent=1, allow_nan=False))
     return path
 
 

@@ -356,9 +356,30 @@ def test_save_is_atomic_on_failure_midway(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "fsync", boom)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(FileFormatError, match="m.fgz.*disk full"):
         fgkin.save({"v": 2}, target)
     assert target.read_bytes() == before and os.listdir(tmp_path) == ["m.fgz"]
+
+
+def test_save_on_a_full_disk_keeps_the_old_file(tmp_path, monkeypatch):
+    """The same full-disk fake as the CLI's: every write stores half its bytes, then fails (ENOSPC)."""
+    import builtins
+    import io as _io
+
+    from tests.test_io_cli import _failing_open
+
+    target = tmp_path / "m.fgz"
+    fgkin.save({"v": np.arange(5000.0)}, target)
+    before = target.read_bytes()
+    fake = _failing_open(_io.open)
+    monkeypatch.setattr(_io, "open", fake)
+    monkeypatch.setattr(builtins, "open", fake)
+    with pytest.raises(FileFormatError, match="No space left on device") as err:
+        fgkin.save({"v": np.arange(6000.0)}, target)
+    monkeypatch.undo()
+    assert "m.fgz" in str(err.value)
+    assert target.read_bytes() == before and os.listdir(tmp_path) == ["m.fgz"]
+    assert np.array_equal(fgkin.load(target)["v"], np.arange(5000.0))
 
 
 # ------------------------------------------------- libDAI export with a name map
