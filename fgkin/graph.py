@@ -9,6 +9,7 @@ from typing import NamedTuple
 import networkx as nx
 import numpy as np
 
+from ._save_mixin import SaveLoadMixin
 from .errors import ModelError
 from .factors import Factor
 from .variables import Variable
@@ -106,7 +107,7 @@ class CompiledGraph:
         return int(self.edge_off[-1])
 
 
-class FactorGraph:
+class FactorGraph(SaveLoadMixin):
     """A factor graph over discrete (and population-coded) variables.
 
     Build it with :meth:`add_variable` and :meth:`add_factor`; inference

@@ -13,6 +13,7 @@ from sklearn.utils import check_array
 
 import fgkin
 from fgkin import DataError, TableSizeError
+from fgkin.persist import SaveLoadMixin
 from fgkin.variables import DECODERS
 
 from ._data import as_array
@@ -64,7 +65,7 @@ def query_mask(codes, a):
     return a, ok
 
 
-class KinematicsEstimator(RegressorMixin, BaseEstimator):
+class KinematicsEstimator(SaveLoadMixin, RegressorMixin, BaseEstimator):
     """Base of the fgkin_robots estimators (scikit-learn regressors).
 
     Subclasses list their parameters as keywords of ``__init__`` (stored

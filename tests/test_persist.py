@@ -465,3 +465,108 @@ def test_fuzzed_estimator_files_many_seeds(tmp_path, arm_data):
                 fgkin.load(target)
             except FileFormatError:
                 pass
+
+
+# ------------------------------------------- obj.save(path) / Cls.load(path) on every public class
+def _robot_estimator_cases():
+    from fgkin_robots import ArmFK, MarkovChainIK, OmnibotFK, StarModel
+
+    arm, bot = PlanarArm(), Omnibot()
+    a, b = arm.babble(3000, seed=61), bot.babble(3000, seed=62)
+    qa, qb = arm.babble(25, seed=63), bot.babble(25, seed=64)
+    return {
+        "ArmIK": (ArmIK(6, "decoupled", refine=1), a, qa[list(arm.pose)]),
+        "MarkovChainIK": (MarkovChainIK(5, pose_states=7), a, qa[list(arm.pose)]),
+        "ArmFK": (ArmFK(6), a, qa[list(arm.joints)]),
+        "OmnibotIK": (OmnibotIK(6), b, qb[list(bot.body)]),
+        "OmnibotFK": (OmnibotFK(6), b, qb[list(bot.wheels)]),
+        "StarModel": (StarModel(n_states=5), (b[list(bot.body)].to_numpy(), b[list(bot.wheels)].to_numpy()),
+                      qb[list(bot.body)].to_numpy()),
+        "KNNRegressor": (KNNRegressor(Omnibot.body, Omnibot.wheels), b, qb[list(bot.body)]),
+    }
+
+
+def test_every_robot_estimator_is_covered_by_the_method_round_trip():
+    import fgkin_robots
+    from fgkin_robots._estimator import KinematicsEstimator
+
+    public = {n for n, obj in ((n, getattr(fgkin_robots, n)) for n in fgkin_robots.__all__)
+              if isinstance(obj, type) and issubclass(obj, KinematicsEstimator)}
+    assert public == set(_robot_estimator_cases())
+
+
+@pytest.mark.parametrize("name", sorted(_robot_estimator_cases()))
+def test_robot_estimator_save_method_and_classmethod_load(name, tmp_path):
+    est, data, q = _robot_estimator_cases()[name]
+    est.fit(*data) if isinstance(data, tuple) else est.fit(data)
+    before = np.asarray(est.predict(q))
+    path = est.save(tmp_path / f"{name}.fgz")
+    assert path == tmp_path / f"{name}.fgz"
+    back = type(est).load(path)
+    assert type(back) is type(est) and back.get_params() == est.get_params()
+    assert np.array_equal(np.asarray(back.predict(q)), before, equal_nan=True)
+    fgkin.FactorGraph().save(tmp_path / "g.fgz")
+    with pytest.raises(FileFormatError, match=f"holds a FactorGraph, expected {name}"):
+        type(est).load(tmp_path / "g.fgz")
+
+
+def test_factor_graph_save_method_and_classmethod_load(tmp_path):
+    rng = np.random.default_rng(65)
+    g = fgkin.FactorGraph([fgkin.Variable("rain", 2, ["no", "yes"]), fgkin.PopulationCode("t", 0.0, 30.0, 6)])
+    g.add_factor(["rain", "t"], rng.random((2, 6)) + 0.1, name="weather")
+    before = fgkin.infer(g, {"rain": "yes"}).marginals["t"]
+    h = fgkin.FactorGraph.load(g.save(tmp_path / "g.fgz"))
+    assert type(h) is fgkin.FactorGraph and list(h.variables) == ["rain", "t"]
+    assert h.factors[0].values.tobytes() == g.factors[0].values.tobytes() and h.factors[0].name == "weather"
+    assert np.array_equal(fgkin.infer(h, {"rain": "yes"}).marginals["t"], before)
+    MeanTrajectory().save(tmp_path / "m.fgz")
+    with pytest.raises(FileFormatError, match="holds a MeanTrajectory, expected FactorGraph"):
+        fgkin.FactorGraph.load(tmp_path / "m.fgz")
+    (tmp_path / "tiny.bif").write_text(_TINY_BIF)
+    bn = fgkin.BayesianNetwork.load(fgkin.read_bif(tmp_path / "tiny.bif").save(tmp_path / "bn.fgz"))
+    assert type(bn) is fgkin.BayesianNetwork
+    with pytest.raises(FileFormatError, match="holds a FactorGraph, expected BayesianNetwork"):
+        fgkin.BayesianNetwork.load(tmp_path / "g.fgz")
+
+
+_TINY_BIF = """network tiny { }
+variable a { type discrete [ 2 ] { x, y }; }
+variable b { type discrete [ 2 ] { u, v }; }
+probability ( a ) { table 0.3, 0.7; }
+probability ( b | a ) { (x) 0.9, 0.1; (y) 0.2, 0.8; }
+"""
+
+
+def _sequence_specs():
+    from fgkin_robots.sequences import registered_learners
+    from fgkin_robots.sequences.anchors import register_anchors
+
+    register_anchors()
+    return registered_learners()
+
+
+# The [pbd-bench] anchors wrap other libraries' models (gmr's GMM, movement_primitives' DMP / ProMP), whose
+# classes the format does not restore (loading imports no module outside fgkin, fgkin_robots and sklearn):
+# saving one is refused with the attribute named, and nothing is written.
+ANCHORS = {"gmr-10", "promp-20", "dmp-25"}
+
+
+@pytest.mark.parametrize("name", list(_sequence_specs()))
+def test_sequence_learner_save_method_and_classmethod_load(name, tmp_path):
+    spec = _sequence_specs()[name]
+    rng = np.random.default_rng(66)
+    demos = [np.column_stack([np.sin(2 * s), s**2]) + 0.05 * rng.normal(size=2)
+             for s in (np.linspace(0, 1, n) for n in (50, 55, 60))]
+    m = spec.factory(**spec.test_params).fit(demos)
+    if name in ANCHORS:
+        with pytest.raises(UnsupportedTypeError, match=rf"cannot save {type(m).__name__}\.\w+_: type "):
+            m.save(tmp_path / "m.fgz")
+        assert os.listdir(tmp_path) == []
+        return
+    before = m.generate(20)
+    back = type(m).load(m.save(tmp_path / "m.fgz"))
+    assert type(back) is type(m) and back.get_params() == m.get_params()
+    pd.testing.assert_frame_equal(back.generate(20), before, check_exact=True)
+    fgkin.FactorGraph().save(tmp_path / "g.fgz")
+    with pytest.raises(FileFormatError, match=f"expected {type(m).__name__}"):
+        type(m).load(tmp_path / "g.fgz")

@@ -20,6 +20,7 @@ import numpy as np
 from sklearn.base import BaseEstimator
 
 from fgkin import DataError, FgkinError, NotFittedError
+from fgkin.persist import SaveLoadMixin
 
 from .demos import Demonstrations, _check_steps, as_demonstrations
 
@@ -40,7 +41,7 @@ class Generated:
     std: np.ndarray | None = None
 
 
-class SequenceLearner(BaseEstimator):
+class SequenceLearner(SaveLoadMixin, BaseEstimator):
     """Base class of the sequence learners (factor-graph regressor, DRAMA, MTRNN, baselines).
 
     Class attributes a subclass sets:
