@@ -18,10 +18,22 @@ __all__ = ["FactorGraph", "CompiledGraph", "GraphArrays"]
 
 
 class GraphArrays(NamedTuple):
-    """The compiled graph's arrays as the kernels take them: one typed argument
-    (a numba named tuple, read field by field) instead of a dozen positional
-    ones that could be swapped unnoticed. Shares memory with the
-    :class:`CompiledGraph`, so in-place table updates are seen by the kernels."""
+    """The compiled graph's arrays as the kernels take them.
+
+    One typed argument (a numba named tuple, read field by field) instead of a
+    dozen positional ones that could be swapped unnoticed. Shares memory with
+    the :class:`CompiledGraph`, so in-place table updates are seen by the
+    kernels. Built by :attr:`CompiledGraph.arrays`.
+
+    Attributes
+    ----------
+    var_off, var_edge_ptr, var_edges, fac_edge_ptr, fac_tab_off : ndarray of int64
+        The index arrays of the same names of :class:`CompiledGraph`.
+    edge_var, edge_fac, edge_off, edge_stride : ndarray of int64
+        Likewise.
+    tables, log_scale : ndarray of float64
+        The scaled flat tables and the log of each factor's scale.
+    """
 
     var_off: np.ndarray
     var_edge_ptr: np.ndarray
@@ -42,7 +54,51 @@ class CompiledGraph:
 
     Edges (factor, variable) are numbered factor by factor, slot by slot.
     Factor tables are stored in C order, each scaled to a maximum of 1, with
-    the log of the scale kept in ``log_scale``.
+    the log of the scale kept in ``log_scale``. Built by
+    :meth:`FactorGraph.compile`, not by hand. With V variables, F factors
+    and E edges:
+
+    Attributes
+    ----------
+    var_names : tuple of str
+        The variables in graph order.
+    var_index : dict
+        Name -> position in ``var_names``.
+    var_card : ndarray of int64, shape (V,)
+        Cardinalities.
+    var_off : ndarray of int64, shape (V + 1,)
+        Offsets of each variable's states in a flat belief vector.
+    var_edge_ptr, var_edges : ndarray of int64, shapes (V + 1,) and (E,)
+        CSR lists of the edges of each variable.
+    fac_edge_ptr : ndarray of int64, shape (F + 1,)
+        CSR: the edges of factor f are ``fac_edge_ptr[f]:fac_edge_ptr[f + 1]``.
+    fac_tab_off : ndarray of int64, shape (F + 1,)
+        Offsets of each factor's table in ``tables``.
+    edge_var, edge_fac : ndarray of int64, shape (E,)
+        Variable and factor of each edge.
+    edge_off : ndarray of int64, shape (E + 1,)
+        Offsets of each edge's message in a flat message vector.
+    edge_stride : ndarray of int64, shape (E,)
+        Stride of the edge's variable in its factor's C-order table.
+    tables : ndarray of float64
+        All factor tables, flat, each scaled to a maximum of 1.
+    log_scale : ndarray of float64, shape (F,)
+        Natural log of each table's scale.
+    is_forest : bool
+        Whether the graph has no cycles (BP is exact).
+    tree_sched : ndarray of int64, shape (2, U)
+        Two-pass schedule for forests: rows (kind, edge), kind 0 is
+        variable-to-factor, 1 factor-to-variable; upward half first.
+    tree_roots : ndarray of int64
+        One root variable per connected component (forests only).
+    flood_sched, seq_sched : ndarray of int64
+        Flooding and sequential schedules for loopy BP.
+    lossy : tuple of int
+        Factors with positive entries below float64's range relative to
+        their maximum (flushed to 0 in ``tables``).
+    cache : dict
+        Derived structures (pruned tree plans, elimination trees), dropped
+        with the compiled graph.
     """
 
     var_names: tuple
@@ -70,8 +126,17 @@ class CompiledGraph:
     cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def update_factor(self, fi: int, table: np.ndarray) -> None:
-        """Write factor ``fi``'s new table (same shape, positive maximum) into the
-        flat arrays in place; cached elimination trees are dropped."""
+        """Write a factor's new table into the flat arrays in place.
+
+        Cached elimination trees are dropped (rebuilt on next use).
+
+        Parameters
+        ----------
+        fi : int
+            Index of the factor.
+        table : ndarray
+            Its new table, of the factor's shape, with a positive maximum.
+        """
         m = table.max()
         scaled = (table / m).ravel()
         self.tables[self.fac_tab_off[fi]:self.fac_tab_off[fi + 1]] = scaled
@@ -112,13 +177,36 @@ class FactorGraph(SaveLoadMixin):
 
     Build it with :meth:`add_variable` and :meth:`add_factor`; inference
     compiles it once into flat arrays (:meth:`compile`) and reuses them until
-    the graph changes.
+    the graph changes. Save it with :meth:`save`, read it back with
+    :meth:`load`.
+
+    Parameters
+    ----------
+    variables : iterable of Variable, optional
+        Variables to add, in order (names must be unique).
+    factors : iterable of Factor, optional
+        Factors to add, over those variables.
+
+    Raises
+    ------
+    ModelError
+        A duplicate variable name, or a factor over an unknown variable or
+        with an axis whose length is not the variable's cardinality.
 
     Examples
     --------
     >>> g = FactorGraph()
-    >>> g.add_variable("a", 2); g.add_variable("b", 2)
+    >>> g.add_variable("a", 2, ["off", "on"])
+    Variable('a', 2)
+    >>> _ = g.add_variable("b", 2)
     >>> g.add_factor(["a", "b"], [[1.0, 2.0], [3.0, 4.0]])
+    Factor(['a', 'b'], shape=(2, 2))
+    >>> g.factors[0].name
+    'f0'
+    >>> g
+    FactorGraph(2 variables, 1 factors)
+    >>> g.is_tree()
+    True
     """
 
     def __init__(self, variables: Iterable[Variable] = (), factors: Iterable[Factor] = ()):
@@ -133,7 +221,28 @@ class FactorGraph(SaveLoadMixin):
     # -- building -----------------------------------------------------------
     def add_variable(self, variable: Variable | str, cardinality: int | None = None,
                      labels: Sequence[str] | None = None) -> Variable:
-        """Add a :class:`Variable` (or a name and a cardinality); return it."""
+        """Add a variable.
+
+        Parameters
+        ----------
+        variable : Variable or str
+            A :class:`Variable` (or :class:`PopulationCode`), or the name of
+            a new discrete variable.
+        cardinality : int, optional
+            Number of states, when ``variable`` is a name (required then).
+        labels : sequence of str, optional
+            State labels, when ``variable`` is a name.
+
+        Returns
+        -------
+        Variable
+            The variable added.
+
+        Raises
+        ------
+        ModelError
+            A name without a cardinality, or a name already in the graph.
+        """
         if not isinstance(variable, Variable):
             if cardinality is None:
                 raise ModelError(f"variable {variable!r}: give a cardinality")
@@ -145,7 +254,30 @@ class FactorGraph(SaveLoadMixin):
         return variable
 
     def add_factor(self, factor: Factor | Sequence[str], values=None, name: str | None = None) -> Factor:
-        """Add a :class:`Factor` (or variable names and a table); return it."""
+        """Add a factor.
+
+        Parameters
+        ----------
+        factor : Factor or sequence of str
+            A :class:`Factor`, or the names of the variables of a new one
+            (one table axis per variable, in this order).
+        values : array_like, optional
+            The table, when ``factor`` is a list of names: non-negative,
+            finite, of shape (K_1, ..., K_n).
+        name : str, optional
+            Name of a new factor (default ``f<index>``).
+
+        Returns
+        -------
+        Factor
+            The factor added (named ``f<index>`` if it had no name).
+
+        Raises
+        ------
+        ModelError
+            No variables, an unknown variable, an axis whose length is not
+            the variable's cardinality, or an invalid table.
+        """
         if not isinstance(factor, Factor):
             factor = Factor(factor, values, name=name)
         label = factor._label()
@@ -166,10 +298,17 @@ class FactorGraph(SaveLoadMixin):
         return factor
 
     def set_factor_values(self, index: int, values) -> None:
-        """Replace the table of factor ``index`` (same shape), e.g. after learning.
+        """Replace the table of a factor (same shape), e.g. after learning.
 
         A compiled graph is updated in place (its flat tables and scales),
         not recompiled: EM changes every factor in every M-step.
+
+        Parameters
+        ----------
+        index : int
+            Position of the factor in :attr:`factors`.
+        values : array_like
+            The new table, of the factor's shape.
 
         Raises
         ------
@@ -190,6 +329,13 @@ class FactorGraph(SaveLoadMixin):
             self._compiled.update_factor(int(index), new.values)
 
     def copy(self) -> FactorGraph:
+        """A new graph with the same variables (shared) and copies of the factors.
+
+        Returns
+        -------
+        FactorGraph
+            The copy; changing its factors leaves this graph as it is.
+        """
         g = FactorGraph()
         for v in self.variables.values():
             g.add_variable(v)
@@ -202,8 +348,15 @@ class FactorGraph(SaveLoadMixin):
 
     # -- views ---------------------------------------------------------------
     def to_networkx(self) -> nx.Graph:
-        """Bipartite networkx view: variable nodes ``("var", name)`` with
-        ``bipartite=0`` and factor nodes ``("factor", i)`` with ``bipartite=1``."""
+        """The graph as a bipartite networkx graph.
+
+        Returns
+        -------
+        networkx.Graph
+            Variable nodes ``("var", name)`` with ``bipartite=0``,
+            ``cardinality`` and ``label``; factor nodes ``("factor", i)``
+            with ``bipartite=1`` and ``label`` (the factor's name).
+        """
         G = nx.Graph()
         for name, v in self.variables.items():
             G.add_node(("var", name), bipartite=0, cardinality=v.cardinality, label=name)
@@ -214,11 +367,33 @@ class FactorGraph(SaveLoadMixin):
         return G
 
     def is_tree(self) -> bool:
-        """True if the factor graph has no cycles (a tree or a forest)."""
+        """Whether the factor graph has no cycles.
+
+        Returns
+        -------
+        bool
+            True for a tree or a forest (belief propagation is exact there).
+        """
         return nx.is_forest(self.to_networkx())
 
     def draw(self, ax=None, **kwargs):
-        """Draw the bipartite graph with matplotlib (variables as circles, factors as squares)."""
+        """Draw the bipartite graph with matplotlib.
+
+        Variables are circles labelled with their names, factors are black
+        squares (spring layout, seeded: the same picture every time).
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            Where to draw (default: the current axes).
+        **kwargs
+            Not used (accepted for compatibility).
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+            The axes drawn on.
+        """
         import matplotlib.pyplot as plt
 
         G = self.to_networkx()
@@ -235,7 +410,18 @@ class FactorGraph(SaveLoadMixin):
 
     # -- compilation ---------------------------------------------------------
     def compile(self) -> CompiledGraph:
-        """Compile into flat arrays (cached until the graph changes)."""
+        """Compile into flat arrays (cached until the graph changes).
+
+        Returns
+        -------
+        CompiledGraph
+            The flat-array form the inference kernels use.
+
+        Raises
+        ------
+        ModelError
+            A factor whose table is all zero.
+        """
         if self._compiled is None:
             self._compiled = _compile(self)
         return self._compiled

@@ -92,6 +92,16 @@ class Variable:
     def state_index(self, state) -> int:
         """Index of a state given as an integer or a label.
 
+        Parameters
+        ----------
+        state : int or str
+            A state index in ``0..K-1`` or one of the variable's labels.
+
+        Returns
+        -------
+        int
+            The state index.
+
         Raises
         ------
         ModelError
@@ -196,7 +206,29 @@ class PopulationCode(Variable):
         self.set_tuning(centres, widths)
 
     def set_tuning(self, centres=None, widths=None) -> PopulationCode:
-        """Set the tuning-curve centres and widths (both shape (K,)); defaults as in the constructor."""
+        """Set the tuning-curve centres and widths.
+
+        Parameters
+        ----------
+        centres : array_like of shape (K,), optional
+            Strictly increasing centres, in the code's units (default: K
+            evenly spaced over ``[low, high]``).
+        widths : float or array_like of shape (K,), optional
+            Standard deviations of the Gaussian tuning curves, in the code's
+            units (default: ``width_factor`` times the mean gap to the
+            neighbouring centres).
+
+        Returns
+        -------
+        PopulationCode
+            This code (changed in place).
+
+        Raises
+        ------
+        ModelError
+            Centres not finite, not K of them or not increasing; widths not
+            positive.
+        """
         K = self.cardinality
         if centres is None:
             centres = np.linspace(self.low, self.high, K)
@@ -229,7 +261,27 @@ class PopulationCode(Variable):
                 f"n_neurons={self.cardinality})")
 
     def check_values(self, values, what: str | None = None) -> np.ndarray:
-        """Validate values (finite, within range unless ``clip``); return a float array."""
+        """Validate values to encode.
+
+        Parameters
+        ----------
+        values : array_like
+            Values in the code's units.
+        what : str, optional
+            How to name them in an error message (default: the code).
+
+        Returns
+        -------
+        ndarray of float
+            The values (of the input's shape), clipped into ``[low, high]``
+            (by at most rounding error unless ``clip``).
+
+        Raises
+        ------
+        DataError
+            A value that is not a number, NaN or infinite, or outside the
+            range when the code does not clip (the message gives its row).
+        """
         label = what or f"population code {self.name!r}"
         try:
             x = np.asarray(values, dtype=float)
@@ -252,7 +304,23 @@ class PopulationCode(Variable):
         return np.clip(x, self.low, self.high)
 
     def responses(self, values) -> np.ndarray:
-        """Raw tuning-curve responses, shape (N, K), peak 1 at a centre."""
+        """Raw tuning-curve responses.
+
+        Parameters
+        ----------
+        values : array_like of shape (N,)
+            Values in the code's units.
+
+        Returns
+        -------
+        ndarray of shape (N, K)
+            Gaussian responses, 1 at a neuron's centre (not normalised).
+
+        Raises
+        ------
+        DataError
+            Invalid values (see :meth:`check_values`).
+        """
         x = self.check_values(values).reshape(-1, 1)
         z = (x - self.centres[None, :]) / self.widths[None, :]
         return np.exp(-0.5 * z * z)
@@ -289,11 +357,29 @@ class PopulationCode(Variable):
         return np.where(ok, np.clip(np.where(ok, xv, 0.0), x0, x2), fallback)
 
     def encode_sparse(self, values):
-        """Sparse activation patterns: (idx (N, W), val (N, W), nnz (N,)).
+        """Sparse activation patterns.
 
-        Row n holds its ``nnz[n]`` active neurons first (``idx``) with their
-        normalised activations (``val``); equal to :meth:`encode` but only the
-        neurons near each value are evaluated.
+        Equal to :meth:`encode`, but only the neurons near each value are
+        evaluated.
+
+        Parameters
+        ----------
+        values : array_like of shape (N,)
+            Values in the code's units.
+
+        Returns
+        -------
+        idx : ndarray of int64, shape (N, W)
+            Row n holds its ``nnz[n]`` active neurons first.
+        val : ndarray of float64, shape (N, W)
+            Their normalised activations (each row sums to 1).
+        nnz : ndarray of int64, shape (N,)
+            Number of active neurons per row.
+
+        Raises
+        ------
+        DataError
+            Invalid values (see :meth:`check_values`).
         """
         x = self.check_values(values).reshape(-1)
         K = self.cardinality

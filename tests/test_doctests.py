@@ -16,7 +16,7 @@ MODULES = sorted(
     if p.name != "__main__.py"
 )
 # Examples known to be wrong, owned by another module's author (remove the entry once fixed).
-KNOWN = {"fgkin.graph": "the FactorGraph example does not assign add_variable's / add_factor's return values"}
+KNOWN: dict[str, str] = {}
 FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 
 
