@@ -32,10 +32,35 @@ def _column(data, name):
 
 
 def sparse_code(var: Variable, values, column: str | None = None):
-    """Active states of each sample: (idx (N, W), val (N, W), nnz (N,)).
+    """Active states of each sample, in sparse form.
 
     Population codes are encoded (soft activations); discrete variables take
-    integer states (hard, one state each). Errors name the column and row.
+    integer states (hard, one state each).
+
+    Parameters
+    ----------
+    var : Variable or PopulationCode
+        The variable of the column.
+    values : array_like of shape (N,)
+        The column: values in the code's units, or states / labels.
+    column : str, optional
+        Column name for error messages (default: the variable's name).
+
+    Returns
+    -------
+    idx : ndarray of int64, shape (N, W)
+        Active states of each row, first ``nnz[n]`` of them.
+    val : ndarray of float64, shape (N, W)
+        Their activations (each row sums to 1).
+    nnz : ndarray of int64, shape (N,)
+        Number of active states per row.
+
+    Raises
+    ------
+    DataError
+        Not one value per sample, a NaN, infinite or out-of-range value, or
+        a state that is not an integer or label of the variable (the message
+        names the column and row).
     """
     col = column or var.name
     if isinstance(var, PopulationCode):
@@ -111,6 +136,45 @@ def count_table(variables: Sequence[Variable], data, weights=None, *, columns=No
     columns, expected co-activations for population-coded ones. Linear in the
     number of samples, exploiting the sparsity of the codes; the samples are
     split across numba threads.
+
+    Parameters
+    ----------
+    variables : sequence of Variable or PopulationCode
+        The table's variables, one axis each.
+    data : pandas.DataFrame or dict of array_like
+        One row per sample; a column per variable, named by the variable
+        (values in the code's units for population codes, states or labels
+        for discrete variables).
+    weights : array_like of shape (N,), optional
+        Non-negative sample weights (default 1 each).
+    columns : sequence of str, optional
+        Column of each variable (default: the variables' names).
+    dropna : bool
+        Drop rows with a missing value in these columns (otherwise a missing
+        value is an error).
+
+    Returns
+    -------
+    ndarray of float64, shape (K_1, ..., K_n)
+        The (weighted, soft) counts.
+
+    Raises
+    ------
+    ModelError
+        ``columns`` of another length than ``variables``, or variables that
+        are not :class:`Variable` objects.
+    DataError
+        A missing column, a NaN, infinite or out-of-range value, a state
+        that is not an integer or label of the variable (the message names
+        the column and row), or bad weights.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> a, b = fgkin.Variable("a", 2), fgkin.Variable("b", 3)
+    >>> fgkin.count_table([a, b], {"a": [0, 1, 1], "b": [2, 0, 2]})
+    array([[0., 0., 1.],
+           [1., 0., 1.]])
     """
     variables = _variable_list(variables, "count_table")
     columns = list(columns or [v.name for v in variables])
@@ -123,9 +187,36 @@ def count_table(variables: Sequence[Variable], data, weights=None, *, columns=No
 
 
 def count_tables(scopes: Sequence[Sequence[Variable]], data, weights=None) -> list:
-    """:func:`count_table` for several scopes over the same data, each
-    variable's column encoded once (a model whose factors share variables,
-    e.g. one star factor per output over the same inputs)."""
+    """:func:`count_table` for several scopes over the same data.
+
+    Each variable's column is encoded once (a model whose factors share
+    variables, e.g. one star factor per output over the same inputs).
+
+    Parameters
+    ----------
+    scopes : sequence of sequence of Variable
+        The variables of each table.
+    data : pandas.DataFrame or dict of array_like
+        One row per sample; a column per variable, named by the variable
+        (values in the code's units for population codes, states or labels
+        for discrete variables).
+    weights : array_like of shape (N,), optional
+        Non-negative sample weights (default 1 each).
+
+    Returns
+    -------
+    list of ndarray
+        One count table per scope, as :func:`count_table` gives.
+
+    Raises
+    ------
+    ModelError
+        ``scopes`` is not a sequence of sequences of variables.
+    DataError
+        A missing column, a NaN, infinite or out-of-range value, a state
+        that is not an integer or label of the variable (the message names
+        the column and row), or bad weights.
+    """
     codes = {}
     if isinstance(scopes, (str, bytes)) or not isinstance(scopes, Sequence):
         raise ModelError(f"count_tables needs a sequence of scopes, got {type(scopes).__name__}")
@@ -171,9 +262,33 @@ def _counts(variables, codes, weights):
 
 
 def table_from_counts(counts, *, child_axes: Sequence[int] | None = None, pseudo_count: float = 0.0):
-    """Turn counts into a table: a joint distribution, or P(child | parents)
-    normalised over ``child_axes`` for every parent configuration (Dirichlet
-    pseudo-count added to every cell). Empty parent configurations become uniform.
+    """Turn counts into a table.
+
+    A joint distribution, or P(child | parents) normalised over
+    ``child_axes`` for every parent configuration. Empty parent
+    configurations become uniform.
+
+    Parameters
+    ----------
+    counts : array_like
+        Non-negative counts of any shape, e.g. from :func:`count_table`.
+    child_axes : sequence of int, optional
+        Axes of the child variable(s); None for a joint distribution.
+    pseudo_count : float
+        Dirichlet pseudo-count added to every cell (>= 0).
+
+    Returns
+    -------
+    ndarray of float64
+        Of the counts' shape: summing to 1 overall (joint), or over the
+        child axes for every configuration of the others.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> fgkin.table_from_counts([[3.0, 1.0], [0.0, 0.0]], child_axes=[1])
+    array([[0.75, 0.25],
+           [0.5 , 0.5 ]])
 
     Raises
     ------
@@ -227,6 +342,23 @@ def learn_factor(variables: Sequence[Variable], data, *, child: str | Sequence[s
     dropna : bool
         Drop rows with a missing value in the factor's columns (otherwise a
         missing value is an error naming the column and row).
+    name : str, optional
+        Name of the factor.
+
+    Returns
+    -------
+    Factor
+        Over ``variables``: a joint table summing to 1, or with ``child``
+        a conditional table summing to 1 over the child's axes.
+
+    Raises
+    ------
+    ModelError
+        A ``child`` that is not one of the variables.
+    DataError
+        A missing column, a NaN, infinite or out-of-range value, a state
+        that is not an integer or label of the variable (the message names
+        the column and row), or bad weights.
     """
     variables = _variable_list(variables, "learn_factor")
     counts = count_table(variables, data, weights, dropna=dropna)
@@ -250,10 +382,39 @@ def learn_factor(variables: Sequence[Variable], data, *, child: str | Sequence[s
 
 def fit_tables(graph, data, *, children: dict | None = None, pseudo_count: float = 0.0,
                weights=None, dropna: bool = False):
-    """A copy of ``graph`` with every factor table learned from ``data`` by MLE.
+    """A copy of a graph with every factor table learned from data by MLE.
 
-    ``children`` maps a factor (by index or name) to its child variable(s),
-    making it a conditional table; other factors become joint potentials.
+    Parameters
+    ----------
+    graph : FactorGraph
+        The structure; its tables are not used.
+    data : pandas.DataFrame or dict of array_like
+        One row per sample; a column per variable, named by the variable
+        (values in the code's units for population codes, states or labels
+        for discrete variables).
+    children : dict, optional
+        Factor (by index or name) -> its child variable(s), making it a
+        conditional table; other factors become joint potentials.
+    pseudo_count : float
+        Dirichlet pseudo-count added to every cell.
+    weights : array_like of shape (N,), optional
+        Non-negative sample weights (default 1 each).
+    dropna : bool
+        Drop, per factor, rows with a missing value in its columns.
+
+    Returns
+    -------
+    FactorGraph
+        The learned copy; ``graph`` is unchanged.
+
+    Raises
+    ------
+    ModelError
+        A child that is not a variable of its factor.
+    DataError
+        A missing column, a NaN, infinite or out-of-range value, a state
+        that is not an integer or label of the variable (the message names
+        the column and row), or bad weights.
     """
     children = children or {}
     out = graph.copy()
