@@ -114,12 +114,27 @@ class BayesianNetwork(FactorGraph):
     or read one with :func:`fgkin.read_bif`. Use it wherever a
     :class:`~fgkin.FactorGraph` is accepted.
 
+    Parameters
+    ----------
+    variables : iterable of Variable, optional
+        Discrete variables to add (their CPDs follow with :meth:`add_cpd`).
+    tol : float
+        How far a CPD column's sum may be from 1 before the table is refused
+        (:func:`cpd_table`); within it, columns are renormalised.
+
+    Raises
+    ------
+    ModelError
+        A duplicate variable name.
+
     Examples
     --------
     >>> bn = BayesianNetwork()
     >>> _ = bn.add_variable("rain", 2, ["no", "yes"]), bn.add_variable("wet", 2, ["dry", "wet"])
     >>> _ = bn.add_cpd("rain", [], [0.8, 0.2])
     >>> _ = bn.add_cpd("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]])   # columns: rain = no, yes
+    >>> bn.topological_order(), bn.check().is_complete()
+    (['rain', 'wet'], True)
     """
 
     def __init__(self, variables=(), tol: float = CPD_TOL):
@@ -130,6 +145,17 @@ class BayesianNetwork(FactorGraph):
 
     def add_cpd(self, child: str, parents: Sequence[str], table, name: str | None = None) -> Factor:
         """Add the CPD P(child | parents) (see the module docstring for the layout).
+
+        Parameters
+        ----------
+        child : str
+            The variable the CPD is for (it must have no CPD yet).
+        parents : sequence of str
+            Its parents (variables of the network; no cycle may result).
+        table : array_like of shape (K_child, K_p1, ..., K_pn)
+            Column ``[:, j1, ..., jn]`` is P(child | parents = j1, ..., jn).
+        name : str, optional
+            Name of the factor (default ``P(child)``).
 
         Returns
         -------
@@ -155,25 +181,80 @@ class BayesianNetwork(FactorGraph):
         return f
 
     def add_factor(self, factor, values=None, name=None):
-        """Not for networks: a plain factor would break the directed structure (use :meth:`add_cpd`)."""
+        """Refused: a plain factor would break the directed structure (use :meth:`add_cpd`).
+
+        Parameters
+        ----------
+        factor : Factor or sequence of str
+            Ignored.
+        values : array_like, optional
+            Ignored.
+        name : str, optional
+            Ignored.
+
+        Raises
+        ------
+        ModelError
+            Always.
+        """
         raise ModelError("a BayesianNetwork takes CPDs only: use add_cpd(child, parents, table), "
                          "or FactorGraph for undirected factors")
 
     def set_factor_values(self, index: int, values) -> None:
-        """Replace CPD ``index``'s table (same shape), checked and normalised like :meth:`add_cpd`."""
+        """Replace a CPD's table (same shape), checked and normalised like :meth:`add_cpd`.
+
+        Parameters
+        ----------
+        index : int
+            Position of the CPD in :attr:`factors`.
+        values : array_like
+            The new table, of the CPD's shape.
+
+        Raises
+        ------
+        ModelError
+            A table :func:`cpd_table` refuses, or of another shape.
+        """
         f = self.factors[index]
         cards = {n: v.cardinality for n, v in self.variables.items()}
         t = cpd_table(f.variables[0], f.variables[1:], values, cards, self.tol)
         super().set_factor_values(index, t)
 
     def cpd(self, child: str) -> Factor:
-        """The CPD factor of ``child`` (variables ``(child, *parents)``)."""
+        """The CPD of a variable.
+
+        Parameters
+        ----------
+        child : str
+            A variable of the network.
+
+        Returns
+        -------
+        Factor
+            Over ``(child, *parents)``.
+
+        Raises
+        ------
+        ModelError
+            The variable has no CPD.
+        """
         if child not in self._cpd_index:
             raise ModelError(f"variable {child!r} has no CPD")
         return self.factors[self._cpd_index[child]]
 
     def ancestors(self, names) -> set:
-        """The given variables and all their ancestors."""
+        """The given variables and all their ancestors.
+
+        Parameters
+        ----------
+        names : iterable of str
+            Variables of the network.
+
+        Returns
+        -------
+        set of str
+            ``names`` and every variable with a directed path to one of them.
+        """
         out, stack = set(), list(names)
         while stack:
             v = stack.pop()
@@ -183,7 +264,13 @@ class BayesianNetwork(FactorGraph):
         return out
 
     def topological_order(self) -> list:
-        """Variables, parents before children."""
+        """The variables, parents before children.
+
+        Returns
+        -------
+        list of str
+            Every variable once, each after all of its parents.
+        """
         done, order = set(), []
         for v in self.variables:
             stack = [(v, False)]
@@ -200,7 +287,18 @@ class BayesianNetwork(FactorGraph):
         return order
 
     def check(self) -> BayesianNetwork:
-        """Raise :class:`ModelError` unless every variable has a CPD; return self."""
+        """Check that every variable has a CPD.
+
+        Returns
+        -------
+        BayesianNetwork
+            This network.
+
+        Raises
+        ------
+        ModelError
+            Naming (up to ten of) the variables without a CPD.
+        """
         missing = [v for v in self.variables if v not in self._cpd_index]
         if missing:
             raise ModelError(f"variables without a CPD: {missing[:10]}{' ...' if len(missing) > 10 else ''}")
@@ -239,6 +337,13 @@ class BayesianNetwork(FactorGraph):
         return out
 
     def copy(self) -> BayesianNetwork:
+        """A network with the same variables and copies of the CPDs.
+
+        Returns
+        -------
+        BayesianNetwork
+            The copy; changing its tables leaves this network as it is.
+        """
         bn = BayesianNetwork(self.variables.values(), self.tol)
         for v, i in self._cpd_index.items():
             bn.add_cpd(v, self.parents[v], self.factors[i].values.copy(), self.factors[i].name)

@@ -265,13 +265,14 @@ def write_bif(bn, path, name: str | None = None) -> None:
     Parameters
     ----------
     bn : BayesianNetwork
+        A complete network (every variable has a CPD). Values are written
+        with 17 significant digits (``repr``), so reading the file back
+        gives every table exactly. Variables without labels get ``s0, s1,
+        ...``.
     path : str or Path
+        The file; written atomically.
     name : str, optional
         Network name (default ``bn.name`` or ``unknown``).
-
-    Values are written with 17 significant digits (``repr``), so reading the
-    file back gives every table exactly. Variables without labels get
-    ``s0, s1, ...``.
 
     Raises
     ------
@@ -279,6 +280,8 @@ def write_bif(bn, path, name: str | None = None) -> None:
         If ``bn`` is not a complete :class:`~fgkin.BayesianNetwork`, or a name
         or label cannot be written in BIF (it contains ``, ; ( ) { } |``, a line
         break, or leading or trailing spaces; variable names also no spaces).
+    FileFormatError
+        The file cannot be written (an existing file is left as it was).
     """
     if not isinstance(bn, BayesianNetwork):
         raise ModelError(f"write_bif needs a BayesianNetwork, got {type(bn).__name__}")

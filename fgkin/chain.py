@@ -103,7 +103,19 @@ def _chain_one(b, prior, trans, shared, lik, filt, back, smooth, loglik, bad):
 
 @dataclass
 class ChainResult:
-    """Answers of :func:`chain_inference`, each of shape (B, T, K) (log_likelihood (B,))."""
+    """What :func:`chain_inference` returns (B queries, T steps, K states).
+
+    Attributes
+    ----------
+    filtered : ndarray of shape (B, T, K)
+        P(x_t | observations up to t), each row normalised.
+    backward : ndarray of shape (B, T, K)
+        The backward messages, each row normalised.
+    smoothed : ndarray of shape (B, T, K)
+        P(x_t | all observations), each row normalised.
+    log_likelihood : ndarray of shape (B,)
+        Log of the total evidence of each query.
+    """
 
     filtered: np.ndarray
     backward: np.ndarray

@@ -86,10 +86,27 @@ class _Step:
 
 
 def evidence_from_data(graph, data) -> dict:
-    """Batched evidence (name -> (N, K) likelihoods) from a DataFrame; NaN = missing.
+    """Batched evidence from a DataFrame (NaN = missing).
 
     Discrete columns become one-hot rows, population-coded columns their
     activation patterns, and missing values rows of ones (no evidence).
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model whose variables the columns name.
+    data : pandas.DataFrame
+        One row per query.
+
+    Returns
+    -------
+    dict of str to ndarray of shape (N, K)
+        Likelihood rows per observed variable.
+
+    Raises
+    ------
+    DataError
+        A column that is not a variable, or a value that is not a state.
     """
     ev = {}
     for col in data.columns:
@@ -115,8 +132,24 @@ def evidence_from_data(graph, data) -> dict:
 
 
 def data_log_likelihood(graph, data, weights=None, *, method: str = "exact") -> float:
-    """Log-likelihood of a DataFrame (NaN = missing) under a graph:
-    sum over rows of weight * (log Z(row's evidence) - log Z); 0 for no rows.
+    """Log-likelihood of a DataFrame (NaN = missing) under a graph.
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model.
+    data : pandas.DataFrame
+        One row per sample, one column per observed variable.
+    weights : array_like of shape (N,), optional
+        Sample weights (default 1 each).
+    method : {"exact", "bp"}
+        Inference used.
+
+    Returns
+    -------
+    float
+        Sum over rows of weight * (log Z(row's evidence) - log Z); 0 for no
+        rows.
 
     Raises
     ------
@@ -160,6 +193,15 @@ class EM:
         own defaults, used by ``fgkin learn``, are ``max_iter=30, tol=0.01``).
     progress : bool
         Show a tqdm progress bar (off by default: library calls draw no bar unless asked).
+    inference_kw : dict, optional
+        Extra keywords of :func:`fgkin.infer` for the E-step (e.g.
+        ``max_cells``, or ``max_iter`` / ``damping`` with ``method="bp"``).
+
+    Raises
+    ------
+    ModelError
+        From :meth:`fit`: an unknown method, ``max_iter`` < 1, a negative or
+        non-finite ``tol``, or groups that do not match the graph's factors.
 
     Warns
     -----
@@ -266,7 +308,30 @@ class EM:
     def fit(self, data, weights=None, *, out=None):
         """Run EM on a DataFrame whose columns are variables (NaN = missing).
 
-        ``out``: a text stream that gets one line ``Iteration N likelihood: L`` per iteration.
+        Parameters
+        ----------
+        data : pandas.DataFrame
+            One row per sample, one column per observed variable (states, or
+            values in the code's units for population codes); NaN where a
+            value is missing.
+        weights : array_like of shape (N,), optional
+            Non-negative sample weights (default 1 each).
+        out : text stream, optional
+            Gets one line ``Iteration N likelihood: L`` per iteration.
+
+        Returns
+        -------
+        EM
+            This object, fitted (``graph_``, ``log_likelihoods_``,
+            ``n_iter_``, ``converged_``).
+
+        Raises
+        ------
+        DataError
+            No rows, a column that is not a variable, a value that is not a
+            state, or bad weights.
+        ModelError
+            Bad settings or groups (see the class).
         """
         from tqdm.auto import tqdm
 
@@ -312,7 +377,27 @@ class EM:
         return self
 
     def log_likelihood(self, data, weights=None) -> float:
-        """Log-likelihood of data under the learned model."""
+        """Log-likelihood of data under the learned model.
+
+        Parameters
+        ----------
+        data : pandas.DataFrame
+            As for :meth:`fit` (NaN = missing).
+        weights : array_like of shape (N,), optional
+            Sample weights (default 1 each).
+
+        Returns
+        -------
+        float
+            Sum over rows of weight * log P(row's observed values).
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            As for :meth:`fit`.
+        """
         if not hasattr(self, "graph_"):
             raise NotFittedError("EM: call fit before log_likelihood")
         return data_log_likelihood(self.graph_, data, weights, method=self.method)
@@ -326,6 +411,11 @@ def read_tab(path):
     a blank line, then one tab-separated sample per line, an empty field for a
     missing value. A file with a header and no samples gives a DataFrame with
     no rows.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
 
     Returns
     -------
@@ -532,8 +622,42 @@ def run_em_files(model, data, spec, output=None, *, max_iter=LIBDAI_MAX_ITER, to
     Stops by libDAI's rule with libDAI's defaults: after at least 3
     iterations, when the relative likelihood change is at most ``tol``
     (0.01), or after ``max_iter`` (30) iterations. ``output`` (a ``.fg``) is
-    written atomically; ``max_cells`` bounds what the ``.fg`` file may
-    declare (:data:`fgkin.io.DEFAULT_MAX_CELLS` by default).
+    written atomically.
+
+    Parameters
+    ----------
+    model : str or path-like
+        The starting model, a libDAI ``.fg`` file.
+    data : str or path-like
+        The samples, a libDAI ``.tab`` file.
+    spec : str or path-like
+        The shared parameters, a libDAI ``.em`` file.
+    output : str or path-like, optional
+        Where to write the learned model (``.fg``).
+    max_iter : int
+        At most this many iterations.
+    tol : float
+        Relative likelihood change at which to stop.
+    method : {"exact", "bp"}
+        E-step inference.
+    out : text stream
+        Gets one line ``Iteration N likelihood: L`` per iteration.
+    max_cells : int, optional
+        Bound on what the ``.fg`` file may declare
+        (:data:`fgkin.io.DEFAULT_MAX_CELLS` by default).
+
+    Returns
+    -------
+    EM
+        The fitted EM object (``graph_`` is the learned model).
+
+    Raises
+    ------
+    FileFormatError
+        A malformed input file (naming file and line), or an output that
+        cannot be written.
+    DataError, ModelError
+        Samples or a specification that do not fit the model.
     """
     from .io import read_fg, write_fg
 

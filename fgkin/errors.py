@@ -37,8 +37,19 @@ class EvidenceError(FgkinError, ValueError):
 
 
 class FileFormatError(FgkinError, ValueError):
-    """A model, evidence or data file is malformed; the message gives the
-    file, the line and the problem."""
+    """A model, evidence or data file is malformed, or cannot be written.
+
+    The message gives the file, the line and the problem.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+    line : int or None
+        The line (1-based), or None when the problem is not on one line.
+    problem : str
+        What is wrong.
+    """
 
     def __init__(self, path, line, problem):
         self.path = str(path)
