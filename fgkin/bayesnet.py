@@ -133,7 +133,7 @@ class BayesianNetwork(FactorGraph):
     >>> _ = bn.add_variable("rain", 2, ["no", "yes"]), bn.add_variable("wet", 2, ["dry", "wet"])
     >>> _ = bn.add_cpd("rain", [], [0.8, 0.2])
     >>> _ = bn.add_cpd("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]])   # columns: rain = no, yes
-    >>> bn.topological_order(), bn.check().is_complete()
+    >>> bn.topological_order(), bn.check().is_complete
     (['rain', 'wet'], True)
     """
 

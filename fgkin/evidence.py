@@ -92,9 +92,22 @@ class Likelihood:
 
 
 def resolve_name(graph, key):
-    """The graph's name of variable ``key``, or None: an exact name, or an
-    integer whose decimal string names a variable (graphs read from .fg/.uai
-    files, whose variables are named "0", "1", ...)."""
+    """The graph's name of a variable given by name or by integer label.
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model.
+    key : str or int
+        An exact name, or an integer whose decimal string names a variable
+        (graphs read from .fg/.uai files, whose variables are named "0",
+        "1", ...).
+
+    Returns
+    -------
+    str or None
+        The variable's name, or None if there is no such variable.
+    """
     if isinstance(key, str):
         return key if key in graph.variables else None
     if isinstance(key, (numbers.Integral, np.integer)) and not isinstance(key, (bool, np.bool_)):

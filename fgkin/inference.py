@@ -40,14 +40,20 @@ class ApproximationWarning(UserWarning):
 
 
 class Marginals(Mapping):
-    """Read-only mapping variable name -> marginal, slicing one flat belief
-    array on access (building a dict of views for every variable of a long
-    chain costs more than the inference itself).
+    """Read-only mapping variable name -> marginal.
 
-    ``beliefs`` is (B, n_states) or (n_states,) and is made read-only (so are
-    the arrays handed out); ``index`` maps each exposed name to its
-    (start, stop) columns. Integer keys find variables named by their
-    decimal string (graphs read from .fg/.uai files).
+    Slices one flat belief array on access (building a dict of views for
+    every variable of a long chain costs more than the inference itself).
+    Integer keys find variables named by their decimal string (graphs read
+    from .fg/.uai files). Built by :func:`infer`.
+
+    Parameters
+    ----------
+    beliefs : ndarray of shape (B, n_states) or (n_states,)
+        The normalised beliefs of all variables side by side; made
+        read-only (so are the arrays handed out).
+    index : dict of str to (int, int)
+        Each exposed variable name -> its (start, stop) columns.
     """
 
     __slots__ = ("_beliefs", "_index")
@@ -114,6 +120,9 @@ class InferenceResult:
         With ``infer(..., factor_beliefs=True)`` (sum mode): each factor's
         normalised joint posterior, in factor order, of the table's shape
         (with a leading batch axis for batched queries).
+    variables : dict of str to Variable
+        The graph's variables (for state labels in :meth:`map_labels` and
+        :meth:`marginal_frame`).
     """
 
     marginals: Marginals
@@ -178,7 +187,23 @@ class InferenceResult:
 
 
 class BPOutput(NamedTuple):
-    """Raw per-query output of :func:`run_bp`, every array with a leading batch axis."""
+    """Raw per-query output of :func:`run_bp`, every array with a leading batch axis.
+
+    Attributes
+    ----------
+    beliefs : ndarray of shape (B, n_states)
+        Normalised beliefs of all variables side by side.
+    log_z : ndarray of shape (B,)
+        Log partition function (Bethe estimate on loopy graphs).
+    iterations : ndarray of shape (B,)
+        Sweeps run.
+    max_change : ndarray of shape (B,)
+        Largest message change in the last sweep.
+    converged : ndarray of bool, shape (B,)
+        Whether the tolerance was met.
+    factor_beliefs : ndarray of shape (B, n_table_cells) or None
+        Joint posteriors of the factors, flat (when asked for).
+    """
 
     beliefs: np.ndarray       # (B, n_states)
     log_z: np.ndarray         # (B,)
@@ -239,6 +264,13 @@ def choose_method(graph, max_cells: int = DEFAULT_MAX_CELLS):
     BP where it is exact (a forest whose tables float64 represents after
     scaling), else exact inference when its elimination fits under
     ``max_cells``, else loopy BP (approximate).
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model.
+    max_cells : int
+        Largest clique table exact inference may build.
 
     Returns
     -------
@@ -305,11 +337,42 @@ def _raise_bad(graph, cg, bad, B):
 
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
            compute_log_z=True, query_idx=None, factor_beliefs=False) -> BPOutput:
-    """Run the BP kernels on a likelihood matrix ``ev`` (B, n_states); low-level, arguments unchecked.
+    """Run the BP kernels on a likelihood matrix; low-level, arguments unchecked.
 
-    With ``query_idx`` (variable indices) on a tree, only the beliefs of those
-    variables are valid: downward messages towards other variables are skipped.
-    Raises :class:`EvidenceError` for evidence of probability zero.
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model (compiled on first use).
+    ev : ndarray of shape (B, n_states)
+        Likelihood matrix: one row per query over the flat states of all
+        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+    mode : {"sum", "max"}
+        Sum-product or max-product.
+    max_iter : int
+        Loopy-BP iteration cap.
+    tol : float
+        Tolerance on the largest message change.
+    damping : float
+        Weight of the old message, in [0, 1).
+    schedule : {"auto", "tree", "sequential", "flooding"}
+        Message schedule (see :func:`infer`).
+    compute_log_z : bool
+        Compute the (Bethe) log Z.
+    query_idx : sequence of int, optional
+        Variable indices whose beliefs are wanted (on trees the other
+        downward messages are skipped; their beliefs are not valid).
+    factor_beliefs : bool
+        Also compute each factor's joint posterior.
+
+    Returns
+    -------
+    BPOutput
+        Per-query arrays with a leading batch axis.
+
+    Raises
+    ------
+    EvidenceError
+        Evidence of probability zero.
     """
     cg = graph.compile()
     G = cg.arrays
@@ -394,10 +457,56 @@ def _split_factor_beliefs(graph, cg, flat):
 
 def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
              compute_log_z=True, query_idx=None, factor_beliefs=False, warn_stacklevel=2) -> InferenceResult:
-    """Belief propagation on a likelihood matrix ``ev`` (B, n_states) (see :func:`infer`).
+    """Belief propagation on a likelihood matrix (the BP engine of :func:`infer`).
 
     Exact on forests (two-pass schedule); on graphs with cycles loopy BP,
     which warns (:class:`ApproximationWarning`) that its answer is approximate.
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model (compiled on first use).
+    ev : ndarray of shape (B, n_states)
+        Likelihood matrix: one row per query over the flat states of all
+        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+    batched : bool
+        Whether the result keeps the leading batch axis.
+    mode : {"sum", "max"}
+        Sum-product or max-product.
+    max_iter : int
+        Loopy-BP iteration cap.
+    tol : float
+        Tolerance on the largest message change.
+    damping : float
+        Weight of the old message, in [0, 1).
+    schedule : {"auto", "tree", "sequential", "flooding"}
+        Message schedule (see :func:`infer`).
+    compute_log_z : bool
+        Compute the (Bethe) log Z.
+    query_idx : sequence of int, optional
+        Variable indices whose beliefs are wanted (on trees the other
+        downward messages are skipped; their beliefs are not valid).
+    factor_beliefs : bool
+        Also compute each factor's joint posterior.
+    warn_stacklevel : int
+        ``stacklevel`` of the warnings (so they point at the user's call).
+
+    Returns
+    -------
+    InferenceResult
+        With ``method="bp"``; ``exact`` True on forests of representable tables.
+
+    Raises
+    ------
+    EvidenceError
+        Evidence of probability zero.
+
+    Warns
+    -----
+    ApproximationWarning
+        Tables with entries below float64's range.
+    ConvergenceWarning
+        Loopy BP did not converge, or produced NaN.
     """
     cg = graph.compile()
     if cg.lossy:
@@ -429,10 +538,37 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
 # ----------------------------------------------------------------------------- exact
 def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, query_idx=None,
                 factor_beliefs=False) -> InferenceResult:
-    """Exact inference on a min-fill elimination tree for a likelihood matrix ``ev`` (B, n_states).
+    """Exact inference on an elimination tree (the exact engine of :func:`infer`).
 
-    Raises :class:`TableSizeError` when a clique would exceed ``max_cells``
-    and :class:`EvidenceError` for evidence of probability zero.
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model (compiled on first use).
+    ev : ndarray of shape (B, n_states)
+        Likelihood matrix: one row per query over the flat states of all
+        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+    batched : bool
+        Whether the result keeps the leading batch axis.
+    mode : {"sum", "max"}
+        Marginals or MAP.
+    max_cells : int
+        Largest clique table (and total of tables held at once) allowed.
+    query_idx : sequence of int, optional
+        Variable indices whose marginals are returned.
+    factor_beliefs : bool
+        Also return each factor's joint posterior.
+
+    Returns
+    -------
+    InferenceResult
+        With ``method="exact"`` and ``exact=True``.
+
+    Raises
+    ------
+    TableSizeError
+        A clique would exceed ``max_cells``, or the tables would not fit in memory.
+    EvidenceError
+        Evidence of probability zero.
     """
     cg = graph.compile()
     names = cg.var_names

@@ -41,6 +41,22 @@ def parse_int(text: str):
 
     Stricter than :func:`int`, which also accepts ``"1_0"`` and non-ASCII
     digits (Arabic-Indic, full-width, ...).
+
+    Parameters
+    ----------
+    text : str
+        One token.
+
+    Returns
+    -------
+    int or None
+        The integer, or None if ``text`` is not one.
+
+    Examples
+    --------
+    >>> from fgkin.io import parse_int
+    >>> parse_int("-12"), parse_int("1_0"), parse_int("\u0661")
+    (-12, None, None)
     """
     if len(text) > 40 or not _INT.fullmatch(text):
         return None
@@ -52,6 +68,16 @@ def parse_float(text: str):
 
     Stricter than :func:`float`, which also accepts ``"1_0.5"``, ``"nan"``,
     ``"infinity"`` and non-ASCII digits.
+
+    Parameters
+    ----------
+    text : str
+        One token.
+
+    Returns
+    -------
+    float or None
+        The number, or None if ``text`` is not one.
     """
     if len(text) > 400 or not _FLOAT.fullmatch(text):
         return None
@@ -126,8 +152,26 @@ class _Budget:
 
 
 def read_text(path):
-    """``(Path, text)`` of a UTF-8 text file; :class:`FileFormatError` naming the
-    line of the first byte that is not UTF-8, or why the file cannot be read."""
+    """Read a UTF-8 text file strictly.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+
+    Returns
+    -------
+    path : Path
+        The file's path.
+    text : str
+        Its content, without a leading byte-order mark.
+
+    Raises
+    ------
+    FileFormatError
+        Naming the line of the first byte that is not UTF-8, or why the
+        file cannot be read.
+    """
     if not isinstance(path, (str, os.PathLike)):
         raise FileFormatError(repr(path), None, f"expected a file path, got {type(path).__name__}")
     path = Path(path)
@@ -145,8 +189,23 @@ def read_text(path):
 
 
 def check_output_path(path) -> Path:
-    """``path`` as a Path if a file can be written there (its folder exists and
-    it is not itself a folder), else a :class:`FileFormatError` saying why."""
+    """Check that a file can be written at a path.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write.
+
+    Returns
+    -------
+    Path
+        ``path``, if its folder exists and it is not itself a folder.
+
+    Raises
+    ------
+    FileFormatError
+        Saying why not (not a path, a folder, a missing folder).
+    """
     if not isinstance(path, (str, os.PathLike)):
         raise FileFormatError(repr(path), None, f"expected a file path, got {type(path).__name__}")
     path = Path(path)
@@ -567,6 +626,13 @@ def read_uai_evidence(path, graph: FactorGraph | None = None):
     older multi-sample layout (a sample count, then ``n v1 s1 ...`` per
     sample). States are checked against ``graph`` when given.
 
+    Parameters
+    ----------
+    path : str or path-like
+        The evidence file.
+    graph : FactorGraph, optional
+        The model (from :func:`read_uai`), to check variables and states.
+
     Returns
     -------
     dict or pandas.DataFrame
@@ -592,9 +658,32 @@ def read_uai_evidence(path, graph: FactorGraph | None = None):
 
 
 def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str:
-    """Write (and return) a result in the UAI output format: ``MAR``, ``PR``
-    (log10 Z) or ``MAP``, variables in graph order. A path is written
-    atomically (:func:`write_text_atomic`); ``None`` only returns the text."""
+    """Write (and return) a result in the UAI output format.
+
+    Parameters
+    ----------
+    path_or_file : str, path-like, text stream or None
+        A path (written atomically, :func:`write_text_atomic`), an open text
+        stream, or None to only return the text.
+    task : {"MAR", "PR", "MAP"}
+        Marginals, log10 Z, or the MAP state (case-insensitive).
+    result : InferenceResult
+        From :func:`fgkin.infer` (``mode="max"`` for MAP), unbatched.
+    graph : FactorGraph
+        The model; variables are written in its order.
+
+    Returns
+    -------
+    str
+        The text written.
+
+    Raises
+    ------
+    ModelError
+        An unknown task.
+    FileFormatError
+        The path cannot be written.
+    """
     task = str(task).upper()
     names = list(graph.variables)
     if task == "MAR":
@@ -618,8 +707,24 @@ def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str
 
 
 def read_uai_marginals(path) -> list:
-    """Read a UAI ``MAR`` result file (as :func:`write_uai_result` writes and the
-    UAI 2014 solutions ship): one probability vector per variable, in order."""
+    """Read a UAI ``MAR`` result file (as :func:`write_uai_result` writes and the UAI 2014 solutions ship).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+
+    Returns
+    -------
+    list of ndarray
+        One probability vector per variable, in order.
+
+    Raises
+    ------
+    FileFormatError
+        Naming file and line: no ``MAR`` header, a malformed number, a
+        missing or extra token.
+    """
     path, text = read_text(path)
     tk = _Tokens(path, text, comments=False)
     t, ln = tk._next("the MAR header")

@@ -144,12 +144,24 @@ def register_encoder(tag: str, types, encode: Callable, decode: Callable) -> Non
     _BY_TAG[tag] = enc
 
 
-def register_class(cls: type) -> type:
-    """Allow a class defined outside ``fgkin`` / ``fgkin_robots`` to be saved and
-    loaded as an ``object`` node (its instance attributes saved one by one).
-    Returns ``cls``, so it can be used as a class decorator."""
-    _EXTRA_CLASSES[_class_path(cls)] = cls
-    return cls
+def register_class(klass: type) -> type:
+    """Allow a class defined outside ``fgkin`` / ``fgkin_robots`` to be saved and loaded.
+
+    Its instances are stored as ``object`` nodes (their instance attributes
+    saved one by one) and restored without calling ``__init__``.
+
+    Parameters
+    ----------
+    klass : type
+        The class.
+
+    Returns
+    -------
+    type
+        ``klass``, so that this can be used as a class decorator.
+    """
+    _EXTRA_CLASSES[_class_path(klass)] = klass
+    return klass
 
 
 def _class_path(cls) -> str:

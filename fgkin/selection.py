@@ -13,8 +13,27 @@ __all__ = ["bic_n_neurons", "plot_bic", "fit_som", "n_params"]
 
 
 def n_params(n_neurons: int, dim: int = 1) -> float:
-    """The paper's parameter count rho(Nn) = (Nn - 1) + Nn (D + D (D + 1) / 2):
-    mixture weights, means and covariances of Nn Gaussians in D dimensions."""
+    """The paper's parameter count rho(Nn) = (Nn - 1) + Nn (D + D (D + 1) / 2).
+
+    Mixture weights, means and covariances of Nn Gaussians in D dimensions.
+
+    Parameters
+    ----------
+    n_neurons : int
+        Nn, the number of neurons (mixture components).
+    dim : int
+        D, the dimension.
+
+    Returns
+    -------
+    float
+        rho(Nn).
+
+    Examples
+    --------
+    >>> from fgkin.selection import n_params
+    >>> n_params(10)
+    29.0"""
     return (n_neurons - 1) + n_neurons * (dim + 0.5 * dim * (dim + 1))
 
 
@@ -39,6 +58,24 @@ def code_log_likelihood(code: PopulationCode, values) -> float:
     sd = width); its weight is the neuron's share of the soft counts of the
     data (the MLE of a one-variable factor), so L measures how well K neurons
     with their learned prior describe the data's distribution.
+
+    Parameters
+    ----------
+    code : PopulationCode
+        The code.
+    values : array_like of shape (N,)
+        Samples, in the code's units (at least 2, finite).
+
+    Returns
+    -------
+    float
+        L, the natural-log likelihood of the samples.
+
+    Raises
+    ------
+    DataError
+        Fewer than 2 values, or values that are not finite numbers or lie
+        outside the code's range.
     """
     x = code.check_values(values)
     a = code.encode(x)
@@ -55,6 +92,19 @@ def bic_n_neurons(values, candidates: Sequence[int], low: float, high: float, *,
     B = -L + rho(Nn) / 2 * log(Np), with L from :func:`code_log_likelihood`
     (the data under the code read as a Gaussian mixture), rho from
     :func:`n_params` with D = 1 and Np the number of samples.
+
+    Parameters
+    ----------
+    values : array_like of shape (N,)
+        Samples, in the code's units (at least 2, finite).
+    candidates : sequence of int
+        Numbers of neurons to score.
+    low, high : float
+        Range of the codes, in the values' units.
+    name : str
+        Name of the codes built.
+    **code_kw
+        Further keywords of :class:`~fgkin.PopulationCode` (``width_factor``, ...).
 
     Returns
     -------
@@ -83,7 +133,20 @@ def bic_n_neurons(values, candidates: Sequence[int], low: float, high: float, *,
 
 
 def plot_bic(table, ax=None):
-    """Plot a BIC table from :func:`bic_n_neurons`, marking the minimum."""
+    """Plot a BIC table from :func:`bic_n_neurons`, marking the minimum.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The table :func:`bic_n_neurons` returns.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw (default: the current axes).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes, with labelled axes and a legend.
+    """
     import matplotlib.pyplot as plt
 
     ax = ax or plt.gca()
@@ -109,7 +172,35 @@ def fit_som(code: PopulationCode, values, *, n_epochs: int = 100, sigma0: float 
     data are dense, which lowers the quantisation error of a readout (and the
     bin size of learned tables) there.
     Deterministic for a given ``seed`` (which only breaks exact ties of a
-    degenerate start). Returns a new code; ``code`` is left unchanged.
+    degenerate start).
+
+    Parameters
+    ----------
+    code : PopulationCode
+        The code to start from (its range and number of neurons); left
+        unchanged.
+    values : array_like of shape (N,)
+        Samples, in the code's units (at least 2, finite).
+    n_epochs : int
+        SOM epochs (>= 0).
+    sigma0 : float, optional
+        Initial neighbourhood radius, in neuron indices (default K / 4).
+    sigma_end : float
+        Final neighbourhood radius.
+    seed : int
+        Seed of the tie-breaking jitter.
+
+    Returns
+    -------
+    PopulationCode
+        A new code with the fitted centres and widths.
+
+    Raises
+    ------
+    ModelError
+        ``code`` is not a population code, or bad settings.
+    DataError
+        Invalid values.
     """
     if not isinstance(code, PopulationCode):
         raise ModelError(f"fit_som needs a PopulationCode, got {type(code).__name__}")
