@@ -88,9 +88,12 @@ class StarModel(KinematicsEstimator):
         average the noise out.
     output_width_factor : float, optional
         The same for the output codes (default: ``width_factor``).
-    validation_fraction, max_validation, random_state
-        The validation split when choosing a width: that fraction of the rows,
-        at most ``max_validation`` of them, drawn with ``random_state``.
+    validation_fraction : float
+        Fraction of the rows held out as a validation split when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
     strict : bool
         Raise :class:`fgkin.DataError` on a query beyond the learned range
         instead of answering NaN for its row.
@@ -122,7 +125,29 @@ class StarModel(KinematicsEstimator):
         self.strict = strict
 
     def fit(self, X, y=None):
-        """Learn the tables from a babbling DataFrame ``X`` (or inputs X and outputs y); returns self."""
+        """Learn the tables from a babbling DataFrame (or inputs X and outputs y).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        TableSizeError
+            A learned table above :data:`fgkin_robots._estimator.MAX_TABLE_CELLS` cells.
+        """
         self._check_params(n_states=self.n_states, decode=self.decode,
                            widths=(self.width_factor, self.output_width_factor),
                            fraction=self.validation_fraction)
@@ -188,7 +213,27 @@ class StarModel(KinematicsEstimator):
         return beliefs, log_z
 
     def beliefs(self, X):
-        """Posterior beliefs over each output's neurons, {output: (N, K)} (NaN rows for flagged queries)."""
+        """Posterior beliefs over each output's neurons.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+
+        Returns
+        -------
+        dict of str to ndarray of shape (N, K)
+            Output name -> normalised beliefs (NaN rows for queries flagged
+            by :meth:`outside_range`).
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.beliefs")
         b, _ = self._posterior(q[ok])
@@ -235,7 +280,26 @@ class StarModel(KinematicsEstimator):
         (the mean over the outputs' graphs): high where the babbling was dense,
         very low where the model never saw data. The second term rewards a
         narrow posterior (std_o the posterior standard deviation of output o,
-        range_o its learned range). -inf for the rows flagged by :meth:`outside_range`."""
+        range_o its learned range).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            The scores; -inf for the rows flagged by :meth:`outside_range`.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.score_samples")
         s = np.full(len(ok), -np.inf)
@@ -267,7 +331,45 @@ class OmnibotIK(StarModel):
     takes that many Gauss-Newton steps on it from the BP answer (a step is kept
     only if it lowers the forward model's residual); ``predict(...,
     return_info=True)`` returns those residuals. A width validation split
-    scores the BP answer. Other parameters as in :class:`StarModel`."""
+    scores the BP answer.
+
+    Parameters
+    ----------
+    n_states : int
+        Neurons per population code (K).
+    width_factor : float or sequence of float
+        Tuning width of the input codes relative to their spacing; a
+        sequence is a set of candidates chosen on a validation split.
+    output_width_factor : float, optional
+        The same for the output codes (default: ``width_factor``).
+    refine : int
+        Gauss-Newton steps on the learned forward model (0: none).
+    forward_widths : (float or sequence of float, float)
+        Input and output tuning widths of that forward model.
+    pseudo_count : float
+        Added to every table cell.
+    decode : {"peak", "local", "mean", "argmax"}
+        Readout of the output beliefs.
+    margin : float
+        Codes span each column's range plus this fraction of it.
+    validation_fraction : float
+        Fraction of the rows held out when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
+    strict : bool
+        Raise :class:`fgkin.DataError` on a query beyond the learned range
+        instead of answering NaN for its row.
+
+    Examples
+    --------
+    >>> from fgkin_robots import Omnibot, OmnibotIK
+    >>> bot = Omnibot()
+    >>> ik = OmnibotIK(n_states=9).fit(bot.babble(2000, seed=0))
+    >>> ik.predict(bot.babble(3, seed=1)[list(bot.body)]).shape
+    (3, 3)
+    """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
                  output_width_factor: float | None = None, refine: int = 0,
@@ -296,7 +398,29 @@ class OmnibotIK(StarModel):
         return self.output_width_factor
 
     def fit(self, X, y=None):
-        """Learn the tables (and, with ``refine``, the forward model) from babbling; returns self."""
+        """Learn the tables (and, with ``refine``, the forward model) from babbling.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        TableSizeError
+            A learned table above :data:`fgkin_robots._estimator.MAX_TABLE_CELLS` cells.
+        """
         super().fit(X, y)
         _fit_forward(self, OmnibotFK, self._training_frame(X, y))
         return self
@@ -308,7 +432,35 @@ class OmnibotIK(StarModel):
         ``return_std``: the BP posterior's standard deviation per wheel (rpm).
         ``return_info``: also a dict with ``residual`` (N,), the refined answers'
         forward-model residual (fractions of the velocity ranges; None unrefined)
-        and ``outside`` (N,), the flagged rows."""
+        and ``outside`` (N,), the flagged rows.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Body velocities (vx, vy in cm/s, w in rad/s).
+        return_std : bool
+            Also return the BP posterior's standard deviation per wheel (rpm).
+        return_info : bool
+            Also return the dict described above.
+
+        Returns
+        -------
+        y : ndarray of shape (N, 3) or DataFrame
+            Wheel commands (rpm), the same type as ``X``; NaN rows for
+            flagged queries.
+        std : same shape
+            Only with ``return_std``.
+        info : dict
+            Only with ``return_info``.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, frame = self._queries(X, self._input_codes(), "OmnibotIK.predict")
         out, std, _ = self._bp_answer(q[ok])
@@ -324,8 +476,35 @@ class OmnibotIK(StarModel):
 
 
 class OmnibotFK(StarModel):
-    """Forward kinematics of the omnidirectional robot: wheels (rpm) to body velocity.
-    Parameters as in :class:`StarModel`."""
+    """Forward kinematics of the omnidirectional robot: wheels (rpm) to body velocity (cm/s, cm/s, rad/s).
+
+    A :class:`StarModel` with the omnibot's columns.
+
+    Parameters
+    ----------
+    n_states : int
+        Neurons per population code (K).
+    width_factor : float or sequence of float
+        Tuning width of the input codes relative to their spacing; a
+        sequence is a set of candidates chosen on a validation split.
+    output_width_factor : float, optional
+        The same for the output codes (default: ``width_factor``).
+    pseudo_count : float
+        Added to every table cell.
+    decode : {"peak", "local", "mean", "argmax"}
+        Readout of the output beliefs.
+    margin : float
+        Codes span each column's range plus this fraction of it.
+    validation_fraction : float
+        Fraction of the rows held out when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
+    strict : bool
+        Raise :class:`fgkin.DataError` on a query beyond the learned range
+        instead of answering NaN for its row.
+    """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
                  output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
@@ -347,8 +526,36 @@ class OmnibotFK(StarModel):
 
 
 class ArmFK(StarModel):
-    """Forward model of the arm, Fig. 7c: each pose variable (x, y in cm, alpha in rad)
-    a factor of the three joints, f(theta1, theta2, theta3, p). Parameters as in :class:`StarModel`."""
+    """Forward model of the arm, Fig. 7c: joints (rad) to the gripper pose (x, y in cm, alpha in rad).
+
+    Each pose variable p has a factor of the three joints,
+    f(theta1, theta2, theta3, p): a :class:`StarModel` with the arm's columns.
+
+    Parameters
+    ----------
+    n_states : int
+        Neurons per population code (K).
+    width_factor : float or sequence of float
+        Tuning width of the input codes relative to their spacing; a
+        sequence is a set of candidates chosen on a validation split.
+    output_width_factor : float, optional
+        The same for the output codes (default: ``width_factor``).
+    pseudo_count : float
+        Added to every table cell.
+    decode : {"peak", "local", "mean", "argmax"}
+        Readout of the output beliefs.
+    margin : float
+        Codes span each column's range plus this fraction of it.
+    validation_fraction : float
+        Fraction of the rows held out when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
+    strict : bool
+        Raise :class:`fgkin.DataError` on a query beyond the learned range
+        instead of answering NaN for its row.
+    """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
                  output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
@@ -431,8 +638,10 @@ class ArmIK(KinematicsEstimator):
         Neurons per pose code of the ``"markov"`` structure (default 40).
     tol, max_iter : float, int
         Algorithm 1's KL stopping threshold and iteration cap (``"markov"``).
-    validation_fraction, random_state
-        The validation split when choosing widths (``"decoupled"``).
+    validation_fraction : float
+        Fraction of the rows held out when choosing widths (``"decoupled"``).
+    random_state : int
+        Seed of that split.
     strict : bool
         Raise on a query beyond the learned range instead of a NaN row.
 
@@ -469,7 +678,29 @@ class ArmIK(KinematicsEstimator):
         return PlanarArm.pose, PlanarArm.joints
 
     def fit(self, X, y=None):
-        """Learn from a babbling DataFrame (theta1..3, x, y, alpha) or poses X and joints y; returns self."""
+        """Learn from a babbling DataFrame (theta1..3, x, y, alpha) or poses X and joints y.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        TableSizeError
+            A learned table above :data:`fgkin_robots._estimator.MAX_TABLE_CELLS` cells.
+        """
         if self.structure not in ("full", "decoupled", "markov"):
             raise ValueError(f"structure must be 'full', 'decoupled' or 'markov', got {self.structure!r}")
         if self.structure != "decoupled" and np.ndim(self.pose_width_factor):
@@ -531,8 +762,32 @@ class ArmIK(KinematicsEstimator):
         return dict(zip(PlanarArm.joints, marg)), log_z
 
     def beliefs(self, X, *, return_log_z: bool = False):
-        """Marginal beliefs over each joint's neurons, {joint: (N, K)} (structure 'full');
-        with ``return_log_z`` also each query's log Z (N,)."""
+        """Marginal beliefs over each joint's neurons (structure ``"full"``).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Poses (x, y in cm, alpha in rad).
+        return_log_z : bool
+            Also return each query's log Z.
+
+        Returns
+        -------
+        beliefs : dict of str to ndarray of shape (N, K)
+            Joint name -> normalised marginal (NaN rows for flagged queries).
+        log_z : ndarray of shape (N,)
+            Only with ``return_log_z``.
+
+        Raises
+        ------
+        ValueError
+            The model's structure is not ``"full"`` (use ``model_.beliefs``).
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("model_")
         if self.model_ is not None:
             raise ValueError("ArmIK.beliefs is for structure='full'; use model_.beliefs")
@@ -610,7 +865,26 @@ class ArmIK(KinematicsEstimator):
         """Reachability score per query (N,): ``log Z - mean_j log(std_j / range_j)``, log Z the
         log evidence mass of the pose under the learned model (the mean over the joints' graphs
         for ``"decoupled"``, over the two pair factors for ``"markov"``) and std_j the BP
-        posterior's standard deviation of joint j; -inf for flagged rows and zero-probability poses."""
+        posterior's standard deviation of joint j.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Poses (x, y in cm, alpha in rad).
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            The scores; -inf for flagged rows and zero-probability poses.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("model_")
         q, ok, _ = self._queries(X, self._input_codes(), "ArmIK.score_samples")
         s = np.full(len(ok), -np.inf)
@@ -665,7 +939,29 @@ class KNNRegressor(KinematicsEstimator):
         self.strict = strict
 
     def fit(self, X, y=None):
-        """Build the tree and choose k on a validation split; returns self."""
+        """Build the tree and choose k on a validation split.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        ValueError
+            ``ks`` not positive integers.
+        """
         self._check_params(fraction=self.validation_fraction)
         ks = [int(k) for k in self.ks]
         if not ks or min(ks) < 1:
@@ -701,7 +997,30 @@ class KNNRegressor(KinematicsEstimator):
         return d.reshape(len(q), -1), i.reshape(len(q), -1)
 
     def predict(self, X, return_std: bool = False):
-        """Mean output of the k nearest training samples; ``return_std``: their standard deviation."""
+        """Mean output of the k nearest training samples.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+        return_std : bool
+            Also return the neighbours' standard deviation per output.
+
+        Returns
+        -------
+        y : ndarray of shape (N, n_outputs) or DataFrame
+            The same type as ``X``; NaN rows beyond the training range.
+        std : same shape
+            Only with ``return_std``.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("tree_")
         q, ok, frame = self._queries(X, self._input_codes(), "KNNRegressor.predict")
         _, i = self._neighbours(q[ok])
@@ -709,7 +1028,26 @@ class KNNRegressor(KinematicsEstimator):
         return self._answer(nb.mean(axis=1), ok, frame, nb.std(axis=1), return_std=return_std)
 
     def score_samples(self, X):
-        """Minus the log of the mean scaled distance to the k nearest training samples (N,)."""
+        """Minus the log of the mean scaled distance to the k nearest training samples.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            The scores (higher: nearer to the training data).
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("tree_")
         q, ok, _ = self._queries(X, self._input_codes(), "KNNRegressor.score_samples")
         s = np.full(len(ok), -np.inf)
