@@ -54,7 +54,18 @@ class Omnibot:
 
     @staticmethod
     def G(alpha):
-        """Rotation from the robot frame to the world frame for pose angles alpha, shape (N, 3, 3)."""
+        """Rotation from the robot frame to the world frame.
+
+        Parameters
+        ----------
+        alpha : float or array_like of shape (N,)
+            Heading of the robot (rad).
+
+        Returns
+        -------
+        ndarray of shape (N, 3, 3)
+            One rotation (about the vertical axis; w unchanged) per angle.
+        """
         alpha = np.asarray(alpha, dtype=float).reshape(-1)
         c, s = np.cos(alpha), np.sin(alpha)
         G = np.zeros((alpha.size, 3, 3))
@@ -62,7 +73,26 @@ class Omnibot:
         return G
 
     def forward(self, wheels, alpha=None):
-        """Wheel commands (rpm) to body velocity (vx, vy, w); in the world frame if ``alpha`` is given."""
+        """Wheel commands to body velocity; in the world frame if ``alpha`` is given.
+
+        Parameters
+        ----------
+        wheels : array_like of shape (N, 3) or DataFrame
+            Commands m1, m2, m3 (rpm).
+        alpha : array_like of shape (N,), optional
+            Heading of the robot (rad), for world-frame velocities.
+
+        Returns
+        -------
+        ndarray of shape (N, 3) or DataFrame
+            (vx, vy in cm/s, w in rad/s), or (vx_w, vy_w, w_w) with
+            ``alpha``; a DataFrame for a DataFrame.
+
+        Raises
+        ------
+        DataError
+            Not three columns (or a DataFrame without them), or non-finite values.
+        """
         q, frame = _as_array(wheels, self.wheels, "Omnibot.forward")
         v = q @ self.K.T
         if alpha is not None:
@@ -71,7 +101,35 @@ class Omnibot:
         return _out(v, self.body, frame)
 
     def inverse(self, velocity, alpha=None):
-        """Body (or, with ``alpha``, world) velocity to wheel commands in rpm (not rounded)."""
+        """Body (or, with ``alpha``, world) velocity to wheel commands (not rounded).
+
+        Parameters
+        ----------
+        velocity : array_like of shape (N, 3) or DataFrame
+            (vx, vy in cm/s, w in rad/s), or world-frame (vx_w, vy_w, w_w)
+            with ``alpha``.
+        alpha : array_like of shape (N,), optional
+            Heading of the robot (rad).
+
+        Returns
+        -------
+        ndarray of shape (N, 3) or DataFrame
+            Commands m1, m2, m3 (rpm).
+
+        Raises
+        ------
+        DataError
+            Not three columns (or a DataFrame without them), or non-finite values.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from fgkin_robots import Omnibot
+        >>> bot = Omnibot()
+        >>> v = bot.forward([[100.0, -50.0, 20.0]])
+        >>> bool(np.allclose(bot.inverse(v), [[100.0, -50.0, 20.0]]))
+        True
+        """
         cols = self.body if alpha is None else self.world
         v, frame = _as_array(velocity, cols, "Omnibot.inverse")
         if alpha is not None:
@@ -79,7 +137,13 @@ class Omnibot:
         return _out(v @ self.J.T, self.wheels, frame)
 
     def velocity_ranges(self):
-        """Bounding box of the body velocities reachable with commands in range: {column: (lo, hi)}."""
+        """Bounding box of the body velocities reachable with commands in range.
+
+        Returns
+        -------
+        dict of str to (float, float)
+            Column (vx, vy, w) -> (low, high), in cm/s and rad/s.
+        """
         half = np.abs(self.K).sum(axis=1) * self.max_rpm
         return {c: (-h, h) for c, h in zip(self.body, half)}
 
@@ -144,7 +208,23 @@ class PlanarArm:
         self.joint_limits = tuple((float(a), float(b)) for a, b in joint_limits)
 
     def forward(self, joints):
-        """Joint angles (N, 3) to gripper poses (x, y, alpha)."""
+        """Joint angles to gripper poses.
+
+        Parameters
+        ----------
+        joints : array_like of shape (N, 3) or DataFrame
+            theta1, theta2, theta3 (rad).
+
+        Returns
+        -------
+        ndarray of shape (N, 3) or DataFrame
+            (x, y in cm, alpha in rad); a DataFrame for a DataFrame.
+
+        Raises
+        ------
+        DataError
+            Not three columns (or a DataFrame without them), or non-finite values.
+        """
         t, frame = _as_array(joints, self.joints, "PlanarArm.forward")
         l1, l2, l3 = self.link_lengths
         a1, a12, a123 = t[:, 0], t[:, 0] + t[:, 1], t.sum(axis=1)
@@ -153,10 +233,36 @@ class PlanarArm:
         return _out(np.column_stack([x, y, a123]), self.pose, frame)
 
     def inverse(self, poses, *, check_limits: bool = True):
-        """Gripper poses (N, 3) to the elbow-down joint angles.
+        """Gripper poses to the elbow-down joint angles (closed form).
 
-        Raises :class:`UnreachableError` naming the first unreachable row (out
-        of reach, or outside the joint limits when ``check_limits``).
+        Parameters
+        ----------
+        poses : array_like of shape (N, 3) or DataFrame
+            (x, y in cm, alpha in rad).
+        check_limits : bool
+            Refuse answers outside the joint limits.
+
+        Returns
+        -------
+        ndarray of shape (N, 3) or DataFrame
+            theta1, theta2 (>= 0), theta3 (rad).
+
+        Raises
+        ------
+        UnreachableError
+            Naming the first unreachable row (out of reach, or outside the
+            joint limits when ``check_limits``).
+        DataError
+            Not three columns, or non-finite values.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from fgkin_robots import PlanarArm
+        >>> arm = PlanarArm()
+        >>> q = np.array([[0.3, 1.0, -0.5]])
+        >>> bool(np.allclose(arm.inverse(arm.forward(q)), q))
+        True
         """
         p, frame = _as_array(poses, self.pose, "PlanarArm.inverse")
         l1, l2, l3 = self.link_lengths
@@ -184,11 +290,25 @@ class PlanarArm:
         return _out(t, self.joints, frame)
 
     def babble(self, n: int, *, noise: float = 0.0, seed: int = 0, hold: int = 1):
-        """Motor babbling: random joint angles within the limits (each held for
-        ``hold`` samples) and the gripper poses reached, with Gaussian noise of
-        ``noise`` times each pose variable's range added to the measured poses.
+        """Motor babbling: random joint angles within the limits and the gripper poses reached.
 
-        Returns a DataFrame with columns ``theta1, theta2, theta3, x, y, alpha``.
+        Parameters
+        ----------
+        n : int
+            Number of samples.
+        noise : float
+            Standard deviation of Gaussian noise added to the measured poses,
+            as a fraction of each pose variable's range.
+        seed : int
+            Seed of the random joint angles and noise.
+        hold : int
+            Samples per joint configuration.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``theta1, theta2, theta3`` (rad, exact) and ``x, y``
+            (cm), ``alpha`` (rad), measured.
         """
         import pandas as pd
 
@@ -215,6 +335,13 @@ class DHChain:
         classic convention T_i = Rz(theta) Tz(d) Tx(a) Rx(alpha).
     fixed : sequence of bool, optional
         Links whose angle is fixed at its offset (not a joint).
+    names : sequence of str, optional
+        Names of the joints.
+
+    Raises
+    ------
+    DataError
+        A table that is not of shape (n, 4).
     """
 
     def __init__(self, dh, fixed=None, names=None):
@@ -226,7 +353,23 @@ class DHChain:
         self.names = names
 
     def transforms(self, q):
-        """Homogeneous transforms base -> end effector, shape (N, 4, 4), for joint angles q (N, n_joints)."""
+        """Homogeneous transforms base -> end effector.
+
+        Parameters
+        ----------
+        q : array_like of shape (N, n_joints)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (N, 4, 4)
+            One transform per row (translations in cm).
+
+        Raises
+        ------
+        DataError
+            Rows with another number of joint angles.
+        """
         q = np.atleast_2d(np.asarray(q, dtype=float))
         if q.shape[1] != self.n_joints:
             raise DataError(f"expected {self.n_joints} joint angles per row, got {q.shape[1]}")
@@ -245,13 +388,35 @@ class DHChain:
         return T
 
     def forward(self, q):
-        """End-effector positions (N, 3) in cm."""
+        """End-effector positions.
+
+        Parameters
+        ----------
+        q : array_like of shape (N, n_joints)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (N, 3)
+            Positions in cm, in the base frame.
+
+        Raises
+        ------
+        DataError
+            Rows with another number of joint angles.
+        """
         return self.transforms(q)[:, :3, 3]
 
 
 def dimitri_right_arm() -> DHChain:
-    """Dimitri's right arm: rows 09-17 of Table 2 of Tatsch et al. (d, a, alpha;
-    row 17 is a fixed 9.4 cm tool link), eight revolute joints."""
+    """Dimitri's right arm: rows 09-17 of Table 2 of Tatsch et al.
+
+    Returns
+    -------
+    DHChain
+        Eight revolute joints (d, a, alpha from the table; row 17 is a fixed
+        9.4 cm tool link).
+    """
     h = np.pi / 2
     dh = [(9.6, 9.4, h, 0), (6.0, 0, h, 0), (0, 0, h, 0), (0, 11.5, -h, 0), (8.0, 0, h, 0),
           (14.5, 0, h, 0), (0, 18.2, -h, 0), (5.5, 0, h, 0), (0, 9.4, 0, 0)]

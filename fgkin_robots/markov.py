@@ -19,9 +19,24 @@ EPS = 1e-9   # added to every cell of the pair factors (so no pose has zero mass
 def encode_grid(codes, values):
     """Soft evidence on a grid of population codes (one per column of ``values``).
 
-    The grid cell (i_1, ..., i_D) has activation prod_d a_d[i_d]; returns the
-    flat indices (row-major over the codes) and weights of the active cells,
-    shape (N, W), with their counts (N,).
+    The grid cell (i_1, ..., i_D) has activation prod_d a_d[i_d].
+
+    Parameters
+    ----------
+    codes : sequence of PopulationCode
+        One code per column (D of them).
+    values : array_like of shape (N, D)
+        Values in the codes' units.
+
+    Returns
+    -------
+    idx : ndarray of int64, shape (N, W)
+        Flat indices (row-major over the codes) of the active cells, first
+        ``nnz[n]`` of them.
+    w : ndarray of float64, shape (N, W)
+        Their weights.
+    nnz : ndarray of int64, shape (N,)
+        Number of active cells per row.
     """
     values = np.atleast_2d(values)
     parts = [code.encode_sparse(values[:, d]) for d, code in enumerate(codes)]
@@ -110,7 +125,28 @@ class MarkovChainIK(KinematicsEstimator):
         return PlanarArm.pose, PlanarArm.joints
 
     def fit(self, X, y=None):
-        """Learn the chain's factors from a babbling DataFrame (or poses X and joints y); returns self."""
+        """Learn the chain's factors from a babbling DataFrame (or poses X and joints y).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            A babbling DataFrame (theta1..3, x, y, alpha; then ``y`` is
+            None), or the poses.
+        y : array_like of shape (N, 3), optional
+            The joints (rad), when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, or a bad parameter value.
+        TableSizeError
+            A pair factor above the table size limit.
+        """
         self._check_params(n_states=self.n_states, decode=self.decode,
                            widths=(self.width_factor, self.pose_width_factor))
         self._check_params(n_states=self.pose_states)
@@ -170,8 +206,33 @@ class MarkovChainIK(KinematicsEstimator):
     def predict(self, X, return_std: bool = False, return_info: bool = False):
         """Joint angles (rad) for desired poses (N, 3) or a DataFrame (x, y, alpha); the same type back.
 
-        ``return_std``: the final beliefs' standard deviation per joint (rad);
-        ``return_info``: a dict with ``n_iter``, ``divergence``, ``converged`` and ``outside`` per query."""
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Desired poses (x, y in cm, alpha in rad).
+        return_std : bool
+            Also return the final beliefs' standard deviation per joint (rad).
+        return_info : bool
+            Also return a dict with ``n_iter``, ``divergence``, ``converged``
+            and ``outside`` per query.
+
+        Returns
+        -------
+        joints : ndarray of shape (N, 3) or DataFrame
+            theta1..3 (rad), the same type as ``X``; NaN rows for flagged queries.
+        std : same shape
+            Only with ``return_std``.
+        info : dict of str to ndarray of shape (N,)
+            Only with ``return_info``.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, frame = self._queries(X, self.pose_codes_, "MarkovChainIK.predict")
         out, std, _, extra = self._answer_rows(q[ok])
@@ -188,7 +249,26 @@ class MarkovChainIK(KinematicsEstimator):
     def score_samples(self, X):
         """Reachability score per query (N,): the mean log Z of the pose under the two pair
         factors minus the mean log of the joints' relative posterior spread (see
-        :meth:`fgkin_robots.StarModel.score_samples`); -inf for flagged rows."""
+        :meth:`fgkin_robots.StarModel.score_samples`).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Desired poses (x, y in cm, alpha in rad).
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            The scores; -inf for flagged rows.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, _ = self._queries(X, self.pose_codes_, "MarkovChainIK.score_samples")
         s = np.full(len(ok), -np.inf)
