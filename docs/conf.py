@@ -128,7 +128,6 @@ _gallery()
 # Known docstring problems in modules whose full docstring pass is still to come: (object, message) pairs
 # whose warnings are let through; every other warning fails the build. Remove an entry once it is fixed.
 KNOWN_WARNINGS = [
-    ("fgkin_robots.trajectory.follow_path", "Inline literal start-string without end-string"),
     # re-exported from fgkin_robots, documented in both places
     ("fgkin_robots._estimator.OutOfRangeWarning", "duplicate object description"),
 ]

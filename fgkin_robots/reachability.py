@@ -41,7 +41,20 @@ def _violation(arm: PlanarArm, poses):
 
 
 def reachable(arm: PlanarArm, poses) -> np.ndarray:
-    """Boolean mask of the poses (N, 3: x, y in cm, alpha in rad) the arm reaches elbow-down within its limits."""
+    """Which poses the arm reaches elbow-down within its joint limits.
+
+    Parameters
+    ----------
+    arm : PlanarArm
+        The arm.
+    poses : array_like of shape (N, 3) or DataFrame
+        Gripper poses (x, y in cm, alpha in rad).
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        True where the pose is reachable.
+    """
     dist, ang = _violation(arm, poses)
     return (dist <= 1e-9) & (ang <= 1e-9)
 

@@ -132,7 +132,33 @@ def refine_on(forward_model, start, target, n_iter: int, *, low=None, monotone: 
     The bounds are the ranges of the model's input codes (raised to ``low``
     where given, e.g. the elbow-down limit), the output scales the ranges of
     its output codes; damping 1e-3, steps of at most two spacings of the codes.
-    Returns ``(x, residual)`` as :func:`refine_inverse` does.
+
+    Parameters
+    ----------
+    forward_model : StarModel
+        A fitted forward model (inputs: the inverse problem's answers).
+    start : array_like of shape (N, n_in)
+        Initial inverse solutions, in input units.
+    target : array_like of shape (N, n_out)
+        The outputs to reach, in output units.
+    n_iter : int
+        Gauss-Newton steps.
+    low : array_like of shape (n_in,), optional
+        Lower bounds raised above the codes' ranges (NaN: keep the range).
+    monotone : bool
+        Accept a query's step only if its residual falls.
+
+    Returns
+    -------
+    x : ndarray of shape (N, n_in)
+        Refined solutions, in input units.
+    residual : ndarray of shape (N,)
+        Scaled residual norms at ``x`` (see :func:`refine_inverse`).
+
+    Raises
+    ------
+    DataError
+        Row counts that differ, or NaN in ``start`` or ``target``.
     """
     codes = forward_model.codes_
     lo = np.array([codes[c].low for c in forward_model.inputs_])

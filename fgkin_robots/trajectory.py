@@ -11,8 +11,22 @@ __all__ = ["rectangle", "follow_path", "tracking_error", "plot_path"]
 
 
 def rectangle(lo: float = 10.0, hi: float = 30.0, step: float = 0.5, alpha: float = 0.0) -> np.ndarray:
-    """The rectangle task of Fig. 15a: the border of [lo, hi]^2 (cm) sampled every
-    ``step`` cm, corners included once, with gripper angle ``alpha``; shape (N, 3)."""
+    """The rectangle task of Fig. 15a.
+
+    Parameters
+    ----------
+    lo, hi : float
+        The square ``[lo, hi]^2`` (cm) whose border is followed.
+    step : float
+        Spacing of the points along the border (cm).
+    alpha : float
+        Gripper angle of every point (rad).
+
+    Returns
+    -------
+    ndarray of shape (N, 3)
+        Targets (x, y in cm, alpha in rad), corners included once.
+    """
     n = int(round((hi - lo) / step))
     s = lo + step * np.arange(n)
     xs = np.concatenate([s, np.full(n, hi), hi - (s - lo), np.full(n, lo)])
@@ -31,17 +45,28 @@ def follow_path(ik, path, *, alpha: float = 0.0, learned_fk=None, arm: PlanarArm
 
     Parameters
     ----------
-    ik : fitted estimator with ``predict`` (poses (N, 3) -> joints (N, 3))
-    path : (N, 2) or (N, 3) array or DataFrame with columns x, y (, alpha), cm / rad
+    ik : estimator
+        A fitted inverse model with ``predict`` (poses (N, 3) -> joints (N, 3)).
+    path : array_like of shape (N, 2) or (N, 3), or DataFrame
+        Targets: columns x, y (cm) and optionally alpha (rad).
     alpha : float
-        Gripper angle for 2-column paths.
-    learned_fk : fitted forward model (joints -> poses), optional
-    arm : PlanarArm for the analytic forward kinematics (default geometry if None)
+        Gripper angle for 2-column paths (rad).
+    learned_fk : estimator, optional
+        A fitted forward model (joints -> poses), e.g. :class:`~fgkin_robots.ArmFK`.
+    arm : PlanarArm, optional
+        For the analytic forward kinematics (default geometry if None).
 
     Returns
     -------
-    DataFrame with ``x_target, y_target, alpha_target, theta1..3, x_analytic_fk,
-    y_analytic_fk`` and, with ``learned_fk``, ``x_learned_fk, y_learned_fk``.
+    pandas.DataFrame
+        Columns ``x_target``, ``y_target``, ``alpha_target``, ``theta1`` to
+        ``theta3``, ``x_analytic_fk``, ``y_analytic_fk`` and, with
+        ``learned_fk``, ``x_learned_fk``, ``y_learned_fk``.
+
+    Raises
+    ------
+    DataError
+        A path without x and y, or with NaN.
     """
     import pandas as pd
 
@@ -61,8 +86,20 @@ def follow_path(ik, path, *, alpha: float = 0.0, learned_fk=None, arm: PlanarArm
 
 
 def tracking_error(df) -> dict:
-    """RMSE and maximum of the distance (cm) between targets and reached points,
-    through the analytic (and, if present, the learned) forward kinematics."""
+    """Distance between targets and reached points.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        What :func:`follow_path` returns.
+
+    Returns
+    -------
+    dict of str to float
+        ``analytic_rmse_cm``, ``analytic_max_cm`` and, if the learned forward
+        model's columns are present, ``learned_rmse_cm``, ``learned_max_cm``:
+        RMSE and maximum of the distance (cm).
+    """
     out = {}
     for kind in ("analytic", "learned"):
         if f"x_{kind}_fk" not in df:
@@ -74,7 +111,22 @@ def tracking_error(df) -> dict:
 
 
 def plot_path(df, ax=None, title=None):
-    """Target path against the paths reached through the forward models."""
+    """Plot the target path against the paths reached through the forward models.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        What :func:`follow_path` returns.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw (default: the current axes).
+    title : str, optional
+        Title of the axes.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes (x, y in cm, equal aspect, legend).
+    """
     import matplotlib.pyplot as plt
 
     ax = ax or plt.gca()
