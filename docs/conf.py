@@ -83,6 +83,9 @@ def _tutorials():
             shutil.copyfile(done, out / done.name)
         else:
             nb = jupytext.read(src)
+            # a script without a jupytext header has no language: name it, so that its cells are highlighted
+            nb.metadata.setdefault("kernelspec", {"display_name": "Python 3", "language": "python", "name": "python3"})
+            nb.metadata.setdefault("language_info", {"name": "python"})
             nb.cells.insert(1, nbformat.v4.new_markdown_cell(
                 "*(Shown without outputs: run `python -m pytest tests/test_notebooks.py` before building the "
                 "documentation to include them.)*"))

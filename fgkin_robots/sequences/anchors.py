@@ -42,7 +42,13 @@ def _import(name):
 
 
 def anchors_available() -> dict:
-    """Which anchors' packages import: ``{"gmr": bool, "promp": bool, "dmp": bool}``."""
+    """Which anchors' packages import.
+
+    Returns
+    -------
+    dict of str to bool
+        ``{"gmr": ..., "promp": ..., "dmp": ...}``.
+    """
     out = {}
     for k in ("gmr", "promp", "dmp"):
         try:
@@ -167,7 +173,13 @@ class DMPTrajectory(SequenceLearner):
 
 
 def register_anchors() -> list[str]:
-    """Register the anchors whose packages import (``gmr-10``, ``promp-20``, ``dmp-25``); their names."""
+    """Register the anchors whose packages import (``gmr-10``, ``promp-20``, ``dmp-25``).
+
+    Returns
+    -------
+    list of str
+        The names registered.
+    """
     ok = anchors_available()
     names = []
     if ok["gmr"]:

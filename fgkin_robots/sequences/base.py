@@ -34,8 +34,15 @@ class UnsupportedConditioningError(FgkinError, NotImplementedError):
 
 @dataclass
 class Generated:
-    """What ``_generate`` returns: the mean trajectory (n_steps, D) and, where
-    the learner has uncertainty, its standard deviation (same shape)."""
+    """What a learner's ``_generate`` returns.
+
+    Attributes
+    ----------
+    mean : ndarray of shape (n_steps, D)
+        The mean trajectory.
+    std : ndarray of shape (n_steps, D) or None
+        Its standard deviation, where the learner has uncertainty.
+    """
 
     mean: np.ndarray
     std: np.ndarray | None = None
@@ -190,6 +197,26 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
 
         Note: scikit-learn's model selection maximises ``score``; use
         ``scoring=`` with a negated NRMSE there.
+
+        Parameters
+        ----------
+        demos : Demonstrations, DataFrame or list of ndarray
+            Demonstrations with the learner's dimensions (see
+            :func:`~fgkin_robots.sequences.demos.as_demonstrations`).
+        y : None
+            Ignored (scikit-learn's signature).
+
+        Returns
+        -------
+        float
+            The mean NRMSE, a fraction.
+
+        Raises
+        ------
+        NotFittedError
+            Before ``fit``.
+        DataError
+            Demonstrations with other dimensions, or malformed.
         """
         self._check_fitted()
         d = as_demonstrations(demos, min_demos=1)
@@ -209,7 +236,25 @@ def trajectory_nrmse(reference, generated) -> float:
     """Mean over dimensions of RMSE / (max - min of the reference), a fraction.
 
     Dimensions where the reference is constant are scored by RMSE / 1 (their
-    range is zero), so a flat dimension cannot divide by zero.
+    range is zero), so a flat dimension cannot divide by zero. The same as
+    :func:`fgkin_robots.sequences.metrics.nrmse`.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T, D)
+        The trajectory compared with it, sample for sample.
+
+    Returns
+    -------
+    float
+        The NRMSE, a fraction.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
     """
     r = np.asarray(reference, dtype=float)
     g = np.asarray(generated, dtype=float)
@@ -248,19 +293,66 @@ _REGISTRY: dict[str, LearnerSpec] = {}
 
 def register_learner(name: str, factory: Callable[..., SequenceLearner], *, test_params: dict | None = None,
                      datasets: Sequence[str] | None = None) -> LearnerSpec:
-    """Register a sequence learner for the contract tests and ``fgkin-bench --suite sequences``."""
+    """Register a sequence learner for the contract tests and ``fgkin-bench --suite sequences``.
+
+    Parameters
+    ----------
+    name : str
+        Row label in benchmark tables (a new name, or one to replace).
+    factory : callable
+        ``factory(**params) -> SequenceLearner`` with the benchmark's settings.
+    test_params : dict, optional
+        Small, fast settings for the contract tests.
+    datasets : sequence of str, optional
+        Data sets the benchmark runs it on (default: every data set).
+
+    Returns
+    -------
+    LearnerSpec
+        The registered entry.
+    """
     spec = LearnerSpec(name, factory, dict(test_params or {}), None if datasets is None else tuple(datasets))
     _REGISTRY[name] = spec
     return spec
 
 
 def registered_learners() -> dict[str, LearnerSpec]:
-    """Name -> :class:`LearnerSpec` of every registered learner, in registration order."""
+    """Every registered learner.
+
+    Returns
+    -------
+    dict of str to LearnerSpec
+        Name -> entry, in registration order (a copy).
+    """
     return dict(_REGISTRY)
 
 
 def get_learner(name: str, **params) -> SequenceLearner:
-    """A new learner of the registered ``name`` with ``params`` on top of its benchmark settings."""
+    """A new learner of a registered name.
+
+    Parameters
+    ----------
+    name : str
+        A registered learner (``fg``, ``drama``, ``mtrnn``, ``mean`` ...).
+    **params
+        Constructor parameters on top of its benchmark settings.
+
+    Returns
+    -------
+    SequenceLearner
+        Unfitted.
+
+    Raises
+    ------
+    KeyError
+        No such learner (the message lists the registered ones).
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences import get_learner
+    >>> type(get_learner("mean")).__name__
+    'MeanTrajectory'
+    """
     if name not in _REGISTRY:
         raise KeyError(f"no sequence learner {name!r}; registered: {sorted(_REGISTRY)}")
     return _REGISTRY[name].factory(**params)

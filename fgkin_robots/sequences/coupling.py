@@ -57,7 +57,13 @@ class CoupledFG:
                 self.couplings_[(a, b)] = tabs
 
     def graph(self) -> FactorGraph:
-        """The ladder: each dimension's chain and a coupling factor between every pair at every knot."""
+        """The ladder: each dimension's chain and a coupling factor between every pair at every knot.
+
+        Returns
+        -------
+        FactorGraph
+            Variables ``<dim>_<knot>``; a graph with cycles (solved by loopy BP).
+        """
         fg = self.fg
         g = FactorGraph()
         for code in fg.codes_:
@@ -74,7 +80,21 @@ class CoupledFG:
         return g
 
     def generate(self, n_steps: int, start=None):
-        """Mean trajectory (n_steps, D) with ``start`` (D,) as evidence, by loopy BP on the ladder."""
+        """Mean trajectory by loopy BP on the ladder.
+
+        Parameters
+        ----------
+        n_steps : int
+            Number of samples over the phase [0, 1].
+        start : array_like of shape (D,), optional
+            Start point, as evidence on the first knot.
+
+        Returns
+        -------
+        ndarray of shape (n_steps, D)
+            The mean trajectory (data units); ``converged_`` records whether
+            BP converged.
+        """
         from scipy.interpolate import CubicSpline
 
         fg = self.fg

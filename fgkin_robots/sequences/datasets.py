@@ -140,19 +140,62 @@ def register_dataset(name: str, loader: Callable[..., list], *, protocol: str, d
 
 
 def registered_datasets() -> dict[str, DatasetSpec]:
-    """Name -> :class:`DatasetSpec` of every registered data set, in registration order."""
+    """Every registered data set.
+
+    Returns
+    -------
+    dict of str to DatasetSpec
+        Name -> entry, in registration order (a copy).
+    """
     return dict(_REGISTRY)
 
 
 def get_dataset(name: str) -> DatasetSpec:
-    """The registered data set ``name`` (``KeyError`` listing the registered ones otherwise)."""
+    """A registered data set.
+
+    Parameters
+    ----------
+    name : str
+        Its name (``pick-place``, ``rectangle``, ``lasa``, ...).
+
+    Returns
+    -------
+    DatasetSpec
+        Its entry.
+
+    Raises
+    ------
+    KeyError
+        No such data set (the message lists the registered ones).
+    """
     if name not in _REGISTRY:
         raise KeyError(f"no sequence data set {name!r}; registered: {sorted(_REGISTRY)}")
     return _REGISTRY[name]
 
 
 def load_dataset(name: str, quick: bool = False) -> list[SequenceCase]:
-    """Load the registered data set ``name`` (its cases, checked)."""
+    """Load a registered data set.
+
+    Parameters
+    ----------
+    name : str
+        Its name.
+    quick : bool
+        The loader's small version (for ``--quick`` benchmark runs).
+
+    Returns
+    -------
+    list of SequenceCase
+        Its cases.
+
+    Raises
+    ------
+    KeyError
+        No such data set.
+    DataError
+        The loader returned something that is not a case; or the data's
+        package is not installed (:class:`DatasetUnavailableError`).
+    """
     cases = list(get_dataset(name).loader(quick=quick))
     for c in cases:
         if not isinstance(c, SequenceCase):

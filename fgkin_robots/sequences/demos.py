@@ -146,16 +146,51 @@ class Demonstrations:
         return f"Demonstrations(n_demos={self.n_demos}, dims={list(self.dims)}, lengths={list(self.lengths)})"
 
     def phase(self, i: int) -> np.ndarray:
-        """Phase s in [0, 1] of demonstration ``i``'s samples (time rescaled linearly), shape (T_i,)."""
+        """Phase of a demonstration's samples (its time rescaled linearly onto [0, 1]).
+
+        Parameters
+        ----------
+        i : int
+            Index of the demonstration.
+
+        Returns
+        -------
+        ndarray of shape (T_i,)
+            From 0 at the first sample to 1 at the last.
+        """
         t = self._t[i]
         return (t - t[0]) / (t[-1] - t[0])
 
     def durations(self) -> np.ndarray:
-        """Duration of each demonstration in seconds, shape (N,)."""
+        """Duration of each demonstration.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            Last minus first time stamp, in seconds.
+        """
         return np.array([t[-1] - t[0] for t in self._t])
 
     def subset(self, indices: Sequence[int], min_demos: int = 1) -> Demonstrations:
-        """The demonstrations at ``indices`` (for example leave-one-out folds)."""
+        """The demonstrations at some indices (for example leave-one-out folds).
+
+        Parameters
+        ----------
+        indices : sequence of int
+            Which demonstrations (negative indices count from the end).
+        min_demos : int
+            Fewest demonstrations the subset may have.
+
+        Returns
+        -------
+        Demonstrations
+            The subset, with the same dimensions.
+
+        Raises
+        ------
+        DataError
+            An index out of range, or fewer than ``min_demos`` indices.
+        """
         idx = [int(i) for i in indices]
         for i in idx:
             if not -self.n_demos <= i < self.n_demos:
@@ -167,9 +202,20 @@ class Demonstrations:
         """Every demonstration linearly interpolated onto the phase grid
         ``s = linspace(0, 1, n_steps)``.
 
+        Parameters
+        ----------
+        n_steps : int
+            Number of phase samples (>= 2).
+
         Returns
         -------
         ndarray of shape (N, n_steps, D)
+            The resampled demonstrations.
+
+        Raises
+        ------
+        DataError
+            ``n_steps`` is not an integer >= 2.
         """
         n_steps = _check_steps(n_steps)
         s = np.linspace(0.0, 1.0, n_steps)
@@ -181,12 +227,35 @@ class Demonstrations:
         return out
 
     def mean(self, n_steps: int) -> np.ndarray:
-        """Pointwise mean of the phase-aligned demonstrations, shape (n_steps, D)."""
+        """Pointwise mean of the phase-aligned demonstrations.
+
+        Parameters
+        ----------
+        n_steps : int
+            Number of phase samples (>= 2).
+
+        Returns
+        -------
+        ndarray of shape (n_steps, D)
+            The mean of :meth:`resample`'s demonstrations.
+
+        Raises
+        ------
+        DataError
+            ``n_steps`` is not an integer >= 2.
+        """
         return self.resample(n_steps).mean(axis=0)
 
     # ---------------------------------------------------------------- frames
     def to_frame(self):
-        """A long DataFrame with columns ``demo, t, phase`` and one column per dimension."""
+        """The demonstrations as one long DataFrame.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per sample: columns ``demo`` (index), ``t`` (s),
+            ``phase`` and one column per dimension; :meth:`from_frame` reads it back.
+        """
         import pandas as pd
 
         parts = []
@@ -205,6 +274,30 @@ class Demonstrations:
         the demonstration, a ``t`` column of time stamps (s) and one column per
         dimension (default: every other numeric column but ``phase``).
         Rows keep their order within each demo; demos are taken in order of first appearance.
+
+        Parameters
+        ----------
+        frame : pandas.DataFrame
+            The samples.
+        dims : sequence of str, optional
+            Dimension columns (default: every column but ``demo``, ``t`` and ``phase``).
+        demo : str
+            Name of the column naming the demonstration.
+        t : str
+            Name of the time-stamp column (s).
+        min_demos : int
+            Fewest demonstrations accepted.
+
+        Returns
+        -------
+        Demonstrations
+            The demonstrations.
+
+        Raises
+        ------
+        DataError
+            Not a DataFrame, a missing column, non-numeric values, or
+            demonstrations the constructor refuses.
         """
         import pandas as pd
 
@@ -236,8 +329,37 @@ def _check_steps(n_steps) -> int:
 
 
 def as_demonstrations(demos, dims: Sequence[str] | None = None, min_demos: int = 2) -> Demonstrations:
-    """``demos`` as :class:`Demonstrations`: passed through, built from a long
-    DataFrame (``demo``, ``t`` and dimension columns) or from a list of (T_i, D) arrays."""
+    """Demonstrations in any accepted form as :class:`Demonstrations`.
+
+    Parameters
+    ----------
+    demos : Demonstrations, pandas.DataFrame or sequence of array_like
+        Passed through; a long DataFrame (``demo``, ``t`` and dimension
+        columns, :meth:`Demonstrations.from_frame`); or a list of (T_i, D)
+        arrays sampled at 100 Hz.
+    dims : sequence of str, optional
+        Dimension names (or columns, for a DataFrame).
+    min_demos : int
+        Fewest demonstrations accepted.
+
+    Returns
+    -------
+    Demonstrations
+        The demonstrations.
+
+    Raises
+    ------
+    DataError
+        Fewer than ``min_demos`` demonstrations, or malformed ones.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots.sequences.demos import as_demonstrations
+    >>> d = as_demonstrations([np.zeros((5, 2)), np.ones((7, 2))])
+    >>> d.n_demos, d.dims, list(d.lengths)
+    (2, ('x0', 'x1'), [5, 7])
+    """
     import pandas as pd
 
     if isinstance(demos, Demonstrations):

@@ -48,6 +48,23 @@ def nrmse_per_dim(reference, generated) -> np.ndarray:
     """RMSE of each dimension over the range (max - min) of the reference, shape (D,).
 
     A dimension where the reference is constant is divided by 1 instead of 0.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T, D)
+        The trajectory compared with it, sample for sample.
+
+    Returns
+    -------
+    ndarray of shape (D,)
+        Fractions of each dimension's range.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
     """
     r, g = _pair(reference, generated)
     rng = np.ptp(r, axis=0)
@@ -56,12 +73,56 @@ def nrmse_per_dim(reference, generated) -> np.ndarray:
 
 
 def nrmse(reference, generated) -> float:
-    """Mean over dimensions of :func:`nrmse_per_dim` (a fraction)."""
+    """Mean over dimensions of :func:`nrmse_per_dim`.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T, D)
+        The trajectory compared with it, sample for sample.
+
+    Returns
+    -------
+    float
+        A fraction of the reference's ranges.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots.sequences.metrics import nrmse
+    >>> ref = np.column_stack([np.linspace(0, 10, 11), np.zeros(11)])
+    >>> round(nrmse(ref, ref + [1.0, 0.0]), 6)   # 1 / 10 on x, 0 on y
+    0.05
+    """
     return float(np.mean(nrmse_per_dim(reference, generated)))
 
 
 def rmse(reference, generated) -> float:
-    """Root mean square of the Euclidean distance between matching samples (data units)."""
+    """Root mean square of the Euclidean distance between matching samples.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T, D)
+        The trajectory compared with it, sample for sample.
+
+    Returns
+    -------
+    float
+        In data units.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
+    """
     r, g = _pair(reference, generated)
     return float(np.sqrt(np.mean(np.sum((g - r) ** 2, axis=1))))
 
@@ -93,8 +154,26 @@ def _dtw_kernel(a, b):
 def dtw_distance(reference, generated) -> float:
     """Dynamic-time-warping distance: the smallest sum of Euclidean distances
     between aligned samples over monotone alignments that match both first and
-    both last samples (steps (1,0), (0,1), (1,1)); data units. O(T1 T2) time,
-    O(T2) memory."""
+    both last samples (steps (1,0), (0,1), (1,1)). O(T1 T2) time,
+    O(T2) memory.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T1, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T2, D)
+        The trajectory compared with it (its own number of samples allowed).
+
+    Returns
+    -------
+    float
+        In data units.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
+    """
     r, g = _pair(reference, generated, same_length=False)
     return float(_dtw_kernel(r, g))
 
@@ -127,7 +206,25 @@ def _frechet_kernel(a, b):
 def frechet_distance(reference, generated) -> float:
     """Discrete Frechet distance (Eiter and Mannila's coupling distance): the
     smallest, over monotone couplings of the two sample sequences, of the
-    largest Euclidean distance between coupled samples; data units."""
+    largest Euclidean distance between coupled samples.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T1, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T2, D)
+        The trajectory compared with it (its own number of samples allowed).
+
+    Returns
+    -------
+    float
+        In data units.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
+    """
     r, g = _pair(reference, generated, same_length=False)
     return float(_frechet_kernel(r, g))
 
@@ -146,7 +243,25 @@ def swept_error_area(reference, generated) -> float:
     (data units squared): the sum over steps of the area of the quadrilateral
     (r_t, r_t+1, g_t+1, g_t), each split into the triangles
     (r_t, r_t+1, g_t) and (r_t+1, g_t+1, g_t). In 2-D this is the shoelace
-    area of each quadrilateral that does not cross itself."""
+    area of each quadrilateral that does not cross itself.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T, D)
+        The trajectory compared with it, sample for sample.
+
+    Returns
+    -------
+    float
+        In data units squared.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
+    """
     r, g = _pair(reference, generated)
     if r.shape[0] < 2:
         return 0.0
@@ -155,7 +270,25 @@ def swept_error_area(reference, generated) -> float:
 
 
 def trajectory_metrics(reference, generated) -> dict:
-    """Every metric of this module in one dict (``nrmse, rmse, dtw, frechet, swept_area``)."""
+    """Every metric of this module in one dict.
+
+    Parameters
+    ----------
+    reference : array_like of shape (T, D)
+        The reference trajectory (data units).
+    generated : array_like of shape (T, D)
+        The trajectory compared with it, sample for sample.
+
+    Returns
+    -------
+    dict of str to float
+        ``nrmse``, ``rmse``, ``dtw``, ``frechet``, ``swept_area``.
+
+    Raises
+    ------
+    DataError
+        Arrays that are not 2-D, of different shapes, or with NaN.
+    """
     return {"nrmse": nrmse(reference, generated), "rmse": rmse(reference, generated),
             "dtw": dtw_distance(reference, generated), "frechet": frechet_distance(reference, generated),
             "swept_area": swept_error_area(reference, generated)}

@@ -36,9 +36,25 @@ PICK_PLACE_VIA = np.array([
 
 
 def minimum_jerk(a, b, tau):
-    """Rest-to-rest minimum-jerk interpolation from ``a`` to ``b`` at normalised times ``tau`` in [0, 1].
+    """Rest-to-rest minimum-jerk interpolation.
 
-    Returns ``a + (b - a) (10 tau^3 - 15 tau^4 + 6 tau^5)``, shape (len(tau), D).
+    Parameters
+    ----------
+    a, b : array_like of shape (D,)
+        Start and end points.
+    tau : array_like of shape (T,)
+        Normalised times, clipped to [0, 1].
+
+    Returns
+    -------
+    ndarray of shape (T, D)
+        ``a + (b - a) (10 tau^3 - 15 tau^4 + 6 tau^5)``.
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences.pick_place import minimum_jerk
+    >>> minimum_jerk([0.0], [2.0], [0.0, 0.5, 1.0]).ravel()
+    array([0., 1., 2.])
     """
     tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
     h = tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
@@ -128,6 +144,24 @@ def pick_place_demos(n_demos: int = 7, *, seed: int = 0, duration: float = 4.0, 
 def noisy_rectangle_demos(n_demos: int = 5, sigma: float = 0.5, *, seed: int = 0, lo: float = 10.0,
                           hi: float = 30.0, step: float = 0.5, rate: float = 20.0):
     """Demonstrations of the benchmark's rectangle with N(0, sigma^2) noise (cm) on x and y.
+
+    Parameters
+    ----------
+    n_demos : int
+        Number of demonstrations.
+    sigma : float
+        Noise standard deviation (cm), >= 0.
+    seed : int
+        Seed of the noise.
+    lo, hi, step : float
+        The rectangle (:func:`fgkin_robots.trajectory.rectangle`), cm.
+    rate : float
+        Sampling rate (Hz) of the time stamps.
+
+    Raises
+    ------
+    DataError
+        A negative ``sigma``.
 
     Returns
     -------
