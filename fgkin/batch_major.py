@@ -31,15 +31,43 @@ MAX_WIDTH = 64
 
 
 def block_width(cg, B, n_threads):
-    """Evidence sets per block for a batch of B on compiled graph cg: wide enough
-    to amortise each update, narrow enough for one block's messages to stay in
-    cache and for every thread to get a block; 0 when blocks would be too narrow."""
+    """Evidence sets per block for a batch.
+
+    Wide enough to amortise each update, narrow enough for one block's
+    messages to stay in cache and for every thread to get a block.
+
+    Parameters
+    ----------
+    cg : CompiledGraph
+        The compiled graph.
+    B : int
+        Evidence sets in the batch.
+    n_threads : int
+        Threads available.
+
+    Returns
+    -------
+    int
+        The block width, or 0 when blocks would be too narrow (< 8).
+    """
     w = min(MAX_WIDTH, BLOCK_ENTRIES // (2 * max(1, cg.n_msg)), -(-B // max(1, n_threads)))
     return w if w >= 8 else 0
 
 
 def eligible(cg):
-    """True when every factor is pairwise (or unary) or has at most DENSE_CELLS cells."""
+    """Whether the batch-major kernels apply to a graph.
+
+    Parameters
+    ----------
+    cg : CompiledGraph
+        The compiled graph.
+
+    Returns
+    -------
+    bool
+        True when every factor is pairwise (or unary) or has at most
+        :data:`DENSE_CELLS` cells.
+    """
     arity = np.diff(cg.fac_edge_ptr)
     cells = np.diff(cg.fac_tab_off)
     return bool(np.all((arity <= 2) | (cells <= DENSE_CELLS)))

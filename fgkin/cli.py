@@ -29,7 +29,25 @@ __all__ = ["main", "build_parser", "read_model"]
 
 
 def read_model(path, max_cells=DEFAULT_MAX_CELLS):
-    """Read a ``.fg`` (libDAI) or ``.uai`` model, chosen by the file's ending."""
+    """Read a ``.fg`` (libDAI) or ``.uai`` model, chosen by the file's ending.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The model file.
+    max_cells : int
+        Bound on what the file may declare (:data:`fgkin.io.DEFAULT_MAX_CELLS`).
+
+    Returns
+    -------
+    FactorGraph
+        The model.
+
+    Raises
+    ------
+    FileFormatError
+        Another ending, or a malformed file.
+    """
     p = Path(path)
     if p.suffix == ".fg":
         return read_fg(p, max_cells=max_cells)
@@ -116,6 +134,13 @@ def _method_choices():
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``fgkin`` command line (``infer``, ``learn``, ``--version``).
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; each sub-command sets ``func``.
+    """
     from . import __version__
     from .em import LIBDAI_MAX_ITER, LIBDAI_TOL
 
@@ -156,7 +181,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Run the command line; return the exit status (0, or 2 on a user error)."""
+    """Run the command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status: 0, or 2 on a user error (one line on stderr).
+
+    Examples
+    --------
+    >>> from fgkin.cli import main
+    >>> main(["--version"])   # doctest: +ELLIPSIS
+    fgkin ...
+    0
+    """
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors

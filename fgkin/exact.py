@@ -24,15 +24,34 @@ DEFAULT_MAX_CELLS = 2**28  # 2 GiB of float64: bound on each clique and on the t
 def min_fill_order(n_vars, scopes, cards):
     """Greedy min-fill elimination order (ties broken by clique cells, then index).
 
-    Returns the order and the clique (variable and its neighbours when it is
-    eliminated) of each variable.
+    Parameters
+    ----------
+    n_vars : int
+        Number of variables.
+    scopes : sequence of tuple of int
+        Variable indices of each factor.
+    cards : sequence of int
+        Cardinality of each variable.
+
+    Returns
+    -------
+    order : list of int
+        The elimination order.
+    cliques : list of tuple of int
+        Each variable's clique (it and its neighbours when it is eliminated).
     """
     order, cliques, _, _ = greedy_order(n_vars, scopes, cards, "min-fill")
     return order, cliques
 
 
 def available_memory():
-    """Bytes of memory available to this process (MemAvailable on Linux, else physical memory; None if unknown)."""
+    """Bytes of memory available to this process.
+
+    Returns
+    -------
+    int or None
+        MemAvailable on Linux, else physical memory; None if unknown.
+    """
     try:
         with open("/proc/meminfo") as fh:
             for line in fh:
@@ -59,9 +78,27 @@ def plan_order(names, scopes, cards, max_cells):
     do not fit; max mode and factor beliefs keep them all and are refused at
     run time when they exceed the limit).
 
+    Parameters
+    ----------
+    names : sequence of str
+        Variable names (for error messages).
+    scopes : sequence of tuple of int
+        Variable indices of each factor.
+    cards : sequence of int
+        Cardinality of each variable.
+    max_cells : int
+        The bound.
+
     Returns
     -------
-    order, cliques, total (cells of all maximal cliques), held (largest clique + 2 x separators)
+    order : list of int
+        The elimination order.
+    cliques : list of tuple of int
+        Each variable's clique.
+    total : int
+        Cells of all maximal cliques.
+    held : int
+        Largest clique plus twice the separators.
 
     Raises
     ------
@@ -131,7 +168,34 @@ class EliminationTree:
     """Cliques, tree and factor assignment of an elimination order, evidence-free.
 
     Every table carries a leading batch axis, so B evidence sets are answered
-    together by the same numpy operations.
+    together by the same numpy operations. Built by :meth:`build` (through
+    :func:`elimination_tree`, which caches it).
+
+    Attributes
+    ----------
+    cards : ndarray of int64
+        Cardinality of each variable.
+    order : list of int
+        The elimination order.
+    cliques : list of tuple of int
+        ``cliques[i]`` is ``order[i]`` followed by its neighbours.
+    parent : list of int
+        Index of each clique's parent, or -1.
+    children : list of list of int
+        Children of each clique.
+    assigned : list of list of int
+        Factor indices assigned to each clique.
+    log_tables : list of (tuple, ndarray)
+        (scope, log-table) per factor.
+    total_cells : int
+        Cells of all maximal cliques, per evidence set.
+    held_cells : int
+        Largest clique plus twice the separators: what the sum-product
+        engine needs at least.
+    log_cells : int
+        Cells of every clique: what this log-space engine holds per evidence set.
+    max_cells : int
+        The bound the tree was built under.
     """
 
     cards: np.ndarray
@@ -148,6 +212,27 @@ class EliminationTree:
 
     @classmethod
     def build(cls, compiled, graph, max_cells=DEFAULT_MAX_CELLS):
+        """Plan an elimination order and build the tree.
+
+        Parameters
+        ----------
+        compiled : CompiledGraph
+            The compiled graph.
+        graph : FactorGraph
+            The graph (its factor tables).
+        max_cells : int
+            Bound on each clique and on the cells held at once.
+
+        Returns
+        -------
+        EliminationTree
+            The tree.
+
+        Raises
+        ------
+        TableSizeError
+            No order within the bound, or the tables would not fit in memory.
+        """
         names = compiled.var_names
         cards = np.asarray(compiled.var_card)
         ev, ptr = compiled.edge_var.tolist(), compiled.fac_edge_ptr.tolist()
@@ -272,7 +357,27 @@ class EliminationTree:
 
 
 def elimination_tree(graph, compiled, max_cells=DEFAULT_MAX_CELLS):
-    """The cached :class:`EliminationTree` of a compiled graph (built, or refused, once per ``max_cells``)."""
+    """The cached :class:`EliminationTree` of a compiled graph (built, or refused, once per ``max_cells``).
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The graph.
+    compiled : CompiledGraph
+        Its compiled form (holds the cache).
+    max_cells : int
+        Bound on each clique and on the cells held at once.
+
+    Returns
+    -------
+    EliminationTree
+        The tree.
+
+    Raises
+    ------
+    TableSizeError
+        No order within the bound (the refusal is cached too).
+    """
     key = ("elimination", max_cells)
     if key not in compiled.cache:
         compiled.cache[key] = EliminationTree.build(compiled, graph, max_cells)

@@ -170,8 +170,22 @@ class JunctionEngine:
 
     # -- classification of the evidence ------------------------------------------------------------------------
     def classify(self, ev):
-        """Per evidence set and variable: 0 unobserved (all ones), 1 hard (one non-zero entry), 2 soft;
-        and the observed state (argmax) with the log of its likelihood."""
+        """Classify the evidence of each set and variable.
+
+        Parameters
+        ----------
+        ev : ndarray of shape (B, n_states)
+            Likelihood matrix.
+
+        Returns
+        -------
+        status : ndarray of int, shape (B, V)
+            0 unobserved (all ones), 1 hard (one non-zero entry), 2 soft.
+        states : ndarray of int, shape (B, V)
+            The observed state of hard evidence (0 elsewhere).
+        lw : ndarray of float, shape (B, V)
+            The log of that state's likelihood (0 elsewhere).
+        """
         off = self.var_off[:-1]
         K = np.diff(self.var_off)
         ones = np.add.reduceat(ev == 1.0, off, axis=1) == K
@@ -190,6 +204,22 @@ class JunctionEngine:
 
     # -- plans ---------------------------------------------------------------------------------------------------
     def plan(self, status, query, need_logz):
+        """The pruned plan for one evidence pattern (cached).
+
+        Parameters
+        ----------
+        status : ndarray of int, shape (V,)
+            One row of :meth:`classify`'s status.
+        query : tuple of int or None
+            Variables whose marginals are wanted (None: all).
+        need_logz : bool
+            Whether log Z is wanted.
+
+        Returns
+        -------
+        object
+            The plan :meth:`run` takes.
+        """
         key = (status.tobytes(), query, need_logz)
         p = self.plans.get(key)
         if p is None:
@@ -381,11 +411,33 @@ class JunctionEngine:
         return p
 
     def run(self, plan, ev, states, lw, need_logz, keep_tables=True):
-        """Answers for evidence sets sharing one plan: (log_z (B,), {var: (B, K) marginal}, ok (B,) bool).
+        """Answers for evidence sets sharing one plan.
 
         With ``keep_tables=False`` only the messages are kept between the two
         passes and each clique table is computed again on the way down (half
         the speed, a fraction of the memory).
+
+        Parameters
+        ----------
+        plan : object
+            From :meth:`plan`.
+        ev : ndarray of shape (B, n_states)
+            Likelihood matrix of the sets.
+        states, lw : ndarray of shape (B, V)
+            From :meth:`classify`.
+        need_logz : bool
+            Whether log Z is wanted.
+        keep_tables : bool
+            Keep the clique tables between the passes.
+
+        Returns
+        -------
+        log_z : ndarray of shape (B,)
+            Log partition function under each set's evidence.
+        marginals : dict of int to ndarray of shape (B, K)
+            Variable index -> marginal.
+        ok : ndarray of bool, shape (B,)
+            False for evidence of probability zero.
         """
         with np.errstate(divide="ignore", invalid="ignore"):   # zeros are flagged in ``ok``, never raised
             return self._run(plan, ev, states, lw, need_logz, keep_tables)

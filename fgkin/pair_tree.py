@@ -31,7 +31,25 @@ MAX_CHILDREN = 16
 
 
 class PairPlan(NamedTuple):
-    """Breadth-first walk of a pairwise forest (one typed argument for the kernel)."""
+    """Breadth-first walk of a pairwise forest (one typed argument for the kernel).
+
+    Attributes
+    ----------
+    order : ndarray of int64, shape (V,)
+        Variables, parents before children, component by component.
+    parent : ndarray of int64, shape (V,)
+        Parent variable, or -1 for roots.
+    ptab : ndarray of int64, shape (V,)
+        Offset in the tables of the pairwise factor to the parent.
+    child_first : ndarray of int64, shape (V,)
+        1 if the variable is axis 0 of that table, (K_v, K_parent).
+    ch_ptr, ch : ndarray of int64
+        CSR list of the children of each variable.
+    un_ptr, un_tab : ndarray of int64
+        CSR list of the table offsets of each variable's unary factors.
+    upo : ndarray of int64, shape (V + 1,)
+        Offsets of each variable's upward message (length K_parent).
+    """
 
     order: np.ndarray      # (V,) variables, parents before children, component by component
     parent: np.ndarray     # (V,) parent variable or -1 for roots
@@ -45,9 +63,19 @@ class PairPlan(NamedTuple):
 
 
 def plan(cg):
-    """A :class:`PairPlan` for compiled graph ``cg``, or None when the fast path
-    does not apply (cycles, a factor of arity > 2, a variable with more than
-    MAX_CHILDREN children)."""
+    """The fast pairwise-tree plan of a compiled graph.
+
+    Parameters
+    ----------
+    cg : CompiledGraph
+        The compiled graph.
+
+    Returns
+    -------
+    PairPlan or None
+        None when the fast path does not apply (cycles, a factor of arity
+        > 2, a variable with more than :data:`MAX_CHILDREN` children).
+    """
     if not cg.is_forest:
         return None
     arity = np.diff(cg.fac_edge_ptr)

@@ -41,9 +41,20 @@ CRITERIA = ("min-fill", "weighted-min-fill", "min-weight", "min-degree")
 class TooLarge(Exception):
     """Internal: a greedy run crossed a size bound (caught by the callers).
 
-    Attributes: ``clique`` (variable indices), ``cells`` (of that clique),
-    ``total`` (running total, that clique included), ``eliminated`` (how many
-    variables had been eliminated before it), ``criterion``.
+    Parameters
+    ----------
+    clique : tuple of int
+        Variable indices of the clique that crossed the bound.
+    cells : int
+        Cells of that clique.
+    total : int
+        Running total, that clique included.
+    eliminated : int
+        How many variables had been eliminated before it.
+    criterion : str
+        The heuristic.
+    held : int
+        Largest clique plus twice the separators so far.
     """
 
     def __init__(self, clique, cells, total, eliminated, criterion, held=0):
@@ -207,6 +218,9 @@ def greedy_order(n_vars, scopes, cards, criterion="min-fill", rng=None, max_cliq
         Stop (raising :class:`TooLarge`) when a clique exceeds ``max_clique``
         cells, the largest clique plus twice the separators so far exceeds
         ``max_held``, or the running total of maximal-clique cells exceeds ``max_work``.
+    _csr_cache : dict, optional
+        Internal: the factor-to-variable index arrays, shared between the
+        runs of :func:`best_order`.
 
     Returns
     -------
@@ -248,9 +262,33 @@ def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_held=math.inf,
     order, and skipping them keeps refusals fast). A run stops as soon as it
     exceeds the size bounds or the best total found so far.
 
+    Parameters
+    ----------
+    n_vars : int
+        Number of variables.
+    scopes : sequence of tuple of int
+        Variable indices of each factor.
+    cards : sequence of int
+        Cardinality of each variable.
+    max_clique, max_held : int or float
+        Bounds as in :func:`greedy_order`.
+    n_random : int
+        Seeded random-tie runs of each randomised heuristic.
+    seed : int
+        Seed of those runs.
+
     Returns
     -------
-    (order, cliques, total, criterion, held) of the best run (smallest total).
+    order : list of int
+        The best run's elimination order (smallest total).
+    cliques : list of tuple of int
+        Its cliques.
+    total : int
+        Its total clique cells.
+    criterion : str
+        The heuristic that found it.
+    held : int
+        Its largest clique plus twice the separators.
 
     Raises
     ------
