@@ -60,9 +60,19 @@ _STARTS = np.random.default_rng(12345).uniform(-0.8 * LIMIT, 0.8 * LIMIT, (24, 4
 
 
 class MirroredChain:
-    """The mirror image of a chain in the plane ``axis = 0`` of its base frame: a
-    joint vector q puts the hand at ``M forward_base(q)``, M flipping that axis
-    (the same angles give the mirrored posture, as for a symmetric humanoid)."""
+    """The mirror image of a chain in the plane ``axis = 0`` of its base frame.
+
+    A joint vector q puts the hand at ``M forward_base(q)``, M flipping that
+    axis (the same angles give the mirrored posture, as for a symmetric
+    humanoid).
+
+    Parameters
+    ----------
+    chain : DHChain
+        The chain to mirror.
+    axis : int
+        The base-frame axis flipped (0, 1 or 2).
+    """
 
     def __init__(self, chain: DHChain, axis: int = 1):
         self.chain = chain
@@ -70,19 +80,44 @@ class MirroredChain:
         self.n_joints = chain.n_joints
 
     def forward(self, q):
-        """End-effector positions (N, 3) in cm."""
+        """End-effector positions.
+
+        Parameters
+        ----------
+        q : array_like of shape (N, n_joints)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (N, 3)
+            Positions (cm), mirrored.
+        """
         p = self.chain.forward(q).copy()
         p[:, self.axis] *= -1.0
         return p
 
 
 def dimitri_left_arm() -> MirroredChain:
-    """Dimitri's left arm: the right arm (Table 2) mirrored in the base frame's x-z plane."""
+    """Dimitri's left arm: the right arm (Table 2) mirrored in the base frame's x-z plane.
+
+    Returns
+    -------
+    MirroredChain
+        The left arm.
+    """
     return MirroredChain(dimitri_right_arm(), axis=1)
 
 
 def dimitri_arms():
-    """(right, left) arm chains."""
+    """Both of Dimitri's arms.
+
+    Returns
+    -------
+    right : DHChain
+        :func:`~fgkin_robots.kinematics.dimitri_right_arm`.
+    left : MirroredChain
+        :func:`dimitri_left_arm`.
+    """
     return dimitri_right_arm(), dimitri_left_arm()
 
 
@@ -93,11 +128,31 @@ def _full(q4):
 
 
 def solve_ik(chain, target, q_start, q_rest=None, reg: float = 0.05, tol: float = 0.5) -> np.ndarray:
-    """Joint angles (4,) of the moving joints putting the hand of ``chain`` at ``target`` (3,) cm.
+    """Joint angles of the moving joints that put the hand at a target.
 
     Damped least squares (scipy's trust-region reflective solver) from ``q_start``
     with a pull of weight ``reg`` (cm per rad) towards ``q_rest`` and the joints
     within +-90 degrees.
+
+    Parameters
+    ----------
+    chain : DHChain or MirroredChain
+        One of Dimitri's arms.
+    target : array_like of shape (3,)
+        Hand position (cm).
+    q_start : array_like of shape (4,)
+        Starting angles of the four moving joints (rad).
+    q_rest : array_like of shape (4,), optional
+        Rest posture the solution is pulled towards (default zeros).
+    reg : float
+        Weight of that pull (cm per rad).
+    tol : float
+        Largest accepted miss (cm).
+
+    Returns
+    -------
+    ndarray of shape (4,)
+        The joint angles (rad).
 
     Raises
     ------
@@ -205,7 +260,13 @@ def _sequence(seq, cube_y, rng, rate, timing, jitter, joint_noise, neck_noise, a
 
 
 def dimitri_gesture_labels() -> list[str]:
-    """Labels of the 9 training sequences, in the order of :func:`dimitri_gestures`: ``A-centre``, ``A-up``, ..."""
+    """Labels of the 9 training sequences.
+
+    Returns
+    -------
+    list of str
+        In the order of :func:`dimitri_gestures`: ``A-centre``, ``A-up``, ...
+    """
     return [f"{s}-{c}" for s in SEQUENCES for c in CUBE_OFFSETS]
 
 

@@ -362,25 +362,85 @@ class SerialChainDynamics:
         return float(self.mass.sum())
 
     def chain(self) -> DHChain:
-        """The same kinematics as the project's :class:`~fgkin_robots.kinematics.DHChain` (lengths in cm)."""
+        """The same kinematics as a :class:`~fgkin_robots.kinematics.DHChain`.
+
+        Returns
+        -------
+        DHChain
+            With lengths in cm (the kinematics module's unit).
+        """
         dh = self.dh.copy()
         dh[:, :2] *= 100.0
         return DHChain(dh, names=list(self.names))
 
     def frames(self, q):
-        """Rotations (n+1, 3, 3) and origins (n+1, 3) (m) of frames 0..n in the base frame."""
+        """Frames 0..n in the base frame.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        R : ndarray of shape (n + 1, 3, 3)
+            Rotations.
+        o : ndarray of shape (n + 1, 3)
+            Origins (m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         R = np.empty((self.n + 1, 3, 3))
         o = np.empty((self.n + 1, 3))
         frames(self.dh, self._state(q), R, o)
         return R, o
 
     def hand(self, q):
-        """Hand point (3,) in the base frame, m."""
+        """The hand point in the base frame.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (3,)
+            Position (m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         R, o = self.frames(q)
         return o[-1] + R[-1] @ self.tool
 
     def inverse_dynamics(self, q, qd, qdd):
-        """Joint torques (n,) in N m (RNEA plus joint damping)."""
+        """Joint torques for a motion (RNEA plus joint damping).
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+        qd : array_like of shape (n,)
+            Joint velocities (rad/s).
+        qdd : array_like of shape (n,)
+            Joint accelerations (rad/s^2).
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            Torques (N m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         tau = np.empty(self.n)
         qd = self._state(qd, "qd")
         rnea(self.dh, self.mass, self.com, self.inertia, self.gravity, self._state(q), qd,
@@ -388,26 +448,96 @@ class SerialChainDynamics:
         return tau + self.damping * qd
 
     def gravity_torque(self, q):
-        """Torques (n,) that hold the chain still at ``q`` against gravity, N m."""
+        """Torques that hold the chain still at ``q`` against gravity.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            Torques (N m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         z = np.zeros(self.n)
         tau = np.empty(self.n)
         rnea(self.dh, self.mass, self.com, self.inertia, self.gravity, self._state(q), z, z, tau)
         return tau
 
     def mass_matrix(self, q):
-        """Joint-space inertia matrix (n, n), kg m^2."""
+        """Joint-space inertia matrix.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (n, n)
+            Symmetric positive definite, kg m^2.
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         M = np.empty((self.n, self.n))
         mass_matrix(self.dh, self.mass, self.com, self.inertia, self._state(q), M)
         return M
 
     def jacobian(self, q):
-        """Positional Jacobian (3, n) of the hand point, m / rad."""
+        """Positional Jacobian of the hand point.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (3, n)
+            In m / rad, base frame.
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         J = np.empty((3, self.n))
         hand_jacobian(self.dh, self._state(q), self.tool, J)
         return J
 
     def forward_dynamics(self, q, qd, tau, fext=(0.0, 0.0, 0.0)):
-        """Joint accelerations (n,) in rad/s^2 under torques ``tau`` (N m) and hand force ``fext`` (N, base frame)."""
+        """Joint accelerations under torques and a hand force.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+        qd : array_like of shape (n,)
+            Joint velocities (rad/s).
+        tau : array_like of shape (n,)
+            Joint torques (N m).
+        fext : array_like of shape (3,)
+            Force on the hand point (N, base frame).
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            Accelerations (rad/s^2).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         out = np.empty(self.n)
         forward_dynamics(self.dh, self.mass, self.com, self.inertia, self.gravity, self.damping, self.tool,
                          self._state(q), self._state(qd, "qd"), self._state(tau, "tau"),
@@ -415,7 +545,27 @@ class SerialChainDynamics:
         return out
 
     def energy(self, q, qd):
-        """(kinetic, potential) energy in J."""
+        """Kinetic and potential energy.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+        qd : array_like of shape (n,)
+            Joint velocities (rad/s).
+
+        Returns
+        -------
+        kinetic : float
+            J.
+        potential : float
+            J (zero at the base's height).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         return energy(self.dh, self.mass, self.com, self.inertia, self.gravity, self._state(q), self._state(qd, "qd"))
 
     def simulate(self, q0, qd0, tau, dt, fext=None):
@@ -450,7 +600,18 @@ class SerialChainDynamics:
         return q_out, qd_out
 
     def world(self, v):
-        """Base-frame vectors (..., 3) in world coordinates."""
+        """Base-frame vectors in world coordinates.
+
+        Parameters
+        ----------
+        v : array_like of shape (..., 3)
+            Vectors in the base frame.
+
+        Returns
+        -------
+        ndarray of shape (..., 3)
+            The same vectors in world coordinates (``base_rotation``).
+        """
         return np.asarray(v) @ self.base_rotation.T
 
 
@@ -520,7 +681,22 @@ class HumanArm(SerialChainDynamics):
 
 # ------------------------------------------------------------------------------------------ numpy twins
 def frames_np(dh, q):
-    """Plain-numpy twin of :func:`frames` (products of 4x4 DH transforms)."""
+    """Plain-numpy twin of :func:`frames` (products of 4x4 DH transforms).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    R : ndarray of shape (n + 1, 3, 3)
+        Rotations of frames 0..n.
+    o : ndarray of shape (n + 1, 3)
+        Their origins (m).
+    """
     T = np.eye(4)
     Rs, os_ = [T[:3, :3].copy()], [T[:3, 3].copy()]
     for (d, a, al, off), qi in zip(dh, q):
@@ -534,7 +710,26 @@ def frames_np(dh, q):
 
 
 def jacobians_np(dh, com, q):
-    """Centre-of-mass linear and angular Jacobians (n, 3, n) of every link (numpy, geometric)."""
+    """Centre-of-mass linear and angular Jacobians of every link (numpy, geometric).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows.
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    Jv : ndarray of shape (n, 3, n)
+        Linear Jacobians (m / rad).
+    Jw : ndarray of shape (n, 3, n)
+        Angular Jacobians (1 / 1).
+    R : ndarray of shape (n + 1, 3, 3)
+        The frames' rotations.
+    """
     R, o = frames_np(dh, q)
     n = len(dh)
     Jv = np.zeros((n, 3, n))
@@ -549,7 +744,26 @@ def jacobians_np(dh, com, q):
 
 
 def mass_matrix_np(dh, mass, com, inertia, q):
-    """Twin of :func:`mass_matrix` from the Jacobians: ``sum m Jv^T Jv + Jw^T R I R^T Jw``."""
+    """Twin of :func:`mass_matrix` from the Jacobians: ``sum m Jv^T Jv + Jw^T R I R^T Jw``.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    ndarray of shape (n, n)
+        The joint-space inertia matrix (kg m^2).
+    """
     Jv, Jw, R = jacobians_np(dh, com, q)
     M = np.zeros((len(dh), len(dh)))
     for i in range(len(dh)):
@@ -560,7 +774,34 @@ def mass_matrix_np(dh, mass, com, inertia, q):
 
 def rnea_np(dh, mass, com, inertia, gravity, q, qd, qdd, eps=1e-6):
     """Twin of :func:`rnea` by the Lagrangian: ``M qdd + (dM/dt) qd - 1/2 d(qd^T M qd)/dq + g(q)``,
-    the derivatives of M by central differences (accurate to about ``eps^2``)."""
+    the derivatives of M by central differences (accurate to about ``eps^2``).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    qdd : ndarray of shape (n,)
+        Joint accelerations (rad/s^2).
+    eps : float
+        Step of the central differences (rad).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        Joint torques (N m), without damping.
+    """
     q, qd, qdd = (np.asarray(v, dtype=float) for v in (q, qd, qdd))
     n = len(q)
     M = mass_matrix_np(dh, mass, com, inertia, q)
@@ -579,7 +820,32 @@ def rnea_np(dh, mass, com, inertia, gravity, q, qd, qdd, eps=1e-6):
 
 def energy_np(dh, mass, com, inertia, gravity, q, qd):
     """Twin of :func:`energy` from the link velocities: ``sum 1/2 m |v_c|^2 + 1/2 w^T R I R^T w`` and
-    ``-sum m g^T c``."""
+    ``-sum m g^T c``.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+
+    Returns
+    -------
+    kinetic : float
+        J.
+    potential : float
+        J.
+    """
     Jv, Jw, R = jacobians_np(dh, com, q)
     _, o = frames_np(dh, q)
     qd = np.asarray(qd, float)
@@ -592,7 +858,26 @@ def energy_np(dh, mass, com, inertia, gravity, q, qd):
 
 
 def forward_dynamics_np(arm: SerialChainDynamics, q, qd, tau, fext=(0.0, 0.0, 0.0)):
-    """Twin of :func:`forward_dynamics` with ``numpy.linalg.solve`` on the Lagrangian terms."""
+    """Twin of :func:`forward_dynamics` with ``numpy.linalg.solve`` on the Lagrangian terms.
+
+    Parameters
+    ----------
+    arm : SerialChainDynamics
+        The chain.
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    tau : array_like of shape (n,)
+        Joint torques (N m).
+    fext : array_like of shape (3,)
+        Force on the hand point (N, base frame).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        Joint accelerations (rad/s^2).
+    """
     n = arm.n
     h = rnea_np(arm.dh, arm.mass, arm.com, arm.inertia, arm.gravity, q, qd, np.zeros(n))
     M = mass_matrix_np(arm.dh, arm.mass, arm.com, arm.inertia, q)
@@ -603,7 +888,26 @@ def forward_dynamics_np(arm: SerialChainDynamics, q, qd, tau, fext=(0.0, 0.0, 0.
 
 
 def simulate_np(arm: SerialChainDynamics, q0, qd0, tau, dt, fext=None):
-    """Twin of :func:`simulate`: the same RK4 scheme on :func:`forward_dynamics_np`."""
+    """Twin of :func:`simulate`: the same RK4 scheme on :func:`forward_dynamics_np`.
+
+    Parameters
+    ----------
+    arm : SerialChainDynamics
+        The chain.
+    q0, qd0 : array_like of shape (n,)
+        Initial joint angles (rad) and velocities (rad/s).
+    tau : array_like of shape (T, n)
+        Joint torques (N m) per step.
+    dt : float
+        Step (s).
+    fext : array_like of shape (T, 3), optional
+        Hand force (N, base frame) per step.
+
+    Returns
+    -------
+    q, qd : ndarray of shape (T + 1, n)
+        Joint angles and velocities at every step, the start included.
+    """
     q, v = np.array(q0, float), np.array(qd0, float)
     tau = np.asarray(tau, float)
     fext = np.zeros((len(tau), 3)) if fext is None else np.asarray(fext, float)
