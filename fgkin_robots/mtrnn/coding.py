@@ -44,16 +44,40 @@ class CodingRangeError(DataError):
 
 
 def reference_points(n_reference: int = N_REFERENCE) -> np.ndarray:
-    """The reference points ``k_j`` in coded coordinates, ``linspace(-1, 1, n_reference)`` (Eq. 4)."""
+    """The reference points ``k_j`` in coded coordinates (Eq. 4).
+
+    Parameters
+    ----------
+    n_reference : int
+        Reference points (softmax units) per dimension.
+
+    Returns
+    -------
+    ndarray of shape (n_reference,)
+        ``linspace(-1, 1, n_reference)``.
+    """
     if int(n_reference) != n_reference or n_reference < 2:
         raise DataError(f"n_reference must be an integer >= 2, got {n_reference!r}")
     return np.linspace(-1.0, 1.0, int(n_reference))
 
 
 def coding_range(x, margin: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """Per-dimension coding range ``(lo, hi)`` of data ``x`` (T, D): the data range
-    widened by ``margin`` times its width on each side (a constant dimension gets a
-    width of 1 in its own units)."""
+    """Per-dimension coding range of data.
+
+    The data range widened by ``margin`` times its width on each side (a
+    constant dimension gets a width of 1 in its own units).
+
+    Parameters
+    ----------
+    x : array_like of shape (T, D)
+        The data, in its units.
+    margin : float
+        Widening on each side, as a fraction of the range.
+
+    Returns
+    -------
+    lo, hi : ndarray of shape (D,)
+        The range of each dimension."""
     x = np.asarray(x, dtype=float)
     if not 0.0 <= margin < 10:
         raise DataError(f"margin must be a fraction >= 0, got {margin!r}")
@@ -82,7 +106,23 @@ def _check(x, lo, hi, dims, what):
 
 
 def to_coded(x, lo, hi, dims=None, what="values") -> np.ndarray:
-    """Values (T, D) in their units to the coded coordinate z in [-1, 1].
+    """Values in their units to the coded coordinate z in [-1, 1].
+
+    Parameters
+    ----------
+    x : array_like of shape (T, D)
+        Values.
+    lo, hi : array_like of shape (D,)
+        The coding range (:func:`coding_range`).
+    dims : sequence of str, optional
+        Dimension names for error messages.
+    what : str
+        How to call the values in error messages.
+
+    Returns
+    -------
+    ndarray of shape (T, D)
+        ``2 (x - lo) / (hi - lo) - 1``.
 
     Raises
     ------
@@ -97,14 +137,42 @@ def to_coded(x, lo, hi, dims=None, what="values") -> np.ndarray:
 
 
 def from_coded(z, lo, hi) -> np.ndarray:
-    """Coded coordinates (T, D) back to the values' units."""
+    """Coded coordinates back to the values' units.
+
+    Parameters
+    ----------
+    z : array_like of shape (T, D)
+        Coded values in [-1, 1].
+    lo, hi : array_like of shape (D,)
+        The coding range.
+
+    Returns
+    -------
+    ndarray of shape (T, D)
+        Values in their units.
+    """
     return np.asarray(lo, float) + (np.asarray(z, float) + 1.0) * 0.5 * (np.asarray(hi, float) - np.asarray(lo, float))
 
 
 def log_encode(z, n_reference: int = N_REFERENCE, sigma: float = SIGMA) -> np.ndarray:
-    """Log of the softmax code (Eq. 3) of coded values z (T, D): shape (T, D * n_reference),
-    dimension-major (the K units of dimension 0 first). Computed as a log-softmax, so
-    no probability is ever rounded to 0 before its logarithm is taken."""
+    """Log of the softmax code (Eq. 3) of coded values.
+
+    Computed as a log-softmax, so no probability is ever rounded to 0 before
+    its logarithm is taken.
+
+    Parameters
+    ----------
+    z : array_like of shape (T, D)
+        Coded values in [-1, 1].
+    n_reference : int
+        Reference points (softmax units) per dimension.
+    sigma : float
+        Width of the softmax (coded units).
+
+    Returns
+    -------
+    ndarray of shape (T, D * n_reference)
+        Dimension-major (the units of dimension 0 first)."""
     k = reference_points(n_reference)
     z = np.asarray(z, dtype=float)
     a = -((k[None, None, :] - z[:, :, None]) ** 2) / sigma
@@ -114,12 +182,48 @@ def log_encode(z, n_reference: int = N_REFERENCE, sigma: float = SIGMA) -> np.nd
 
 
 def encode(z, n_reference: int = N_REFERENCE, sigma: float = SIGMA) -> np.ndarray:
-    """Softmax code (Eq. 3) of coded values z (T, D), shape (T, D * n_reference)."""
+    """Softmax code (Eq. 3) of coded values.
+
+    Parameters
+    ----------
+    z : array_like of shape (T, D)
+        Coded values in [-1, 1].
+    n_reference : int
+        Reference points (softmax units) per dimension.
+    sigma : float
+        Width of the softmax (coded units).
+
+    Returns
+    -------
+    ndarray of shape (T, D * n_reference)
+        Each dimension's units sum to 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots.mtrnn.coding import decode, encode
+    >>> z = np.array([[-0.5, 0.2]])
+    >>> bool(np.allclose(decode(encode(z)), z, atol=1e-3))
+    True
+    """
     return np.exp(log_encode(z, n_reference, sigma))
 
 
 def decode(y, n_reference: int = N_REFERENCE) -> np.ndarray:
-    """Expectation over the reference points (Eq. 5): codes (T, D * n_reference) to coded values (T, D)."""
+    """Expectation over the reference points (Eq. 5).
+
+    Parameters
+    ----------
+    y : array_like of shape (T, D * n_reference)
+        Codes (each dimension's units summing to 1).
+    n_reference : int
+        Reference points (softmax units) per dimension.
+
+    Returns
+    -------
+    ndarray of shape (T, D)
+        Coded values.
+    """
     y = np.asarray(y, dtype=float)
     k = reference_points(n_reference)
     return y.reshape(y.shape[0], -1, n_reference) @ k

@@ -178,6 +178,11 @@ class MTRNN(SequenceLearner):
             network of the same shape: weights, initial states, coding range and
             optimiser state are taken from it and ``n_epochs`` more epochs run.
 
+        Returns
+        -------
+        MTRNN
+            This learner, fitted.
+
         Raises
         ------
         DataError
@@ -390,8 +395,24 @@ class MTRNN(SequenceLearner):
         return Generated(np.column_stack([np.interp(phase, grid, out[:, j]) for j in range(out.shape[1])]))
 
     def rate_ratio(self, context=None) -> float:
-        """Mean absolute rate of change of the fast units over that of the slow units
-        during a generated sequence (Fig. 12's functional hierarchy)."""
+        """How much faster the fast units change than the slow ones (Fig. 12's functional hierarchy).
+
+        Parameters
+        ----------
+        context : int or dict, optional
+            Which sequence to generate, as for :meth:`run`.
+
+        Returns
+        -------
+        float
+            Mean absolute rate of change of the fast units over that of the
+            slow units during the generated sequence.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        """
         r = self.run(context)
         return float(np.abs(np.diff(r["fast"], axis=0)).mean() / np.abs(np.diff(r["slow"], axis=0)).mean())
 
@@ -399,7 +420,27 @@ class MTRNN(SequenceLearner):
         """Mean NRMSE (fraction) of the generation from each learned initial state against its
         demonstration: with as many demonstrations as learned sequences, demonstration i is
         compared with :meth:`run` ``({"sequence": i, "environment": <its env_dims>})`` on its own
-        length (the paper's evaluation); otherwise as :meth:`SequenceLearner.score`."""
+        length (the paper's evaluation); otherwise as :meth:`SequenceLearner.score`.
+
+        Parameters
+        ----------
+        demos : Demonstrations, list of (T_i, D) arrays or long DataFrame
+            Demonstrations with the learner's dimensions.
+        y : None
+            Ignored (scikit-learn's signature).
+
+        Returns
+        -------
+        float
+            The mean NRMSE, a fraction.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Demonstrations with other dimensions.
+        """
         self._check_fitted()
         from ..sequences.base import trajectory_nrmse
         from ..sequences.demos import as_demonstrations
@@ -429,8 +470,22 @@ class MTRNN(SequenceLearner):
                 "shape": np.array([lay.n_dims, lay.n_reference, lay.n_fast, lay.n_slow, lay.n_seq])}
 
     def save_weights(self, path) -> None:
-        """Write weights, initial states, coding range and optimiser state to an ``.npz`` file
-        (atomically: a temporary file in the same folder, then renamed)."""
+        """Write weights, initial states, coding range and optimiser state to an ``.npz`` file.
+
+        Written atomically (a temporary file in the same folder, then
+        renamed); ``fit(init=path)`` resumes from it. (:meth:`save` stores
+        the whole learner.)
+
+        Parameters
+        ----------
+        path : str or path-like
+            The ``.npz`` file.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        """
         self._check_fitted()
         path = os.fspath(path)
         folder = os.path.dirname(os.path.abspath(path))
@@ -471,5 +526,16 @@ BENCHMARK_PARAMS = {"env_dims": ("pan", "tilt"), "optimizer": "adam", "learning_
 
 
 def mtrnn_benchmark(**params) -> MTRNN:
-    """An :class:`MTRNN` with :data:`BENCHMARK_PARAMS`, overridden by ``params``."""
+    """An :class:`MTRNN` with the benchmark's settings.
+
+    Parameters
+    ----------
+    **params
+        Constructor parameters overriding :data:`BENCHMARK_PARAMS`.
+
+    Returns
+    -------
+    MTRNN
+        Unfitted.
+    """
     return MTRNN(**{**BENCHMARK_PARAMS, **params})

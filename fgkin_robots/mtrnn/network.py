@@ -23,6 +23,19 @@ class Layout:
 
     Order: ``W`` (N, N), ``Win`` (nf, I), ``b`` (N,), ``Wout`` (I, nf), ``bout`` (I,),
     ``u0`` (S, ns) -- the learned slow initial states, one row per training sequence.
+
+    Parameters
+    ----------
+    n_dims : int
+        Dimensions of the data (D).
+    n_reference : int
+        Softmax units per dimension (I = D * n_reference inputs and outputs).
+    n_fast : int
+        Fast context units (nf).
+    n_slow : int
+        Slow context units (ns; N = nf + ns).
+    n_seq : int
+        Training sequences (S), one learned initial state each.
     """
 
     n_dims: int
@@ -50,6 +63,13 @@ class Layout:
         return int(sum(np.prod(s) for s in self.shapes.values()))
 
     def slices(self) -> dict:
+        """Where each parameter lives in ``theta``.
+
+        Returns
+        -------
+        dict of str to slice
+            ``W``, ``Win``, ``b``, ``Wout``, ``bout``, ``u0``.
+        """
         out, o = {}, 0
         for k, s in self.shapes.items():
             m = int(np.prod(s))
@@ -58,21 +78,51 @@ class Layout:
         return out
 
     def unpack(self, theta: np.ndarray) -> dict:
-        """Views (no copies) of the parameters in ``theta``."""
+        """Views (no copies) of the parameters in ``theta``.
+
+        Parameters
+        ----------
+        theta : ndarray
+            The flat parameter vector.
+
+        Returns
+        -------
+        dict of str to ndarray
+            Each parameter in its shape.
+        """
         if theta.shape != (self.size,):
             raise DataError(f"parameter vector has shape {theta.shape}, the network needs ({self.size},)")
         sl = self.slices()
         return {k: theta[sl[k]].reshape(s) for k, s in self.shapes.items()}
 
     def initial_state_mask(self) -> np.ndarray:
-        """True on the entries of ``theta`` that are initial states (their own step size)."""
+        """Which entries of ``theta`` are initial states (their own step size).
+
+        Returns
+        -------
+        ndarray of bool
+            Of ``theta``'s length.
+        """
         m = np.zeros(self.size, bool)
         m[self.slices()["u0"]] = True
         return m
 
 
 def init_params(layout: Layout, rng: np.random.Generator) -> np.ndarray:
-    """Weights, biases and initial states drawn from U(-1/M, 1/M), M the number of context units."""
+    """Weights, biases and initial states drawn from U(-1/M, 1/M), M the number of context units.
+
+    Parameters
+    ----------
+    layout : Layout
+        The parameter layout.
+    rng : numpy.random.Generator
+        The random generator.
+
+    Returns
+    -------
+    ndarray
+        A flat parameter vector.
+    """
     M = layout.n_context
     return rng.uniform(-1.0 / M, 1.0 / M, layout.size)
 
@@ -84,7 +134,20 @@ def open_loop_nodes(lengths, horizon: int):
     the demonstration at t + 1); from every state of it a branch of ``horizon - 1``
     further steps feeds the prediction back (closed dimensions) and is scored
     against the demonstration up to ``horizon`` steps ahead.
-    Returns ``parent, in_row, fb, tgt, seq`` (rows index the concatenated sequences).
+
+    Parameters
+    ----------
+    lengths : sequence of int
+        Length of each sequence (rows of the concatenated data).
+    horizon : int
+        Steps predicted ahead (>= 1).
+
+    Returns
+    -------
+    parent, in_row, fb, tgt, seq : ndarray of shape (n_nodes,)
+        Per node: parent node (-1 for an initial state), input row (-1:
+        none), whether the closed dimensions feed back the prediction (uint8),
+        target row (-1: not scored) and sequence index.
     """
     horizon = int(horizon)
     parent, in_row, fb, tgt, seq = [], [], [], [], []
@@ -110,7 +173,22 @@ def closed_loop_nodes(lengths, score: bool = True):
     """Node table of closed-loop generation (Fig. 11B): one chain per sequence from its
     initial state, the demonstration's first row as the first input and then the
     network's own (re-encoded) prediction for the closed dimensions; scored against
-    the demonstration when ``score``."""
+    the demonstration when ``score``.
+
+    Parameters
+    ----------
+    lengths : sequence of int
+        Length of each sequence (rows of the concatenated data).
+    score : bool
+        Score every step against the demonstration.
+
+    Returns
+    -------
+    parent, in_row, fb, tgt, seq : ndarray of shape (n_nodes,)
+        Per node: parent node (-1 for an initial state), input row (-1:
+        none), whether the closed dimensions feed back the prediction (uint8),
+        target row (-1: not scored) and sequence index.
+    """
     parent, in_row, fb, tgt, seq = [], [], [], [], []
     o = 0
     for s, T in enumerate(lengths):
@@ -129,7 +207,23 @@ def _as_arrays(parent, in_row, fb, tgt, seq):
 
 @dataclass
 class Batch:
-    """Coded data, a node table and the kernels' scratch, allocated once and reused every epoch."""
+    """Coded data, a node table and the kernels' scratch, allocated once and reused every epoch.
+
+    Attributes
+    ----------
+    X, logX : ndarray of shape (rows, I)
+        The coded data and its log.
+    nodes : tuple of ndarray
+        The node table (``parent, in_row, fb, tgt, seq``).
+    closed : ndarray of uint8, shape (D,)
+        Dimensions fed back in closed loop.
+    U, C : ndarray of shape (n_nodes, N)
+        Internal states and activations of the context units.
+    XIN, LOGY, Y : ndarray of shape (n_nodes, I)
+        Inputs, log outputs and outputs per node.
+    dU, dC, dZ : ndarray or None
+        Gradient scratch (None without gradients).
+    """
 
     X: np.ndarray
     logX: np.ndarray
@@ -154,7 +248,31 @@ class Batch:
 
 
 def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = True) -> Batch:
-    """A :class:`Batch` for log-coded rows ``logX`` (rows, I) and a node table."""
+    """Allocate a :class:`Batch`.
+
+    Parameters
+    ----------
+    layout : Layout
+        The parameter layout.
+    logX : array_like of shape (rows, I)
+        Log-coded rows.
+    nodes : tuple of ndarray
+        A node table (:func:`open_loop_nodes`, :func:`closed_loop_nodes`).
+    closed : array_like of shape (D,)
+        Dimensions fed back in closed loop (0 / 1).
+    grad : bool
+        Allocate the gradient scratch too.
+
+    Returns
+    -------
+    Batch
+        The batch.
+
+    Raises
+    ------
+    DataError
+        ``logX`` or ``closed`` of the wrong shape.
+    """
     logX = np.ascontiguousarray(logX, dtype=np.float64)
     if logX.ndim != 2 or logX.shape[1] != layout.n_io:
         raise DataError(f"coded data must have shape (rows, {layout.n_io}), got {logX.shape}")
@@ -178,12 +296,54 @@ def _args(layout: Layout, theta, tau, sigma, batch: Batch):
 
 
 def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
-    """Summed KL loss (Eq. 8) of the batch; fills the batch's state arrays."""
+    """Summed KL loss (Eq. 8) of the batch; fills the batch's state arrays.
+
+    Parameters
+    ----------
+    layout : Layout
+        The network's parameter layout.
+    theta : ndarray
+        The flat parameter vector.
+    tau : ndarray of shape (N,)
+        Time constant of every context unit (fast, then slow).
+    sigma : float
+        Width of the softmax code.
+    batch : Batch
+        From :func:`make_batch`.
+
+    Returns
+    -------
+    float
+        The loss.
+    """
     return float(kernels.forward(*_args(layout, theta, tau, sigma, batch)))
 
 
 def loss_and_grad(layout: Layout, theta, tau, sigma, batch: Batch, grad: np.ndarray | None = None):
-    """Loss and its gradient with respect to ``theta`` (BPTT); ``grad`` is overwritten if given."""
+    """Loss and its gradient with respect to ``theta`` (BPTT).
+
+    Parameters
+    ----------
+    layout : Layout
+        The network's parameter layout.
+    theta : ndarray
+        The flat parameter vector.
+    tau : ndarray of shape (N,)
+        Time constant of every context unit (fast, then slow).
+    sigma : float
+        Width of the softmax code.
+    batch : Batch
+        From :func:`make_batch`.
+    grad : ndarray, optional
+        Overwritten with the gradient if given (else a new array).
+
+    Returns
+    -------
+    loss : float
+        The loss.
+    grad : ndarray
+        Its gradient, of ``theta``'s shape.
+    """
     args = _args(layout, theta, tau, sigma, batch)
     value = float(kernels.forward(*args))
     if grad is None:
