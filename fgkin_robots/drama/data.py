@@ -142,8 +142,28 @@ def figure_eight_demos(n_reps: int = 6, seed: int = 0, with_shr: bool = True, **
     """The figure-eight recordings as :class:`~fgkin_robots.sequences.Demonstrations` (see :func:`figure_eight`
     for the keywords).
 
-    ``with_shr=False`` leaves out the humeral rotation (the DOF that only carries interaction-torque
-    movements and noise), for scores over the voluntary DOFs SFE, SAA, EB only.
+    Parameters
+    ----------
+    n_reps : int
+        Repetitions (demonstrations).
+    seed : int
+        Seed of the generator.
+    with_shr : bool
+        Keep the humeral rotation; False leaves it out (the DOF that only
+        carries interaction-torque movements and noise), for scores over the
+        voluntary DOFs SFE, SAA, EB only.
+    **kw
+        Further keywords of :func:`figure_eight`.
+
+    Returns
+    -------
+    Demonstrations
+        Joint angles (rad) at 100 Hz by default.
+
+    Raises
+    ------
+    DataError
+        Bad generator settings.
     """
     d = figure_eight(n_reps, seed, **kw).demos
     if with_shr:
@@ -153,16 +173,42 @@ def figure_eight_demos(n_reps: int = 6, seed: int = 0, with_shr: bool = True, **
 
 
 def figure_eight_boundaries(n_reps: int = 6, seed: int = 0, **kw) -> list:
-    """Known segmentation times (s) per repetition, for the same arguments as :func:`figure_eight_demos`."""
+    """Known segmentation times per repetition.
+
+    Parameters
+    ----------
+    n_reps : int
+        Repetitions.
+    seed : int
+        Seed of the generator.
+    **kw
+        Further keywords of :func:`figure_eight`.
+
+    Returns
+    -------
+    list of ndarray
+        The boundary times (s) of each repetition.
+    """
     return figure_eight(n_reps, seed, **kw).boundaries
 
 
 def figure_eight_cases(quick: bool = False, with_shr: bool = False) -> list:
     """Loader for the sequence benchmark's data-set registry: one ``SequenceCase`` with the 6 repetitions
     (seed 0), the voluntary DOFs only by default (the still humeral rotation would otherwise dominate a
-    range-normalised score). ``quick`` is accepted and changes nothing (the data are small).
+    range-normalised score).
 
-    Needs :mod:`fgkin_robots.sequences.datasets` (the benchmark's registry)."""
+    Parameters
+    ----------
+    quick : bool
+        Accepted and changes nothing (the data are small).
+    with_shr : bool
+        Keep the humeral rotation.
+
+    Returns
+    -------
+    list of SequenceCase
+        One case.
+    """
     from ..sequences.datasets import SequenceCase
 
     f = figure_eight(6, 0)

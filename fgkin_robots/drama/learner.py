@@ -52,6 +52,18 @@ def paper_perturbations(arm: HumanArm, onset: float = 1.0):
     real 3.5 kg arm. We keep the paper's durations and the 1:6 ratio of the forces, and scale them so that
     the smaller one equals the simulated arm's own weight: ``F = F_paper * m_arm g / 200 N`` (for the
     default arm 34 N and 207 N), pushing down like the weights ("20 kg", "120 kgf") of the captions.
+
+    Parameters
+    ----------
+    arm : HumanArm
+        The simulated arm (its mass sets the scale).
+    onset : float
+        Start of each perturbation (s after the reproduction starts).
+
+    Returns
+    -------
+    small, large : Perturbation
+        The 0.2 s and the 0.7 s push.
     """
     w = arm.arm_mass * float(arm.params["g"])
     s = w / 200.0

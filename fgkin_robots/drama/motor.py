@@ -73,7 +73,21 @@ def reference(t_grid, times, positions):
 
     A cubic Hermite curve with the monotone (PCHIP) slopes at the inner points and zero slope at the first
     and last (the movement starts and ends at rest); before the first point and after the last the
-    reference holds still. Returns three arrays (G, D).
+    reference holds still.
+
+    Parameters
+    ----------
+    t_grid : array_like of shape (G,)
+        Times to evaluate (s).
+    times : array_like of shape (P,)
+        Times of the segmentation points (s), increasing.
+    positions : array_like of shape (P, D)
+        Joint angles at those points (rad).
+
+    Returns
+    -------
+    q, qd, qdd : ndarray of shape (G, D)
+        Position (rad), velocity (rad/s) and acceleration (rad/s^2).
     """
     t_grid = np.asarray(t_grid, float)
     times = np.asarray(times, float)
@@ -195,7 +209,37 @@ def motor_loop(plant, dh, mass, com, inertia, gravity, damping, tool, unit_inert
 
 
 def motor_loop_np(plant, arm, unit_inertia, q0, qref, vref, aref, fext, text, dt, p: MotorParams):
-    """Plain-numpy twin of :func:`motor_loop` (on :func:`fgkin_robots.dynamics.forward_dynamics_np`)."""
+    """Plain-numpy twin of :func:`motor_loop` (on :func:`fgkin_robots.dynamics.forward_dynamics_np`).
+
+    Parameters
+    ----------
+    plant : int
+        0: the serial chain ``arm`` (gravity compensated, hand force
+        ``fext``); 1: decoupled inertias ``unit_inertia`` with damping.
+    arm : SerialChainDynamics
+        The simulated body (its ``dh``, ``mass``, ... arrays; unused but
+        required for ``plant`` 1).
+    unit_inertia : ndarray of shape (n,)
+        Inertias of the decoupled plant (kg m^2).
+    q0 : ndarray of shape (n,)
+        Initial joint angles (rad).
+    qref, vref, aref : ndarray of shape (T, n)
+        Reference positions (rad), velocities (rad/s) and accelerations
+        (rad/s^2), one row per step.
+    fext : ndarray of shape (T, 3)
+        Hand force per step (N, base frame).
+    text : ndarray of shape (T, n)
+        External joint torques per step (N m).
+    dt : float
+        Step (s).
+    p : MotorParams
+        The gains.
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``q``, ``qd`` (T + 1, n); ``torque``, ``M_f``, ``M_e`` (T, n).
+    """
     from ..dynamics import forward_dynamics_np, mass_matrix_np, rnea_np
 
     n = len(q0)
@@ -241,7 +285,38 @@ def motor_loop_np(plant, arm, unit_inertia, q0, qref, vref, aref, fext, text, dt
 
 
 def run_motor(plant, arm, unit_inertia, q0, qref, vref, aref, dt, params: MotorParams, fext=None, text=None):
-    """Run :func:`motor_loop`; returns a dict of arrays ``q, qd`` (T + 1, n), ``torque, M_f, M_e`` (T, n)."""
+    """Run :func:`motor_loop`.
+
+    Parameters
+    ----------
+    plant : int
+        0: the serial chain ``arm`` (gravity compensated, hand force
+        ``fext``); 1: decoupled inertias ``unit_inertia`` with damping.
+    arm : SerialChainDynamics
+        The simulated body (its ``dh``, ``mass``, ... arrays; unused but
+        required for ``plant`` 1).
+    unit_inertia : ndarray of shape (n,)
+        Inertias of the decoupled plant (kg m^2).
+    q0 : ndarray of shape (n,)
+        Initial joint angles (rad).
+    qref, vref, aref : ndarray of shape (T, n)
+        Reference positions (rad), velocities (rad/s) and accelerations
+        (rad/s^2), one row per step.
+    dt : float
+        Step (s).
+    params : MotorParams
+        The gains.
+    fext : array_like of shape (T, 3), optional
+        Hand force per step (N, base frame; default none).
+    text : array_like of shape (T, n), optional
+        External joint torques per step (N m; default none).
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``q``, ``qd`` (T + 1, n): joint angles (rad) and velocities
+        (rad/s); ``torque`` (N m), ``M_f``, ``M_e`` (motoneuron outputs), (T, n).
+    """
     T, n = qref.shape
     fext = np.zeros((T, 3)) if fext is None else np.ascontiguousarray(fext, dtype=float)
     text = np.zeros((T, n)) if text is None else np.ascontiguousarray(text, dtype=float)

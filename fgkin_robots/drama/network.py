@@ -57,7 +57,15 @@ class DramaConnections:
         self.tau = np.zeros((n_pre, n_post))
 
     def grow(self, n_pre: int, n_post: int) -> None:
-        """Add units (new connections start at zero weight and delay)."""
+        """Add units (new connections start at zero weight and delay).
+
+        Parameters
+        ----------
+        n_pre : int
+            New number of pre units (>= the current one).
+        n_post : int
+            New number of post units (>= the current one).
+        """
         w = np.zeros((n_pre, n_post))
         t = np.zeros((n_pre, n_post))
         w[:self.w.shape[0], :self.w.shape[1]] = self.w
@@ -84,10 +92,26 @@ class DramaConnections:
         self.w = self.w + self.a * co
 
     def delayed_input(self, elapsed, tolerance: float, floor: float, mask=None):
-        """Input to every post unit when the pre units fired ``elapsed`` s ago (inf: never):
-        ``sum_i mask_ij w_ij exp(-((elapsed_i - tau_ij) / (tolerance tau_ij + floor))^2 / 2)``, shape
-        (n_post,) (or (G, n_post) for ``elapsed`` of shape (G, n_pre)); ``mask`` (n_pre, n_post) selects
-        the connections that are live."""
+        """Input to every post unit when the pre units fired some time ago.
+
+        ``sum_i mask_ij w_ij exp(-((elapsed_i - tau_ij) / (tolerance tau_ij + floor))^2 / 2)``.
+
+        Parameters
+        ----------
+        elapsed : array_like of shape (n_pre,) or (G, n_pre)
+            Time since each pre unit fired (s; inf: never).
+        tolerance : float
+            Width of the delay tuning, relative to the delay.
+        floor : float
+            Smallest width (s).
+        mask : array_like of bool, shape (n_pre, n_post), optional
+            The connections that are live (default all).
+
+        Returns
+        -------
+        ndarray of shape (n_post,) or (G, n_post)
+            The inputs.
+        """
         e = np.asarray(elapsed, float)
         width = tolerance * self.tau + floor
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -140,14 +164,32 @@ class Cerebellum:
         return n - 1
 
     def start(self, t: float) -> None:
-        """A new presentation begins at ``t`` (s): traces reset, the start node fires."""
+        """A new presentation begins: traces reset, the start node fires.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        """
         self._last[:] = -np.inf
         self._fire(0, t)
 
     @staticmethod
     def live(last):
-        """Connections i -> j that carry activity: i fired after j last fired (j consumed its earlier
-        input when it fired), or the self-connection of a unit that has fired."""
+        """Connections that carry activity.
+
+        Parameters
+        ----------
+        last : ndarray of shape (n,)
+            Last firing time of each node (-inf: never).
+
+        Returns
+        -------
+        ndarray of bool, shape (n, n)
+            True for i -> j when i fired after j last fired (j consumed its
+            earlier input when it fired), and on the diagonal for the
+            self-connection of a node that has fired.
+        """
         fin = np.isfinite(last)
         m = fin[:, None] & (last[:, None] > last[None, :])
         m |= np.diag(fin)
@@ -162,7 +204,18 @@ class Cerebellum:
         self._last[j] = t
 
     def match(self, x):
-        """Cosine of the normalised PM pattern ``x`` with each feature node's prototype (node 0 excluded)."""
+        """Cosine of a PM pattern with each feature node's prototype.
+
+        Parameters
+        ----------
+        x : array_like of shape (n_pm,)
+            The PM pattern.
+
+        Returns
+        -------
+        ndarray of shape (n_nodes - 1,)
+            Cosines (node 0, the start node, excluded); -1 where undefined.
+        """
         x = np.asarray(x, float)
         nx = np.linalg.norm(x)
         nw = np.linalg.norm(self.w_in[1:], axis=1)
@@ -207,7 +260,18 @@ class Cerebellum:
         return j, activity
 
     def prototype_displacement(self, j: int) -> np.ndarray:
-        """Mean raw PM pattern of node j over its recognitions (``amp / (a count)``)."""
+        """Mean raw PM pattern of a node over its recognitions (``amp / (a count)``).
+
+        Parameters
+        ----------
+        j : int
+            The feature node.
+
+        Returns
+        -------
+        ndarray of shape (n_pm,)
+            The mean displacement pattern (rad).
+        """
         return self.amp[j] / (self.a * max(self.count[j], 1.0))
 
     def rehearse(self, max_events: int, horizon: float, dt: float = 0.005, rel_threshold: float = 0.8):
@@ -261,6 +325,11 @@ class DecisionModule:
 
     While observing, TC (visual) activity reaches PM and the cerebellum but is blocked from flowing down
     to M1; while reproducing, PM is driven by the cerebellum's rehearsal and M1 receives PM's output.
+
+    Parameters
+    ----------
+    mode : {"observe", "reproduce"}
+        The initial mode.
     """
 
     modes = ("observe", "reproduce")
@@ -269,6 +338,18 @@ class DecisionModule:
         self.set_mode(mode)
 
     def set_mode(self, mode: str) -> None:
+        """Switch between observing and reproducing.
+
+        Parameters
+        ----------
+        mode : {"observe", "reproduce"}
+            The new mode.
+
+        Raises
+        ------
+        DataError
+            Another mode.
+        """
         if mode not in self.modes:
             raise DataError(f"decision module: mode must be one of {self.modes}, got {mode!r}")
         self.mode = mode
@@ -277,7 +358,20 @@ class DecisionModule:
         """PM input and M1 input for the current mode: ``(pm, m1)``.
 
         Observing: ``pm = tc`` and ``m1 = 0`` (TC is blocked from M1). Reproducing: ``pm = rehearsal`` and
-        ``m1 = rehearsal``."""
+        ``m1 = rehearsal``.
+
+        Parameters
+        ----------
+        tc : array_like
+            TC (visual) activity.
+        rehearsal : array_like
+            The cerebellum's rehearsal, of the same shape.
+
+        Returns
+        -------
+        pm, m1 : ndarray
+            Inputs of PM and of M1.
+        """
         tc = np.asarray(tc, float)
         rehearsal = np.asarray(rehearsal, float)
         if self.mode == "observe":

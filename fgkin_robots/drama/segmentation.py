@@ -82,7 +82,21 @@ def _smooth(x, n):
 
 
 def small_motion_mask(x, ratio: float = 1.0 / 16.0) -> np.ndarray:
-    """Eq. 1: True for the DOFs whose range is at least ``ratio`` times the largest range of the trial."""
+    """Eq. 1: the DOFs that move enough to be segmented.
+
+    Parameters
+    ----------
+    x : array_like of shape (T, D)
+        One trial's joint angles (rad).
+    ratio : float
+        Fraction of the largest range a DOF's range must reach.
+
+    Returns
+    -------
+    ndarray of bool, shape (D,)
+        True for the DOFs whose range is at least ``ratio`` times the
+        largest range of the trial (all False for a still trial).
+    """
     x = np.asarray(x, dtype=float)
     rng = np.ptp(x, axis=0)
     p = rng.max()
@@ -238,7 +252,20 @@ def segment(x, rate: float = 100.0, *, ratio: float = 1.0 / 16.0, theta_frac: fl
 def tc_outputs(x, points, active) -> np.ndarray:
     """Eq. 5: outputs of the 2 D TC neurons at each point, the displacement since the previous point split by sign.
 
-    Returns an array of shape (K, 2 D); dropped DOFs output zero (``y_TC = 0``), row 0 is zero.
+    Parameters
+    ----------
+    x : array_like of shape (T, D)
+        Joint angles (rad).
+    points : sequence of int
+        Sample indices of the K segmentation points.
+    active : array_like of bool, shape (D,)
+        DOFs kept (:func:`small_motion_mask`).
+
+    Returns
+    -------
+    ndarray of shape (K, 2 D)
+        Positive and negative parts of each DOF's displacement; dropped DOFs
+        output zero (``y_TC = 0``), row 0 is zero.
     """
     x = np.asarray(x, dtype=float)
     D = x.shape[1]
