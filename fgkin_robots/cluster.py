@@ -46,7 +46,17 @@ SCATTER_BYTES = 1 << 20   # arguments larger than this are sent to the cluster o
 
 @dataclass
 class CellFailure:
-    """One cell that did not produce a result: its name, the error and its traceback text."""
+    """One cell that did not produce a result.
+
+    Attributes
+    ----------
+    name : str
+        The cell's name.
+    error : BaseException
+        What it raised.
+    traceback : str
+        The traceback text.
+    """
 
     name: str
     error: BaseException
@@ -85,7 +95,23 @@ def _dask():
 
 
 def check_scheduler(scheduler: str) -> str:
-    """``scheduler`` if it is ``local``, ``local:N`` (N >= 1) or an address and Dask imports; else ParameterError."""
+    """Check a scheduler argument.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``local``, ``local:N`` (N >= 1) or a scheduler address.
+
+    Returns
+    -------
+    str
+        ``scheduler``, if it is one of those and Dask imports.
+
+    Raises
+    ------
+    ParameterError
+        Anything else, or Dask is not installed.
+    """
     _dask()
     if not isinstance(scheduler, str) or not scheduler.strip():
         raise ParameterError(f"scheduler must be 'local', 'local:N' or a scheduler address, got {scheduler!r}")
@@ -156,7 +182,23 @@ def _large(x):
 
 
 class CellHandle:
-    """A submitted cell: its name and, once known, its result or failure."""
+    """A submitted cell: its name and, once known, its result or failure.
+
+    Made by :meth:`CellExecutor.submit`.
+
+    Parameters
+    ----------
+    executor : CellExecutor
+        The executor that runs it.
+    name : str
+        The cell's name.
+    future : distributed.Future, optional
+        Its Dask future (None when it ran in this process).
+    value : object, optional
+        Its result, when already known.
+    failure : CellFailure, optional
+        Its failure, when already known.
+    """
 
     def __init__(self, executor, name, future=None, value=None, failure=None):
         self.executor, self.name, self.future, self._value, self.failure = executor, name, future, value, failure
@@ -173,7 +215,18 @@ class CellHandle:
             self._done = True
 
     def result(self):
-        """The cell's result; raises :class:`CellsFailedError` (naming the cell) if it failed."""
+        """The cell's result (waiting for it).
+
+        Returns
+        -------
+        object
+            What the cell's function returned.
+
+        Raises
+        ------
+        CellsFailedError
+            Naming the cell, if it failed.
+        """
         self._resolve()
         if self.failure is not None:
             raise CellsFailedError([self.failure], [None])
@@ -198,6 +251,8 @@ class CellExecutor:
     setup_key : str
         Identifies ``setup`` across submissions (default: a fresh one per executor).
 
+    Notes
+    -----
     Use as a context manager; a LocalCluster it started is closed on exit.
     """
 
@@ -242,7 +297,24 @@ class CellExecutor:
         return self._scattered[id(x)][1]
 
     def submit(self, name: str, fn: Callable, *args, **kwargs) -> CellHandle:
-        """Run ``fn(*args, **kwargs)`` as the cell ``name``; a handle to its result."""
+        """Run ``fn(*args, **kwargs)`` as a cell.
+
+        Parameters
+        ----------
+        name : str
+            The cell's name (in failure reports).
+        fn : callable
+            The function (importable or picklable by cloudpickle on a cluster).
+        *args
+            Its positional arguments (large ones are scattered once).
+        **kwargs
+            Its keyword arguments.
+
+        Returns
+        -------
+        CellHandle
+            A handle to its result.
+        """
         name = str(name)
         if not self.distributed:
             if self.setup is not None and self.setup_key not in _SETUP_DONE:
@@ -264,6 +336,22 @@ class CellExecutor:
 
     def gather(self, handles, *, progress: bool = False, desc: str = "cells", file=sys.stderr) -> list:
         """Results of ``handles`` in their order, waiting for every one.
+
+        Parameters
+        ----------
+        handles : iterable of CellHandle
+            From :meth:`submit`.
+        progress : bool
+            A tqdm bar over finished cells.
+        desc : str
+            The bar's label.
+        file : text stream
+            Where the bar is drawn.
+
+        Returns
+        -------
+        list
+            Each cell's result, in the order of ``handles``.
 
         Raises
         ------
@@ -314,6 +402,10 @@ def run_cells(cells: Iterable, fn: Callable, scheduler=None, *, name: Callable =
         Run once per process before its first cell (see :class:`CellExecutor`).
     progress : bool
         A tqdm bar over finished cells.
+    desc : str
+        The bar's label.
+    file : text stream
+        Where the bar is drawn.
 
     Returns
     -------
@@ -343,6 +435,18 @@ def write_atomic(path, write: Callable) -> Path:
     """Call ``write(tmp_path)`` on a temporary file in the target's folder, then move it into place.
 
     A crash or interruption leaves the previous file (or none), never a partial one.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The target file.
+    write : callable
+        ``write(tmp_path)`` writes the whole file at the path it is given.
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
@@ -356,7 +460,22 @@ def write_atomic(path, write: Callable) -> Path:
 
 
 def write_csv_atomic(df, path, **kw) -> Path:
-    """``df.to_csv(path, index=False, **kw)``, atomically."""
+    """``df.to_csv(path, index=False, **kw)``, atomically.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The table.
+    path : str or path-like
+        The CSV file.
+    **kw
+        Further keywords of :meth:`pandas.DataFrame.to_csv`.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     kw.setdefault("index", False)
     return write_atomic(path, lambda p: df.to_csv(p, **kw))
 

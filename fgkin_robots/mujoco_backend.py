@@ -25,9 +25,16 @@ class MujocoUnavailableError(FgkinError, ImportError):
 
 
 def headless_gl() -> str | None:
-    """On a machine without a display, choose MuJoCo's offscreen OpenGL backend (EGL, else OSMesa) when its
-    library is present, before mujoco is first imported (it reads ``MUJOCO_GL`` at import). Returns the
-    choice (None: left to MuJoCo)."""
+    """Choose MuJoCo's offscreen OpenGL backend on a machine without a display.
+
+    EGL, else OSMesa, when its library is present; call before mujoco is
+    first imported (it reads ``MUJOCO_GL`` at import).
+
+    Returns
+    -------
+    str or None
+        The choice (None: left to MuJoCo).
+    """
     import ctypes.util
 
     if os.environ.get("DISPLAY") or os.environ.get("MUJOCO_GL"):
@@ -82,6 +89,27 @@ def arm_mjcf(arm, dt: float = 1e-3, integrator: str = "RK4", radius: float = 0.0
     Body ``link{i+1}`` is DH frame ``i`` turned by the joint offset; its hinge turns about z (Rz(theta)), and
     the fixed part ``Tz(d) Tx(a) Rx(alpha)`` of the DH row places the next body and the link's inertia.
     World gravity is ``base_rotation @ gravity``.
+
+    Parameters
+    ----------
+    arm : SerialChainDynamics
+        The chain (SI units).
+    dt : float
+        Simulation step (s).
+    integrator : str
+        MuJoCo's integrator (``RK4``, ``Euler``, ``implicit``, ...).
+    radius : float
+        Radius of the capsules drawn for the links (m).
+
+    Returns
+    -------
+    str
+        The MJCF document.
+
+    Raises
+    ------
+    DataError
+        A non-positive step.
     """
     if not (np.isfinite(dt) and dt > 0):
         raise DataError(f"dt must be positive, got {dt!r}")
@@ -128,7 +156,15 @@ def arm_mjcf(arm, dt: float = 1e-3, integrator: str = "RK4", radius: float = 0.0
 
 
 def can_render() -> tuple[bool, str]:
-    """Whether offscreen rendering works here, and why not."""
+    """Whether offscreen rendering works here, and why not.
+
+    Returns
+    -------
+    ok : bool
+        True if a frame can be rendered.
+    reason : str
+        Why not (empty when it works).
+    """
     try:
         mujoco = _mujoco()
         m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>')
@@ -174,7 +210,18 @@ class MujocoArm:
         mujoco.mj_forward(self.model, self.data)
 
     def mass_matrix(self, q):
-        """Joint-space inertia matrix (n, n) from ``mj_fullM``."""
+        """Joint-space inertia matrix from ``mj_fullM``.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (n, n)
+            kg m^2.
+        """
         mujoco = _mujoco()
         self._set(q)
         M = np.zeros((self.model.nv, self.model.nv))
@@ -185,19 +232,56 @@ class MujocoArm:
         return M
 
     def bias(self, q, qd):
-        """Coriolis, centrifugal and gravity torques (n,) (``qfrc_bias``)."""
+        """Coriolis, centrifugal and gravity torques (``qfrc_bias``).
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+        qd : array_like of shape (n,)
+            Joint velocities (rad/s).
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            N m.
+        """
         self._set(q, qd)
         return self.data.qfrc_bias.copy()
 
     def hand(self, q):
-        """Hand position in world coordinates (3,), m."""
+        """Hand position in world coordinates.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (3,)
+            m.
+        """
         self._set(q)
         return self.data.site_xpos[self._hand_site].copy()
 
     def simulate(self, q0, qd0, tau, fext=None):
-        """Integrate under torques ``tau`` (T, n) (N m) and a world-frame hand force ``fext`` (T, 3) (N).
+        """Integrate under joint torques and a hand force.
 
-        Returns ``q, qd`` of shape (T + 1, n)."""
+        Parameters
+        ----------
+        q0, qd0 : array_like of shape (n,)
+            Initial joint angles (rad) and velocities (rad/s).
+        tau : array_like of shape (T, n)
+            Joint torques per step (N m).
+        fext : array_like of shape (T, 3), optional
+            World-frame hand force per step (N).
+
+        Returns
+        -------
+        q, qd : ndarray of shape (T + 1, n)
+            Joint angles and velocities at every step, the start included.
+        """
         mujoco = _mujoco()
         tau = np.asarray(tau, float).reshape(-1, self.arm.n)
         T = len(tau)
@@ -217,7 +301,23 @@ class MujocoArm:
         return q_out, v_out
 
     def render_strip(self, q_traj, n_frames: int = 6, width: int = 240, height: int = 240, camera: str = "front"):
-        """Frames of the arm at ``n_frames`` evenly spaced rows of ``q_traj``, side by side (uint8 RGB).
+        """Frames of the arm at evenly spaced rows of a trajectory, side by side.
+
+        Parameters
+        ----------
+        q_traj : array_like of shape (T, n)
+            Joint angles (rad).
+        n_frames : int
+            Frames rendered.
+        width, height : int
+            Size of each frame (pixels).
+        camera : str
+            Name of the model's camera.
+
+        Returns
+        -------
+        ndarray of uint8, shape (height, n_frames * width, 3)
+            RGB image.
 
         Raises
         ------
@@ -242,7 +342,22 @@ class MujocoArm:
         return np.concatenate(frames, axis=1)
 
     def save_strip(self, path, q_traj, **kw) -> str:
-        """Render :meth:`render_strip` to a PNG at ``path`` (written atomically); returns the path."""
+        """Render :meth:`render_strip` to a PNG file (written atomically).
+
+        Parameters
+        ----------
+        path : str or path-like
+            The PNG file.
+        q_traj : array_like of shape (T, n)
+            Joint angles (rad).
+        **kw
+            Keywords of :meth:`render_strip`.
+
+        Returns
+        -------
+        str
+            The path.
+        """
         import matplotlib.image
 
         img = self.render_strip(q_traj, **kw)
