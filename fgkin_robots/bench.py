@@ -41,8 +41,26 @@ ARM = PlanarArm()
 
 
 def pose_errors(query, joints, arm=ARM):
-    """End-effector errors of arm IK answers through the analytic forward kinematics: position RMSE
-    and maximum (cm), orientation RMSE (rad, wrapped), over the answered (finite) rows."""
+    """End-effector errors of arm IK answers through the analytic forward kinematics.
+
+    Parameters
+    ----------
+    query : ndarray of shape (N, 3)
+        Queried poses (x, y in cm, alpha in rad).
+    joints : ndarray of shape (N, 3)
+        The answers (rad; NaN rows are skipped).
+    arm : PlanarArm
+        The arm.
+
+    Returns
+    -------
+    pos_rmse : float
+        Position RMSE (cm) over the answered (finite) rows.
+    pos_max : float
+        Largest position error (cm).
+    orient_rmse : float
+        Orientation RMSE (rad, wrapped).
+    """
     ok = np.all(np.isfinite(joints), axis=1)
     if not ok.any():
         return np.nan, np.nan, np.nan
@@ -122,6 +140,21 @@ def _knn_refined(rows, preds, knn, refined_ik, train, test, steps):
 
 
 def closed_form_rows(rows, robot, solve, test, ins, outs):
+    """Append the closed-form solver's rows (the reference every learned model is compared with).
+
+    Parameters
+    ----------
+    rows : list of dict
+        The results table so far; one row per output is appended.
+    robot : {"omnibot", "arm"}
+        Which robot (the arm's rows also get end-effector errors).
+    solve : callable
+        Closed-form inverse, (N, n_in) array -> (N, n_out) array.
+    test : pandas.DataFrame
+        Test queries with the input and output columns.
+    ins, outs : sequence of str
+        Input and output columns.
+    """
     t = time.perf_counter()
     pred = np.asarray(solve(test[list(ins)].to_numpy()))
     s = time.perf_counter() - t
@@ -134,7 +167,19 @@ def closed_form_rows(rows, robot, solve, test, ins, outs):
 
 
 def correlation_plot(path, frames, target, title):
-    """Estimated against true values of ``target``, one panel per model (so no K hides another)."""
+    """Plot estimated against true values of a target, one panel per model (so no K hides another).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The PNG file.
+    frames : sequence of (str, pandas.DataFrame)
+        Model label and its predictions (columns ``<target>_true``, ``<target>_pred``).
+    target : str
+        The output column (its unit labels the axes).
+    title : str
+        Figure title.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -159,7 +204,18 @@ def correlation_plot(path, frames, target, title):
 
 
 def n_cells(quick):
-    """Number of model cells :func:`run` measures (for the progress bar)."""
+    """Number of model cells :func:`run` measures (for the progress bar).
+
+    Parameters
+    ----------
+    quick : bool
+        The ``--quick`` sweep.
+
+    Returns
+    -------
+    int
+        The number of cells.
+    """
     noises = 5 if not quick else 2
     omni = 2 + (1 if quick else 2) + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
     arm = 3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
@@ -167,7 +223,24 @@ def n_cells(quick):
 
 
 def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
-    """Run the whole benchmark; returns the results DataFrame (also written to ``out``)."""
+    """Run the whole kinematics benchmark.
+
+    Parameters
+    ----------
+    quick : bool
+        Fewer samples and sweeps.
+    out : str or path-like
+        Output folder (CSV files, prediction files and figures).
+    seed : int
+        Seed of the babbling and test data.
+    log : text stream
+        Where progress and the table are printed.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The results (also written to ``out``).
+    """
     global CELLS
     out = Path(out)
     (out / "predictions").mkdir(parents=True, exist_ok=True)
@@ -277,7 +350,19 @@ def run(quick=False, out="bench_out", seed=0, log=sys.stdout):
 
 
 def summary(df):
-    """One row per (robot, model, K, noise): NRMSE (%) per target, the paper's figure, timings."""
+    """Summarise the results table.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        What :func:`run` returns.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (robot, model, K, noise): NRMSE (%) per target, the
+        paper's figure, end-effector errors and timings.
+    """
     t = df.pivot_table(index=["robot", "model", "n_states", "noise"], columns="target", values="nrmse")
     meta = df.groupby(["robot", "model", "n_states", "noise"]).agg(
         paper=("paper_nrmse", "first"), fit_s=("fit_s", "first"), predict_s=("predict_s", "first"),
@@ -289,6 +374,18 @@ def summary(df):
 
 
 def main(argv=None):
+    """The ``fgkin-bench`` command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     ap = argparse.ArgumentParser(prog="fgkin-bench", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer samples and sweeps (under 30 s)")
     ap.add_argument("--out", default="bench_out", help="output folder (default bench_out)")

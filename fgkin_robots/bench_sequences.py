@@ -100,6 +100,10 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
         Unused by the deterministic learners; passed to none yet (kept for the CLI).
     learners, datasets : sequence of str, optional
         Restrict to these registered names.
+    log : text stream
+        Where skipped data sets and progress are reported.
+    progress : bool
+        Show a progress bar over the cells.
     scheduler : str, optional
         Run each (data set, shape, learner) cell as a Dask task: ``local[:N]`` or a
         scheduler address (:func:`fgkin_robots.cluster.run_cells`); the rows are the same.
@@ -212,8 +216,20 @@ def _cell_rows(cell, quick):
 
 
 def summarise(df: pd.DataFrame) -> pd.DataFrame:
-    """Median over shapes of each shape's mean over folds, per dataset, learner and conditioning;
-    median fit and generate times per fold (s)."""
+    """Summarise the suite's rows.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        What :func:`run_sequences` returns.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per data set, learner and conditioning: the median over shapes of
+        each shape's mean over folds, and the median fit and generate times
+        per fold (s).
+    """
     per_shape = df.groupby(["dataset", "learner", "conditioning", "shape"], sort=False).agg(
         nrmse=("nrmse", "mean"), dtw=("dtw", "mean"), inside_envelope=("inside_envelope", "mean"),
         fit_s=("fit_s", "median"), generate_s=("generate_s", "median"))
@@ -223,8 +239,24 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def execute_pick_place(case, log=sys.stderr) -> dict:
-    """The ``fg`` pick-and-place path executed through the learned arm IK (``ArmIK``), reached positions
-    from the analytic FK; the fraction of steps within the demonstrations' spread of their mean path."""
+    """Execute the ``fg`` pick-and-place path through the learned arm IK (``ArmIK``).
+
+    Reached positions come from the analytic FK.
+
+    Parameters
+    ----------
+    case : SequenceCase
+        The pick-and-place case (dimensions x, y in cm, alpha in rad).
+    log : text stream
+        Unused (the signature of the suite's extras).
+
+    Returns
+    -------
+    dict of str to float
+        ``within_spread`` (fraction of steps within the demonstrations'
+        spread of their mean path), ``within_spread_plus_ik``,
+        ``ik_rmse_cm``, ``max_dev_from_mean_cm``, ``max_spread_cm``.
+    """
     from .kinematics import PlanarArm
     from .models import ArmIK
 
@@ -256,7 +288,21 @@ def _band_polygon(xy, sd):
 
 
 def plot_dataset(path, name, spec, cases, learners):
-    """Demonstrations, each learner's generated mean (fit on every demonstration) and fg's +-1 std band."""
+    """Plot the demonstrations, each learner's generated mean (fit on every demonstration) and fg's +-1 std band.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The PNG file.
+    name : str
+        The data set's name (title).
+    spec : DatasetSpec
+        The data set's entry (``plot`` chooses x-y panels or one panel per dimension).
+    cases : sequence of SequenceCase
+        The cases plotted.
+    learners : sequence of str
+        Registered learners to fit and draw.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -317,7 +363,24 @@ def plot_dataset(path, name, spec, cases, learners):
 
 
 def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, scheduler=None) -> int:
-    """Run the suite and print its summary table (the ``--suite sequences`` part of ``fgkin-bench``)."""
+    """Run the suite and print its summary table (the ``--suite sequences`` part of ``fgkin-bench``).
+
+    Parameters
+    ----------
+    quick : bool
+        The quick sweep (see :func:`run_sequences`).
+    out : str or path-like
+        Output folder.
+    seed : int
+        Passed to :func:`run_sequences`.
+    scheduler : str, optional
+        Dask scheduler for the cells (see :func:`run_sequences`).
+
+    Returns
+    -------
+    int
+        The exit status (0).
+    """
     t0 = time.perf_counter()
     df = run_sequences(quick, out, seed, scheduler=scheduler)
     s = summarise(df)
