@@ -247,10 +247,35 @@ def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, G, max_a
 
 @njit(**PJIT)
 def bp_tree_blocks(evidence, width, plan, n_up, maxprod, want_logz, tree_roots, G, max_arity, beliefs, log_z, bad):
-    """Two-pass tree BP for B evidence sets (rows of ``evidence``), ``width`` at a
-    time, blocks in parallel. Writes beliefs (B, n_states), log Z (B,) (NaN
-    unless ``want_logz``) and, per set, the first variable whose belief is all
-    zero (-1 if none)."""
+    """Two-pass tree BP for B evidence sets, ``width`` at a time, blocks in parallel.
+
+    Parameters
+    ----------
+    evidence : ndarray of float64, shape (B, n_states)
+        One likelihood row per evidence set.
+    width : int
+        Sets per block (:func:`block_width`).
+    plan : ndarray of int64, shape (2, U)
+        The tree schedule (kind, edge), upward half first.
+    n_up : int
+        Length of the upward half.
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z.
+    tree_roots : ndarray of int64
+        One root variable per component.
+    G : GraphArrays
+        The compiled graph's arrays.
+    max_arity : int
+        Largest factor arity.
+    beliefs : ndarray of float64, shape (B, n_states)
+        Output: normalised beliefs.
+    log_z : ndarray of float64, shape (B,)
+        Output: log Z (NaN unless ``want_logz``).
+    bad : ndarray of int64, shape (B,)
+        Output: per set, the first variable whose belief is all zero (-1 if none).
+    """
     B = evidence.shape[0]
     n_blocks = (B + width - 1) // width
     for c in prange(n_blocks):

@@ -41,12 +41,15 @@ def soft_counts(idx, val, nnz, strides, weights, size, n_chunks):
 
     Parameters
     ----------
-    idx, val : (V, N, W) int64 / float64
+    idx, val : ndarray of shape (V, N, W), int64 / float64
         Per variable and sample, the active states and their activations
-        (padded to the widest row; ``nnz`` (V, N) says how many are used).
-    strides : (V,) int64
+        (padded to the widest row).
+    nnz : ndarray of int64, shape (V, N)
+        How many entries of each row are used.
+    strides : ndarray of int64, shape (V,)
         C-order strides of the variables in the count table.
-    weights : (N,) float64
+    weights : ndarray of float64, shape (N,)
+        Sample weights.
     size : int
         Number of cells of the count table.
     n_chunks : int
@@ -54,7 +57,8 @@ def soft_counts(idx, val, nnz, strides, weights, size, n_chunks):
 
     Returns
     -------
-    (size,) float64: sum over samples of weight * product of activations.
+    ndarray of float64, shape (size,)
+        Sum over samples of weight * product of activations.
     """
     N = idx.shape[1]
     parts = np.zeros((n_chunks, size))
@@ -71,9 +75,24 @@ def soft_counts(idx, val, nnz, strides, weights, size, n_chunks):
 
 @njit(**PJIT)
 def gather_codes(order, i, a, n, idx, val, nnz):
-    """idx[r, :w], val[r, :w], nnz[r] = i[order[r]], a[order[r]], n[order[r]]
-    (w = i.shape[1] <= idx.shape[1]; the rest of each row set to 0): one
-    variable's sparse code permuted and padded in a single pass."""
+    """One variable's sparse code permuted and padded in a single pass.
+
+    ``idx[r, :w], val[r, :w], nnz[r] = i[order[r]], a[order[r]], n[order[r]]``
+    (``w = i.shape[1] <= idx.shape[1]``; the rest of each row set to 0).
+
+    Parameters
+    ----------
+    order : ndarray of int64, shape (R,)
+        Source row of each output row.
+    i, a : ndarray of shape (N, w), int64 / float64
+        The code's active states and activations.
+    n : ndarray of int64, shape (N,)
+        Active states per row.
+    idx, val : ndarray of shape (R, W), int64 / float64
+        Output: the permuted, padded code.
+    nnz : ndarray of int64, shape (R,)
+        Output: active states per row.
+    """
     w = i.shape[1]
     W = idx.shape[1]
     for r in prange(order.shape[0]):

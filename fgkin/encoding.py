@@ -16,11 +16,31 @@ from ._numba import PJIT
 
 @njit(**PJIT)
 def sparse_window_code(x, centres, widths, tail, h):
-    """Sparse Gaussian population code of values ``x`` (N,).
+    """Sparse Gaussian population code of values.
 
-    Returns (idx (N, W), val (N, W), nnz (N,)), W the largest number of
-    active neurons of any value; row n's first ``nnz[n]`` entries are its
-    active neurons (increasing) and their normalised activations, the rest 0.
+    Parameters
+    ----------
+    x : ndarray of float64, shape (N,)
+        Values (in range).
+    centres : ndarray of float64, shape (K,)
+        Increasing centres of the tuning curves.
+    widths : ndarray of float64, shape (K,)
+        Their standard deviations.
+    tail : float
+        Responses below ``tail`` times a row's maximum are set to 0.
+    h : int
+        Neurons evaluated on each side of the nearest centre.
+
+    Returns
+    -------
+    idx : ndarray of int64, shape (N, W)
+        Row n's first ``nnz[n]`` entries are its active neurons
+        (increasing), the rest 0; W is the largest number of active neurons
+        of any value.
+    val : ndarray of float64, shape (N, W)
+        Their normalised activations.
+    nnz : ndarray of int64, shape (N,)
+        Active neurons per row.
     """
     N = x.shape[0]
     K = centres.shape[0]

@@ -200,10 +200,34 @@ def _send(tables, toff, src_first, Ks, Kd, src, so, dst, do, maxprod):
 
 @njit(**JIT)
 def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz, belief):
-    """Beliefs (into ``belief``, length n_states) and log Z for one evidence vector.
+    """Beliefs and log Z of a pairwise forest for one evidence vector.
 
-    Returns (log_z, bad): ``bad`` is the first variable whose belief is all
-    zero (evidence of probability zero), or -1; log Z is NaN unless ``want_logz``.
+    Parameters
+    ----------
+    ev : ndarray of float64, shape (n_states,)
+        Likelihood of every state of every variable.
+    P : PairPlan
+        From :func:`plan`.
+    var_off : ndarray of int64, shape (V + 1,)
+        Offsets of each variable's states.
+    tables : ndarray of float64
+        The compiled graph's flat tables.
+    log_scale : ndarray of float64, shape (F,)
+        Log of each table's scale.
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z.
+    belief : ndarray of float64, shape (n_states,)
+        Output: normalised beliefs.
+
+    Returns
+    -------
+    log_z : float
+        NaN unless ``want_logz``.
+    bad : int
+        The first variable whose belief is all zero (evidence of
+        probability zero), or -1.
     """
     V = P.order.shape[0]
     S = var_off[V]

@@ -41,7 +41,19 @@ def _cross(a, b, out):
 
 @njit(cache=True)
 def frames(dh, q, R, o):
-    """Rotations ``R`` (n+1, 3, 3) and origins ``o`` (n+1, 3) of frames 0..n in the base frame (in place)."""
+    """Rotations and origins of frames 0..n in the base frame (written in place).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    R : ndarray of shape (n + 1, 3, 3)
+        Output: rotations.
+    o : ndarray of shape (n + 1, 3)
+        Output: origins (m).
+    """
     n = dh.shape[0]
     for r in range(3):
         for c in range(3):
@@ -69,6 +81,23 @@ def rnea(dh, mass, com, inertia, gravity, q, qd, qdd, tau):
 
     Velocities, accelerations, forces and moments are all expressed in the base frame; the base
     accelerates at ``-gravity`` (the usual trick that puts gravity into every link's acceleration).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q, qd, qdd : ndarray of shape (n,)
+        Joint angles (rad), velocities (rad/s) and accelerations (rad/s^2).
+    tau : ndarray of shape (n,)
+        Output: joint torques (N m).
     """
     n = dh.shape[0]
     R = np.empty((n + 1, 3, 3))
@@ -148,7 +177,23 @@ def rnea(dh, mass, com, inertia, gravity, q, qd, qdd, tau):
 
 @njit(cache=True)
 def mass_matrix(dh, mass, com, inertia, q, M):
-    """Joint-space inertia ``M`` (n, n) at ``q``: column k is RNEA with ``qdd = e_k``, no velocity, no gravity."""
+    """Joint-space inertia at ``q``: column k is RNEA with ``qdd = e_k``, no velocity, no gravity.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    M : ndarray of shape (n, n)
+        Output: the inertia matrix (kg m^2), written in place.
+    """
     n = dh.shape[0]
     zero = np.zeros(n)
     g0 = np.zeros(3)
@@ -164,7 +209,19 @@ def mass_matrix(dh, mass, com, inertia, q, M):
 
 @njit(cache=True)
 def hand_jacobian(dh, q, tool, J):
-    """Positional Jacobian ``J`` (3, n) of the point ``tool`` (given in the last frame), in the base frame."""
+    """Positional Jacobian of the hand point, in the base frame (written in place).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    tool : ndarray of shape (3,)
+        The point, in the last frame (m).
+    J : ndarray of shape (3, n)
+        Output: the Jacobian (m / rad).
+    """
     n = dh.shape[0]
     R = np.empty((n + 1, 3, 3))
     o = np.empty((n + 1, 3))
@@ -212,8 +269,35 @@ def _cholesky_solve(M, b, x):
 
 @njit(cache=True)
 def forward_dynamics(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau, fext, qdd):
-    """Joint accelerations ``qdd`` (n,) at state ``(q, qd)`` under joint torques ``tau`` (n,) and a force
-    ``fext`` (3,) (N, base frame) at the hand point ``tool``; viscous joint damping ``damping`` (n,)."""
+    """Joint accelerations under joint torques and a hand force (written in place).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    damping : ndarray of shape (n,)
+        Viscous joint damping (N m s / rad).
+    tool : ndarray of shape (3,)
+        Hand point in the last frame (m).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    tau : ndarray of shape (n,)
+        Joint torques (N m).
+    fext : ndarray of shape (3,)
+        Force at the hand point (N, base frame).
+    qdd : ndarray of shape (n,)
+        Output: accelerations (rad/s^2).
+    """
     n = dh.shape[0]
     zero = np.zeros(n)
     h = np.empty(n)
@@ -230,7 +314,35 @@ def forward_dynamics(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau,
 
 @njit(cache=True)
 def rk4_step(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau, fext, dt):
-    """One fourth-order Runge-Kutta step of length ``dt`` with ``tau`` and ``fext`` held; updates q, qd in place."""
+    """One fourth-order Runge-Kutta step with ``tau`` and ``fext`` held; updates ``q``, ``qd`` in place.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    damping : ndarray of shape (n,)
+        Viscous joint damping (N m s / rad).
+    tool : ndarray of shape (3,)
+        Hand point in the last frame (m).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    tau : ndarray of shape (n,)
+        Joint torques (N m).
+    fext : ndarray of shape (3,)
+        Force at the hand point (N, base frame).
+    dt : float
+        Step (s).
+    """
     n = q.shape[0]
     k1q = qd.copy()
     k1v = np.empty(n)
@@ -254,8 +366,35 @@ def rk4_step(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau, fext, d
 
 @njit(cache=True)
 def simulate(dh, mass, com, inertia, gravity, damping, tool, q0, qd0, tau_seq, fext_seq, dt, q_out, qd_out):
-    """Integrate from ``(q0, qd0)`` under torques ``tau_seq`` (T, n) and hand forces ``fext_seq`` (T, 3), one
-    RK4 step of ``dt`` per row; ``q_out``/``qd_out`` (T + 1, n) receive the states, row 0 the initial one."""
+    """Integrate under a torque and hand-force sequence, one RK4 step of ``dt`` per row.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    damping : ndarray of shape (n,)
+        Viscous joint damping (N m s / rad).
+    tool : ndarray of shape (3,)
+        Hand point in the last frame (m).
+    q0, qd0 : ndarray of shape (n,)
+        Initial joint angles (rad) and velocities (rad/s).
+    tau_seq : ndarray of shape (T, n)
+        Joint torques per step (N m).
+    fext_seq : ndarray of shape (T, 3)
+        Hand forces per step (N, base frame).
+    dt : float
+        Step (s).
+    q_out, qd_out : ndarray of shape (T + 1, n)
+        Output: the states, row 0 the initial one.
+    """
     q = q0.copy()
     qd = qd0.copy()
     q_out[0] = q
@@ -268,7 +407,30 @@ def simulate(dh, mass, com, inertia, gravity, damping, tool, q0, qd0, tau_seq, f
 
 @njit(cache=True)
 def energy(dh, mass, com, inertia, gravity, q, qd):
-    """Kinetic and potential energy (J) at state ``(q, qd)``; potential ``-sum_i m_i g^T c_i``."""
+    """Kinetic and potential energy at a state; potential ``-sum_i m_i g^T c_i``.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+
+    Returns
+    -------
+    kinetic, potential : float
+        J.
+    """
     n = dh.shape[0]
     M = np.empty((n, n))
     mass_matrix(dh, mass, com, inertia, q, M)

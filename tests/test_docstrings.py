@@ -36,7 +36,14 @@ EXCLUDED = {
 
 # The docstring pass still to do (each of these fails at least one check today). This list may only
 # shrink: the test below fails when an entry passes, so that it is removed.
-NOT_YET: set[str] = set()
+# The numba kernels of fgkin.kernels and fgkin_robots.mtrnn.kernels take a dozen to thirty flat arrays each,
+# described in their docstrings' prose but without a Parameters section; both modules were being rewritten
+# (signatures included) on other branches when this list was made, so their sections wait for that merge.
+NOT_YET: set[str] = {
+    "fgkin.kernels.bp_batch", "fgkin.kernels.bp_serial", "fgkin.kernels.bp_single", "fgkin.kernels.factor_belief",
+    "fgkin.kernels.factor_energy", "fgkin.kernels.factor_to_var", "fgkin.kernels.flood_parallel",
+    "fgkin.kernels.var_to_factor", "fgkin_robots.mtrnn.kernels.backward", "fgkin_robots.mtrnn.kernels.forward",
+}
 
 
 def _public_modules() -> list[str]:
@@ -49,8 +56,12 @@ def _public_modules() -> list[str]:
     return out
 
 
+def _is_kernel(obj) -> bool:
+    return inspect.isfunction(getattr(obj, "py_func", None))
+
+
 def public_api() -> dict[str, object]:
-    """Dotted name (where the object is defined) -> function, class or method."""
+    """Dotted name (where the object is defined) -> function, numba kernel, class or method."""
     seen: dict[str, object] = {}
     for name in _public_modules():
         try:
@@ -63,8 +74,12 @@ def public_api() -> dict[str, object]:
             objs = [getattr(mod, n) for n in mod.__all__]
         else:
             objs = [o for n, o in vars(mod).items() if not n.startswith("_")
-                    and (inspect.isfunction(o) or inspect.isclass(o)) and getattr(o, "__module__", None) == name]
+                    and (inspect.isfunction(o) or inspect.isclass(o) or _is_kernel(o))
+                    and getattr(getattr(o, "py_func", o), "__module__", None) == name]
         for o in objs:
+            if _is_kernel(o):                      # a numba dispatcher: the Python function it compiles
+                seen.setdefault(f"{o.py_func.__module__}.{o.py_func.__qualname__}", o)
+                continue
             if not (inspect.isfunction(o) or inspect.isclass(o)):
                 continue                           # constants
             key = f"{o.__module__}.{o.__qualname__}"

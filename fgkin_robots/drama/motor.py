@@ -149,6 +149,33 @@ def motor_loop(plant, dh, mass, com, inertia, gravity, damping, tool, unit_inert
     compensated); 1: decoupled inertias ``unit_inertia`` (n,) with damping. ``text`` (T, n) are external
     joint torques. References ``qref, vref, aref`` are (T, n), one row per step of ``dt``. Outputs: states
     ``q_out, qd_out`` (T + 1, n), muscle torques and motoneuron outputs (T, n).
+
+    Parameters
+    ----------
+    plant : int
+        0: the serial chain; 1: decoupled inertias.
+    dh, mass, com, inertia, gravity, damping, tool : ndarray
+        The chain, as :class:`~fgkin_robots.dynamics.SerialChainDynamics` holds it (SI units).
+    unit_inertia : ndarray of shape (n,)
+        Inertias of the decoupled plant (kg m^2).
+    q0 : ndarray of shape (n,)
+        Initial joint angles (rad).
+    qref, vref, aref : ndarray of shape (T, n)
+        Reference positions (rad), velocities (rad/s), accelerations (rad/s^2).
+    fext : ndarray of shape (T, 3)
+        Hand force per step (N, base frame).
+    text : ndarray of shape (T, n)
+        External joint torques per step (N m).
+    dt : float
+        Step (s).
+    kp, ki, kd, alpha, beta, gamma, delta, i_limit : ndarray of shape (n,)
+        The gains of :class:`MotorParams`.
+    tau_sp, bias : float
+        Spinal time constant (s) and motoneuron bias (:class:`MotorParams`).
+    q_out, qd_out : ndarray of shape (T + 1, n)
+        Output: joint angles and velocities.
+    torque_out, mf_out, me_out : ndarray of shape (T, n)
+        Output: muscle torques (N m) and flexor / extensor motoneuron outputs.
     """
     n = q0.shape[0]
     T = qref.shape[0]
