@@ -23,20 +23,22 @@ off by up to about 1e-7.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from ._typing import ArrayLike
 from .errors import ModelError
 from .factors import Factor
 from .graph import FactorGraph
+from .variables import Variable
 
 __all__ = ["BayesianNetwork", "cpd_table", "CPD_TOL"]
 
 CPD_TOL = 1e-6
 
 
-def cpd_table(child: str, parents: Sequence[str], table, cards: dict, tol: float = CPD_TOL) -> np.ndarray:
+def cpd_table(child: str, parents: Sequence[str], table: ArrayLike, cards: dict, tol: float = CPD_TOL) -> np.ndarray:
     """Check and normalise a CPD; return it as an array of shape ``(K_child, K_p1, ..., K_pn)``.
 
     Parameters
@@ -137,13 +139,13 @@ class BayesianNetwork(FactorGraph):
     (['rain', 'wet'], True)
     """
 
-    def __init__(self, variables=(), tol: float = CPD_TOL):
+    def __init__(self, variables: Iterable[Variable] = (), tol: float = CPD_TOL):
         super().__init__(variables)
         self.tol = float(tol)
         self.parents: dict[str, tuple] = {}
         self._cpd_index: dict[str, int] = {}
 
-    def add_cpd(self, child: str, parents: Sequence[str], table, name: str | None = None) -> Factor:
+    def add_cpd(self, child: str, parents: Sequence[str], table: ArrayLike, name: str | None = None) -> Factor:
         """Add the CPD P(child | parents) (see the module docstring for the layout).
 
         Parameters
@@ -180,7 +182,8 @@ class BayesianNetwork(FactorGraph):
         self._cpd_index[child] = len(self.factors) - 1
         return f
 
-    def add_factor(self, factor, values=None, name=None):
+    def add_factor(self, factor: Factor | Sequence[str], values: ArrayLike | None = None,
+                   name: str | None = None) -> Factor:
         """Refused: a plain factor would break the directed structure (use :meth:`add_cpd`).
 
         Parameters
@@ -200,7 +203,7 @@ class BayesianNetwork(FactorGraph):
         raise ModelError("a BayesianNetwork takes CPDs only: use add_cpd(child, parents, table), "
                          "or FactorGraph for undirected factors")
 
-    def set_factor_values(self, index: int, values) -> None:
+    def set_factor_values(self, index: int, values: ArrayLike) -> None:
         """Replace a CPD's table (same shape), checked and normalised like :meth:`add_cpd`.
 
         Parameters
@@ -242,7 +245,7 @@ class BayesianNetwork(FactorGraph):
             raise ModelError(f"variable {child!r} has no CPD")
         return self.factors[self._cpd_index[child]]
 
-    def ancestors(self, names) -> set:
+    def ancestors(self, names: Iterable[str]) -> set:
         """The given variables and all their ancestors.
 
         Parameters
@@ -309,7 +312,7 @@ class BayesianNetwork(FactorGraph):
         """True when every variable has its CPD and the network holds nothing else."""
         return len(self._cpd_index) == len(self.variables) == len(self.factors)
 
-    def sample(self, n: int, rng=None) -> np.ndarray:
+    def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Forward (ancestral) samples.
 
         Parameters

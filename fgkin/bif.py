@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._typing import PathLike
 from .bayesnet import CPD_TOL, BayesianNetwork
 from .errors import FileFormatError, ModelError
 from .io import write_bytes_atomic
@@ -99,7 +100,7 @@ _TYPE = re.compile(r"type\s+discrete\s*\[\s*([^\]]*?)\s*\]\s*\{([^}]*)\}\s*;")
 _HEAD = re.compile(r"\(\s*([^|)]*?)\s*(?:\|\s*([^)]*?)\s*)?\)\s*$", re.DOTALL)
 
 
-def read_bif(path, tol: float = CPD_TOL) -> BayesianNetwork:
+def read_bif(path: PathLike, tol: float = CPD_TOL) -> BayesianNetwork:
     """Read a BIF file (optionally gzip-compressed) into a :class:`~fgkin.BayesianNetwork`.
 
     Parameters
@@ -259,7 +260,7 @@ def _format(x):
     return repr(float(x))
 
 
-def write_bif(bn, path, name: str | None = None) -> None:
+def write_bif(bn: BayesianNetwork, path: PathLike, name: str | None = None) -> None:
     """Write a Bayesian network as BIF (gzip-compressed if ``path`` ends in ``.gz``), atomically.
 
     Parameters

@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._numba import JIT, PJIT
+from ._typing import ArrayLike
 from .errors import EvidenceError, ModelError
 
 __all__ = ["ChainResult", "chain_inference"]
@@ -123,7 +124,7 @@ class ChainResult:
     log_likelihood: np.ndarray
 
 
-def chain_inference(prior, transitions, likelihoods) -> ChainResult:
+def chain_inference(prior: ArrayLike, transitions: ArrayLike, likelihoods: ArrayLike) -> ChainResult:
     """Forward filtering, backward pass and smoothing on a chain, batched.
 
     Parameters

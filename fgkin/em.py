@@ -7,13 +7,20 @@ import sys
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
+from ._typing import ArrayLike, PathLike
 from .errors import DataError, FileFormatError, ModelError, NotFittedError
 from .inference import ConvergenceWarning, infer
 from .learning import table_from_counts
 from .variables import PopulationCode
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .graph import FactorGraph
 
 __all__ = ["SharedGroup", "EM", "read_tab", "read_em", "evidence_from_data", "run_em_files",
            "data_log_likelihood"]
@@ -131,7 +138,8 @@ def evidence_from_data(graph, data) -> dict:
     return ev
 
 
-def data_log_likelihood(graph, data, weights=None, *, method: str = "exact") -> float:
+def data_log_likelihood(graph: FactorGraph, data: pd.DataFrame, weights: ArrayLike | None = None, *,
+                        method: str = "exact") -> float:
     """Log-likelihood of a DataFrame (NaN = missing) under a graph.
 
     Parameters
@@ -223,7 +231,7 @@ class EM:
     converged_ : bool
     """
 
-    def __init__(self, graph, groups: Sequence[SharedGroup] | None = None, *, method: str = "exact",
+    def __init__(self, graph: FactorGraph, groups: Sequence[SharedGroup] | None = None, *, method: str = "exact",
                  max_iter: int = 100, tol: float = 1e-9, progress: bool = False, inference_kw=None):
         self.graph = graph
         self.groups = groups
@@ -305,7 +313,7 @@ class EM:
                     lp += g.pseudo_count * float(np.sum(np.log(f.values)))
         return lp
 
-    def fit(self, data, weights=None, *, out=None):
+    def fit(self, data: pd.DataFrame, weights: ArrayLike | None = None, *, out: TextIO | None = None) -> EM:
         """Run EM on a DataFrame whose columns are variables (NaN = missing).
 
         Parameters
@@ -376,7 +384,7 @@ class EM:
                           ConvergenceWarning, stacklevel=2)
         return self
 
-    def log_likelihood(self, data, weights=None) -> float:
+    def log_likelihood(self, data: pd.DataFrame, weights: ArrayLike | None = None) -> float:
         """Log-likelihood of data under the learned model.
 
         Parameters
@@ -404,7 +412,7 @@ class EM:
 
 
 # ----------------------------------------------------------------------------- libDAI files
-def read_tab(path):
+def read_tab(path: PathLike) -> pd.DataFrame:
     """Read a libDAI ``.tab`` file.
 
     Layout: a header of tab-separated variable labels (non-negative integers),
@@ -512,7 +520,7 @@ def _em_properties(path, ln, spec):
     return out
 
 
-def read_em(path, graph):
+def read_em(path: PathLike, graph: FactorGraph) -> list[list[SharedGroup]]:
     """Read a libDAI ``.em`` specification.
 
     Only ``CondProbEstimation`` (conditional tables with a Dirichlet

@@ -17,9 +17,11 @@ write instead.
 from __future__ import annotations
 
 import numbers
+from collections.abc import Sequence
 
 import numpy as np
 
+from ._typing import ArrayLike
 from .errors import EvidenceError
 from .variables import PopulationCode
 
@@ -56,7 +58,7 @@ class States:
 
     __slots__ = ("states",)
 
-    def __init__(self, states):
+    def __init__(self, states: Sequence[int | str | None] | ArrayLike):
         if isinstance(states, (str, bytes)) or np.ndim(states) != 1:
             raise EvidenceError(f"States needs a one-dimensional sequence of states, got {states!r}")
         self.states = list(states) if not isinstance(states, np.ndarray) else states
@@ -80,7 +82,7 @@ class Likelihood:
 
     __slots__ = ("values",)
 
-    def __init__(self, values):
+    def __init__(self, values: ArrayLike):
         a = np.asarray(values)
         if a.dtype.kind not in "iuf" or a.ndim not in (1, 2):
             raise EvidenceError(

@@ -6,6 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from ._typing import ArrayLike
 from .errors import EvidenceError, ModelError
 
 __all__ = ["Factor"]
@@ -39,7 +40,7 @@ class Factor:
     array([3., 4.])
     """
 
-    def __init__(self, variables: Sequence[str], values, name: str | None = None):
+    def __init__(self, variables: Sequence[str], values: ArrayLike, name: str | None = None):
         variables = tuple(variables)
         self.name = name
         if len(set(variables)) != len(variables):

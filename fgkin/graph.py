@@ -4,15 +4,19 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import networkx as nx
 import numpy as np
 
 from ._save_mixin import SaveLoadMixin
+from ._typing import ArrayLike
 from .errors import ModelError
 from .factors import Factor
 from .variables import Variable
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 __all__ = ["FactorGraph", "CompiledGraph", "GraphArrays"]
 
@@ -253,7 +257,8 @@ class FactorGraph(SaveLoadMixin):
         self._compiled = None
         return variable
 
-    def add_factor(self, factor: Factor | Sequence[str], values=None, name: str | None = None) -> Factor:
+    def add_factor(self, factor: Factor | Sequence[str], values: ArrayLike | None = None,
+                   name: str | None = None) -> Factor:
         """Add a factor.
 
         Parameters
@@ -297,7 +302,7 @@ class FactorGraph(SaveLoadMixin):
         self._compiled = None
         return factor
 
-    def set_factor_values(self, index: int, values) -> None:
+    def set_factor_values(self, index: int, values: ArrayLike) -> None:
         """Replace the table of a factor (same shape), e.g. after learning.
 
         A compiled graph is updated in place (its flat tables and scales),
@@ -376,7 +381,7 @@ class FactorGraph(SaveLoadMixin):
         """
         return nx.is_forest(self.to_networkx())
 
-    def draw(self, ax=None, **kwargs):
+    def draw(self, ax: Axes | None = None, **kwargs) -> Axes:
         """Draw the bipartite graph with matplotlib.
 
         Variables are circles labelled with their names, factors are black

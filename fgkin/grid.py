@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._numba import JIT, PJIT
+from ._typing import ArrayLike
 from .errors import EvidenceError, ModelError
 
 __all__ = ["grid_marginals"]
@@ -95,7 +96,8 @@ def _sparse(ev):
     return order, np.take_along_axis(ev, order, axis=1) * (np.arange(W)[None, :] < nnz[:, None]), nnz
 
 
-def grid_marginals(prior, tables: Sequence, evidence: Sequence, cardinalities: Sequence[int]):
+def grid_marginals(prior: ArrayLike, tables: Sequence, evidence: Sequence,
+                   cardinalities: Sequence[int]) -> list[np.ndarray]:
     """Marginals of the parents of a star model given soft evidence on its children.
 
     Parameters

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numbers
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numba
 import numpy as np
@@ -21,6 +21,11 @@ from . import batch_major, kernels, pair_tree
 from .errors import EvidenceError, ParameterError, TableSizeError
 from .evidence import evidence_matrix, resolve_name
 from .exact import DEFAULT_MAX_CELLS, EliminationTree, exact_sum
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .graph import FactorGraph
 
 __all__ = ["infer", "infer_bp", "infer_exact", "choose_method", "run_bp", "InferenceResult", "Marginals",
            "ConvergenceWarning", "ApproximationWarning"]
@@ -160,7 +165,7 @@ class InferenceResult:
             return {n: [self._label(n, int(s)) for s in st] for n, st in self.map_state.items()}
         return {n: self._label(n, int(s)) for n, s in self.map_state.items()}
 
-    def marginal_frame(self):
+    def marginal_frame(self) -> pd.DataFrame:
         """Marginals as a long pandas DataFrame.
 
         Returns
@@ -638,10 +643,11 @@ def _unbatch(res):
 
 
 # ----------------------------------------------------------------------------- entry point
-def infer(graph, evidence=None, *, method: str = "auto", mode: str = "sum", max_iter: int = 1000,
+def infer(graph: FactorGraph, evidence: Mapping | pd.DataFrame | None = None, *, method: str = "auto",
+          mode: str = "sum", max_iter: int = 1000,
           tol: float = 1e-9, damping: float = 0.0, schedule: str = "auto",
           compute_log_z: bool = True, max_cells: int = DEFAULT_MAX_CELLS,
-          query=None, factor_beliefs: bool = False) -> InferenceResult:
+          query: str | Sequence[str] | None = None, factor_beliefs: bool = False) -> InferenceResult:
     """Marginals, log Z and MAP states of a factor graph under evidence.
 
     Parameters

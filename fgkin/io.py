@@ -13,13 +13,19 @@ import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING, TextIO
 
 import numpy as np
 
+from ._typing import PathLike
 from .errors import FileFormatError, ModelError
 from .factors import Factor
 from .graph import FactorGraph
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .inference import InferenceResult
 
 __all__ = ["DEFAULT_MAX_CELLS", "read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result",
            "read_uai_marginals", "write_text_atomic", "write_bytes_atomic", "atomic_open",
@@ -353,7 +359,7 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb", *, encoding: str | No
                 pass
 
 
-def read_fg(path, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
+def read_fg(path: PathLike, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
     """Read a libDAI factor-graph file.
 
     Tables are stored with the first listed variable changing fastest; omitted
@@ -423,7 +429,7 @@ def _sorted_variables(g):
     return out
 
 
-def write_fg(graph: FactorGraph, path, *, name_map: bool = False) -> dict | None:
+def write_fg(graph: FactorGraph, path: PathLike, *, name_map: bool = False) -> dict | None:
     """Write a graph in libDAI ``.fg`` format (all entries, 17 significant digits).
 
     Parameters
@@ -496,7 +502,7 @@ def write_fg(graph: FactorGraph, path, *, name_map: bool = False) -> dict | None
     return labels if name_map else None
 
 
-def read_uai(path, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
+def read_uai(path: PathLike, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
     """Read a UAI 2014 model file (``MARKOV`` or ``BAYES``).
 
     Tables are in C order (last scope variable fastest). A function of arity
@@ -619,7 +625,7 @@ def _evidence_samples(path, graph=None):
     return samples
 
 
-def read_uai_evidence(path, graph: FactorGraph | None = None):
+def read_uai_evidence(path: PathLike, graph: FactorGraph | None = None) -> dict | pd.DataFrame:
     """Read a UAI evidence file.
 
     Accepts the UAI 2014 single-sample layout (``n v1 s1 v2 s2 ...``) and the
@@ -657,7 +663,8 @@ def read_uai_evidence(path, graph: FactorGraph | None = None):
                         index=pd.RangeIndex(len(samples), name="sample"))
 
 
-def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str:
+def write_uai_result(path_or_file: PathLike | TextIO | None, task: str, result: InferenceResult,
+                     graph: FactorGraph) -> str:
     """Write (and return) a result in the UAI output format.
 
     Parameters
@@ -706,7 +713,7 @@ def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str
     return body
 
 
-def read_uai_marginals(path) -> list:
+def read_uai_marginals(path: PathLike) -> list[np.ndarray]:
     """Read a UAI ``MAR`` result file (as :func:`write_uai_result` writes and the UAI 2014 solutions ship).
 
     Parameters

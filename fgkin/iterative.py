@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from ._numba import JIT
+from ._typing import ArrayLike
 from .chain import chain_inference
 from .errors import EvidenceError, ModelError
 
@@ -142,7 +143,7 @@ def iterate_reentry(step: Callable, codes: Sequence, n_rows: int, *, threshold: 
     return ReentryResult(beliefs, estimates, n_iter, div, div < threshold, loglik)
 
 
-def chain_marginals(prior, transitions, likelihoods):
+def chain_marginals(prior: ArrayLike, transitions: ArrayLike, likelihoods: ArrayLike) -> np.ndarray:
     """Exact marginals of B chains x_1 -> ... -> x_T, each with its own tables.
 
     Parameters

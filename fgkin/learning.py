@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Union
 
 import numba
 import numpy as np
 
+from ._typing import ArrayLike
 from .counting import gather_codes, soft_counts
 from .errors import DataError, ModelError
 from .factors import Factor
 from .variables import PopulationCode, Variable
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .graph import FactorGraph
+
+Data = Union["pd.DataFrame", Mapping[str, ArrayLike]]
+"""Training data: a DataFrame, or a mapping of column names to arrays."""
 
 __all__ = ["sparse_code", "count_table", "count_tables", "learn_factor", "fit_tables", "table_from_counts"]
 
@@ -128,7 +138,8 @@ def _drop_incomplete(data, names):
     return {k: (np.asarray(v)[keep] if k in cols else v) for k, v in data.items()}
 
 
-def count_table(variables: Sequence[Variable], data, weights=None, *, columns=None, dropna=False):
+def count_table(variables: Sequence[Variable], data: Data, weights: ArrayLike | None = None, *,
+                columns: Sequence[str] | None = None, dropna: bool = False) -> np.ndarray:
     """Soft co-activation count table of shape (K_1, ..., K_n).
 
     Cell (i_1, ..., i_n) is the weighted sum over samples of the product of
@@ -186,7 +197,8 @@ def count_table(variables: Sequence[Variable], data, weights=None, *, columns=No
     return _counts(variables, codes, weights)
 
 
-def count_tables(scopes: Sequence[Sequence[Variable]], data, weights=None) -> list:
+def count_tables(scopes: Sequence[Sequence[Variable]], data: Data,
+                 weights: ArrayLike | None = None) -> list[np.ndarray]:
     """:func:`count_table` for several scopes over the same data.
 
     Each variable's column is encoded once (a model whose factors share
@@ -261,7 +273,8 @@ def _counts(variables, codes, weights):
     return soft_counts(idx, val, nnz, strides, w, size, chunks).reshape(shape)
 
 
-def table_from_counts(counts, *, child_axes: Sequence[int] | None = None, pseudo_count: float = 0.0):
+def table_from_counts(counts: ArrayLike, *, child_axes: Sequence[int] | None = None,
+                      pseudo_count: float = 0.0) -> np.ndarray:
     """Turn counts into a table.
 
     A joint distribution, or P(child | parents) normalised over
@@ -323,8 +336,9 @@ def table_from_counts(counts, *, child_axes: Sequence[int] | None = None, pseudo
         return np.where(s > 0, c / np.where(s > 0, s, 1.0), 1.0 / n_child)
 
 
-def learn_factor(variables: Sequence[Variable], data, *, child: str | Sequence[str] | None = None,
-                 pseudo_count: float = 0.0, weights=None, dropna: bool = False, name=None) -> Factor:
+def learn_factor(variables: Sequence[Variable], data: Data, *, child: str | Sequence[str] | None = None,
+                 pseudo_count: float = 0.0, weights: ArrayLike | None = None, dropna: bool = False,
+                 name: str | None = None) -> Factor:
     """Maximum-likelihood factor from data.
 
     Parameters
@@ -380,8 +394,8 @@ def learn_factor(variables: Sequence[Variable], data, *, child: str | Sequence[s
     return Factor(names, table_from_counts(counts, child_axes=axes, pseudo_count=pseudo_count), name=name)
 
 
-def fit_tables(graph, data, *, children: dict | None = None, pseudo_count: float = 0.0,
-               weights=None, dropna: bool = False):
+def fit_tables(graph: FactorGraph, data: Data, *, children: dict | None = None, pseudo_count: float = 0.0,
+               weights: ArrayLike | None = None, dropna: bool = False) -> FactorGraph:
     """A copy of a graph with every factor table learned from data by MLE.
 
     Parameters

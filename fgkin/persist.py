@@ -80,6 +80,7 @@ from pathlib import Path
 import numpy as np
 
 from ._save_mixin import SaveLoadMixin
+from ._typing import PathLike
 from .errors import FgkinError, FileFormatError
 from .factors import Factor
 from .graph import FactorGraph
@@ -591,7 +592,7 @@ def _register_builtins():
 _register_builtins()
 
 # ----------------------------------------------------------------- the API
-def save(obj, path) -> Path:
+def save(obj: object, path: PathLike) -> Path:
     """Save a factor graph, an estimator or any supported value to a file.
 
     Parameters
@@ -644,7 +645,7 @@ def save(obj, path) -> Path:
     return path
 
 
-def load(path, expected: type | tuple | None = None):
+def load(path: PathLike, expected: type | tuple | None = None) -> object:
     """Load what :func:`save` wrote.
 
     Parameters

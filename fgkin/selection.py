@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._typing import ArrayLike
 from .errors import DataError, ModelError
 from .variables import PopulationCode, _integer, _real
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.axes import Axes
 
 __all__ = ["bic_n_neurons", "plot_bic", "fit_som", "n_params"]
 
@@ -51,7 +57,7 @@ def _check(values, name):
     return x
 
 
-def code_log_likelihood(code: PopulationCode, values) -> float:
+def code_log_likelihood(code: PopulationCode, values: ArrayLike) -> float:
     """Log-likelihood of data under a population code read as a Gaussian mixture.
 
     Component k is neuron k's tuning curve as a normal density (mean = centre,
@@ -86,7 +92,8 @@ def code_log_likelihood(code: PopulationCode, values) -> float:
     return float(np.sum(m[:, 0] + np.log(np.exp(logpdf - m) @ pi)))
 
 
-def bic_n_neurons(values, candidates: Sequence[int], low: float, high: float, *, name: str = "x", **code_kw):
+def bic_n_neurons(values: ArrayLike, candidates: Sequence[int], low: float, high: float, *, name: str = "x",
+                  **code_kw) -> tuple[int, pd.DataFrame]:
     """Score numbers of neurons with the paper's BIC and pick the minimum.
 
     B = -L + rho(Nn) / 2 * log(Np), with L from :func:`code_log_likelihood`
@@ -132,7 +139,7 @@ def bic_n_neurons(values, candidates: Sequence[int], low: float, high: float, *,
     return int(table.loc[table.bic.idxmin(), "n_neurons"]), table
 
 
-def plot_bic(table, ax=None):
+def plot_bic(table: pd.DataFrame, ax: Axes | None = None) -> Axes:
     """Plot a BIC table from :func:`bic_n_neurons`, marking the minimum.
 
     Parameters
@@ -159,7 +166,7 @@ def plot_bic(table, ax=None):
     return ax
 
 
-def fit_som(code: PopulationCode, values, *, n_epochs: int = 100, sigma0: float | None = None,
+def fit_som(code: PopulationCode, values: ArrayLike, *, n_epochs: int = 100, sigma0: float | None = None,
             sigma_end: float = 0.1, seed: int = 0) -> PopulationCode:
     """Fit tuning-curve centres to the data with a one-dimensional batch SOM.
 

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ._typing import ArrayLike
 from .encoding import sparse_window_code
 from .errors import DataError, ModelError
 
@@ -89,7 +90,7 @@ class Variable:
     def __repr__(self) -> str:
         return f"Variable({self.name!r}, {self.cardinality})"
 
-    def state_index(self, state) -> int:
+    def state_index(self, state: int | str) -> int:
         """Index of a state given as an integer or a label.
 
         Parameters
@@ -177,8 +178,8 @@ class PopulationCode(Variable):
         low: float,
         high: float,
         n_neurons: int,
-        centres=None,
-        widths=None,
+        centres: ArrayLike | None = None,
+        widths: ArrayLike | float | None = None,
         *,
         width_factor: float = 1.0,
         tail: float = 1e-4,
@@ -205,7 +206,7 @@ class PopulationCode(Variable):
             raise ModelError(f"population code {name!r}: width_factor must be positive, got {width_factor}")
         self.set_tuning(centres, widths)
 
-    def set_tuning(self, centres=None, widths=None) -> PopulationCode:
+    def set_tuning(self, centres: ArrayLike | None = None, widths: ArrayLike | float | None = None) -> PopulationCode:
         """Set the tuning-curve centres and widths.
 
         Parameters
@@ -260,7 +261,7 @@ class PopulationCode(Variable):
         return (f"PopulationCode({self.name!r}, {self.low}, {self.high}, "
                 f"n_neurons={self.cardinality})")
 
-    def check_values(self, values, what: str | None = None) -> np.ndarray:
+    def check_values(self, values: ArrayLike, what: str | None = None) -> np.ndarray:
         """Validate values to encode.
 
         Parameters
@@ -303,7 +304,7 @@ class PopulationCode(Variable):
             )
         return np.clip(x, self.low, self.high)
 
-    def responses(self, values) -> np.ndarray:
+    def responses(self, values: ArrayLike) -> np.ndarray:
         """Raw tuning-curve responses.
 
         Parameters
@@ -325,7 +326,7 @@ class PopulationCode(Variable):
         z = (x - self.centres[None, :]) / self.widths[None, :]
         return np.exp(-0.5 * z * z)
 
-    def encode(self, values) -> np.ndarray:
+    def encode(self, values: ArrayLike) -> np.ndarray:
         """Activation patterns of N values.
 
         Parameters
@@ -356,7 +357,7 @@ class PopulationCode(Variable):
         ok = np.isfinite(xv) & (a < 0)
         return np.where(ok, np.clip(np.where(ok, xv, 0.0), x0, x2), fallback)
 
-    def encode_sparse(self, values):
+    def encode_sparse(self, values: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sparse activation patterns.
 
         Equal to :meth:`encode`, but only the neurons near each value are
@@ -391,7 +392,7 @@ class PopulationCode(Variable):
         return sparse_window_code(np.ascontiguousarray(x, dtype=np.float64), self.centres, self.widths,
                                   self.tail, h)
 
-    def decode(self, probabilities, method: str = "peak", window: int | None = None) -> np.ndarray:
+    def decode(self, probabilities: ArrayLike, method: str = "peak", window: int | None = None) -> np.ndarray:
         """Turn beliefs over the neurons back into values.
 
         Parameters
