@@ -7,12 +7,19 @@ with the documented column names.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from fgkin._typing import ArrayLike
 from fgkin.errors import DataError
 
 from ._data import as_array as _as_array
 from ._data import to_output as _out
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["Omnibot", "PlanarArm", "DHChain", "dimitri_right_arm", "UnreachableError"]
 
@@ -53,7 +60,7 @@ class Omnibot:
         self.K = np.linalg.inv(self.J)
 
     @staticmethod
-    def G(alpha):
+    def G(alpha: ArrayLike) -> np.ndarray:
         """Rotation from the robot frame to the world frame.
 
         Parameters
@@ -72,7 +79,7 @@ class Omnibot:
         G[:, 0, 0], G[:, 0, 1], G[:, 1, 0], G[:, 1, 1], G[:, 2, 2] = c, -s, s, c, 1.0
         return G
 
-    def forward(self, wheels, alpha=None):
+    def forward(self, wheels: ArrayLike | pd.DataFrame, alpha: ArrayLike | None = None) -> np.ndarray | pd.DataFrame:
         """Wheel commands to body velocity; in the world frame if ``alpha`` is given.
 
         Parameters
@@ -100,7 +107,7 @@ class Omnibot:
             return _out(v, self.world, frame)
         return _out(v, self.body, frame)
 
-    def inverse(self, velocity, alpha=None):
+    def inverse(self, velocity: ArrayLike | pd.DataFrame, alpha: ArrayLike | None = None) -> np.ndarray | pd.DataFrame:
         """Body (or, with ``alpha``, world) velocity to wheel commands (not rounded).
 
         Parameters
@@ -136,7 +143,7 @@ class Omnibot:
             v = np.einsum("nji,nj->ni", self.G(alpha), v)  # G is a rotation: G^-1 = G^T
         return _out(v @ self.J.T, self.wheels, frame)
 
-    def velocity_ranges(self):
+    def velocity_ranges(self) -> dict[str, tuple[float, float]]:
         """Bounding box of the body velocities reachable with commands in range.
 
         Returns
@@ -147,7 +154,7 @@ class Omnibot:
         half = np.abs(self.K).sum(axis=1) * self.max_rpm
         return {c: (-h, h) for c, h in zip(self.body, half)}
 
-    def babble(self, n: int, *, hold: int = 1, noise: float = 0.0, seed: int = 0):
+    def babble(self, n: int, *, hold: int = 1, noise: float = 0.0, seed: int = 0) -> pd.DataFrame:
         """Motor babbling: random integer commands, each held for ``hold`` samples, and the motion.
 
         Parameters
@@ -199,7 +206,8 @@ class PlanarArm:
     joints = ("theta1", "theta2", "theta3")
     pose = ("x", "y", "alpha")
 
-    def __init__(self, link_lengths=(20.0, 20.0, 10.0), joint_limits=None):
+    def __init__(self, link_lengths: Sequence[float] = (20.0, 20.0, 10.0),
+                 joint_limits: Sequence[tuple[float, float]] | None = None):
         self.link_lengths = tuple(float(v) for v in link_lengths)
         if len(self.link_lengths) != 3 or min(self.link_lengths) <= 0:
             raise DataError(f"link_lengths must be three positive lengths, got {link_lengths}")
@@ -207,7 +215,7 @@ class PlanarArm:
             joint_limits = ((-np.pi / 2, np.pi / 2), (0.0, 0.9 * np.pi), (-np.pi, np.pi / 2))
         self.joint_limits = tuple((float(a), float(b)) for a, b in joint_limits)
 
-    def forward(self, joints):
+    def forward(self, joints: ArrayLike | pd.DataFrame) -> np.ndarray | pd.DataFrame:
         """Joint angles to gripper poses.
 
         Parameters
@@ -232,7 +240,7 @@ class PlanarArm:
         y = l1 * np.sin(a1) + l2 * np.sin(a12) + l3 * np.sin(a123)
         return _out(np.column_stack([x, y, a123]), self.pose, frame)
 
-    def inverse(self, poses, *, check_limits: bool = True):
+    def inverse(self, poses: ArrayLike | pd.DataFrame, *, check_limits: bool = True) -> np.ndarray | pd.DataFrame:
         """Gripper poses to the elbow-down joint angles (closed form).
 
         Parameters
@@ -289,7 +297,7 @@ class PlanarArm:
                                            f"outside its limits [{lo:.4f}, {hi:.4f}]")
         return _out(t, self.joints, frame)
 
-    def babble(self, n: int, *, noise: float = 0.0, seed: int = 0, hold: int = 1):
+    def babble(self, n: int, *, noise: float = 0.0, seed: int = 0, hold: int = 1) -> pd.DataFrame:
         """Motor babbling: random joint angles within the limits and the gripper poses reached.
 
         Parameters
@@ -344,7 +352,7 @@ class DHChain:
         A table that is not of shape (n, 4).
     """
 
-    def __init__(self, dh, fixed=None, names=None):
+    def __init__(self, dh: ArrayLike, fixed: Sequence[bool] | None = None, names: Sequence[str] | None = None):
         self.dh = np.asarray(dh, dtype=float)
         if self.dh.ndim != 2 or self.dh.shape[1] != 4:
             raise DataError(f"DH table must have shape (n, 4), got {self.dh.shape}")
@@ -352,7 +360,7 @@ class DHChain:
         self.n_joints = int((~self.fixed).sum())
         self.names = names
 
-    def transforms(self, q):
+    def transforms(self, q: ArrayLike) -> np.ndarray:
         """Homogeneous transforms base -> end effector.
 
         Parameters
@@ -387,7 +395,7 @@ class DHChain:
             T = T @ A
         return T
 
-    def forward(self, q):
+    def forward(self, q: ArrayLike) -> np.ndarray:
         """End-effector positions.
 
         Parameters

@@ -2,21 +2,30 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 import fgkin
+from fgkin._typing import ArrayLike
 from fgkin.iterative import chain_marginals, iterate_reentry
 
 from ._data import make_codes
 from ._estimator import KinematicsEstimator, posterior_std, reach_score
 from .kinematics import PlanarArm
 
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from fgkin import PopulationCode
+
 __all__ = ["MarkovChainIK", "encode_grid"]
 
 EPS = 1e-9   # added to every cell of the pair factors (so no pose has zero mass), subtracted from the answers
 
 
-def encode_grid(codes, values):
+def encode_grid(codes: Sequence[PopulationCode], values: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Soft evidence on a grid of population codes (one per column of ``values``).
 
     The grid cell (i_1, ..., i_D) has activation prod_d a_d[i_d].
@@ -124,7 +133,7 @@ class MarkovChainIK(KinematicsEstimator):
     def _io(self):
         return PlanarArm.pose, PlanarArm.joints
 
-    def fit(self, X, y=None):
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> MarkovChainIK:
         """Learn the chain's factors from a babbling DataFrame (or poses X and joints y).
 
         Parameters
@@ -203,7 +212,8 @@ class MarkovChainIK(KinematicsEstimator):
         info = {"n_iter": res.n_iter, "divergence": res.divergence, "converged": res.converged}
         return res.estimates, std, None, info
 
-    def predict(self, X, return_std: bool = False, return_info: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False,
+                return_info: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Joint angles (rad) for desired poses (N, 3) or a DataFrame (x, y, alpha); the same type back.
 
         Parameters
@@ -246,7 +256,7 @@ class MarkovChainIK(KinematicsEstimator):
                 info[k] = full
         return self._answer(out, ok, frame, std, info, return_std)
 
-    def score_samples(self, X):
+    def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
         """Reachability score per query (N,): the mean log Z of the pose under the two pair
         factors minus the mean log of the joints' relative posterior spread (see
         :meth:`fgkin_robots.StarModel.score_samples`).

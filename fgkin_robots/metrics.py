@@ -1,11 +1,15 @@
 """Error measures."""
 
+from __future__ import annotations
+
 import numpy as np
+
+from fgkin._typing import ArrayLike
 
 __all__ = ["nrmse"]
 
 
-def nrmse(true, pred):
+def nrmse(true: ArrayLike, pred: ArrayLike) -> np.ndarray | float:
     """Normalised RMSE per column: RMSE / (max - min of the true values), as a fraction.
 
     Parameters

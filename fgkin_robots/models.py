@@ -16,18 +16,23 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 import fgkin
 from fgkin import DataError
+from fgkin._typing import ArrayLike
 from fgkin.grid import grid_marginals
 
 from ._data import as_array, make_codes, output_width, rows_in_range
 from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std, reach_score
 from .kinematics import Omnibot, PlanarArm
 from .markov import MarkovChainIK
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes", "rows_in_range",
            "OutOfRangeWarning", "MarkovChainIK"]
@@ -124,7 +129,7 @@ class StarModel(KinematicsEstimator):
         self.random_state = random_state
         self.strict = strict
 
-    def fit(self, X, y=None):
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> StarModel:
         """Learn the tables from a babbling DataFrame (or inputs X and outputs y).
 
         Parameters
@@ -212,7 +217,7 @@ class StarModel(KinematicsEstimator):
             log_z += np.atleast_1d(res.log_z) / len(self.graphs_)
         return beliefs, log_z
 
-    def beliefs(self, X):
+    def beliefs(self, X: ArrayLike | pd.DataFrame) -> dict[str, np.ndarray]:
         """Posterior beliefs over each output's neurons.
 
         Parameters
@@ -253,7 +258,7 @@ class StarModel(KinematicsEstimator):
         std = np.column_stack([posterior_std(self.codes_[o], b[o]) for o in self.outputs_])
         return out, std, log_z
 
-    def predict(self, X, return_std: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Decoded outputs for queries X (N, n_inputs) or a DataFrame; the same type back.
 
         Parameters
@@ -273,7 +278,7 @@ class StarModel(KinematicsEstimator):
         out, std, _ = self._bp_answer(q[ok])
         return self._answer(out, ok, frame, std, return_std=return_std)
 
-    def score_samples(self, X):
+    def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
         """Reachability score per query (N,): ``log Z - mean_o log(std_o / range_o)``.
 
         log Z is the log of the query's evidence mass under the learned model
@@ -397,7 +402,7 @@ class OmnibotIK(StarModel):
             return output_width(self.n_states, 2.5)
         return self.output_width_factor
 
-    def fit(self, X, y=None):
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> OmnibotIK:
         """Learn the tables (and, with ``refine``, the forward model) from babbling.
 
         Parameters
@@ -425,7 +430,8 @@ class OmnibotIK(StarModel):
         _fit_forward(self, OmnibotFK, self._training_frame(X, y))
         return self
 
-    def predict(self, X, return_std: bool = False, return_info: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False,
+                return_info: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Wheel commands (rpm) for body velocities X (N, 3: cm/s, cm/s, rad/s) or a DataFrame.
 
         With ``refine``, the BP answer refined on the learned forward model.
@@ -677,7 +683,7 @@ class ArmIK(KinematicsEstimator):
     def _io(self):
         return PlanarArm.pose, PlanarArm.joints
 
-    def fit(self, X, y=None):
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> ArmIK:
         """Learn from a babbling DataFrame (theta1..3, x, y, alpha) or poses X and joints y.
 
         Parameters
@@ -761,7 +767,7 @@ class ArmIK(KinematicsEstimator):
         marg, log_z = grid_marginals(self.prior_, self.tables_, ev, (K, K, K))
         return dict(zip(PlanarArm.joints, marg)), log_z
 
-    def beliefs(self, X, *, return_log_z: bool = False):
+    def beliefs(self, X: ArrayLike | pd.DataFrame, *, return_log_z: bool = False) -> dict | tuple:
         """Marginal beliefs over each joint's neurons (structure ``"full"``).
 
         Parameters
@@ -820,7 +826,8 @@ class ArmIK(KinematicsEstimator):
         std[zero] = np.nan
         return out, std, lz, {}
 
-    def predict(self, X, return_std: bool = False, return_info: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False,
+                return_info: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Joint angles (rad) for poses X (N, 3) or a DataFrame (x, y, alpha); the same type back.
 
         Parameters
@@ -861,7 +868,7 @@ class ArmIK(KinematicsEstimator):
                 info[k] = full
         return self._answer(out, ok, frame, std, info, return_std)
 
-    def score_samples(self, X):
+    def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
         """Reachability score per query (N,): ``log Z - mean_j log(std_j / range_j)``, log Z the
         log evidence mass of the pose under the learned model (the mean over the joints' graphs
         for ``"decoupled"``, over the two pair factors for ``"markov"``) and std_j the BP
@@ -938,7 +945,7 @@ class KNNRegressor(KinematicsEstimator):
         self.random_state = random_state
         self.strict = strict
 
-    def fit(self, X, y=None):
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> KNNRegressor:
         """Build the tree and choose k on a validation split.
 
         Parameters
@@ -996,7 +1003,7 @@ class KNNRegressor(KinematicsEstimator):
         d, i = self.tree_.query((q - self.lo_) / self.span_, k=self.k_)
         return d.reshape(len(q), -1), i.reshape(len(q), -1)
 
-    def predict(self, X, return_std: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Mean output of the k nearest training samples.
 
         Parameters
@@ -1027,7 +1034,7 @@ class KNNRegressor(KinematicsEstimator):
         nb = self.Y_[i].reshape(len(i), -1, len(self.outputs_))
         return self._answer(nb.mean(axis=1), ok, frame, nb.std(axis=1), return_std=return_std)
 
-    def score_samples(self, X):
+    def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
         """Minus the log of the mean scaled distance to the k nearest training samples.
 
         Parameters

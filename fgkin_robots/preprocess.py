@@ -11,15 +11,19 @@ laid out as the babbling generators produce it: consecutive blocks of
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fgkin.errors import DataError
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 __all__ = ["average_holds"]
 
 
-def average_holds(df, hold: int, commands: Sequence[str], *, keep: float = 0.5):
+def average_holds(df: pd.DataFrame, hold: int, commands: Sequence[str], *, keep: float = 0.5) -> pd.DataFrame:
     """One row per held command: the command and the mean of the middle
     ``keep`` fraction of its measurements.
 
