@@ -150,9 +150,27 @@ class _KnownWarnings:
         return not any(obj in text and msg in text for obj, msg in KNOWN_WARNINGS)
 
 
+def _check_api_listed(app, env):
+    """Every public callable (``tests/api_listing.py``, the list the docstring test checks) must appear in
+    the API reference: a warning (an error under -W) names each one that does not."""
+    import importlib.util
+
+    from sphinx.util import logging as sphinx_logging
+
+    spec = importlib.util.spec_from_file_location("_fgkin_api_listing", ROOT / "tests" / "api_listing.py")
+    listing = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(listing)
+    documented = set(env.get_domain("py").objects)
+    missing = [name for name in listing.public_api() if name not in documented]
+    if missing:
+        sphinx_logging.getLogger(__name__).warning(
+            "%d public callables are not in the API reference: %s", len(missing), ", ".join(missing))
+
+
 def setup(app):
     import logging
 
     app.connect("autodoc-skip-member", _skip_foreign)
+    app.connect("env-check-consistency", _check_api_listed)
     for handler in logging.getLogger("sphinx").handlers:
         handler.filters.insert(0, _KnownWarnings())

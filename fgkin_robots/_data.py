@@ -100,10 +100,25 @@ def output_width(n_states: int, at_50: float) -> float:
 
 
 def make_codes(data, columns: Sequence[str], n_states: int, margin: float = 0.0, width_factor: float = 1.0):
-    """One uniform population code per column, spanning the column's range (plus
-    ``margin`` of it), tuning widths ``width_factor`` times the spacing of the centres.
+    """One uniform population code per column, spanning the column's range.
 
-    ``data`` is a DataFrame (read by column name) or a mapping name -> values.
+    Parameters
+    ----------
+    data : pandas.DataFrame or mapping of str to array_like
+        The training data, read by column name.
+    columns : sequence of str
+        The columns to code.
+    n_states : int
+        Neurons per code.
+    margin : float
+        The codes span each column's range plus this fraction of it.
+    width_factor : float
+        Tuning widths in spacings of the centres.
+
+    Returns
+    -------
+    list of PopulationCode
+        One per column, named by it.
     """
     codes = []
     for c in columns:
@@ -115,7 +130,21 @@ def make_codes(data, columns: Sequence[str], n_states: int, margin: float = 0.0,
 
 
 def rows_in_range(codes, frame, columns) -> np.ndarray:
-    """Boolean mask of the rows of ``frame`` whose ``columns`` all lie within
-    the ranges of the learned ``codes`` (a dict name -> code)."""
+    """Which rows of a frame lie within the ranges of learned codes.
+
+    Parameters
+    ----------
+    codes : dict of str to PopulationCode
+        The learned codes, by column.
+    frame : pandas.DataFrame or mapping of str to array_like
+        The rows.
+    columns : sequence of str
+        The columns checked.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        True where every one of ``columns`` lies within its code's range.
+    """
     return np.all([(np.asarray(frame[c]) >= codes[c].low) & (np.asarray(frame[c]) <= codes[c].high)
                    for c in columns], axis=0)

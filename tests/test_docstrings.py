@@ -1,8 +1,9 @@
 """Every public callable of fgkin and fgkin_robots has a numpydoc docstring that matches its signature.
 
-The public API is what the packages export (``__all__``) and the public names defined in every public
-submodule (those the Sphinx API reference documents), with the public methods of each public class. Each is
-checked with :func:`numpydoc.validate.validate` for:
+The public API is :func:`tests.api_listing.public_api`: what the packages export (``__all__``), the
+``__all__`` of every public submodule (or the public names it defines, without one), numba kernels included,
+and the public methods of each public class; the same list ``docs/conf.py`` checks the API reference against.
+Each is checked with :func:`numpydoc.validate.validate` for:
 
 - GL08: a docstring; SS01: a one-line summary;
 - PR01 / PR02: every signature parameter documented, none documented that the signature lacks
@@ -15,24 +16,20 @@ builds (named tuples, dataclasses), under Attributes.
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import os
-import pkgutil
 
 import pytest
 from numpydoc.docscrape import NumpyDocString
 from numpydoc.validate import validate
 
-import fgkin
-import fgkin_robots
+from tests.api_listing import public_api
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 CHECKS = ("GL08", "SS01", "PR01", "PR02", "PR04", "RT01", "YD01")
 
-# Deliberate exclusions: name -> reason.
-EXCLUDED = {
-}
+# Deliberate exclusions, name -> reason (none at present: every public callable is checked).
+EXCLUDED: dict[str, str] = {}
 
 # The docstring pass still to do (each of these fails at least one check today). This list may only
 # shrink: the test below fails when an entry passes, so that it is removed.
@@ -44,52 +41,6 @@ NOT_YET: set[str] = {
     "fgkin.kernels.factor_energy", "fgkin.kernels.factor_to_var", "fgkin.kernels.flood_parallel",
     "fgkin.kernels.var_to_factor", "fgkin_robots.mtrnn.kernels.backward", "fgkin_robots.mtrnn.kernels.forward",
 }
-
-
-def _public_modules() -> list[str]:
-    out = []
-    for pkg in (fgkin, fgkin_robots):
-        out.append(pkg.__name__)
-        for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
-            if not any(part.startswith("_") for part in m.name.split(".")):
-                out.append(m.name)
-    return out
-
-
-def _is_kernel(obj) -> bool:
-    return inspect.isfunction(getattr(obj, "py_func", None))
-
-
-def public_api() -> dict[str, object]:
-    """Dotted name (where the object is defined) -> function, numba kernel, class or method."""
-    seen: dict[str, object] = {}
-    for name in _public_modules():
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as e:          # an optional dependency (mujoco, torch, dask, ...)
-            if e.name and e.name.split(".")[0] in ("fgkin", "fgkin_robots"):
-                raise
-            continue
-        if name in ("fgkin", "fgkin_robots"):
-            objs = [getattr(mod, n) for n in mod.__all__]
-        else:
-            objs = [o for n, o in vars(mod).items() if not n.startswith("_")
-                    and (inspect.isfunction(o) or inspect.isclass(o) or _is_kernel(o))
-                    and getattr(getattr(o, "py_func", o), "__module__", None) == name]
-        for o in objs:
-            if _is_kernel(o):                      # a numba dispatcher: the Python function it compiles
-                seen.setdefault(f"{o.py_func.__module__}.{o.py_func.__qualname__}", o)
-                continue
-            if not (inspect.isfunction(o) or inspect.isclass(o)):
-                continue                           # constants
-            key = f"{o.__module__}.{o.__qualname__}"
-            seen.setdefault(key, o)
-            if inspect.isclass(o):
-                for mn, mo in vars(o).items():
-                    f = mo.__func__ if isinstance(mo, (classmethod, staticmethod)) else mo
-                    if not mn.startswith("_") and inspect.isfunction(f):
-                        seen.setdefault(f"{key}.{mn}", f)
-    return dict(sorted(seen.items()))
 
 
 def problems(name: str, obj) -> list[str]:
