@@ -161,6 +161,12 @@ def _check_api_listed(app, env):
     listing = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(listing)
     documented = set(env.get_domain("py").objects)
+    for module in listing.public_modules():      # a re-exported function is documented under its exporter
+        mod = sys.modules.get(module)
+        for short in getattr(mod, "__all__", ()):
+            obj = getattr(getattr(mod, short, None), "py_func", getattr(mod, short, None))
+            if f"{module}.{short}" in documented and hasattr(obj, "__qualname__"):
+                documented.add(f"{obj.__module__}.{obj.__qualname__}")
     missing = [name for name in listing.public_api() if name not in documented]
     if missing:
         sphinx_logging.getLogger(__name__).warning(
