@@ -64,6 +64,13 @@ def cpd_table(child: str, parents: Sequence[str], table: ArrayLike, cards: dict,
         Wrong shape (naming the axis and the variable expected there), negative,
         NaN or infinite entries, or a column whose sum is off by more than ``tol``
         (naming the parent configuration and its sum).
+
+    Examples
+    --------
+    >>> from fgkin import cpd_table
+    >>> cpd_table("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]], {"wet": 2, "rain": 2})   # columns sum to 1
+    array([[0.9, 0.2],
+           [0.1, 0.8]])
     """
     parents = tuple(parents)
     for v in (child,) + parents:

@@ -144,6 +144,14 @@ def chain_inference(prior: ArrayLike, transitions: ArrayLike, likelihoods: Array
         ``filtered`` P(x_t | y_1..t), ``backward`` (normalised) P(y_t+1..T | x_t),
         ``smoothed`` P(x_t | y_1..T) and ``log_likelihood`` log P(y_1..T)
         (the log of the chain's partition function under the evidence).
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> res = fgkin.chain_inference([0.5, 0.5], [[0.9, 0.1], [0.1, 0.9]],
+    ...                             [[1.0, 1.0], [0.2, 0.8], [1.0, 1.0]])   # step 1 observed, soft
+    >>> res.smoothed.shape, float(res.smoothed[0, 1].round(3))
+    ((3, 2), 0.74)
     """
     prior = np.ascontiguousarray(prior, dtype=np.float64)
     L = np.asarray(likelihoods, dtype=np.float64)

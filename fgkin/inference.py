@@ -707,6 +707,17 @@ def infer(graph: FactorGraph, evidence: Mapping | pd.DataFrame | None = None, *,
         The graph has no variables.
     TableSizeError
         ``method="exact"`` and a clique exceeds ``max_cells``.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> rain, wet = fgkin.Variable("rain", 2, ["no", "yes"]), fgkin.Variable("wet", 2, ["dry", "wet"])
+    >>> g = fgkin.FactorGraph([rain, wet])
+    >>> _ = g.add_factor(["rain"], [0.8, 0.2])
+    >>> _ = g.add_factor(["rain", "wet"], [[0.9, 0.1], [0.2, 0.8]])
+    >>> res = fgkin.infer(g, {"wet": "wet"})
+    >>> res.marginals["rain"].round(4), res.method, res.exact
+    (array([0.3333, 0.6667]), 'bp', True)
     """
     from .errors import ModelError
 

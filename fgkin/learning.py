@@ -373,6 +373,14 @@ def learn_factor(variables: Sequence[Variable], data: Data, *, child: str | Sequ
         A missing column, a NaN, infinite or out-of-range value, a state
         that is not an integer or label of the variable (the message names
         the column and row), or bad weights.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> a, b = fgkin.Variable("a", 2), fgkin.Variable("b", 2)
+    >>> fgkin.learn_factor([a, b], {"a": [0, 0, 1, 1], "b": [0, 1, 1, 1]}, child="b").values   # P(b | a)
+    array([[0.5, 0.5],
+           [0. , 1. ]])
     """
     variables = _variable_list(variables, "learn_factor")
     counts = count_table(variables, data, weights, dropna=dropna)

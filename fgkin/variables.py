@@ -59,6 +59,12 @@ class Variable:
         The name is not a non-empty string, the cardinality is not a positive
         integer (NaN, infinity, None, a bool or a fraction), or the labels are
         not one distinct string per state.
+
+    Examples
+    --------
+    >>> v = Variable("rain", 2, ["no", "yes"])
+    >>> v.state_index("yes"), v.labels
+    (1, ['no', 'yes'])
     """
 
     def __init__(self, name: str, cardinality: int, labels: Sequence[str] | None = None):
@@ -170,6 +176,15 @@ class PopulationCode(Variable):
     ModelError
         A name, number of neurons, range, tail, width factor, centres or
         widths that are not valid (non-finite, out of range, wrong type).
+
+    Examples
+    --------
+    >>> code = PopulationCode("x", 0.0, 1.0, 5)      # 5 neurons on [0, 1]
+    >>> p = code.encode([0.3])
+    >>> p.round(3)
+    array([[0.202, 0.407, 0.301, 0.082, 0.008]])
+    >>> code.decode(p).round(3)
+    array([0.3])
     """
 
     def __init__(
