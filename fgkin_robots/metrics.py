@@ -19,6 +19,12 @@ def nrmse(true: ArrayLike, pred: ArrayLike) -> np.ndarray | float:
     Returns
     -------
     ndarray of shape (D,) (or a float)
+
+    Examples
+    --------
+    >>> from fgkin_robots import nrmse
+    >>> nrmse([[0.0], [1.0], [2.0]], [[0.0], [1.0], [2.2]]).round(4)   # RMSE 0.115 over a range of 2
+    array([0.0577])
     """
     t = np.asarray(true, dtype=float)
     p = np.asarray(pred, dtype=float)

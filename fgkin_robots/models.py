@@ -109,6 +109,15 @@ class StarModel(KinematicsEstimator):
     inputs_, outputs_ : the column names used.
     width_factor_ : float, the input width used.
     validation_nrmse_ : dict width -> mean validation NRMSE in % (only when choosing).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots import StarModel
+    >>> X = np.random.default_rng(0).uniform(0, 1, (2000, 1))
+    >>> m = StarModel(n_states=15).fit(X, np.sin(3 * X[:, 0]))
+    >>> bool(abs(m.predict([[0.5]])[0] - np.sin(1.5)) < 0.05)
+    True
     """
 
     def __init__(self, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
@@ -656,6 +665,18 @@ class ArmIK(KinematicsEstimator):
     model_ : the fitted decoupled or Markov model (None for ``"full"``).
     forward_ : :class:`ArmFK`, the learned forward model (only with ``refine``).
     codes_ : dict name -> code (``"full"``); ``prior_``, ``tables_`` its grid prior and tables.
+
+    Examples
+    --------
+    >>> from fgkin_robots import ArmIK, PlanarArm, nrmse
+    >>> arm = PlanarArm()
+    >>> ik = ArmIK(n_states=10, structure="decoupled").fit(arm.babble(5000, seed=0))
+    >>> q = arm.babble(3, seed=1)
+    >>> joints = ik.predict(q[list(arm.pose)])            # DataFrame in, DataFrame out
+    >>> list(joints.columns)
+    ['theta1', 'theta2', 'theta3']
+    >>> bool((nrmse(q[list(arm.joints)].to_numpy(), joints.to_numpy()) < 0.2).all())
+    True
     """
 
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
@@ -933,6 +954,15 @@ class KNNRegressor(KinematicsEstimator):
         Seed of that split.
     strict : bool
         Raise on a query beyond the training range instead of a NaN row.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots import KNNRegressor
+    >>> X = np.random.default_rng(0).uniform(0, 1, (2000, 1))
+    >>> knn = KNNRegressor().fit(X, np.sin(3 * X[:, 0]))
+    >>> bool(abs(knn.predict([[0.5]])[0] - np.sin(1.5)) < 0.01)
+    True
     """
 
     def __init__(self, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
