@@ -232,7 +232,7 @@ class EM:
     """
 
     def __init__(self, graph: FactorGraph, groups: Sequence[SharedGroup] | None = None, *, method: str = "exact",
-                 max_iter: int = 100, tol: float = 1e-9, progress: bool = False, inference_kw=None):
+                 max_iter: int = 100, tol: float = 1e-9, progress: bool = False, inference_kw: dict | None = None):
         self.graph = graph
         self.groups = groups
         self.method = method

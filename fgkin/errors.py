@@ -6,6 +6,8 @@ offending variable, factor, column, file or line in its message.
 
 from __future__ import annotations
 
+import os
+
 __all__ = [
     "FgkinError",
     "ModelError",
@@ -51,7 +53,7 @@ class FileFormatError(FgkinError, ValueError):
         What is wrong.
     """
 
-    def __init__(self, path, line, problem):
+    def __init__(self, path: str | os.PathLike, line: int | None, problem: str):
         self.path = str(path)
         self.line = line
         self.problem = problem

@@ -63,7 +63,7 @@ class Marginals(Mapping):
 
     __slots__ = ("_beliefs", "_index")
 
-    def __init__(self, beliefs, index):
+    def __init__(self, beliefs: np.ndarray, index: dict[str, tuple[int, int]]):
         beliefs.setflags(write=False)
         self._beliefs = beliefs
         self._index = index
