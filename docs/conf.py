@@ -83,6 +83,9 @@ def _tutorials():
             shutil.copyfile(done, out / done.name)
         else:
             nb = jupytext.read(src)
+            # a script without a jupytext header has no language: name it, so that its cells are highlighted
+            nb.metadata.setdefault("kernelspec", {"display_name": "Python 3", "language": "python", "name": "python3"})
+            nb.metadata.setdefault("language_info", {"name": "python"})
             nb.cells.insert(1, nbformat.v4.new_markdown_cell(
                 "*(Shown without outputs: run `python -m pytest tests/test_notebooks.py` before building the "
                 "documentation to include them.)*"))
@@ -128,7 +131,6 @@ _gallery()
 # Known docstring problems in modules whose full docstring pass is still to come: (object, message) pairs
 # whose warnings are let through; every other warning fails the build. Remove an entry once it is fixed.
 KNOWN_WARNINGS = [
-    ("fgkin_robots.trajectory.follow_path", "Inline literal start-string without end-string"),
     # re-exported from fgkin_robots, documented in both places
     ("fgkin_robots._estimator.OutOfRangeWarning", "duplicate object description"),
 ]
@@ -148,9 +150,33 @@ class _KnownWarnings:
         return not any(obj in text and msg in text for obj, msg in KNOWN_WARNINGS)
 
 
+def _check_api_listed(app, env):
+    """Every public callable (``tests/api_listing.py``, the list the docstring test checks) must appear in
+    the API reference: a warning (an error under -W) names each one that does not."""
+    import importlib.util
+
+    from sphinx.util import logging as sphinx_logging
+
+    spec = importlib.util.spec_from_file_location("_fgkin_api_listing", ROOT / "tests" / "api_listing.py")
+    listing = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(listing)
+    documented = set(env.get_domain("py").objects)
+    for module in listing.public_modules():      # a re-exported function is documented under its exporter
+        mod = sys.modules.get(module)
+        for short in getattr(mod, "__all__", ()):
+            obj = getattr(getattr(mod, short, None), "py_func", getattr(mod, short, None))
+            if f"{module}.{short}" in documented and hasattr(obj, "__qualname__"):
+                documented.add(f"{obj.__module__}.{obj.__qualname__}")
+    missing = [name for name in listing.public_api() if name not in documented]
+    if missing:
+        sphinx_logging.getLogger(__name__).warning(
+            "%d public callables are not in the API reference: %s", len(missing), ", ".join(missing))
+
+
 def setup(app):
     import logging
 
     app.connect("autodoc-skip-member", _skip_foreign)
+    app.connect("env-check-consistency", _check_api_listed)
     for handler in logging.getLogger("sphinx").handlers:
         handler.filters.insert(0, _KnownWarnings())

@@ -31,15 +31,43 @@ MAX_WIDTH = 64
 
 
 def block_width(cg, B, n_threads):
-    """Evidence sets per block for a batch of B on compiled graph cg: wide enough
-    to amortise each update, narrow enough for one block's messages to stay in
-    cache and for every thread to get a block; 0 when blocks would be too narrow."""
+    """Evidence sets per block for a batch.
+
+    Wide enough to amortise each update, narrow enough for one block's
+    messages to stay in cache and for every thread to get a block.
+
+    Parameters
+    ----------
+    cg : CompiledGraph
+        The compiled graph.
+    B : int
+        Evidence sets in the batch.
+    n_threads : int
+        Threads available.
+
+    Returns
+    -------
+    int
+        The block width, or 0 when blocks would be too narrow (< 8).
+    """
     w = min(MAX_WIDTH, BLOCK_ENTRIES // (2 * max(1, cg.n_msg)), -(-B // max(1, n_threads)))
     return w if w >= 8 else 0
 
 
 def eligible(cg):
-    """True when every factor is pairwise (or unary) or has at most DENSE_CELLS cells."""
+    """Whether the batch-major kernels apply to a graph.
+
+    Parameters
+    ----------
+    cg : CompiledGraph
+        The compiled graph.
+
+    Returns
+    -------
+    bool
+        True when every factor is pairwise (or unary) or has at most
+        :data:`DENSE_CELLS` cells.
+    """
     arity = np.diff(cg.fac_edge_ptr)
     cells = np.diff(cg.fac_tab_off)
     return bool(np.all((arity <= 2) | (cells <= DENSE_CELLS)))
@@ -219,10 +247,35 @@ def _block(evidence, b0, W, plan, n_up, maxprod, want_logz, tree_roots, G, max_a
 
 @njit(**PJIT)
 def bp_tree_blocks(evidence, width, plan, n_up, maxprod, want_logz, tree_roots, G, max_arity, beliefs, log_z, bad):
-    """Two-pass tree BP for B evidence sets (rows of ``evidence``), ``width`` at a
-    time, blocks in parallel. Writes beliefs (B, n_states), log Z (B,) (NaN
-    unless ``want_logz``) and, per set, the first variable whose belief is all
-    zero (-1 if none)."""
+    """Two-pass tree BP for B evidence sets, ``width`` at a time, blocks in parallel.
+
+    Parameters
+    ----------
+    evidence : ndarray of float64, shape (B, n_states)
+        One likelihood row per evidence set.
+    width : int
+        Sets per block (:func:`block_width`).
+    plan : ndarray of int64, shape (2, U)
+        The tree schedule (kind, edge), upward half first.
+    n_up : int
+        Length of the upward half.
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z.
+    tree_roots : ndarray of int64
+        One root variable per component.
+    G : GraphArrays
+        The compiled graph's arrays.
+    max_arity : int
+        Largest factor arity.
+    beliefs : ndarray of float64, shape (B, n_states)
+        Output: normalised beliefs.
+    log_z : ndarray of float64, shape (B,)
+        Output: log Z (NaN unless ``want_logz``).
+    bad : ndarray of int64, shape (B,)
+        Output: per set, the first variable whose belief is all zero (-1 if none).
+    """
     B = evidence.shape[0]
     n_blocks = (B + width - 1) // width
     for c in prange(n_blocks):

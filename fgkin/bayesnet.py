@@ -23,20 +23,22 @@ off by up to about 1e-7.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from ._typing import ArrayLike
 from .errors import ModelError
 from .factors import Factor
 from .graph import FactorGraph
+from .variables import Variable
 
 __all__ = ["BayesianNetwork", "cpd_table", "CPD_TOL"]
 
 CPD_TOL = 1e-6
 
 
-def cpd_table(child: str, parents: Sequence[str], table, cards: dict, tol: float = CPD_TOL) -> np.ndarray:
+def cpd_table(child: str, parents: Sequence[str], table: ArrayLike, cards: dict, tol: float = CPD_TOL) -> np.ndarray:
     """Check and normalise a CPD; return it as an array of shape ``(K_child, K_p1, ..., K_pn)``.
 
     Parameters
@@ -62,6 +64,13 @@ def cpd_table(child: str, parents: Sequence[str], table, cards: dict, tol: float
         Wrong shape (naming the axis and the variable expected there), negative,
         NaN or infinite entries, or a column whose sum is off by more than ``tol``
         (naming the parent configuration and its sum).
+
+    Examples
+    --------
+    >>> from fgkin import cpd_table
+    >>> cpd_table("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]], {"wet": 2, "rain": 2})   # columns sum to 1
+    array([[0.9, 0.2],
+           [0.1, 0.8]])
     """
     parents = tuple(parents)
     for v in (child,) + parents:
@@ -114,22 +123,48 @@ class BayesianNetwork(FactorGraph):
     or read one with :func:`fgkin.read_bif`. Use it wherever a
     :class:`~fgkin.FactorGraph` is accepted.
 
+    Parameters
+    ----------
+    variables : iterable of Variable, optional
+        Discrete variables to add (their CPDs follow with :meth:`add_cpd`).
+    tol : float
+        How far a CPD column's sum may be from 1 before the table is refused
+        (:func:`cpd_table`); within it, columns are renormalised.
+
+    Raises
+    ------
+    ModelError
+        A duplicate variable name.
+
     Examples
     --------
     >>> bn = BayesianNetwork()
     >>> _ = bn.add_variable("rain", 2, ["no", "yes"]), bn.add_variable("wet", 2, ["dry", "wet"])
     >>> _ = bn.add_cpd("rain", [], [0.8, 0.2])
     >>> _ = bn.add_cpd("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]])   # columns: rain = no, yes
+    >>> bn.topological_order(), bn.check().is_complete
+    (['rain', 'wet'], True)
     """
 
-    def __init__(self, variables=(), tol: float = CPD_TOL):
+    def __init__(self, variables: Iterable[Variable] = (), tol: float = CPD_TOL):
         super().__init__(variables)
         self.tol = float(tol)
         self.parents: dict[str, tuple] = {}
         self._cpd_index: dict[str, int] = {}
 
-    def add_cpd(self, child: str, parents: Sequence[str], table, name: str | None = None) -> Factor:
+    def add_cpd(self, child: str, parents: Sequence[str], table: ArrayLike, name: str | None = None) -> Factor:
         """Add the CPD P(child | parents) (see the module docstring for the layout).
+
+        Parameters
+        ----------
+        child : str
+            The variable the CPD is for (it must have no CPD yet).
+        parents : sequence of str
+            Its parents (variables of the network; no cycle may result).
+        table : array_like of shape (K_child, K_p1, ..., K_pn)
+            Column ``[:, j1, ..., jn]`` is P(child | parents = j1, ..., jn).
+        name : str, optional
+            Name of the factor (default ``P(child)``).
 
         Returns
         -------
@@ -154,26 +189,82 @@ class BayesianNetwork(FactorGraph):
         self._cpd_index[child] = len(self.factors) - 1
         return f
 
-    def add_factor(self, factor, values=None, name=None):
-        """Not for networks: a plain factor would break the directed structure (use :meth:`add_cpd`)."""
+    def add_factor(self, factor: Factor | Sequence[str], values: ArrayLike | None = None,
+                   name: str | None = None) -> Factor:
+        """Refused: a plain factor would break the directed structure (use :meth:`add_cpd`).
+
+        Parameters
+        ----------
+        factor : Factor or sequence of str
+            Ignored.
+        values : array_like, optional
+            Ignored.
+        name : str, optional
+            Ignored.
+
+        Raises
+        ------
+        ModelError
+            Always.
+        """
         raise ModelError("a BayesianNetwork takes CPDs only: use add_cpd(child, parents, table), "
                          "or FactorGraph for undirected factors")
 
-    def set_factor_values(self, index: int, values) -> None:
-        """Replace CPD ``index``'s table (same shape), checked and normalised like :meth:`add_cpd`."""
+    def set_factor_values(self, index: int, values: ArrayLike) -> None:
+        """Replace a CPD's table (same shape), checked and normalised like :meth:`add_cpd`.
+
+        Parameters
+        ----------
+        index : int
+            Position of the CPD in :attr:`factors`.
+        values : array_like
+            The new table, of the CPD's shape.
+
+        Raises
+        ------
+        ModelError
+            A table :func:`cpd_table` refuses, or of another shape.
+        """
         f = self.factors[index]
         cards = {n: v.cardinality for n, v in self.variables.items()}
         t = cpd_table(f.variables[0], f.variables[1:], values, cards, self.tol)
         super().set_factor_values(index, t)
 
     def cpd(self, child: str) -> Factor:
-        """The CPD factor of ``child`` (variables ``(child, *parents)``)."""
+        """The CPD of a variable.
+
+        Parameters
+        ----------
+        child : str
+            A variable of the network.
+
+        Returns
+        -------
+        Factor
+            Over ``(child, *parents)``.
+
+        Raises
+        ------
+        ModelError
+            The variable has no CPD.
+        """
         if child not in self._cpd_index:
             raise ModelError(f"variable {child!r} has no CPD")
         return self.factors[self._cpd_index[child]]
 
-    def ancestors(self, names) -> set:
-        """The given variables and all their ancestors."""
+    def ancestors(self, names: Iterable[str]) -> set:
+        """The given variables and all their ancestors.
+
+        Parameters
+        ----------
+        names : iterable of str
+            Variables of the network.
+
+        Returns
+        -------
+        set of str
+            ``names`` and every variable with a directed path to one of them.
+        """
         out, stack = set(), list(names)
         while stack:
             v = stack.pop()
@@ -183,7 +274,13 @@ class BayesianNetwork(FactorGraph):
         return out
 
     def topological_order(self) -> list:
-        """Variables, parents before children."""
+        """The variables, parents before children.
+
+        Returns
+        -------
+        list of str
+            Every variable once, each after all of its parents.
+        """
         done, order = set(), []
         for v in self.variables:
             stack = [(v, False)]
@@ -200,7 +297,18 @@ class BayesianNetwork(FactorGraph):
         return order
 
     def check(self) -> BayesianNetwork:
-        """Raise :class:`ModelError` unless every variable has a CPD; return self."""
+        """Check that every variable has a CPD.
+
+        Returns
+        -------
+        BayesianNetwork
+            This network.
+
+        Raises
+        ------
+        ModelError
+            Naming (up to ten of) the variables without a CPD.
+        """
         missing = [v for v in self.variables if v not in self._cpd_index]
         if missing:
             raise ModelError(f"variables without a CPD: {missing[:10]}{' ...' if len(missing) > 10 else ''}")
@@ -211,7 +319,7 @@ class BayesianNetwork(FactorGraph):
         """True when every variable has its CPD and the network holds nothing else."""
         return len(self._cpd_index) == len(self.variables) == len(self.factors)
 
-    def sample(self, n: int, rng=None) -> np.ndarray:
+    def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Forward (ancestral) samples.
 
         Parameters
@@ -239,6 +347,13 @@ class BayesianNetwork(FactorGraph):
         return out
 
     def copy(self) -> BayesianNetwork:
+        """A network with the same variables and copies of the CPDs.
+
+        Returns
+        -------
+        BayesianNetwork
+            The copy; changing its tables leaves this network as it is.
+        """
         bn = BayesianNetwork(self.variables.values(), self.tol)
         for v, i in self._cpd_index.items():
             bn.add_cpd(v, self.parents[v], self.factors[i].values.copy(), self.factors[i].name)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._typing import PathLike
 from .bayesnet import CPD_TOL, BayesianNetwork
 from .errors import FileFormatError, ModelError
 from .io import write_bytes_atomic
@@ -99,7 +100,7 @@ _TYPE = re.compile(r"type\s+discrete\s*\[\s*([^\]]*?)\s*\]\s*\{([^}]*)\}\s*;")
 _HEAD = re.compile(r"\(\s*([^|)]*?)\s*(?:\|\s*([^)]*?)\s*)?\)\s*$", re.DOTALL)
 
 
-def read_bif(path, tol: float = CPD_TOL) -> BayesianNetwork:
+def read_bif(path: PathLike, tol: float = CPD_TOL) -> BayesianNetwork:
     """Read a BIF file (optionally gzip-compressed) into a :class:`~fgkin.BayesianNetwork`.
 
     Parameters
@@ -259,19 +260,20 @@ def _format(x):
     return repr(float(x))
 
 
-def write_bif(bn, path, name: str | None = None) -> None:
+def write_bif(bn: BayesianNetwork, path: PathLike, name: str | None = None) -> None:
     """Write a Bayesian network as BIF (gzip-compressed if ``path`` ends in ``.gz``), atomically.
 
     Parameters
     ----------
     bn : BayesianNetwork
+        A complete network (every variable has a CPD). Values are written
+        with 17 significant digits (``repr``), so reading the file back
+        gives every table exactly. Variables without labels get ``s0, s1,
+        ...``.
     path : str or Path
+        The file; written atomically.
     name : str, optional
         Network name (default ``bn.name`` or ``unknown``).
-
-    Values are written with 17 significant digits (``repr``), so reading the
-    file back gives every table exactly. Variables without labels get
-    ``s0, s1, ...``.
 
     Raises
     ------
@@ -279,6 +281,8 @@ def write_bif(bn, path, name: str | None = None) -> None:
         If ``bn`` is not a complete :class:`~fgkin.BayesianNetwork`, or a name
         or label cannot be written in BIF (it contains ``, ; ( ) { } |``, a line
         break, or leading or trailing spaces; variable names also no spaces).
+    FileFormatError
+        The file cannot be written (an existing file is left as it was).
     """
     if not isinstance(bn, BayesianNetwork):
         raise ModelError(f"write_bif needs a BayesianNetwork, got {type(bn).__name__}")

@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._numba import JIT, PJIT
+from ._typing import ArrayLike
 from .errors import EvidenceError, ModelError
 
 __all__ = ["Chain", "ChainResult", "chain_inference"]
@@ -103,7 +104,19 @@ def _chain_one(b, prior, trans, shared, lik, filt, back, smooth, loglik, bad):
 
 @dataclass
 class ChainResult:
-    """Answers of :func:`chain_inference`, each of shape (B, T, K) (log_likelihood (B,))."""
+    """What :func:`chain_inference` returns (B queries, T steps, K states).
+
+    Attributes
+    ----------
+    filtered : ndarray of shape (B, T, K)
+        P(x_t | observations up to t), each row normalised.
+    backward : ndarray of shape (B, T, K)
+        The backward messages, each row normalised.
+    smoothed : ndarray of shape (B, T, K)
+        P(x_t | all observations), each row normalised.
+    log_likelihood : ndarray of shape (B,)
+        Log of the total evidence of each query.
+    """
 
     filtered: np.ndarray
     backward: np.ndarray
@@ -210,7 +223,7 @@ class Chain:
         return ChainResult(filt, back, smooth, ll)
 
 
-def chain_inference(prior, transitions, likelihoods) -> ChainResult:
+def chain_inference(prior: ArrayLike, transitions: ArrayLike, likelihoods: ArrayLike) -> ChainResult:
     """Forward filtering, backward pass and smoothing on a chain, batched.
 
     Parameters
@@ -242,6 +255,14 @@ def chain_inference(prior, transitions, likelihoods) -> ChainResult:
     See Also
     --------
     Chain : the same with the tables checked once, for many inferences on one chain.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> res = fgkin.chain_inference([0.5, 0.5], [[0.9, 0.1], [0.1, 0.9]],
+    ...                             [[1.0, 1.0], [0.2, 0.8], [1.0, 1.0]])   # step 1 observed, soft
+    >>> res.smoothed.shape, float(res.smoothed[0, 1].round(3))
+    ((3, 2), 0.74)
     """
     L = np.asarray(likelihoods, dtype=np.float64)
     if L.ndim not in (2, 3):

@@ -6,6 +6,8 @@ offending variable, factor, column, file or line in its message.
 
 from __future__ import annotations
 
+import os
+
 __all__ = [
     "FgkinError",
     "ModelError",
@@ -37,10 +39,21 @@ class EvidenceError(FgkinError, ValueError):
 
 
 class FileFormatError(FgkinError, ValueError):
-    """A model, evidence or data file is malformed; the message gives the
-    file, the line and the problem."""
+    """A model, evidence or data file is malformed, or cannot be written.
 
-    def __init__(self, path, line, problem):
+    The message gives the file, the line and the problem.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+    line : int or None
+        The line (1-based), or None when the problem is not on one line.
+    problem : str
+        What is wrong.
+    """
+
+    def __init__(self, path: str | os.PathLike, line: int | None, problem: str):
         self.path = str(path)
         self.line = line
         self.problem = problem

@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 import numbers
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numba
 import numpy as np
@@ -22,6 +22,11 @@ from . import batch_major, kernels, logbp, pair_tree
 from .errors import EvidenceError, ModelError, ParameterError, TableSizeError
 from .evidence import evidence_matrix, resolve_name
 from .exact import DEFAULT_MAX_CELLS, EliminationTree, exact_sum
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .graph import FactorGraph
 
 __all__ = ["infer", "infer_bp", "infer_exact", "choose_method", "run_bp", "InferenceResult", "Marginals",
            "ConvergenceWarning", "ApproximationWarning"]
@@ -40,19 +45,25 @@ class ApproximationWarning(UserWarning):
 
 
 class Marginals(Mapping):
-    """Read-only mapping variable name -> marginal, slicing one flat belief
-    array on access (building a dict of views for every variable of a long
-    chain costs more than the inference itself).
+    """Read-only mapping variable name -> marginal.
 
-    ``beliefs`` is (B, n_states) or (n_states,) and is made read-only (so are
-    the arrays handed out); ``index`` maps each exposed name to its
-    (start, stop) columns. Integer keys find variables named by their
-    decimal string (graphs read from .fg/.uai files).
+    Slices one flat belief array on access (building a dict of views for
+    every variable of a long chain costs more than the inference itself).
+    Integer keys find variables named by their decimal string (graphs read
+    from .fg/.uai files). Built by :func:`infer`.
+
+    Parameters
+    ----------
+    beliefs : ndarray of shape (B, n_states) or (n_states,)
+        The normalised beliefs of all variables side by side; made
+        read-only (so are the arrays handed out).
+    index : dict of str to (int, int)
+        Each exposed variable name -> its (start, stop) columns.
     """
 
     __slots__ = ("_beliefs", "_index")
 
-    def __init__(self, beliefs, index):
+    def __init__(self, beliefs: np.ndarray, index: dict[str, tuple[int, int]]):
         beliefs.setflags(write=False)
         self._beliefs = beliefs
         self._index = index
@@ -114,6 +125,9 @@ class InferenceResult:
         With ``infer(..., factor_beliefs=True)`` (sum mode): each factor's
         normalised joint posterior, in factor order, of the table's shape
         (with a leading batch axis for batched queries).
+    variables : dict of str to Variable
+        The graph's variables (for state labels in :meth:`map_labels` and
+        :meth:`marginal_frame`).
     """
 
     marginals: Marginals
@@ -151,7 +165,7 @@ class InferenceResult:
             return {n: [self._label(n, int(s)) for s in st] for n, st in self.map_state.items()}
         return {n: self._label(n, int(s)) for n, s in self.map_state.items()}
 
-    def marginal_frame(self):
+    def marginal_frame(self) -> pd.DataFrame:
         """Marginals as a long pandas DataFrame.
 
         Returns
@@ -178,7 +192,23 @@ class InferenceResult:
 
 
 class BPOutput(NamedTuple):
-    """Raw per-query output of :func:`run_bp`, every array with a leading batch axis."""
+    """Raw per-query output of :func:`run_bp`, every array with a leading batch axis.
+
+    Attributes
+    ----------
+    beliefs : ndarray of shape (B, n_states)
+        Normalised beliefs of all variables side by side.
+    log_z : ndarray of shape (B,)
+        Log partition function (Bethe estimate on loopy graphs).
+    iterations : ndarray of shape (B,)
+        Sweeps run.
+    max_change : ndarray of shape (B,)
+        Largest message change in the last sweep.
+    converged : ndarray of bool, shape (B,)
+        Whether the tolerance was met.
+    factor_beliefs : ndarray of shape (B, n_table_cells) or None
+        Joint posteriors of the factors, flat (when asked for).
+    """
 
     beliefs: np.ndarray       # (B, n_states)
     log_z: np.ndarray         # (B,)
@@ -247,6 +277,13 @@ def choose_method(graph, max_cells: int = DEFAULT_MAX_CELLS):
     after scaling), else exact inference when its elimination fits under
     ``max_cells``, else BP: exact on a forest (in log space when a table's
     entries span more than float64's range), loopy and approximate otherwise.
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model.
+    max_cells : int
+        Largest clique table exact inference may build.
 
     Returns
     -------
@@ -332,14 +369,48 @@ def _run_log(graph, cg, ev, sched, roots, n_iter, tol, damping, maxprod, want_lo
 
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
            compute_log_z=True, query_idx=None, factor_beliefs=False, log_space=None) -> BPOutput:
-    """Run the BP kernels on a likelihood matrix ``ev`` (B, n_states); low-level, arguments unchecked.
+    """Run the BP kernels on a likelihood matrix; low-level, arguments unchecked.
 
-    With ``query_idx`` (variable indices) on a tree, only the beliefs of those
-    variables are valid: downward messages towards other variables are skipped.
     Graphs with a factor whose entries span more than float64's range
-    (``cg.lossy``) run in log space (:mod:`fgkin.logbp`), exact on forests;
-    ``log_space=True`` forces that path (tests), False forbids it.
-    Raises :class:`EvidenceError` for evidence of probability zero.
+    (``cg.lossy``) run in log space (:mod:`fgkin.logbp`), exact on forests.
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model (compiled on first use).
+    ev : ndarray of shape (B, n_states)
+        Likelihood matrix: one row per query over the flat states of all
+        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+    mode : {"sum", "max"}
+        Sum-product or max-product.
+    max_iter : int
+        Loopy-BP iteration cap.
+    tol : float
+        Tolerance on the largest message change.
+    damping : float
+        Weight of the old message, in [0, 1).
+    schedule : {"auto", "tree", "sequential", "flooding"}
+        Message schedule (see :func:`infer`).
+    compute_log_z : bool
+        Compute the (Bethe) log Z.
+    query_idx : sequence of int, optional
+        Variable indices whose beliefs are wanted (on trees the other
+        downward messages are skipped; their beliefs are not valid).
+    factor_beliefs : bool
+        Also compute each factor's joint posterior.
+    log_space : bool, optional
+        True forces the log-space kernels (tests), False forbids them; by
+        default they run when a table is lossy in probability space.
+
+    Returns
+    -------
+    BPOutput
+        Per-query arrays with a leading batch axis.
+
+    Raises
+    ------
+    EvidenceError
+        Evidence of probability zero.
     """
     cg = graph.compile()
     G = cg.arrays
@@ -428,10 +499,55 @@ def _split_factor_beliefs(graph, cg, flat):
 
 def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
              compute_log_z=True, query_idx=None, factor_beliefs=False, warn_stacklevel=2) -> InferenceResult:
-    """Belief propagation on a likelihood matrix ``ev`` (B, n_states) (see :func:`infer`).
+    """Belief propagation on a likelihood matrix (the BP engine of :func:`infer`).
 
-    Exact on forests (two-pass schedule); on graphs with cycles loopy BP,
-    which warns (:class:`ApproximationWarning`) that its answer is approximate.
+    Exact on forests (two-pass schedule, in log space where a table's
+    entries span more than float64's range); loopy BP on graphs with cycles
+    (:func:`infer` warns that its answer is approximate).
+
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model (compiled on first use).
+    ev : ndarray of shape (B, n_states)
+        Likelihood matrix: one row per query over the flat states of all
+        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+    batched : bool
+        Whether the result keeps the leading batch axis.
+    mode : {"sum", "max"}
+        Sum-product or max-product.
+    max_iter : int
+        Loopy-BP iteration cap.
+    tol : float
+        Tolerance on the largest message change.
+    damping : float
+        Weight of the old message, in [0, 1).
+    schedule : {"auto", "tree", "sequential", "flooding"}
+        Message schedule (see :func:`infer`).
+    compute_log_z : bool
+        Compute the (Bethe) log Z.
+    query_idx : sequence of int, optional
+        Variable indices whose beliefs are wanted (on trees the other
+        downward messages are skipped; their beliefs are not valid).
+    factor_beliefs : bool
+        Also compute each factor's joint posterior.
+    warn_stacklevel : int
+        ``stacklevel`` of the warnings (so they point at the user's call).
+
+    Returns
+    -------
+    InferenceResult
+        With ``method="bp"``; ``exact`` True on forests of representable tables.
+
+    Raises
+    ------
+    EvidenceError
+        Evidence of probability zero.
+
+    Warns
+    -----
+    ConvergenceWarning
+        Loopy BP did not converge, or produced NaN.
     """
     cg = graph.compile()
     out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping, schedule=schedule,
@@ -464,10 +580,37 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
 # ----------------------------------------------------------------------------- exact
 def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, query_idx=None,
                 factor_beliefs=False) -> InferenceResult:
-    """Exact inference on a min-fill elimination tree for a likelihood matrix ``ev`` (B, n_states).
+    """Exact inference on an elimination tree (the exact engine of :func:`infer`).
 
-    Raises :class:`TableSizeError` when a clique would exceed ``max_cells``
-    and :class:`EvidenceError` for evidence of probability zero.
+    Parameters
+    ----------
+    graph : FactorGraph
+        The model (compiled on first use).
+    ev : ndarray of shape (B, n_states)
+        Likelihood matrix: one row per query over the flat states of all
+        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+    batched : bool
+        Whether the result keeps the leading batch axis.
+    mode : {"sum", "max"}
+        Marginals or MAP.
+    max_cells : int
+        Largest clique table (and total of tables held at once) allowed.
+    query_idx : sequence of int, optional
+        Variable indices whose marginals are returned.
+    factor_beliefs : bool
+        Also return each factor's joint posterior.
+
+    Returns
+    -------
+    InferenceResult
+        With ``method="exact"`` and ``exact=True``.
+
+    Raises
+    ------
+    TableSizeError
+        A clique would exceed ``max_cells``, or the tables would not fit in memory.
+    EvidenceError
+        Evidence of probability zero.
     """
     cg = graph.compile()
     names = cg.var_names
@@ -537,10 +680,11 @@ def _unbatch(res):
 
 
 # ----------------------------------------------------------------------------- entry point
-def infer(graph, evidence=None, *, method: str = "auto", mode: str = "sum", max_iter: int = 1000,
+def infer(graph: FactorGraph, evidence: Mapping | pd.DataFrame | None = None, *, method: str = "auto",
+          mode: str = "sum", max_iter: int = 1000,
           tol: float = 1e-9, damping: float = 0.0, schedule: str = "auto",
           compute_log_z: bool = True, max_cells: int = DEFAULT_MAX_CELLS,
-          query=None, factor_beliefs: bool = False) -> InferenceResult:
+          query: str | Sequence[str] | None = None, factor_beliefs: bool = False) -> InferenceResult:
     """Marginals, log Z and MAP states of a factor graph under evidence.
 
     Parameters
@@ -600,6 +744,17 @@ def infer(graph, evidence=None, *, method: str = "auto", mode: str = "sum", max_
         The graph has no variables.
     TableSizeError
         ``method="exact"`` and a clique exceeds ``max_cells``.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> rain, wet = fgkin.Variable("rain", 2, ["no", "yes"]), fgkin.Variable("wet", 2, ["dry", "wet"])
+    >>> g = fgkin.FactorGraph([rain, wet])
+    >>> _ = g.add_factor(["rain"], [0.8, 0.2])
+    >>> _ = g.add_factor(["rain", "wet"], [[0.9, 0.1], [0.2, 0.8]])
+    >>> res = fgkin.infer(g, {"wet": "wet"})
+    >>> res.marginals["rain"].round(4), res.method, res.exact
+    (array([0.3333, 0.6667]), 'bp', True)
     """
     _check_options(method, mode, max_iter, tol, damping, schedule, max_cells)
     if not graph.variables:

@@ -6,20 +6,29 @@ Variables read from these files are named by their integer labels as strings
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, TYPE_CHECKING, TextIO
 
 import numpy as np
 
+from ._typing import PathLike
 from .errors import FileFormatError, ModelError
 from .factors import Factor
 from .graph import FactorGraph
 
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .inference import InferenceResult
+
 __all__ = ["DEFAULT_MAX_CELLS", "read_fg", "write_fg", "read_uai", "read_uai_evidence", "write_uai_result",
-           "read_uai_marginals", "write_text_atomic", "write_bytes_atomic",
+           "read_uai_marginals", "write_text_atomic", "write_bytes_atomic", "atomic_open",
            "check_output_path", "read_text", "parse_int", "parse_float"]
 
 
@@ -38,6 +47,22 @@ def parse_int(text: str):
 
     Stricter than :func:`int`, which also accepts ``"1_0"`` and non-ASCII
     digits (Arabic-Indic, full-width, ...).
+
+    Parameters
+    ----------
+    text : str
+        One token.
+
+    Returns
+    -------
+    int or None
+        The integer, or None if ``text`` is not one.
+
+    Examples
+    --------
+    >>> from fgkin.io import parse_int
+    >>> parse_int("-12"), parse_int("1_0"), parse_int("\u0661")
+    (-12, None, None)
     """
     if len(text) > 40 or not _INT.fullmatch(text):
         return None
@@ -49,6 +74,16 @@ def parse_float(text: str):
 
     Stricter than :func:`float`, which also accepts ``"1_0.5"``, ``"nan"``,
     ``"infinity"`` and non-ASCII digits.
+
+    Parameters
+    ----------
+    text : str
+        One token.
+
+    Returns
+    -------
+    float or None
+        The number, or None if ``text`` is not one.
     """
     if len(text) > 400 or not _FLOAT.fullmatch(text):
         return None
@@ -123,8 +158,26 @@ class _Budget:
 
 
 def read_text(path):
-    """``(Path, text)`` of a UTF-8 text file; :class:`FileFormatError` naming the
-    line of the first byte that is not UTF-8, or why the file cannot be read."""
+    """Read a UTF-8 text file strictly.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+
+    Returns
+    -------
+    path : Path
+        The file's path.
+    text : str
+        Its content, without a leading byte-order mark.
+
+    Raises
+    ------
+    FileFormatError
+        Naming the line of the first byte that is not UTF-8, or why the
+        file cannot be read.
+    """
     if not isinstance(path, (str, os.PathLike)):
         raise FileFormatError(repr(path), None, f"expected a file path, got {type(path).__name__}")
     path = Path(path)
@@ -142,8 +195,23 @@ def read_text(path):
 
 
 def check_output_path(path) -> Path:
-    """``path`` as a Path if a file can be written there (its folder exists and
-    it is not itself a folder), else a :class:`FileFormatError` saying why."""
+    """Check that a file can be written at a path.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write.
+
+    Returns
+    -------
+    Path
+        ``path``, if its folder exists and it is not itself a folder.
+
+    Raises
+    ------
+    FileFormatError
+        Saying why not (not a path, a folder, a missing folder).
+    """
     if not isinstance(path, (str, os.PathLike)):
         raise FileFormatError(repr(path), None, f"expected a file path, got {type(path).__name__}")
     path = Path(path)
@@ -156,31 +224,133 @@ def check_output_path(path) -> Path:
     return path
 
 
-def write_text_atomic(path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`write_bytes_atomic`."""
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write text (UTF-8) to a file atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write; its folder must exist.
+    text : str
+        The whole content, encoded as UTF-8.
+
+    Raises
+    ------
+    FileFormatError
+        The file cannot be written (see :func:`atomic_open`); an existing
+        file is left as it was.
+
+    See Also
+    --------
+    atomic_open, write_bytes_atomic
+    """
     write_bytes_atomic(path, text.encode("utf-8"))
 
 
-def write_bytes_atomic(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same folder,
-    flushed to disk, then renamed over ``path``. On any failure the temporary
-    file is removed, an existing ``path`` is left as it was, and a
-    :class:`FileFormatError` names the file and the reason."""
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write bytes to a file atomically (through :func:`atomic_open`).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write; its folder must exist.
+    data : bytes
+        The whole content.
+
+    Raises
+    ------
+    FileFormatError
+        The file cannot be written (missing folder, a folder, no permission,
+        full disk, ...); the message names the file and the reason. An
+        existing file is left as it was and no temporary file remains.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from fgkin.io import write_bytes_atomic
+    >>> path = os.path.join(tempfile.mkdtemp(), "x.bin")
+    >>> write_bytes_atomic(path, b"abc")
+    >>> open(path, "rb").read()
+    b'abc'
+    """
+    with atomic_open(path, "wb") as f:
+        f.write(data)
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "wb", *, encoding: str | None = None) -> Iterator[IO]:
+    """Open a file for writing so that it appears whole or not at all.
+
+    The ``with`` block writes to a temporary file in the target's folder
+    (created with the permissions of the file it replaces, else 0o644); when
+    the block ends normally the file is flushed to disk (``fsync``) and
+    renamed over ``path`` (``os.replace``). If the block or the writing
+    fails, the temporary file is removed and an existing ``path`` is left as
+    it was.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to write; its folder must exist.
+    mode : {"wb", "w"}
+        Binary or text.
+    encoding : str, optional
+        Text mode only (default UTF-8).
+
+    Yields
+    ------
+    file object
+        The open temporary file.
+
+    Raises
+    ------
+    FileFormatError
+        The file cannot be written (missing folder, a folder, no permission,
+        full disk, ...): an ``OSError`` while opening, writing, syncing or
+        renaming, reported with the file's name and the reason. Any other
+        exception raised inside the block propagates unchanged (after the
+        clean-up).
+    ValueError
+        ``mode`` is neither ``"wb"`` nor ``"w"``, or ``encoding`` is given
+        with ``"wb"``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from fgkin.io import atomic_open
+    >>> path = os.path.join(tempfile.mkdtemp(), "out.txt")
+    >>> with atomic_open(path, "w") as f:
+    ...     _ = f.write("all or nothing\\n")
+    >>> open(path).read()
+    'all or nothing\\n'
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_open: mode must be 'wb' or 'w', not {mode!r}")
+    if mode == "wb" and encoding is not None:
+        raise ValueError("atomic_open: encoding is for text mode ('w')")
     path = check_output_path(path)
-    folder = path.parent
+
+    def failed(exc):
+        return FileFormatError(path, None, f"cannot write: {getattr(exc, 'strerror', None) or exc}")
+
     tmp = None
     try:
-        mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
-        os.chmod(tmp, mode)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        tmp = None
-    except (OSError, ValueError) as exc:
-        raise FileFormatError(path, None, f"cannot write: {getattr(exc, 'strerror', None) or exc}") from None
+        try:
+            perm = path.stat().st_mode & 0o777 if path.exists() else 0o644
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            os.chmod(tmp, perm)
+            f = os.fdopen(fd, mode, **({"encoding": encoding or "utf-8"} if mode == "w" else {}))
+        except (OSError, ValueError) as exc:
+            raise failed(exc) from None
+        try:
+            with f:
+                yield f
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+            tmp = None
+        except OSError as exc:
+            raise failed(exc) from None
     finally:
         if tmp is not None:
             try:
@@ -189,7 +359,7 @@ def write_bytes_atomic(path, data: bytes) -> None:
                 pass
 
 
-def read_fg(path, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
+def read_fg(path: PathLike, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
     """Read a libDAI factor-graph file.
 
     Tables are stored with the first listed variable changing fastest; omitted
@@ -259,7 +429,7 @@ def _sorted_variables(g):
     return out
 
 
-def write_fg(graph: FactorGraph, path, *, name_map: bool = False) -> dict | None:
+def write_fg(graph: FactorGraph, path: PathLike, *, name_map: bool = False) -> dict | None:
     """Write a graph in libDAI ``.fg`` format (all entries, 17 significant digits).
 
     Parameters
@@ -332,7 +502,7 @@ def write_fg(graph: FactorGraph, path, *, name_map: bool = False) -> dict | None
     return labels if name_map else None
 
 
-def read_uai(path, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
+def read_uai(path: PathLike, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGraph:
     """Read a UAI 2014 model file (``MARKOV`` or ``BAYES``).
 
     Tables are in C order (last scope variable fastest). A function of arity
@@ -455,12 +625,19 @@ def _evidence_samples(path, graph=None):
     return samples
 
 
-def read_uai_evidence(path, graph: FactorGraph | None = None):
+def read_uai_evidence(path: PathLike, graph: FactorGraph | None = None) -> dict | pd.DataFrame:
     """Read a UAI evidence file.
 
     Accepts the UAI 2014 single-sample layout (``n v1 s1 v2 s2 ...``) and the
     older multi-sample layout (a sample count, then ``n v1 s1 ...`` per
     sample). States are checked against ``graph`` when given.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The evidence file.
+    graph : FactorGraph, optional
+        The model (from :func:`read_uai`), to check variables and states.
 
     Returns
     -------
@@ -486,10 +663,34 @@ def read_uai_evidence(path, graph: FactorGraph | None = None):
                         index=pd.RangeIndex(len(samples), name="sample"))
 
 
-def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str:
-    """Write (and return) a result in the UAI output format: ``MAR``, ``PR``
-    (log10 Z) or ``MAP``, variables in graph order. A path is written
-    atomically (:func:`write_text_atomic`); ``None`` only returns the text."""
+def write_uai_result(path_or_file: PathLike | TextIO | None, task: str, result: InferenceResult,
+                     graph: FactorGraph) -> str:
+    """Write (and return) a result in the UAI output format.
+
+    Parameters
+    ----------
+    path_or_file : str, path-like, text stream or None
+        A path (written atomically, :func:`write_text_atomic`), an open text
+        stream, or None to only return the text.
+    task : {"MAR", "PR", "MAP"}
+        Marginals, log10 Z, or the MAP state (case-insensitive).
+    result : InferenceResult
+        From :func:`fgkin.infer` (``mode="max"`` for MAP), unbatched.
+    graph : FactorGraph
+        The model; variables are written in its order.
+
+    Returns
+    -------
+    str
+        The text written.
+
+    Raises
+    ------
+    ModelError
+        An unknown task.
+    FileFormatError
+        The path cannot be written.
+    """
     task = str(task).upper()
     names = list(graph.variables)
     if task == "MAR":
@@ -512,9 +713,25 @@ def write_uai_result(path_or_file, task: str, result, graph: FactorGraph) -> str
     return body
 
 
-def read_uai_marginals(path) -> list:
-    """Read a UAI ``MAR`` result file (as :func:`write_uai_result` writes and the
-    UAI 2014 solutions ship): one probability vector per variable, in order."""
+def read_uai_marginals(path: PathLike) -> list[np.ndarray]:
+    """Read a UAI ``MAR`` result file (as :func:`write_uai_result` writes and the UAI 2014 solutions ship).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+
+    Returns
+    -------
+    list of ndarray
+        One probability vector per variable, in order.
+
+    Raises
+    ------
+    FileFormatError
+        Naming file and line: no ``MAR`` header, a malformed number, a
+        missing or extra token.
+    """
     path, text = read_text(path)
     tk = _Tokens(path, text, comments=False)
     t, ln = tk._next("the MAR header")

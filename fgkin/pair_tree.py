@@ -33,7 +33,25 @@ MAX_CHILDREN = 16
 
 
 class PairPlan(NamedTuple):
-    """Breadth-first walk of a pairwise forest (one typed argument for the kernel)."""
+    """Breadth-first walk of a pairwise forest (one typed argument for the kernel).
+
+    Attributes
+    ----------
+    order : ndarray of int64, shape (V,)
+        Variables, parents before children, component by component.
+    parent : ndarray of int64, shape (V,)
+        Parent variable, or -1 for roots.
+    ptab : ndarray of int64, shape (V,)
+        Offset in the tables of the pairwise factor to the parent.
+    child_first : ndarray of int64, shape (V,)
+        1 if the variable is axis 0 of that table, (K_v, K_parent).
+    ch_ptr, ch : ndarray of int64
+        CSR list of the children of each variable.
+    un_ptr, un_tab : ndarray of int64
+        CSR list of the table offsets of each variable's unary factors.
+    upo : ndarray of int64, shape (V + 1,)
+        Offsets of each variable's upward message (length K_parent).
+    """
 
     order: np.ndarray      # (V,) variables, parents before children, component by component
     parent: np.ndarray     # (V,) parent variable or -1 for roots
@@ -47,9 +65,19 @@ class PairPlan(NamedTuple):
 
 
 def plan(cg):
-    """A :class:`PairPlan` for compiled graph ``cg``, or None when the fast path
-    does not apply (cycles, a factor of arity > 2, a variable with more than
-    MAX_CHILDREN children)."""
+    """The fast pairwise-tree plan of a compiled graph.
+
+    Parameters
+    ----------
+    cg : CompiledGraph
+        The compiled graph.
+
+    Returns
+    -------
+    PairPlan or None
+        None when the fast path does not apply (cycles, a factor of arity
+        > 2, a variable with more than :data:`MAX_CHILDREN` children).
+    """
     if not cg.is_forest:
         return None
     arity = np.diff(cg.fac_edge_ptr)
@@ -196,12 +224,35 @@ def _local(ev, tables, P, v, lo, out):
 
 @njit(**JIT)
 def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz):
-    """Beliefs and log Z for one evidence vector ``ev`` (length n_states).
+    """Beliefs and log Z of a pairwise forest for one evidence vector.
 
-    Returns (log_z, bad, belief): ``bad`` is the first variable whose belief
-    is all zero (evidence of probability zero), or -1; log Z is NaN unless
-    ``want_logz``; ``belief`` (length n_states) is written over the upward
-    products (one array fewer to allocate and touch).
+    Parameters
+    ----------
+    ev : ndarray of float64, shape (n_states,)
+        Likelihood of every state of every variable.
+    P : PairPlan
+        From :func:`plan`.
+    var_off : ndarray of int64, shape (V + 1,)
+        Offsets of each variable's states.
+    tables : ndarray of float64
+        The compiled graph's flat tables.
+    log_scale : ndarray of float64, shape (F,)
+        Log of each table's scale.
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z.
+
+    Returns
+    -------
+    log_z : float
+        NaN unless ``want_logz``.
+    bad : int
+        The first variable whose belief is all zero (evidence of
+        probability zero), or -1.
+    belief : ndarray of float64, shape (n_states,)
+        Normalised beliefs, written over the upward products (one array
+        fewer to allocate and touch).
     """
     V = P.order.shape[0]
     S = var_off[V]

@@ -72,8 +72,6 @@ import inspect
 import io
 import json
 import math
-import os
-import tempfile
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -82,9 +80,11 @@ from pathlib import Path
 import numpy as np
 
 from ._save_mixin import SaveLoadMixin
+from ._typing import PathLike
 from .errors import FgkinError, FileFormatError
 from .factors import Factor
 from .graph import FactorGraph
+from .io import atomic_open
 from .variables import PopulationCode, Variable
 
 __all__ = ["save", "load", "SaveLoadMixin", "register_encoder", "register_class", "FORMAT_VERSION",
@@ -145,12 +145,24 @@ def register_encoder(tag: str, types, encode: Callable, decode: Callable) -> Non
     _BY_TAG[tag] = enc
 
 
-def register_class(cls: type) -> type:
-    """Allow a class defined outside ``fgkin`` / ``fgkin_robots`` to be saved and
-    loaded as an ``object`` node (its instance attributes saved one by one).
-    Returns ``cls``, so it can be used as a class decorator."""
-    _EXTRA_CLASSES[_class_path(cls)] = cls
-    return cls
+def register_class(klass: type) -> type:
+    """Allow a class defined outside ``fgkin`` / ``fgkin_robots`` to be saved and loaded.
+
+    Its instances are stored as ``object`` nodes (their instance attributes
+    saved one by one) and restored without calling ``__init__``.
+
+    Parameters
+    ----------
+    klass : type
+        The class.
+
+    Returns
+    -------
+    type
+        ``klass``, so that this can be used as a class decorator.
+    """
+    _EXTRA_CLASSES[_class_path(klass)] = klass
+    return klass
 
 
 def _class_path(cls) -> str:
@@ -580,7 +592,7 @@ def _register_builtins():
 _register_builtins()
 
 # ----------------------------------------------------------------- the API
-def save(obj, path) -> Path:
+def save(obj: object, path: PathLike) -> Path:
     """Save a factor graph, an estimator or any supported value to a file.
 
     Parameters
@@ -602,7 +614,10 @@ def save(obj, path) -> Path:
     ------
     UnsupportedTypeError
         An attribute has a type the format cannot store; the message names it
-        (for example ``ArmIK.model_.tree_``).
+        (for example ``ArmIK.model_.tree_``). Nothing is written.
+    FileFormatError
+        The file cannot be written (missing folder, no permission, full
+        disk, ...): the message names it; an existing file is left as it was.
 
     Examples
     --------
@@ -620,29 +635,17 @@ def save(obj, path) -> Path:
     from . import __version__
 
     path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-                w = _Writer(zf)
-                root = w.encode(obj, type(obj).__name__)
-                manifest = {"format": "fgkin", "format_version": list(FORMAT_VERSION), "fgkin_version": __version__,
-                            "root": root}
-                zf.writestr(MANIFEST, json.dumps(manifest, indent=1, allow_nan=False))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_open(path, "wb") as fh:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+            w = _Writer(zf)
+            root = w.encode(obj, type(obj).__name__)
+            manifest = {"format": "fgkin", "format_version": list(FORMAT_VERSION), "fgkin_version": __version__,
+                        "root": root}
+            zf.writestr(MANIFEST, json.dumps(manifest, indent=1, allow_nan=False))
     return path
 
 
-def load(path, expected: type | tuple | None = None):
+def load(path: PathLike, expected: type | tuple | None = None) -> object:
     """Load what :func:`save` wrote.
 
     Parameters

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ._typing import ArrayLike
 from .encoding import sparse_window_code
 from .errors import DataError, ModelError
 
@@ -58,6 +59,12 @@ class Variable:
         The name is not a non-empty string, the cardinality is not a positive
         integer (NaN, infinity, None, a bool or a fraction), or the labels are
         not one distinct string per state.
+
+    Examples
+    --------
+    >>> v = Variable("rain", 2, ["no", "yes"])
+    >>> v.state_index("yes"), v.labels
+    (1, ['no', 'yes'])
     """
 
     def __init__(self, name: str, cardinality: int, labels: Sequence[str] | None = None):
@@ -89,8 +96,18 @@ class Variable:
     def __repr__(self) -> str:
         return f"Variable({self.name!r}, {self.cardinality})"
 
-    def state_index(self, state) -> int:
+    def state_index(self, state: int | str) -> int:
         """Index of a state given as an integer or a label.
+
+        Parameters
+        ----------
+        state : int or str
+            A state index in ``0..K-1`` or one of the variable's labels.
+
+        Returns
+        -------
+        int
+            The state index.
 
         Raises
         ------
@@ -159,6 +176,15 @@ class PopulationCode(Variable):
     ModelError
         A name, number of neurons, range, tail, width factor, centres or
         widths that are not valid (non-finite, out of range, wrong type).
+
+    Examples
+    --------
+    >>> code = PopulationCode("x", 0.0, 1.0, 5)      # 5 neurons on [0, 1]
+    >>> p = code.encode([0.3])
+    >>> p.round(3)
+    array([[0.202, 0.407, 0.301, 0.082, 0.008]])
+    >>> code.decode(p).round(3)
+    array([0.3])
     """
 
     def __init__(
@@ -167,8 +193,8 @@ class PopulationCode(Variable):
         low: float,
         high: float,
         n_neurons: int,
-        centres=None,
-        widths=None,
+        centres: ArrayLike | None = None,
+        widths: ArrayLike | float | None = None,
         *,
         width_factor: float = 1.0,
         tail: float = 1e-4,
@@ -195,8 +221,30 @@ class PopulationCode(Variable):
             raise ModelError(f"population code {name!r}: width_factor must be positive, got {width_factor}")
         self.set_tuning(centres, widths)
 
-    def set_tuning(self, centres=None, widths=None) -> PopulationCode:
-        """Set the tuning-curve centres and widths (both shape (K,)); defaults as in the constructor."""
+    def set_tuning(self, centres: ArrayLike | None = None, widths: ArrayLike | float | None = None) -> PopulationCode:
+        """Set the tuning-curve centres and widths.
+
+        Parameters
+        ----------
+        centres : array_like of shape (K,), optional
+            Strictly increasing centres, in the code's units (default: K
+            evenly spaced over ``[low, high]``).
+        widths : float or array_like of shape (K,), optional
+            Standard deviations of the Gaussian tuning curves, in the code's
+            units (default: ``width_factor`` times the mean gap to the
+            neighbouring centres).
+
+        Returns
+        -------
+        PopulationCode
+            This code (changed in place).
+
+        Raises
+        ------
+        ModelError
+            Centres not finite, not K of them or not increasing; widths not
+            positive.
+        """
         K = self.cardinality
         if centres is None:
             centres = np.linspace(self.low, self.high, K)
@@ -228,8 +276,28 @@ class PopulationCode(Variable):
         return (f"PopulationCode({self.name!r}, {self.low}, {self.high}, "
                 f"n_neurons={self.cardinality})")
 
-    def check_values(self, values, what: str | None = None) -> np.ndarray:
-        """Validate values (finite, within range unless ``clip``); return a float array."""
+    def check_values(self, values: ArrayLike, what: str | None = None) -> np.ndarray:
+        """Validate values to encode.
+
+        Parameters
+        ----------
+        values : array_like
+            Values in the code's units.
+        what : str, optional
+            How to name them in an error message (default: the code).
+
+        Returns
+        -------
+        ndarray of float
+            The values (of the input's shape), clipped into ``[low, high]``
+            (by at most rounding error unless ``clip``).
+
+        Raises
+        ------
+        DataError
+            A value that is not a number, NaN or infinite, or outside the
+            range when the code does not clip (the message gives its row).
+        """
         label = what or f"population code {self.name!r}"
         try:
             x = np.asarray(values, dtype=float)
@@ -251,13 +319,29 @@ class PopulationCode(Variable):
             )
         return np.clip(x, self.low, self.high)
 
-    def responses(self, values) -> np.ndarray:
-        """Raw tuning-curve responses, shape (N, K), peak 1 at a centre."""
+    def responses(self, values: ArrayLike) -> np.ndarray:
+        """Raw tuning-curve responses.
+
+        Parameters
+        ----------
+        values : array_like of shape (N,)
+            Values in the code's units.
+
+        Returns
+        -------
+        ndarray of shape (N, K)
+            Gaussian responses, 1 at a neuron's centre (not normalised).
+
+        Raises
+        ------
+        DataError
+            Invalid values (see :meth:`check_values`).
+        """
         x = self.check_values(values).reshape(-1, 1)
         z = (x - self.centres[None, :]) / self.widths[None, :]
         return np.exp(-0.5 * z * z)
 
-    def encode(self, values) -> np.ndarray:
+    def encode(self, values: ArrayLike) -> np.ndarray:
         """Activation patterns of N values.
 
         Parameters
@@ -288,12 +372,30 @@ class PopulationCode(Variable):
         ok = np.isfinite(xv) & (a < 0)
         return np.where(ok, np.clip(np.where(ok, xv, 0.0), x0, x2), fallback)
 
-    def encode_sparse(self, values):
-        """Sparse activation patterns: (idx (N, W), val (N, W), nnz (N,)).
+    def encode_sparse(self, values: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sparse activation patterns.
 
-        Row n holds its ``nnz[n]`` active neurons first (``idx``) with their
-        normalised activations (``val``); equal to :meth:`encode` but only the
-        neurons near each value are evaluated.
+        Equal to :meth:`encode`, but only the neurons near each value are
+        evaluated.
+
+        Parameters
+        ----------
+        values : array_like of shape (N,)
+            Values in the code's units.
+
+        Returns
+        -------
+        idx : ndarray of int64, shape (N, W)
+            Row n holds its ``nnz[n]`` active neurons first.
+        val : ndarray of float64, shape (N, W)
+            Their normalised activations (each row sums to 1).
+        nnz : ndarray of int64, shape (N,)
+            Number of active neurons per row.
+
+        Raises
+        ------
+        DataError
+            Invalid values (see :meth:`check_values`).
         """
         x = self.check_values(values).reshape(-1)
         K = self.cardinality
@@ -305,7 +407,7 @@ class PopulationCode(Variable):
         return sparse_window_code(np.ascontiguousarray(x, dtype=np.float64), self.centres, self.widths,
                                   self.tail, h)
 
-    def decode(self, probabilities, method: str = "peak", window: int | None = None) -> np.ndarray:
+    def decode(self, probabilities: ArrayLike, method: str = "peak", window: int | None = None) -> np.ndarray:
         """Turn beliefs over the neurons back into values.
 
         Parameters

@@ -43,8 +43,26 @@ ARM = PlanarArm()
 
 
 def pose_errors(query, joints, arm=ARM):
-    """End-effector errors of arm IK answers through the analytic forward kinematics: position RMSE
-    and maximum (cm), orientation RMSE (rad, wrapped), over the answered (finite) rows."""
+    """End-effector errors of arm IK answers through the analytic forward kinematics.
+
+    Parameters
+    ----------
+    query : ndarray of shape (N, 3)
+        Queried poses (x, y in cm, alpha in rad).
+    joints : ndarray of shape (N, 3)
+        The answers (rad; NaN rows are skipped).
+    arm : PlanarArm
+        The arm.
+
+    Returns
+    -------
+    pos_rmse : float
+        Position RMSE (cm) over the answered (finite) rows.
+    pos_max : float
+        Largest position error (cm).
+    orient_rmse : float
+        Orientation RMSE (rad, wrapped).
+    """
     ok = np.all(np.isfinite(joints), axis=1)
     if not ok.any():
         return np.nan, np.nan, np.nan
@@ -154,6 +172,21 @@ def _held(robot, outs, noise, seed):
 
 
 def closed_form_rows(rows, robot, solve, test, ins, outs):
+    """Append the closed-form solver's rows (the reference every learned model is compared with).
+
+    Parameters
+    ----------
+    rows : list of dict
+        The results table so far; one row per output is appended.
+    robot : {"omnibot", "arm"}
+        Which robot (the arm's rows also get end-effector errors).
+    solve : callable
+        Closed-form inverse, (N, n_in) array -> (N, n_out) array.
+    test : pandas.DataFrame
+        Test queries with the input and output columns.
+    ins, outs : sequence of str
+        Input and output columns.
+    """
     t = time.perf_counter()
     pred = np.asarray(solve(test[list(ins)].to_numpy()))
     s = time.perf_counter() - t
@@ -166,7 +199,19 @@ def closed_form_rows(rows, robot, solve, test, ins, outs):
 
 
 def correlation_plot(path, frames, target, title):
-    """Estimated against true values of ``target``, one panel per model (so no K hides another)."""
+    """Plot estimated against true values of a target, one panel per model (so no K hides another).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The PNG file.
+    frames : sequence of (str, pandas.DataFrame)
+        Model label and its predictions (columns ``<target>_true``, ``<target>_pred``).
+    target : str
+        The output column (its unit labels the axes).
+    title : str
+        Figure title.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -191,7 +236,18 @@ def correlation_plot(path, frames, target, title):
 
 
 def n_cells(quick):
-    """Number of model cells :func:`run` measures (for the progress bar)."""
+    """Number of model cells :func:`run` measures (for the progress bar).
+
+    Parameters
+    ----------
+    quick : bool
+        The ``--quick`` sweep.
+
+    Returns
+    -------
+    int
+        The number of cells.
+    """
     noises = 5 if not quick else 2
     omni = 2 + (1 if quick else 2) + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
     arm = 3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
@@ -367,7 +423,19 @@ def _write_failures(out, failures, log):
 
 
 def summary(df):
-    """One row per (robot, model, K, noise): NRMSE (%) per target, the paper's figure, timings."""
+    """Summarise the results table.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        What :func:`run` returns.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (robot, model, K, noise): NRMSE (%) per target, the
+        paper's figure, end-effector errors and timings.
+    """
     t = df.pivot_table(index=["robot", "model", "n_states", "noise"], columns="target", values="nrmse")
     meta = df.groupby(["robot", "model", "n_states", "noise"]).agg(
         paper=("paper_nrmse", "first"), fit_s=("fit_s", "first"), predict_s=("predict_s", "first"),
@@ -379,6 +447,18 @@ def summary(df):
 
 
 def main(argv=None):
+    """The ``fgkin-bench`` command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     ap = argparse.ArgumentParser(prog="fgkin-bench", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer samples and sweeps (under 30 s)")
     ap.add_argument("--out", default="bench_out", help="output folder (default bench_out)")

@@ -41,7 +41,19 @@ def _cross(a, b, out):
 
 @njit(cache=True)
 def frames(dh, q, R, o):
-    """Rotations ``R`` (n+1, 3, 3) and origins ``o`` (n+1, 3) of frames 0..n in the base frame (in place)."""
+    """Rotations and origins of frames 0..n in the base frame (written in place).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    R : ndarray of shape (n + 1, 3, 3)
+        Output: rotations.
+    o : ndarray of shape (n + 1, 3)
+        Output: origins (m).
+    """
     n = dh.shape[0]
     for r in range(3):
         for c in range(3):
@@ -69,6 +81,23 @@ def rnea(dh, mass, com, inertia, gravity, q, qd, qdd, tau):
 
     Velocities, accelerations, forces and moments are all expressed in the base frame; the base
     accelerates at ``-gravity`` (the usual trick that puts gravity into every link's acceleration).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q, qd, qdd : ndarray of shape (n,)
+        Joint angles (rad), velocities (rad/s) and accelerations (rad/s^2).
+    tau : ndarray of shape (n,)
+        Output: joint torques (N m).
     """
     n = dh.shape[0]
     R = np.empty((n + 1, 3, 3))
@@ -148,7 +177,23 @@ def rnea(dh, mass, com, inertia, gravity, q, qd, qdd, tau):
 
 @njit(cache=True)
 def mass_matrix(dh, mass, com, inertia, q, M):
-    """Joint-space inertia ``M`` (n, n) at ``q``: column k is RNEA with ``qdd = e_k``, no velocity, no gravity."""
+    """Joint-space inertia at ``q``: column k is RNEA with ``qdd = e_k``, no velocity, no gravity.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    M : ndarray of shape (n, n)
+        Output: the inertia matrix (kg m^2), written in place.
+    """
     n = dh.shape[0]
     zero = np.zeros(n)
     g0 = np.zeros(3)
@@ -164,7 +209,19 @@ def mass_matrix(dh, mass, com, inertia, q, M):
 
 @njit(cache=True)
 def hand_jacobian(dh, q, tool, J):
-    """Positional Jacobian ``J`` (3, n) of the point ``tool`` (given in the last frame), in the base frame."""
+    """Positional Jacobian of the hand point, in the base frame (written in place).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    tool : ndarray of shape (3,)
+        The point, in the last frame (m).
+    J : ndarray of shape (3, n)
+        Output: the Jacobian (m / rad).
+    """
     n = dh.shape[0]
     R = np.empty((n + 1, 3, 3))
     o = np.empty((n + 1, 3))
@@ -212,8 +269,35 @@ def _cholesky_solve(M, b, x):
 
 @njit(cache=True)
 def forward_dynamics(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau, fext, qdd):
-    """Joint accelerations ``qdd`` (n,) at state ``(q, qd)`` under joint torques ``tau`` (n,) and a force
-    ``fext`` (3,) (N, base frame) at the hand point ``tool``; viscous joint damping ``damping`` (n,)."""
+    """Joint accelerations under joint torques and a hand force (written in place).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    damping : ndarray of shape (n,)
+        Viscous joint damping (N m s / rad).
+    tool : ndarray of shape (3,)
+        Hand point in the last frame (m).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    tau : ndarray of shape (n,)
+        Joint torques (N m).
+    fext : ndarray of shape (3,)
+        Force at the hand point (N, base frame).
+    qdd : ndarray of shape (n,)
+        Output: accelerations (rad/s^2).
+    """
     n = dh.shape[0]
     zero = np.zeros(n)
     h = np.empty(n)
@@ -230,7 +314,35 @@ def forward_dynamics(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau,
 
 @njit(cache=True)
 def rk4_step(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau, fext, dt):
-    """One fourth-order Runge-Kutta step of length ``dt`` with ``tau`` and ``fext`` held; updates q, qd in place."""
+    """One fourth-order Runge-Kutta step with ``tau`` and ``fext`` held; updates ``q``, ``qd`` in place.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    damping : ndarray of shape (n,)
+        Viscous joint damping (N m s / rad).
+    tool : ndarray of shape (3,)
+        Hand point in the last frame (m).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    tau : ndarray of shape (n,)
+        Joint torques (N m).
+    fext : ndarray of shape (3,)
+        Force at the hand point (N, base frame).
+    dt : float
+        Step (s).
+    """
     n = q.shape[0]
     k1q = qd.copy()
     k1v = np.empty(n)
@@ -254,8 +366,35 @@ def rk4_step(dh, mass, com, inertia, gravity, damping, tool, q, qd, tau, fext, d
 
 @njit(cache=True)
 def simulate(dh, mass, com, inertia, gravity, damping, tool, q0, qd0, tau_seq, fext_seq, dt, q_out, qd_out):
-    """Integrate from ``(q0, qd0)`` under torques ``tau_seq`` (T, n) and hand forces ``fext_seq`` (T, 3), one
-    RK4 step of ``dt`` per row; ``q_out``/``qd_out`` (T + 1, n) receive the states, row 0 the initial one."""
+    """Integrate under a torque and hand-force sequence, one RK4 step of ``dt`` per row.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    damping : ndarray of shape (n,)
+        Viscous joint damping (N m s / rad).
+    tool : ndarray of shape (3,)
+        Hand point in the last frame (m).
+    q0, qd0 : ndarray of shape (n,)
+        Initial joint angles (rad) and velocities (rad/s).
+    tau_seq : ndarray of shape (T, n)
+        Joint torques per step (N m).
+    fext_seq : ndarray of shape (T, 3)
+        Hand forces per step (N, base frame).
+    dt : float
+        Step (s).
+    q_out, qd_out : ndarray of shape (T + 1, n)
+        Output: the states, row 0 the initial one.
+    """
     q = q0.copy()
     qd = qd0.copy()
     q_out[0] = q
@@ -268,7 +407,30 @@ def simulate(dh, mass, com, inertia, gravity, damping, tool, q0, qd0, tau_seq, f
 
 @njit(cache=True)
 def energy(dh, mass, com, inertia, gravity, q, qd):
-    """Kinetic and potential energy (J) at state ``(q, qd)``; potential ``-sum_i m_i g^T c_i``."""
+    """Kinetic and potential energy at a state; potential ``-sum_i m_i g^T c_i``.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+
+    Returns
+    -------
+    kinetic, potential : float
+        J.
+    """
     n = dh.shape[0]
     M = np.empty((n, n))
     mass_matrix(dh, mass, com, inertia, q, M)
@@ -362,25 +524,85 @@ class SerialChainDynamics:
         return float(self.mass.sum())
 
     def chain(self) -> DHChain:
-        """The same kinematics as the project's :class:`~fgkin_robots.kinematics.DHChain` (lengths in cm)."""
+        """The same kinematics as a :class:`~fgkin_robots.kinematics.DHChain`.
+
+        Returns
+        -------
+        DHChain
+            With lengths in cm (the kinematics module's unit).
+        """
         dh = self.dh.copy()
         dh[:, :2] *= 100.0
         return DHChain(dh, names=list(self.names))
 
     def frames(self, q):
-        """Rotations (n+1, 3, 3) and origins (n+1, 3) (m) of frames 0..n in the base frame."""
+        """Frames 0..n in the base frame.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        R : ndarray of shape (n + 1, 3, 3)
+            Rotations.
+        o : ndarray of shape (n + 1, 3)
+            Origins (m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         R = np.empty((self.n + 1, 3, 3))
         o = np.empty((self.n + 1, 3))
         frames(self.dh, self._state(q), R, o)
         return R, o
 
     def hand(self, q):
-        """Hand point (3,) in the base frame, m."""
+        """The hand point in the base frame.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (3,)
+            Position (m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         R, o = self.frames(q)
         return o[-1] + R[-1] @ self.tool
 
     def inverse_dynamics(self, q, qd, qdd):
-        """Joint torques (n,) in N m (RNEA plus joint damping)."""
+        """Joint torques for a motion (RNEA plus joint damping).
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+        qd : array_like of shape (n,)
+            Joint velocities (rad/s).
+        qdd : array_like of shape (n,)
+            Joint accelerations (rad/s^2).
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            Torques (N m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         tau = np.empty(self.n)
         qd = self._state(qd, "qd")
         rnea(self.dh, self.mass, self.com, self.inertia, self.gravity, self._state(q), qd,
@@ -388,26 +610,96 @@ class SerialChainDynamics:
         return tau + self.damping * qd
 
     def gravity_torque(self, q):
-        """Torques (n,) that hold the chain still at ``q`` against gravity, N m."""
+        """Torques that hold the chain still at ``q`` against gravity.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            Torques (N m).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         z = np.zeros(self.n)
         tau = np.empty(self.n)
         rnea(self.dh, self.mass, self.com, self.inertia, self.gravity, self._state(q), z, z, tau)
         return tau
 
     def mass_matrix(self, q):
-        """Joint-space inertia matrix (n, n), kg m^2."""
+        """Joint-space inertia matrix.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (n, n)
+            Symmetric positive definite, kg m^2.
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         M = np.empty((self.n, self.n))
         mass_matrix(self.dh, self.mass, self.com, self.inertia, self._state(q), M)
         return M
 
     def jacobian(self, q):
-        """Positional Jacobian (3, n) of the hand point, m / rad."""
+        """Positional Jacobian of the hand point.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        ndarray of shape (3, n)
+            In m / rad, base frame.
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         J = np.empty((3, self.n))
         hand_jacobian(self.dh, self._state(q), self.tool, J)
         return J
 
     def forward_dynamics(self, q, qd, tau, fext=(0.0, 0.0, 0.0)):
-        """Joint accelerations (n,) in rad/s^2 under torques ``tau`` (N m) and hand force ``fext`` (N, base frame)."""
+        """Joint accelerations under torques and a hand force.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+        qd : array_like of shape (n,)
+            Joint velocities (rad/s).
+        tau : array_like of shape (n,)
+            Joint torques (N m).
+        fext : array_like of shape (3,)
+            Force on the hand point (N, base frame).
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            Accelerations (rad/s^2).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         out = np.empty(self.n)
         forward_dynamics(self.dh, self.mass, self.com, self.inertia, self.gravity, self.damping, self.tool,
                          self._state(q), self._state(qd, "qd"), self._state(tau, "tau"),
@@ -415,7 +707,27 @@ class SerialChainDynamics:
         return out
 
     def energy(self, q, qd):
-        """(kinetic, potential) energy in J."""
+        """Kinetic and potential energy.
+
+        Parameters
+        ----------
+        q : array_like of shape (n,)
+            Joint angles (rad).
+        qd : array_like of shape (n,)
+            Joint velocities (rad/s).
+
+        Returns
+        -------
+        kinetic : float
+            J.
+        potential : float
+            J (zero at the base's height).
+
+        Raises
+        ------
+        DataError
+            A state of the wrong length or with non-finite values.
+        """
         return energy(self.dh, self.mass, self.com, self.inertia, self.gravity, self._state(q), self._state(qd, "qd"))
 
     def simulate(self, q0, qd0, tau, dt, fext=None):
@@ -450,7 +762,18 @@ class SerialChainDynamics:
         return q_out, qd_out
 
     def world(self, v):
-        """Base-frame vectors (..., 3) in world coordinates."""
+        """Base-frame vectors in world coordinates.
+
+        Parameters
+        ----------
+        v : array_like of shape (..., 3)
+            Vectors in the base frame.
+
+        Returns
+        -------
+        ndarray of shape (..., 3)
+            The same vectors in world coordinates (``base_rotation``).
+        """
         return np.asarray(v) @ self.base_rotation.T
 
 
@@ -520,7 +843,22 @@ class HumanArm(SerialChainDynamics):
 
 # ------------------------------------------------------------------------------------------ numpy twins
 def frames_np(dh, q):
-    """Plain-numpy twin of :func:`frames` (products of 4x4 DH transforms)."""
+    """Plain-numpy twin of :func:`frames` (products of 4x4 DH transforms).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    R : ndarray of shape (n + 1, 3, 3)
+        Rotations of frames 0..n.
+    o : ndarray of shape (n + 1, 3)
+        Their origins (m).
+    """
     T = np.eye(4)
     Rs, os_ = [T[:3, :3].copy()], [T[:3, 3].copy()]
     for (d, a, al, off), qi in zip(dh, q):
@@ -534,7 +872,26 @@ def frames_np(dh, q):
 
 
 def jacobians_np(dh, com, q):
-    """Centre-of-mass linear and angular Jacobians (n, 3, n) of every link (numpy, geometric)."""
+    """Centre-of-mass linear and angular Jacobians of every link (numpy, geometric).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows.
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    Jv : ndarray of shape (n, 3, n)
+        Linear Jacobians (m / rad).
+    Jw : ndarray of shape (n, 3, n)
+        Angular Jacobians (1 / 1).
+    R : ndarray of shape (n + 1, 3, 3)
+        The frames' rotations.
+    """
     R, o = frames_np(dh, q)
     n = len(dh)
     Jv = np.zeros((n, 3, n))
@@ -549,7 +906,26 @@ def jacobians_np(dh, com, q):
 
 
 def mass_matrix_np(dh, mass, com, inertia, q):
-    """Twin of :func:`mass_matrix` from the Jacobians: ``sum m Jv^T Jv + Jw^T R I R^T Jw``."""
+    """Twin of :func:`mass_matrix` from the Jacobians: ``sum m Jv^T Jv + Jw^T R I R^T Jw``.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    ndarray of shape (n, n)
+        The joint-space inertia matrix (kg m^2).
+    """
     Jv, Jw, R = jacobians_np(dh, com, q)
     M = np.zeros((len(dh), len(dh)))
     for i in range(len(dh)):
@@ -560,7 +936,34 @@ def mass_matrix_np(dh, mass, com, inertia, q):
 
 def rnea_np(dh, mass, com, inertia, gravity, q, qd, qdd, eps=1e-6):
     """Twin of :func:`rnea` by the Lagrangian: ``M qdd + (dM/dt) qd - 1/2 d(qd^T M qd)/dq + g(q)``,
-    the derivatives of M by central differences (accurate to about ``eps^2``)."""
+    the derivatives of M by central differences (accurate to about ``eps^2``).
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    qdd : ndarray of shape (n,)
+        Joint accelerations (rad/s^2).
+    eps : float
+        Step of the central differences (rad).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        Joint torques (N m), without damping.
+    """
     q, qd, qdd = (np.asarray(v, dtype=float) for v in (q, qd, qdd))
     n = len(q)
     M = mass_matrix_np(dh, mass, com, inertia, q)
@@ -579,7 +982,32 @@ def rnea_np(dh, mass, com, inertia, gravity, q, qd, qdd, eps=1e-6):
 
 def energy_np(dh, mass, com, inertia, gravity, q, qd):
     """Twin of :func:`energy` from the link velocities: ``sum 1/2 m |v_c|^2 + 1/2 w^T R I R^T w`` and
-    ``-sum m g^T c``."""
+    ``-sum m g^T c``.
+
+    Parameters
+    ----------
+    dh : ndarray of shape (n, 4)
+        DH rows (m, m, rad, rad).
+    mass : ndarray of shape (n,)
+        Link masses (kg).
+    com : ndarray of shape (n, 3)
+        Centres of mass in the link frames (m).
+    inertia : ndarray of shape (n, 3, 3)
+        Inertia tensors about the centres of mass, in the link frames (kg m^2).
+    gravity : ndarray of shape (3,)
+        Gravity in the base frame (m/s^2).
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+
+    Returns
+    -------
+    kinetic : float
+        J.
+    potential : float
+        J.
+    """
     Jv, Jw, R = jacobians_np(dh, com, q)
     _, o = frames_np(dh, q)
     qd = np.asarray(qd, float)
@@ -592,7 +1020,26 @@ def energy_np(dh, mass, com, inertia, gravity, q, qd):
 
 
 def forward_dynamics_np(arm: SerialChainDynamics, q, qd, tau, fext=(0.0, 0.0, 0.0)):
-    """Twin of :func:`forward_dynamics` with ``numpy.linalg.solve`` on the Lagrangian terms."""
+    """Twin of :func:`forward_dynamics` with ``numpy.linalg.solve`` on the Lagrangian terms.
+
+    Parameters
+    ----------
+    arm : SerialChainDynamics
+        The chain.
+    q : ndarray of shape (n,)
+        Joint angles (rad).
+    qd : ndarray of shape (n,)
+        Joint velocities (rad/s).
+    tau : array_like of shape (n,)
+        Joint torques (N m).
+    fext : array_like of shape (3,)
+        Force on the hand point (N, base frame).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        Joint accelerations (rad/s^2).
+    """
     n = arm.n
     h = rnea_np(arm.dh, arm.mass, arm.com, arm.inertia, arm.gravity, q, qd, np.zeros(n))
     M = mass_matrix_np(arm.dh, arm.mass, arm.com, arm.inertia, q)
@@ -603,7 +1050,26 @@ def forward_dynamics_np(arm: SerialChainDynamics, q, qd, tau, fext=(0.0, 0.0, 0.
 
 
 def simulate_np(arm: SerialChainDynamics, q0, qd0, tau, dt, fext=None):
-    """Twin of :func:`simulate`: the same RK4 scheme on :func:`forward_dynamics_np`."""
+    """Twin of :func:`simulate`: the same RK4 scheme on :func:`forward_dynamics_np`.
+
+    Parameters
+    ----------
+    arm : SerialChainDynamics
+        The chain.
+    q0, qd0 : array_like of shape (n,)
+        Initial joint angles (rad) and velocities (rad/s).
+    tau : array_like of shape (T, n)
+        Joint torques (N m) per step.
+    dt : float
+        Step (s).
+    fext : array_like of shape (T, 3), optional
+        Hand force (N, base frame) per step.
+
+    Returns
+    -------
+    q, qd : ndarray of shape (T + 1, n)
+        Joint angles and velocities at every step, the start included.
+    """
     q, v = np.array(q0, float), np.array(qd0, float)
     tau = np.asarray(tau, float)
     fext = np.zeros((len(tau), 3)) if fext is None else np.asarray(fext, float)

@@ -16,18 +16,23 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 import fgkin
 from fgkin import DataError
+from fgkin._typing import ArrayLike
 from fgkin.grid import grid_marginals
 
 from ._data import as_array, make_codes, output_width, rows_in_range
 from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std, reach_score
 from .kinematics import Omnibot, PlanarArm
 from .markov import MarkovChainIK
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes", "rows_in_range",
            "OutOfRangeWarning", "MarkovChainIK"]
@@ -88,9 +93,12 @@ class StarModel(KinematicsEstimator):
         average the noise out.
     output_width_factor : float, optional
         The same for the output codes (default: ``width_factor``).
-    validation_fraction, max_validation, random_state
-        The validation split when choosing a width: that fraction of the rows,
-        at most ``max_validation`` of them, drawn with ``random_state``.
+    validation_fraction : float
+        Fraction of the rows held out as a validation split when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
     strict : bool
         Raise :class:`fgkin.DataError` on a query beyond the learned range
         instead of answering NaN for its row.
@@ -101,6 +109,15 @@ class StarModel(KinematicsEstimator):
     inputs_, outputs_ : the column names used.
     width_factor_ : float, the input width used.
     validation_nrmse_ : dict width -> mean validation NRMSE in % (only when choosing).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots import StarModel
+    >>> X = np.random.default_rng(0).uniform(0, 1, (2000, 1))
+    >>> m = StarModel(n_states=15).fit(X, np.sin(3 * X[:, 0]))
+    >>> bool(abs(m.predict([[0.5]])[0] - np.sin(1.5)) < 0.05)
+    True
     """
 
     def __init__(self, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
@@ -121,8 +138,30 @@ class StarModel(KinematicsEstimator):
         self.random_state = random_state
         self.strict = strict
 
-    def fit(self, X, y=None):
-        """Learn the tables from a babbling DataFrame ``X`` (or inputs X and outputs y); returns self."""
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> StarModel:
+        """Learn the tables from a babbling DataFrame (or inputs X and outputs y).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        TableSizeError
+            A learned table above :data:`fgkin_robots._estimator.MAX_TABLE_CELLS` cells.
+        """
         self._check_params(n_states=self.n_states, decode=self.decode,
                            widths=(self.width_factor, self.output_width_factor),
                            fraction=self.validation_fraction)
@@ -187,8 +226,28 @@ class StarModel(KinematicsEstimator):
             log_z += np.atleast_1d(res.log_z) / len(self.graphs_)
         return beliefs, log_z
 
-    def beliefs(self, X):
-        """Posterior beliefs over each output's neurons, {output: (N, K)} (NaN rows for flagged queries)."""
+    def beliefs(self, X: ArrayLike | pd.DataFrame) -> dict[str, np.ndarray]:
+        """Posterior beliefs over each output's neurons.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+
+        Returns
+        -------
+        dict of str to ndarray of shape (N, K)
+            Output name -> normalised beliefs (NaN rows for queries flagged
+            by :meth:`outside_range`).
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.beliefs")
         b, _ = self._posterior(q[ok])
@@ -208,7 +267,7 @@ class StarModel(KinematicsEstimator):
         std = np.column_stack([posterior_std(self.codes_[o], b[o]) for o in self.outputs_])
         return out, std, log_z
 
-    def predict(self, X, return_std: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Decoded outputs for queries X (N, n_inputs) or a DataFrame; the same type back.
 
         Parameters
@@ -228,14 +287,33 @@ class StarModel(KinematicsEstimator):
         out, std, _ = self._bp_answer(q[ok])
         return self._answer(out, ok, frame, std, return_std=return_std)
 
-    def score_samples(self, X):
+    def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
         """Reachability score per query (N,): ``log Z - mean_o log(std_o / range_o)``.
 
         log Z is the log of the query's evidence mass under the learned model
         (the mean over the outputs' graphs): high where the babbling was dense,
         very low where the model never saw data. The second term rewards a
         narrow posterior (std_o the posterior standard deviation of output o,
-        range_o its learned range). -inf for the rows flagged by :meth:`outside_range`."""
+        range_o its learned range).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            The scores; -inf for the rows flagged by :meth:`outside_range`.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.score_samples")
         s = np.full(len(ok), -np.inf)
@@ -267,7 +345,45 @@ class OmnibotIK(StarModel):
     takes that many Gauss-Newton steps on it from the BP answer (a step is kept
     only if it lowers the forward model's residual); ``predict(...,
     return_info=True)`` returns those residuals. A width validation split
-    scores the BP answer. Other parameters as in :class:`StarModel`."""
+    scores the BP answer.
+
+    Parameters
+    ----------
+    n_states : int
+        Neurons per population code (K).
+    width_factor : float or sequence of float
+        Tuning width of the input codes relative to their spacing; a
+        sequence is a set of candidates chosen on a validation split.
+    output_width_factor : float, optional
+        The same for the output codes (default: ``width_factor``).
+    refine : int
+        Gauss-Newton steps on the learned forward model (0: none).
+    forward_widths : (float or sequence of float, float)
+        Input and output tuning widths of that forward model.
+    pseudo_count : float
+        Added to every table cell.
+    decode : {"peak", "local", "mean", "argmax"}
+        Readout of the output beliefs.
+    margin : float
+        Codes span each column's range plus this fraction of it.
+    validation_fraction : float
+        Fraction of the rows held out when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
+    strict : bool
+        Raise :class:`fgkin.DataError` on a query beyond the learned range
+        instead of answering NaN for its row.
+
+    Examples
+    --------
+    >>> from fgkin_robots import Omnibot, OmnibotIK
+    >>> bot = Omnibot()
+    >>> ik = OmnibotIK(n_states=9).fit(bot.babble(2000, seed=0))
+    >>> ik.predict(bot.babble(3, seed=1)[list(bot.body)]).shape
+    (3, 3)
+    """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
                  output_width_factor: float | None = None, refine: int = 0,
@@ -295,20 +411,71 @@ class OmnibotIK(StarModel):
             return output_width(self.n_states, 2.5)
         return self.output_width_factor
 
-    def fit(self, X, y=None):
-        """Learn the tables (and, with ``refine``, the forward model) from babbling; returns self."""
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> OmnibotIK:
+        """Learn the tables (and, with ``refine``, the forward model) from babbling.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        TableSizeError
+            A learned table above :data:`fgkin_robots._estimator.MAX_TABLE_CELLS` cells.
+        """
         super().fit(X, y)
         _fit_forward(self, OmnibotFK, self._training_frame(X, y))
         return self
 
-    def predict(self, X, return_std: bool = False, return_info: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False,
+                return_info: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Wheel commands (rpm) for body velocities X (N, 3: cm/s, cm/s, rad/s) or a DataFrame.
 
         With ``refine``, the BP answer refined on the learned forward model.
         ``return_std``: the BP posterior's standard deviation per wheel (rpm).
         ``return_info``: also a dict with ``residual`` (N,), the refined answers'
         forward-model residual (fractions of the velocity ranges; None unrefined)
-        and ``outside`` (N,), the flagged rows."""
+        and ``outside`` (N,), the flagged rows.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Body velocities (vx, vy in cm/s, w in rad/s).
+        return_std : bool
+            Also return the BP posterior's standard deviation per wheel (rpm).
+        return_info : bool
+            Also return the dict described above.
+
+        Returns
+        -------
+        y : ndarray of shape (N, 3) or DataFrame
+            Wheel commands (rpm), the same type as ``X``; NaN rows for
+            flagged queries.
+        std : same shape
+            Only with ``return_std``.
+        info : dict
+            Only with ``return_info``.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("graphs_")
         q, ok, frame = self._queries(X, self._input_codes(), "OmnibotIK.predict")
         out, std, _ = self._bp_answer(q[ok])
@@ -324,8 +491,35 @@ class OmnibotIK(StarModel):
 
 
 class OmnibotFK(StarModel):
-    """Forward kinematics of the omnidirectional robot: wheels (rpm) to body velocity.
-    Parameters as in :class:`StarModel`."""
+    """Forward kinematics of the omnidirectional robot: wheels (rpm) to body velocity (cm/s, cm/s, rad/s).
+
+    A :class:`StarModel` with the omnibot's columns.
+
+    Parameters
+    ----------
+    n_states : int
+        Neurons per population code (K).
+    width_factor : float or sequence of float
+        Tuning width of the input codes relative to their spacing; a
+        sequence is a set of candidates chosen on a validation split.
+    output_width_factor : float, optional
+        The same for the output codes (default: ``width_factor``).
+    pseudo_count : float
+        Added to every table cell.
+    decode : {"peak", "local", "mean", "argmax"}
+        Readout of the output beliefs.
+    margin : float
+        Codes span each column's range plus this fraction of it.
+    validation_fraction : float
+        Fraction of the rows held out when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
+    strict : bool
+        Raise :class:`fgkin.DataError` on a query beyond the learned range
+        instead of answering NaN for its row.
+    """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
                  output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
@@ -347,8 +541,36 @@ class OmnibotFK(StarModel):
 
 
 class ArmFK(StarModel):
-    """Forward model of the arm, Fig. 7c: each pose variable (x, y in cm, alpha in rad)
-    a factor of the three joints, f(theta1, theta2, theta3, p). Parameters as in :class:`StarModel`."""
+    """Forward model of the arm, Fig. 7c: joints (rad) to the gripper pose (x, y in cm, alpha in rad).
+
+    Each pose variable p has a factor of the three joints,
+    f(theta1, theta2, theta3, p): a :class:`StarModel` with the arm's columns.
+
+    Parameters
+    ----------
+    n_states : int
+        Neurons per population code (K).
+    width_factor : float or sequence of float
+        Tuning width of the input codes relative to their spacing; a
+        sequence is a set of candidates chosen on a validation split.
+    output_width_factor : float, optional
+        The same for the output codes (default: ``width_factor``).
+    pseudo_count : float
+        Added to every table cell.
+    decode : {"peak", "local", "mean", "argmax"}
+        Readout of the output beliefs.
+    margin : float
+        Codes span each column's range plus this fraction of it.
+    validation_fraction : float
+        Fraction of the rows held out when choosing a width.
+    max_validation : int
+        At most this many validation rows.
+    random_state : int
+        Seed of the validation split.
+    strict : bool
+        Raise :class:`fgkin.DataError` on a query beyond the learned range
+        instead of answering NaN for its row.
+    """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
                  output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
@@ -431,8 +653,10 @@ class ArmIK(KinematicsEstimator):
         Neurons per pose code of the ``"markov"`` structure (default 40).
     tol, max_iter : float, int
         Algorithm 1's KL stopping threshold and iteration cap (``"markov"``).
-    validation_fraction, random_state
-        The validation split when choosing widths (``"decoupled"``).
+    validation_fraction : float
+        Fraction of the rows held out when choosing widths (``"decoupled"``).
+    random_state : int
+        Seed of that split.
     strict : bool
         Raise on a query beyond the learned range instead of a NaN row.
 
@@ -441,6 +665,18 @@ class ArmIK(KinematicsEstimator):
     model_ : the fitted decoupled or Markov model (None for ``"full"``).
     forward_ : :class:`ArmFK`, the learned forward model (only with ``refine``).
     codes_ : dict name -> code (``"full"``); ``prior_``, ``tables_`` its grid prior and tables.
+
+    Examples
+    --------
+    >>> from fgkin_robots import ArmIK, PlanarArm, nrmse
+    >>> arm = PlanarArm()
+    >>> ik = ArmIK(n_states=10, structure="decoupled").fit(arm.babble(5000, seed=0))
+    >>> q = arm.babble(3, seed=1)
+    >>> joints = ik.predict(q[list(arm.pose)])            # DataFrame in, DataFrame out
+    >>> list(joints.columns)
+    ['theta1', 'theta2', 'theta3']
+    >>> bool((nrmse(q[list(arm.joints)].to_numpy(), joints.to_numpy()) < 0.2).all())
+    True
     """
 
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
@@ -468,8 +704,30 @@ class ArmIK(KinematicsEstimator):
     def _io(self):
         return PlanarArm.pose, PlanarArm.joints
 
-    def fit(self, X, y=None):
-        """Learn from a babbling DataFrame (theta1..3, x, y, alpha) or poses X and joints y; returns self."""
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> ArmIK:
+        """Learn from a babbling DataFrame (theta1..3, x, y, alpha) or poses X and joints y.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        TableSizeError
+            A learned table above :data:`fgkin_robots._estimator.MAX_TABLE_CELLS` cells.
+        """
         if self.structure not in ("full", "decoupled", "markov"):
             raise ValueError(f"structure must be 'full', 'decoupled' or 'markov', got {self.structure!r}")
         if self.structure != "decoupled" and np.ndim(self.pose_width_factor):
@@ -530,9 +788,33 @@ class ArmIK(KinematicsEstimator):
         marg, log_z = grid_marginals(self.prior_, self.tables_, ev, (K, K, K))
         return dict(zip(PlanarArm.joints, marg)), log_z
 
-    def beliefs(self, X, *, return_log_z: bool = False):
-        """Marginal beliefs over each joint's neurons, {joint: (N, K)} (structure 'full');
-        with ``return_log_z`` also each query's log Z (N,)."""
+    def beliefs(self, X: ArrayLike | pd.DataFrame, *, return_log_z: bool = False) -> dict | tuple:
+        """Marginal beliefs over each joint's neurons (structure ``"full"``).
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Poses (x, y in cm, alpha in rad).
+        return_log_z : bool
+            Also return each query's log Z.
+
+        Returns
+        -------
+        beliefs : dict of str to ndarray of shape (N, K)
+            Joint name -> normalised marginal (NaN rows for flagged queries).
+        log_z : ndarray of shape (N,)
+            Only with ``return_log_z``.
+
+        Raises
+        ------
+        ValueError
+            The model's structure is not ``"full"`` (use ``model_.beliefs``).
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("model_")
         if self.model_ is not None:
             raise ValueError("ArmIK.beliefs is for structure='full'; use model_.beliefs")
@@ -565,7 +847,8 @@ class ArmIK(KinematicsEstimator):
         std[zero] = np.nan
         return out, std, lz, {}
 
-    def predict(self, X, return_std: bool = False, return_info: bool = False):
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False,
+                return_info: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Joint angles (rad) for poses X (N, 3) or a DataFrame (x, y, alpha); the same type back.
 
         Parameters
@@ -606,11 +889,30 @@ class ArmIK(KinematicsEstimator):
                 info[k] = full
         return self._answer(out, ok, frame, std, info, return_std)
 
-    def score_samples(self, X):
+    def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
         """Reachability score per query (N,): ``log Z - mean_j log(std_j / range_j)``, log Z the
         log evidence mass of the pose under the learned model (the mean over the joints' graphs
         for ``"decoupled"``, over the two pair factors for ``"markov"``) and std_j the BP
-        posterior's standard deviation of joint j; -inf for flagged rows and zero-probability poses."""
+        posterior's standard deviation of joint j.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, 3)
+            Poses (x, y in cm, alpha in rad).
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            The scores; -inf for flagged rows and zero-probability poses.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("model_")
         q, ok, _ = self._queries(X, self._input_codes(), "ArmIK.score_samples")
         s = np.full(len(ok), -np.inf)
@@ -652,6 +954,15 @@ class KNNRegressor(KinematicsEstimator):
         Seed of that split.
     strict : bool
         Raise on a query beyond the training range instead of a NaN row.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots import KNNRegressor
+    >>> X = np.random.default_rng(0).uniform(0, 1, (2000, 1))
+    >>> knn = KNNRegressor().fit(X, np.sin(3 * X[:, 0]))
+    >>> bool(abs(knn.predict([[0.5]])[0] - np.sin(1.5)) < 0.01)
+    True
     """
 
     def __init__(self, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
@@ -664,8 +975,30 @@ class KNNRegressor(KinematicsEstimator):
         self.random_state = random_state
         self.strict = strict
 
-    def fit(self, X, y=None):
-        """Build the tree and choose k on a validation split; returns self."""
+    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> KNNRegressor:
+        """Build the tree and choose k on a validation split.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            A babbling DataFrame with the model's named columns (then ``y``
+            is None), or the inputs.
+        y : array_like of shape (N, n_outputs) or (N,), optional
+            The outputs, when ``X`` is an array.
+
+        Returns
+        -------
+        self
+            The fitted estimator.
+
+        Raises
+        ------
+        DataError
+            Missing columns, NaN or infinite values, too few rows, or a
+            bad parameter value.
+        ValueError
+            ``ks`` not positive integers.
+        """
         self._check_params(fraction=self.validation_fraction)
         ks = [int(k) for k in self.ks]
         if not ks or min(ks) < 1:
@@ -700,16 +1033,58 @@ class KNNRegressor(KinematicsEstimator):
         d, i = self.tree_.query((q - self.lo_) / self.span_, k=self.k_)
         return d.reshape(len(q), -1), i.reshape(len(q), -1)
 
-    def predict(self, X, return_std: bool = False):
-        """Mean output of the k nearest training samples; ``return_std``: their standard deviation."""
+    def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False) -> np.ndarray | pd.DataFrame | tuple:
+        """Mean output of the k nearest training samples.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+        return_std : bool
+            Also return the neighbours' standard deviation per output.
+
+        Returns
+        -------
+        y : ndarray of shape (N, n_outputs) or DataFrame
+            The same type as ``X``; NaN rows beyond the training range.
+        std : same shape
+            Only with ``return_std``.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("tree_")
         q, ok, frame = self._queries(X, self._input_codes(), "KNNRegressor.predict")
         _, i = self._neighbours(q[ok])
         nb = self.Y_[i].reshape(len(i), -1, len(self.outputs_))
         return self._answer(nb.mean(axis=1), ok, frame, nb.std(axis=1), return_std=return_std)
 
-    def score_samples(self, X):
-        """Minus the log of the mean scaled distance to the k nearest training samples (N,)."""
+    def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
+        """Minus the log of the mean scaled distance to the k nearest training samples.
+
+        Parameters
+        ----------
+        X : pandas.DataFrame or array_like of shape (N, n_inputs)
+            Queries: a DataFrame with the input columns, or an array.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+            The scores (higher: nearer to the training data).
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            Queries of the wrong width or with NaN; with ``strict``, a query
+            beyond the learned range.
+        """
         self._fitted("tree_")
         q, ok, _ = self._queries(X, self._input_codes(), "KNNRegressor.score_samples")
         s = np.full(len(ok), -np.inf)
