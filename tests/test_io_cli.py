@@ -426,6 +426,12 @@ def test_cli_output_failing_midway_keeps_the_old_file(tmp_path, capsys, monkeypa
     else:
         argv = ["learn", str(m), str(_write(tmp_path / "d.tab", GOOD_TAB)), str(_write(tmp_path / "s.em", GOOD_EM)),
                 "--output", str(out)]
+    # one good run first, so the numba kernels are compiled and cached before the full-disk fake (which
+    # would also fail numba's cache writes on a cold cache) is installed
+    warm = tmp_path / "warm.txt"
+    assert main(argv[:-1] + [str(warm)]) == 0
+    warm.unlink()
+    capsys.readouterr()
     fake = _failing_open(_io.open)
     monkeypatch.setattr(_io, "open", fake)
     monkeypatch.setattr(builtins, "open", fake)
