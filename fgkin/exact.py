@@ -312,7 +312,8 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         When an evidence set has zero probability.
     """
     from .errors import EvidenceError
-    from .jtree import _CHUNK_CELLS, JunctionEngine
+    from .jtree import _CHUNK_CELLS, _KERNEL_LARGEST, _STATIC_CELLS, JunctionEngine
+    from .jtree_kernel import build_program, classify_rows
 
     tree = elimination_tree(graph, compiled, max_cells)
     key = ("junction", max_cells)
@@ -326,11 +327,14 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     wanted = range(V) if query is None else query
     log_z = np.full(B, np.nan)
     marg = [None] * V
+    beliefs = []   # [(B, n_states)] once allocated: every marginal is a view of it
 
-    def allocate():
-        for v in wanted:
-            if marg[v] is None:
-                marg[v] = np.empty((B, eng.cards[v]))
+    def allocate(out=None):
+        if not beliefs:
+            beliefs.append(np.zeros((B, eng.n_states)) if out is None else out)
+            for v in wanted:
+                marg[v] = beliefs[0][:, off[v]:off[v + 1]]
+        return beliefs[0]
 
     def log_engine(rows):
         allocate()
@@ -345,8 +349,17 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         with np.errstate(divide="ignore"):
             for lo in range(0, B, chunk):
                 log_engine(np.arange(lo, min(B, lo + chunk)))
+    elif tree.total_cells <= _STATIC_CELLS:   # small network: one program, the evidence as likelihood rows
+        prog = eng.static_program(query, need_logz)
+        ok = np.empty(B, np.bool_)
+        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), allocate(np.zeros((B, eng.n_states))), log_z, ok)
+        if not need_logz:
+            log_z[:] = np.nan
+        if not ok.all():   # underflow or zero probability: the log-space engine decides
+            with np.errstate(divide="ignore"):
+                log_engine(np.flatnonzero(~ok))
     else:
-        status, states, lw = eng.classify(ev)
+        status, states, lw = classify_rows(ev, eng.var_off64)
         if B == 1:
             groups = [(status[0], np.zeros(1, np.int64))]
         else:
@@ -355,6 +368,22 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             groups = [(uniq[g], np.flatnonzero(inv == g)) for g in range(len(uniq))]
         for pattern, rows in groups:
             plan = eng.plan(pattern, query, need_logz)
+            if plan["largest"] <= _KERNEL_LARGEST:   # small cliques: one numba call for all the rows
+                prog = plan.get("program")
+                if prog is None:
+                    prog = plan["program"] = build_program(eng, plan, pattern)
+                lz, ok = np.empty(len(rows)), np.empty(len(rows), np.bool_)
+                if len(rows) == B:   # the only group: the program writes the answers in place
+                    prog.run(ev, states, lw, allocate(np.zeros((B, eng.n_states))), lz, ok)
+                else:
+                    sub = np.zeros((len(rows), eng.n_states))
+                    prog.run(ev[rows], states[rows], lw[rows], sub, lz, ok)
+                    allocate()[rows] = sub
+                log_z[rows] = lz if need_logz else np.nan
+                if not ok.all():   # underflow or zero probability: the log-space engine decides
+                    with np.errstate(divide="ignore"):
+                        log_engine(rows[~ok])
+                continue
             chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
                                max_cells // max(1, plan["cells"])))
             # keep every clique table between the passes when they fit (with the evidence-free ones cached

@@ -70,6 +70,8 @@ def hard_rows(states, cardinality: int) -> np.ndarray:
     return rows
 
 _RETRIANGULATE_CELLS = 2**14  # plans with more cells than this try a new order of the evidence-reduced graph
+_STATIC_CELLS = 2**16  # networks whose evidence-free cliques hold at most this run one program for every evidence
+_KERNEL_LARGEST = 2**12  # plans whose largest clique is at most this run as one numba program (fgkin.jtree_kernel)
 _CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique stays under this (8 MiB)
 
 
@@ -116,7 +118,8 @@ def _premultiply(ops, full):
 
 class _Node:
     __slots__ = ("scope", "shape", "elim", "sep", "parent", "children", "fixed", "batched", "soft",
-                 "child_align", "sum_axes", "down_align", "child_sum", "marg_axes", "sep_axes", "static")
+                 "child_align", "sum_axes", "down_align", "child_sum", "marg_axes", "sep_axes", "static",
+                 "batched_ids")
 
 
 class JunctionEngine:
@@ -134,6 +137,8 @@ class JunctionEngine:
         self.tree = tree
         self.cards = [int(c) for c in compiled.var_card]
         self.var_off = compiled.var_off
+        self.var_off64 = np.asarray(compiled.var_off, dtype=np.int64)
+        self.n_states = int(self.var_off64[-1])
         self.n_vars = len(self.cards)
         self.pos = [0] * self.n_vars
         for i, v in enumerate(tree.order):
@@ -187,6 +192,18 @@ class JunctionEngine:
             lw = np.log(np.take_along_axis(ev, np.minimum(first, ev.shape[1] - 1), axis=1))
         lw[status != 1] = 0.0
         return status, states, lw
+
+    def static_program(self, query, need_logz):
+        """The program of the evidence-free cliques with every variable's likelihood row as an operand (no
+        absorption, no pruning): one program for every evidence pattern, built once per query."""
+        from .jtree_kernel import build_program
+
+        key = ("static", query, need_logz)
+        prog = self.plans.get(key)
+        if prog is None:
+            soft = np.full(self.n_vars, 2, np.int8)
+            prog = self.plans[key] = build_program(self, self._build_plan(soft, query, need_logz), soft)
+        return prog
 
     # -- plans ---------------------------------------------------------------------------------------------------
     def plan(self, status, query, need_logz):
@@ -242,7 +259,7 @@ class JunctionEngine:
         cliques = {v: tuple(x for x in self.clique_of[v] if free[x]) for v in U}
         pos = self.pos
         cost = _merged_cells(U, cliques, pos, self.cards)
-        if cost > _RETRIANGULATE_CELLS and U:
+        if cost > _RETRIANGULATE_CELLS and U and len(U) < n:   # the evidence or the pruning changed the graph
             idx = {v: i for i, v in enumerate(U)}
             red = [tuple(idx[v] for v in reduced[fi]) for fi in live]
             try:
@@ -285,7 +302,7 @@ class JunctionEngine:
             t = top[i]
             nd.sep = tuple(sorted(scope_of[t][1:]))
             nd.parent = node_of[pvar[t]] if pvar[t] is not None else -1
-            nd.children, nd.fixed, nd.batched, nd.soft = [], [], [], []
+            nd.children, nd.fixed, nd.batched, nd.soft, nd.batched_ids = [], [], [], [], []
             nd.shape = tuple(self.cards[v] for v in nd.scope)
         for i, nd in enumerate(nodes):
             if nd.parent >= 0:
@@ -302,6 +319,7 @@ class JunctionEngine:
             t = self.tables[fi].transpose(h + free_axes)
             if h:
                 nd.batched.append((t, [sc[a] for a in h], shape))
+                nd.batched_ids.append(fi)
             else:
                 nd.fixed.append(np.ascontiguousarray(t).reshape([1] + shape))
         for nd in nodes:
@@ -351,7 +369,7 @@ class JunctionEngine:
                         need.add(k)
                         k = nodes[k].parent
         wanted_vars = set(range(n)) if query is None else set(query)
-        return dict(nodes=nodes, const=const, log_scale=log_scale, need=need, wanted=wanted_vars,
+        return dict(nodes=nodes, const=const, const_ids=consts, log_scale=log_scale, need=need, wanted=wanted_vars,
                     cells=sum(int(np.prod(nd.shape, dtype=np.int64)) for nd in nodes),
                     largest=max((int(np.prod(nd.shape, dtype=np.int64)) for nd in nodes), default=1))
 

@@ -1,0 +1,487 @@
+"""One numba call per batch of evidence sets that share a junction-tree plan (:mod:`fgkin.jtree`).
+
+A plan (cliques, operands, messages) is flattened once into integer arrays, a
+*program*: every operand of a clique is a base offset into one of two float
+buffers (``C``, the constant tables of the plan; ``W``, the workspace holding
+the evidence row, the messages and the clique tables), a stride per clique axis
+(0 on axes it does not span) and the hard-evidence offsets (``state x stride``
+per observed variable of the factor). The kernel walks each clique's cells in C
+order with an odometer, so no index arrays are stored and no temporaries are
+made; the numbers are those of :meth:`fgkin.jtree.JunctionEngine.run` (scaled
+messages, each divided by its maximum), which is the plain-numpy twin this
+kernel is tested against.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["Program", "build_program", "run_program", "classify_rows"]
+
+_SRC_C, _SRC_W = 0, 1
+
+
+@njit(cache=True)
+def classify_rows(ev, var_off):
+    """Per evidence set and variable: status 0 unobserved (all ones), 1 hard (one non-zero entry), 2 soft;
+    the observed state and the log of its likelihood (0 for the others)."""
+    B = ev.shape[0]
+    V = var_off.shape[0] - 1
+    status = np.zeros((B, V), np.int8)
+    states = np.zeros((B, V), np.int64)
+    lw = np.zeros((B, V))
+    for b in range(B):
+        for v in range(V):
+            lo, hi = var_off[v], var_off[v + 1]
+            ones, nz, first = 0, 0, -1
+            for s in range(lo, hi):
+                x = ev[b, s]
+                if x == 1.0:
+                    ones += 1
+                if x != 0.0:
+                    nz += 1
+                    if first < 0:
+                        first = s - lo
+            if ones == hi - lo:
+                continue
+            if nz == 1:
+                status[b, v] = 1
+                states[b, v] = first
+                lw[b, v] = np.log(ev[b, lo + first])
+            else:
+                status[b, v] = 2
+    return status, states, lw
+
+
+@njit(cache=True, inline="always")
+def _op_base(o, b, op_base, op_ev_ptr, ev_var, ev_stride, states):
+    off = op_base[o]
+    for k in range(op_ev_ptr[o], op_ev_ptr[o + 1]):
+        off += states[b, ev_var[k]] * ev_stride[k]
+    return off
+
+
+@njit(cache=True)
+def _product(C, W, dst, nd, dims, stride, src, base, n_ops, idx, offs):
+    """W[dst + c] = product over the operands of their entry at clique cell c (C order); the last axis is the
+    inner loop."""
+    L = dims[nd - 1]
+    outer = 1
+    for a in range(nd - 1):
+        outer *= dims[a]
+        idx[a] = 0
+    for k in range(n_ops):
+        offs[k] = base[k]
+    for oc in range(outer):
+        d0 = dst + oc * L
+        if n_ops == 0:
+            for t in range(L):
+                W[d0 + t] = 1.0
+        for k in range(n_ops):
+            s, o = stride[k * nd + nd - 1], offs[k]
+            if src[k] == _SRC_C:
+                if k == 0:
+                    for t in range(L):
+                        W[d0 + t] = C[o + t * s]
+                else:
+                    for t in range(L):
+                        W[d0 + t] *= C[o + t * s]
+            else:
+                if k == 0:
+                    for t in range(L):
+                        W[d0 + t] = W[o + t * s]
+                else:
+                    for t in range(L):
+                        W[d0 + t] *= W[o + t * s]
+        a = nd - 2
+        while a >= 0:
+            idx[a] += 1
+            for k in range(n_ops):
+                offs[k] += stride[k * nd + a]
+            if idx[a] < dims[a]:
+                break
+            for k in range(n_ops):
+                offs[k] -= stride[k * nd + a] * dims[a]
+            idx[a] = 0
+            a -= 1
+
+
+@njit(cache=True)
+def _scatter(W, srcoff, nd, dims, stride, out, dst, idx, mul):
+    """out[dst + sum idx * stride] += W[srcoff + c] over the clique cells c (C order); with ``mul`` instead
+    W[srcoff + c] *= out[dst + sum idx * stride]. The last axis is the inner loop."""
+    L = dims[nd - 1]
+    s = stride[nd - 1]
+    outer = 1
+    for a in range(nd - 1):
+        outer *= dims[a]
+        idx[a] = 0
+    off = dst
+    for oc in range(outer):
+        c0 = srcoff + oc * L
+        if mul:
+            for t in range(L):
+                W[c0 + t] *= out[off + t * s]
+        elif s == 0:
+            acc = 0.0
+            for t in range(L):
+                acc += W[c0 + t]
+            out[off] += acc
+        else:
+            for t in range(L):
+                out[off + t * s] += W[c0 + t]
+        a = nd - 2
+        while a >= 0:
+            idx[a] += 1
+            off += stride[a]
+            if idx[a] < dims[a]:
+                break
+            off -= stride[a] * dims[a]
+            idx[a] = 0
+            a -= 1
+
+
+@njit(cache=True)
+def run_program(C, ev, states, lw, log_scale, var_off, hard_vars, marg_var, marg_w,
+                const_base, const_ev_ptr, ev_var, ev_stride,
+                dims, pj_dim0, pj_nd, pj_dst, pj_op_ptr, op_src, op_base, op_ev_ptr, op_stride_ptr, op_stride,
+                rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul,
+                node_pj_ptr, node_up_rj, node_up, node_down, node_sep_cells, node_need,
+                node_rj_lo, node_rj_hi, child_ptr, child_node,
+                w_size, max_nd, max_ops,
+                out, log_z, ok):
+    """Answer every evidence set (row of ``ev``) of one program: beliefs into ``out`` (B, n_states) for the
+    wanted variables, ``log_z`` (B,), ``ok`` (B,) False where a message vanished (zero or underflow)."""
+    B = ev.shape[0]
+    S = ev.shape[1]
+    n_nodes = node_up.shape[0]
+    W = np.empty(w_size)
+    idx = np.zeros(max(max_nd, 1), np.int64)
+    offs = np.zeros(max(max_ops, 1), np.int64)
+    src = np.zeros(max(max_ops, 1), np.int8)
+    base = np.zeros(max(max_ops, 1), np.int64)
+    strides = np.zeros(max(max_ops * max_nd, 1), np.int64)
+    for b in range(B):
+        for s in range(S):
+            W[s] = ev[b, s]
+        lz = log_scale
+        for v in range(lw.shape[1]):
+            lz += lw[b, v]
+        good = True
+        for k in range(const_base.shape[0]):
+            off = const_base[k]
+            for e in range(const_ev_ptr[k], const_ev_ptr[k + 1]):
+                off += states[b, ev_var[e]] * ev_stride[e]
+            x = C[off]
+            if x > 0.0:
+                lz += np.log(x)
+            else:
+                good = False
+        # upward: clique tables (after the products of their small operands) and scaled messages
+        for i in range(n_nodes):
+            if not good:
+                break
+            for j in range(node_pj_ptr[i], node_pj_ptr[i + 1]):
+                d0, nd = pj_dim0[j], pj_nd[j]
+                n_ops = pj_op_ptr[j + 1] - pj_op_ptr[j]
+                for k in range(n_ops):
+                    o = pj_op_ptr[j] + k
+                    src[k] = op_src[o]
+                    base[k] = _op_base(o, b, op_base, op_ev_ptr, ev_var, ev_stride, states)
+                    s0 = op_stride_ptr[o]
+                    for a in range(nd):
+                        strides[k * nd + a] = op_stride[s0 + a]
+                _product(C, W, pj_dst[j], nd, dims[d0:], strides, src, base, n_ops, idx, offs)
+            r = node_up_rj[i]
+            _reduce_job(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul, dims, idx)
+            up, m = node_up[i], node_sep_cells[i]
+            mx = 0.0
+            for q in range(m):
+                if W[up + q] > mx:
+                    mx = W[up + q]
+            if not mx > 0.0:
+                good = False
+                break
+            lz += np.log(mx)
+            for q in range(m):
+                W[up + q] /= mx
+        ok[b] = good
+        log_z[b] = lz
+        if not good:
+            continue
+        # downward: beliefs, then the messages to the children and the marginals' sums
+        for i in range(n_nodes - 1, -1, -1):
+            if not node_need[i]:
+                continue
+            for r in range(node_rj_lo[i], node_rj_hi[i]):
+                _reduce_job(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul, dims,
+                            idx)
+            for c in range(child_ptr[i], child_ptr[i + 1]):
+                j = child_node[c]
+                dn, up, m = node_down[j], node_up[j], node_sep_cells[j]
+                mx = 0.0
+                for q in range(m):
+                    u = W[up + q]
+                    x = W[dn + q] / u if u > 0.0 else 0.0
+                    W[dn + q] = x
+                    if x > mx:
+                        mx = x
+                if mx > 0.0:
+                    for q in range(m):
+                        W[dn + q] /= mx
+        for e in range(marg_var.shape[0]):
+            v = marg_var[e]
+            lo, hi = var_off[v], var_off[v + 1]
+            tot = 0.0
+            for q in range(hi - lo):
+                tot += W[marg_w[e] + q]
+            for q in range(hi - lo):
+                out[b, lo + q] = W[marg_w[e] + q] / tot
+        for v in hard_vars:
+            lo, hi = var_off[v], var_off[v + 1]
+            for q in range(lo, hi):
+                out[b, q] = 0.0
+            out[b, lo + states[b, v]] = 1.0
+
+
+@njit(cache=True, inline="always")
+def _reduce_job(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul, dims, idx):
+    d0, nd = rj_dim0[r], rj_nd[r]
+    if not rj_mul[r]:
+        dst = rj_dst[r]
+        for q in range(rj_size[r]):
+            W[dst + q] = 0.0
+    _scatter(W, rj_src[r], nd, dims[d0:], rj_stride[rj_stride_ptr[r]:], W, rj_dst[r], idx, rj_mul[r])
+
+
+class Program:
+    """The flat arrays of one plan (see the module docstring); built by :func:`build_program`."""
+
+    __slots__ = ("args", "cells")
+
+    def __init__(self, args, cells):
+        self.args, self.cells = args, cells
+
+    def run(self, ev, states, lw, out, log_z, ok):
+        """Fill ``out`` (B, n_states), ``log_z`` (B,) and ``ok`` (B,) for the rows of ``ev`` (B, n_states);
+        ``states`` and ``lw`` (B, V) are :func:`classify_rows`' (unused columns may be absent)."""
+        run_program(self.args[0], ev, states, lw, *self.args[1:], out, log_z, ok)
+
+
+def _c_strides(shape):
+    st, acc = [0] * len(shape), 1
+    for a in range(len(shape) - 1, -1, -1):
+        st[a] = acc
+        acc *= shape[a]
+    return st
+
+
+def _first_fit(items, dims, limit):
+    """Group items (axis sets, smallest first) while each group's table (the union of their axes) stays
+    within ``limit`` cells; returns [(sorted axes, [item indices])]."""
+    groups = []
+    order = sorted(range(len(items)), key=lambda k: int(np.prod([dims[a] for a in items[k]], dtype=np.int64)))
+    for k in order:
+        for g in groups:
+            u = g[0] | items[k]
+            if int(np.prod([dims[a] for a in u], dtype=np.int64)) <= limit:
+                g[0] = u
+                g[1].append(k)
+                break
+        else:
+            groups.append([set(items[k]), [k]])
+    return [(sorted(u), ks) for u, ks in groups]
+
+
+class _Builder:
+    """Collects the flat arrays of a program."""
+
+    def __init__(self, S):
+        self.w = S                      # the evidence row sits at W[0:S]
+        self.consts, self.c_size = [], 0
+        self.ev_var, self.ev_stride = [], []
+        self.dims = []
+        self.pj = dict(dim0=[], nd=[], dst=[], op_ptr=[0])
+        self.ops = dict(src=[], base=[], ev_ptr=[0], stride_ptr=[], stride=[])
+        self.rj = dict(src=[], dim0=[], nd=[], dst=[], size=[], stride_ptr=[], stride=[], mul=[])
+        self.max_nd = self.max_ops = 0
+
+    def alloc(self, n):
+        off = self.w
+        self.w += int(n)
+        return off
+
+    def const(self, a):
+        off = self.c_size
+        self.consts.append(np.ascontiguousarray(a, dtype=np.float64).ravel())
+        self.c_size += self.consts[-1].size
+        return off
+
+    def ev_offsets(self, pairs):
+        for v, st in pairs:
+            self.ev_var.append(v)
+            self.ev_stride.append(st)
+
+    def dims_of(self, shape):
+        start = len(self.dims)
+        self.dims.extend(int(x) for x in shape)
+        self.max_nd = max(self.max_nd, len(shape))
+        return start
+
+    def product(self, shape, dst, ops):
+        """A product job: ops = [(src, base, {axis: stride}, [(var, stride)] evidence offsets)]."""
+        self.pj["dim0"].append(self.dims_of(shape))
+        self.pj["nd"].append(len(shape))
+        self.pj["dst"].append(dst)
+        for src, base, st, evo in ops:
+            self.ops["src"].append(src)
+            self.ops["base"].append(base)
+            self.ops["stride_ptr"].append(len(self.ops["stride"]))
+            self.ops["stride"].extend(st.get(a, 0) for a in range(len(shape)))
+            self.ev_offsets(evo)
+            self.ops["ev_ptr"].append(len(self.ev_var))
+        self.pj["op_ptr"].append(len(self.ops["src"]))
+        self.max_ops = max(self.max_ops, len(ops))
+        return len(self.pj["dst"]) - 1
+
+    def reduce(self, src, shape, dst, size, st, mul=False):
+        """A reduce job: W[dst + sum idx * st] += W[src + cell] over the table of ``shape`` (or ``*=`` reading)."""
+        self.rj["src"].append(src)
+        self.rj["dim0"].append(self.dims_of(shape))
+        self.rj["nd"].append(len(shape))
+        self.rj["dst"].append(dst)
+        self.rj["size"].append(int(size))
+        self.rj["stride_ptr"].append(len(self.rj["stride"]))
+        self.rj["stride"].extend(st.get(a, 0) for a in range(len(shape)))
+        self.rj["mul"].append(mul)
+        return len(self.rj["src"]) - 1
+
+
+def build_program(engine, plan, status) -> Program:
+    """Flatten a plan of :class:`~fgkin.jtree.JunctionEngine` (built for the evidence pattern ``status``).
+
+    Operands much smaller than their clique (children's messages, evidence rows, tables over few of its
+    variables) are multiplied together first, as long as their product stays under an eighth of the clique;
+    on the way down, the messages to the children and the marginals are summed from a table over the union of
+    their variables when that table is that small.
+    """
+    cards, var_off, nodes = engine.cards, engine.var_off, plan["nodes"]
+    st = status.tolist()
+    bld = _Builder(int(var_off[-1]))
+    table_off = {}
+
+    def table(fi):
+        if fi not in table_off:
+            table_off[fi] = bld.const(engine.tables[fi])
+        return table_off[fi]
+
+    const_base, const_ev_ptr, const_ev = [], [0], []
+    for fi in plan["const_ids"]:
+        sc = engine.scopes[fi]
+        const_base.append(table(fi))
+        const_ev.extend((v, s) for v, s in zip(sc, _c_strides(engine.tables[fi].shape)))
+        const_ev_ptr.append(len(const_ev))
+    bld.ev_offsets(const_ev)
+    n_const_ev = len(bld.ev_var)
+    bld.ops["ev_ptr"] = [n_const_ev]
+    wanted, need = plan["wanted"], plan["need"]
+    sep_cells = [int(np.prod([cards[x] for x in nd.sep], dtype=np.int64)) for nd in nodes]
+    node_up = [bld.alloc(m) for m in sep_cells]
+    node_down = [bld.alloc(m) for m in sep_cells]
+    node_psi = [bld.alloc(int(np.prod(nd.shape, dtype=np.int64))) for nd in nodes]
+    marg_var, marg_w = [], []
+    node_pj_ptr, node_up_rj, node_rj_lo, node_rj_hi, child_ptr, child_node = [0], [], [], [], [0], []
+
+    def sep_strides(nd, sep):
+        cs = dict(zip(sep, _c_strides([cards[x] for x in sep])))
+        return {a: cs[x] for a, x in enumerate(nd.scope) if x in cs}
+
+    for i, nd in enumerate(nodes):
+        scope, shape = nd.scope, nd.shape
+        cells = int(np.prod(shape, dtype=np.int64))
+        limit = max(cells // 8, 1)
+        ops = []   # (src, base, {axis: stride}, evidence offsets)
+        for a in nd.fixed:   # premultiplied tables, shape (1,) + broadcastable to the clique
+            a = np.ascontiguousarray(a[0])
+            cs = _c_strides(a.shape)
+            ops.append((_SRC_C, bld.const(a), {k: cs[k] for k in range(len(scope)) if a.shape[k] > 1}, []))
+        for fi in nd.batched_ids:
+            sc = engine.scopes[fi]
+            cs = dict(zip(sc, _c_strides(engine.tables[fi].shape)))
+            ops.append((_SRC_C, table(fi), {a: cs[x] for a, x in enumerate(scope) if x in cs and st[x] != 1},
+                        [(v, cs[v]) for v in sc if st[v] == 1]))
+        for v, _ in nd.soft:
+            ops.append((_SRC_W, int(var_off[v]), {scope.index(v): 1}, []))
+        for j, _ in nd.child_align:
+            ops.append((_SRC_W, node_up[j], sep_strides(nd, nodes[j].sep), []))
+        # small operands multiplied together first
+        final = []
+        for axes, ks in _first_fit([set(ops[k][2]) for k in range(len(ops))], shape, limit):
+            if len(ks) == 1 or not axes:
+                final.extend(ops[k] for k in ks)
+                continue
+            sub = [shape[a] for a in axes]
+            dst = bld.alloc(int(np.prod(sub, dtype=np.int64)))
+            pos = {a: q for q, a in enumerate(axes)}
+            bld.product(sub, dst, [(o[0], o[1], {pos[a]: s for a, s in o[2].items()}, o[3])
+                                   for o in (ops[k] for k in ks)])
+            cs = _c_strides(sub)
+            final.append((_SRC_W, dst, {a: cs[q] for q, a in enumerate(axes)}, []))
+        bld.product(shape, node_psi[i], final)
+        node_pj_ptr.append(len(bld.pj["dst"]))
+        node_up_rj.append(bld.reduce(node_psi[i], shape, node_up[i], sep_cells[i], sep_strides(nd, nd.sep)))
+        # downward jobs of the node (only when it is needed)
+        node_rj_lo.append(len(bld.rj["src"]))
+        if i in need:
+            if nd.parent >= 0:
+                bld.reduce(node_psi[i], shape, node_down[i], sep_cells[i], sep_strides(nd, nd.sep), mul=True)
+            targets = []   # (dst, axes -> strides)
+            for j in nd.children:
+                if j in need:
+                    targets.append((node_down[j], sep_strides(nd, nodes[j].sep)))
+                    child_node.append(j)
+            for v in nd.elim:
+                if v in wanted:
+                    k = cards[v]
+                    marg_var.append(v)
+                    marg_w.append(bld.alloc(k))
+                    targets.append((marg_w[-1], {scope.index(v): 1}))
+            for axes, ks in _first_fit([set(targets[k][1]) for k in range(len(targets))], shape, limit):
+                if len(ks) == 1 or not axes:
+                    for k in ks:
+                        dst, stv = targets[k]
+                        size = int(np.prod([shape[a] for a in stv], dtype=np.int64))
+                        bld.reduce(node_psi[i], shape, dst, size, stv)
+                    continue
+                sub = [shape[a] for a in axes]
+                size = int(np.prod(sub, dtype=np.int64))
+                mid = bld.alloc(size)
+                cs = _c_strides(sub)
+                bld.reduce(node_psi[i], shape, mid, size, {a: cs[q] for q, a in enumerate(axes)})
+                pos = {a: q for q, a in enumerate(axes)}
+                for k in ks:
+                    dst, stv = targets[k]
+                    tsize = int(np.prod([shape[a] for a in stv], dtype=np.int64))
+                    bld.reduce(mid, sub, dst, tsize, {pos[a]: s for a, s in stv.items()})
+        node_rj_hi.append(len(bld.rj["src"]))
+        child_ptr.append(len(child_node))
+    hard_vars = [v for v in range(len(st)) if st[v] == 1 and v in wanted]
+    i64 = np.int64
+
+    def arr(x, dt=i64):
+        return np.asarray(x, dtype=dt)
+
+    C = np.concatenate(bld.consts) if bld.consts else np.zeros(1)
+    pj, op, rj = bld.pj, bld.ops, bld.rj
+    args = (C, float(plan["log_scale"]), arr(var_off), arr(hard_vars), arr(marg_var), arr(marg_w),
+            arr(const_base), arr(const_ev_ptr), arr(bld.ev_var), arr(bld.ev_stride),
+            arr(bld.dims), arr(pj["dim0"]), arr(pj["nd"]), arr(pj["dst"]), arr(pj["op_ptr"]),
+            arr(op["src"], np.int8), arr(op["base"]), arr(op["ev_ptr"]), arr(op["stride_ptr"]), arr(op["stride"]),
+            arr(rj["src"]), arr(rj["dim0"]), arr(rj["nd"]), arr(rj["dst"]), arr(rj["size"]), arr(rj["stride_ptr"]),
+            arr(rj["stride"]), arr(rj["mul"], np.bool_),
+            arr(node_pj_ptr), arr(node_up_rj), arr(node_up), arr(node_down), arr(sep_cells),
+            np.array([i in need for i in range(len(nodes))], dtype=np.bool_),
+            arr(node_rj_lo), arr(node_rj_hi), arr(child_ptr), arr(child_node),
+            int(bld.w), int(bld.max_nd), int(bld.max_ops))
+    return Program(args, plan["cells"])
