@@ -4,20 +4,35 @@ Run:  OMP_NUM_THREADS=1 python benchmarks/bench_bn.py [--sets 20] [--observe 0.1
 
 Per network: ``--sets`` evidence sets, each observing its own random ``--observe`` fraction of the
 variables (at least one) at states drawn by forward sampling (so every set has positive probability).
-A query is all posterior marginals under one evidence set.
+A query is all posterior marginals under one evidence set, read in full (every variable's posterior).
+
+Protocol (paired and alternating, so that load on a shared machine hits both engines alike): for each set,
+fgkin and pyAgrum answer it one after the other (who goes first alternates). Every set observes variables no
+set before it observed, so fgkin pays for its pruned plan (relevance, absorption, triangulation) in each
+``fgkin 1`` time, as pyAgrum does in its own. ``fgkin 1 seen`` answers a set with the same observed variables
+at other states (a pattern seen before: its plan is cached), paired with pyAgrum on the same set.
+Batched: ``fgkin B`` answers, in one call, ``--sets`` further evidence sets with new patterns (a batch of
+likelihood rows, unobserved variables rows of ones), repeated ``--batch-repeats`` times on fresh sets;
+its time per query is the total divided by the number of sets, the median over the repeats, and is
+compared with the mean of the single queries.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
 
-Columns (milliseconds per query, medians over the sets):
-  fgkin 1    ``fgkin.infer(bn, evidence, method="exact")``, one evidence set per call
-  fgkin 1 (mean)  the same, mean (comparable with fgkin B, a total divided by the number of sets)
-  fgkin B    one call for all sets (a batch of likelihood rows; unobserved variables are rows of ones), mean
-  pyAgrum    LazyPropagation: setEvidence, makeInference, posterior of every variable
-  pgmpy VE   VariableElimination.query(all unobserved variables, joint=False) (a time budget per network)
-  setup      fgkin's first query (triangulation, plan, compilation of nothing: numpy only) and
-             pyAgrum's first makeInference without evidence, seconds
-  err        largest |fgkin - pyAgrum| over all marginals and sets (and |fgkin batched - fgkin single|)
+Columns (milliseconds per query):
+  fgkin 1    ``fgkin.infer(bn, evidence, method="exact")`` + reading every marginal, one set per call, median
+  pyAgrum    LazyPropagation: eraseAllEvidence, setEvidence, makeInference, posterior of every variable, median
+  1 / pA     the ratio of the medians (paired sets)
+  seen       the same for a set whose observed variables were seen before (fgkin's plan cached), medians
+  fgkin B    batched, per query (mean); ``B / 1`` its ratio to fgkin's single-query mean; ``B / pA`` to pyAgrum's mean
+  pgmpy VE   VariableElimination.query([v]) for every unobserved v (pgmpy 1.1's joint=False query of all of
+             them builds their joint table), median over the sets it finished
+             in a subprocess capped by ``--pgmpy-timeout`` seconds and ``--pgmpy-mem`` GiB of address space
+             (``-`` and the reason otherwise)
+  setup      fgkin's first query (triangulation; numba kernels come from the cache) and pyAgrum's first
+             makeInference without evidence, seconds
+  err        largest |fgkin - pyAgrum| over all marginals and sets; |fgkin batched - fgkin single| (the batch's
+             sets answered one at a time too); |pgmpy - fgkin|
 
 pyAgrum's BIF reader parses numbers in single precision, so both peers get the tables fgkin read
 (CPD columns normalised, see fgkin.BayesianNetwork) through their Python APIs, in float64.
@@ -27,8 +42,13 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
+import os
+import resource
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -78,13 +98,23 @@ def to_pgmpy(bn):
     return m
 
 
-def evidence_sets(bn, n_sets, frac, seed):
-    rng = np.random.default_rng(seed)
+def evidence_sets(bn, n_sets, frac, rng, x=None):
+    """``n_sets`` evidence sets, each observing its own random ``frac`` of the variables at forward-sampled
+    states (or at the rows of ``x``)."""
     names = list(bn.variables)
-    x = bn.sample(n_sets, rng=rng)
+    if x is None:
+        x = bn.sample(n_sets, rng=rng)
     k = max(1, int(round(frac * len(names))))
     return [{names[i]: int(x[b, i]) for i in sorted(rng.choice(len(names), size=k, replace=False))}
             for b in range(n_sets)]
+
+
+def same_pattern(bn, sets, rng):
+    """Sets observing the same variables as ``sets`` at the states of new forward samples."""
+    names = list(bn.variables)
+    col = {n: i for i, n in enumerate(names)}
+    x = bn.sample(len(sets), rng=rng)
+    return [{n: int(x[b, col[n]]) for n in s} for b, s in enumerate(sets)]
 
 
 def batch_rows(bn, sets):
@@ -99,79 +129,143 @@ def batch_rows(bn, sets):
     return ev
 
 
+def fgkin_query(bn, names, s):
+    r = fgkin.infer(bn, s, method="exact")
+    m = r.marginals
+    return {n: m[n] for n in names}
+
+
+def pyagrum_query(ie, names, s):
+    ie.eraseAllEvidence()
+    ie.setEvidence(s)
+    ie.makeInference()
+    return {n: ie.posterior(n).toarray() for n in names}
+
+
+def max_err(a, b, names):
+    return max(float(np.abs(a[n] - b[n]).max()) for n in names)
+
+
+def pgmpy_worker(path, sets_file, out_file, budget):
+    """Run in a subprocess: pgmpy VE on the sets, times and marginals into ``out_file`` (npz)."""
+    from pgmpy.inference import VariableElimination
+
+    bn = fgkin.read_bif(path)
+    names = list(bn.variables)
+    sets = json.loads(Path(sets_file).read_text())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ve = VariableElimination(to_pgmpy(bn))
+        times, margs, start = [], {}, time.process_time()
+        for b, s in enumerate(sets):
+            lab = {n: bn.variables[n].labels[v] for n, v in s.items()}
+            t = time.process_time()
+            q = {n: ve.query([n], evidence=lab, show_progress=False) for n in names if n not in s}
+            times.append(time.process_time() - t)
+            for n in q:
+                margs[f"m{b}_{names.index(n)}"] = q[n].values
+            np.savez(out_file, times=np.array(times), **margs)   # what finished, should the next one not
+            if time.process_time() - start > budget:
+                break
+
+
+def run_pgmpy(path, sets, singles, names, args):
+    """pgmpy VE in a subprocess under a time and memory cap: (median ms or reason, sets done, max err)."""
+    with tempfile.TemporaryDirectory() as d:
+        sf, of = Path(d) / "sets.json", Path(d) / "out.npz"
+        sf.write_text(json.dumps(sets))
+        cap = int(args.pgmpy_mem * 2**30)
+
+        def limit():
+            resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
+        cmd = [sys.executable, __file__, "--pgmpy-worker", str(path), str(sf), str(of), str(args.pgmpy_budget)]
+        reason = None
+        try:
+            p = subprocess.run(cmd, preexec_fn=limit, capture_output=True, text=True, timeout=args.pgmpy_timeout,
+                               env={**os.environ, "OMP_NUM_THREADS": "1"})
+            if p.returncode != 0:
+                reason = "out of memory" if "MemoryError" in p.stderr or "memory" in p.stderr.lower() else \
+                    f"failed ({p.stderr.strip().splitlines()[-1][:40] if p.stderr.strip() else p.returncode})"
+        except subprocess.TimeoutExpired:
+            reason = f"over {args.pgmpy_timeout:g} s"
+        if not of.exists():
+            return reason or "no result", 0, float("nan")
+        z = np.load(of)
+        times = z["times"]
+        err = 0.0
+        for key in z.files:
+            if key != "times":
+                b, vi = key[1:].split("_")
+                err = max(err, float(np.abs(z[key] - singles[int(b)][names[int(vi)]]).max()))
+    if len(times) == 0:
+        return reason or "no result", 0, float("nan")
+    return statistics.median(times), len(times), err
+
+
 def bench_network(path, args):
     clock = time.process_time if args.clock == "cpu" else time.perf_counter
     bn = fgkin.read_bif(path)
     names = list(bn.variables)
-    sets = evidence_sets(bn, args.sets, args.observe, args.seed)
+    rng = np.random.default_rng(args.seed)
+    sets = evidence_sets(bn, args.sets, args.observe, rng)
+    seen = same_pattern(bn, sets, rng)
     row = {"net": path.name.split(".")[0], "V": len(names)}
-    # fgkin single
     t = clock()
     try:
-        fgkin.infer(bn, sets[0], method="exact")
+        fgkin.infer(bn, evidence_sets(bn, 1, args.observe, rng)[0], method="exact")
     except fgkin.TableSizeError as exc:
         row["fgkin"] = f"refused ({str(exc)[:60]}...)"
         return row
     row["setup"] = clock() - t
-    times, singles = [], []
-    for s in sets:
-        t = clock()
-        r = fgkin.infer(bn, s, method="exact")
-        times.append(clock() - t)
-        singles.append(r.marginals)
-    row["fgkin 1"] = statistics.median(times)
-    row["fgkin 1 mean"] = statistics.fmean(times)
-    ev = batch_rows(bn, sets)
-    bt = []
-    for _ in range(args.batch_repeats):
-        t = clock()
-        rb = fgkin.infer(bn, ev, method="exact")
-        bt.append((clock() - t) / len(sets))
-    row["fgkin B"] = statistics.median(bt)
-    row["err B"] = max(float(np.abs(rb.marginals[n][b] - singles[b][n]).max()) for b in range(len(sets)) for n in names)
-    if not args.no_pyagrum and row["net"] not in args.skip_pyagrum.split(","):
+    use_pa = not args.no_pyagrum and row["net"] not in args.skip_pyagrum.split(",")
+    if use_pa:
         import pyagrum as gum
 
         gum.setNumberOfThreads(1)
-        g = to_pyagrum(bn)
-        ie = gum.LazyPropagation(g)
+        ie = gum.LazyPropagation(to_pyagrum(bn))
         t = clock()
         ie.makeInference()
         row["pa setup"] = clock() - t
-        times, err = [], 0.0
-        for b, s in enumerate(sets):
-            t = clock()
-            ie.eraseAllEvidence()
-            ie.setEvidence({n: int(v) for n, v in s.items()})
-            ie.makeInference()
-            post = {n: ie.posterior(n).toarray() for n in names}
-            times.append(clock() - t)
-            err = max(err, max(float(np.abs(post[n] - singles[b][n]).max()) for n in names))
-        row["pyAgrum"] = statistics.median(times)
+    f1, p1, fs, ps, singles = [], [], [], [], []
+    err = 0.0
+    for b in range(len(sets)):
+        for kind, s, ft, pt in (("new", sets[b], f1, p1), ("seen", seen[b], fs, ps)):
+            order = ("f", "p") if b % 2 == 0 else ("p", "f")
+            for who in order:
+                if who == "f":
+                    t = clock()
+                    rf = fgkin_query(bn, names, s)
+                    ft.append(clock() - t)
+                elif use_pa:
+                    t = clock()
+                    rp = pyagrum_query(ie, names, s)
+                    pt.append(clock() - t)
+            if kind == "new":
+                singles.append(rf)
+            if use_pa:
+                err = max(err, max_err(rf, rp, names))
+    row["fgkin 1"], row["fgkin 1 mean"] = statistics.median(f1), statistics.fmean(f1)
+    row["fgkin seen"] = statistics.median(fs)
+    if use_pa:
+        row["pyAgrum"], row["pyAgrum mean"] = statistics.median(p1), statistics.fmean(p1)
+        row["pyAgrum seen"] = statistics.median(ps)
         row["err"] = err
-    if not args.no_pgmpy and len(names) <= args.pgmpy_max_vars:
-        from pgmpy.inference import VariableElimination
-
-        m = to_pgmpy(bn)
-        ve = VariableElimination(m)
-        times, err, start = [], 0.0, clock()
-        for b, s in enumerate(sets):
-            lab = {n: bn.variables[n].labels[v] for n, v in s.items()}
-            t = clock()
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    q = ve.query([n for n in names if n not in s], evidence=lab, joint=False, show_progress=False)
-            except MemoryError:
-                row["pgmpy fail"] = "out of memory"
-                break
-            times.append(clock() - t)
-            err = max(err, max(float(np.abs(q[n].values - singles[b][n]).max()) for n in q))
-            if clock() - start > args.pgmpy_budget:
-                break
-        row["pgmpy VE"] = statistics.median(times) if times else row.get("pgmpy fail")
-        row["pgmpy n"] = len(times)
-        row["err pgmpy"] = err
+    bt, errb = [], 0.0
+    for _ in range(args.batch_repeats):
+        fresh = evidence_sets(bn, args.sets, args.observe, rng)
+        ev = batch_rows(bn, fresh)
+        t = clock()
+        rb = fgkin.infer(bn, ev, method="exact")
+        m = rb.marginals
+        got = {n: m[n] for n in names}
+        bt.append((clock() - t) / len(fresh))
+    for b, s in enumerate(fresh):   # the last batch, set by set
+        one = fgkin_query(bn, names, s)
+        errb = max(errb, max(float(np.abs(got[n][b] - one[n]).max()) for n in names))
+    row["fgkin B"], row["err B"] = statistics.median(bt), errb
+    if not args.no_pgmpy:
+        row["pgmpy VE"], row["pgmpy n"], row["err pgmpy"] = run_pgmpy(path, sets, singles, names, args)
     return row
 
 
@@ -181,7 +275,15 @@ def fmt_ms(x):
     return "-" if x is None else f"{1e3 * x:,.2f}" if x < 0.1 else f"{1e3 * x:,.0f}"
 
 
+def ratio(a, b):
+    return f"{a / b:.2f}" if isinstance(a, float) and isinstance(b, float) and b > 0 else "-"
+
+
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--pgmpy-worker"]:
+        pgmpy_worker(argv[1], argv[2], argv[3], float(argv[4]))
+        return 0
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", type=int, default=20)
     ap.add_argument("--observe", type=float, default=0.1, help="fraction of the variables each set observes")
@@ -192,32 +294,34 @@ def main(argv=None):
     ap.add_argument("--skip-pyagrum", default="link", help="networks where pyAgrum runs out of memory")
     ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu")
     ap.add_argument("--no-pgmpy", action="store_true")
-    ap.add_argument("--pgmpy-max-vars", type=int, default=250)
-    ap.add_argument("--pgmpy-budget", type=float, default=20.0, help="seconds of pgmpy queries per network")
+    ap.add_argument("--pgmpy-budget", type=float, default=10.0, help="CPU seconds of pgmpy queries per network")
+    ap.add_argument("--pgmpy-timeout", type=float, default=40.0, help="wall seconds before pgmpy's process is killed")
+    ap.add_argument("--pgmpy-mem", type=float, default=3.0, help="GiB of address space for pgmpy's process")
     args = ap.parse_args(argv)
     files = repository()
     if args.nets:
         want = set(args.nets.split(","))
         files = [f for f in files if f.name.split(".")[0] in want]
     print(f"{args.sets} evidence sets per network, each observing {args.observe:.0%} of the variables; "
-          "ms per query (medians); setup in s")
-    print("| network | vars | fgkin 1 | fgkin 1 (mean) | fgkin B (mean) | pyAgrum | pgmpy VE | fgkin 1 / pyAgrum "
-          "| fgkin B / pyAgrum | setup fgkin / pyAgrum (s) | max err vs pyAgrum | batched vs single |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "ms per query; setup in s")
+    print("| network | vars | fgkin 1 | pyAgrum | 1 / pA | fgkin 1 seen | pyAgrum seen | seen / pA | fgkin B | B / 1 "
+          "| B / pA | pgmpy VE | setup fgkin / pyAgrum (s) | err vs pyAgrum | err B vs 1 | err pgmpy |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in files:
         r = bench_network(f, args)
         if "fgkin 1" not in r:
-            print(f"| {r['net']} | {r['V']} | {r.get('fgkin')} |")
+            print(f"| {r['net']} | {r['V']} | {r.get('fgkin')} |", flush=True)
             continue
         pa = r.get("pyAgrum")
-        ratio1 = f"{r['fgkin 1'] / pa:.2f}" if pa else "-"
-        ratiob = f"{r['fgkin B'] / pa:.2f}" if pa else "-"
-        pg = fmt_ms(r.get("pgmpy VE")) + (f" ({r['pgmpy n']} sets)" if 0 < r.get("pgmpy n", args.sets) < args.sets
-                                          else "")
-        print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(r['fgkin 1 mean'])} | "
-              f"{fmt_ms(r['fgkin B'])} | {fmt_ms(pa)} | {pg} | "
-              f"{ratio1} | {ratiob} | {r['setup']:.2f} / {r.get('pa setup', float('nan')):.2f} | "
-              f"{r.get('err', float('nan')):.1e} | {r['err B']:.1e} |", flush=True)
+        pg = r.get("pgmpy VE", "not run")
+        pg = fmt_ms(pg) + (f" ({r['pgmpy n']} sets)" if isinstance(pg, float) and r["pgmpy n"] < args.sets else "")
+        pa_setup = f"{r['pa setup']:.2f}" if "pa setup" in r else "-"
+        print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(pa) if pa else 'out of memory'} | "
+              f"{ratio(r['fgkin 1'], pa)} | {fmt_ms(r['fgkin seen'])} | {fmt_ms(r.get('pyAgrum seen'))} | "
+              f"{ratio(r['fgkin seen'], r.get('pyAgrum seen'))} | {fmt_ms(r['fgkin B'])} | "
+              f"{ratio(r['fgkin B'], r['fgkin 1 mean'])} | {ratio(r['fgkin B'], r.get('pyAgrum mean'))} | {pg} | "
+              f"{r['setup']:.2f} / {pa_setup} | {r.get('err', float('nan')):.1e} | {r['err B']:.1e} | "
+              f"{r.get('err pgmpy', float('nan')):.1e} |", flush=True)
     return 0
 
 
