@@ -13,8 +13,9 @@ set before it observed, so fgkin pays for its pruned plan (relevance, absorption
 at other states (a pattern seen before: its plan is cached), paired with pyAgrum on the same set.
 Batched: ``fgkin B`` answers, in one call, ``--sets`` further evidence sets with new patterns (a batch of
 likelihood rows, unobserved variables rows of ones), repeated ``--batch-repeats`` times on fresh sets;
-its time per query is the total divided by the number of sets, the median over the repeats, and is
-compared with the mean of the single queries.
+its time per query is the total divided by the number of sets (median over the repeats). ``B / 1`` is the
+batch's total over the total of the same sets answered one call each, each run on its own fresh copy of the
+network (so both meet every pattern for the first time), median over the repeats.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
@@ -24,7 +25,7 @@ Columns (milliseconds per query):
   pyAgrum    LazyPropagation: eraseAllEvidence, setEvidence, makeInference, posterior of every variable, median
   1 / pA     the ratio of the medians (paired sets)
   seen       the same for a set whose observed variables were seen before (fgkin's plan cached), medians
-  fgkin B    batched, per query (mean); ``B / 1`` its ratio to fgkin's single-query mean; ``B / pA`` to pyAgrum's mean
+  fgkin B    batched, per query (total / sets); ``B / 1`` see above; ``B / pA`` its ratio to pyAgrum's mean
   pgmpy VE   VariableElimination.query([v]) for every unobserved v (pgmpy 1.1's joint=False query of all of
              them builds their joint table), median over the sets it finished
              in a subprocess capped by ``--pgmpy-timeout`` seconds and ``--pgmpy-mem`` GiB of address space
@@ -251,19 +252,28 @@ def bench_network(path, args):
         row["pyAgrum"], row["pyAgrum mean"] = statistics.median(p1), statistics.fmean(p1)
         row["pyAgrum seen"] = statistics.median(ps)
         row["err"] = err
-    bt, errb = [], 0.0
+    # batched vs single on the same fresh sets, each on its own copy of the network (so both meet every
+    # pattern for the first time; the copies' triangulation is paid before timing)
+    bt, ratios, errb = [], [], 0.0
     for _ in range(args.batch_repeats):
         fresh = evidence_sets(bn, args.sets, args.observe, rng)
+        warm = evidence_sets(bn, 1, args.observe, rng)[0]
+        nb, n1 = bn.copy(), bn.copy()
+        fgkin.infer(nb, warm, method="exact")
+        fgkin.infer(n1, warm, method="exact")
         ev = batch_rows(bn, fresh)
         t = clock()
-        rb = fgkin.infer(bn, ev, method="exact")
+        rb = fgkin.infer(nb, ev, method="exact")
         m = rb.marginals
         got = {n: m[n] for n in names}
-        bt.append((clock() - t) / len(fresh))
-    for b, s in enumerate(fresh):   # the last batch, set by set
-        one = fgkin_query(bn, names, s)
-        errb = max(errb, max(float(np.abs(got[n][b] - one[n]).max()) for n in names))
-    row["fgkin B"], row["err B"] = statistics.median(bt), errb
+        tb = clock() - t
+        t = clock()
+        ones = [fgkin_query(n1, names, s) for s in fresh]
+        ts = clock() - t
+        bt.append(tb / len(fresh))
+        ratios.append(tb / ts)
+        errb = max(errb, max(float(np.abs(got[n][b] - ones[b][n]).max()) for b in range(len(fresh)) for n in names))
+    row["fgkin B"], row["B / 1"], row["err B"] = statistics.median(bt), statistics.median(ratios), errb
     if not args.no_pgmpy:
         row["pgmpy VE"], row["pgmpy n"], row["err pgmpy"] = run_pgmpy(path, sets, singles, names, args)
     return row
@@ -319,7 +329,7 @@ def main(argv=None):
         print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(pa) if pa else 'out of memory'} | "
               f"{ratio(r['fgkin 1'], pa)} | {fmt_ms(r['fgkin seen'])} | {fmt_ms(r.get('pyAgrum seen'))} | "
               f"{ratio(r['fgkin seen'], r.get('pyAgrum seen'))} | {fmt_ms(r['fgkin B'])} | "
-              f"{ratio(r['fgkin B'], r['fgkin 1 mean'])} | {ratio(r['fgkin B'], r.get('pyAgrum mean'))} | {pg} | "
+              f"{r['B / 1']:.2f} | {ratio(r['fgkin B'], r.get('pyAgrum mean'))} | {pg} | "
               f"{r['setup']:.2f} / {pa_setup} | {r.get('err', float('nan')):.1e} | {r['err B']:.1e} | "
               f"{r.get('err pgmpy', float('nan')):.1e} |", flush=True)
     return 0

@@ -312,7 +312,7 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         When an evidence set has zero probability.
     """
     from .errors import EvidenceError
-    from .jtree import _CHUNK_CELLS, _KERNEL_LARGEST, _STATIC_CELLS, JunctionEngine
+    from .jtree import _CHUNK_CELLS, _KERNEL_CELLS, _KERNEL_LARGEST, _STATIC_CELLS, JunctionEngine
     from .jtree_kernel import build_program, classify_rows
 
     tree = elimination_tree(graph, compiled, max_cells)
@@ -368,7 +368,7 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             groups = [(uniq[g], np.flatnonzero(inv == g)) for g in range(len(uniq))]
         for pattern, rows in groups:
             plan = eng.plan(pattern, query, need_logz)
-            if plan["largest"] <= _KERNEL_LARGEST:   # small cliques: one numba call for all the rows
+            if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:   # one numba call, all rows
                 prog = plan.get("program")
                 if prog is None:
                     prog = plan["program"] = build_program(eng, plan, pattern)

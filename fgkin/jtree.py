@@ -26,6 +26,8 @@ log-space engine directly.
 
 from __future__ import annotations
 
+from math import prod
+
 import numpy as np
 
 from .triangulation import TooLarge, best_order
@@ -71,7 +73,8 @@ def hard_rows(states, cardinality: int) -> np.ndarray:
 
 _RETRIANGULATE_CELLS = 2**14  # plans with more cells than this try a new order of the evidence-reduced graph
 _STATIC_CELLS = 2**16  # networks whose evidence-free cliques hold at most this run one program for every evidence
-_KERNEL_LARGEST = 2**12  # plans whose largest clique is at most this run as one numba program (fgkin.jtree_kernel)
+_KERNEL_LARGEST = 2**20  # plans whose largest clique is at most this run as one numba program (fgkin.jtree_kernel),
+_KERNEL_CELLS = 2**24    # and whose cliques hold at most this (its workspace); beyond, numpy (pairwise sums)
 _CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique stays under this (8 MiB)
 
 
@@ -86,7 +89,7 @@ def _merged_cells(U, cliques, pos, cards):
                 inner.add(p)
     for v in U:
         if v not in inner:
-            total += int(np.prod([cards[x] for x in cliques[v]], dtype=np.int64))
+            total += prod([cards[x] for x in cliques[v]])
     return total
 
 
@@ -119,7 +122,7 @@ def _premultiply(ops, full):
 class _Node:
     __slots__ = ("scope", "shape", "elim", "sep", "parent", "children", "fixed", "batched", "soft",
                  "child_align", "sum_axes", "down_align", "child_sum", "marg_axes", "sep_axes", "static",
-                 "batched_ids")
+                 "batched_ids", "fixed_ids")
 
 
 class JunctionEngine:
@@ -157,6 +160,8 @@ class JunctionEngine:
                 self.linear = False
             self.tables.append(t)
             self.log_scale[i] = np.log(m)
+        self.table_off = np.cumsum([0] + [t.size for t in self.tables]).tolist()
+        self.flat = np.concatenate([t.ravel() for t in self.tables]) if self.tables else np.zeros(1)   # C order
         self.factors_of = [[] for _ in range(self.n_vars)]
         for fi, sc in enumerate(self.scopes):
             for v in sc:
@@ -302,28 +307,19 @@ class JunctionEngine:
             t = top[i]
             nd.sep = tuple(sorted(scope_of[t][1:]))
             nd.parent = node_of[pvar[t]] if pvar[t] is not None else -1
-            nd.children, nd.fixed, nd.batched, nd.soft, nd.batched_ids = [], [], [], [], []
+            nd.children, nd.fixed, nd.batched, nd.soft, nd.batched_ids, nd.fixed_ids = [], None, None, [], [], []
             nd.shape = tuple(self.cards[v] for v in nd.scope)
         for i, nd in enumerate(nodes):
             if nd.parent >= 0:
                 nodes[nd.parent].children.append(i)
-        # operands: each live factor at the node of its first eliminated free variable
+        # operands: each live factor at the node of its first eliminated free variable (the numpy engine's
+        # sliced and premultiplied tables are made on its first use of the plan: _numpy_operands)
         for fi in live:
-            r = reduced[fi]
-            nd = nodes[node_of[min(r, key=pos.__getitem__)]]
-            sc = self.scopes[fi]
-            h = [a for a, v in enumerate(sc) if st[v] == 1]
-            ordered = sorted(range(len(sc)), key=lambda a: nd.scope.index(sc[a]) if st[sc[a]] != 1 else -1)
-            free_axes = [a for a in ordered if st[sc[a]] != 1]
-            shape = [self.cards[v] if v in r else 1 for v in nd.scope]
-            t = self.tables[fi].transpose(h + free_axes)
-            if h:
-                nd.batched.append((t, [sc[a] for a in h], shape))
+            nd = nodes[node_of[min(reduced[fi], key=pos.__getitem__)]]
+            if any(st[v] == 1 for v in self.scopes[fi]):
                 nd.batched_ids.append(fi)
             else:
-                nd.fixed.append(np.ascontiguousarray(t).reshape([1] + shape))
-        for nd in nodes:
-            nd.fixed = _premultiply(nd.fixed, int(np.prod(nd.shape, dtype=np.int64)))
+                nd.fixed_ids.append(fi)
         for v in U:
             if st[v] == 2:
                 nd = nodes[node_of[v]]
@@ -345,14 +341,10 @@ class JunctionEngine:
         # a node whose subtree holds no evidence has the same table and message for every query: key it by
         # its structure (scope, eliminated variables, factors, children's keys) to reuse them
         if query is None:
-            fixed_ids = [[] for _ in nodes]
-            for fi in live:
-                if not any(st[v] == 1 for v in self.scopes[fi]):
-                    fixed_ids[node_of[min(reduced[fi], key=pos.__getitem__)]].append(fi)
-            for nd, ids in zip(nodes, fixed_ids):
+            for nd in nodes:
                 kids = [nodes[j].static for j in nd.children]
-                free_of_evidence = not nd.batched and not nd.soft and all(k is not None for k in kids)
-                nd.static = (nd.scope, tuple(nd.elim), tuple(ids), tuple(kids)) if free_of_evidence else None
+                free_of_evidence = not nd.batched_ids and not nd.soft and all(k is not None for k in kids)
+                nd.static = (nd.scope, tuple(nd.elim), tuple(nd.fixed_ids), tuple(kids)) if free_of_evidence else None
         else:
             for nd in nodes:
                 nd.static = None
@@ -369,9 +361,28 @@ class JunctionEngine:
                         need.add(k)
                         k = nodes[k].parent
         wanted_vars = set(range(n)) if query is None else set(query)
-        return dict(nodes=nodes, const=const, const_ids=consts, log_scale=log_scale, need=need, wanted=wanted_vars,
-                    cells=sum(int(np.prod(nd.shape, dtype=np.int64)) for nd in nodes),
-                    largest=max((int(np.prod(nd.shape, dtype=np.int64)) for nd in nodes), default=1))
+        sizes = [prod(nd.shape) for nd in nodes]
+        return dict(nodes=nodes, const=const, const_ids=consts, log_scale=log_scale, status=st, need=need,
+                    wanted=wanted_vars, cells=sum(sizes), largest=max(sizes, default=1))
+
+    def _numpy_operands(self, plan):
+        """Each node's tables for the numpy engine: factors without hard evidence transposed to the clique's
+        axes and premultiplied, the others kept with their observed axes first (sliced per evidence set)."""
+        st = plan["status"]
+        for nd in plan["nodes"]:
+            nd.fixed, nd.batched = [], []
+            for fi in nd.fixed_ids + nd.batched_ids:
+                sc = self.scopes[fi]
+                h = [a for a, v in enumerate(sc) if st[v] == 1]
+                free_axes = sorted((a for a in range(len(sc)) if st[sc[a]] != 1), key=lambda a: nd.scope.index(sc[a]))
+                shape = [self.cards[v] if v in sc and st[v] != 1 else 1 for v in nd.scope]
+                t = self.tables[fi].transpose(h + free_axes)
+                if h:
+                    nd.batched.append((t, [sc[a] for a in h], shape))
+                else:
+                    nd.fixed.append(np.ascontiguousarray(t).reshape([1] + shape))
+            nd.fixed = _premultiply(nd.fixed, int(np.prod(nd.shape, dtype=np.int64)))
+        plan["numpy"] = True
 
     # -- numbers -------------------------------------------------------------------------------------------------
     def _table(self, nd, ev, states, up):
@@ -409,6 +420,8 @@ class JunctionEngine:
             return self._run(plan, ev, states, lw, need_logz, keep_tables)
 
     def _run(self, plan, ev, states, lw, need_logz, keep_tables):
+        if "numpy" not in plan:
+            self._numpy_operands(plan)
         B = ev.shape[0]
         nodes = plan["nodes"]
         log_z = np.full(B, plan["log_scale"]) + lw.sum(axis=1)

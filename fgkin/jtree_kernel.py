@@ -2,8 +2,8 @@
 
 A plan (cliques, operands, messages) is flattened once into integer arrays, a
 *program*: every operand of a clique is a base offset into one of two float
-buffers (``C``, the constant tables of the plan; ``W``, the workspace holding
-the evidence row, the messages and the clique tables), a stride per clique axis
+buffers (``C``, the engine's scaled factor tables, flat in C order; ``W``, the
+workspace holding the evidence row, the messages and the clique tables), a stride per clique axis
 (0 on axes it does not span) and the hard-evidence offsets (``state x stride``
 per observed variable of the factor). The kernel walks each clique's cells in C
 order with an odometer, so no index arrays are stored and no temporaries are
@@ -13,6 +13,8 @@ kernel is tested against.
 """
 
 from __future__ import annotations
+
+from math import prod
 
 import numpy as np
 from numba import njit
@@ -281,11 +283,11 @@ def _first_fit(items, dims, limit):
     """Group items (axis sets, smallest first) while each group's table (the union of their axes) stays
     within ``limit`` cells; returns [(sorted axes, [item indices])]."""
     groups = []
-    order = sorted(range(len(items)), key=lambda k: int(np.prod([dims[a] for a in items[k]], dtype=np.int64)))
+    order = sorted(range(len(items)), key=lambda k: prod([dims[a] for a in items[k]]))
     for k in order:
         for g in groups:
             u = g[0] | items[k]
-            if int(np.prod([dims[a] for a in u], dtype=np.int64)) <= limit:
+            if prod([dims[a] for a in u]) <= limit:
                 g[0] = u
                 g[1].append(k)
                 break
@@ -299,7 +301,6 @@ class _Builder:
 
     def __init__(self, S):
         self.w = S                      # the evidence row sits at W[0:S]
-        self.consts, self.c_size = [], 0
         self.ev_var, self.ev_stride = [], []
         self.dims = []
         self.pj = dict(dim0=[], nd=[], dst=[], op_ptr=[0])
@@ -310,12 +311,6 @@ class _Builder:
     def alloc(self, n):
         off = self.w
         self.w += int(n)
-        return off
-
-    def const(self, a):
-        off = self.c_size
-        self.consts.append(np.ascontiguousarray(a, dtype=np.float64).ravel())
-        self.c_size += self.consts[-1].size
         return off
 
     def ev_offsets(self, pairs):
@@ -369,12 +364,7 @@ def build_program(engine, plan, status) -> Program:
     cards, var_off, nodes = engine.cards, engine.var_off, plan["nodes"]
     st = status.tolist()
     bld = _Builder(int(var_off[-1]))
-    table_off = {}
-
-    def table(fi):
-        if fi not in table_off:
-            table_off[fi] = bld.const(engine.tables[fi])
-        return table_off[fi]
+    table = engine.table_off.__getitem__   # the tables are engine.flat, in C order
 
     const_base, const_ev_ptr, const_ev = [], [0], []
     for fi in plan["const_ids"]:
@@ -386,10 +376,10 @@ def build_program(engine, plan, status) -> Program:
     n_const_ev = len(bld.ev_var)
     bld.ops["ev_ptr"] = [n_const_ev]
     wanted, need = plan["wanted"], plan["need"]
-    sep_cells = [int(np.prod([cards[x] for x in nd.sep], dtype=np.int64)) for nd in nodes]
+    sep_cells = [prod([cards[x] for x in nd.sep]) for nd in nodes]
     node_up = [bld.alloc(m) for m in sep_cells]
     node_down = [bld.alloc(m) for m in sep_cells]
-    node_psi = [bld.alloc(int(np.prod(nd.shape, dtype=np.int64))) for nd in nodes]
+    node_psi = [bld.alloc(prod(nd.shape)) for nd in nodes]
     marg_var, marg_w = [], []
     node_pj_ptr, node_up_rj, node_rj_lo, node_rj_hi, child_ptr, child_node = [0], [], [], [], [0], []
 
@@ -399,20 +389,16 @@ def build_program(engine, plan, status) -> Program:
 
     for i, nd in enumerate(nodes):
         scope, shape = nd.scope, nd.shape
-        cells = int(np.prod(shape, dtype=np.int64))
-        limit = max(cells // 8, 1)
+        ax = {x: a for a, x in enumerate(scope)}
+        limit = max(prod(shape) // 8, 1)
         ops = []   # (src, base, {axis: stride}, evidence offsets)
-        for a in nd.fixed:   # premultiplied tables, shape (1,) + broadcastable to the clique
-            a = np.ascontiguousarray(a[0])
-            cs = _c_strides(a.shape)
-            ops.append((_SRC_C, bld.const(a), {k: cs[k] for k in range(len(scope)) if a.shape[k] > 1}, []))
-        for fi in nd.batched_ids:
+        for fi in nd.fixed_ids + nd.batched_ids:
             sc = engine.scopes[fi]
             cs = dict(zip(sc, _c_strides(engine.tables[fi].shape)))
-            ops.append((_SRC_C, table(fi), {a: cs[x] for a, x in enumerate(scope) if x in cs and st[x] != 1},
+            ops.append((_SRC_C, table(fi), {ax[v]: cs[v] for v in sc if st[v] != 1},
                         [(v, cs[v]) for v in sc if st[v] == 1]))
         for v, _ in nd.soft:
-            ops.append((_SRC_W, int(var_off[v]), {scope.index(v): 1}, []))
+            ops.append((_SRC_W, int(var_off[v]), {ax[v]: 1}, []))
         for j, _ in nd.child_align:
             ops.append((_SRC_W, node_up[j], sep_strides(nd, nodes[j].sep), []))
         # small operands multiplied together first
@@ -422,7 +408,7 @@ def build_program(engine, plan, status) -> Program:
                 final.extend(ops[k] for k in ks)
                 continue
             sub = [shape[a] for a in axes]
-            dst = bld.alloc(int(np.prod(sub, dtype=np.int64)))
+            dst = bld.alloc(prod(sub))
             pos = {a: q for q, a in enumerate(axes)}
             bld.product(sub, dst, [(o[0], o[1], {pos[a]: s for a, s in o[2].items()}, o[3])
                                    for o in (ops[k] for k in ks)])
@@ -446,23 +432,23 @@ def build_program(engine, plan, status) -> Program:
                     k = cards[v]
                     marg_var.append(v)
                     marg_w.append(bld.alloc(k))
-                    targets.append((marg_w[-1], {scope.index(v): 1}))
+                    targets.append((marg_w[-1], {ax[v]: 1}))
             for axes, ks in _first_fit([set(targets[k][1]) for k in range(len(targets))], shape, limit):
                 if len(ks) == 1 or not axes:
                     for k in ks:
                         dst, stv = targets[k]
-                        size = int(np.prod([shape[a] for a in stv], dtype=np.int64))
+                        size = prod([shape[a] for a in stv])
                         bld.reduce(node_psi[i], shape, dst, size, stv)
                     continue
                 sub = [shape[a] for a in axes]
-                size = int(np.prod(sub, dtype=np.int64))
+                size = prod(sub)
                 mid = bld.alloc(size)
                 cs = _c_strides(sub)
                 bld.reduce(node_psi[i], shape, mid, size, {a: cs[q] for q, a in enumerate(axes)})
                 pos = {a: q for q, a in enumerate(axes)}
                 for k in ks:
                     dst, stv = targets[k]
-                    tsize = int(np.prod([shape[a] for a in stv], dtype=np.int64))
+                    tsize = prod([shape[a] for a in stv])
                     bld.reduce(mid, sub, dst, tsize, {pos[a]: s for a, s in stv.items()})
         node_rj_hi.append(len(bld.rj["src"]))
         child_ptr.append(len(child_node))
@@ -472,7 +458,7 @@ def build_program(engine, plan, status) -> Program:
     def arr(x, dt=i64):
         return np.asarray(x, dtype=dt)
 
-    C = np.concatenate(bld.consts) if bld.consts else np.zeros(1)
+    C = engine.flat
     pj, op, rj = bld.pj, bld.ops, bld.rj
     args = (C, float(plan["log_scale"]), arr(var_off), arr(hard_vars), arr(marg_var), arr(marg_w),
             arr(const_base), arr(const_ev_ptr), arr(bld.ev_var), arr(bld.ev_stride),
