@@ -323,21 +323,7 @@ class JunctionEngine:
         for v in U:
             if st[v] == 2:
                 nd = nodes[node_of[v]]
-                nd.soft.append((v, [self.cards[x] if x == v else 1 for x in nd.scope]))
-        for nd in nodes:
-            nd.sum_axes = tuple(1 + nd.scope.index(v) for v in nd.elim)
-            nd.child_align = []
-            for j in nd.children:
-                sj = nodes[j].sep
-                nd.child_align.append((j, [self.cards[x] if x in sj else 1 for x in nd.scope]))
-            if nd.parent >= 0:
-                par = nodes[nd.parent]
-                nd.child_sum = tuple(1 + a for a, x in enumerate(par.scope) if x not in nd.sep)
-                nd.down_align = [self.cards[x] if x in nd.sep else 1 for x in nd.scope]
-            # marginals: sum the separator out once, then each eliminated variable from the small table
-            nd.sep_axes = tuple(1 + a for a, x in enumerate(nd.scope) if x in nd.sep)
-            rest = [x for x in nd.scope if x not in nd.sep]
-            nd.marg_axes = {v: tuple(1 + a for a, x in enumerate(rest) if x != v) for v in nd.elim}
+                nd.soft.append(v)
         # a node whose subtree holds no evidence has the same table and message for every query: key it by
         # its structure (scope, eliminated variables, factors, children's keys) to reuse them
         if query is None:
@@ -368,8 +354,21 @@ class JunctionEngine:
     def _numpy_operands(self, plan):
         """Each node's tables for the numpy engine: factors without hard evidence transposed to the clique's
         axes and premultiplied, the others kept with their observed axes first (sliced per evidence set)."""
-        st = plan["status"]
-        for nd in plan["nodes"]:
+        st, nodes = plan["status"], plan["nodes"]
+        for nd in nodes:
+            nd.sum_axes = tuple(1 + nd.scope.index(v) for v in nd.elim)
+            nd.child_align = []
+            for j in nd.children:
+                sj = nodes[j].sep
+                nd.child_align.append((j, [self.cards[x] if x in sj else 1 for x in nd.scope]))
+            if nd.parent >= 0:
+                par = nodes[nd.parent]
+                nd.child_sum = tuple(1 + a for a, x in enumerate(par.scope) if x not in nd.sep)
+                nd.down_align = [self.cards[x] if x in nd.sep else 1 for x in nd.scope]
+            # marginals: sum the separator out once, then each eliminated variable from the small table
+            nd.sep_axes = tuple(1 + a for a, x in enumerate(nd.scope) if x in nd.sep)
+            rest = [x for x in nd.scope if x not in nd.sep]
+            nd.marg_axes = {v: tuple(1 + a for a, x in enumerate(rest) if x != v) for v in nd.elim}
             nd.fixed, nd.batched = [], []
             for fi in nd.fixed_ids + nd.batched_ids:
                 sc = self.scopes[fi]
@@ -392,8 +391,8 @@ class JunctionEngine:
         ops = list(nd.fixed)
         for t, hv, shape in nd.batched:
             ops.append(t[tuple(states[:, v] for v in hv)].reshape([B] + shape))
-        for v, shape in nd.soft:
-            ops.append(ev[:, off[v]:off[v + 1]].reshape([B] + shape))
+        for v in nd.soft:
+            ops.append(ev[:, off[v]:off[v + 1]].reshape([B] + [self.cards[x] if x == v else 1 for x in nd.scope]))
         for j, shape in nd.child_align:
             ops.append(up[j].reshape([-1] + shape))
         full = (max((o.shape[0] for o in ops), default=1),) + nd.shape

@@ -260,10 +260,11 @@ def _reduce_job(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj
 class Program:
     """The flat arrays of one plan (see the module docstring); built by :func:`build_program`."""
 
-    __slots__ = ("args", "cells")
+    __slots__ = ("args", "cells", "n_nodes", "n_products", "n_reductions")
 
-    def __init__(self, args, cells):
+    def __init__(self, args, cells, n_nodes, n_products, n_reductions):
         self.args, self.cells = args, cells
+        self.n_nodes, self.n_products, self.n_reductions = n_nodes, n_products, n_reductions
 
     def run(self, ev, states, lw, out, log_z, ok):
         """Fill ``out`` (B, n_states), ``log_z`` (B,) and ``ok`` (B,) for the rows of ``ev`` (B, n_states);
@@ -283,6 +284,8 @@ def _first_fit(items, dims, limit):
     """Group items (axis sets, smallest first) while each group's table (the union of their axes) stays
     within ``limit`` cells; returns [(sorted axes, [item indices])]."""
     groups = []
+    if limit < 2 or len(items) < 2:
+        return [(sorted(items[k]), [k]) for k in range(len(items))]
     order = sorted(range(len(items)), key=lambda k: prod([dims[a] for a in items[k]]))
     for k in order:
         for g in groups:
@@ -320,7 +323,7 @@ class _Builder:
 
     def dims_of(self, shape):
         start = len(self.dims)
-        self.dims.extend(int(x) for x in shape)
+        self.dims.extend(shape)
         self.max_nd = max(self.max_nd, len(shape))
         return start
 
@@ -333,7 +336,7 @@ class _Builder:
             self.ops["src"].append(src)
             self.ops["base"].append(base)
             self.ops["stride_ptr"].append(len(self.ops["stride"]))
-            self.ops["stride"].extend(st.get(a, 0) for a in range(len(shape)))
+            self.ops["stride"].extend([st.get(a, 0) for a in range(len(shape))])
             self.ev_offsets(evo)
             self.ops["ev_ptr"].append(len(self.ev_var))
         self.pj["op_ptr"].append(len(self.ops["src"]))
@@ -348,7 +351,7 @@ class _Builder:
         self.rj["dst"].append(dst)
         self.rj["size"].append(int(size))
         self.rj["stride_ptr"].append(len(self.rj["stride"]))
-        self.rj["stride"].extend(st.get(a, 0) for a in range(len(shape)))
+        self.rj["stride"].extend([st.get(a, 0) for a in range(len(shape))])
         self.rj["mul"].append(mul)
         return len(self.rj["src"]) - 1
 
@@ -397,9 +400,9 @@ def build_program(engine, plan, status) -> Program:
             cs = dict(zip(sc, _c_strides(engine.tables[fi].shape)))
             ops.append((_SRC_C, table(fi), {ax[v]: cs[v] for v in sc if st[v] != 1},
                         [(v, cs[v]) for v in sc if st[v] == 1]))
-        for v, _ in nd.soft:
+        for v in nd.soft:
             ops.append((_SRC_W, int(var_off[v]), {ax[v]: 1}, []))
-        for j, _ in nd.child_align:
+        for j in nd.children:
             ops.append((_SRC_W, node_up[j], sep_strides(nd, nodes[j].sep), []))
         # small operands multiplied together first
         final = []
@@ -470,4 +473,4 @@ def build_program(engine, plan, status) -> Program:
             np.array([i in need for i in range(len(nodes))], dtype=np.bool_),
             arr(node_rj_lo), arr(node_rj_hi), arr(child_ptr), arr(child_node),
             int(bld.w), int(bld.max_nd), int(bld.max_ops))
-    return Program(args, plan["cells"])
+    return Program(args, plan["cells"], len(nodes), len(pj["dst"]), len(rj["src"]))

@@ -11,6 +11,17 @@ import fgkin
 from fgkin import jtree
 from fgkin import triangulation as tri
 
+PATHS = {"static": {}, "programs": {"_STATIC_CELLS": 0}, "numpy": {"_STATIC_CELLS": 0, "_KERNEL_LARGEST": 0}}
+
+
+@pytest.fixture(params=list(PATHS))
+def engine_path(request, monkeypatch):
+    """Each of the exact engine's three paths: one numba program for every evidence pattern (small networks),
+    a numba program per pattern, the numpy engine per pattern (its plain twin)."""
+    for name, value in PATHS[request.param].items():
+        monkeypatch.setattr(jtree, name, value)
+    return request.param
+
 
 def grid(n, seed=0, card=2):
     rng = np.random.default_rng(seed)
@@ -172,7 +183,7 @@ def random_evidence(rng, graph, B):
 
 @pytest.mark.parametrize("retriangulate", [False, True])
 @pytest.mark.parametrize("seed", range(6))
-def test_junction_engine_equals_brute_force_on_random_networks(seed, retriangulate, monkeypatch):
+def test_junction_engine_equals_brute_force_on_random_networks(seed, retriangulate, monkeypatch, engine_path):
     if retriangulate:   # a new elimination order for every evidence pattern, however small the plan
         monkeypatch.setattr(jtree, "_RETRIANGULATE_CELLS", 0)
     rng = np.random.default_rng(seed)
@@ -201,7 +212,7 @@ def test_junction_engine_equals_brute_force_on_random_networks(seed, retriangula
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed, monkeypatch):
+def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed, monkeypatch, engine_path):
     monkeypatch.setattr(jtree, "_RETRIANGULATE_CELLS", 0 if seed % 2 else 2**40)
     rng = np.random.default_rng(100 + seed)
     g = grid(3, seed=seed, card=3)
@@ -218,7 +229,7 @@ def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed, monkeyp
             np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
 
 
-def test_zero_probability_and_underflow_fall_back_to_log_space():
+def test_zero_probability_and_underflow_fall_back_to_log_space(engine_path):
     g = fgkin.FactorGraph()
     for n in "abc":
         g.add_variable(n, 2)
@@ -234,7 +245,7 @@ def test_zero_probability_and_underflow_fall_back_to_log_space():
         fgkin.infer(bn, {"v0": fgkin.States([0, 1])}, method="exact")
 
 
-def test_unobserved_marker_in_a_batch_of_hard_states():
+def test_unobserved_marker_in_a_batch_of_hard_states(engine_path):
     bn = random_bn(np.random.default_rng(11), n=6)
     names = list(bn.variables)
     states = np.array([[0, -1, 1, -1, -1, 0], [-1, -1, -1, -1, -1, -1], [1, 0, -1, 1, -1, -1]])
@@ -250,7 +261,7 @@ def test_unobserved_marker_in_a_batch_of_hard_states():
         jtree.hard_rows([0, -2], 2)
 
 
-def test_batch_without_evidence_reuses_evidence_free_tables():
+def test_batch_without_evidence_reuses_evidence_free_tables(engine_path):
     bn = random_bn(np.random.default_rng(12), n=8)
     k0 = bn.variables["v0"].cardinality
     ref = fgkin.infer(bn, method="exact")
@@ -259,3 +270,44 @@ def test_batch_without_evidence_reuses_evidence_free_tables():
         for n in bn.variables:
             np.testing.assert_allclose(res.marginals[n], np.tile(ref.marginals[n], (3, 1)), atol=1e-14)
         np.testing.assert_allclose(res.log_z, ref.log_z, atol=1e-12)
+
+
+def test_numba_evidence_classification_equals_numpy_twin():
+    from fgkin.jtree_kernel import classify_rows
+
+    rng = np.random.default_rng(21)
+    bn = random_bn(rng, n=7)
+    rows = random_evidence(rng, bn, 30)
+    ev, _ = fgkin.evidence.evidence_matrix(bn, bn.compile(), {n: np.array([r[n] for r in rows]) for n in bn.variables})
+    ev[3, :2] = [0.0, 0.25]   # a hard observation whose likelihood is not 1
+    eng = jtree.JunctionEngine(fgkin.exact.elimination_tree(bn, bn.compile()), bn, bn.compile())
+    for a, b in zip(classify_rows(ev, eng.var_off64), eng.classify(ev)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_big_clique_with_many_small_operands(engine_path):
+    """A child of six parents (a 3^7-cell clique) whose parents also carry small CPDs, soft evidence and
+    children: the programs multiply the small operands together first and sum the children's messages and the
+    marginals through small tables; every path equals brute force."""
+    rng = np.random.default_rng(5)
+    bn = fgkin.BayesianNetwork()
+    ps = [f"p{i}" for i in range(6)]
+    for n in ps + ["c", "k0", "k1", "k2"]:
+        bn.add_variable(n, 3)
+    for p in ps:
+        bn.add_cpd(p, [], rng.dirichlet(np.ones(3)))
+    bn.add_cpd("c", ps, rng.dirichlet(np.ones(3), size=3**6).T)
+    for i, n in enumerate(["k0", "k1", "k2"]):
+        bn.add_cpd(n, [ps[i], ps[i + 1]], rng.dirichlet(np.ones(3), size=9).T)
+    rows = random_evidence(rng, bn, 8)
+    ref = brute_force(bn, rows)
+    res = fgkin.infer(bn, {n: np.array([r[n] for r in rows]) for n in bn.variables}, method="exact")
+    for b, (lz, marg) in enumerate(ref):
+        assert abs(res.log_z[b] - lz) < 1e-11
+        for n in bn.variables:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+    if engine_path != "numpy":   # the grouping was exercised: more products than cliques
+        eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+        progs = [p if engine_path == "static" else p.get("program") for p in eng.plans.values()]
+        progs = [p for p in progs if p is not None and not isinstance(p, dict)]
+        assert progs and any(p.n_products > p.n_nodes for p in progs)
