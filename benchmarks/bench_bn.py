@@ -262,14 +262,16 @@ def bench_network(path, args):
         fgkin.infer(nb, warm, method="exact")
         fgkin.infer(n1, warm, method="exact")
         ev = batch_rows(bn, fresh)
-        t = clock()
-        rb = fgkin.infer(nb, ev, method="exact")
-        m = rb.marginals
-        got = {n: m[n] for n in names}
-        tb = clock() - t
-        t = clock()
-        ones = [fgkin_query(n1, names, s) for s in fresh]
-        ts = clock() - t
+        for who in ("B", "1") if len(bt) % 2 == 0 else ("1", "B"):   # who goes first alternates
+            t = clock()
+            if who == "B":
+                rb = fgkin.infer(nb, ev, method="exact")
+                m = rb.marginals
+                got = {n: m[n] for n in names}
+                tb = clock() - t
+            else:
+                ones = [fgkin_query(n1, names, s) for s in fresh]
+                ts = clock() - t
         bt.append(tb / len(fresh))
         ratios.append(tb / ts)
         errb = max(errb, max(float(np.abs(got[n][b] - ones[b][n]).max()) for b in range(len(fresh)) for n in names))
@@ -304,8 +306,8 @@ def main(argv=None):
     ap.add_argument("--skip-pyagrum", default="link", help="networks where pyAgrum runs out of memory")
     ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu")
     ap.add_argument("--no-pgmpy", action="store_true")
-    ap.add_argument("--pgmpy-budget", type=float, default=10.0, help="CPU seconds of pgmpy queries per network")
-    ap.add_argument("--pgmpy-timeout", type=float, default=40.0, help="wall seconds before pgmpy's process is killed")
+    ap.add_argument("--pgmpy-budget", type=float, default=5.0, help="CPU seconds of pgmpy queries per network")
+    ap.add_argument("--pgmpy-timeout", type=float, default=30.0, help="wall seconds before pgmpy's process is killed")
     ap.add_argument("--pgmpy-mem", type=float, default=3.0, help="GiB of address space for pgmpy's process")
     args = ap.parse_args(argv)
     files = repository()
