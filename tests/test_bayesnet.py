@@ -130,7 +130,7 @@ def test_bif_network_exact_single_and_batched_equal_brute_force(tmp_path, monkey
     rng = np.random.default_rng(17)
     states = np.where(rng.random((12, 5)) < 0.4, bn.sample(12, rng=rng), -1)   # each row observes its own
     states[0] = -1
-    batch = {n: fgkin.jtree.hard_rows(states[:, i], bn.variables[n].cardinality) for i, n in enumerate(names)}
+    batch = {n: jtree.hard_rows(states[:, i], bn.variables[n].cardinality) for i, n in enumerate(names)}
     res = fgkin.infer(bn, batch, method="exact")
     for b in range(len(states)):
         sl = tuple(int(s) if s >= 0 else slice(None) for s in states[b])
@@ -157,6 +157,8 @@ def test_repository_exact_single_and_batched_equal_pyagrum():
     import importlib.util
     from pathlib import Path
 
+    from fgkin.jtree import hard_rows
+
     spec = importlib.util.find_spec("pgmpy")
     if spec is None:
         pytest.skip("pgmpy (which ships the BN repository's BIF files) is not installed")
@@ -173,7 +175,7 @@ def test_repository_exact_single_and_batched_equal_pyagrum():
         for b in range(3):
             obs = rng.choice(len(names), size=k, replace=False)
             states[b, obs] = x[b, obs]
-        batch = {n: fgkin.jtree.hard_rows(states[:, i], bn.variables[n].cardinality) for i, n in enumerate(names)}
+        batch = {n: hard_rows(states[:, i], bn.variables[n].cardinality) for i, n in enumerate(names)}
         res = fgkin.infer(bn, batch, method="exact")
         ie = None
         if f.name != "link.bif.gz":   # pyAgrum runs out of memory on link
