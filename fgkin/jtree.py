@@ -73,7 +73,7 @@ def hard_rows(states, cardinality: int) -> np.ndarray:
 
 _RETRIANGULATE_CELLS = 2**14  # plans with more cells than this try a new order of the evidence-reduced graph
 _STATIC_CELLS = 2**16  # networks whose evidence-free cliques hold at most this run one program for every evidence
-_KERNEL_LARGEST = 2**20  # plans whose largest clique is at most this run as one numba program (fgkin.jtree_kernel),
+_KERNEL_LARGEST = 2**20  # plans whose largest clique is at most this run as one numba program (fgkin._jtree_kernel),
 _KERNEL_CELLS = 2**24    # and whose cliques hold at most this (its workspace); beyond, numpy (pairwise sums)
 _CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique stays under this (8 MiB)
 
@@ -213,9 +213,24 @@ class JunctionEngine:
         return status, states, lw
 
     def static_program(self, query, need_logz):
-        """The program of the evidence-free cliques with every variable's likelihood row as an operand (no
-        absorption, no pruning): one program for every evidence pattern, built once per query."""
-        from .jtree_kernel import build_program
+        """The program of the evidence-free cliques with every variable's likelihood row as an operand.
+
+        No absorption and no pruning: one program serves every evidence
+        pattern, built once per query and cached.
+
+        Parameters
+        ----------
+        query : tuple of int or None
+            Variables whose marginals are wanted (None: all).
+        need_logz : bool
+            Whether log Z is wanted.
+
+        Returns
+        -------
+        fgkin._jtree_kernel.Program
+            The flat arrays the numba program runs on.
+        """
+        from ._jtree_kernel import build_program
 
         key = ("static", query, need_logz)
         prog = self.plans.get(key)

@@ -273,7 +273,7 @@ def test_batch_without_evidence_reuses_evidence_free_tables(engine_path):
 
 
 def test_numba_evidence_classification_equals_numpy_twin():
-    from fgkin.jtree_kernel import classify_rows
+    from fgkin._jtree_kernel import classify_rows
 
     rng = np.random.default_rng(21)
     bn = random_bn(rng, n=7)
