@@ -416,9 +416,9 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     EvidenceError
         When an evidence set has zero probability.
     """
+    from ._jtree_kernel import build_program, classify_rows
     from .errors import EvidenceError
     from .jtree import _CHUNK_CELLS, _KERNEL_CELLS, _KERNEL_LARGEST, _STATIC_CELLS, JunctionEngine
-    from ._jtree_kernel import build_program, classify_rows
 
     tree = elimination_tree(graph, compiled, max_cells)
     key = ("junction", max_cells)
