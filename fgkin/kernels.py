@@ -32,7 +32,27 @@ def _normalise(buf, lo, hi):
 
 @njit(inline="always", **JIT)
 def var_to_factor(e, ev, f2v, v2f, G):
-    """Message from the variable of edge ``e`` to its factor; returns its normaliser (0 if all zero)."""
+    """Message from the variable of edge ``e`` to its factor; returns its normaliser (0 if all zero).
+
+    Parameters
+    ----------
+    e : int
+        The edge.
+    ev : ndarray of float64, shape (n_states,)
+        Evidence likelihoods of every variable's states, flat (``G.var_off``).
+    f2v : ndarray of float64, shape (n_msg,)
+        All factor-to-variable messages, flat (edge ``e`` at ``G.edge_off[e]:G.edge_off[e + 1]``); read.
+    v2f : ndarray of float64, shape (n_msg,)
+        All variable-to-factor messages; the slice of edge ``e`` is overwritten with the new message,
+        normalised to sum 1 (all zeros if it has no mass).
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+
+    Returns
+    -------
+    float
+        The sum of the message before normalisation (0 if all zero).
+    """
     var_off = G.var_off
     var_edge_ptr = G.var_edge_ptr
     var_edges = G.var_edges
@@ -153,6 +173,27 @@ def factor_to_var(f, t, v2f, out, maxprod, G, nz, cnt, pos, sstride, soff):
     hard or population-coded evidence makes the cost proportional to the
     number of active states rather than to the table size. Drivers call
     :func:`_factor_message`, which tries the dense pairwise path first.
+
+    Parameters
+    ----------
+    f : int
+        The factor.
+    t : int
+        The target edge (one of ``f``'s).
+    v2f : ndarray of float64, shape (n_msg,)
+        All variable-to-factor messages, flat (edge ``e`` at ``G.edge_off[e]:G.edge_off[e + 1]``); read.
+    out : ndarray of float64, shape (>= K_t,)
+        Output: its first ``K_t`` entries (the target variable's cardinality) are overwritten with the
+        unnormalised message.
+    maxprod : bool
+        Max-product (maximum over configurations) instead of sum-product.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+    nz : ndarray of int64, shape (max_arity, max_card)
+        Scratch: the nonzero states of each incoming message.
+    cnt, pos, sstride, soff : ndarray of int64, shape (max_arity,)
+        Scratch: per incoming slot, its number of nonzero states, the current position among them, its
+        table stride and its message offset.
     """
     fac_edge_ptr = G.fac_edge_ptr
     fac_tab_off = G.fac_tab_off
@@ -273,6 +314,28 @@ def factor_energy(f, v2f, G, nz, cnt, pos, sstride, soff, logbuf):
 
     The last slot is the inner loop; logs of message entries are taken once
     per entry (``logbuf``), never per table cell.
+
+    Parameters
+    ----------
+    f : int
+        The factor.
+    v2f : ndarray of float64, shape (n_msg,)
+        All variable-to-factor messages, flat (edge ``e`` at ``G.edge_off[e]:G.edge_off[e + 1]``); read.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+    nz : ndarray of int64, shape (max_arity, max_card)
+        Scratch: the nonzero states of each incoming message.
+    cnt, pos, sstride, soff : ndarray of int64, shape (max_arity,)
+        Scratch: per incoming slot, its number of nonzero states, the current position among them, its
+        table stride and its message offset.
+    logbuf : ndarray of float64, shape (>= max_card,)
+        Scratch: logs of the last slot's message entries.
+
+    Returns
+    -------
+    s1, s2 : float
+        ``sum psi * w`` and ``sum psi * w * log w`` over the table's cells (``psi`` the scaled table of
+        ``G.tables``); both 0 if an incoming message is all zero.
     """
     fac_edge_ptr = G.fac_edge_ptr
     fac_tab_off = G.fac_tab_off
@@ -315,7 +378,26 @@ def factor_energy(f, v2f, G, nz, cnt, pos, sstride, soff, logbuf):
 
 @njit(**JIT)
 def factor_belief(f, v2f, out, G, nz, cnt, pos, sstride, soff):
-    """Normalised belief psi_f * prod(incoming) of factor f, written into ``out`` (its table layout)."""
+    """Normalised belief psi_f * prod(incoming) of factor f, written into ``out`` (its table layout).
+
+    Parameters
+    ----------
+    f : int
+        The factor.
+    v2f : ndarray of float64, shape (n_msg,)
+        All variable-to-factor messages, flat (edge ``e`` at ``G.edge_off[e]:G.edge_off[e + 1]``); read.
+    out : ndarray of float64, shape (n_cells_f,)
+        Output, overwritten: the belief over the factor's table cells in C order (its slice
+        ``G.fac_tab_off[f]:G.fac_tab_off[f + 1]`` of a flat factor-belief vector), normalised to sum 1,
+        all zeros if it has no mass.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+    nz : ndarray of int64, shape (max_arity, max_card)
+        Scratch: the nonzero states of each incoming message.
+    cnt, pos, sstride, soff : ndarray of int64, shape (max_arity,)
+        Scratch: per incoming slot, its number of nonzero states, the current position among them, its
+        table stride and its message offset.
+    """
     fac_tab_off = G.fac_tab_off
     tables = G.tables
     m = _gather_nonzero(f, -1, v2f, G, nz, cnt, sstride, soff)
@@ -355,6 +437,54 @@ def bp_single(ev, f2v, v2f, belief, fbel, plan, n_iter, tol, damping, maxprod, w
 
     Returns (iterations, max_change, bad_variable, log_z): ``bad_variable`` is
     -1 unless some variable's belief is all zero (evidence of probability 0).
+
+    Parameters
+    ----------
+    ev : ndarray of float64, shape (n_states,)
+        Evidence likelihoods of every variable's states, flat (``G.var_off``).
+    f2v : ndarray of float64, shape (n_msg,)
+        The starting factor-to-variable messages (each edge's normalised); updated in place to the final ones.
+    v2f : ndarray of float64, shape (n_msg,)
+        Scratch: the variable-to-factor messages (left holding the last ones computed).
+    belief : ndarray of float64, shape (n_states,)
+        Output, overwritten: the normalised beliefs of every variable.
+    fbel : ndarray of float64, shape (n_cells,) or (0,)
+        Output: the normalised factor beliefs in the flat layout of ``G.tables`` (written only if the
+        evidence has nonzero probability); empty for none.
+    plan : ndarray of int64, shape (2, U)
+        The message schedule, rows (kind, edge): kind 0 a variable-to-factor update, 1 factor-to-variable
+        (``CompiledGraph.tree_sched``, ``seq_sched`` or ``flood_sched``, or a pruned tree plan).
+    n_iter : int
+        Largest number of sweeps through ``plan`` (1 for the exact tree plan; 0 computes beliefs and log Z
+        from the starting messages).
+    tol : float
+        Stop when the largest change of a factor-to-variable message in a sweep is below it.
+    damping : float
+        Weight of the old message in each factor-to-variable update, in [0, 1).
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z (exact on the tree plan, else the Bethe estimate).
+    tree_roots : ndarray of int64, shape (R,)
+        One root variable per connected component for the exact two-pass tree plan; empty for loopy BP.
+    n_up : int
+        Number of updates of the upward pass (the first half of the tree plan); used only with
+        ``tree_roots``.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+    max_arity, max_card : int
+        Largest factor arity and variable cardinality of the graph (sizes of the scratch buffers).
+
+    Returns
+    -------
+    iterations : int
+        The sweeps run.
+    max_change : float
+        The largest message change of the last sweep (0 on the tree plan without damping: not tracked).
+    bad_variable : int
+        The first variable whose belief has zero mass, -1 if none.
+    log_z : float
+        log Z, NaN if not ``want_logz`` or ``bad_variable >= 0``.
     """
     var_off = G.var_off
     var_edge_ptr = G.var_edge_ptr
@@ -452,6 +582,34 @@ def flood_parallel(ev, f2v, n_iter, tol, damping, maxprod, n_chunks, G, max_arit
     ``n_chunks`` contiguous blocks of edges run in parallel (each edge writes
     only its own slice; each block has its own scratch buffers). Updates
     ``f2v`` in place; returns (iterations, largest change of the last sweep).
+
+    Parameters
+    ----------
+    ev : ndarray of float64, shape (n_states,)
+        Evidence likelihoods of every variable's states, flat (``G.var_off``).
+    f2v : ndarray of float64, shape (n_msg,)
+        The starting factor-to-variable messages (each edge's normalised); updated in place to the final ones.
+    n_iter : int
+        Largest number of sweeps.
+    tol : float
+        Stop when the largest message change of a sweep is below it.
+    damping : float
+        Weight of the old message in each update, in [0, 1).
+    maxprod : bool
+        Max-product instead of sum-product.
+    n_chunks : int
+        Number of blocks of edges the factor-to-variable half of a sweep is split into.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+    max_arity, max_card : int
+        Largest factor arity and variable cardinality of the graph (sizes of the scratch buffers).
+
+    Returns
+    -------
+    iterations : int
+        The sweeps run.
+    change : float
+        The largest message change of the last sweep.
     """
     edge_var = G.edge_var
     edge_fac = G.edge_fac
@@ -512,6 +670,49 @@ def bp_batch(evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_root
 
     ``init_f2v`` (B, n_msg) gives starting factor-to-variable messages (with
     ``n_iter = 0``: final ones, for beliefs and log Z); empty means uniform.
+
+    Parameters
+    ----------
+    evidence : ndarray of float64, shape (B, n_states)
+        Evidence likelihoods, one row per evidence set over the flat states of all variables (``G.var_off``).
+    plan : ndarray of int64, shape (2, U)
+        The message schedule, rows (kind, edge): kind 0 a variable-to-factor update, 1 factor-to-variable
+        (``CompiledGraph.tree_sched``, ``seq_sched`` or ``flood_sched``, or a pruned tree plan).
+    n_iter : int
+        Largest number of sweeps through ``plan`` (1 for the exact tree plan; 0 computes beliefs and log Z
+        from the starting messages).
+    tol : float
+        Stop when the largest change of a factor-to-variable message in a sweep is below it.
+    damping : float
+        Weight of the old message in each factor-to-variable update, in [0, 1).
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z (exact on the tree plan, else the Bethe estimate).
+    tree_roots : ndarray of int64, shape (R,)
+        One root variable per connected component for the exact two-pass tree plan; empty for loopy BP.
+    n_up : int
+        Number of updates of the upward pass (the first half of the tree plan); used only with
+        ``tree_roots``.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+    max_arity, max_card : int
+        Largest factor arity and variable cardinality of the graph (sizes of the scratch buffers).
+    beliefs : ndarray of float64, shape (B, n_states)
+        Output, written in place: the normalised variable beliefs of each set.
+    fbel : ndarray of float64, shape (B, n_cells) or (B, 0)
+        Output, written in place: each set's normalised factor beliefs in the flat layout of ``G.tables``
+        (left unwritten for a set with zero-probability evidence); width 0 for none.
+    log_z : ndarray of float64, shape (B,)
+        Output: log Z of each set (NaN if not ``want_logz`` or the evidence has probability zero).
+    iters : ndarray of int64, shape (B,)
+        Output: the sweeps run.
+    change : ndarray of float64, shape (B,)
+        Output: the largest message change of the last sweep.
+    bad : ndarray of int64, shape (B,)
+        Output: the first variable whose belief has zero mass (evidence of probability 0), -1 if none.
+    init_f2v : ndarray of float64, shape (B, n_msg) or (0, n_msg)
+        Starting factor-to-variable messages of each set (read only); no rows for uniform ones.
     """
     for b in prange(evidence.shape[0]):
         _bp_query(b, evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity,
@@ -523,7 +724,51 @@ def bp_serial(evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roo
               beliefs, fbel, log_z, iters, change, bad, init_f2v):
     """:func:`bp_batch` on the calling thread: for a single query, where waking
     the thread pool for one iteration costs more than a short chain (and much
-    more on a loaded machine)."""
+    more on a loaded machine).
+
+    Parameters
+    ----------
+    evidence : ndarray of float64, shape (B, n_states)
+        Evidence likelihoods, one row per evidence set over the flat states of all variables (``G.var_off``).
+    plan : ndarray of int64, shape (2, U)
+        The message schedule, rows (kind, edge): kind 0 a variable-to-factor update, 1 factor-to-variable
+        (``CompiledGraph.tree_sched``, ``seq_sched`` or ``flood_sched``, or a pruned tree plan).
+    n_iter : int
+        Largest number of sweeps through ``plan`` (1 for the exact tree plan; 0 computes beliefs and log Z
+        from the starting messages).
+    tol : float
+        Stop when the largest change of a factor-to-variable message in a sweep is below it.
+    damping : float
+        Weight of the old message in each factor-to-variable update, in [0, 1).
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z (exact on the tree plan, else the Bethe estimate).
+    tree_roots : ndarray of int64, shape (R,)
+        One root variable per connected component for the exact two-pass tree plan; empty for loopy BP.
+    n_up : int
+        Number of updates of the upward pass (the first half of the tree plan); used only with
+        ``tree_roots``.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`): index arrays, scaled tables, log scales.
+    max_arity, max_card : int
+        Largest factor arity and variable cardinality of the graph (sizes of the scratch buffers).
+    beliefs : ndarray of float64, shape (B, n_states)
+        Output, written in place: the normalised variable beliefs of each set.
+    fbel : ndarray of float64, shape (B, n_cells) or (B, 0)
+        Output, written in place: each set's normalised factor beliefs in the flat layout of ``G.tables``
+        (left unwritten for a set with zero-probability evidence); width 0 for none.
+    log_z : ndarray of float64, shape (B,)
+        Output: log Z of each set (NaN if not ``want_logz`` or the evidence has probability zero).
+    iters : ndarray of int64, shape (B,)
+        Output: the sweeps run.
+    change : ndarray of float64, shape (B,)
+        Output: the largest message change of the last sweep.
+    bad : ndarray of int64, shape (B,)
+        Output: the first variable whose belief has zero mass (evidence of probability 0), -1 if none.
+    init_f2v : ndarray of float64, shape (B, n_msg) or (0, n_msg)
+        Starting factor-to-variable messages of each set (read only); no rows for uniform ones.
+    """
     for b in range(evidence.shape[0]):
         _bp_query(b, evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity,
                   max_card, beliefs, fbel, log_z, iters, change, bad, init_f2v)

@@ -251,7 +251,51 @@ def bp_log(lev, lt, plan, n_iter, tol, damping, maxprod, want_logz, roots, n_up,
     (the layout of ``G.tables``, unscaled). ``plan``, ``roots``, ``n_up`` as in
     :func:`fgkin.kernels.bp_single`. Writes beliefs (B, n_states) in probability space, factor beliefs
     (B, n_cells, or (B, 0) for none), log Z, iterations, last change and the first variable of zero
-    belief mass (-1 if none) per set."""
+    belief mass (-1 if none) per set.
+
+    Parameters
+    ----------
+    lev : ndarray of float64, shape (B, n_states)
+        Log evidence likelihoods, one row per evidence set over the flat states of all variables
+        (``G.var_off``); -inf for an impossible state.
+    lt : ndarray of float64, shape (n_cells,)
+        The logs of the factors' own tables (unscaled, -inf for a zero), flat in the layout of ``G.tables``.
+    plan : ndarray of int64, shape (2, U)
+        The message schedule, rows (kind, edge): kind 0 a variable-to-factor update, 1 factor-to-variable.
+    n_iter : int
+        Largest number of sweeps through ``plan`` (1 for the exact tree plan).
+    tol : float
+        Stop when the largest change (in probability space) of a factor-to-variable message in a sweep is
+        below it.
+    damping : float
+        Weight of the old message in each factor-to-variable update, in [0, 1), mixed in probability space.
+    maxprod : bool
+        Max-product instead of sum-product.
+    want_logz : bool
+        Compute log Z (exact on the tree plan, else the Bethe estimate).
+    roots : ndarray of int64, shape (R,)
+        One root variable per connected component for the exact two-pass tree plan; empty for loopy BP.
+    n_up : int
+        Number of updates of the upward pass (the first half of the tree plan); used only with ``roots``.
+    G : GraphArrays
+        The compiled graph (:class:`fgkin.graph.GraphArrays`); its index arrays are read, its scaled
+        tables are not (``lt`` replaces them).
+    max_card : int
+        Largest variable cardinality of the graph (size of the scratch buffers).
+    beliefs : ndarray of float64, shape (B, n_states)
+        Output, written in place: the normalised variable beliefs of each set (in probability space).
+    fbel : ndarray of float64, shape (B, n_cells) or (B, 0)
+        Output, written in place: each set's normalised factor beliefs in the flat layout of ``lt``
+        (left unwritten for a set with zero-probability evidence); width 0 for none.
+    log_z : ndarray of float64, shape (B,)
+        Output: log Z of each set (NaN if not ``want_logz`` or the evidence has probability zero).
+    iters : ndarray of int64, shape (B,)
+        Output: the sweeps run.
+    change : ndarray of float64, shape (B,)
+        Output: the largest message change of the last sweep.
+    bad : ndarray of int64, shape (B,)
+        Output: the first variable whose belief has zero mass (evidence of probability 0), -1 if none.
+    """
     for b in range(lev.shape[0]):
         it, ch, bv, lz = _one(lev[b], lt, plan, n_iter, tol, damping, maxprod, want_logz, roots, n_up, G,
                               max_card, beliefs[b], fbel[b])

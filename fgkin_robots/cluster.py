@@ -475,7 +475,20 @@ def write_atomic(path, write: Callable) -> Path:
 
 def write_failures(path, failures) -> Path | None:
     """The failed cells as a CSV (columns cell, error, message), atomically; with no failures, remove
-    the file a previous run may have left. Returns the path written, or None."""
+    the file a previous run may have left.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The CSV file.
+    failures : list of CellFailure
+        The failed cells (for example :attr:`Sweep.failures` or :attr:`CellsFailedError.failures`).
+
+    Returns
+    -------
+    Path or None
+        ``path`` if written, None when there were no failures (and the file was removed).
+    """
     import pandas as pd
 
     path = Path(path)
@@ -642,7 +655,29 @@ class Sweep:
         return _Failed(name)
 
     def cell(self, rows: list, preds: dict, name: str, fn: Callable, *args):
-        """Run (or submit) the cell ``name``: ``fn(rows, preds, *args)``; its return value (or a stand-in)."""
+        """Run (or submit) the cell ``name``: ``fn(rows, preds, *args)``; its return value (or a stand-in).
+
+        Parameters
+        ----------
+        rows : list
+            The sweep's result rows; the cell's rows are appended here (on a cluster, a placeholder that
+            :meth:`collect` replaces by them).
+        preds : dict
+            The sweep's prediction frames; the cell's are added here (on a cluster, at :meth:`collect`).
+        name : str
+            The cell's name (in :attr:`failures`, the task key, ``select``).
+        fn : callable
+            ``fn(rows, preds, *args)`` appends its rows, adds its frames and returns its model (or None).
+        *args
+            Further arguments of ``fn``; what earlier cells or :meth:`value` / :meth:`data` calls returned
+            may be among them.
+
+        Returns
+        -------
+        object
+            ``fn``'s return value locally; on a cluster a stand-in for it (kept on the workers), to pass to
+            later cells; a stand-in too if the cell failed, was left out or was not run.
+        """
         blocked = self._blocked(name, args)
         if blocked is not None:
             return blocked
@@ -669,6 +704,23 @@ class Sweep:
         """``fn(*args)`` run (or submitted) as the task ``name``; its value, or on a cluster a stand-in for it.
 
         ``on_value(value)`` is called with the value here: at once locally, at :meth:`collect` on a cluster.
+
+        Parameters
+        ----------
+        name : str
+            The task's name (in :attr:`failures`, the task key, ``select``).
+        fn : callable
+            The function to run.
+        *args
+            Its arguments; stand-ins returned by earlier calls are resolved on the workers.
+        on_value : callable, optional
+            Called with the value in this process.
+
+        Returns
+        -------
+        object
+            The value locally; on a cluster a stand-in for it (see :meth:`result`); a stand-in too if the task
+            failed, was left out or was not run.
         """
         blocked = self._blocked(name, args)
         if blocked is not None:
@@ -688,7 +740,22 @@ class Sweep:
 
     def data(self, name: str, fn: Callable, *args, **kwargs):
         """``fn(*args, **kwargs)`` (a training set): here, or made on a worker and left there for the cells
-        it is passed to (not sent to the client)."""
+        it is passed to (not sent to the client).
+
+        Parameters
+        ----------
+        name : str
+            The data's name (in :attr:`failures` if making it fails on a cluster).
+        fn : callable
+            Makes the data.
+        *args, **kwargs
+            Its arguments.
+
+        Returns
+        -------
+        object
+            The data locally; on a cluster a stand-in for it, to pass to :meth:`cell` and :meth:`value`.
+        """
         if not self.distributed:
             return fn(*args, **kwargs)
         import numba
@@ -699,11 +766,32 @@ class Sweep:
         return _Remote(fut, name)
 
     def log(self, name: str, fn: Callable, *args):
-        """Write the line ``fn(*args)`` (a str) to the log, computed as the task ``name``."""
+        """Write the line ``fn(*args)`` (a str) to the log, computed as the task ``name``.
+
+        Parameters
+        ----------
+        name : str
+            The task's name.
+        fn : callable
+            Returns the line (a str, with its newline).
+        *args
+            Its arguments, as for :meth:`value`.
+        """
         self.value(name, fn, *args, on_value=lambda line: self.log_file.write(line))
 
     def result(self, value):
-        """The value of a :meth:`value` call here (None if it failed), after :meth:`collect` on a cluster."""
+        """The value of a :meth:`value` call here (None if it failed), after :meth:`collect` on a cluster.
+
+        Parameters
+        ----------
+        value : object
+            What :meth:`value` returned.
+
+        Returns
+        -------
+        object or None
+            The value, or None if its task failed, was left out or was not run.
+        """
         if isinstance(value, _Failed):
             return None
         if isinstance(value, _Remote):
@@ -715,6 +803,19 @@ class Sweep:
 
     def collect(self, rows: list, preds: dict, *, progress: bool = False, desc: str = "cells", file=sys.stderr):
         """Wait for every submitted cell; put their rows and predictions in place (in submission order).
+
+        Parameters
+        ----------
+        rows : list
+            The rows the cells were given (with their placeholders).
+        preds : dict
+            The prediction frames the cells were given.
+        progress : bool
+            Show a progress bar while waiting.
+        desc : str
+            The progress bar's label.
+        file : file
+            Where the progress bar goes.
 
         Returns
         -------

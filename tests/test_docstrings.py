@@ -32,15 +32,8 @@ CHECKS = ("GL08", "SS01", "PR01", "PR02", "PR04", "RT01", "YD01")
 EXCLUDED: dict[str, str] = {}
 
 # The docstring pass still to do (each of these fails at least one check today). This list may only
-# shrink: the test below fails when an entry passes, so that it is removed.
-# The numba kernels of fgkin.kernels and fgkin_robots.mtrnn.kernels take a dozen to thirty flat arrays each,
-# described in their docstrings' prose but without a Parameters section; both modules were being rewritten
-# (signatures included) on other branches when this list was made, so their sections wait for that merge.
-NOT_YET: set[str] = {
-    "fgkin.kernels.bp_batch", "fgkin.kernels.bp_serial", "fgkin.kernels.bp_single", "fgkin.kernels.factor_belief",
-    "fgkin.kernels.factor_energy", "fgkin.kernels.factor_to_var", "fgkin.kernels.flood_parallel",
-    "fgkin.kernels.var_to_factor", "fgkin_robots.mtrnn.kernels.backward", "fgkin_robots.mtrnn.kernels.forward",
-}
+# shrink: the test below fails when an entry passes, so that it is removed. Empty: every public callable passes.
+NOT_YET: set[str] = set()
 
 
 def problems(name: str, obj) -> list[str]:

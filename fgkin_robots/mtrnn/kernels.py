@@ -68,6 +68,13 @@ def exp_block(z, bits):
     a few 1e-16, like the C library's ``exp``, but written without branches or calls, so that the
     loop runs in SIMD registers. Arguments below -708 give 3.3e-308 instead of a smaller number (all
     callers normalise by a sum that includes exp(0) = 1, or compute tanh from it).
+
+    Parameters
+    ----------
+    z : ndarray of float64 or float32, shape (n,)
+        Contiguous arguments, all <= 0; overwritten in place with their exponentials.
+    bits : ndarray of int64, shape (m,), m >= n
+        Scratch for the powers of two (its first ``n`` entries are overwritten).
     """
     n = z.shape[0]
     for i in range(n):
@@ -219,7 +226,55 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             parent, in_row, fb, tgt, seq, closed, waves, groups, U, C, CP, CF, DX, XIN, LOGY, Y):
     """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), XIN, LOGY, Y; return the
-    summed KL loss."""
+    summed KL loss.
+
+    Parameters
+    ----------
+    W : ndarray of float, shape (N, N)
+        Context -> context weights (fast units first, then slow); ``float`` is the batch's float type
+        (float64 or float32) throughout.
+    Win : ndarray of float, shape (nf, I)
+        Input -> fast-unit weights.
+    b : ndarray of float, shape (N,)
+        Context-unit biases.
+    Wout : ndarray of float, shape (I, nf)
+        Fast-unit -> output weights.
+    bout : ndarray of float, shape (I,)
+        Output biases.
+    u0 : ndarray of float, shape (S, ns)
+        Learned initial potentials of the slow units, one row per sequence (``ns = N - nf``).
+    tau : ndarray of float, shape (N,)
+        Time constant of every context unit (steps).
+    refs : ndarray of float64, shape (K,)
+        Reference points of the softmax code, ``linspace(-1, 1, K)``.
+    sigma : float
+        Width of the softmax code.
+    D, K, nf : int
+        Data dimensions, reference points per dimension (``I = D * K``) and fast context units.
+    X, logX : ndarray of float, shape (rows, I)
+        The softmax-coded demonstration rows and their logs.
+    parent, in_row, tgt, seq : ndarray of int64, shape (n,)
+        The node table in schedule order: parent row (-1 for a root), input data row, target data row
+        (-1: not scored) and sequence index of every node.
+    fb : ndarray of uint8, shape (n,)
+        Whether a node's closed dimensions take the re-encoded prediction of its parent.
+    closed : ndarray of uint8, shape (D,)
+        Dimensions fed back where ``fb`` is set.
+    waves, groups : ndarray of int64
+        Boundaries of the schedule (:func:`fgkin_robots.mtrnn.network.schedule`): groups
+        ``waves[w]:waves[w + 1]`` form wave ``w``, rows ``groups[g]:groups[g + 1]`` group ``g``.
+    U, C, CP : ndarray of float, shape (n, N)
+        Output, written in place: potentials, activations and the parent's activations of each node.
+    CF, DX : ndarray of float, shape (n, nf)
+        Output, written in place: fast activations and the input drive ``Win @ x`` of each node.
+    XIN, LOGY, Y : ndarray of float, shape (n, I)
+        Output, written in place: coded input, log-softmax output and softmax output of each node.
+
+    Returns
+    -------
+    float
+        The KL loss of Eq. 8 summed over the scored nodes (``tgt >= 0``).
+    """
     N = W.shape[0]
     n_in = D * K
     n_waves = waves.shape[0] - 1
@@ -308,6 +363,24 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
 
     Scratch, (n, N) or (n, I): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the
     activations), ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part), ``dZ`` (the output logits).
+
+    Parameters
+    ----------
+    W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX : ndarray, float or int
+        The network's parameters, constants and coded data, as for :func:`forward`.
+    parent, in_row, fb, tgt, seq, closed, waves, groups : ndarray of int64 or uint8
+        The node table and schedule, as for :func:`forward`.
+    U, C, CP, CF, DX, XIN, LOGY, Y : ndarray of float
+        The node states as :func:`forward` left them (read only).
+    gW, gWin, gb, gWout, gbout, gu0 : ndarray of float
+        Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
+        and ``u0``, each of its parameter's shape.
+    dU, dC, A : ndarray of float, shape (n, N)
+        Scratch, overwritten: gradients with respect to the potentials, the activations and the drives.
+    AF : ndarray of float, shape (n, nf)
+        Scratch, overwritten: the fast part of ``A``.
+    dZ : ndarray of float, shape (n, I)
+        Scratch, overwritten: gradients with respect to the output logits.
     """
     N = W.shape[0]
     n_in = D * K

@@ -214,6 +214,13 @@ def schedule(parent, fb):
     depend only on earlier groups, so they advance together; the inputs (which read the outputs of
     an earlier wave) and the outputs of a whole wave are computed at once.
 
+    Parameters
+    ----------
+    parent : array_like of int, shape (n_nodes,)
+        Parent node of each node (-1 for an initial state); parents precede their children.
+    fb : array_like of int or bool, shape (n_nodes,)
+        Whether each node feeds back the prediction of its parent (1) or not (0).
+
     Returns
     -------
     order : ndarray of int
@@ -222,6 +229,11 @@ def schedule(parent, fb):
         Groups ``waves[w]:waves[w + 1]`` make up wave ``w``.
     groups : ndarray of int
         Rows ``groups[g]:groups[g + 1]`` make up group ``g``.
+
+    Raises
+    ------
+    DataError
+        A node whose parent does not precede it.
     """
     parent = np.asarray(parent, np.int64)
     fb = np.asarray(fb).astype(np.int64)
