@@ -1,13 +1,17 @@
-"""Predict time of the arm models, this checkout against another one (e.g. before a change), side by side.
+"""Fit and predict time of the kinematic models, this checkout against another one (e.g. before a change).
 
 Run:  git worktree add /tmp/fgkin_before <commit>   # or any copy of the older code
-      python benchmarks/kinematics_engine_timing.py --before /tmp/fgkin_before [--rounds 3]
+      python benchmarks/kinematics_engine_timing.py --before /tmp/fgkin_before [--rounds 3] [--cases markov:25,...]
 
-Each round runs every case once per checkout, alternating, in a fresh process
-(numba's cache warm, the first call excluded); the table gives the median
-predict time over rounds (ms for the whole batch of queries, 60,000 babbling
-samples, 1,000 held-out poses inside the learned range) and the NRMSE, which
-must agree. The machine is shared: compare the ratio within a round.
+Each round runs every case once per checkout, alternating (which checkout goes
+first alternates too), each in a fresh process with ``OMP_NUM_THREADS=1`` and
+numba's cache warm (a small fit and predict first, so compile and cache load
+are excluded). ``fit`` is the fit on 60,000 babbling samples; ``first`` the
+first predict of 5 poses after it (what a fitted model still builds lazily,
+e.g. a compiled graph); ``predict`` the median of 3 predicts of 1,000 held-out
+poses inside the learned range. The table gives the medians over rounds and the
+median of the per-round ratios (after / before); the NRMSE of both checkouts
+must agree. The machine may be shared: compare ratios within a round.
 """
 
 from __future__ import annotations
@@ -19,27 +23,43 @@ import subprocess
 import sys
 from pathlib import Path
 
-CASES = [("full", 15), ("full", 30), ("full", 50), ("markov", 25), ("decoupled", 50)]
+CASES = [("full", 15), ("full", 30), ("full", 50), ("markov", 25), ("decoupled", 50), ("decoupled+fk", 50),
+         ("omnibot", 50), ("omnibot+fk", 50)]
 
 CHILD = r"""
 import json, sys, time, warnings
 sys.path.insert(0, sys.argv[1])
 import numpy as np
-from fgkin_robots import ArmIK, PlanarArm, nrmse
+from fgkin_robots import ArmIK, Omnibot, OmnibotIK, PlanarArm, nrmse
 warnings.simplefilter("ignore")
 structure, K = sys.argv[2], int(sys.argv[3])
-arm = PlanarArm()
-train, test = arm.babble(60000, seed=0), arm.babble(1200, seed=1000)
-m = ArmIK(K, structure).fit(train)
-codes = (m.codes_ if structure == "full" else m.model_.codes_ if structure == "decoupled"
-         else {c.name: c for c in m.model_.pose_codes_})
-q = test[list(arm.pose)].to_numpy()
-ok = np.all([(q[:, j] >= codes[c].low) & (q[:, j] <= codes[c].high) for j, c in enumerate(arm.pose)], axis=0)
-q, truth = q[ok][:1000], test[list(arm.joints)].to_numpy()[ok][:1000]
-m.predict(q[:5])
+if structure.startswith("omnibot"):
+    robot = Omnibot()
+    ins, outs = robot.body, robot.wheels
+    make = lambda: OmnibotIK(K, refine=2 if structure.endswith("+fk") else 0)
+else:
+    robot = PlanarArm()
+    ins, outs = robot.pose, robot.joints
+    make = lambda: ArmIK(K, structure.split("+")[0], refine=3 if structure.endswith("+fk") else 0)
+train, test = robot.babble(60000, seed=0), robot.babble(1200, seed=1000)
+q, truth = test[list(ins)].to_numpy(), test[list(outs)].to_numpy()
+small = make().fit(train.iloc[:3000])      # compile / load numba's cache outside the timings
+small.predict(q[:5])
 t = time.perf_counter()
+m = make().fit(train)
+fit = time.perf_counter() - t
+t = time.perf_counter()
+m.predict(q[:5])
+first = time.perf_counter() - t
 p = np.asarray(m.predict(q))
-print(json.dumps({"ms": 1e3 * (time.perf_counter() - t), "nrmse": list(100 * nrmse(truth, p))}))
+ok = np.all(np.isfinite(p), axis=1)      # rows outside the learned range are NaN in both checkouts' answers
+q, truth = q[ok][:1000], truth[ok][:1000]
+ts = []
+for _ in range(3):
+    t = time.perf_counter()
+    p = np.asarray(m.predict(q))
+    ts.append(time.perf_counter() - t)
+print(json.dumps({"fit": fit, "first": first, "predict": sorted(ts)[1], "nrmse": list(100 * nrmse(truth, p))}))
 """
 
 
@@ -47,24 +67,33 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--before", required=True, help="path of the other checkout (its repository root)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--cases", default=None, help="comma-separated structure:K (default: all), e.g. markov:25")
     args = ap.parse_args(argv)
+    cases = CASES if args.cases is None else [(c.split(":")[0], int(c.split(":")[1])) for c in args.cases.split(",")]
     here = str(Path(__file__).resolve().parents[1])
     env = dict(os.environ, OMP_NUM_THREADS="1")
+    env.pop("PYTHONPATH", None)     # each child puts its own checkout first on sys.path
     res = {}
-    for _ in range(args.rounds):
-        for structure, K in CASES:
-            for label, root in (("before", args.before), ("after", here)):
+    for r in range(args.rounds):
+        for structure, K in cases:
+            order = (("before", args.before), ("after", here))
+            for label, root in (order if r % 2 == 0 else order[::-1]):
                 out = subprocess.run([sys.executable, "-c", CHILD, root, structure, str(K)], capture_output=True,
                                      text=True, env=env, check=True).stdout.strip().splitlines()[-1]
                 res.setdefault((structure, K, label), []).append(json.loads(out))
-    print("| model | K | before ms | after ms | after / before | NRMSE % before | NRMSE % after |")
-    print("|---|---|---|---|---|---|---|")
-    for structure, K in CASES:
+    med = lambda xs: sorted(xs)[len(xs) // 2]
+    print("| model | K | fit s before | after | ratio | first predict ms before | after | predict ms before | after "
+          "| ratio | NRMSE % before | NRMSE % after |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for structure, K in cases:
         b, a = res[(structure, K, "before")], res[(structure, K, "after")]
-        med = lambda r: sorted(x["ms"] for x in r)[len(r) // 2]
-        ratio = sorted(y["ms"] / x["ms"] for x, y in zip(b, a))[len(a) // 2]
+        ratio = lambda key: med([y[key] / x[key] for x, y in zip(b, a)])
         fmt = lambda r: " / ".join(f"{e:.3f}" for e in r[0]["nrmse"])
-        print(f"| {structure} | {K} | {med(b):.0f} | {med(a):.0f} | {ratio:.2f} | {fmt(b)} | {fmt(a)} |", flush=True)
+        print(f"| {structure} | {K} | {med([x['fit'] for x in b]):.2f} | {med([x['fit'] for x in a]):.2f} | "
+              f"{ratio('fit'):.2f} | {1e3 * med([x['first'] for x in b]):.0f} | "
+              f"{1e3 * med([x['first'] for x in a]):.0f} | {1e3 * med([x['predict'] for x in b]):.0f} | "
+              f"{1e3 * med([x['predict'] for x in a]):.0f} | {ratio('predict'):.2f} | {fmt(b)} | {fmt(a)} |",
+              flush=True)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,9 @@ that computation specialised to the shape: each child's table is stored
 child-state-major so a message is a few contiguous row sums over the grid
 (only the evidence's active states are visited), and the parents' marginals
 are summed from the grid posterior without materialising it per query.
+:func:`evidence_message` is the other direction of such a star: one factor's
+message to its last variable when all the others carry soft evidence (a sum
+of the table's rows over the evidence's active states).
 :func:`fgkin.infer` on the same graph gives the same answer (the tests check
 it) at several times the cost on grids of 10^4-10^5 cells.
 """
@@ -23,7 +26,7 @@ from numba import njit, prange
 from ._numba import JIT, PJIT
 from .errors import EvidenceError, ModelError
 
-__all__ = ["grid_marginals"]
+__all__ = ["grid_marginals", "evidence_message"]
 
 
 @njit(**JIT)
@@ -172,3 +175,110 @@ def grid_marginals(prior, tables: Sequence, evidence: Sequence, cardinalities: S
                  log_z)
     offs = np.concatenate([[0], np.cumsum(card)])
     return [out[:, offs[i]:offs[i + 1]] for i in range(len(card))], log_z
+
+
+@njit(**PJIT)
+def _message_kernel(table, stride, ev_idx, ev_val, ev_nnz, out):
+    """out[b] = sum over the active states (k_1..k_P) of prod_p ev_val * table[sum_p k_p stride_p]."""
+    P, B = ev_idx.shape[0], ev_idx.shape[1]
+    M = table.shape[1]
+    for b in prange(B):
+        acc = np.zeros(M)
+        c = np.zeros(P, np.int64)          # position in each variable's list of active states
+        empty = False
+        for p in range(P):
+            if ev_nnz[p, b] == 0:
+                empty = True
+        while not empty:
+            row, w = 0, 1.0
+            for p in range(P):
+                row += ev_idx[p, b, c[p]] * stride[p]
+                w *= ev_val[p, b, c[p]]
+            src = table[row]
+            for m in range(M):
+                acc[m] += w * src[m]
+            p = P - 1                       # next combination, the last variable fastest
+            while p >= 0:
+                c[p] += 1
+                if c[p] < ev_nnz[p, b]:
+                    break
+                c[p] = 0
+                p -= 1
+            if p < 0:
+                break
+        for m in range(M):
+            out[b, m] = acc[m]
+
+
+def evidence_message(table, evidence: Sequence, *, check: bool = True, out: np.ndarray | None = None) -> np.ndarray:
+    """The message of a factor to its last variable, given soft evidence on all the others.
+
+    ``out[b, m] = sum_{k_1..k_P} e_1[b, k_1] ... e_P[b, k_P] table[k_1, ..., k_P, m]``:
+    what BP sends from the factor to variable m of a star whose other
+    variables are observed through likelihoods (e.g. population codes), for
+    B queries at once. Only the active (non-zero) states of each evidence
+    row are visited, each as a contiguous row of the table.
+
+    Parameters
+    ----------
+    table : ndarray, shape (K_1, ..., K_P, M) or (K_1 * ... * K_P, M) with ``evidence`` giving the K_p
+        Non-negative factor table, C order (a contiguous float64 table is used without a copy).
+    evidence : sequence of P arrays, each (B, K_p)
+        Likelihoods of the observed variables' states per query.
+    check : bool
+        Check that the table is finite and non-negative (a scan of the whole
+        table; pass False for a table checked once when it was built).
+    out : ndarray (B, M) of float64, optional
+        Where to write the messages (any rows-by-M view whose rows are contiguous, e.g. a slice of a larger array).
+
+    Returns
+    -------
+    ndarray (B, M)
+        ``out`` when given.
+
+    Raises
+    ------
+    ModelError
+        A table whose shape does not match the evidence, or negative or non-finite entries.
+    EvidenceError
+        Evidence of the wrong shape, negative or not finite, naming the variable (by position).
+    """
+    T = np.asarray(table, dtype=np.float64)
+    ev = [np.asarray(e, dtype=np.float64) for e in evidence]
+    if not ev:
+        raise ModelError("evidence_message needs evidence on at least one variable")
+    cards = []
+    B = None
+    for p, e in enumerate(ev):
+        if e.ndim != 2:
+            raise EvidenceError(f"evidence of variable {p} has shape {e.shape}, expected (B, K)")
+        if B is not None and e.shape[0] != B:
+            raise EvidenceError(f"evidence of variable {p} has {e.shape[0]} rows, variable 0 has {B}")
+        if not np.all(np.isfinite(e)) or np.any(e < 0):
+            raise EvidenceError(f"evidence of variable {p} must be finite and non-negative")
+        B = e.shape[0]
+        cards.append(e.shape[1])
+    lead = int(np.prod(cards))
+    expected = f"{tuple(cards)} + (M,) or ({lead}, M)"
+    if T.ndim == len(ev) + 1:
+        if T.shape[:-1] != tuple(cards):
+            raise ModelError(f"table of shape {T.shape} does not match the evidence (expected {expected})")
+    elif T.ndim != 2 or T.shape[0] != lead:
+        raise ModelError(f"table of shape {T.shape} does not match the evidence (expected {expected})")
+    T = np.ascontiguousarray(T.reshape(lead, -1))
+    if check and not (T.size == 0 or T.min() >= 0 and np.isfinite(T.sum())):
+        raise ModelError("table must be finite and non-negative")
+    stride = np.ones(len(cards), np.int64)
+    for p in range(len(cards) - 2, -1, -1):
+        stride[p] = stride[p + 1] * cards[p + 1]
+    sp = [_sparse(e) for e in ev]
+    W = max(i.shape[1] for i, _, _ in sp)
+    pad = lambda a: np.pad(a, ((0, 0), (0, W - a.shape[1])))
+    if out is None:
+        out = np.empty((B, T.shape[1]))
+    elif out.shape != (B, T.shape[1]) or out.dtype != np.float64 or out.strides[1] != 8:
+        raise ModelError(f"out must be a float64 array of shape {(B, T.shape[1])} with contiguous rows")
+    _message_kernel(T, stride, np.stack([pad(i) for i, _, _ in sp]).astype(np.int64),
+                    np.stack([pad(v) for _, v, _ in sp]).astype(np.float64),
+                    np.stack([n for _, _, n in sp]).astype(np.int64), out)
+    return out

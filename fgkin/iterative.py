@@ -23,7 +23,7 @@ from ._numba import JIT
 from .chain import chain_inference
 from .errors import EvidenceError, ModelError
 
-__all__ = ["ReentryResult", "iterate_reentry", "chain_marginals"]
+__all__ = ["ReentryResult", "iterate_reentry", "chain_marginals", "chain_step"]
 
 
 @dataclass
@@ -267,3 +267,55 @@ def _chain_rows(prior, trans, lik, out, loglik, bad):
                 s += out[b, t, k]
             for k in range(K):
                 out[b, t, k] /= s
+
+
+def chain_step(prior, transitions) -> Callable:
+    """The inference step of :func:`iterate_reentry` for B chains with tables of their own.
+
+    Checks the tables once (as :func:`chain_marginals` does on every call) and
+    returns ``step(rows, likelihoods) -> marginals``: exact forward-backward on
+    the chains ``rows`` under their likelihoods (b, T, K), the same numbers as
+    ``chain_marginals(prior[rows], transitions[rows], likelihoods)[0]``, for a
+    loop that calls it many times on the same tables (the first call, with
+    every row, copies nothing).
+
+    Parameters
+    ----------
+    prior : array_like (B, K)
+    transitions : array_like (B, T-1, K, K)
+
+    Returns
+    -------
+    callable
+
+    Raises
+    ------
+    ModelError
+        Shapes that do not agree, or negative or non-finite tables.
+    EvidenceError
+        (from the step) a chain whose evidence has zero probability, naming it.
+    """
+    P = np.ascontiguousarray(prior, dtype=np.float64)
+    A = np.ascontiguousarray(transitions, dtype=np.float64)
+    if P.ndim != 2 or A.ndim != 4 or A.shape[0] != P.shape[0] or A.shape[2:] != (P.shape[1],) * 2:
+        raise ModelError(f"chain_step: prior (B, K) and transitions (B, T-1, K, K), got {P.shape} and {A.shape}")
+    for name, arr in (("prior", P), ("transitions", A)):
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise ModelError(f"{name} must be finite and non-negative")
+    B, T, K = P.shape[0], A.shape[1] + 1, P.shape[1]
+
+    def step(rows, likelihoods):
+        rows = np.asarray(rows, dtype=np.int64)
+        L = np.ascontiguousarray(likelihoods, dtype=np.float64)
+        if L.shape != (rows.size, T, K):
+            raise EvidenceError(f"chain_step: likelihoods of shape {L.shape}, expected {(rows.size, T, K)}")
+        full = rows.size == B and np.array_equal(rows, np.arange(B))
+        p, a = (P, A) if full else (P[rows], A[rows])
+        out, ll, bad = np.empty((rows.size, T, K)), np.empty(rows.size), np.empty(rows.size, np.int64)
+        _chain_rows(p, a, L, out, ll, bad)
+        if np.any(bad >= 0):
+            b = int(np.flatnonzero(bad >= 0)[0])
+            raise EvidenceError(f"chain {int(rows[b])}: the likelihoods up to step {bad[b]} have zero probability")
+        return out
+
+    return step

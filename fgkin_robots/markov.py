@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 import fgkin
-from fgkin.iterative import chain_marginals, iterate_reentry
+from fgkin.grid import evidence_message
+from fgkin.iterative import chain_step, iterate_reentry
 
 from ._data import make_codes
 from ._estimator import KinematicsEstimator, posterior_std, reach_score
@@ -13,7 +14,7 @@ from .kinematics import PlanarArm
 
 __all__ = ["MarkovChainIK", "encode_grid"]
 
-EPS = 1e-9   # added to every cell of the pair factors (so no pose has zero mass), subtracted from the answers
+EPS = 1e-9   # the mass every cell of a pair factor carries in log Z (so that no pose has zero mass)
 
 
 def encode_grid(codes, values):
@@ -36,20 +37,6 @@ def encode_grid(codes, values):
             np.take_along_axis(w, order, axis=1)[:, :W].copy(), nnz.astype(np.int64))
 
 
-def _pair_graph(pose, name, counts):
-    """Star factor graph f(x, y, alpha, (theta_a, theta_b)) holding joint soft counts (plus EPS).
-
-    The joint pair is one variable of K*K states, named so that it sorts first
-    (the two-pass tree schedule's root is the first variable by name): a query
-    with the pose as evidence then costs one factor-to-variable message over
-    the active pose cells."""
-    K2 = counts.shape[-1] * counts.shape[-2]
-    pair = fgkin.Variable(name, K2)
-    g = fgkin.FactorGraph([pair] + list(pose))
-    g.add_factor([c.name for c in pose] + [name], counts.reshape(counts.shape[:-2] + (K2,)) + EPS, name=f"f{name}")
-    return g
-
-
 class MarkovChainIK(KinematicsEstimator):
     """Inverse kinematics by the Markov chain theta1 -> theta2 -> theta3 with the
     desired pose Z = (x, y, alpha) as evidence (Fig. 8), solved by Algorithm 1.
@@ -57,8 +44,10 @@ class MarkovChainIK(KinematicsEstimator):
     The pose Z is a grid of three population codes (``pose_states`` neurons
     each); the factors f(Z, theta1, theta2) and f(Z, theta2, theta3) are joint
     soft counts from the babbling (f(Z, theta1) is the first one's sum over
-    theta2). A query is BP on each factor with the pose codes as soft
-    evidence (:func:`fgkin.infer`), which reduces them to a chain over the
+    theta2), each stored as a table over (pose cell, joint pair). A query is
+    BP on each factor with the pose codes as soft evidence: the factor's
+    message to the joint pair (:func:`fgkin.grid.evidence_message`, the same
+    message :func:`fgkin.infer` sends on the star graph), which reduces them to a chain over the
     joints with the conditionals P(theta2 | theta1) and P(theta3 | theta2);
     then Algorithm 1 (:func:`fgkin.iterative.iterate_reentry` over
     :func:`fgkin.iterative.chain_marginals`) iterates the forward phase, the
@@ -125,54 +114,54 @@ class MarkovChainIK(KinematicsEstimator):
         self.pose_codes_, self.joint_codes_ = pose, joints
         t1, t2, t3 = joints
         c12, c23 = fgkin.count_tables([pose + [t1, t2], pose + [t2, t3]], df)
-        self.graphs_ = (_pair_graph(pose, "(theta1,theta2)", c12), _pair_graph(pose, "(theta2,theta3)", c23))
+        # soft counts over (pose cell, joint pair): finite and non-negative by construction, so a query
+        # does not scan them again
+        self.tables_ = tuple(c.reshape(Z**3, K * K) for c in (c12, c23))
         return self
 
     def _input_codes(self):
         return self.pose_codes_
 
-    def _pairs(self, a):
-        """Per pair factor: the joint pair's soft counts near each pose (B, K, K) and log Z (B,)."""
+    def _pairs(self, a, out=None):
+        """The joint pairs' soft counts near each pose, (B, 2, K*K) (in ``out`` when given), and log Z
+        (2, B): per pair factor the log of their sum with every cell carrying ``EPS`` (the evidence rows
+        sum to 1)."""
         K = int(self.n_states)
-        ev = {c.name: c.encode(a[:, d]) for d, c in enumerate(self.pose_codes_)}
-        out = []
-        for g in self.graphs_:
-            name = g.compile().var_names[0]
-            res = fgkin.infer(g, ev, query=[name])
-            # soft counts = normalised belief times the evidence mass, minus the EPS every cell carries
-            raw = np.asarray(res.marginals[name]).reshape(-1, K, K) * np.exp(res.log_z)[:, None, None] - EPS
-            out.append((np.maximum(raw, 0.0), np.asarray(res.log_z)))
-        return out
+        ev = [c.encode(a[:, d]) for d, c in enumerate(self.pose_codes_)]
+        raw = np.empty((len(a), 2, K * K)) if out is None else out
+        for i, t in enumerate(self.tables_):
+            evidence_message(t, ev, check=False, out=raw[:, i])
+        return raw, np.log(raw.sum(axis=2).T + EPS * K * K)
 
     def _reduce(self, a):
-        """The chain of one query per row of ``a``: prior (B, K) of theta1 and the
-        conditionals (B, 2, K, K), from the pose evidence."""
+        """The chain of one query per row of ``a``: prior (B, K) of theta1, the conditionals (B, 2, K, K)
+        from the pose evidence, and log Z (B,), the mean over the two pair factors (see :meth:`_pairs`)."""
         K, p = int(self.n_states), self.pseudo_count
-        raw = [r for r, _ in self._pairs(a)]
-        n1 = raw[0].sum(axis=2)
-        trans = np.stack([(r + p) / (r.sum(axis=2, keepdims=True) + K * p) for r in raw], axis=1)
-        return n1 + p, trans
-
-    def _log_z(self, q):
-        return np.mean([lz for _, lz in self._pairs(q)], axis=0)
+        trans = np.empty((len(a), 2, K, K))
+        self._pairs(a, out=trans.reshape(len(a), 2, K * K))
+        tot = trans.sum(axis=3)                          # (B, 2, K): counts of the conditioning joint
+        log_z = np.log(tot.sum(axis=2) + EPS * K * K).mean(axis=1)
+        trans += p
+        trans /= (tot + K * p)[..., None]                # (r + p) / (sum_j r + K p)
+        return tot[:, 0] + p, trans, log_z
 
     def _answer_rows(self, q):
         """(joints, std, log Z, info) for clipped poses q."""
         if len(q) == 0:
             return self._none_answered()
-        prior, trans = self._reduce(q)
-        res = iterate_reentry(lambda rows, f: chain_marginals(prior[rows], trans[rows], f)[0], self.joint_codes_,
-                              len(q), threshold=self.tol, max_iter=int(self.max_iter), decode=self.decode)
+        prior, trans, log_z = self._reduce(q)
+        res = iterate_reentry(chain_step(prior, trans), self.joint_codes_, len(q), threshold=self.tol,
+                              max_iter=int(self.max_iter), decode=self.decode)
         std = np.column_stack([posterior_std(c, res.beliefs[:, n]) for n, c in enumerate(self.joint_codes_)])
         info = {"n_iter": res.n_iter, "divergence": res.divergence, "converged": res.converged}
-        return res.estimates, std, None, info
+        return res.estimates, std, log_z, info
 
     def predict(self, X, return_std: bool = False, return_info: bool = False):
         """Joint angles (rad) for desired poses (N, 3) or a DataFrame (x, y, alpha); the same type back.
 
         ``return_std``: the final beliefs' standard deviation per joint (rad);
         ``return_info``: a dict with ``n_iter``, ``divergence``, ``converged`` and ``outside`` per query."""
-        self._fitted("graphs_")
+        self._fitted("tables_")
         q, ok, frame = self._queries(X, self.pose_codes_, "MarkovChainIK.predict")
         out, std, _, extra = self._answer_rows(q[ok])
         info = None
@@ -189,11 +178,11 @@ class MarkovChainIK(KinematicsEstimator):
         """Reachability score per query (N,): the mean log Z of the pose under the two pair
         factors minus the mean log of the joints' relative posterior spread (see
         :meth:`fgkin_robots.StarModel.score_samples`); -inf for flagged rows."""
-        self._fitted("graphs_")
+        self._fitted("tables_")
         q, ok, _ = self._queries(X, self.pose_codes_, "MarkovChainIK.score_samples")
         s = np.full(len(ok), -np.inf)
         if not ok.any():
             return s
-        _, std, _, _ = self._answer_rows(q[ok])
-        s[ok] = reach_score(self._log_z(q[ok]), std, self.joint_codes_)
+        _, std, log_z, _ = self._answer_rows(q[ok])
+        s[ok] = reach_score(log_z, std, self.joint_codes_)
         return s

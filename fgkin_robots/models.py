@@ -617,8 +617,6 @@ class ArmIK(KinematicsEstimator):
         if not ok.any():
             return s
         _, std, log_z, _ = self._bp(q[ok])
-        if log_z is None:
-            log_z = self.model_._log_z(q[ok])
         codes = self.model_.joint_codes_ if self.structure == "markov" else [
             (self.codes_ if self.model_ is None else self.model_.codes_)[j] for j in PlanarArm.joints]
         s[ok] = reach_score(log_z, std, codes)

@@ -61,3 +61,30 @@ def test_zero_probability_rows_and_errors():
         grid_marginals(prior, tables, [ev[0], ev[1][:2]], card)
     with pytest.raises(fgkin.ModelError, match="one per child"):
         grid_marginals(prior, np.stack([tables[0]]), ev, card)
+
+
+def test_evidence_message_equals_brute_force_and_bp():
+    from fgkin.grid import evidence_message
+
+    rng = np.random.default_rng(7)
+    card, M, B = (4, 3, 5), 6, 8
+    table = rng.random(card + (M,))
+    ev = [rng.random((B, k)) * (rng.random((B, k)) > 0.4) for k in card]
+    ev[0][2] = 0.0                                   # a row with no active state: an all-zero message
+    out = evidence_message(table, ev)
+    brute = np.einsum("bi,bj,bk,ijkm->bm", *ev, table)
+    np.testing.assert_allclose(out, brute, rtol=1e-12)
+    assert not out[2].any()
+    np.testing.assert_allclose(evidence_message(table.reshape(-1, M), ev, check=False), brute, rtol=1e-12)
+    # the factor-to-variable message of BP on the star, times the evidence mass
+    g = fgkin.FactorGraph([fgkin.Variable("m", M)] + [fgkin.Variable(f"v{p}", k) for p, k in enumerate(card)])
+    g.add_factor(["v0", "v1", "v2", "m"], table)
+    keep = np.arange(B) != 2
+    res = fgkin.infer(g, {f"v{p}": e[keep] for p, e in enumerate(ev)}, query=["m"])
+    np.testing.assert_allclose(out[keep], res.marginals["m"] * np.exp(res.log_z)[:, None], rtol=1e-10)
+    with pytest.raises(fgkin.ModelError, match="does not match"):
+        evidence_message(table[:3], ev)
+    with pytest.raises(fgkin.ModelError, match="non-negative"):
+        evidence_message(-table, ev)
+    with pytest.raises(fgkin.EvidenceError, match="variable 1 has 2 rows"):
+        evidence_message(table, [ev[0], ev[1][:2], ev[2]])

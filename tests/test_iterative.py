@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import fgkin
-from fgkin.iterative import chain_marginals, iterate_reentry
+from fgkin.iterative import chain_marginals, chain_step, iterate_reentry
 
 
 def _brute_chain(prior, trans, lik):
@@ -128,3 +128,18 @@ def test_reentry_reports_the_iteration_cap_and_checks_its_inputs():
         iterate_reentry(step, [code, fgkin.PopulationCode("w", 0, 1, 6)], 2)
     with pytest.raises(fgkin.EvidenceError, match="shape"):
         iterate_reentry(lambda rows, f: np.ones((1, 1, 5)) / 5, [code], 2)
+
+
+def test_chain_step_equals_chain_marginals_on_the_rows_asked():
+    rng = np.random.default_rng(11)
+    B, T, K = 7, 3, 4
+    prior, trans, lik = rng.random((B, K)), rng.random((B, T - 1, K, K)), rng.random((B, T, K))
+    step = chain_step(prior, trans)
+    for rows in (np.arange(B), np.array([5, 1, 2])):
+        np.testing.assert_allclose(step(rows, lik[rows]), chain_marginals(prior[rows], trans[rows], lik[rows])[0],
+                                   rtol=1e-12)
+    with pytest.raises(fgkin.ModelError, match="non-negative"):
+        chain_step(-prior, trans)
+    lik[4, 1] = 0.0
+    with pytest.raises(fgkin.EvidenceError, match="chain 4"):
+        step(np.array([3, 4]), lik[[3, 4]])

@@ -77,7 +77,7 @@ def test_pose_evidence_reduces_the_counts_as_a_plain_sum_over_grid_cells(babble)
     m = MarkovChainIK(K, pose_states=12, pseudo_count=p).fit(train.iloc[:20000])
     q = test[list(arm.pose)].to_numpy()[:20]
     q = q[np.all([(q[:, d] >= c.low) & (q[:, d] <= c.high) for d, c in enumerate(m.pose_codes_)], axis=0)]
-    prior, trans = m._reduce(q)
+    prior, trans, _ = m._reduce(q)
     pose, (t1, t2, t3) = m.pose_codes_, m.joint_codes_
     c12, c23 = (c.reshape(12**3, K, K) for c in fgkin.count_tables([pose + [t1, t2], pose + [t2, t3]],
                                                                     train.iloc[:20000]))
