@@ -210,6 +210,38 @@ def _message_kernel(table, stride, ev_idx, ev_val, ev_nnz, out):
             out[b, m] = acc[m]
 
 
+@njit(**PJIT)
+def _message_kernel_csr(indptr, indices, data, stride, ev_idx, ev_val, ev_nnz, out):
+    """:func:`_message_kernel` on a table in CSR form (rows = cells of the observed variables)."""
+    P, B = ev_idx.shape[0], ev_idx.shape[1]
+    M = out.shape[1]
+    for b in prange(B):
+        acc = np.zeros(M)
+        c = np.zeros(P, np.int64)
+        empty = False
+        for p in range(P):
+            if ev_nnz[p, b] == 0:
+                empty = True
+        while not empty:
+            row, w = 0, 1.0
+            for p in range(P):
+                row += ev_idx[p, b, c[p]] * stride[p]
+                w *= ev_val[p, b, c[p]]
+            for e in range(indptr[row], indptr[row + 1]):
+                acc[indices[e]] += w * data[e]
+            p = P - 1
+            while p >= 0:
+                c[p] += 1
+                if c[p] < ev_nnz[p, b]:
+                    break
+                c[p] = 0
+                p -= 1
+            if p < 0:
+                break
+        for m in range(M):
+            out[b, m] = acc[m]
+
+
 def evidence_message(table, evidence: Sequence, *, check: bool = True, out: np.ndarray | None = None) -> np.ndarray:
     """The message of a factor to its last variable, given soft evidence on all the others.
 
@@ -221,8 +253,10 @@ def evidence_message(table, evidence: Sequence, *, check: bool = True, out: np.n
 
     Parameters
     ----------
-    table : ndarray, shape (K_1, ..., K_P, M) or (K_1 * ... * K_P, M) with ``evidence`` giving the K_p
-        Non-negative factor table, C order (a contiguous float64 table is used without a copy).
+    table : ndarray, shape (K_1, ..., K_P, M) or (K_1 * ... * K_P, M), or a scipy.sparse CSR matrix of the latter
+        Non-negative factor table, C order (a contiguous float64 table is used without a copy). A table
+        that is mostly zeros (e.g. soft counts, where the observed cells determine the last variable up
+        to a few states) is cheaper in CSR form: only its stored entries are read.
     evidence : sequence of P arrays, each (B, K_p)
         Likelihoods of the observed variables' states per query.
     check : bool
@@ -243,7 +277,12 @@ def evidence_message(table, evidence: Sequence, *, check: bool = True, out: np.n
     EvidenceError
         Evidence of the wrong shape, negative or not finite, naming the variable (by position).
     """
-    T = np.asarray(table, dtype=np.float64)
+    from scipy import sparse
+
+    csr = sparse.issparse(table)
+    if csr:
+        table = table.tocsr()
+    T = table if csr else np.asarray(table, dtype=np.float64)
     ev = [np.asarray(e, dtype=np.float64) for e in evidence]
     if not ev:
         raise ModelError("evidence_message needs evidence on at least one variable")
@@ -260,13 +299,15 @@ def evidence_message(table, evidence: Sequence, *, check: bool = True, out: np.n
         cards.append(e.shape[1])
     lead = int(np.prod(cards))
     expected = f"{tuple(cards)} + (M,) or ({lead}, M)"
-    if T.ndim == len(ev) + 1:
+    if T.ndim == len(ev) + 1 and not csr:
         if T.shape[:-1] != tuple(cards):
             raise ModelError(f"table of shape {T.shape} does not match the evidence (expected {expected})")
     elif T.ndim != 2 or T.shape[0] != lead:
         raise ModelError(f"table of shape {T.shape} does not match the evidence (expected {expected})")
-    T = np.ascontiguousarray(T.reshape(lead, -1))
-    if check and not (T.size == 0 or T.min() >= 0 and np.isfinite(T.sum())):
+    if not csr:
+        T = np.ascontiguousarray(T.reshape(lead, -1))
+    vals = T.data if csr else T
+    if check and not (vals.size == 0 or vals.min() >= 0 and np.isfinite(vals.sum())):
         raise ModelError("table must be finite and non-negative")
     stride = np.ones(len(cards), np.int64)
     for p in range(len(cards) - 2, -1, -1):
@@ -278,7 +319,11 @@ def evidence_message(table, evidence: Sequence, *, check: bool = True, out: np.n
         out = np.empty((B, T.shape[1]))
     elif out.shape != (B, T.shape[1]) or out.dtype != np.float64 or out.strides[1] != 8:
         raise ModelError(f"out must be a float64 array of shape {(B, T.shape[1])} with contiguous rows")
-    _message_kernel(T, stride, np.stack([pad(i) for i, _, _ in sp]).astype(np.int64),
-                    np.stack([pad(v) for _, v, _ in sp]).astype(np.float64),
-                    np.stack([n for _, _, n in sp]).astype(np.int64), out)
+    ev_args = (stride, np.stack([pad(i) for i, _, _ in sp]).astype(np.int64),
+               np.stack([pad(v) for _, v, _ in sp]).astype(np.float64),
+               np.stack([n for _, _, n in sp]).astype(np.int64), out)
+    if csr:
+        _message_kernel_csr(T.indptr, T.indices, T.data.astype(np.float64, copy=False), *ev_args)
+    else:
+        _message_kernel(T, *ev_args)
     return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 
 import fgkin
 from fgkin.grid import evidence_message
@@ -35,6 +36,13 @@ def encode_grid(codes, values):
     W = int(nnz.max())
     return (np.take_along_axis(idx, order, axis=1)[:, :W].copy(),
             np.take_along_axis(w, order, axis=1)[:, :W].copy(), nnz.astype(np.int64))
+
+
+def _csr_arrays(dense):
+    """(indptr, indices, data) of a dense 2-D table's non-zero cells (CSR, int64 indices)."""
+    flat = np.flatnonzero(dense)
+    indptr = np.searchsorted(flat, np.arange(dense.shape[0] + 1) * dense.shape[1])
+    return indptr.astype(np.int64), flat % dense.shape[1], dense.reshape(-1)[flat]
 
 
 class MarkovChainIK(KinematicsEstimator):
@@ -114,9 +122,10 @@ class MarkovChainIK(KinematicsEstimator):
         self.pose_codes_, self.joint_codes_ = pose, joints
         t1, t2, t3 = joints
         c12, c23 = fgkin.count_tables([pose + [t1, t2], pose + [t2, t3]], df)
-        # soft counts over (pose cell, joint pair): finite and non-negative by construction, so a query
-        # does not scan them again
-        self.tables_ = tuple(c.reshape(Z**3, K * K) for c in (c12, c23))
+        # soft counts over (pose cell, joint pair), finite and non-negative by construction (a query does
+        # not scan them again), stored as CSR arrays (indptr, indices, data): given a pose cell only the
+        # few joint pairs that reach it have counts (about 5% of the cells at K = 25, 40 pose neurons)
+        self.tables_ = tuple(_csr_arrays(c.reshape(Z**3, K * K)) for c in (c12, c23))
         return self
 
     def _input_codes(self):
@@ -129,8 +138,10 @@ class MarkovChainIK(KinematicsEstimator):
         K = int(self.n_states)
         ev = [c.encode(a[:, d]) for d, c in enumerate(self.pose_codes_)]
         raw = np.empty((len(a), 2, K * K)) if out is None else out
-        for i, t in enumerate(self.tables_):
-            evidence_message(t, ev, check=False, out=raw[:, i])
+        shape = (int(self.pose_states) ** 3, K * K)
+        for i, (indptr, indices, data) in enumerate(self.tables_):
+            evidence_message(sparse.csr_matrix((data, indices, indptr), shape=shape), ev, check=False,
+                             out=raw[:, i])
         return raw, np.log(raw.sum(axis=2).T + EPS * K * K)
 
     def _reduce(self, a):

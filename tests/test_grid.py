@@ -76,6 +76,11 @@ def test_evidence_message_equals_brute_force_and_bp():
     np.testing.assert_allclose(out, brute, rtol=1e-12)
     assert not out[2].any()
     np.testing.assert_allclose(evidence_message(table.reshape(-1, M), ev, check=False), brute, rtol=1e-12)
+    from scipy import sparse
+
+    thin = table * (rng.random(table.shape) > 0.7)          # mostly zeros, in CSR form
+    np.testing.assert_allclose(evidence_message(sparse.csr_matrix(thin.reshape(-1, M)), ev),
+                               np.einsum("bi,bj,bk,ijkm->bm", *ev, thin), rtol=1e-12)
     # the factor-to-variable message of BP on the star, times the evidence mass
     g = fgkin.FactorGraph([fgkin.Variable("m", M)] + [fgkin.Variable(f"v{p}", k) for p, k in enumerate(card)])
     g.add_factor(["v0", "v1", "v2", "m"], table)
