@@ -9,7 +9,9 @@ numba's cache warm (a small fit and predict first, so compile and cache load
 are excluded). ``fit`` is the fit on 60,000 babbling samples; ``first`` the
 first predict of 5 poses after it (what a fitted model still builds lazily,
 e.g. a compiled graph); ``predict`` the median of 3 predicts of 1,000 held-out
-poses inside the learned range. The table gives the medians over rounds and the
+poses inside the learned range. The Markov-chain IK runs with the same
+settings in both checkouts: ``markov`` the old defaults (40 pose neurons, joint
+width 0.6), ``markov46`` the new ones (46, 1.0). The table gives the medians over rounds and the
 median of the per-round ratios (after / before); the NRMSE of both checkouts
 must agree. The machine may be shared: compare ratios within a round.
 """
@@ -23,17 +25,23 @@ import subprocess
 import sys
 from pathlib import Path
 
-CASES = [("full", 15), ("full", 30), ("full", 50), ("markov", 25), ("decoupled", 50), ("decoupled+fk", 50),
-         ("omnibot", 50), ("omnibot+fk", 50)]
+CASES = [("full", 15), ("full", 30), ("full", 50), ("markov", 25), ("markov46", 25), ("decoupled", 50),
+         ("decoupled+fk", 50), ("omnibot", 50), ("omnibot+fk", 50)]
 
 CHILD = r"""
 import json, sys, time, warnings
 sys.path.insert(0, sys.argv[1])
 import numpy as np
 from fgkin_robots import ArmIK, Omnibot, OmnibotIK, PlanarArm, nrmse
+from fgkin_robots.markov import MarkovChainIK
 warnings.simplefilter("ignore")
 structure, K = sys.argv[2], int(sys.argv[3])
-if structure.startswith("omnibot"):
+if structure.startswith("markov"):   # the same settings in both checkouts: the old defaults, or 46 pose neurons
+    robot = PlanarArm()
+    ins, outs = robot.pose, robot.joints
+    kw = dict(pose_states=40, width_factor=0.6) if structure == "markov" else dict(pose_states=46, width_factor=1.0)
+    make = lambda: MarkovChainIK(K, **kw)
+elif structure.startswith("omnibot"):
     robot = Omnibot()
     ins, outs = robot.body, robot.wheels
     make = lambda: OmnibotIK(K, refine=2 if structure.endswith("+fk") else 0)

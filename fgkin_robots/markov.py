@@ -69,9 +69,19 @@ class MarkovChainIK(KinematicsEstimator):
     n_states : int
         Neurons per joint code (K).
     pose_states : int
-        Neurons per pose code.
+        Neurons per pose code (default 46: the finest pose grid whose tables,
+        46^3 x K^2 cells at K = 25, stay under the table-size limit).
     width_factor, pose_width_factor : float
-        Tuning widths of the joint and pose codes, in spacings.
+        Tuning widths of the joint and pose codes, in spacings (defaults 1.0 and 0.5).
+        The pose grid's resolution is what limits theta2 most: on a validation
+        split of independent babbling (seed 5, 200,000 samples, 2,000 held out,
+        ``benchmarks/kinematics_markov.py choices``) theta2's NRMSE is 3.22%,
+        2.82% and 2.53% with 30, 40 and 46 pose neurons (joint width 0.6); wider
+        joint codes smooth the per-pose conditionals, which the babbling fills
+        sparsely (2.82% -> 2.51% at 40 pose neurons with width 1.0), and
+        Algorithm 1 then needs fewer iterations; together 1.18 / 2.27 / 1.02%
+        (width 1.5: 1.20 / 2.27 / 1.01%). Narrower or wider pose codes (0.35,
+        0.75 spacings) and the ``"local"`` decoder were worse.
     tol : float
         KL stopping threshold of Algorithm 1 (nats, summed over the joints).
     max_iter : int
@@ -90,7 +100,7 @@ class MarkovChainIK(KinematicsEstimator):
     met ``tol`` (``converged``).
     """
 
-    def __init__(self, n_states: int = 25, *, pose_states: int = 40, width_factor: float = 0.6,
+    def __init__(self, n_states: int = 25, *, pose_states: int = 46, width_factor: float = 1.0,
                  pose_width_factor: float = 0.5, tol: float = 1e-4, max_iter: int = 30,
                  pseudo_count: float = 1e-6, decode: str = "peak", strict: bool = False):
         self.n_states = n_states

@@ -398,7 +398,7 @@ class ArmIK(KinematicsEstimator):
         mixture), ``max(1, 3.0 (K - 1) / 49)``: 3.0 at K = 50, about 6% of each
         joint's range (validation NRMSE at K = 50: 1.73% at 1.0, 1.47% at 3.0;
         at K = 30: 2.30% at 1.0, 2.17% at 1.8; ``benchmarks/kinematics_choices.py``).
-        ``"markov"`` uses 0.6 by default.
+        ``"markov"`` uses 1.0 by default (see :class:`~fgkin_robots.markov.MarkovChainIK`).
     pose_width_factor : float or sequence of float
         Tuning width of the pose codes relative to their spacing. With
         ``"decoupled"`` a sequence is a set of candidates chosen on a
@@ -428,7 +428,8 @@ class ArmIK(KinematicsEstimator):
         codes (spacings at K = 50, the same fraction of the range at other K,
         see :func:`output_width`).
     pose_states : int
-        Neurons per pose code of the ``"markov"`` structure (default 40).
+        Neurons per pose code of the ``"markov"`` structure (default 46, see
+        :class:`~fgkin_robots.markov.MarkovChainIK`).
     tol, max_iter : float, int
         Algorithm 1's KL stopping threshold and iteration cap (``"markov"``).
     validation_fraction, random_state
@@ -446,7 +447,7 @@ class ArmIK(KinematicsEstimator):
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
                  pose_width_factor: float | Sequence[float] | None = None, decode: str = "peak",
                  elbow_down: bool = True, pseudo_count: float = 1e-3, refine: int = 0,
-                 forward_widths: tuple = (0.5, 2.5), pose_states: int = 40, tol: float = 1e-4,
+                 forward_widths: tuple = (0.5, 2.5), pose_states: int = 46, tol: float = 1e-4,
                  max_iter: int = 30, validation_fraction: float = 0.2, random_state: int = 0,
                  strict: bool = False):
         self.n_states = n_states
@@ -483,7 +484,7 @@ class ArmIK(KinematicsEstimator):
             pw = 0.5 if self.pose_width_factor is None else self.pose_width_factor
             self.model_ = MarkovChainIK(K, pose_states=self.pose_states, decode=self.decode, tol=self.tol,
                                         max_iter=self.max_iter, pose_width_factor=pw,
-                                        width_factor=0.6 if self.width_factor is None else self.width_factor,
+                                        width_factor=1.0 if self.width_factor is None else self.width_factor,
                                         strict=self.strict).fit(df)
         elif self.structure == "decoupled":
             self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, K, decode=self.decode,
