@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 
 import fgkin
 from fgkin import DataError
-from fgkin.grid import grid_marginals
+from fgkin.grid import evidence_message, grid_marginals
 
 from ._data import as_array, make_codes, output_width, rows_in_range
 from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std, reach_score
@@ -176,15 +176,25 @@ class StarModel(KinematicsEstimator):
         return [self.codes_[c] for c in self.inputs_]
 
     def _posterior(self, q):
-        """Beliefs {output: (N, K)} and log Z (N,), the mean over the outputs' graphs, for clipped queries q."""
+        """Beliefs {output: (N, K)} and log Z (N,), the mean over the outputs' graphs, for clipped queries q.
+
+        Each graph is a star f(inputs..., output) with soft evidence on every input: exact BP is the
+        factor's one message to the output (:func:`fgkin.grid.evidence_message`, over the evidence's
+        active cells), its sum the query's evidence mass Z (the evidence rows sum to 1)."""
         if len(q) == 0:
             return {o: np.zeros((0, self.n_states)) for o in self.outputs_}, np.zeros(0)
-        ev = {c: self.codes_[c].encode(q[:, j]) for j, c in enumerate(self.inputs_)}
+        ev = [self.codes_[c].encode(q[:, j]) for j, c in enumerate(self.inputs_)]
         beliefs, log_z = {}, np.zeros(len(q))
         for o, g in self.graphs_.items():
-            res = fgkin.infer(g, ev, query=[o])
-            beliefs[o] = np.atleast_2d(res.marginals[o])
-            log_z += np.atleast_1d(res.log_z) / len(self.graphs_)
+            (f,) = g.factors      # checked when the graph was built: finite, non-negative, the output last
+            msg = evidence_message(f.values, ev, check=False)
+            z = msg.sum(axis=1)
+            if not np.all(z > 0):
+                raise fgkin.EvidenceError(f"{type(self).__name__}: query row {int(np.argmin(z > 0))} has zero "
+                                          f"probability under the table of {o!r} (no babbling near it and "
+                                          f"pseudo_count={self.pseudo_count})")
+            beliefs[o] = msg / z[:, None]
+            log_z += np.log(z) / len(self.graphs_)
         return beliefs, log_z
 
     def beliefs(self, X):
