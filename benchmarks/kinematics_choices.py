@@ -16,6 +16,10 @@ Run:  python benchmarks/kinematics_choices.py
    (40,000 commands held 100 samples, the middle half averaged) at 0% and
    15% noise, every width chosen on a validation split of that data: whether
    it keeps the noise bar (15% within 2x of 0%) that the unrefined model keeps.
+5. (``python benchmarks/kinematics_choices.py forward``, alone) the learned
+   arm forward model's own end-effector error on the validation split of 1:
+   the floor of the refined IK's position error (refinement solves the
+   learned forward model, not the arm), for K, joint width and pose width.
 """
 
 from __future__ import annotations
@@ -114,7 +118,28 @@ def refined_with_noise():
                   + f" | {ik.model_.width_factor_} | {fw} |", flush=True)
 
 
+def forward_accuracy():
+    from fgkin_robots import ArmFK
+    from fgkin_robots.models import output_width
+
+    arm = PlanarArm()
+    val, train = validation_split(arm)
+    joints, pose = val[list(arm.joints)].to_numpy(), val[list(arm.pose)].to_numpy()
+    print("\n| learned arm FK | joint width | pose width (at K = 50) | position RMSE cm | alpha RMSE rad |")
+    print("|---|---|---|---|---|")
+    for K, jw, pw in [(50, 0.5, 2.5), (50, 0.5, 1.0), (50, 0.8, 2.5), (60, 0.5, 2.5)]:
+        pred = np.asarray(ArmFK(K, width_factor=jw, output_width_factor=output_width(K, pw)).fit(train).predict(joints))
+        d = np.hypot(pred[:, 0] - pose[:, 0], pred[:, 1] - pose[:, 1])
+        print(f"| K = {K} | {jw} | {pw} | {np.sqrt(np.nanmean(d**2)):.3f} | "
+              f"{np.sqrt(np.nanmean((pred[:, 2] - pose[:, 2]) ** 2)):.4f} |", flush=True)
+
+
 if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] == ["forward"]:
+        forward_accuracy()
+        sys.exit()
     output_widths()
     full_model_data()
     refinement()
