@@ -6,10 +6,12 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy import sparse
 
 import fgkin
 from fgkin._typing import ArrayLike
-from fgkin.iterative import chain_marginals, iterate_reentry
+from fgkin.grid import evidence_message
+from fgkin.iterative import chain_step, iterate_reentry
 
 from ._data import make_codes
 from ._estimator import KinematicsEstimator, posterior_std, reach_score
@@ -22,7 +24,7 @@ if TYPE_CHECKING:
 
 __all__ = ["MarkovChainIK", "encode_grid"]
 
-EPS = 1e-9   # added to every cell of the pair factors (so no pose has zero mass), subtracted from the answers
+EPS = 1e-9   # the mass every cell of a pair factor carries in log Z (so that no pose has zero mass)
 
 
 def encode_grid(codes: Sequence[PopulationCode], values: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -60,18 +62,11 @@ def encode_grid(codes: Sequence[PopulationCode], values: ArrayLike) -> tuple[np.
             np.take_along_axis(w, order, axis=1)[:, :W].copy(), nnz.astype(np.int64))
 
 
-def _pair_graph(pose, name, counts):
-    """Star factor graph f(x, y, alpha, (theta_a, theta_b)) holding joint soft counts (plus EPS).
-
-    The joint pair is one variable of K*K states, named so that it sorts first
-    (the two-pass tree schedule's root is the first variable by name): a query
-    with the pose as evidence then costs one factor-to-variable message over
-    the active pose cells."""
-    K2 = counts.shape[-1] * counts.shape[-2]
-    pair = fgkin.Variable(name, K2)
-    g = fgkin.FactorGraph([pair] + list(pose))
-    g.add_factor([c.name for c in pose] + [name], counts.reshape(counts.shape[:-2] + (K2,)) + EPS, name=f"f{name}")
-    return g
+def _csr_arrays(dense):
+    """(indptr, indices, data) of a dense 2-D table's non-zero cells (CSR, int64 indices)."""
+    flat = np.flatnonzero(dense)
+    indptr = np.searchsorted(flat, np.arange(dense.shape[0] + 1) * dense.shape[1])
+    return indptr.astype(np.int64), flat % dense.shape[1], dense.reshape(-1)[flat]
 
 
 class MarkovChainIK(KinematicsEstimator):
@@ -81,8 +76,10 @@ class MarkovChainIK(KinematicsEstimator):
     The pose Z is a grid of three population codes (``pose_states`` neurons
     each); the factors f(Z, theta1, theta2) and f(Z, theta2, theta3) are joint
     soft counts from the babbling (f(Z, theta1) is the first one's sum over
-    theta2). A query is BP on each factor with the pose codes as soft
-    evidence (:func:`fgkin.infer`), which reduces them to a chain over the
+    theta2), each stored as a table over (pose cell, joint pair). A query is
+    BP on each factor with the pose codes as soft evidence: the factor's
+    message to the joint pair (:func:`fgkin.grid.evidence_message`, the same
+    message :func:`fgkin.infer` sends on the star graph), which reduces them to a chain over the
     joints with the conditionals P(theta2 | theta1) and P(theta3 | theta2);
     then Algorithm 1 (:func:`fgkin.iterative.iterate_reentry` over
     :func:`fgkin.iterative.chain_marginals`) iterates the forward phase, the
@@ -96,9 +93,19 @@ class MarkovChainIK(KinematicsEstimator):
     n_states : int
         Neurons per joint code (K).
     pose_states : int
-        Neurons per pose code.
+        Neurons per pose code (default 46: the finest pose grid whose tables,
+        46^3 x K^2 cells at K = 25, stay under the table-size limit).
     width_factor, pose_width_factor : float
-        Tuning widths of the joint and pose codes, in spacings.
+        Tuning widths of the joint and pose codes, in spacings (defaults 1.0 and 0.5).
+        The pose grid's resolution is what limits theta2 most: on a validation
+        split of independent babbling (seed 5, 200,000 samples, 2,000 held out,
+        ``benchmarks/kinematics_markov.py choices``) theta2's NRMSE is 3.22%,
+        2.82% and 2.53% with 30, 40 and 46 pose neurons (joint width 0.6); wider
+        joint codes smooth the per-pose conditionals, which the babbling fills
+        sparsely (2.82% -> 2.51% at 40 pose neurons with width 1.0), and
+        Algorithm 1 then needs fewer iterations; together 1.18 / 2.27 / 1.02%
+        (width 1.5: 1.20 / 2.27 / 1.01%). Narrower or wider pose codes (0.35,
+        0.75 spacings) and the ``"local"`` decoder were worse.
     tol : float
         KL stopping threshold of Algorithm 1 (nats, summed over the joints).
     max_iter : int
@@ -117,7 +124,7 @@ class MarkovChainIK(KinematicsEstimator):
     met ``tol`` (``converged``).
     """
 
-    def __init__(self, n_states: int = 25, *, pose_states: int = 40, width_factor: float = 0.6,
+    def __init__(self, n_states: int = 25, *, pose_states: int = 46, width_factor: float = 1.0,
                  pose_width_factor: float = 0.5, tol: float = 1e-4, max_iter: int = 30,
                  pseudo_count: float = 1e-6, decode: str = "peak", strict: bool = False):
         self.n_states = n_states
@@ -170,47 +177,50 @@ class MarkovChainIK(KinematicsEstimator):
         self.pose_codes_, self.joint_codes_ = pose, joints
         t1, t2, t3 = joints
         c12, c23 = fgkin.count_tables([pose + [t1, t2], pose + [t2, t3]], df)
-        self.graphs_ = (_pair_graph(pose, "(theta1,theta2)", c12), _pair_graph(pose, "(theta2,theta3)", c23))
+        # soft counts over (pose cell, joint pair), finite and non-negative by construction (a query does
+        # not scan them again), stored as CSR arrays (indptr, indices, data): given a pose cell only the
+        # few joint pairs that reach it have counts (about 5% of the cells at K = 25, 40 pose neurons)
+        self.tables_ = tuple(_csr_arrays(c.reshape(Z**3, K * K)) for c in (c12, c23))
         return self
 
     def _input_codes(self):
         return self.pose_codes_
 
-    def _pairs(self, a):
-        """Per pair factor: the joint pair's soft counts near each pose (B, K, K) and log Z (B,)."""
+    def _pairs(self, a, out=None):
+        """The joint pairs' soft counts near each pose, (B, 2, K*K) (in ``out`` when given), and log Z
+        (2, B): per pair factor the log of their sum with every cell carrying ``EPS`` (the evidence rows
+        sum to 1)."""
         K = int(self.n_states)
-        ev = {c.name: c.encode(a[:, d]) for d, c in enumerate(self.pose_codes_)}
-        out = []
-        for g in self.graphs_:
-            name = g.compile().var_names[0]
-            res = fgkin.infer(g, ev, query=[name])
-            # soft counts = normalised belief times the evidence mass, minus the EPS every cell carries
-            raw = np.asarray(res.marginals[name]).reshape(-1, K, K) * np.exp(res.log_z)[:, None, None] - EPS
-            out.append((np.maximum(raw, 0.0), np.asarray(res.log_z)))
-        return out
+        ev = [c.encode(a[:, d]) for d, c in enumerate(self.pose_codes_)]
+        raw = np.empty((len(a), 2, K * K)) if out is None else out
+        shape = (int(self.pose_states) ** 3, K * K)
+        for i, (indptr, indices, data) in enumerate(self.tables_):
+            evidence_message(sparse.csr_matrix((data, indices, indptr), shape=shape), ev, check=False,
+                             out=raw[:, i])
+        return raw, np.log(raw.sum(axis=2).T + EPS * K * K)
 
     def _reduce(self, a):
-        """The chain of one query per row of ``a``: prior (B, K) of theta1 and the
-        conditionals (B, 2, K, K), from the pose evidence."""
+        """The chain of one query per row of ``a``: prior (B, K) of theta1, the conditionals (B, 2, K, K)
+        from the pose evidence, and log Z (B,), the mean over the two pair factors (see :meth:`_pairs`)."""
         K, p = int(self.n_states), self.pseudo_count
-        raw = [r for r, _ in self._pairs(a)]
-        n1 = raw[0].sum(axis=2)
-        trans = np.stack([(r + p) / (r.sum(axis=2, keepdims=True) + K * p) for r in raw], axis=1)
-        return n1 + p, trans
-
-    def _log_z(self, q):
-        return np.mean([lz for _, lz in self._pairs(q)], axis=0)
+        trans = np.empty((len(a), 2, K, K))
+        self._pairs(a, out=trans.reshape(len(a), 2, K * K))
+        tot = trans.sum(axis=3)                          # (B, 2, K): counts of the conditioning joint
+        log_z = np.log(tot.sum(axis=2) + EPS * K * K).mean(axis=1)
+        trans += p
+        trans /= (tot + K * p)[..., None]                # (r + p) / (sum_j r + K p)
+        return tot[:, 0] + p, trans, log_z
 
     def _answer_rows(self, q):
         """(joints, std, log Z, info) for clipped poses q."""
         if len(q) == 0:
             return self._none_answered()
-        prior, trans = self._reduce(q)
-        res = iterate_reentry(lambda rows, f: chain_marginals(prior[rows], trans[rows], f)[0], self.joint_codes_,
-                              len(q), threshold=self.tol, max_iter=int(self.max_iter), decode=self.decode)
+        prior, trans, log_z = self._reduce(q)
+        res = iterate_reentry(chain_step(prior, trans), self.joint_codes_, len(q), threshold=self.tol,
+                              max_iter=int(self.max_iter), decode=self.decode)
         std = np.column_stack([posterior_std(c, res.beliefs[:, n]) for n, c in enumerate(self.joint_codes_)])
         info = {"n_iter": res.n_iter, "divergence": res.divergence, "converged": res.converged}
-        return res.estimates, std, None, info
+        return res.estimates, std, log_z, info
 
     def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False,
                 return_info: bool = False) -> np.ndarray | pd.DataFrame | tuple:
@@ -243,7 +253,7 @@ class MarkovChainIK(KinematicsEstimator):
             Queries of the wrong width or with NaN; with ``strict``, a query
             beyond the learned range.
         """
-        self._fitted("graphs_")
+        self._fitted("tables_")
         q, ok, frame = self._queries(X, self.pose_codes_, "MarkovChainIK.predict")
         out, std, _, extra = self._answer_rows(q[ok])
         info = None
@@ -279,11 +289,11 @@ class MarkovChainIK(KinematicsEstimator):
             Queries of the wrong width or with NaN; with ``strict``, a query
             beyond the learned range.
         """
-        self._fitted("graphs_")
+        self._fitted("tables_")
         q, ok, _ = self._queries(X, self.pose_codes_, "MarkovChainIK.score_samples")
         s = np.full(len(ok), -np.inf)
         if not ok.any():
             return s
-        _, std, _, _ = self._answer_rows(q[ok])
-        s[ok] = reach_score(self._log_z(q[ok]), std, self.joint_codes_)
+        _, std, log_z, _ = self._answer_rows(q[ok])
+        s[ok] = reach_score(log_z, std, self.joint_codes_)
         return s

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 import fgkin
 from fgkin import DataError
 from fgkin._typing import ArrayLike
-from fgkin.grid import grid_marginals
+from fgkin.grid import evidence_message, grid_marginals
 
 from ._data import as_array, make_codes, output_width, rows_in_range
 from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std, reach_score
@@ -215,15 +215,25 @@ class StarModel(KinematicsEstimator):
         return [self.codes_[c] for c in self.inputs_]
 
     def _posterior(self, q):
-        """Beliefs {output: (N, K)} and log Z (N,), the mean over the outputs' graphs, for clipped queries q."""
+        """Beliefs {output: (N, K)} and log Z (N,), the mean over the outputs' graphs, for clipped queries q.
+
+        Each graph is a star f(inputs..., output) with soft evidence on every input: exact BP is the
+        factor's one message to the output (:func:`fgkin.grid.evidence_message`, over the evidence's
+        active cells), its sum the query's evidence mass Z (the evidence rows sum to 1)."""
         if len(q) == 0:
             return {o: np.zeros((0, self.n_states)) for o in self.outputs_}, np.zeros(0)
-        ev = {c: self.codes_[c].encode(q[:, j]) for j, c in enumerate(self.inputs_)}
+        ev = [self.codes_[c].encode(q[:, j]) for j, c in enumerate(self.inputs_)]
         beliefs, log_z = {}, np.zeros(len(q))
         for o, g in self.graphs_.items():
-            res = fgkin.infer(g, ev, query=[o])
-            beliefs[o] = np.atleast_2d(res.marginals[o])
-            log_z += np.atleast_1d(res.log_z) / len(self.graphs_)
+            (f,) = g.factors      # checked when the graph was built: finite, non-negative, the output last
+            msg = evidence_message(f.values, ev, check=False)
+            z = msg.sum(axis=1)
+            if not np.all(z > 0):
+                raise fgkin.EvidenceError(f"{type(self).__name__}: query row {int(np.argmin(z > 0))} has zero "
+                                          f"probability under the table of {o!r} (no babbling near it and "
+                                          f"pseudo_count={self.pseudo_count})")
+            beliefs[o] = msg / z[:, None]
+            log_z += np.log(z) / len(self.graphs_)
         return beliefs, log_z
 
     def beliefs(self, X: ArrayLike | pd.DataFrame) -> dict[str, np.ndarray]:
@@ -620,7 +630,7 @@ class ArmIK(KinematicsEstimator):
         mixture), ``max(1, 3.0 (K - 1) / 49)``: 3.0 at K = 50, about 6% of each
         joint's range (validation NRMSE at K = 50: 1.73% at 1.0, 1.47% at 3.0;
         at K = 30: 2.30% at 1.0, 2.17% at 1.8; ``benchmarks/kinematics_choices.py``).
-        ``"markov"`` uses 0.6 by default.
+        ``"markov"`` uses 1.0 by default (see :class:`~fgkin_robots.markov.MarkovChainIK`).
     pose_width_factor : float or sequence of float
         Tuning width of the pose codes relative to their spacing. With
         ``"decoupled"`` a sequence is a set of candidates chosen on a
@@ -650,7 +660,8 @@ class ArmIK(KinematicsEstimator):
         codes (spacings at K = 50, the same fraction of the range at other K,
         see :func:`output_width`).
     pose_states : int
-        Neurons per pose code of the ``"markov"`` structure (default 40).
+        Neurons per pose code of the ``"markov"`` structure (default 46, see
+        :class:`~fgkin_robots.markov.MarkovChainIK`).
     tol, max_iter : float, int
         Algorithm 1's KL stopping threshold and iteration cap (``"markov"``).
     validation_fraction : float
@@ -682,7 +693,7 @@ class ArmIK(KinematicsEstimator):
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
                  pose_width_factor: float | Sequence[float] | None = None, decode: str = "peak",
                  elbow_down: bool = True, pseudo_count: float = 1e-3, refine: int = 0,
-                 forward_widths: tuple = (0.5, 2.5), pose_states: int = 40, tol: float = 1e-4,
+                 forward_widths: tuple = (0.5, 2.5), pose_states: int = 46, tol: float = 1e-4,
                  max_iter: int = 30, validation_fraction: float = 0.2, random_state: int = 0,
                  strict: bool = False):
         self.n_states = n_states
@@ -741,7 +752,7 @@ class ArmIK(KinematicsEstimator):
             pw = 0.5 if self.pose_width_factor is None else self.pose_width_factor
             self.model_ = MarkovChainIK(K, pose_states=self.pose_states, decode=self.decode, tol=self.tol,
                                         max_iter=self.max_iter, pose_width_factor=pw,
-                                        width_factor=0.6 if self.width_factor is None else self.width_factor,
+                                        width_factor=1.0 if self.width_factor is None else self.width_factor,
                                         strict=self.strict).fit(df)
         elif self.structure == "decoupled":
             self.model_ = StarModel(PlanarArm.pose, PlanarArm.joints, K, decode=self.decode,
@@ -919,8 +930,6 @@ class ArmIK(KinematicsEstimator):
         if not ok.any():
             return s
         _, std, log_z, _ = self._bp(q[ok])
-        if log_z is None:
-            log_z = self.model_._log_z(q[ok])
         codes = self.model_.joint_codes_ if self.structure == "markov" else [
             (self.codes_ if self.model_ is None else self.model_.codes_)[j] for j in PlanarArm.joints]
         s[ok] = reach_score(log_z, std, codes)
