@@ -383,6 +383,15 @@ def read_fg(path: PathLike, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGrap
         Naming file and line on malformed input: text that is not UTF-8, a
         token that is not a number in ASCII digits, a variable given two
         different cardinalities, a table over the size limit, ...
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> path = os.path.join(tempfile.mkdtemp(), "pair.fg")
+    >>> _ = open(path, "w").write("1\\n\\n2\\n0 1\\n2 2\\n4\\n0 0.9\\n1 0.1\\n2 0.2\\n3 0.8\\n")
+    >>> g = fgkin.read_fg(path)
+    >>> list(g.variables), g.factors[0].values.tolist()
+    (['0', '1'], [[0.9, 0.2], [0.1, 0.8]])
     """
     path, text = read_text(path)
     budget = _Budget(path, max_cells)
@@ -527,6 +536,17 @@ def read_uai(path: PathLike, *, max_cells: int = DEFAULT_MAX_CELLS) -> FactorGra
     ------
     FileFormatError
         Naming file and line on malformed input.
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> path = os.path.join(tempfile.mkdtemp(), "pair.uai")
+    >>> _ = open(path, "w").write("MARKOV\\n2\\n2 2\\n1\\n2 0 1\\n\\n4\\n0.9 0.1 0.2 0.8\\n")
+    >>> g = fgkin.read_uai(path)
+    >>> list(g.variables), g.factors[0].values.tolist()
+    (['0', '1'], [[0.9, 0.1], [0.2, 0.8]])
+    >>> round(float(fgkin.infer(g).marginals["1"][1]), 4)
+    0.45
     """
     path, text = read_text(path)
     budget = _Budget(path, max_cells)
@@ -652,6 +672,17 @@ def read_uai_evidence(path: PathLike, graph: FactorGraph | None = None) -> dict 
     FileFormatError
         Malformed file, a variable or state outside the model, or a
         variable observed twice in different states (contradictory evidence).
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> folder = tempfile.mkdtemp()
+    >>> _ = open(os.path.join(folder, "one.evid"), "w").write("1 0 1\\n")
+    >>> fgkin.read_uai_evidence(os.path.join(folder, "one.evid"))
+    {'0': 1}
+    >>> _ = open(os.path.join(folder, "two.evid"), "w").write("2\\n1 0 1\\n2 0 0 1 1\\n")
+    >>> fgkin.read_uai_evidence(os.path.join(folder, "two.evid"))["0"].tolist()
+    [1, 0]
     """
     samples = _evidence_samples(path, graph)
     if len(samples) == 1:
@@ -690,6 +721,19 @@ def write_uai_result(path_or_file: PathLike | TextIO | None, task: str, result: 
         An unknown task.
     FileFormatError
         The path cannot be written.
+
+    Examples
+    --------
+    >>> import io, fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("0", 2); _ = g.add_variable("1", 2)
+    >>> _ = g.add_factor(["0", "1"], [[0.9, 0.1], [0.2, 0.8]])
+    >>> stream = io.StringIO()
+    >>> print(fgkin.write_uai_result(stream, "MAR", fgkin.infer(g), g), end="")
+    MAR
+    2 2 0.5 0.5 2 0.55 0.45
+    >>> stream.getvalue().startswith("MAR")
+    True
     """
     task = str(task).upper()
     names = list(graph.variables)
@@ -731,6 +775,14 @@ def read_uai_marginals(path: PathLike) -> list[np.ndarray]:
     FileFormatError
         Naming file and line: no ``MAR`` header, a malformed number, a
         missing or extra token.
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> path = os.path.join(tempfile.mkdtemp(), "pair.MAR")
+    >>> _ = open(path, "w").write("MAR\\n2 2 0.5 0.5 2 0.55 0.45\\n")
+    >>> [m.tolist() for m in fgkin.read_uai_marginals(path)]
+    [[0.5, 0.5], [0.55, 0.45]]
     """
     path, text = read_text(path)
     tk = _Tokens(path, text, comments=False)
