@@ -40,6 +40,16 @@ class SharedGroup:
         conditional table; 0 makes the group a joint potential.
     pseudo_count : float
         Dirichlet pseudo-count added to every cell of the expected counts.
+
+    Examples
+    --------
+    Two factors over (parent, child) pairs that share one conditional table
+    P(child | parent); the child is listed first, so ``n_target=1``:
+
+    >>> from fgkin import SharedGroup
+    >>> group = SharedGroup([(1, ["b", "a"]), (2, ["c", "b"])], n_target=1, pseudo_count=1.0)
+    >>> len(group.factors), group.n_target
+    (2, 1)
     """
 
     factors: list
@@ -164,6 +174,17 @@ def data_log_likelihood(graph: FactorGraph, data: pd.DataFrame, weights: ArrayLi
     DataError
         ``data`` is not a DataFrame, a column is not a variable, a value is
         not a state, or the weights are not one finite non-negative number per row.
+
+    Examples
+    --------
+    >>> import numpy as np, pandas as pd, fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("a", 2); _ = g.add_variable("b", 2)
+    >>> _ = g.add_factor(["a", "b"], [[0.4, 0.1], [0.2, 0.3]])
+    >>> data = pd.DataFrame({"a": [0, 1], "b": [0, np.nan]})
+    >>> ll = fgkin.data_log_likelihood(g, data)
+    >>> round(ll, 6), round(float(np.log(0.4) + np.log(0.5)), 6)
+    (-1.609438, -1.609438)
     """
     _check_frame(data, "data_log_likelihood")
     w = _check_weights(weights, len(data))
@@ -229,6 +250,24 @@ class EM:
         Log-likelihood of the data under the parameters at the start of each iteration.
     n_iter_ : int
     converged_ : bool
+
+    Examples
+    --------
+    Learn P(a) and P(b | a) when ``b`` is missing in half of the rows:
+
+    >>> import numpy as np, pandas as pd, fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("a", 2); _ = g.add_variable("b", 2)
+    >>> _ = g.add_factor(["a"], [0.5, 0.5]); _ = g.add_factor(["b", "a"], [[0.6, 0.5], [0.4, 0.5]])
+    >>> data = pd.DataFrame({"a": [0, 0, 1, 1, 0, 1], "b": [0, 1, 1, 1, np.nan, np.nan]})
+    >>> groups = [fgkin.SharedGroup([(0, ["a"])]), fgkin.SharedGroup([(1, ["b", "a"])])]
+    >>> em = fgkin.EM(g, groups, max_iter=50, tol=1e-12).fit(data)
+    >>> em.converged_, em.graph_.factors[0].values.round(3).tolist()
+    (True, [0.5, 0.5])
+    >>> em.graph_.factors[1].values.round(3).tolist()
+    [[0.5, 0.0], [0.5, 1.0]]
+    >>> bool(np.all(np.diff(em.log_likelihoods_) >= -1e-12))
+    True
     """
 
     def __init__(self, graph: FactorGraph, groups: Sequence[SharedGroup] | None = None, *, method: str = "exact",
@@ -437,6 +476,16 @@ def read_tab(path: PathLike) -> pd.DataFrame:
         Naming file and line: text that is not UTF-8, a label or state not
         written in ASCII digits, a label given twice, a row with the wrong
         number of fields.
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> path = os.path.join(tempfile.mkdtemp(), "data.tab")
+    >>> _ = open(path, "w").write("0\\t1\\n\\n0\\t1\\n1\\t\\n")
+    >>> fgkin.read_tab(path)
+         0    1
+    0  0.0  1.0
+    1  1.0  NaN
     """
     import pandas as pd
 
@@ -545,6 +594,19 @@ def read_em(path: PathLike, graph: FactorGraph) -> list[list[SharedGroup]]:
         factor or variable label not in the graph, variables that are not the
         factor's, tables of different shapes in one group, ``target_dim`` not
         a product of leading cardinalities, ``total_dim`` not the table's size.
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("0", 2); _ = g.add_variable("1", 2)
+    >>> _ = g.add_factor(["0", "1"], [[0.25, 0.25], [0.25, 0.25]])
+    >>> path = os.path.join(tempfile.mkdtemp(), "pair.em")
+    >>> spec = "1\\n\\n1\\nCondProbEstimation [target_dim=2,total_dim=4,pseudo_count=1]\\n1\\n0 1 0\\n"
+    >>> _ = open(path, "w").write(spec)
+    >>> [group] = fgkin.read_em(path, g)[0]
+    >>> group.factors, group.n_target, group.pseudo_count
+    ([(0, ['1', '0'])], 1, 1.0)
     """
     from .io import parse_int, read_text
 

@@ -228,6 +228,14 @@ def count_tables(scopes: Sequence[Sequence[Variable]], data: Data,
         A missing column, a NaN, infinite or out-of-range value, a state
         that is not an integer or label of the variable (the message names
         the column and row), or bad weights.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> a, b = fgkin.Variable("a", 2), fgkin.Variable("b", 3)
+    >>> joint, single = fgkin.count_tables([[a, b], [b]], {"a": [0, 1, 1], "b": [2, 0, 2]})
+    >>> joint.tolist(), single.tolist()
+    ([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]], [1.0, 0.0, 2.0])
     """
     codes = {}
     if isinstance(scopes, (str, bytes)) or not isinstance(scopes, Sequence):
@@ -437,6 +445,19 @@ def fit_tables(graph: FactorGraph, data: Data, *, children: dict | None = None, 
         A missing column, a NaN, infinite or out-of-range value, a state
         that is not an integer or label of the variable (the message names
         the column and row), or bad weights.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("rain", 2); _ = g.add_variable("wet", 2)
+    >>> _ = g.add_factor(["rain"], [1.0, 1.0]); _ = g.add_factor(["rain", "wet"], [[1.0, 1.0], [1.0, 1.0]])
+    >>> data = {"rain": [0, 0, 0, 1], "wet": [0, 0, 1, 1]}
+    >>> learned = fgkin.fit_tables(g, data, children={0: "rain", 1: "wet"})
+    >>> learned.factors[0].values.tolist()
+    [0.75, 0.25]
+    >>> learned.factors[1].values.round(3).tolist()
+    [[0.667, 0.333], [0.0, 1.0]]
     """
     children = children or {}
     out = graph.copy()
