@@ -119,6 +119,16 @@ def bic_n_neurons(values: ArrayLike, candidates: Sequence[int], low: float, high
         The number of neurons with the smallest B.
     table : pandas.DataFrame
         Columns ``n_neurons, log_likelihood, n_params, bic``, one row per candidate.
+
+    Examples
+    --------
+    >>> import numpy as np, fgkin
+    >>> x = np.random.default_rng(0).uniform(0.0, 1.0, 200)
+    >>> best, table = fgkin.bic_n_neurons(x, [3, 5, 9], 0.0, 1.0)
+    >>> list(table.columns)
+    ['n_neurons', 'log_likelihood', 'n_params', 'bic']
+    >>> best == int(table.loc[table.bic.idxmin(), "n_neurons"])
+    True
     """
     import pandas as pd
 
@@ -153,6 +163,17 @@ def plot_bic(table: pd.DataFrame, ax: Axes | None = None) -> Axes:
     -------
     matplotlib.axes.Axes
         The axes, with labelled axes and a legend.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt, numpy as np, fgkin
+    >>> x = np.random.default_rng(0).uniform(0.0, 1.0, 200)
+    >>> _, table = fgkin.bic_n_neurons(x, [3, 5, 9], 0.0, 1.0)
+    >>> fig, ax = plt.subplots()
+    >>> ax = fgkin.plot_bic(table, ax)
+    >>> ax.get_xlabel(), ax.get_ylabel()
+    ('number of neurons', 'BIC')
+    >>> plt.close(fig)
     """
     import matplotlib.pyplot as plt
 
@@ -208,6 +229,19 @@ def fit_som(code: PopulationCode, values: ArrayLike, *, n_epochs: int = 100, sig
         ``code`` is not a population code, or bad settings.
     DataError
         Invalid values.
+
+    Examples
+    --------
+    Data crowded near 0 pull the centres of a uniform code towards 0:
+
+    >>> import numpy as np, fgkin
+    >>> x = np.random.default_rng(0).beta(1.0, 4.0, 500)
+    >>> code = fgkin.PopulationCode("x", 0.0, 1.0, 7)
+    >>> fitted = fgkin.fit_som(code, x, n_epochs=20)
+    >>> code.centres.round(2).tolist()
+    [0.0, 0.17, 0.33, 0.5, 0.67, 0.83, 1.0]
+    >>> fitted.centres.round(2).tolist()
+    [0.0, 0.07, 0.15, 0.25, 0.38, 0.56, 1.0]
     """
     if not isinstance(code, PopulationCode):
         raise ModelError(f"fit_som needs a PopulationCode, got {type(code).__name__}")
