@@ -120,6 +120,23 @@ def read_bif(path: PathLike, tol: float = CPD_TOL) -> BayesianNetwork:
     FileFormatError
         Naming the file and line: syntax errors, unknown variables or states,
         wrong numbers of values, CPD columns not summing to 1, missing CPDs.
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> path = os.path.join(tempfile.mkdtemp(), "rain.bif")
+    >>> text = '''network rain { }
+    ... variable rain { type discrete [ 2 ] { no, yes }; }
+    ... variable wet { type discrete [ 2 ] { dry, wet }; }
+    ... probability ( rain ) { table 0.8, 0.2; }
+    ... probability ( wet | rain ) { (no) 0.9, 0.1; (yes) 0.2, 0.8; }
+    ... '''
+    >>> _ = open(path, "w").write(text)
+    >>> bn = fgkin.read_bif(path)
+    >>> bn.name, list(bn.variables), bn.variables["wet"].labels
+    ('rain', ['rain', 'wet'], ['dry', 'wet'])
+    >>> bn.cpd("wet").values.tolist()           # axes (wet, rain): columns sum to 1
+    [[0.9, 0.2], [0.1, 0.8]]
     """
     p = _Parser(path, _read_text(path))
     text = p.text
@@ -283,6 +300,23 @@ def write_bif(bn: BayesianNetwork, path: PathLike, name: str | None = None) -> N
         break, or leading or trailing spaces; variable names also no spaces).
     FileFormatError
         The file cannot be written (an existing file is left as it was).
+
+    Examples
+    --------
+    >>> import os, tempfile, fgkin
+    >>> bn = fgkin.BayesianNetwork()
+    >>> _ = bn.add_variable("rain", 2, ["no", "yes"]), bn.add_variable("wet", 2, ["dry", "wet"])
+    >>> _ = bn.add_cpd("rain", [], [0.8, 0.2])
+    >>> _ = bn.add_cpd("wet", ["rain"], [[0.9, 0.2], [0.1, 0.8]])
+    >>> path = os.path.join(tempfile.mkdtemp(), "rain.bif")
+    >>> fgkin.write_bif(bn, path, name="rain")
+    >>> print(open(path).read().split("probability")[2].strip())
+    ( wet | rain ) {
+      (no) 0.9, 0.1;
+      (yes) 0.2, 0.8;
+    }
+    >>> fgkin.read_bif(path).cpd("wet").values.tolist() == bn.cpd("wet").values.tolist()
+    True
     """
     if not isinstance(bn, BayesianNetwork):
         raise ModelError(f"write_bif needs a BayesianNetwork, got {type(bn).__name__}")
