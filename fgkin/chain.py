@@ -116,6 +116,13 @@ class ChainResult:
         P(x_t | all observations), each row normalised.
     log_likelihood : ndarray of shape (B,)
         Log of the total evidence of each query.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> res = fgkin.chain_inference([0.5, 0.5], [[0.9, 0.1], [0.1, 0.9]], [[1.0, 0.0], [1.0, 1.0]])
+    >>> type(res).__name__, res.filtered.shape, res.smoothed.round(2).tolist()
+    ('ChainResult', (2, 2), [[1.0, 0.0], [0.9, 0.1]])
     """
 
     filtered: np.ndarray

@@ -130,6 +130,16 @@ def grid_marginals(prior: ArrayLike, tables: Sequence, evidence: Sequence,
         Shapes that do not agree, negative or non-finite tables.
     EvidenceError
         Evidence of the wrong shape or negative, naming the child.
+
+    Examples
+    --------
+    One parent (2 states), one child (2 states) observed in state 1:
+
+    >>> import numpy as np, fgkin
+    >>> tables = np.array([[[0.9, 0.2], [0.1, 0.8]]])          # (P=1, K=2, M=2): P(child | parent)
+    >>> marginals, log_z = fgkin.grid_marginals([0.5, 0.5], tables, [np.array([[0.0, 1.0]])], [2])
+    >>> marginals[0].round(3).tolist(), float(np.exp(log_z[0]).round(3))
+    ([[0.111, 0.889]], 0.45)
     """
     card = np.asarray(cardinalities, dtype=np.int64)
     M = int(np.prod(card))

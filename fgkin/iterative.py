@@ -45,6 +45,14 @@ class ReentryResult:
         Whether the divergence fell below the threshold (False: stopped at ``max_iter``).
     log_likelihood : ndarray (B,)
         What the step reported with the final beliefs (e.g. log Z of the query), NaN if nothing.
+
+    Examples
+    --------
+    >>> import numpy as np, fgkin
+    >>> code = fgkin.PopulationCode("x", 0.0, 1.0, 5)
+    >>> res = fgkin.iterate_reentry(lambda rows, f: f / f.sum(-1, keepdims=True), [code], n_rows=1)
+    >>> type(res).__name__, res.beliefs.shape, res.estimates.shape, res.converged.tolist()
+    ('ReentryResult', (1, 1, 5), (1, 1), [True])
     """
 
     beliefs: np.ndarray
@@ -102,6 +110,20 @@ def iterate_reentry(step: Callable, codes: Sequence, n_rows: int, *, threshold: 
         Codes of different sizes, ``max_iter < 1`` or a negative threshold.
     EvidenceError
         ``step`` returned beliefs of the wrong shape or not finite.
+
+    Examples
+    --------
+    A step whose beliefs favour the value 0.3 whatever is re-entered settles after two runs:
+
+    >>> import numpy as np, fgkin
+    >>> code = fgkin.PopulationCode("x", 0.0, 1.0, 5)
+    >>> target = code.encode([0.3])[0]
+    >>> def step(rows, factors):
+    ...     bel = np.broadcast_to(target, factors.shape).copy()
+    ...     return bel / bel.sum(-1, keepdims=True)
+    >>> res = fgkin.iterate_reentry(step, [code], n_rows=2)
+    >>> res.n_iter.tolist(), res.converged.tolist(), res.estimates.round(3).tolist()
+    ([2, 2], [True, True], [[0.3], [0.3]])
     """
     codes = list(codes)
     if not codes:
@@ -175,6 +197,20 @@ def chain_marginals(prior: ArrayLike, transitions: ArrayLike, likelihoods: Array
     :func:`fgkin.chain_inference`; with per-chain tables a numba kernel runs
     the same scaled recursions (each message normalised, the scales summed in
     log space).
+
+    Examples
+    --------
+    Two chains of three binary steps, one sticky and one that flips, both observed at step 0:
+
+    >>> import numpy as np, fgkin
+    >>> stay, flip = np.eye(2) * 0.8 + 0.1, np.array([[0.1, 0.9], [0.9, 0.1]])
+    >>> transitions = np.stack([[stay, stay], [flip, flip]])   # (B=2, T-1=2, K=2, K=2)
+    >>> lik = np.ones((2, 3, 2)); lik[:, 0] = [1.0, 0.0]        # x_1 = 0 in both chains
+    >>> marginals, log_lik = fgkin.chain_marginals([0.5, 0.5], transitions, lik)
+    >>> marginals[:, :, 0].round(2).tolist()                     # P(x_t = 0)
+    [[1.0, 0.9, 0.82], [1.0, 0.1, 0.82]]
+    >>> np.exp(log_lik).round(3).tolist()
+    [0.5, 0.5]
     """
     L = np.asarray(likelihoods, dtype=np.float64)
     if L.ndim != 3:
