@@ -78,6 +78,20 @@ class Likelihood:
     values : array_like of shape (K,) or (B, K)
         Non-negative, finite, not all zero (per row). A vector applies to
         every query; a (B, K) array is a batch, row b for query b.
+
+    Examples
+    --------
+    Soft evidence that the grass looks wet (four times likelier if it is):
+
+    >>> import fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("rain", 2); _ = g.add_variable("wet", 2)
+    >>> _ = g.add_factor(["rain", "wet"], [[0.4, 0.1], [0.1, 0.4]])
+    >>> res = fgkin.infer(g, evidence={"wet": fgkin.Likelihood([1.0, 4.0])})
+    >>> res.marginals["rain"].round(3).tolist()
+    [0.32, 0.68]
+    >>> fgkin.Likelihood([[1.0, 4.0], [1.0, 1.0]])          # a batch of two queries
+    Likelihood(shape=(2, 2))
     """
 
     __slots__ = ("values",)

@@ -59,6 +59,20 @@ class Marginals(Mapping):
         read-only (so are the arrays handed out).
     index : dict of str to (int, int)
         Each exposed variable name -> its (start, stop) columns.
+
+    Examples
+    --------
+    >>> import fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("a", 2); _ = g.add_variable("b", 3)
+    >>> _ = g.add_factor(["a", "b"], [[1.0, 1.0, 2.0], [2.0, 1.0, 1.0]])
+    >>> m = fgkin.infer(g).marginals
+    >>> m
+    Marginals(2 variables: a, b)
+    >>> sorted(m), m["b"].round(3).tolist()
+    (['a', 'b'], [0.375, 0.25, 0.375])
+    >>> m["b"].flags.writeable
+    False
     """
 
     __slots__ = ("_beliefs", "_index")
@@ -128,6 +142,20 @@ class InferenceResult:
     variables : dict of str to Variable
         The graph's variables (for state labels in :meth:`map_labels` and
         :meth:`marginal_frame`).
+
+    Examples
+    --------
+    >>> import numpy as np, fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> _ = g.add_variable("rain", 2, ["no", "yes"]); _ = g.add_variable("wet", 2)
+    >>> _ = g.add_factor(["rain", "wet"], [[0.4, 0.1], [0.1, 0.4]])
+    >>> res = fgkin.infer(g, evidence={"wet": 1})
+    >>> res.method, res.exact, res.converged, res.marginals["rain"].round(2).tolist()   # BP is exact on a tree
+    ('bp', True, True, [0.2, 0.8])
+    >>> round(float(np.exp(res.log_z)), 3)                     # P(wet = 1)
+    0.5
+    >>> fgkin.infer(g, evidence={"wet": 1}, mode="max").map_labels()
+    {'rain': 'yes', 'wet': 1}
     """
 
     marginals: Marginals
