@@ -43,6 +43,17 @@ class Omnibot:
         Centre-to-wheel distance L in cm (default 10.0).
     max_rpm : int
         Commands are integers in [-max_rpm, max_rpm] (default 500).
+
+    Examples
+    --------
+    >>> from fgkin_robots import Omnibot
+    >>> bot = Omnibot()
+    >>> bot.forward([[100.0, 100.0, 100.0]]).round(3)         # all wheels alike: spin on the spot (rad/s)
+    array([[ 0.   , -0.   ,  3.142]])
+    >>> bot.inverse([[10.0, 0.0, 0.0]]).round(2)              # 10 cm/s along x (rpm)
+    array([[  0.  , -27.57,  27.57]])
+    >>> bot.babble(2, seed=0).columns.tolist()
+    ['m1', 'm2', 'm3', 'vx', 'vy', 'w']
     """
 
     wheels = ("m1", "m2", "m3")
@@ -201,6 +212,17 @@ class PlanarArm:
         with alpha = 0 reachable elbow-down.
     joint_limits : sequence of 3 (low, high) pairs, radians
         Default theta1 in [-pi/2, pi/2], theta2 in [0, 0.9 pi], theta3 in [-pi, pi/2].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots import PlanarArm
+    >>> arm = PlanarArm()
+    >>> arm.forward([[0.0, np.pi / 2, 0.0]]).round(3)        # x, y (cm), alpha (rad)
+    array([[20.   , 30.   ,  1.571]])
+    >>> q = arm.inverse([[20.0, 20.0, 0.0]])
+    >>> q.round(3), arm.forward(q).round(3)
+    (array([[ 0.13 ,  1.955, -2.085]]), array([[20., 20.,  0.]]))
     """
 
     joints = ("theta1", "theta2", "theta3")
@@ -350,6 +372,16 @@ class DHChain:
     ------
     DataError
         A table that is not of shape (n, 4).
+
+    Examples
+    --------
+    Two links of 10 and 5 cm in a plane, the second joint at 90 degrees:
+
+    >>> import numpy as np
+    >>> from fgkin_robots import DHChain
+    >>> chain = DHChain([[0.0, 10.0, 0.0, 0.0], [0.0, 5.0, 0.0, 0.0]])
+    >>> chain.n_joints, chain.forward([[0.0, np.pi / 2]]).round(3)
+    (2, array([[10.,  5.,  0.]]))
     """
 
     def __init__(self, dh: ArrayLike, fixed: Sequence[bool] | None = None, names: Sequence[str] | None = None):
@@ -424,6 +456,14 @@ def dimitri_right_arm() -> DHChain:
     DHChain
         Eight revolute joints (d, a, alpha from the table; row 17 is a fixed
         9.4 cm tool link).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots import dimitri_right_arm
+    >>> arm = dimitri_right_arm()
+    >>> arm.n_joints, arm.forward(np.zeros((1, 8))).round(2)  # gripper position (cm) at the zero posture
+    (8, array([[48.5, 14. ,  1.6]]))
     """
     h = np.pi / 2
     dh = [(9.6, 9.4, h, 0), (6.0, 0, h, 0), (0, 0, h, 0), (0, 11.5, -h, 0), (8.0, 0, h, 0),

@@ -122,6 +122,22 @@ class MarkovChainIK(KinematicsEstimator):
     ``predict(X, return_info=True)`` returns, per query, Algorithm 1's
     iterations (``n_iter``), final divergence (``divergence``) and whether it
     met ``tol`` (``converged``).
+
+    Examples
+    --------
+    A small model (10 neurons per joint, 12 per pose code) on 5,000 babbling samples:
+
+    >>> from fgkin_robots import MarkovChainIK, PlanarArm, nrmse
+    >>> arm = PlanarArm()
+    >>> ik = MarkovChainIK(n_states=10, pose_states=12).fit(arm.babble(5000, seed=0))
+    >>> test = arm.babble(50, seed=1)
+    >>> joints, info = ik.predict(test[list(arm.pose)], return_info=True)
+    >>> list(joints.columns)
+    ['theta1', 'theta2', 'theta3']
+    >>> bool((nrmse(test[list(arm.joints)].to_numpy(), joints.to_numpy()) < 0.15).all())
+    True
+    >>> float(info["converged"].mean())                      # queries that met tol within max_iter
+    0.98
     """
 
     def __init__(self, n_states: int = 25, *, pose_states: int = 46, width_factor: float = 1.0,

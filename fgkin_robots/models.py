@@ -529,6 +529,20 @@ class OmnibotFK(StarModel):
     strict : bool
         Raise :class:`fgkin.DataError` on a query beyond the learned range
         instead of answering NaN for its row.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots import Omnibot, OmnibotFK
+    >>> bot = Omnibot()
+    >>> fk = OmnibotFK(n_states=9).fit(bot.babble(2000, seed=0))
+    >>> test = bot.babble(200, seed=1)
+    >>> v = fk.predict(test[list(bot.wheels)])                # DataFrame in, DataFrame out
+    >>> list(v.columns)
+    ['vx', 'vy', 'w']
+    >>> err = np.abs(v.to_numpy() - test[list(bot.body)].to_numpy()).mean(0)
+    >>> bool((err < 0.1 * np.ptp(test[list(bot.body)].to_numpy(), axis=0)).all())   # within 10% of each range
+    True
     """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
@@ -580,6 +594,18 @@ class ArmFK(StarModel):
     strict : bool
         Raise :class:`fgkin.DataError` on a query beyond the learned range
         instead of answering NaN for its row.
+
+    Examples
+    --------
+    >>> from fgkin_robots import ArmFK, PlanarArm, nrmse
+    >>> arm = PlanarArm()
+    >>> fk = ArmFK(n_states=15).fit(arm.babble(3000, seed=0))
+    >>> test = arm.babble(200, seed=1)
+    >>> pose = fk.predict(test[list(arm.joints)])
+    >>> list(pose.columns)
+    ['x', 'y', 'alpha']
+    >>> bool((nrmse(test[list(arm.pose)].to_numpy(), pose.to_numpy()) < 0.1).all())
+    True
     """
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,

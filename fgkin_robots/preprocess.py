@@ -52,6 +52,21 @@ def average_holds(df: pd.DataFrame, hold: int, commands: Sequence[str], *, keep:
         Length not a multiple of ``hold``, a command that changes within a
         block (names the column and row), NaN or infinite values (names the
         column and row), unknown command columns.
+
+    Examples
+    --------
+    Two commands held for four samples each; the middle half of each block is averaged:
+
+    >>> from fgkin_robots import Omnibot, average_holds
+    >>> bot = Omnibot()
+    >>> df = bot.babble(8, hold=4, noise=0.01, seed=0)
+    >>> avg = average_holds(df, 4, bot.wheels)
+    >>> len(avg), avg[list(bot.wheels)].to_numpy().tolist()
+    (2, [[351.0, 137.0, 11.0], [-230.0, -192.0, -459.0]])
+    >>> avg[list(bot.body)].round(1).to_numpy().tolist()        # noisy measurements averaged
+    [[-22.8, 58.7, 5.1], [-45.2, 20.8, -9.2]]
+    >>> bot.forward(avg[list(bot.wheels)]).round(1).to_numpy().tolist()   # the noiseless motion
+    [[-22.9, 58.0, 5.2], [-48.4, 20.0, -9.2]]
     """
     import pandas as pd
 
