@@ -61,6 +61,21 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
     Fitted attributes set by :meth:`fit` for every learner: ``dims_`` (tuple of
     dimension names), ``n_dims_``, ``n_steps_`` (default generation length: the
     mean demonstration length), ``duration_`` (mean demonstration duration, s).
+
+    Examples
+    --------
+    Every learner is used the same way (here the simplest, :class:`MeanTrajectory`):
+
+    >>> import numpy as np
+    >>> from fgkin_robots.sequences import MeanTrajectory, SequenceLearner
+    >>> s = np.linspace(0.0, 1.0, 50)
+    >>> demos = [np.column_stack([s + 0.1 * k, s ** 2]) for k in range(3)]
+    >>> learner = MeanTrajectory(n_grid=50).fit(demos)
+    >>> isinstance(learner, SequenceLearner), learner.dims_, learner.n_steps_
+    (True, ('x0', 'x1'), 50)
+    >>> out = learner.generate(3, start=[1.0, 0.0])
+    >>> out[["phase", "x0", "x1"]].round(3).to_numpy().tolist()
+    [[0.0, 1.0, 0.0], [0.5, 1.5, 0.25], [1.0, 2.0, 1.0]]
     """
 
     supports: frozenset = frozenset()
@@ -254,6 +269,14 @@ def trajectory_nrmse(reference, generated) -> float:
     ------
     DataError
         Arrays that are not 2-D, of different shapes, or with NaN.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots.sequences import trajectory_nrmse
+    >>> ref = np.column_stack([np.linspace(0.0, 10.0, 5), np.zeros(5)])   # y is flat: scored by RMSE / 1
+    >>> trajectory_nrmse(ref, ref + [1.0, 0.5])                       # (1 / 10 + 0.5 / 1) / 2
+    0.3
     """
     r = np.asarray(reference, dtype=float)
     g = np.asarray(generated, dtype=float)
@@ -279,6 +302,13 @@ class LearnerSpec:
         Small, fast settings the contract tests use (seconds, not minutes).
     datasets : tuple of str or None
         Data sets the benchmark runs it on (None: every data set).
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences import registered_learners
+    >>> spec = registered_learners()["fg-velocity"]
+    >>> spec.name, spec.datasets, type(spec.factory()).__name__
+    ('fg-velocity', ('rectangle',), 'FGVelocityTrajectory')
     """
 
     name: str
@@ -309,6 +339,16 @@ def register_learner(name: str, factory: Callable[..., SequenceLearner], *, test
     -------
     LearnerSpec
         The registered entry.
+
+    Examples
+    --------
+    >>> import fgkin_robots.sequences.base as base
+    >>> from fgkin_robots.sequences import MeanTrajectory, get_learner, register_learner
+    >>> spec = register_learner("mean-coarse", lambda **kw: MeanTrajectory(**{"n_grid": 50, **kw}),
+    ...                         datasets=["rectangle"])
+    >>> spec.datasets, get_learner("mean-coarse").n_grid
+    (('rectangle',), 50)
+    >>> del base._REGISTRY["mean-coarse"]            # (only this example: undo the registration)
     """
     spec = LearnerSpec(name, factory, dict(test_params or {}), None if datasets is None else tuple(datasets))
     _REGISTRY[name] = spec
@@ -322,6 +362,13 @@ def registered_learners() -> dict[str, LearnerSpec]:
     -------
     dict of str to LearnerSpec
         Name -> entry, in registration order (a copy).
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences import registered_learners
+    >>> learners = registered_learners()
+    >>> {"mean", "fg", "fg-velocity"} <= set(learners), type(learners["mean"]).__name__
+    (True, 'LearnerSpec')
     """
     return dict(_REGISTRY)
 

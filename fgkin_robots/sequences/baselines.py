@@ -31,6 +31,19 @@ class MeanTrajectory(SequenceLearner):
     ----------
     mean_ : ndarray of shape (n_grid, D)
     std_ : ndarray of shape (n_grid, D)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots.sequences import MeanTrajectory
+    >>> s = np.linspace(0.0, 1.0, 50)
+    >>> demos = [np.column_stack([s + 0.1 * k, s ** 2]) for k in range(3)]
+    >>> out = MeanTrajectory(n_grid=50).fit(demos).generate(3)
+    >>> out.round(3)
+       phase      t   x0    x1  x0_std  x1_std
+    0    0.0  0.000  0.1  0.00   0.082     0.0
+    1    0.5  0.245  0.6  0.25   0.082     0.0
+    2    1.0  0.490  1.1  1.00   0.082     0.0
     """
 
     has_std = True

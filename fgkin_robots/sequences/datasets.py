@@ -60,6 +60,17 @@ class SequenceCase:
         dimension separated by commas (``"cm, cm, rad"``).
     info : dict
         Anything else the generator knows (via-points, seeds...).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots.sequences import Demonstrations, SequenceCase, load_dataset
+    >>> case = SequenceCase("line", Demonstrations([np.zeros((5, 1)), np.ones((5, 1))], dims=["x"]), units="cm")
+    >>> case.shape, case.demos.n_demos, case.truth is None
+    ('line', 2, True)
+    >>> rect = load_dataset("rectangle")[0]
+    >>> rect.demos.n_demos, rect.demos.dims, rect.truth.shape, rect.units
+    (5, ('x', 'y'), (160, 2), 'cm')
     """
 
     shape: str
@@ -90,6 +101,13 @@ class DatasetSpec:
         (the held-out or first demonstration's start) and ``"goal"``.
     plot : {"xy", "time"}
         How the benchmark draws it: 2-D paths, or each dimension against phase.
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences import get_dataset
+    >>> spec = get_dataset("rectangle")
+    >>> spec.protocol, spec.conditionings, spec.plot
+    ('truth', ('none',), 'xy')
     """
 
     name: str
@@ -126,6 +144,19 @@ def register_dataset(name: str, loader: Callable[..., list], *, protocol: str, d
     ------
     DataError
         For an unknown protocol, conditioning or plot kind.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import fgkin_robots.sequences.datasets as datasets
+    >>> from fgkin_robots.sequences import Demonstrations, SequenceCase, load_dataset, register_dataset
+    >>> def lines(quick=False):
+    ...     demos = Demonstrations([np.linspace(0.0, 1.0 + 0.1 * k, 20)[:, None] for k in range(3)], dims=["x"])
+    ...     return [SequenceCase("line", demos, units="cm")]
+    >>> spec = register_dataset("lines", lines, protocol="leave-one-out", description="three straight lines")
+    >>> spec.protocol, [c.shape for c in load_dataset("lines")]
+    ('leave-one-out', ['line'])
+    >>> del datasets._REGISTRY["lines"]              # (only this example: undo the registration)
     """
     if protocol not in PROTOCOLS:
         raise DataError(f"data set {name!r}: protocol must be one of {PROTOCOLS}, got {protocol!r}")
@@ -146,6 +177,13 @@ def registered_datasets() -> dict[str, DatasetSpec]:
     -------
     dict of str to DatasetSpec
         Name -> entry, in registration order (a copy).
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences import registered_datasets
+    >>> sets = registered_datasets()
+    >>> {"rectangle", "pick-place", "lasa"} <= set(sets), sets["rectangle"].protocol
+    (True, 'truth')
     """
     return dict(_REGISTRY)
 
@@ -167,6 +205,16 @@ def get_dataset(name: str) -> DatasetSpec:
     ------
     KeyError
         No such data set (the message lists the registered ones).
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences import get_dataset
+    >>> get_dataset("pick-place").description
+    'pick and place, task space (x, y cm, alpha rad), 7 demos'
+    >>> get_dataset("no-such-set")
+    Traceback (most recent call last):
+    ...
+    KeyError: "no sequence data set 'no-such-set'; registered: [...]"
     """
     if name not in _REGISTRY:
         raise KeyError(f"no sequence data set {name!r}; registered: {sorted(_REGISTRY)}")
@@ -195,6 +243,13 @@ def load_dataset(name: str, quick: bool = False) -> list[SequenceCase]:
     DataError
         The loader returned something that is not a case; or the data's
         package is not installed (:class:`DatasetUnavailableError`).
+
+    Examples
+    --------
+    >>> from fgkin_robots.sequences import load_dataset
+    >>> [case] = load_dataset("pick-place")
+    >>> case.shape, case.demos.n_demos, case.demos.dims, case.units
+    ('task space', 7, ('x', 'y', 'alpha'), 'cm, cm, rad')
     """
     cases = list(get_dataset(name).loader(quick=quick))
     for c in cases:

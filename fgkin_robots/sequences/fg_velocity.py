@@ -82,6 +82,19 @@ class FGVelocityTrajectory(SequenceLearner):
         Time-indexed factor's message to the position at each knot.
     chains_ : list of fgkin.chain.Chain
         Each dimension's chain over the n_states * n_velocity joint states (position-major).
+
+    Examples
+    --------
+    Smooth the five noisy demonstrations of the rectangle and compare with the true path:
+
+    >>> from fgkin_robots.sequences import FGVelocityTrajectory, load_dataset, trajectory_nrmse
+    >>> case = load_dataset("rectangle")[0]
+    >>> model = FGVelocityTrajectory(n_states=30, n_velocity=9, n_knots=40).fit(case.demos)
+    >>> out = model.generate()
+    >>> out.columns.tolist()
+    ['phase', 't', 'x', 'y', 'x_std', 'y_std']
+    >>> round(trajectory_nrmse(case.truth, out[["x", "y"]]), 3)
+    0.011
     """
 
     supports = frozenset({"start", "goal", "via"})
