@@ -37,11 +37,44 @@ SCHEDULES = ("auto", "tree", "sequential", "flooding")
 
 
 class ConvergenceWarning(UserWarning):
-    """Loopy BP stopped at its iteration cap before reaching its tolerance (or produced NaN)."""
+    """Loopy BP stopped at its iteration cap before reaching its tolerance (or produced NaN).
+
+    Examples
+    --------
+    Two sweeps of loopy BP on a triangle are not enough:
+
+    >>> import warnings, fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> for v in "abc":
+    ...     _ = g.add_variable(v, 2)
+    >>> _ = g.add_factor(["a"], [1.0, 3.0])
+    >>> for scope in (["a", "b"], ["b", "c"], ["c", "a"]):
+    ...     _ = g.add_factor(scope, [[5.0, 1.0], [1.0, 5.0]])
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     res = fgkin.infer(g, method="bp", max_iter=2)
+    >>> res.converged, [w.category.__name__ for w in caught]
+    (False, ['ApproximationWarning', 'ConvergenceWarning'])
+    """
 
 
 class ApproximationWarning(UserWarning):
-    """The answer is approximate: loopy BP on a graph with cycles."""
+    """The answer is approximate: loopy BP on a graph with cycles.
+
+    Examples
+    --------
+    >>> import warnings, fgkin
+    >>> g = fgkin.FactorGraph()
+    >>> for v in "abc":
+    ...     _ = g.add_variable(v, 2)
+    >>> for scope in (["a", "b"], ["b", "c"], ["c", "a"]):     # a cycle
+    ...     _ = g.add_factor(scope, [[5.0, 1.0], [1.0, 5.0]])
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     res = fgkin.infer(g, method="bp")
+    >>> res.exact, [w.category.__name__ for w in caught]
+    (False, ['ApproximationWarning'])
+    """
 
 
 class Marginals(Mapping):

@@ -28,7 +28,20 @@ class NotFittedError(fgkin.NotFittedError, _SkNotFitted):
 
 
 class OutOfRangeWarning(UserWarning):
-    """Some queries lie beyond the learned range by more than a code width: their rows are NaN."""
+    """Some queries lie beyond the learned range by more than a code width: their rows are NaN.
+
+    Examples
+    --------
+    >>> import warnings, numpy as np
+    >>> from fgkin_robots import OutOfRangeWarning, StarModel
+    >>> X = np.random.default_rng(0).uniform(0.0, 1.0, (2000, 1))
+    >>> model = StarModel(n_states=15).fit(X, np.sin(3 * X[:, 0]))
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     y = model.predict([[0.5], [5.0]])                    # 5.0 is far beyond the data's [0, 1]
+    >>> np.isnan(y).tolist(), caught[0].category is OutOfRangeWarning
+    ([False, True], True)
+    """
 
 
 def posterior_std(code, beliefs):

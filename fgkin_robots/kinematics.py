@@ -25,7 +25,16 @@ __all__ = ["Omnibot", "PlanarArm", "DHChain", "dimitri_right_arm", "UnreachableE
 
 
 class UnreachableError(DataError):
-    """A pose the arm cannot reach (with its elbow-down branch and joint limits)."""
+    """A pose the arm cannot reach (with its elbow-down branch and joint limits).
+
+    Examples
+    --------
+    >>> from fgkin_robots import PlanarArm
+    >>> PlanarArm().inverse([[100.0, 0.0, 0.0]])               # the arm is 50 cm long
+    Traceback (most recent call last):
+    ...
+    fgkin_robots.kinematics.UnreachableError: pose at row 0 (...) is out of reach (wrist at distance 90.000 cm)
+    """
 
 
 class Omnibot:

@@ -29,7 +29,18 @@ __all__ = ["SequenceLearner", "UnsupportedConditioningError", "LearnerSpec", "re
 
 
 class UnsupportedConditioningError(FgkinError, NotImplementedError):
-    """A learner was asked for a conditioning (start, goal, via, context) it cannot honour."""
+    """A learner was asked for a conditioning (start, goal, via, context) it cannot honour.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fgkin_robots.sequences import MeanTrajectory
+    >>> mean = MeanTrajectory(shift_to_start=False).fit([np.zeros((5, 1)), np.ones((5, 1))])
+    >>> mean.generate(goal=[1.0])
+    Traceback (most recent call last):
+    ...
+    fgkin_robots.sequences.base.UnsupportedConditioningError: MeanTrajectory cannot condition on goal ...nothing)
+    """
 
 
 @dataclass
