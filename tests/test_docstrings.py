@@ -8,7 +8,9 @@ Each is checked with :func:`numpydoc.validate.validate` for:
 - GL08: a docstring; SS01: a one-line summary;
 - PR01 / PR02: every signature parameter documented, none documented that the signature lacks
   (``*args`` / ``**kwargs`` included); PR04: every documented parameter has a type;
-- RT01 / YD01: a Returns (Yields) section where the function returns (yields) something.
+- RT01 / YD01: a Returns (Yields) section where the function returns (yields) something;
+- EX01: an Examples section, for every function and class the packages export (the ``__all__`` of
+  ``fgkin``, ``fgkin_robots`` and ``fgkin_robots.sequences``); the examples run in tests/test_doctests.py.
 
 A class's constructor parameters may be documented under Parameters or, for result containers the library
 builds (named tuples, dataclasses), under Attributes.
@@ -23,6 +25,9 @@ import pytest
 from numpydoc.docscrape import NumpyDocString
 from numpydoc.validate import validate
 
+import fgkin
+import fgkin_robots
+import fgkin_robots.sequences
 from tests.api_listing import public_api
 
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -34,6 +39,11 @@ EXCLUDED: dict[str, str] = {}
 # The docstring pass still to do (each of these fails at least one check today). This list may only
 # shrink: the test below fails when an entry passes, so that it is removed. Empty: every public callable passes.
 NOT_YET: set[str] = set()
+
+# Exported functions and classes that may go without an Examples section, name -> reason (none at
+# present). The test below fails when an entry has examples after all, so that it is removed.
+NO_EXAMPLES: dict[str, str] = {}
+EXPORTING = (fgkin, fgkin_robots, fgkin_robots.sequences)
 
 
 def problems(name: str, obj) -> list[str]:
@@ -64,6 +74,35 @@ def test_numpydoc(name):
         assert found, f"{name} passes now: remove it from NOT_YET"
         pytest.xfail("; ".join(found))
     assert not found, "\n".join(found)
+
+
+def exported() -> list[str]:
+    """Dotted names of the functions and classes in the ``__all__`` of the exporting packages."""
+    names = []
+    for module in EXPORTING:
+        for n in module.__all__:
+            obj = getattr(module, n)
+            if inspect.isclass(obj) or callable(obj):
+                names.append(f"{module.__name__}.{n}")
+    return names
+
+
+EXPORTED = exported()
+
+
+def test_exports_are_enumerated():
+    assert {"fgkin.read_fg", "fgkin.FgkinError", "fgkin_robots.MarkovChainIK",
+            "fgkin_robots.sequences.load_dataset"} <= set(EXPORTED)
+    assert not set(NO_EXAMPLES) - set(EXPORTED), "NO_EXAMPLES entries that are no longer exported"
+
+
+@pytest.mark.parametrize("name", EXPORTED)
+def test_examples_section(name):
+    missing = any(code == "EX01" for code, _ in validate(name)["errors"])
+    if name in NO_EXAMPLES:
+        assert missing, f"{name} has an Examples section now: remove it from NO_EXAMPLES"
+        pytest.skip(NO_EXAMPLES[name])
+    assert not missing, f"{name} has no Examples section (numpydoc EX01)"
 
 
 if __name__ == "__main__":      # report: python tests/test_docstrings.py [-v]
