@@ -149,9 +149,10 @@ class CompiledGraph:
         if np.any((scaled < np.finfo(np.float64).tiny) & (table.ravel() > 0)):
             lossy.add(fi)
         object.__setattr__(self, "lossy", tuple(sorted(lossy)))
-        # elimination trees hold their own (log) tables: rebuild them on next use (a refusal stays valid,
-        # it depends on sizes only)
-        for key in [k for k in self.cache if isinstance(k, tuple) and k[0] in ("elimination", "junction")]:
+        # elimination trees and the log-space BP tables hold their own (log) tables: rebuild them on next use
+        # (a refusal stays valid, it depends on sizes only)
+        derived = ("elimination", "junction", "log_tables")
+        for key in [k for k in self.cache if isinstance(k, tuple) and k[0] in derived]:
             if not isinstance(self.cache[key], Exception):
                 del self.cache[key]
 

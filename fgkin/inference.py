@@ -395,7 +395,7 @@ def _pruned_tree_plan(cg, query_idx):
     return np.ascontiguousarray(plan[:, keep])
 
 
-def _raise_bad(graph, cg, bad, B):
+def _raise_bad(cg, bad, B):
     if np.any(bad >= 0):
         b = int(np.flatnonzero(bad >= 0)[0])
         raise EvidenceError(
@@ -404,9 +404,14 @@ def _raise_bad(graph, cg, bad, B):
 
 
 def _log_tables(graph, cg):
-    """The factors' own tables, logged, in the flat layout of ``cg.tables`` (no scaling, nothing flushed)."""
-    with np.errstate(divide="ignore"):
-        return np.concatenate([np.log(f.values).ravel() for f in graph.factors]) if graph.factors else np.zeros(0)
+    """The factors' own tables, logged, in the flat layout of ``cg.tables`` (no scaling, nothing flushed);
+    computed once per compiled graph (dropped with the other derived tables when a factor's values change)."""
+    key = ("log_tables",)
+    if key not in cg.cache:
+        with np.errstate(divide="ignore"):
+            cg.cache[key] = (np.concatenate([np.log(f.values).ravel() for f in graph.factors]) if graph.factors
+                             else np.zeros(0))
+    return cg.cache[key]
 
 
 def _run_log(graph, cg, ev, sched, roots, n_iter, tol, damping, maxprod, want_logz, factor_beliefs):
@@ -423,7 +428,7 @@ def _run_log(graph, cg, ev, sched, roots, n_iter, tol, damping, maxprod, want_lo
     logbp.bp_log(lev, _log_tables(graph, cg), sched, n_iter, float(tol), float(damping), maxprod, want_logz,
                  roots, cg.tree_sched.shape[1] // 2, cg.arrays, int(cg.var_card.max()), beliefs, fbel, log_z,
                  iters, change, bad)
-    _raise_bad(graph, cg, bad, B)
+    _raise_bad(cg, bad, B)
     converged = np.ones(B, bool) if roots.shape[0] > 0 else change < tol
     return BPOutput(beliefs, log_z, iters, change, converged, fbel if factor_beliefs else None)
 
@@ -497,7 +502,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
             lz, bv, belief = pair_tree.pair_tree(ev[0], P, cg.var_off, cg.tables, cg.log_scale, mode == "max",
                                                  want_logz)
             if bv >= 0:
-                _raise_bad(graph, cg, np.array([bv]), 1)
+                _raise_bad(cg, np.array([bv]), 1)
             return BPOutput(belief[None], np.array([lz]), np.ones(1, np.int64), np.zeros(1), np.ones(1, bool), None)
     beliefs = np.empty((B, cg.n_states))
     log_z = np.empty(B)
@@ -523,7 +528,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
                                    want_logz, roots, G, max_arity, beliefs, log_z, bad)
         iters[:] = 1
         change[:] = 0.0
-        _raise_bad(graph, cg, bad, B)
+        _raise_bad(cg, bad, B)
         return BPOutput(beliefs, log_z, iters, change, np.ones(B, bool), None)
     threaded = sched is cg.flood_sched and B < numba.get_num_threads() and numba.get_num_threads() > 1
     if threaded:
@@ -540,7 +545,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     if threaded:
         iters[:] = [it for it, _ in flood]
         change[:] = [ch for _, ch in flood]
-    _raise_bad(graph, cg, bad, B)
+    _raise_bad(cg, bad, B)
     converged = np.ones(B, bool) if exact_tree else change < tol
     return BPOutput(beliefs, log_z, iters, change, converged, fbel if factor_beliefs else None)
 

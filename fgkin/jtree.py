@@ -30,11 +30,11 @@ from math import prod
 
 import numpy as np
 
+from .evidence import UNOBSERVED  # the marker of an unobserved variable in a batch of hard states
 from .triangulation import TooLarge, best_order
 
 __all__ = ["JunctionEngine", "UNOBSERVED", "hard_rows"]
 
-UNOBSERVED = -1  # the marker of an unobserved variable in a batch of hard states
 
 
 def hard_rows(states, cardinality: int) -> np.ndarray:

@@ -27,8 +27,6 @@ from numba import njit
 
 from ._numba import JIT
 
-NEG_INF = -np.inf
-
 
 @njit(inline="always", **JIT)
 def _logaddexp(a, b):

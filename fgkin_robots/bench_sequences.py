@@ -26,7 +26,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .cluster import CellsFailedError, run_cells, write_failures  # noqa: E402
+from .cluster import CellsFailedError, run_cells, write_csv_atomic, write_failures  # noqa: E402
 from .sequences import (  # noqa: E402
     DatasetUnavailableError,
     get_learner,
@@ -47,12 +47,6 @@ QUICK_SKIP = ("gmr-10", "fg-smooth", "fg-velocity", "mtrnn")   # the slowest fit
 #: was half of the quick run's time)
 QUICK_SKIP_DATASETS = ("pick-place-joints",)
 PLOT_LEARNERS = ("fg", "mean", "mean-start-fade", "gmr-10", "promp-20", "dmp-25")
-
-
-def _atomic_csv(df, path):
-    tmp = path.with_name(path.name + ".tmp")
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, path)
 
 
 def _cells(spec, case, learner, quick):
@@ -177,8 +171,8 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
     df.attrs["skipped"] = skipped
     df.attrs["failures"] = failures
     write_failures(out / "sequences_failures.csv", failures)
-    _atomic_csv(df, out / "sequences.csv")
-    _atomic_csv(summarise(df), out / "sequences_summary.csv")
+    write_csv_atomic(df, out / "sequences.csv")
+    write_csv_atomic(summarise(df), out / "sequences_summary.csv")
     for dname, cases in loaded.items():
         shown = [n for n in (("fg", "mean") if quick else PLOT_LEARNERS) if n in lspecs]
         try:

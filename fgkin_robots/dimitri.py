@@ -173,7 +173,7 @@ def solve_ik(chain, target, q_start, q_rest=None, reg: float = 0.05, tol: float 
     # from q_start first (continuity along a motion), then from fixed spread-out starts
     for q0 in np.vstack([np.asarray(q_start, float)[None], _STARTS]):
         sol = least_squares(res, np.clip(q0, -LIMIT + 1e-6, LIMIT - 1e-6), bounds=(-LIMIT, LIMIT), xtol=1e-10, jac=jac)
-        m = float(np.linalg.norm(chain.forward(_full(sol.x))[0] - target))
+        m = float(np.linalg.norm(sol.fun[:3]))   # the hand's miss: residuals at sol.x, no new forward call
         if m < miss:
             best, miss = sol.x, m
         if miss <= tol:
@@ -252,8 +252,7 @@ def _sequence(seq, cube_y, rng, rate, timing, jitter, joint_noise, neck_noise, a
             qr1 = solve_ik(right, pr, qr, qr_home)
             ql1 = solve_ik(left, pl, ql, ql_home)
             rows.extend(_min_jerk(np.concatenate([qr, ql]), np.concatenate([qr1, ql1]), n))
-            s = np.linspace(0.0, 1.0, n + 1)[1:, None]
-            cubes.extend(cube + (cube_after - cube) * (10 * s**3 - 15 * s**4 + 6 * s**5))
+            cubes.extend(_min_jerk(cube, cube_after, n))
             qr, ql, cube = qr1, ql1, cube_after.copy()
     q = np.array(rows) + rng.normal(0, joint_noise, (len(rows), 8))
     return np.hstack([q, _neck(np.array(cubes), 0.15, rate, rng, neck_noise)])

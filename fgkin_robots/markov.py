@@ -202,22 +202,19 @@ class MarkovChainIK(KinematicsEstimator):
     def _input_codes(self):
         return self.pose_codes_
 
-    def _pairs(self, a, out=None):
-        """The joint pairs' soft counts near each pose, (B, 2, K*K) (in ``out`` when given), and log Z
-        (2, B): per pair factor the log of their sum with every cell carrying ``EPS`` (the evidence rows
-        sum to 1)."""
+    def _pairs(self, a, out):
+        """Write the joint pairs' soft counts near each pose of ``a`` into ``out`` (B, 2, K*K)."""
         K = int(self.n_states)
         ev = [c.encode(a[:, d]) for d, c in enumerate(self.pose_codes_)]
-        raw = np.empty((len(a), 2, K * K)) if out is None else out
         shape = (int(self.pose_states) ** 3, K * K)
         for i, (indptr, indices, data) in enumerate(self.tables_):
             evidence_message(sparse.csr_matrix((data, indices, indptr), shape=shape), ev, check=False,
-                             out=raw[:, i])
-        return raw, np.log(raw.sum(axis=2).T + EPS * K * K)
+                             out=out[:, i])
 
     def _reduce(self, a):
         """The chain of one query per row of ``a``: prior (B, K) of theta1, the conditionals (B, 2, K, K)
-        from the pose evidence, and log Z (B,), the mean over the two pair factors (see :meth:`_pairs`)."""
+        from the pose evidence, and log Z (B,): per pair factor the log of the counts' sum with every cell
+        carrying ``EPS`` (the evidence rows sum to 1), the mean over the two."""
         K, p = int(self.n_states), self.pseudo_count
         trans = np.empty((len(a), 2, K, K))
         self._pairs(a, out=trans.reshape(len(a), 2, K * K))

@@ -77,6 +77,14 @@ def test_prepared_chain_equals_chain_inference_and_checks_once():
     ref = chain_inference(prior, A, L)
     for a, b in zip((chain.infer(L).smoothed, chain.infer(L[1]).filtered), (ref.smoothed, ref.filtered[1])):
         np.testing.assert_array_equal(a, b)
+    # chain_inference is built on Chain, so also an independent reference: brute force on the unrolled graph
+    g = unrolled(prior, A, T)
+    res = chain.infer(L)
+    for b in range(L.shape[0]):
+        m, logz = marginals(g, {f"x{t}": L[b, t] for t in range(T)})
+        assert res.log_likelihood[b] == pytest.approx(logz, abs=1e-10)
+        for t in range(T):
+            np.testing.assert_allclose(res.smoothed[b, t], m[f"x{t}"], atol=1e-12)
     shared = Chain(prior, A[0])
     assert shared.infer(L[:, :3]).smoothed.shape == (2, 3, K)   # a shared table serves any length
     bad = A.copy()

@@ -44,6 +44,11 @@ def test_chain_marginals_with_shared_tables_is_chain_inference():
     ref = fgkin.chain_inference(prior, trans, lik)
     np.testing.assert_allclose(marg, ref.smoothed, rtol=1e-13)
     np.testing.assert_allclose(ll, ref.log_likelihood, rtol=1e-13)
+    # (the shared path is chain_inference itself: brute force as the independent reference)
+    for b in range(lik.shape[0]):
+        m, z = _brute_chain(prior, trans, lik[b])
+        np.testing.assert_allclose(marg[b], m, rtol=1e-12, atol=1e-15)
+        assert ll[b] == pytest.approx(z, rel=1e-12)
     # the per-chain path gives the same answer for tables that happen to be shared
     marg2, ll2 = chain_marginals(np.tile(prior, (6, 1)), np.tile(trans, (6, 1, 1, 1)), lik)
     np.testing.assert_allclose(marg2, marg, rtol=1e-12)

@@ -169,6 +169,13 @@ def test_pick_place_inside_envelope_and_executed_through_learned_ik():
     ik_err = np.linalg.norm(reached[:, :2] - path[:, :2], axis=1)
     assert np.median(ik_err) < 2.0
     assert np.mean(err <= spread + ik_err + 1e-9) > 0.95
+    # the bound above holds for any IK once the generated path is inside the spread (triangle inequality):
+    # check the generated path and the executed one separately (K = 30 from 20,000 samples: IK RMSE 1.38 cm,
+    # 85% of the executed steps within the spread, the generated path on 100%)
+    gen_err = np.linalg.norm(path[:, :2] - mean_path, axis=1)
+    assert np.mean(gen_err <= spread + 1e-9) > 0.99
+    assert np.sqrt(np.mean(ik_err**2)) < 2.0
+    assert np.mean(err <= spread) > 0.75
 
 
 def _need_lasa():

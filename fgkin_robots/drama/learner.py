@@ -156,7 +156,8 @@ class DRAMA(SequenceLearner):
         if self.plant not in ("auto", "arm", "unit"):
             raise DataError(f"plant must be 'auto', 'arm' or 'unit', got {self.plant!r}")
         allx = np.vstack(demos.trajectories)
-        flat = np.ptp(allx, axis=0) == 0
+        span = np.ptp(allx, axis=0)
+        flat = span == 0
         if flat.any():
             raise DataError(f"dimension {demos.dims[int(np.flatnonzero(flat)[0])]!r} never moves in any demonstration "
                             "(constant); DRAMA segments moving DOFs only: drop it")
@@ -193,7 +194,8 @@ class DRAMA(SequenceLearner):
         offset = 0.0
         mask2 = np.repeat(self.active_, 2).astype(float)
         for s in segs:
-            scale = np.repeat(np.where(np.ptp(s.smoothed, axis=0) > 0, np.ptp(s.smoothed, axis=0), 1.0), 2)
+            seg_span = np.ptp(s.smoothed, axis=0)
+            scale = np.repeat(np.where(seg_span > 0, seg_span, 1.0), 2)
             cb.start(s.times[0])
             fired, took, acts = [], [], []
             for k in range(1, len(s.points)):
@@ -231,7 +233,7 @@ class DRAMA(SequenceLearner):
         self.n_events_ = int(np.median([len(r) for r in recognised]))
         self.horizon_ = float(max(np.max(np.diff(s.times)) for s in segs) * 2.0)
         self.events_ = cb.rehearse(self.n_events_, self.horizon_)
-        self.scale_ = np.where(np.ptp(allx, axis=0) > 0, np.ptp(allx, axis=0), 1.0)
+        self.scale_ = span   # every dimension moves (checked above)
 
     # ------------------------------------------------------------------ reproduction
     def _plant(self):

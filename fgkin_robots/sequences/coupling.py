@@ -106,9 +106,10 @@ class CoupledFG:
         self.converged_ = bool(res.converged)
         phase = np.linspace(0, 1, n_steps)
         out = np.empty((n_steps, fg.n_dims_))
+        centre = fg._mean_at(phase)
         for j, c in enumerate(fg.codes_):
             m = np.array([res.marginals[f"{c.name}_{t}"] @ c.centres for t in range(fg.n_knots)])
-            out[:, j] = CubicSpline(fg.knots_, m)(phase) + fg._mean_at(phase)[:, j]
+            out[:, j] = CubicSpline(fg.knots_, m)(phase) + centre[:, j]
         return out
 
 

@@ -417,10 +417,11 @@ class FGTrajectory(SequenceLearner):
         B = len(evidences)
         mean = np.empty((B, phase.size, self.n_dims_))
         std = np.empty_like(mean)
+        centre = self._mean_at(phase)                           # (T, D), once for every dimension
         for j in range(self.n_dims_):
             lik = np.stack([e[j] for e in evidences])
             m, s = self._decode(j, self._smooth(j, lik))       # (B, T)
-            mean[:, :, j] = CubicSpline(self.knots_, m, axis=1)(phase) + self._mean_at(phase)[None, :, j]
+            mean[:, :, j] = CubicSpline(self.knots_, m, axis=1)(phase) + centre[None, :, j]
             std[:, :, j] = np.stack([np.interp(phase, self.knots_, r) for r in s])
         return mean, std
 
