@@ -244,3 +244,16 @@ def test_nan_beliefs_are_reported_as_not_converged(monkeypatch):
     with pytest.warns(fgkin.ConvergenceWarning, match="NaN"):
         res = fgkin.infer(g)
     assert not res.converged and not res.exact
+
+
+def test_log_space_bp_follows_in_place_table_updates():
+    """The log-space tables are cached per compiled graph: replacing a factor's values must drop them."""
+    g = extreme_chain()
+    first = fgkin.infer(g, method="bp")
+    g.set_factor_values(1, [[1e300, 1e-300], [1e-300, 1e-300]])    # now c = 0 goes with b = 0
+    assert g.compile().lossy
+    log_z, ref = log_brute_force(g)
+    res = fgkin.infer(g, method="bp")
+    assert abs(res.log_z - log_z) < 1e-12 and abs(res.log_z - first.log_z) > 1.0
+    for v in g.variables:
+        np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-14)
