@@ -150,32 +150,17 @@ def test_rectangle_beats_the_pointwise_mean():
     assert fg_err < 0.7 * mean_err
 
 
-def test_pick_place_inside_envelope_and_executed_through_learned_ik():
-    from fgkin_robots import ArmIK
-    from fgkin_robots.kinematics import PlanarArm
-
+def test_pick_place_inside_envelope_and_within_the_demonstrations_spread():
+    """The generated path itself (its execution through learned IKs: tests/test_sequences_execution.py)."""
     d, _ = pick_place_demos(7, seed=0, space="task")
     g = FGTrajectory().fit(d).generate(200)
     path = g[["x", "y", "alpha"]].to_numpy()
     R = d.resample(200)
     assert np.mean((path >= R.min(axis=0) - 1e-9) & (path <= R.max(axis=0) + 1e-9)) > 0.99
-    arm = PlanarArm()
-    ik = ArmIK(n_states=30).fit(arm.babble(20000, seed=1))
-    reached = np.asarray(arm.forward(np.asarray(ik.predict(path))))
     mean_path = R.mean(axis=0)[:, :2]
     spread = np.linalg.norm(R[:, :, :2] - mean_path[None], axis=2).max(axis=0)  # the demos' spread per step
-    err = np.linalg.norm(reached[:, :2] - mean_path, axis=1)
-    # executed through the learned IK, checked with the analytic FK: within the demos' spread plus the IK error
-    ik_err = np.linalg.norm(reached[:, :2] - path[:, :2], axis=1)
-    assert np.median(ik_err) < 2.0
-    assert np.mean(err <= spread + ik_err + 1e-9) > 0.95
-    # the bound above holds for any IK once the generated path is inside the spread (triangle inequality):
-    # check the generated path and the executed one separately (K = 30 from 20,000 samples: IK RMSE 1.38 cm,
-    # 85% of the executed steps within the spread, the generated path on 100%)
     gen_err = np.linalg.norm(path[:, :2] - mean_path, axis=1)
-    assert np.mean(gen_err <= spread + 1e-9) > 0.99
-    assert np.sqrt(np.mean(ik_err**2)) < 2.0
-    assert np.mean(err <= spread) > 0.75
+    assert np.all(gen_err <= spread)   # measured: inside by at least 0.079 cm (at the fixed ends, spread 0.08 cm)
 
 
 def _need_lasa():
