@@ -137,24 +137,37 @@ def test_spread_scores_against_loops():
         spread_scores(reached, path, R[:, :5])
 
 
-def test_pick_place_executed_through_learned_iks():
-    """The bar: the fg path executed through a learned IK, scored with the analytic FK, within the demos' spread.
-
-    Measured (seed 0): workspace IK (K=50, 40,000 samples) open loop 94% of steps, IK RMSE 0.40 cm; the task IK
-    (150,000 samples within 0.15 rad of the demos' joints) open loop 100%, 0.072 cm; closed loop (3 corrections from
-    the measured hand) 100% for both. Open loop with the task IK is 97.5-100% over babbling seeds 0-6.
-    """
+def _execute(seeds):
     from fgkin_robots.bench_sequences import execute_pick_place
     from fgkin_robots.sequences import load_dataset
 
-    ex = execute_pick_place(load_dataset("pick-place")[0], task_seeds=(0,)).set_index(["ik", "execution"])
+    return execute_pick_place(load_dataset("pick-place")[0], task_seeds=seeds)
+
+
+def test_pick_place_executed_through_learned_iks():
+    """The bar: the fg path executed through a learned IK, scored with the analytic FK, within the demos' spread.
+
+    Measured (babbling seed 0): the workspace IK (K=50, 40,000 samples) open loop 94% of steps, IK RMSE 0.40 cm;
+    the task IK (K=64, 150,000 samples within 0.15 rad of the demos' joints) open loop 100% (inside by 0.012 cm at
+    the closest step), 0.068 cm; closed loop (3 corrections from the measured hand) 100% for both.
+    """
+    ex = _execute((0,)).set_index(["ik", "execution"])
     assert ex["path_margin_cm"].iloc[0] > 0          # the generated path itself is inside the spread everywhere
     ws = ex.xs("open loop", level="execution").iloc[0]
     task = ex.xs("open loop", level="execution").iloc[1]
     assert ws["ik_rmse_cm"] < 0.6
-    assert task["ik_rmse_cm"] < 0.12 and task["ik_rmse_cm"] < ws["ik_rmse_cm"] / 3   # babbling near the task pays
-    assert task["within_spread"] > 0.95
+    assert task["ik_rmse_cm"] < 0.1 and task["ik_rmse_cm"] < ws["ik_rmse_cm"] / 4   # babbling near the task pays
+    assert task["within_spread"] == 1.0 and task["max_excess_cm"] <= 0
     for closed in ex.xs("closed loop (hand measured)", level="execution").itertuples():
         assert closed.within_spread == 1.0 and closed.max_excess_cm <= 0
     task_closed = ex.xs("closed loop (hand measured)", level="execution").iloc[1]
-    assert task_closed["ik_rmse_cm"] < 0.03
+    assert task_closed["ik_rmse_cm"] < 0.02
+
+
+@pytest.mark.slow
+def test_pick_place_open_loop_task_ik_within_spread_for_every_babbling_seed():
+    """Seeds 1-6 of the task babbling (measured: 100% each, inside by 0.002-0.022 cm at the closest step)."""
+    ex = _execute(range(1, 7))
+    task = ex[ex.ik.str.startswith("task") & (ex.execution == "open loop")]
+    assert len(task) == 6
+    assert np.all(task.within_spread == 1.0)
