@@ -15,6 +15,7 @@ import numpy as np
 
 from fgkin_robots import ArmIK, PlanarArm
 from fgkin_robots.sequences import FGTrajectory, MeanTrajectory
+from fgkin_robots.sequences.execution import babble_near, execute_path, spread_scores
 from fgkin_robots.sequences.metrics import nrmse
 from fgkin_robots.sequences.pick_place import PICK_PLACE_VIA, pick_place_demos
 
@@ -88,21 +89,44 @@ plt.show()
 # ## The arm executes it
 # The generated task-space path goes through the arm's inverse kinematics learned
 # from motor babbling (`ArmIK`, the decoupled factor-graph model), and the
-# reached gripper positions are checked with the analytic forward kinematics.
+# reached gripper positions are checked with the analytic forward kinematics
+# (which only scores; the model never sees it). The demonstrations' spread around
+# their mean path is the yardstick: at the fixed home and place poses it is only
+# the sensor noise (about 0.1 cm), finer than an IK learned over the whole
+# workspace resolves (about 0.4 cm). A robot that babbles near the task (within
+# 0.15 rad of the demonstrations' joints, as its whole-workspace IK estimates
+# them: `babble_near`) learns an IK whose population codes span a small range and
+# resolve it about six times finer. A third variant closes the loop: the robot
+# measures its hand after each move (in simulation the analytic FK stands in
+# for the sensor) and corrects the IK target three times.
 
 # %%
 arm = PlanarArm()
-ik = ArmIK(n_states=40, structure="decoupled").fit(arm.babble(20000, seed=1))
-path = gen[["x", "y", "alpha"]].to_numpy()[::3]
-joints = np.asarray(ik.predict(path))
-reached = np.asarray(arm.forward(joints))
-err = np.linalg.norm(reached[:, :2] - path[:, :2], axis=1)
-print(f"executed through the learned IK: RMSE {np.sqrt(np.mean(err ** 2)):.2f} cm, max {err.max():.2f} cm")
-fig, ax = plt.subplots(figsize=(5, 4))
+n = 200
+path = fg.generate(n)[["x", "y", "alpha"]].to_numpy()
+R = demos.resample(n)
+ik_ws = ArmIK(n_states=50, structure="decoupled").fit(arm.babble(40000, seed=1))
+demo_joints = np.asarray(ik_ws.predict(np.vstack(list(demos))))
+ik_task = ArmIK(n_states=64, structure="decoupled").fit(babble_near(arm, demo_joints, 150000, margin=0.15, seed=0))
+runs = {"whole-workspace IK, open loop": execute_path(arm, ik_ws, path),
+        "task IK, open loop": execute_path(arm, ik_task, path),
+        "task IK, closed loop (hand measured)": execute_path(arm, ik_task, path, feedback_steps=3)}
+for name, (_, reached) in runs.items():
+    sc = spread_scores(reached[:, :2], path[:, :2], R[:, :, :2])
+    print(f"{name:38s} within the demos' spread on {100 * sc['within_spread']:5.1f}% of steps, "
+          f"max deviation from their mean {sc['max_dev_cm']:.2f} cm, IK RMSE {sc['ik_rmse_cm']:.3f} cm")
+
+mean_xy = R.mean(axis=0)[:, :2]
+spread = np.linalg.norm(R[:, :, :2] - mean_xy[None], axis=2).max(axis=0)
+fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+ax = axes[0]
+for a in demos:
+    ax.plot(a[:, 0], a[:, 1], color="0.7", lw=0.7)
+joints, reached = runs["task IK, open loop"]
 ax.plot(path[:, 0], path[:, 1], "C3", label="generated path")
-ax.plot(reached[:, 0], reached[:, 1], "k.", ms=3, label="reached (analytic FK)")
-for q in joints[::12]:
-    l1, l2, l3 = arm.link_lengths
+ax.plot(reached[::3, 0], reached[::3, 1], "k.", ms=3, label="reached, task IK (analytic FK)")
+l1, l2, l3 = arm.link_lengths
+for q in joints[::20]:
     a1, a12, a123 = q[0], q[0] + q[1], q.sum()
     xs = np.cumsum([0, l1 * np.cos(a1), l2 * np.cos(a12), l3 * np.cos(a123)])
     ys = np.cumsum([0, l1 * np.sin(a1), l2 * np.sin(a12), l3 * np.sin(a123)])
@@ -111,6 +135,16 @@ ax.set_xlabel("x (cm)")
 ax.set_ylabel("y (cm)")
 ax.set_aspect("equal")
 ax.legend(fontsize=8)
+ax = axes[1]
+s = np.linspace(0, 1, n)
+ax.fill_between(s, 1e-3, spread, color="0.85", label="demos' spread")
+for (name, (_, reached)), c in zip(runs.items(), ("C1", "C0", "C2")):
+    ax.plot(s, np.linalg.norm(reached[:, :2] - mean_xy, axis=1), color=c, lw=1, label=name)
+ax.set_yscale("log")
+ax.set_xlabel("phase s")
+ax.set_ylabel("distance from the demos' mean path (cm)")
+ax.legend(fontsize=7)
+plt.tight_layout()
 plt.show()
 
 # %% [markdown]

@@ -79,3 +79,19 @@ def test_trajectory_nrmse_closed_form():
     r = np.column_stack([np.linspace(0, 2, 5), np.zeros(5)])
     g = r + np.array([0.2, 0.1])
     assert trajectory_nrmse(r, g) == pytest.approx((0.2 / 2 + 0.1 / 1) / 2)
+
+
+def test_interp_columns_is_np_interp_per_column():
+    from fgkin_robots.sequences._interp import interp_columns
+
+    rng = np.random.default_rng(11)
+    x = np.sort(rng.uniform(0, 1, 15))
+    y = rng.normal(size=(15, 3, 2))
+    xn = np.concatenate([rng.uniform(-0.2, 1.2, 40), x, [x[0], x[-1]]])   # beyond the ends and on every abscissa
+    out = interp_columns(xn, x, y)
+    assert out.shape == (xn.size, 3, 2)
+    for a in range(3):
+        for b in range(2):
+            np.testing.assert_allclose(out[:, a, b], np.interp(xn, x, y[:, a, b]), rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(out[40:55], y)   # exact on the abscissae (the constrained ends stay exact)
+    np.testing.assert_array_equal(interp_columns([0.3, 2.0], [1.0], [[4.0, 5.0]]), [[4.0, 5.0], [4.0, 5.0]])

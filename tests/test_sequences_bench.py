@@ -11,6 +11,7 @@ def test_sequence_suite_writes_table_summary_and_plots(tmp_path):
     df = run_sequences(True, tmp_path, learners=["mean", "mean-start-fade", "fg"],
                        datasets=["rectangle", "pick-place-joints"], progress=False)
     assert list(df.columns) == COLUMNS
+    assert np.isfinite(df.swept_area).all() and (df.swept_area >= 0).all()   # trajectory_metrics' every metric
     saved = pd.read_csv(tmp_path / "sequences.csv")
     assert len(saved) == len(df) and set(saved.learner) == {"mean", "mean-start-fade", "fg"}
     assert (tmp_path / "sequences_rectangle.png").stat().st_size > 1000

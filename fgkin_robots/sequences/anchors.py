@@ -21,6 +21,7 @@ import numpy as np
 
 from fgkin import DataError
 
+from ._interp import interp_columns
 from .base import Generated, SequenceLearner, register_learner
 from .demos import Demonstrations
 
@@ -169,7 +170,7 @@ class DMPTrajectory(SequenceLearner):
         except Exception:  # the compiled integrator is optional in movement_primitives
             t, y = d.open_loop(step_function="rk4")
         t = t / t[-1]
-        return Generated(np.column_stack([np.interp(phase, t, y[:, j]) for j in range(self.n_dims_)]))
+        return Generated(interp_columns(phase, t, y))
 
 
 def register_anchors() -> list[str]:

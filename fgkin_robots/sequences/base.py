@@ -22,6 +22,7 @@ from sklearn.base import BaseEstimator
 from fgkin import DataError, FgkinError, NotFittedError
 from fgkin.persist import SaveLoadMixin
 
+from ._interp import interp_columns
 from .demos import Demonstrations, _check_steps, as_demonstrations
 
 __all__ = ["SequenceLearner", "UnsupportedConditioningError", "LearnerSpec", "register_learner",
@@ -252,7 +253,7 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
         s = gen["phase"].to_numpy()
         errs = []
         for i, a in enumerate(d):
-            pred = np.column_stack([np.interp(d.phase(i), s, mean[:, j]) for j in range(self.n_dims_)])
+            pred = interp_columns(d.phase(i), s, mean)
             errs.append(trajectory_nrmse(a, pred))
         return float(np.mean(errs))
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._interp import interp_columns
 from .base import Generated, SequenceLearner
 from .demos import Demonstrations
 
@@ -64,8 +65,8 @@ class MeanTrajectory(SequenceLearner):
 
     def _generate(self, phase, start, goal, via, context) -> Generated:
         grid = np.linspace(0.0, 1.0, self.mean_.shape[0])
-        mean = np.column_stack([np.interp(phase, grid, self.mean_[:, j]) for j in range(self.n_dims_)])
-        std = np.column_stack([np.interp(phase, grid, self.std_[:, j]) for j in range(self.n_dims_)])
+        mean = interp_columns(phase, grid, self.mean_)
+        std = interp_columns(phase, grid, self.std_)
         if start is not None:
             weight = (1.0 - phase)[:, None] if self.fade else 1.0
             mean = mean + weight * (start - mean[0])

@@ -8,6 +8,8 @@ import numpy as np
 
 from fgkin import DataError
 
+from ._interp import interp_columns
+
 __all__ = ["Demonstrations", "as_demonstrations"]
 
 
@@ -221,9 +223,7 @@ class Demonstrations:
         s = np.linspace(0.0, 1.0, n_steps)
         out = np.empty((self.n_demos, n_steps, self.n_dims))
         for i, a in enumerate(self._x):
-            si = self.phase(i)
-            for j in range(self.n_dims):
-                out[i, :, j] = np.interp(s, si, a[:, j])
+            out[i] = interp_columns(s, self.phase(i), a)
         return out
 
     def mean(self, n_steps: int) -> np.ndarray:

@@ -28,6 +28,7 @@ import numpy as np
 from fgkin import DataError, PopulationCode, bic_n_neurons, count_table, table_from_counts
 from fgkin.chain import Chain
 
+from ._interp import interp_columns
 from .base import Generated, SequenceLearner
 from .demos import Demonstrations
 
@@ -360,8 +361,7 @@ class FGTrajectory(SequenceLearner):
     # ------------------------------------------------------------- generate
     def _mean_at(self, phase):
         """The demonstrations' mean (zero without ``center``) at the given phases, shape (n, D)."""
-        return np.column_stack([np.interp(phase, self.mean_grid_, self.mean_[:, j])
-                                for j in range(self.mean_.shape[1])])
+        return interp_columns(phase, self.mean_grid_, self.mean_)
 
     def _evidence(self, code, value):
         """Gaussian likelihood over the neurons of one value, width evidence_std neuron spacings."""
@@ -401,10 +401,7 @@ class FGTrajectory(SequenceLearner):
         return chain.infer(lik).smoothed
 
     def _decode(self, j, marg):
-        c = self.codes_[j].centres
-        mean = marg @ c
-        var = np.maximum(marg @ (c * c) - mean * mean, 0.0)
-        return mean, np.sqrt(var)
+        return _moments(marg, self.codes_[j].centres)
 
     def _generate(self, phase, start, goal, via, context) -> Generated:
         means, stds = self._generate_batch(phase, [self._chain_evidence(start, goal, via)])
@@ -422,7 +419,7 @@ class FGTrajectory(SequenceLearner):
             lik = np.stack([e[j] for e in evidences])
             m, s = self._decode(j, self._smooth(j, lik))       # (B, T)
             mean[:, :, j] = CubicSpline(self.knots_, m, axis=1)(phase) + centre[None, :, j]
-            std[:, :, j] = np.stack([np.interp(phase, self.knots_, r) for r in s])
+            std[:, :, j] = interp_columns(phase, self.knots_, s.T).T
         return mean, std
 
     def generate_batch(self, n_steps: int | None = None, *, starts=None, goals=None):
@@ -453,3 +450,9 @@ class FGTrajectory(SequenceLearner):
                                    None if rows[1] is None else self._point(rows[1][b], f"goals row {b}"), None)
               for b in range(B)]
         return self._generate_batch(phase, ev)
+
+
+def _moments(marg, centres):
+    """Mean and standard deviation of the values ``centres`` (K,) under normalised marginals ``marg`` (..., K)."""
+    mean = marg @ centres
+    return mean, np.sqrt(np.maximum(marg @ (centres * centres) - mean * mean, 0.0))

@@ -29,8 +29,10 @@ import numpy as np
 from fgkin import DataError
 from fgkin.chain import Chain
 
+from ._interp import interp_columns
 from .base import Generated, SequenceLearner
 from .demos import Demonstrations
+from .fg import _moments
 
 __all__ = ["FGVelocityTrajectory"]
 
@@ -208,8 +210,6 @@ class FGVelocityTrajectory(SequenceLearner):
                 k = int(np.argmin(np.abs(self.knots_ - s)))
                 lik[k] *= np.maximum(np.exp(-0.5 * ((c - np.clip(value[j], c[0], c[-1])) / sd) ** 2), 1e-12)
             marg = self.chains_[j].infer(self._joint(lik, M)).smoothed.reshape(len(self.knots_), c.size, M).sum(2)
-            m = marg @ c
-            s = np.sqrt(np.maximum(marg @ (c * c) - m * m, 0.0))
-            mean[:, j] = np.interp(phase, self.knots_, m)
-            std[:, j] = np.interp(phase, self.knots_, s)
+            m, s = _moments(marg, c)
+            mean[:, j], std[:, j] = interp_columns(phase, self.knots_, np.column_stack([m, s])).T
         return Generated(mean, std)
