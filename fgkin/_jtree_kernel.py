@@ -152,19 +152,19 @@ def run_program(C, ev, states, lw, log_scale, var_off, hard_vars, marg_var, marg
                 node_pj_ptr, node_up_rj, node_up, node_down, node_sep_cells, node_need,
                 node_rj_lo, node_rj_hi, child_ptr, child_node,
                 w_size, max_nd, max_ops,
-                out, log_z, ok):
-    """Answer every evidence set (row of ``ev``) of one program: beliefs into ``out`` (B, n_states) for the
-    wanted variables, ``log_z`` (B,), ``ok`` (B,) False where a message vanished (zero or underflow)."""
-    B = ev.shape[0]
+                rows, W, out, log_z, ok):
+    """Answer the evidence sets ``rows`` (indices into the rows of ``ev``) of one program: beliefs into
+    ``out[rows]`` (of shape (B, n_states)) for the wanted variables, ``log_z[rows]``, ``ok[rows]`` False where a
+    message vanished (zero or underflow). ``W`` is the workspace, at least ``w_size`` cells (its contents are
+    overwritten; one buffer serves every program of a batch)."""
     S = ev.shape[1]
     n_nodes = node_up.shape[0]
-    W = np.empty(w_size)
     idx = np.zeros(max(max_nd, 1), np.int64)
     offs = np.zeros(max(max_ops, 1), np.int64)
     src = np.zeros(max(max_ops, 1), np.int8)
     base = np.zeros(max(max_ops, 1), np.int64)
     strides = np.zeros(max(max_ops * max_nd, 1), np.int64)
-    for b in range(B):
+    for b in rows:
         for s in range(S):
             W[s] = ev[b, s]
         lz = log_scale
@@ -266,10 +266,22 @@ class Program:
         self.args, self.cells = args, cells
         self.n_nodes, self.n_products, self.n_reductions = n_nodes, n_products, n_reductions
 
-    def run(self, ev, states, lw, out, log_z, ok):
+    @property
+    def w_size(self) -> int:
+        """Cells of the workspace the program needs."""
+        return self.args[-3]
+
+    def run(self, ev, states, lw, out, log_z, ok, rows=None, work=None):
         """Fill ``out`` (B, n_states), ``log_z`` (B,) and ``ok`` (B,) for the rows of ``ev`` (B, n_states);
-        ``states`` and ``lw`` (B, V) are :func:`classify_rows`' (unused columns may be absent)."""
-        run_program(self.args[0], ev, states, lw, *self.args[1:], out, log_z, ok)
+        ``states`` and ``lw`` (B, V) are :func:`classify_rows`' (unused columns may be absent).
+
+        ``rows`` (int64 indices) restricts the work to those rows (default all); ``work`` is a float64
+        workspace of at least :attr:`w_size` cells (default a new one)."""
+        if rows is None:
+            rows = np.arange(ev.shape[0])
+        if work is None:
+            work = np.empty(self.w_size)
+        run_program(self.args[0], ev, states, lw, *self.args[1:], rows, work, out, log_z, ok)
 
 
 def _c_strides(shape):

@@ -434,9 +434,9 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     marg = [None] * V
     beliefs = []   # [(B, n_states)] once allocated: every marginal is a view of it
 
-    def allocate(out=None):
+    def allocate():
         if not beliefs:
-            beliefs.append(np.zeros((B, eng.n_states)) if out is None else out)
+            beliefs.append(np.zeros((B, eng.n_states)))
             for v in wanted:
                 marg[v] = beliefs[0][:, off[v]:off[v + 1]]
         return beliefs[0]
@@ -457,7 +457,7 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     elif tree.total_cells <= _STATIC_CELLS:   # small network: one program, the evidence as likelihood rows
         prog = eng.static_program(query, need_logz)
         ok = np.empty(B, np.bool_)
-        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), allocate(np.zeros((B, eng.n_states))), log_z, ok)
+        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), allocate(), log_z, ok)
         if not need_logz:
             log_z[:] = np.nan
         if not ok.all():   # underflow or zero probability: the log-space engine decides
@@ -469,26 +469,30 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             groups = [(status[0], np.zeros(1, np.int64))]
         else:
             uniq, inv = np.unique(status, axis=0, return_inverse=True)
-            inv = inv.reshape(-1)
-            groups = [(uniq[g], np.flatnonzero(inv == g)) for g in range(len(uniq))]
+            by = np.argsort(inv.reshape(-1), kind="stable")   # rows grouped by pattern, in O(B log B)
+            groups = list(zip(uniq, np.split(by, np.flatnonzero(np.diff(inv.reshape(-1)[by])) + 1)))
+        kernel, numpy_groups = [], []   # (program, rows): one numba call per pattern, one workspace for all
         for pattern, rows in groups:
             plan = eng.plan(pattern, query, need_logz)
-            if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:   # one numba call, all rows
+            if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:
                 prog = plan.get("program")
                 if prog is None:
                     prog = plan["program"] = build_program(eng, plan, pattern)
-                lz, ok = np.empty(len(rows)), np.empty(len(rows), np.bool_)
-                if len(rows) == B:   # the only group: the program writes the answers in place
-                    prog.run(ev, states, lw, allocate(np.zeros((B, eng.n_states))), lz, ok)
-                else:
-                    sub = np.zeros((len(rows), eng.n_states))
-                    prog.run(ev[rows], states[rows], lw[rows], sub, lz, ok)
-                    allocate()[rows] = sub
-                log_z[rows] = lz if need_logz else np.nan
-                if not ok.all():   # underflow or zero probability: the log-space engine decides
-                    with np.errstate(divide="ignore"):
-                        log_engine(rows[~ok])
-                continue
+                kernel.append((prog, rows))
+            else:
+                numpy_groups.append((pattern, rows, plan))
+        if kernel:
+            out = allocate()
+            ok = np.ones(B, np.bool_)
+            work = np.empty(max(prog.w_size for prog, _ in kernel))
+            for prog, rows in kernel:
+                prog.run(ev, states, lw, out, log_z, ok, rows, work)
+            if not need_logz:
+                log_z[:] = np.nan
+            if not ok.all():   # underflow or zero probability: the log-space engine decides
+                with np.errstate(divide="ignore"):
+                    log_engine(np.flatnonzero(~ok))
+        for pattern, rows, plan in numpy_groups:
             chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
                                max_cells // max(1, plan["cells"])))
             # keep every clique table between the passes when they fit (with the evidence-free ones cached

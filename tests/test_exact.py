@@ -261,6 +261,43 @@ def test_unobserved_marker_in_a_batch_of_hard_states(engine_path):
         jtree.hard_rows([0, -2], 2)
 
 
+def test_batch_of_repeated_and_distinct_patterns_through_both_engines_equals_single_queries(monkeypatch):
+    """One batch whose evidence patterns (unobserved markers, hard and soft evidence) repeat in some rows and not
+    in others, with plans split between the numba programs (which share one workspace and write their rows of
+    the answer in place) and the numpy engine by their largest clique: every row equals brute force and its own
+    single query."""
+    monkeypatch.setattr(jtree, "_STATIC_CELLS", 0)
+    rng = np.random.default_rng(31)
+    bn = random_bn(rng, n=9, max_parents=4)
+    names = list(bn.variables)
+    cards = [bn.variables[n].cardinality for n in names]
+    observed = [rng.random(len(names)) < 0.35 for _ in range(6)]
+    pick = rng.integers(0, len(observed), size=16)
+    x = bn.sample(len(pick), rng=rng)
+    states = np.where(np.array([observed[p] for p in pick]), x, jtree.UNOBSERVED)
+    states[3] = jtree.UNOBSERVED   # a row observing nothing
+    ev = {n: jtree.hard_rows(states[:, i], cards[i]) for i, n in enumerate(names)}
+    soft = rng.random((len(pick), cards[2])) + 0.1
+    ev[names[2]] = np.where((pick % 2 == 0)[:, None] & (states[:, 2:3] < 0), soft, ev[names[2]])   # some soft rows
+    rows = [{n: ev[n][b] for n in names} for b in range(len(pick))]
+    probe = bn.copy()
+    fgkin.infer(probe, ev, method="exact")
+    eng = probe.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    largest = sorted(p["largest"] for p in eng.plans.values() if isinstance(p, dict))
+    monkeypatch.setattr(jtree, "_KERNEL_LARGEST", max(c for c in largest if c < largest[-1]))   # some each way
+    res = fgkin.infer(bn, ev, method="exact")
+    eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    plans = [p for p in eng.plans.values() if isinstance(p, dict)]
+    assert any("program" in p for p in plans) and any("numpy" in p for p in plans)
+    assert len(plans) < len(pick)   # some patterns answered several rows at once
+    for b, (lz, marg) in enumerate(brute_force(bn, rows)):
+        one = fgkin.infer(bn, rows[b], method="exact")
+        assert abs(res.log_z[b] - lz) < 1e-11 and abs(one.log_z - res.log_z[b]) < 1e-12
+        for n in names:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+            np.testing.assert_allclose(one.marginals[n], res.marginals[n][b], atol=1e-14)
+
+
 def test_batch_without_evidence_reuses_evidence_free_tables(engine_path):
     bn = random_bn(np.random.default_rng(12), n=8)
     k0 = bn.variables["v0"].cardinality
