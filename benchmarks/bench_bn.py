@@ -11,21 +11,29 @@ fgkin and pyAgrum answer it one after the other (who goes first alternates). Eve
 set before it observed, so fgkin pays for its pruned plan (relevance, absorption, triangulation) in each
 ``fgkin 1`` time, as pyAgrum does in its own. ``fgkin 1 seen`` answers a set with the same observed variables
 at other states (a pattern seen before: its plan is cached), paired with pyAgrum on the same set.
-Batched: ``fgkin B`` answers, in one call, ``--sets`` further evidence sets with new patterns (a batch of
-likelihood rows, unobserved variables rows of ones), repeated ``--batch-repeats`` times on fresh sets;
-its time per query is the total divided by the number of sets (median over the repeats). ``B / 1`` is the
-batch's total over the total of the same sets answered one call each, each run on its own fresh copy of the
-network (so both meet every pattern for the first time), median over the repeats.
+
+Batched vs single (fgkin only), on the same sets: ``--batch-repeats`` rounds, each of ``--sets`` further evidence
+sets with new patterns, answered once in one call (a batch of likelihood rows, unobserved variables rows of ones)
+and once one set per call, who goes first alternating; fgkin's per-pattern plans are dropped before each side
+(``JunctionEngine.forget``: the elimination order stays), so both meet every pattern for the first time. Then the
+same patterns at new states (plans cached), batched and single again.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
 
-Columns (milliseconds per query):
-  fgkin 1    ``fgkin.infer(bn, evidence, method="exact")`` + reading every marginal, one set per call, median
-  pyAgrum    LazyPropagation: eraseAllEvidence, setEvidence, makeInference, posterior of every variable, median
-  1 / pA     the ratio of the medians (paired sets)
-  seen       the same for a set whose observed variables were seen before (fgkin's plan cached), medians
-  fgkin B    batched, per query (total / sets); ``B / 1`` see above; ``B / pA`` its ratio to pyAgrum's mean
+Columns (milliseconds per query). Left part: single queries, fgkin and pyAgrum paired on the same sets,
+MEDIANS over the sets (a few sets with big cliques cost much more than the rest, so the mean is higher):
+  fgkin 1    ``fgkin.infer(bn, evidence, method="exact")`` + reading every marginal, one set per call, fresh pattern
+  pyAgrum    LazyPropagation: eraseAllEvidence, setEvidence, makeInference, posterior of every variable
+  1 / pA     the ratio of the medians
+  seen       the same for a set whose observed variables were seen before (fgkin's plan cached)
+Right part: batched vs single on the batch's own sets, MEANS per query (total time / number of sets):
+  1 (batch's sets)  the rounds' fresh sets answered one per call, total / sets
+  B          the same sets, one call per round, total / sets
+  B / 1      total of B over total of 1 (all rounds; in brackets the lowest and highest round)
+  B / 1 seen the same for the same patterns at new states (plans cached)
+  B / pA     B over pyAgrum's mean on the left part's sets
+Others:
   pgmpy VE   VariableElimination.query([v]) for every unobserved v (pgmpy 1.1's joint=False query of all of
              them builds their joint table), median over the sets it finished
              in a subprocess capped by ``--pgmpy-timeout`` seconds and ``--pgmpy-mem`` GiB of address space
@@ -252,30 +260,36 @@ def bench_network(path, args):
         row["pyAgrum"], row["pyAgrum mean"] = statistics.median(p1), statistics.fmean(p1)
         row["pyAgrum seen"] = statistics.median(ps)
         row["err"] = err
-    # batched vs single on the same fresh sets, each on its own copy of the network (so both meet every
-    # pattern for the first time; the copies' triangulation is paid before timing)
-    bt, ratios, errb = [], [], 0.0
-    for _ in range(args.batch_repeats):
+    # batched vs single on the same sets: --batch-repeats rounds of fresh sets (fgkin's per-pattern plans dropped
+    # before each side, so both meet every pattern for the first time), then the same patterns at new states (plans
+    # cached); who goes first alternates
+    eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    tot = {k: [] for k in ("B", "1", "B seen", "1 seen")}
+    errb = 0.0
+    for rnd in range(args.batch_repeats):
         fresh = evidence_sets(bn, args.sets, args.observe, rng)
-        warm = evidence_sets(bn, 1, args.observe, rng)[0]
-        nb, n1 = bn.copy(), bn.copy()
-        fgkin.infer(nb, warm, method="exact")
-        fgkin.infer(n1, warm, method="exact")
-        ev = batch_rows(bn, fresh)
-        for who in ("B", "1") if len(bt) % 2 == 0 else ("1", "B"):   # who goes first alternates
-            t = clock()
-            if who == "B":
-                rb = fgkin.infer(nb, ev, method="exact")
-                m = rb.marginals
-                got = {n: m[n] for n in names}
-                tb = clock() - t
-            else:
-                ones = [fgkin_query(n1, names, s) for s in fresh]
-                ts = clock() - t
-        bt.append(tb / len(fresh))
-        ratios.append(tb / ts)
-        errb = max(errb, max(float(np.abs(got[n][b] - ones[b][n]).max()) for b in range(len(fresh)) for n in names))
-    row["fgkin B"], row["B / 1"], row["err B"] = statistics.median(bt), statistics.median(ratios), errb
+        again = same_pattern(bn, fresh, rng)
+        for kind, sets_ in (("", fresh), (" seen", again)):
+            ev = batch_rows(bn, sets_)
+            for who in ("B", "1") if rnd % 2 == 0 else ("1", "B"):
+                if not kind:
+                    eng.forget()
+                t = clock()
+                if who == "B":
+                    m = fgkin.infer(bn, ev, method="exact").marginals
+                    got = {n: m[n] for n in names}
+                else:
+                    ones = [fgkin_query(bn, names, s) for s in sets_]
+                tot[who + kind].append(clock() - t)
+            errb = max(errb, max(float(np.abs(got[n][b] - ones[b][n]).max()) for b in range(len(sets_))
+                                 for n in names))
+    n_q = args.batch_repeats * args.sets
+    for k, v in tot.items():
+        row["batch " + k] = sum(v) / n_q
+    row["B / 1"] = sum(tot["B"]) / sum(tot["1"])
+    row["B / 1 rounds"] = [b / o for b, o in zip(tot["B"], tot["1"])]
+    row["B / 1 seen"] = sum(tot["B seen"]) / sum(tot["1 seen"])
+    row["err B"] = errb
     if not args.no_pgmpy:
         row["pgmpy VE"], row["pgmpy n"], row["err pgmpy"] = run_pgmpy(path, sets, singles, names, args)
     return row
@@ -301,7 +315,7 @@ def main(argv=None):
     ap.add_argument("--observe", type=float, default=0.1, help="fraction of the variables each set observes")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--nets", default="", help="comma-separated network names (default: all)")
-    ap.add_argument("--batch-repeats", type=int, default=3)
+    ap.add_argument("--batch-repeats", type=int, default=4, help="rounds of --sets fresh sets, batched vs single")
     ap.add_argument("--no-pyagrum", action="store_true")
     ap.add_argument("--skip-pyagrum", default="link", help="networks where pyAgrum runs out of memory")
     ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu")
@@ -315,10 +329,11 @@ def main(argv=None):
         want = set(args.nets.split(","))
         files = [f for f in files if f.name.split(".")[0] in want]
     print(f"{args.sets} evidence sets per network, each observing {args.observe:.0%} of the variables; "
-          "ms per query; setup in s")
-    print("| network | vars | fgkin 1 | pyAgrum | 1 / pA | fgkin 1 seen | pyAgrum seen | seen / pA | fgkin B | B / 1 "
-          "| B / pA | pgmpy VE | setup fgkin / pyAgrum (s) | err vs pyAgrum | err B vs 1 | err pgmpy |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          f"batched: {args.batch_repeats} rounds of {args.sets} sets; ms per query; setup in s")
+    print("| network | vars | fgkin 1 | pyAgrum | 1 / pA | fgkin 1 seen | pyAgrum seen | seen / pA "
+          "| 1 (batch's sets) | B | B / 1 (rounds) | B / 1 seen | B / pA | pgmpy VE | setup fgkin / pyAgrum (s) "
+          "| err vs pyAgrum | err B vs 1 | err pgmpy |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in files:
         r = bench_network(f, args)
         if "fgkin 1" not in r:
@@ -328,11 +343,13 @@ def main(argv=None):
         pg = r.get("pgmpy VE", "not run")
         pg = fmt_ms(pg) + (f" ({r['pgmpy n']} sets)" if isinstance(pg, float) and r["pgmpy n"] < args.sets else "")
         pa_setup = f"{r['pa setup']:.2f}" if "pa setup" in r else "-"
+        rounds = r["B / 1 rounds"]
+        spread = f" ({min(rounds):.2f}-{max(rounds):.2f})" if len(rounds) > 1 else ""
         print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(pa) if pa else 'out of memory'} | "
               f"{ratio(r['fgkin 1'], pa)} | {fmt_ms(r['fgkin seen'])} | {fmt_ms(r.get('pyAgrum seen'))} | "
-              f"{ratio(r['fgkin seen'], r.get('pyAgrum seen'))} | {fmt_ms(r['fgkin B'])} | "
-              f"{r['B / 1']:.2f} | {ratio(r['fgkin B'], r.get('pyAgrum mean'))} | {pg} | "
-              f"{r['setup']:.2f} / {pa_setup} | {r.get('err', float('nan')):.1e} | {r['err B']:.1e} | "
+              f"{ratio(r['fgkin seen'], r.get('pyAgrum seen'))} | {fmt_ms(r['batch 1'])} | {fmt_ms(r['batch B'])} | "
+              f"{r['B / 1']:.2f}{spread} | {r['B / 1 seen']:.2f} | {ratio(r['batch B'], r.get('pyAgrum mean'))} | "
+              f"{pg} | {r['setup']:.2f} / {pa_setup} | {r.get('err', float('nan')):.1e} | {r['err B']:.1e} | "
               f"{r.get('err pgmpy', float('nan')):.1e} |", flush=True)
     return 0
 

@@ -178,6 +178,17 @@ class JunctionEngine:
         self.static, self._static_cells = {}, 0
         self.static_limit = max(tree.total_cells, 2**16)   # cells of evidence-free tables kept across queries
 
+    def forget(self) -> None:
+        """Drop the per-pattern plans and the evidence-free tables kept across queries (their memory too).
+
+        The elimination order and the programs serving every pattern are kept;
+        the next query of each pattern builds its plan again (as on its first
+        use).
+        """
+        self.plans = {k: p for k, p in self.plans.items() if k[0] == "static"}
+        self.static.clear()
+        self._static_cells = 0
+
     # -- classification of the evidence ------------------------------------------------------------------------
     def classify(self, ev):
         """Classify the evidence of each set and variable.
