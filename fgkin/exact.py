@@ -407,7 +407,8 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     Returns
     -------
     log_z : ndarray (B,)
-    marginals : list of (B, K) arrays (None for variables not queried), in variable order.
+    beliefs : ndarray (B, n_states)
+        Each queried variable's marginal in its block of columns (``compiled.var_off``), zeros elsewhere.
 
     Raises
     ------
@@ -431,25 +432,15 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     need_logz = bool(compute_log_z) or query is None
     wanted = range(V) if query is None else query
     log_z = np.full(B, np.nan)
-    marg = [None] * V
-    beliefs = []   # [(B, n_states)] once allocated: every marginal is a view of it
-
-    def allocate():
-        if not beliefs:
-            beliefs.append(np.zeros((B, eng.n_states)))
-            for v in wanted:
-                marg[v] = beliefs[0][:, off[v]:off[v + 1]]
-        return beliefs[0]
+    beliefs = np.zeros((B, eng.n_states))
 
     def log_engine(rows):
-        allocate()
         out = tree.run([np.log(ev[rows, off[i]:off[i + 1]]) for i in range(V)], "sum")
         log_z[rows] = out["log_z"]
         for v in wanted:
-            marg[v][rows] = out["marginals"][v]
+            beliefs[rows, off[v]:off[v + 1]] = out["marginals"][v]
 
     if not eng.linear:
-        allocate()
         chunk = max(1, min(B, max_cells // max(1, tree.log_cells)))
         with np.errstate(divide="ignore"):
             for lo in range(0, B, chunk):
@@ -457,14 +448,14 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     elif tree.total_cells <= _STATIC_CELLS:   # small network: one program, the evidence as likelihood rows
         prog = eng.static_program(query, need_logz)
         ok = np.empty(B, np.bool_)
-        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), allocate(), log_z, ok)
+        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), beliefs, log_z, ok)
         if not need_logz:
             log_z[:] = np.nan
         if not ok.all():   # underflow or zero probability: the log-space engine decides
             with np.errstate(divide="ignore"):
                 log_engine(np.flatnonzero(~ok))
     else:
-        status, states, lw = classify_rows(ev, eng.var_off64)
+        status, states, lw = classify_rows(ev, eng.var_off)
         if B == 1:
             groups = [(status[0], np.zeros(1, np.int64))]
         else:
@@ -482,11 +473,10 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             else:
                 numpy_groups.append((pattern, rows, plan))
         if kernel:
-            out = allocate()
             ok = np.ones(B, np.bool_)
             work = np.empty(max(prog.w_size for prog, _ in kernel))
             for prog, rows in kernel:
-                prog.run(ev, states, lw, out, log_z, ok, rows, work)
+                prog.run(ev, states, lw, beliefs, log_z, ok, rows, work)
             if not need_logz:
                 log_z[:] = np.nan
             if not ok.all():   # underflow or zero probability: the log-space engine decides
@@ -502,21 +492,11 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
                 r = rows[lo:lo + chunk]
                 lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
                 log_z[r] = lz if need_logz else np.nan
-                if B == 1 and ok.all():   # one query: hand the engine's arrays over
-                    for v in wanted:
-                        if v in mg:
-                            marg[v] = mg[v]
-                        else:
-                            marg[v] = np.zeros((1, eng.cards[v]))
-                            marg[v][0, states[0, v]] = 1.0
-                    continue
-                allocate()
                 for v in wanted:
                     if v in mg:
-                        marg[v][r] = mg[v]
+                        beliefs[r, off[v]:off[v + 1]] = mg[v]
                     elif pattern[v] == 1:
-                        marg[v][r] = 0.0
-                        marg[v][r, states[r, v]] = 1.0
+                        beliefs[r, off[v] + states[r, v]] = 1.0
                 if not ok.all():   # underflow or zero probability: the log-space engine decides
                     with np.errstate(divide="ignore"):
                         log_engine(r[~ok])
@@ -524,4 +504,4 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     if bad.any():
         b = int(np.flatnonzero(bad)[0])
         raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
-    return log_z, marg
+    return log_z, beliefs

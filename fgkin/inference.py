@@ -687,11 +687,7 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
         err.__dict__.update(tree.__dict__)
         raise err
     if mode == "sum" and not factor_beliefs:   # evidence absorbed, pruned, linear space (fgkin.jtree)
-        lz, margs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=True, max_cells=max_cells)
-        beliefs = np.zeros((B, cg.n_states))
-        for i, m in enumerate(margs):
-            if m is not None:
-                beliefs[:, cg.var_off[i]:cg.var_off[i + 1]] = m
+        lz, beliefs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=True, max_cells=max_cells)
         marg = Marginals(beliefs if batched else beliefs[0], _columns(cg, query_idx))
         res = InferenceResult(marg, np.asarray(lz, dtype=float), None, np.ones(B, bool), np.zeros(B, np.int64),
                               np.zeros(B), "exact", True, mode, batched, None, graph.variables)

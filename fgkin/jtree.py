@@ -140,8 +140,7 @@ class JunctionEngine:
         self.tree = tree
         self.cards = [int(c) for c in compiled.var_card]
         self.var_off = compiled.var_off
-        self.var_off64 = np.asarray(compiled.var_off, dtype=np.int64)
-        self.n_states = int(self.var_off64[-1])
+        self.n_states = int(self.var_off[-1])
         self.n_vars = len(self.cards)
         self.pos = [0] * self.n_vars
         for i, v in enumerate(tree.order):
@@ -189,40 +188,6 @@ class JunctionEngine:
         self.static.clear()
         self._static_cells = 0
 
-    # -- classification of the evidence ------------------------------------------------------------------------
-    def classify(self, ev):
-        """Classify the evidence of each set and variable.
-
-        Parameters
-        ----------
-        ev : ndarray of shape (B, n_states)
-            Likelihood matrix.
-
-        Returns
-        -------
-        status : ndarray of int, shape (B, V)
-            0 unobserved (all ones), 1 hard (one non-zero entry), 2 soft.
-        states : ndarray of int, shape (B, V)
-            The observed state of hard evidence (0 elsewhere).
-        lw : ndarray of float, shape (B, V)
-            The log of that state's likelihood (0 elsewhere).
-        """
-        off = self.var_off[:-1]
-        K = np.diff(self.var_off)
-        ones = np.add.reduceat(ev == 1.0, off, axis=1) == K
-        nz = np.add.reduceat(ev != 0.0, off, axis=1)
-        status = np.where(ones, 0, np.where(nz == 1, 1, 2)).astype(np.int8)
-        # the state of a hard observation: index of the non-zero entry
-        col = np.arange(ev.shape[1])
-        hit = np.where(ev != 0.0, col, ev.shape[1])
-        first = np.minimum.reduceat(hit, off, axis=1)
-        states = first - off
-        states[status != 1] = 0
-        with np.errstate(divide="ignore"):
-            lw = np.log(np.take_along_axis(ev, np.minimum(first, ev.shape[1] - 1), axis=1))
-        lw[status != 1] = 0.0
-        return status, states, lw
-
     def static_program(self, query, need_logz):
         """The program of the evidence-free cliques with every variable's likelihood row as an operand.
 
@@ -257,7 +222,7 @@ class JunctionEngine:
         Parameters
         ----------
         status : ndarray of int, shape (V,)
-            One row of :meth:`classify`'s status.
+            One row of :func:`fgkin._jtree_kernel.classify_rows`' status.
         query : tuple of int or None
             Variables whose marginals are wanted (None: all).
         need_logz : bool
@@ -478,7 +443,7 @@ class JunctionEngine:
         ev : ndarray of shape (B, n_states)
             Likelihood matrix of the sets.
         states, lw : ndarray of shape (B, V)
-            From :meth:`classify`.
+            From :func:`fgkin._jtree_kernel.classify_rows`.
         need_logz : bool
             Whether log Z is wanted.
         keep_tables : bool

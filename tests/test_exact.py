@@ -309,6 +309,20 @@ def test_batch_without_evidence_reuses_evidence_free_tables(engine_path):
         np.testing.assert_allclose(res.log_z, ref.log_z, atol=1e-12)
 
 
+def _classify_twin(ev, var_off):
+    """Plain-numpy twin of ``fgkin._jtree_kernel.classify_rows``: per set and variable, status 0 unobserved (all
+    ones), 1 hard (one non-zero entry), 2 soft; the hard state and the log of its likelihood (0 elsewhere)."""
+    off = var_off[:-1]
+    ones = np.add.reduceat(ev == 1.0, off, axis=1) == np.diff(var_off)
+    nz = np.add.reduceat(ev != 0.0, off, axis=1)
+    status = np.where(ones, 0, np.where(nz == 1, 1, 2)).astype(np.int8)
+    first = np.minimum.reduceat(np.where(ev != 0.0, np.arange(ev.shape[1]), ev.shape[1]), off, axis=1)
+    states = np.where(status == 1, first - off, 0)
+    with np.errstate(divide="ignore"):
+        lw = np.log(np.take_along_axis(ev, np.minimum(first, ev.shape[1] - 1), axis=1))
+    return status, states, np.where(status == 1, lw, 0.0)
+
+
 def test_numba_evidence_classification_equals_numpy_twin():
     from fgkin._jtree_kernel import classify_rows
 
@@ -317,8 +331,10 @@ def test_numba_evidence_classification_equals_numpy_twin():
     rows = random_evidence(rng, bn, 30)
     ev, _ = fgkin.evidence.evidence_matrix(bn, bn.compile(), {n: np.array([r[n] for r in rows]) for n in bn.variables})
     ev[3, :2] = [0.0, 0.25]   # a hard observation whose likelihood is not 1
-    eng = jtree.JunctionEngine(fgkin.exact.elimination_tree(bn, bn.compile()), bn, bn.compile())
-    for a, b in zip(classify_rows(ev, eng.var_off64), eng.classify(ev)):
+    var_off = bn.compile().var_off
+    got, want = classify_rows(ev, var_off), _classify_twin(ev, var_off)
+    assert {1, 2} <= set(np.unique(want[0])) and want[2][3, 0] == np.log(0.25)
+    for a, b in zip(got, want):
         np.testing.assert_array_equal(a, b)
 
 
