@@ -12,11 +12,11 @@ set before it observed, so fgkin pays for its pruned plan (relevance, absorption
 ``fgkin 1`` time, as pyAgrum does in its own. ``fgkin 1 seen`` answers a set with the same observed variables
 at other states (a pattern seen before: its plan is cached), paired with pyAgrum on the same set.
 
-Batched vs single (fgkin only), on the same sets: ``--batch-repeats`` rounds, each of ``--sets`` further evidence
-sets with new patterns, answered once in one call (a batch of likelihood rows, unobserved variables rows of ones)
-and once one set per call, who goes first alternating; fgkin's per-pattern plans are dropped before each side
-(``JunctionEngine.forget``: the elimination order stays), so both meet every pattern for the first time. Then the
-same patterns at new states (plans cached), batched and single again.
+Batched vs single (fgkin only), on the same sets: ``--batch-repeats`` rounds, each of ``--batch-sets``
+further evidence sets with new patterns, answered once in one call (a batch of likelihood rows, unobserved
+variables rows of ones) and once one set per call, who goes first alternating; fgkin's per-pattern plans are
+dropped before each side (``JunctionEngine.forget``: the elimination order stays), so both meet every pattern
+for the first time. In the first round, the same patterns at new states too (plans cached), batched and single.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
@@ -31,7 +31,7 @@ Right part: batched vs single on the batch's own sets, MEANS per query (total ti
   1 (batch's sets)  the rounds' fresh sets answered one per call, total / sets
   B          the same sets, one call per round, total / sets
   B / 1      total of B over total of 1 (all rounds; in brackets the lowest and highest round)
-  B / 1 seen the same for the same patterns at new states (plans cached)
+  B / 1 seen the same for the first round's patterns at new states (plans cached)
   B / pA     B over pyAgrum's mean on the left part's sets
 Others:
   pgmpy VE   VariableElimination.query([v]) for every unobserved v (pgmpy 1.1's joint=False query of all of
@@ -267,9 +267,9 @@ def bench_network(path, args):
     tot = {k: [] for k in ("B", "1", "B seen", "1 seen")}
     errb = 0.0
     for rnd in range(args.batch_repeats):
-        fresh = evidence_sets(bn, args.sets, args.observe, rng)
-        again = same_pattern(bn, fresh, rng)
-        for kind, sets_ in (("", fresh), (" seen", again)):
+        fresh = evidence_sets(bn, args.batch_sets, args.observe, rng)
+        rounds = (("", fresh), (" seen", same_pattern(bn, fresh, rng))) if rnd == 0 else (("", fresh),)
+        for kind, sets_ in rounds:
             ev = batch_rows(bn, sets_)
             for who in ("B", "1") if rnd % 2 == 0 else ("1", "B"):
                 if not kind:
@@ -283,9 +283,8 @@ def bench_network(path, args):
                 tot[who + kind].append(clock() - t)
             errb = max(errb, max(float(np.abs(got[n][b] - ones[b][n]).max()) for b in range(len(sets_))
                                  for n in names))
-    n_q = args.batch_repeats * args.sets
     for k, v in tot.items():
-        row["batch " + k] = sum(v) / n_q
+        row["batch " + k] = sum(v) / (len(v) * args.batch_sets)
     row["B / 1"] = sum(tot["B"]) / sum(tot["1"])
     row["B / 1 rounds"] = [b / o for b, o in zip(tot["B"], tot["1"])]
     row["B / 1 seen"] = sum(tot["B seen"]) / sum(tot["1 seen"])
@@ -315,7 +314,8 @@ def main(argv=None):
     ap.add_argument("--observe", type=float, default=0.1, help="fraction of the variables each set observes")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--nets", default="", help="comma-separated network names (default: all)")
-    ap.add_argument("--batch-repeats", type=int, default=4, help="rounds of --sets fresh sets, batched vs single")
+    ap.add_argument("--batch-sets", type=int, default=10, help="evidence sets per batch")
+    ap.add_argument("--batch-repeats", type=int, default=6, help="rounds of --batch-sets fresh sets, batched vs single")
     ap.add_argument("--no-pyagrum", action="store_true")
     ap.add_argument("--skip-pyagrum", default="link", help="networks where pyAgrum runs out of memory")
     ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu")
@@ -329,7 +329,7 @@ def main(argv=None):
         want = set(args.nets.split(","))
         files = [f for f in files if f.name.split(".")[0] in want]
     print(f"{args.sets} evidence sets per network, each observing {args.observe:.0%} of the variables; "
-          f"batched: {args.batch_repeats} rounds of {args.sets} sets; ms per query; setup in s")
+          f"batched: {args.batch_repeats} rounds of {args.batch_sets} sets; ms per query; setup in s")
     print("| network | vars | fgkin 1 | pyAgrum | 1 / pA | fgkin 1 seen | pyAgrum seen | seen / pA "
           "| 1 (batch's sets) | B | B / 1 (rounds) | B / 1 seen | B / pA | pgmpy VE | setup fgkin / pyAgrum (s) "
           "| err vs pyAgrum | err B vs 1 | err pgmpy |")
