@@ -458,31 +458,25 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         status, states, lw = classify_rows(ev, eng.var_off)
         if B == 1:
             groups = [(status[0], np.zeros(1, np.int64))]
-        else:
+        else:   # rows grouped by pattern in O(B log B), the groups in the order of their first row
             uniq, inv = np.unique(status, axis=0, return_inverse=True)
-            by = np.argsort(inv.reshape(-1), kind="stable")   # rows grouped by pattern, in O(B log B)
-            groups = list(zip(uniq, np.split(by, np.flatnonzero(np.diff(inv.reshape(-1)[by])) + 1)))
-        kernel, numpy_groups = [], []   # (program, rows): one numba call per pattern, one workspace for all
+            by = np.argsort(inv.reshape(-1), kind="stable")
+            groups = sorted(zip(uniq, np.split(by, np.flatnonzero(np.diff(inv.reshape(-1)[by])) + 1)),
+                            key=lambda g: g[1][0])
+        # each group exactly as a single query of its pattern would run (same plan, same program, same order),
+        # with what calls would each pay shared: classification, one answer array, one numba workspace
+        work, ok = None, np.ones(B, np.bool_)
         for pattern, rows in groups:
             plan = eng.plan(pattern, query, need_logz)
-            if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:
+            if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:   # one numba call
                 prog = plan.get("program")
                 if prog is None:
                     prog = plan["program"] = build_program(eng, plan, pattern)
-                kernel.append((prog, rows))
-            else:
-                numpy_groups.append((pattern, rows, plan))
-        if kernel:
-            ok = np.ones(B, np.bool_)
-            work = np.empty(max(prog.w_size for prog, _ in kernel))
-            for prog, rows in kernel:
+                if work is None or work.size < prog.w_size:
+                    work = None
+                    work = np.empty(prog.w_size)
                 prog.run(ev, states, lw, beliefs, log_z, ok, rows, work)
-            if not need_logz:
-                log_z[:] = np.nan
-            if not ok.all():   # underflow or zero probability: the log-space engine decides
-                with np.errstate(divide="ignore"):
-                    log_engine(np.flatnonzero(~ok))
-        for pattern, rows, plan in numpy_groups:
+                continue
             chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
                                max_cells // max(1, plan["cells"])))
             # keep every clique table between the passes when they fit (with the evidence-free ones cached
@@ -490,16 +484,19 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             keep = chunk * plan["cells"] + eng._static_cells <= max_cells
             for lo in range(0, len(rows), chunk):
                 r = rows[lo:lo + chunk]
-                lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
-                log_z[r] = lz if need_logz else np.nan
+                lz, mg, ok[r] = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
+                log_z[r] = lz
                 for v in wanted:
                     if v in mg:
                         beliefs[r, off[v]:off[v + 1]] = mg[v]
                     elif pattern[v] == 1:
                         beliefs[r, off[v] + states[r, v]] = 1.0
-                if not ok.all():   # underflow or zero probability: the log-space engine decides
-                    with np.errstate(divide="ignore"):
-                        log_engine(r[~ok])
+        del work
+        if not need_logz:
+            log_z[:] = np.nan
+        if not ok.all():   # underflow or zero probability: the log-space engine decides
+            with np.errstate(divide="ignore"):
+                log_engine(np.flatnonzero(~ok))
     bad = np.isneginf(log_z) | (np.isnan(log_z) & need_logz)
     if bad.any():
         b = int(np.flatnonzero(bad)[0])
