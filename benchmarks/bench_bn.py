@@ -13,10 +13,11 @@ set before it observed, so fgkin pays for its pruned plan (relevance, absorption
 at other states (a pattern seen before: its plan is cached), paired with pyAgrum on the same set.
 
 Batched vs single (fgkin only), on the same sets: ``--batch-repeats`` rounds, each of ``--batch-sets``
-further evidence sets with new patterns, answered once in one call (a batch of likelihood rows, unobserved
-variables rows of ones) and once one set per call, who goes first alternating; fgkin's per-pattern plans are
-dropped before each side (``JunctionEngine.forget``: the elimination order stays), so both meet every pattern
-for the first time. In the first round, the same patterns at new states too (plans cached), batched and single.
+further evidence sets with new patterns, answered in one call (a batch of likelihood rows, unobserved variables
+rows of ones) and one set per call, each twice in the order B 1 1 B or 1 B B 1 (alternating by round, so that a
+drift of the machine's load within a round hits both alike); fgkin's per-pattern plans are dropped before each
+pass (``JunctionEngine.forget``: the elimination order stays), so every pass meets every pattern for the first
+time. In the first round, the same patterns at new states too (plans cached), batched and single.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
@@ -260,9 +261,10 @@ def bench_network(path, args):
         row["pyAgrum"], row["pyAgrum mean"] = statistics.median(p1), statistics.fmean(p1)
         row["pyAgrum seen"] = statistics.median(ps)
         row["err"] = err
-    # batched vs single on the same sets: --batch-repeats rounds of fresh sets (fgkin's per-pattern plans dropped
-    # before each side, so both meet every pattern for the first time), then the same patterns at new states (plans
-    # cached); who goes first alternates
+    # batched vs single on the same sets: --batch-repeats rounds of fresh sets, each side twice in the order
+    # B 1 1 B (or 1 B B 1: a drift of the machine's load within the round hits both alike), fgkin's per-pattern
+    # plans dropped before each pass so every pass meets every pattern for the first time; in the first round,
+    # then the same patterns at new states (plans cached)
     eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
     tot = {k: [] for k in ("B", "1", "B seen", "1 seen")}
     errb = 0.0
@@ -271,7 +273,8 @@ def bench_network(path, args):
         rounds = (("", fresh), (" seen", same_pattern(bn, fresh, rng))) if rnd == 0 else (("", fresh),)
         for kind, sets_ in rounds:
             ev = batch_rows(bn, sets_)
-            for who in ("B", "1") if rnd % 2 == 0 else ("1", "B"):
+            spent = {"B": 0.0, "1": 0.0}
+            for who in ("B", "1", "1", "B") if rnd % 2 == 0 else ("1", "B", "B", "1"):
                 if not kind:
                     eng.forget()
                 t = clock()
@@ -280,7 +283,9 @@ def bench_network(path, args):
                     got = {n: m[n] for n in names}
                 else:
                     ones = [fgkin_query(bn, names, s) for s in sets_]
-                tot[who + kind].append(clock() - t)
+                spent[who] += clock() - t
+            for who, v in spent.items():
+                tot[who + kind].append(v / 2)
             errb = max(errb, max(float(np.abs(got[n][b] - ones[b][n]).max()) for b in range(len(sets_))
                                  for n in names))
     for k, v in tot.items():
@@ -315,7 +320,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--nets", default="", help="comma-separated network names (default: all)")
     ap.add_argument("--batch-sets", type=int, default=10, help="evidence sets per batch")
-    ap.add_argument("--batch-repeats", type=int, default=6, help="rounds of --batch-sets fresh sets, batched vs single")
+    ap.add_argument("--batch-repeats", type=int, default=3, help="rounds of --batch-sets fresh sets, batched vs single")
     ap.add_argument("--no-pyagrum", action="store_true")
     ap.add_argument("--skip-pyagrum", default="link", help="networks where pyAgrum runs out of memory")
     ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu")
