@@ -13,11 +13,13 @@ set before it observed, so fgkin pays for its pruned plan (relevance, absorption
 at other states (a pattern seen before: its plan is cached), paired with pyAgrum on the same set.
 
 Batched vs single (fgkin only), on the same sets: ``--batch-repeats`` rounds, each of ``--batch-sets``
-further evidence sets with new patterns, answered in one call (a batch of likelihood rows, unobserved variables
-rows of ones) and one set per call, each twice in the order B 1 1 B or 1 B B 1 (alternating by round, so that a
-drift of the machine's load within a round hits both alike); fgkin's per-pattern plans are dropped before each
-pass (``JunctionEngine.forget``: the elimination order stays), so every pass meets every pattern for the first
-time. In the first round, the same patterns at new states too (plans cached), batched and single.
+further evidence sets with new patterns, answered in one call and one set per call, each twice in the order
+B 1 1 B or 1 B B 1 (alternating by round, so that a drift of the machine's load within a round hits both alike).
+A batch gives (``--batch-vars observed``) the variables some set of the batch observes, as ``fgkin.States`` with
+-1 where a set leaves one unobserved, or (``all``) every variable as likelihood rows, rows of ones where
+unobserved. fgkin's per-pattern plans are dropped before each pass (``JunctionEngine.forget``: the elimination
+order stays), so every pass meets every pattern for the first time. In the first round, the same patterns at
+new states too (plans cached), batched and single.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
@@ -127,9 +129,16 @@ def same_pattern(bn, sets, rng):
     return [{n: int(x[b, col[n]]) for n in s} for b, s in enumerate(sets)]
 
 
-def batch_rows(bn, sets):
+def batch_rows(bn, sets, layout="observed"):
+    """One batch of the sets: ``observed``, the variables some set observes, as hard states with the unobserved
+    marker (``fgkin.States``, -1 where a set leaves the variable unobserved); ``all``, every variable as
+    likelihood rows (rows of ones where unobserved)."""
     ev = {}
     for n, v in bn.variables.items():
+        if layout == "observed":
+            if any(n in s for s in sets):
+                ev[n] = fgkin.States(np.array([s.get(n, fgkin.evidence.UNOBSERVED) for s in sets]))
+            continue
         rows = np.ones((len(sets), v.cardinality))
         for b, s in enumerate(sets):
             if n in s:
@@ -272,7 +281,7 @@ def bench_network(path, args):
         fresh = evidence_sets(bn, args.batch_sets, args.observe, rng)
         rounds = (("", fresh), (" seen", same_pattern(bn, fresh, rng))) if rnd == 0 else (("", fresh),)
         for kind, sets_ in rounds:
-            ev = batch_rows(bn, sets_)
+            ev = batch_rows(bn, sets_, args.batch_vars)
             spent = {"B": 0.0, "1": 0.0}
             for who in ("B", "1", "1", "B") if rnd % 2 == 0 else ("1", "B", "B", "1"):
                 if not kind:
@@ -320,6 +329,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--nets", default="", help="comma-separated network names (default: all)")
     ap.add_argument("--batch-sets", type=int, default=10, help="evidence sets per batch")
+    ap.add_argument("--batch-vars", choices=["observed", "all"], default="observed",
+                    help="a batch gives the variables some set observes (hard states, -1 unobserved), or every "
+                         "variable (likelihood rows, ones where unobserved)")
     ap.add_argument("--batch-repeats", type=int, default=3, help="rounds of --batch-sets fresh sets, batched vs single")
     ap.add_argument("--no-pyagrum", action="store_true")
     ap.add_argument("--skip-pyagrum", default="link", help="networks where pyAgrum runs out of memory")
