@@ -470,8 +470,11 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             plan = eng.plan(pattern, query, need_logz)
             if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:   # one numba call
                 prog = plan.get("program")
-                if prog is None:
-                    prog = plan["program"] = build_program(eng, plan, pattern)
+                if prog is None:   # the cached plan keeps only its program: its Python structures (nodes, lists
+                    prog = build_program(eng, plan, pattern)   # and sets) would be walked by every full GC
+                    largest, cells = plan["largest"], plan["cells"]
+                    plan.clear()
+                    plan.update(largest=largest, cells=cells, program=prog)
                 if work is None or work.size < prog.w_size:
                     work = None
                     work = np.empty(prog.w_size)
