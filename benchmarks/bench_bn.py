@@ -18,8 +18,9 @@ B 1 1 B or 1 B B 1 (alternating by round, so that a drift of the machine's load 
 A batch gives (``--batch-vars observed``) the variables some set of the batch observes, as ``fgkin.States`` with
 -1 where a set leaves one unobserved, or (``all``) every variable as likelihood rows, rows of ones where
 unobserved. fgkin's per-pattern plans are dropped before each pass (``JunctionEngine.forget``: the elimination
-order stays), so every pass meets every pattern for the first time. In the first round, the same patterns at
-new states too (plans cached), batched and single.
+order stays), so every pass meets every pattern for the first time, and starts after a garbage collection (so
+that no pass inherits the garbage of another). In the first round, the same patterns at new states too (plans
+cached), batched and single.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
@@ -53,6 +54,7 @@ pyAgrum's BIF reader parses numbers in single precision, so both peers get the t
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib.util
 import json
 import os
@@ -286,6 +288,7 @@ def bench_network(path, args):
             for who in ("B", "1", "1", "B") if rnd % 2 == 0 else ("1", "B", "B", "1"):
                 if not kind:
                     eng.forget()
+                gc.collect()   # each pass starts with no garbage pending (a full collection here costs 0.1-0.3 s)
                 t = clock()
                 if who == "B":
                     m = fgkin.infer(bn, ev, method="exact").marginals
