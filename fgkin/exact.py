@@ -407,7 +407,8 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     Returns
     -------
     log_z : ndarray (B,)
-    marginals : list of (B, K) arrays (None for variables not queried), in variable order.
+    beliefs : ndarray (B, n_states)
+        Each queried variable's marginal in its block of columns (``compiled.var_off``), zeros elsewhere.
 
     Raises
     ------
@@ -431,25 +432,15 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     need_logz = bool(compute_log_z) or query is None
     wanted = range(V) if query is None else query
     log_z = np.full(B, np.nan)
-    marg = [None] * V
-    beliefs = []   # [(B, n_states)] once allocated: every marginal is a view of it
-
-    def allocate(out=None):
-        if not beliefs:
-            beliefs.append(np.zeros((B, eng.n_states)) if out is None else out)
-            for v in wanted:
-                marg[v] = beliefs[0][:, off[v]:off[v + 1]]
-        return beliefs[0]
+    beliefs = np.zeros((B, eng.n_states))
 
     def log_engine(rows):
-        allocate()
         out = tree.run([np.log(ev[rows, off[i]:off[i + 1]]) for i in range(V)], "sum")
         log_z[rows] = out["log_z"]
         for v in wanted:
-            marg[v][rows] = out["marginals"][v]
+            beliefs[rows, off[v]:off[v + 1]] = out["marginals"][v]
 
     if not eng.linear:
-        allocate()
         chunk = max(1, min(B, max_cells // max(1, tree.log_cells)))
         with np.errstate(divide="ignore"):
             for lo in range(0, B, chunk):
@@ -457,37 +448,37 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     elif tree.total_cells <= _STATIC_CELLS:   # small network: one program, the evidence as likelihood rows
         prog = eng.static_program(query, need_logz)
         ok = np.empty(B, np.bool_)
-        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), allocate(np.zeros((B, eng.n_states))), log_z, ok)
+        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), beliefs, log_z, ok)
         if not need_logz:
             log_z[:] = np.nan
         if not ok.all():   # underflow or zero probability: the log-space engine decides
             with np.errstate(divide="ignore"):
                 log_engine(np.flatnonzero(~ok))
     else:
-        status, states, lw = classify_rows(ev, eng.var_off64)
+        status, states, lw = classify_rows(ev, eng.var_off)
         if B == 1:
             groups = [(status[0], np.zeros(1, np.int64))]
-        else:
+        else:   # rows grouped by pattern in O(B log B), the groups in the order of their first row
             uniq, inv = np.unique(status, axis=0, return_inverse=True)
-            inv = inv.reshape(-1)
-            groups = [(uniq[g], np.flatnonzero(inv == g)) for g in range(len(uniq))]
+            by = np.argsort(inv.reshape(-1), kind="stable")
+            groups = sorted(zip(uniq, np.split(by, np.flatnonzero(np.diff(inv.reshape(-1)[by])) + 1)),
+                            key=lambda g: g[1][0])
+        # each group exactly as a single query of its pattern would run (same plan, same program, same order),
+        # with what calls would each pay shared: classification, one answer array, one numba workspace
+        work, ok = None, np.ones(B, np.bool_)
         for pattern, rows in groups:
             plan = eng.plan(pattern, query, need_logz)
-            if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:   # one numba call, all rows
+            if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:   # one numba call
                 prog = plan.get("program")
-                if prog is None:
-                    prog = plan["program"] = build_program(eng, plan, pattern)
-                lz, ok = np.empty(len(rows)), np.empty(len(rows), np.bool_)
-                if len(rows) == B:   # the only group: the program writes the answers in place
-                    prog.run(ev, states, lw, allocate(np.zeros((B, eng.n_states))), lz, ok)
-                else:
-                    sub = np.zeros((len(rows), eng.n_states))
-                    prog.run(ev[rows], states[rows], lw[rows], sub, lz, ok)
-                    allocate()[rows] = sub
-                log_z[rows] = lz if need_logz else np.nan
-                if not ok.all():   # underflow or zero probability: the log-space engine decides
-                    with np.errstate(divide="ignore"):
-                        log_engine(rows[~ok])
+                if prog is None:   # the cached plan keeps only its program: its Python structures (nodes, lists
+                    prog = build_program(eng, plan, pattern)   # and sets) would be walked by every full GC
+                    largest, cells = plan["largest"], plan["cells"]
+                    plan.clear()
+                    plan.update(largest=largest, cells=cells, program=prog)
+                if work is None or work.size < prog.w_size:
+                    work = None
+                    work = np.empty(prog.w_size)
+                prog.run(ev, states, lw, beliefs, log_z, ok, rows, work)
                 continue
             chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
                                max_cells // max(1, plan["cells"])))
@@ -496,28 +487,21 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             keep = chunk * plan["cells"] + eng._static_cells <= max_cells
             for lo in range(0, len(rows), chunk):
                 r = rows[lo:lo + chunk]
-                lz, mg, ok = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
-                log_z[r] = lz if need_logz else np.nan
-                if B == 1 and ok.all():   # one query: hand the engine's arrays over
-                    for v in wanted:
-                        if v in mg:
-                            marg[v] = mg[v]
-                        else:
-                            marg[v] = np.zeros((1, eng.cards[v]))
-                            marg[v][0, states[0, v]] = 1.0
-                    continue
-                allocate()
+                lz, mg, ok[r] = eng.run(plan, ev[r], states[r], lw[r], need_logz, keep_tables=keep)
+                log_z[r] = lz
                 for v in wanted:
                     if v in mg:
-                        marg[v][r] = mg[v]
+                        beliefs[r, off[v]:off[v + 1]] = mg[v]
                     elif pattern[v] == 1:
-                        marg[v][r] = 0.0
-                        marg[v][r, states[r, v]] = 1.0
-                if not ok.all():   # underflow or zero probability: the log-space engine decides
-                    with np.errstate(divide="ignore"):
-                        log_engine(r[~ok])
+                        beliefs[r, off[v] + states[r, v]] = 1.0
+        del work
+        if not need_logz:
+            log_z[:] = np.nan
+        if not ok.all():   # underflow or zero probability: the log-space engine decides
+            with np.errstate(divide="ignore"):
+                log_engine(np.flatnonzero(~ok))
     bad = np.isneginf(log_z) | (np.isnan(log_z) & need_logz)
     if bad.any():
         b = int(np.flatnonzero(bad)[0])
         raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
-    return log_z, marg
+    return log_z, beliefs

@@ -261,6 +261,43 @@ def test_unobserved_marker_in_a_batch_of_hard_states(engine_path):
         jtree.hard_rows([0, -2], 2)
 
 
+def test_batch_of_repeated_and_distinct_patterns_through_both_engines_equals_single_queries(monkeypatch):
+    """One batch whose evidence patterns (unobserved markers, hard and soft evidence) repeat in some rows and not
+    in others, with plans split between the numba programs (which share one workspace and write their rows of
+    the answer in place) and the numpy engine by their largest clique: every row equals brute force and its own
+    single query."""
+    monkeypatch.setattr(jtree, "_STATIC_CELLS", 0)
+    rng = np.random.default_rng(31)
+    bn = random_bn(rng, n=9, max_parents=4)
+    names = list(bn.variables)
+    cards = [bn.variables[n].cardinality for n in names]
+    observed = [rng.random(len(names)) < 0.35 for _ in range(6)]
+    pick = rng.integers(0, len(observed), size=16)
+    x = bn.sample(len(pick), rng=rng)
+    states = np.where(np.array([observed[p] for p in pick]), x, jtree.UNOBSERVED)
+    states[3] = jtree.UNOBSERVED   # a row observing nothing
+    ev = {n: jtree.hard_rows(states[:, i], cards[i]) for i, n in enumerate(names)}
+    soft = rng.random((len(pick), cards[2])) + 0.1
+    ev[names[2]] = np.where((pick % 2 == 0)[:, None] & (states[:, 2:3] < 0), soft, ev[names[2]])   # some soft rows
+    rows = [{n: ev[n][b] for n in names} for b in range(len(pick))]
+    probe = bn.copy()
+    fgkin.infer(probe, ev, method="exact")
+    eng = probe.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    largest = sorted(p["largest"] for p in eng.plans.values() if isinstance(p, dict))
+    monkeypatch.setattr(jtree, "_KERNEL_LARGEST", max(c for c in largest if c < largest[-1]))   # some each way
+    res = fgkin.infer(bn, ev, method="exact")
+    eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    plans = [p for p in eng.plans.values() if isinstance(p, dict)]
+    assert any("program" in p for p in plans) and any("numpy" in p for p in plans)
+    assert len(plans) < len(pick)   # some patterns answered several rows at once
+    for b, (lz, marg) in enumerate(brute_force(bn, rows)):
+        one = fgkin.infer(bn, rows[b], method="exact")
+        assert abs(res.log_z[b] - lz) < 1e-11 and abs(one.log_z - res.log_z[b]) < 1e-12
+        for n in names:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+            np.testing.assert_allclose(one.marginals[n], res.marginals[n][b], atol=1e-14)
+
+
 def test_batch_without_evidence_reuses_evidence_free_tables(engine_path):
     bn = random_bn(np.random.default_rng(12), n=8)
     k0 = bn.variables["v0"].cardinality
@@ -272,6 +309,20 @@ def test_batch_without_evidence_reuses_evidence_free_tables(engine_path):
         np.testing.assert_allclose(res.log_z, ref.log_z, atol=1e-12)
 
 
+def _classify_twin(ev, var_off):
+    """Plain-numpy twin of ``fgkin._jtree_kernel.classify_rows``: per set and variable, status 0 unobserved (all
+    ones), 1 hard (one non-zero entry), 2 soft; the hard state and the log of its likelihood (0 elsewhere)."""
+    off = var_off[:-1]
+    ones = np.add.reduceat(ev == 1.0, off, axis=1) == np.diff(var_off)
+    nz = np.add.reduceat(ev != 0.0, off, axis=1)
+    status = np.where(ones, 0, np.where(nz == 1, 1, 2)).astype(np.int8)
+    first = np.minimum.reduceat(np.where(ev != 0.0, np.arange(ev.shape[1]), ev.shape[1]), off, axis=1)
+    states = np.where(status == 1, first - off, 0)
+    with np.errstate(divide="ignore"):
+        lw = np.log(np.take_along_axis(ev, np.minimum(first, ev.shape[1] - 1), axis=1))
+    return status, states, np.where(status == 1, lw, 0.0)
+
+
 def test_numba_evidence_classification_equals_numpy_twin():
     from fgkin._jtree_kernel import classify_rows
 
@@ -280,8 +331,10 @@ def test_numba_evidence_classification_equals_numpy_twin():
     rows = random_evidence(rng, bn, 30)
     ev, _ = fgkin.evidence.evidence_matrix(bn, bn.compile(), {n: np.array([r[n] for r in rows]) for n in bn.variables})
     ev[3, :2] = [0.0, 0.25]   # a hard observation whose likelihood is not 1
-    eng = jtree.JunctionEngine(fgkin.exact.elimination_tree(bn, bn.compile()), bn, bn.compile())
-    for a, b in zip(classify_rows(ev, eng.var_off64), eng.classify(ev)):
+    var_off = bn.compile().var_off
+    got, want = classify_rows(ev, var_off), _classify_twin(ev, var_off)
+    assert {1, 2} <= set(np.unique(want[0])) and want[2][3, 0] == np.log(0.25)
+    for a, b in zip(got, want):
         np.testing.assert_array_equal(a, b)
 
 
