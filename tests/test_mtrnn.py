@@ -147,6 +147,44 @@ def test_float32_bptt_matches_the_float64_gradient(mode):
     assert np.linalg.norm(g32 - g64) / np.linalg.norm(g64) > 1e-12  # it did run in float32
 
 
+@pytest.mark.parametrize("dtype, lo, tol", [(np.float64, -700.0, 1e-13), (np.float32, -87.0, 5e-7)])
+def test_exp_block_matches_numpy_exp_in_chunks(dtype, lo, tol):
+    from fgkin_robots.mtrnn.kernels import exp_block
+
+    rng = np.random.default_rng(11)
+    # a length that is not a multiple of the 256-entry chunks, dense near 0 and spread to the bottom of the range
+    x = np.concatenate([-rng.random(700) * 3, rng.uniform(lo, 0, 303), [0.0, lo]]).astype(dtype)
+    z = x.copy()
+    exp_block(z, np.empty(256, np.int64))
+    ref = np.exp(x.astype(np.float64))
+    assert z.dtype == dtype
+    assert np.max(np.abs(z - ref) / ref) < tol
+    near = np.abs(x) < 3  # the softmax arguments that matter: float64 to a few ulp
+    assert np.max(np.abs(z[near] - ref[near]) / ref[near]) < (1e-15 if dtype == np.float64 else 3e-7)
+
+
+@pytest.mark.parametrize("dtype, gap", [(np.float64, 750.0), (np.float32, 90.0)])
+def test_output_softmax_survives_groups_far_below_the_row_maximum(dtype, gap):
+    from fgkin_robots.mtrnn.kernels import _outputs
+
+    rng = np.random.default_rng(12)
+    D, K, rows = 4, 5, 3
+    logits = rng.normal(0, 2, (rows, D * K))
+    logits[:, K:2 * K] -= gap  # the second group lies far below the others: alone it would underflow
+    logits[1, 3 * K:] += gap   # and in row 1 the last group far above
+    X = np.exp(np.vstack([_log_softmax_groups(r, K) for r in rng.normal(0, 1, (rows, D * K))]))
+    tgt = np.arange(rows)
+    LOGY = logits.astype(dtype)
+    Y = np.zeros_like(LOGY)
+    value = _outputs(0, rows, LOGY, Y, np.zeros(D * K, dtype), X.astype(dtype), np.log(X).astype(dtype), tgt,
+                     D, K, np.empty(256, np.int64))
+    ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
+    tol = 1e-12 if dtype == np.float64 else 1e-4
+    np.testing.assert_allclose(LOGY, ref, rtol=tol, atol=tol * gap)
+    np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)
+    assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
+
+
 def test_open_loop_horizon_one_is_teacher_forcing():
     # with horizon 1 the open-loop table is the teacher-forced chain only: rows in, next rows out
     parent, in_row, fb, tgt, seq = open_loop_nodes([4, 3], 1)

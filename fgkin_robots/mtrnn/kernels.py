@@ -43,7 +43,8 @@ activations, ``CF`` (n, nf) the fast activations, ``DX`` (n, nf) the input drive
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from fgkin._numba import JIT
 
@@ -56,29 +57,89 @@ _LOG2E = 1.4426950408889634
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 split in two (fdlibm): k * _LN2_HI is exact for |k| < 2**11
 _LN2_LO = 1.90821492927058770002e-10
 _EXP_MIN = -708.0  # exp(-708) = 3.3e-308, the smallest power we build from exponent bits
+# float32: ln 2 = _LN2_HI32 + _LN2_LO32 with _LN2_HI32 = 355 / 512 (k * _LN2_HI32 exact for |k| < 2**15)
+_LOG2E32 = np.float32(_LOG2E)
+_LN2_HI32 = np.float32(0.693359375)
+_LN2_LO32 = np.float32(-2.12194440e-4)
+_EXP_MIN32 = np.float32(-87.0)  # exp(-87) = 1.6e-38, above float32's smallest normal number
+_CHUNK = 256  # exp_block works in chunks that stay in the L1 cache with their powers of two
 
 
-@njit(**JIT)
-def exp_block(z, bits):
-    """``z[:] = exp(z[:])`` for a 1-d contiguous ``z`` with every entry <= 0 (``bits``: int64 scratch,
-    at least as long).
+def _as(like, v):
+    """``v`` as the float type of the array (or scalar) ``like`` (compiled by the overload below)."""
+    return v
 
-    Range reduction ``x = k ln 2 + r`` (``|r| <= ln 2 / 2``), a degree-13 Taylor polynomial for ``exp(r)``
-    (truncation error below 5e-18 relative) and ``2**k`` assembled in the exponent bits: relative error
-    a few 1e-16, like the C library's ``exp``, but written without branches or calls, so that the
-    loop runs in SIMD registers. Arguments below -708 give 3.3e-308 instead of a smaller number (all
-    callers normalise by a sum that includes exp(0) = 1, or compute tanh from it).
 
-    Parameters
-    ----------
-    z : ndarray of float64 or float32, shape (n,)
-        Contiguous arguments, all <= 0; overwritten in place with their exponentials.
-    bits : ndarray of int64, shape (m,), m >= n
-        Scratch for the powers of two (its first ``n`` entries are overwritten).
-    """
-    n = z.shape[0]
-    for i in range(n):
-        x = z[i]
+@overload(_as, inline="always")
+def _as_ol(like, v):
+    dt = like.dtype if isinstance(like, types.Array) else like
+    if dt == types.float32:
+        return lambda like, v: np.float32(v)
+    return lambda like, v: np.float64(v)
+
+
+def _span(like):
+    """How far below a maximum exponentials stay safely normal in ``like``'s float type (700 or 80)."""
+    return 700.0
+
+
+@overload(_span, inline="always")
+def _span_ol(like):
+    if like.dtype == types.float32:
+        return lambda like: np.float32(80.0)
+    return lambda like: 700.0
+
+
+def _tiny(like):
+    """exp(-_span(like)): a sum of exponentials below it underflowed (1e-304 or 1.8e-35)."""
+    return 1e-304
+
+
+@overload(_tiny, inline="always")
+def _tiny_ol(like):
+    if like.dtype == types.float32:
+        return lambda like: np.float32(1.8e-35)
+    return lambda like: 1e-304
+
+
+def _powers(z, bits):
+    """The scratch ``bits`` as integers of ``z``'s float width (int64 for float64, int32 for float32)."""
+    return bits
+
+
+@overload(_powers, inline="always")
+def _powers_ol(z, bits):
+    if z.dtype == types.float32:
+        return lambda z, bits: bits.view(np.int32)
+    return lambda z, bits: bits
+
+
+def _exp_reduced(x):
+    """``(p, e)``: ``exp(x) = p * 2**k`` with ``e`` the bits of the float ``2**k`` (x <= 0)."""
+    return x, 0
+
+
+@overload(_exp_reduced, inline="always")
+def _exp_reduced_ol(x):
+    if x == types.float32:
+        def impl32(x):
+            # degree-7 Taylor polynomial on |r| <= ln 2 / 2: truncation error below 6e-9 relative
+            x = x if x > _EXP_MIN32 else _EXP_MIN32
+            k = np.floor(x * _LOG2E32 + np.float32(0.5))
+            r = (x - k * _LN2_HI32) - k * _LN2_LO32
+            p = np.float32(1.0 / 5040.0)
+            p = p * r + np.float32(1.0 / 720.0)
+            p = p * r + np.float32(1.0 / 120.0)
+            p = p * r + np.float32(1.0 / 24.0)
+            p = p * r + np.float32(1.0 / 6.0)
+            p = p * r + np.float32(0.5)
+            p = p * r + np.float32(1.0)
+            p = p * r + np.float32(1.0)
+            return p, (np.int32(k) + np.int32(127)) << np.int32(23)
+        return impl32
+
+    def impl64(x):
+        # degree-13 Taylor polynomial on |r| <= ln 2 / 2: truncation error below 5e-18 relative
         x = x if x > _EXP_MIN else _EXP_MIN
         k = np.floor(x * _LOG2E + 0.5)
         r = (x - k * _LN2_HI) - k * _LN2_LO
@@ -96,130 +157,191 @@ def exp_block(z, bits):
         p = p * r + 0.5
         p = p * r + 1.0
         p = p * r + 1.0
-        z[i] = p
-        bits[i] = (np.int64(k) + 1023) << 52
-    scale = bits[:n].view(np.float64)
-    for i in range(n):
-        z[i] *= scale[i]
+        return p, (np.int64(k) + 1023) << 52
+    return impl64
+
+
+def _scale_view(e):
+    """The integer scratch ``e`` read as floats of its width."""
+    return e
+
+
+@overload(_scale_view, inline="always")
+def _scale_view_ol(e):
+    if e.dtype == types.int32:
+        return lambda e: e.view(np.float32)
+    return lambda e: e.view(np.float64)
+
+
+@njit(**JIT)
+def exp_block(z, bits):
+    """``z[:] = exp(z[:])`` for a 1-d contiguous ``z`` with every entry <= 0 (``bits``: int64 scratch,
+    at least ``min(len(z), 256)`` long).
+
+    Range reduction ``x = k ln 2 + r`` (``|r| <= ln 2 / 2``), a Taylor polynomial for ``exp(r)``
+    (float64: degree 13, truncation error below 5e-18 relative; float32: degree 7, below 6e-9) and
+    ``2**k`` assembled in the exponent bits: relative error a few units in the last place, like the C
+    library's ``exp``, but written without branches or calls, so that the loop runs in SIMD registers,
+    in float32 lanes for float32 data. Chunks of 256 entries keep the powers of two in the L1 cache.
+    Arguments below -708 (float32: -87) give exp(-708) = 3.3e-308 (exp(-87) = 1.6e-38) instead of a
+    smaller number (all callers normalise by a sum that includes exp(0) = 1, or compute tanh from it).
+
+    Parameters
+    ----------
+    z : ndarray of float64 or float32, shape (n,)
+        Contiguous arguments, all <= 0; overwritten in place with their exponentials.
+    bits : ndarray of int64, shape (m,), m >= min(n, 256)
+        Scratch for the powers of two.
+    """
+    n = z.shape[0]
+    pw = _powers(z, bits)
+    scale = _scale_view(pw)
+    for o in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - o)
+        zc = z[o:o + m]
+        for i in range(m):
+            p, e = _exp_reduced(zc[i])
+            zc[i] = p
+            pw[i] = e
+        for i in range(m):
+            zc[i] *= scale[i]
 
 
 @njit(**JIT)
 def _activate(U, C, bits):
     """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``."""
     n = U.shape[0]
-    for i in range(n):
-        C[i] = -2.0 * A_IN * abs(U[i])
-    exp_block(C, bits)
-    for i in range(n):
-        e = C[i]
-        th = A_OUT * (1.0 - e) / (1.0 + e)
-        C[i] = th if U[i] >= 0.0 else -th
+    m2a = _as(U, -2.0 * A_IN)
+    aout = _as(U, A_OUT)
+    one = _as(U, 1.0)
+    zero = _as(U, 0.0)
+    for o in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - o)
+        uc = U[o:o + m]
+        cc = C[o:o + m]
+        for i in range(m):
+            cc[i] = m2a * abs(uc[i])
+        exp_block(cc, bits)
+        for i in range(m):
+            e = cc[i]
+            th = aout * (one - e) / (one + e)
+            cc[i] = th if uc[i] >= zero else -th
 
 
 @njit(**JIT)
-def _log_softmax_rows(LOGY, Y, D, K, bits):
-    """Each K-group of the logits block LOGY (rows, D * K) becomes its log-softmax; Y its softmax.
+def _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits):
+    """Rows r0:r1 of the logits LOGY (plus the biases ``bout``) become their log-softmax per K-group,
+    Y their softmax; returns the rows' KL loss against their targets (Eq. 8), row by row in the cache.
 
-    The exponentials are taken of the logits minus their row's maximum when the row spans less than
-    700 (then no group underflows), else minus each group's maximum.
+    The exponentials are taken of the logits minus their row's maximum; a group whose maximum lies
+    more than 700 (float32: 80) below it (its exponentials would underflow: their sum is below
+    exp(-700), resp. exp(-80)) is redone minus its own maximum.
     """
-    rows, n_in = LOGY.shape
-    for r in range(rows):
-        lo = LOGY[r, 0]
-        hi = LOGY[r, 0]
+    n_in = D * K
+    tiny = _tiny(LOGY)
+    loss = 0.0
+    n4 = n_in - n_in % 4
+    for r in range(r0, r1):
+        z = LOGY[r]
+        y = Y[r]
         for i in range(n_in):
-            lo = min(lo, LOGY[r, i])
-            hi = max(hi, LOGY[r, i])
-        if hi - lo < 700.0:
-            for i in range(n_in):
-                LOGY[r, i] -= hi
-                Y[r, i] = LOGY[r, i]
-        else:
-            for d in range(D):
-                d0 = d * K
-                m = LOGY[r, d0]
-                for j in range(1, K):
-                    m = max(m, LOGY[r, d0 + j])
-                for j in range(K):
-                    LOGY[r, d0 + j] -= m
-                    Y[r, d0 + j] = LOGY[r, d0 + j]
-    exp_block(Y.reshape(-1), bits)
-    for r in range(rows):
+            z[i] += bout[i]
+        h0, h1, h2, h3 = z[0], z[0], z[0], z[0]
+        for i in range(0, n4, 4):
+            h0 = max(h0, z[i])
+            h1 = max(h1, z[i + 1])
+            h2 = max(h2, z[i + 2])
+            h3 = max(h3, z[i + 3])
+        for i in range(n4, n_in):
+            h0 = max(h0, z[i])
+        hi = max(max(h0, h1), max(h2, h3))
+        for i in range(n_in):
+            z[i] -= hi
+            y[i] = z[i]
+        exp_block(y, bits)
         for d in range(D):
             d0 = d * K
-            s = 0.0
-            for j in range(K):
-                s += Y[r, d0 + j]
+            s = y[d0]
+            for j in range(1, K):
+                s += y[d0 + j]
+            if s < tiny:
+                m = z[d0]
+                for j in range(1, K):
+                    m = max(m, z[d0 + j])
+                for j in range(K):
+                    z[d0 + j] -= m
+                    y[d0 + j] = z[d0 + j]
+                exp_block(y[d0:d0 + K], bits)
+                s = y[d0]
+                for j in range(1, K):
+                    s += y[d0 + j]
             ls = np.log(s)
-            inv = 1.0 / s
+            inv = _as(s, 1.0) / s
             for j in range(K):
-                LOGY[r, d0 + j] -= ls
-                Y[r, d0 + j] *= inv
+                z[d0 + j] -= ls
+                y[d0 + j] *= inv
+        t = tgt[r]
+        if t >= 0:
+            xt = X[t]
+            lxt = logX[t]
+            acc = _as(LOGY, 0.0)
+            for i in range(n_in):
+                acc += xt[i] * (lxt[i] - z[i])
+            loss += acc
+    return loss
 
 
 @njit(**JIT)
 def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
     closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
-    transform, then softmax transform). With any fed-back row in the wave, every row is first written
-    in log space (log codes of the data, softmax arguments of the re-encoded values) and the block
-    exponentiated at once."""
+    transform, then softmax transform); a fed-back row is written in log space (log codes of the data,
+    softmax arguments of the re-encoded values) and exponentiated at once."""
     n_in = D * K
-    any_fb = False
-    for n in range(r0, r1):
-        if fb[n]:
-            any_fb = True
-            break
+    isig = _as(XIN, 1.0 / sigma)
+    rf = refs.astype(XIN.dtype)
     for n in range(r0, r1):
         r = in_row[n]
+        x = XIN[n]
         if parent[n] < 0:
             for j in range(n_in):
-                XIN[n, j] = 0.0 if not any_fb else -1e300
-        elif not any_fb:
-            for j in range(n_in):
-                XIN[n, j] = X[r, j]
-        elif not fb[n]:
-            for j in range(n_in):
-                XIN[n, j] = logX[r, j]
-        else:
-            p = parent[n]
-            for d in range(D):
-                d0 = d * K
-                if closed[d]:
-                    v = 0.0
-                    for j in range(K):
-                        v += Y[p, d0 + j] * refs[j]
-                    # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
-                    # if that bound could underflow
-                    for j in range(K):
-                        XIN[n, d0 + j] = -(refs[j] - v) * (refs[j] - v) / sigma
-                    if 4.0 / sigma > 700.0:
-                        m = XIN[n, d0]
-                        for j in range(1, K):
-                            m = max(m, XIN[n, d0 + j])
-                        for j in range(K):
-                            XIN[n, d0 + j] -= m
-                else:
-                    for j in range(K):
-                        XIN[n, d0 + j] = logX[r, d0 + j]
-    if not any_fb:
-        return
-    exp_block(XIN[r0:r1].reshape(-1), bits)
-    for n in range(r0, r1):
-        if parent[n] < 0:
-            for j in range(n_in):
-                XIN[n, j] = 0.0
-        if not fb[n]:
+                x[j] = 0.0
             continue
+        if not fb[n]:
+            for j in range(n_in):
+                x[j] = X[r, j]
+            continue
+        p = parent[n]
+        yp = Y[p]
+        for d in range(D):
+            d0 = d * K
+            if closed[d]:
+                v = yp[d0] * rf[0]
+                for j in range(1, K):
+                    v += yp[d0 + j] * rf[j]
+                # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
+                # if that bound could underflow
+                for j in range(K):
+                    x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
+                if 4.0 * isig > _span(XIN):
+                    m = x[d0]
+                    for j in range(1, K):
+                        m = max(m, x[d0 + j])
+                    for j in range(K):
+                        x[d0 + j] -= m
+            else:
+                for j in range(K):
+                    x[d0 + j] = logX[r, d0 + j]
+        exp_block(x, bits)
         for d in range(D):
             if closed[d]:
                 d0 = d * K
-                s = 0.0
+                s = x[d0]
+                for j in range(1, K):
+                    s += x[d0 + j]
+                inv = _as(s, 1.0) / s
                 for j in range(K):
-                    s += XIN[n, d0 + j]
-                inv = 1.0 / s
-                for j in range(K):
-                    XIN[n, d0 + j] *= inv
+                    x[d0 + j] *= inv
 
 
 @njit(**JIT)
@@ -276,17 +398,14 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         The KL loss of Eq. 8 summed over the scored nodes (``tgt >= 0``).
     """
     N = W.shape[0]
-    n_in = D * K
     n_waves = waves.shape[0] - 1
-    max_w, max_g = 1, 1
-    for w in range(n_waves):
-        max_w = max(max_w, groups[waves[w + 1]] - groups[waves[w]])
+    max_g = 1
     for g in range(groups.shape[0] - 1):
         max_g = max(max_g, groups[g + 1] - groups[g])
     drive = np.empty((max_g, N), W.dtype)
-    bits = np.empty(max_w * max(N, n_in), np.int64)
-    decay = 1.0 - 1.0 / tau
-    itau = 1.0 / tau
+    bits = np.empty(_CHUNK, np.int64)
+    decay = (1.0 - 1.0 / tau).astype(W.dtype)
+    itau = (1.0 / tau).astype(W.dtype)
     WT, WinT, WoutT = W.T, Win.T, Wout.T
     loss = 0.0
     for w in range(n_waves):
@@ -327,31 +446,25 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             for i in range(nf):
                 CF[n, i] = C[n, i]
         np.dot(CF[r0:r1], WoutT, LOGY[r0:r1])
-        for n in range(r0, r1):
-            for i in range(n_in):
-                LOGY[n, i] += bout[i]
-        _log_softmax_rows(LOGY[r0:r1], Y[r0:r1], D, K, bits)
-        for n in range(r0, r1):
-            t = tgt[n]
-            if t >= 0:
-                for i in range(n_in):
-                    loss += X[t, i] * (logX[t, i] - LOGY[n, i])
+        loss += _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits)
     return loss
 
 
 @njit(**JIT)
 def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
     for n in range(a, e):
-        for i in range(dU.shape[1]):
-            dU[n, i] = 0.0
-            dC[n, i] = 0.0
+        du, dc, dz, y = dU[n], dC[n], dZ[n], Y[n]
+        for i in range(du.shape[0]):
+            du[i] = 0.0
+            dc[i] = 0.0
         t = tgt[n]
         if t >= 0:
-            for i in range(dZ.shape[1]):
-                dZ[n, i] = Y[n, i] - X[t, i]
+            x = X[t]
+            for i in range(dz.shape[0]):
+                dz[i] = y[i] - x[i]
         else:
-            for i in range(dZ.shape[1]):
-                dZ[n, i] = 0.0
+            for i in range(dz.shape[0]):
+                dz[i] = 0.0
 
 
 @njit(**JIT)
@@ -393,11 +506,15 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     dcf = np.empty((max_w, nf), W.dtype)
     dcp = np.empty((max_g, N), W.dtype)
     dx = np.empty((max_w, n_in), W.dtype)
-    decay = 1.0 - 1.0 / tau
-    itau = 1.0 / tau
-    fp_a = A_IN * A_OUT
-    fp_b = A_IN / A_OUT
+    decay = (1.0 - 1.0 / tau).astype(W.dtype)
+    itau = (1.0 / tau).astype(W.dtype)
+    rf = refs.astype(W.dtype)
+    fp_a = _as(W, A_IN * A_OUT)
+    fp_b = _as(W, A_IN / A_OUT)
+    two_isig = _as(W, 2.0 / sigma)
     gu0[:, :] = 0.0
+    gb[:] = 0.0
+    gbout[:] = 0.0
     for w in range(n_waves - 1, -1, -1):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
@@ -408,40 +525,49 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             _start_rows(dU, dC, dZ, Y, X, tgt, r0, r1)
         if w > 0:
             _start_rows(dU, dC, dZ, Y, X, tgt, groups[waves[w - 1]], r0)
+        # the output logits of this wave are complete (its children, in later waves, have added theirs)
         np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
         for n in range(r0, r1):
+            dz = dZ[n]
+            for i in range(n_in):
+                gbout[i] += dz[i]
+            dc = dC[n]
+            df = dcf[n - r0]
             for i in range(nf):
-                dC[n, i] += dcf[n - r0, i]
+                dc[i] += df[i]
         for g in range(g1 - 1, g0 - 1, -1):
             a, e = groups[g], groups[g + 1]
-            # f'(u) = 0.667 * 1.7159 (1 - tanh^2) = 0.667 (1.7159 - c^2 / 1.7159)
-            for n in range(a, e):
-                for i in range(N):
-                    c = C[n, i]
-                    dU[n, i] += dC[n, i] * (fp_a - fp_b * c * c)
             if parent[a] < 0:
                 # the roots: initial-state gradient (the fast initial states are fixed at 0)
                 for n in range(a, e):
+                    du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
                     for i in range(N):
-                        A[n, i] = 0.0
+                        du[i] += dc[i] * (fp_a - fp_b * c[i] * c[i])
+                        an[i] = 0.0
                     for i in range(nf):
-                        AF[n, i] = 0.0
+                        af[i] = 0.0
                     for i in range(nf, N):
-                        gu0[seq[n], i - nf] += dU[n, i]
+                        gu0[seq[n], i - nf] += du[i]
                 continue
-            B = e - a
+            # f'(u) = 0.667 * 1.7159 (1 - tanh^2) = 0.667 (1.7159 - c^2 / 1.7159); A = dU / tau
             for n in range(a, e):
+                du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
                 for i in range(N):
-                    A[n, i] = dU[n, i] * itau[i]
+                    v = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
+                    du[i] = v
+                    an[i] = v * itau[i]
+                    gb[i] += v * itau[i]
                 for i in range(nf):
-                    AF[n, i] = A[n, i]
+                    af[i] = an[i]
+            B = e - a
             np.dot(A[a:e], W, dcp[:B])
             for q in range(B):
                 n = a + q
                 p = parent[n]
+                dcq, du_n, dc_p, du_p = dcp[q], dU[n], dC[p], dU[p]
                 for i in range(N):
-                    dC[p, i] += dcp[q, i]
-                    dU[p, i] += decay[i] * dU[n, i]
+                    dc_p[i] += dcq[i]
+                    du_p[i] += decay[i] * du_n[i]
         has_fb = False
         for n in range(r0, r1):
             if fb[n]:
@@ -455,34 +581,27 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 continue
             q = n - r0
             p = parent[n]
+            yp, xn, dxq, dzp = Y[p], XIN[n], dx[q], dZ[p]
             for d in range(D):
                 if not closed[d]:
                     continue
                 d0 = d * K
-                v = 0.0
-                for j in range(K):
-                    v += Y[p, d0 + j] * refs[j]
+                v = yp[d0] * rf[0]
+                for j in range(1, K):
+                    v += yp[d0 + j] * rf[j]
                 # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
                 # with g_j = 2 (k_j - v) / sigma
-                gbar = 0.0
-                for j in range(K):
-                    gbar += XIN[n, d0 + j] * 2.0 * (refs[j] - v) / sigma
-                dv = 0.0
-                for j in range(K):
-                    dv += dx[q, d0 + j] * XIN[n, d0 + j] * (2.0 * (refs[j] - v) / sigma - gbar)
+                gbar = xn[d0] * (rf[0] - v)
+                for j in range(1, K):
+                    gbar += xn[d0 + j] * (rf[j] - v)
+                dv = dxq[d0] * xn[d0] * (rf[0] - v - gbar)
+                for j in range(1, K):
+                    dv += dxq[d0 + j] * xn[d0 + j] * (rf[j] - v - gbar)
+                dv *= two_isig
                 # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
                 for j in range(K):
-                    dZ[p, d0 + j] += dv * Y[p, d0 + j] * (refs[j] - v)
-    # weight and bias gradients: sums over nodes of outer products (roots have A = 0)
+                    dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
+    # weight gradients: sums over nodes of outer products (roots have A = 0)
     np.dot(A.T, CP, gW)
     np.dot(AF.T, XIN, gWin)
     np.dot(dZ.T, CF, gWout)
-    for i in range(N):
-        gb[i] = 0.0
-    for i in range(n_in):
-        gbout[i] = 0.0
-    for n in range(A.shape[0]):
-        for i in range(N):
-            gb[i] += A[n, i]
-        for i in range(n_in):
-            gbout[i] += dZ[n, i]
