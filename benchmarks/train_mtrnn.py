@@ -19,16 +19,18 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from fgkin_robots.dimitri import ARM_JOINTS, dimitri_gesture_labels, dimitri_gestures  # noqa: E402
 from fgkin_robots.mtrnn import MTRNN  # noqa: E402
+from fgkin_robots.mtrnn.learner import BENCHMARK_PARAMS  # noqa: E402
 from fgkin_robots.sequences import trajectory_nrmse  # noqa: E402
 
 PAPER = dict(n_fast=40, n_slow=20, tau_fast=5.0, tau_slow=100.0, horizon=5, env_dims=("pan", "tilt"))
 
 
-def train(demos, warmup_epochs=0, warmup_lr=1e-3, epochs=12000, lr=2e-3, seed=0, init=None, progress=False):
+def train(demos, warmup_epochs=0, warmup_lr=1e-3, epochs=12000, lr=2e-3, seed=0, init=None, progress=False,
+          **params):
     """The paper's network trained on ``demos``: a warm-up at ``warmup_lr``, then ``epochs`` at ``lr``
     (the optimiser state carries over)."""
     t0 = time.perf_counter()
-    model = MTRNN(**PAPER, optimizer="adam", random_state=seed, progress=progress, warm_start=True)
+    model = MTRNN(**{**PAPER, **params}, optimizer="adam", random_state=seed, progress=progress, warm_start=True)
     if warmup_epochs:
         model.set_params(learning_rate=warmup_lr, n_epochs=warmup_epochs).fit(demos, init=init)
         init = None
@@ -87,11 +89,13 @@ def main(argv=None):
     ap.add_argument("--init-seed", type=int, default=0)
     ap.add_argument("--save", default=None, help="write the trained weights (.npz)")
     ap.add_argument("--resume", default=None, help="continue from saved weights (.npz); --epochs 0 only evaluates")
+    ap.add_argument("--weight-decay", type=float, default=BENCHMARK_PARAMS.get("weight_decay", 0.0))
+    ap.add_argument("--dtype", default=BENCHMARK_PARAMS.get("dtype", "float64"), choices=["float64", "float32"])
     ap.add_argument("--figure", default=None, help="write a Fig. 12-style plot (.png) of the centre sequences")
     args = ap.parse_args(argv)
     demos = dimitri_gestures(seed=args.seed)
     model = train(demos, args.warmup_epochs if args.resume is None else 0, args.warmup_lr, args.epochs, args.lr,
-                  args.init_seed, init=args.resume, progress=True)
+                  args.init_seed, init=args.resume, progress=True, weight_decay=args.weight_decay, dtype=args.dtype)
     print(f"trained {model.epochs_} epochs in {model.train_seconds_:.0f} s; final loss {model.loss_curve_[-1]:.1f} "
           f"nats (first {model.loss_curve_[0]:.1f})")
     if args.save:

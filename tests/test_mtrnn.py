@@ -443,3 +443,41 @@ def test_slow_units_change_five_times_slower_than_fast_units(paper_network):
     """Fig. 12's functional hierarchy, as the ratio of the mean absolute rates of change."""
     _, m = paper_network
     assert min(m.rate_ratio(s) for s in range(9)) >= 5
+
+
+def test_benchmark_learner_runs_on_figure_eight_without_its_neck_angles():
+    from fgkin_robots.mtrnn.learner import mtrnn_benchmark
+    from fgkin_robots.sequences import load_dataset
+
+    demos = load_dataset("figure-eight")[0].demos  # the benchmark's case: SFE, SAA, EB
+    # the default refuses env_dims the data lack; the benchmark's settings leave them out
+    with pytest.raises(DataError, match=r"\['pan', 'tilt'\] are not dimensions"):
+        MTRNN(env_dims=("pan", "tilt"), n_fast=6, n_slow=3, horizon=2, n_epochs=1).fit(demos)
+    m = mtrnn_benchmark(n_fast=6, n_slow=3, horizon=2, n_epochs=3).fit(demos)
+    assert m.closed_.all() and m.lengths_ == tuple(demos.lengths)
+    out = m.generate(50)
+    assert np.isfinite(out[list(demos.dims)].to_numpy()).all() and len(out) == 50
+    with pytest.raises(DataError, match="missing_env_dims"):
+        MTRNN(missing_env_dims="skip").fit(demos)
+
+
+def test_weight_decay_shrinks_the_weights_only():
+    demos = _toy()
+    base = MTRNN(**dict(SMALL, n_epochs=20)).fit(demos)
+    wd = MTRNN(**dict(SMALL, n_epochs=20, weight_decay=5.0)).fit(demos)
+    pb, pw = base.layout_.unpack(base.theta_), wd.layout_.unpack(wd.theta_)
+    for k in ("W", "Win", "Wout"):
+        assert np.abs(pw[k]).sum() < np.abs(pb[k]).sum(), k
+    # with momentum it is the gradient of weight_decay / 2 |w|^2: one step from the same start differs from
+    # the step without it by -learning_rate * weight_decay * w on the weights, and by nothing elsewhere
+    p = dict(SMALL, optimizer="momentum", learning_rate=1e-3, n_epochs=1, clip_norm=None)
+    m0 = MTRNN(**p).fit(demos)
+    m1 = MTRNN(**dict(p, weight_decay=2.0)).fit(demos)
+    lay = m0.layout_
+    init = init_params(lay, np.random.default_rng(p.get("random_state", 0)))
+    mask = np.zeros(lay.size, bool)
+    for k in ("W", "Win", "Wout"):
+        mask[lay.slices()[k]] = True
+    np.testing.assert_allclose(m1.theta_ - m0.theta_, np.where(mask, -1e-3 * 2.0 * init, 0.0), atol=1e-15)
+    with pytest.raises(DataError, match="weight_decay"):
+        MTRNN(weight_decay=-1.0).fit(demos)

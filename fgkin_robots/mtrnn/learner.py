@@ -61,6 +61,10 @@ class MTRNN(SequenceLearner):
         semi-closed loop): in training branches and in generation they come from
         the data, not from the network's own prediction. Default: none (the
         network feeds back every dimension).
+    missing_env_dims : {"raise", "ignore"}
+        What ``fit`` does with ``env_dims`` the demonstrations lack: raise a DataError (default) or
+        leave them out (the benchmark's setting, so that the one learner runs on data sets with and
+        without the neck angles).
     optimizer : {"adam", "momentum"}
         ``"momentum"`` is the paper's gradient descent with momentum (Eqs. 9-10);
         ``"adam"`` converges in far fewer epochs (the paper needed 85,000).
@@ -73,6 +77,10 @@ class MTRNN(SequenceLearner):
         Momentum mu of Eq. 9 (paper 0.9); Adam's beta1.
     clip_norm : float or None
         The gradient (of the summed loss) is rescaled to at most this L2 norm.
+    weight_decay : float
+        Shrinks the connection weights (``W``, ``Win``, ``Wout``; not the biases nor the initial states)
+        every epoch: with Adam decoupled from the gradient (AdamW: ``w -= learning_rate * weight_decay * w``),
+        with momentum as the gradient of ``weight_decay / 2 * |w|^2``. 0 (default): none, as in the paper.
     n_epochs : int
         Epochs (one full-batch update over all sequences each).
     random_state : int
@@ -113,7 +121,8 @@ class MTRNN(SequenceLearner):
                  horizon: int | str = 5, env_dims: Sequence[str] | None = None, optimizer: str = "adam",
                  learning_rate: float | None = None, initial_state_lr: float | None = None, momentum: float = 0.9,
                  clip_norm: float | None = 100.0, n_epochs: int = 2000, random_state: int = 0,
-                 warm_start: bool = False, progress: bool = False, dtype: str = "float64"):
+                 warm_start: bool = False, progress: bool = False, dtype: str = "float64",
+                 weight_decay: float = 0.0, missing_env_dims: str = "raise"):
         self.n_fast = n_fast
         self.n_slow = n_slow
         self.tau_fast = tau_fast
@@ -133,6 +142,8 @@ class MTRNN(SequenceLearner):
         self.warm_start = warm_start
         self.progress = progress
         self.dtype = dtype
+        self.weight_decay = weight_decay
+        self.missing_env_dims = missing_env_dims
 
     # ------------------------------------------------------------- validation
     def _check_params(self):
@@ -157,6 +168,10 @@ class MTRNN(SequenceLearner):
             raise DataError(f"dtype must be 'float64' or 'float32', got {self.dtype!r}")
         if self.clip_norm is not None and not self.clip_norm > 0:
             raise DataError(f"clip_norm must be positive or None, got {self.clip_norm!r}")
+        if self.missing_env_dims not in ("raise", "ignore"):
+            raise DataError(f"missing_env_dims must be 'raise' or 'ignore', got {self.missing_env_dims!r}")
+        if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise DataError(f"weight_decay must be a number >= 0, got {self.weight_decay!r}")
 
     def _lr(self):
         lr = self.learning_rate if self.learning_rate is not None else (1e-3 if self.optimizer == "adam" else 3e-5)
@@ -169,7 +184,7 @@ class MTRNN(SequenceLearner):
     def _closed_mask(self, dims):
         env = [] if self.env_dims is None else list(self.env_dims)
         unknown = [d for d in env if d not in dims]
-        if unknown:
+        if unknown and self.missing_env_dims != "ignore":
             raise DataError(f"env_dims {unknown} are not dimensions of the demonstrations ({list(dims)})")
         return np.array([d not in env for d in dims], np.uint8)
 
@@ -246,7 +261,12 @@ class MTRNN(SequenceLearner):
                  open_loop_nodes(lengths, int(self.horizon)))
         batch = make_batch(layout, logX, nodes, closed, dtype=self.dtype)
         rates = np.where(layout.initial_state_mask(), lr0, lr)
-        theta, opt, step, curve = self._train(layout, tau, batch, theta, opt, step, curve, rates)
+        decay = np.zeros(layout.size)
+        if self.weight_decay:
+            sl = layout.slices()
+            for k in ("W", "Win", "Wout"):
+                decay[sl[k]] = float(self.weight_decay)
+        theta, opt, step, curve = self._train(layout, tau, batch, theta, opt, step, curve, rates, decay)
         self.layout_ = layout
         self.theta_ = theta
         self.tau_ = tau
@@ -259,7 +279,7 @@ class MTRNN(SequenceLearner):
         self.env_demo_ = [np.array(a[:, ~closed.astype(bool)]) for a in demos.trajectories]
         self._opt = opt
 
-    def _train(self, layout, tau, batch, theta, opt, step, curve, rates):
+    def _train(self, layout, tau, batch, theta, opt, step, curve, rates, decay):
         from tqdm.auto import tqdm
 
         grad = np.zeros_like(theta)
@@ -282,6 +302,8 @@ class MTRNN(SequenceLearner):
             step += 1
             with np.errstate(over="ignore", invalid="ignore"):  # a non-finite step is caught at the next epoch
                 if self.optimizer == "momentum":  # Eqs. 9-10
+                    if self.weight_decay:
+                        grad += decay * theta
                     m *= mu
                     m -= rates * grad
                     theta += m
@@ -290,6 +312,8 @@ class MTRNN(SequenceLearner):
                     m += (1 - mu) * grad
                     v *= beta2
                     v += (1 - beta2) * grad * grad
+                    if self.weight_decay:
+                        theta -= rates * decay * theta
                     theta -= rates * (m / (1 - mu ** step)) / (np.sqrt(v / (1 - beta2 ** step)) + eps)
             curve.append(value)
             if self.progress:
@@ -530,7 +554,8 @@ def _load_state(init) -> dict:
 
 #: the settings of the ``mtrnn`` row of ``fgkin-bench --suite sequences`` (on the Dimitri gestures):
 #: the paper's network with the neck angles environment-given, trained with Adam
-BENCHMARK_PARAMS = {"env_dims": ("pan", "tilt"), "optimizer": "adam", "learning_rate": 2e-3, "n_epochs": 12000}
+BENCHMARK_PARAMS = {"env_dims": ("pan", "tilt"), "missing_env_dims": "ignore", "optimizer": "adam",
+                    "learning_rate": 2e-3, "n_epochs": 12000}
 
 
 def mtrnn_benchmark(**params) -> MTRNN:

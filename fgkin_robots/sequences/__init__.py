@@ -47,9 +47,13 @@ register_learner("fg-smooth", lambda **kw: FGTrajectory(**{**FG_SMOOTH, **kw}),
                  test_params={**FG_SMOOTH, "n_states": 15, "n_knots": 20, "n_phase": 10})
 register_learner("fg-velocity", lambda **kw: FGVelocityTrajectory(**kw), datasets=("rectangle",),
                  test_params={"n_states": 12, "n_velocity": 5})
+# DRAMA learns one movement from demonstrations of it and has no way to store several and select one
+# (its context is a perturbation): the nine different "dimitri" sequences, one demonstration each, each
+# to be regenerated from its context, are not a task it can do. The MTRNN stores every demonstration
+# under its own initial state; on "figure-eight" it replays the first repetition (no neck angles there).
 register_learner("drama", lambda **kw: __import__("fgkin_robots.drama.learner", fromlist=["DRAMA"]).DRAMA(**kw),
                  test_params={"dt": 2e-3}, datasets=("figure-eight",))
-register_learner("mtrnn", lambda **kw: _mtrnn(**kw), datasets=("dimitri",),
+register_learner("mtrnn", lambda **kw: _mtrnn(**kw), datasets=("dimitri", "figure-eight"),
                  test_params={"env_dims": None, "n_fast": 8, "n_slow": 4, "horizon": 2, "n_epochs": 30})
 
 
