@@ -28,9 +28,12 @@ PAPER = dict(n_fast=40, n_slow=20, tau_fast=5.0, tau_slow=100.0, horizon=5, env_
 def train(demos, warmup_epochs=0, warmup_lr=1e-3, epochs=12000, lr=2e-3, seed=0, init=None, progress=False,
           **params):
     """The paper's network trained on ``demos``: a warm-up at ``warmup_lr``, then ``epochs`` at ``lr``
-    (the optimiser state carries over)."""
+    (the optimiser state carries over); weight decay and float type as the benchmark's unless ``params``
+    say otherwise."""
     t0 = time.perf_counter()
-    model = MTRNN(**{**PAPER, **params}, optimizer="adam", random_state=seed, progress=progress, warm_start=True)
+    bench = {k: BENCHMARK_PARAMS[k] for k in ("weight_decay", "dtype") if k in BENCHMARK_PARAMS}
+    model = MTRNN(**{**PAPER, **bench, **params}, optimizer="adam", random_state=seed, progress=progress,
+                  warm_start=True)
     if warmup_epochs:
         model.set_params(learning_rate=warmup_lr, n_epochs=warmup_epochs).fit(demos, init=init)
         init = None

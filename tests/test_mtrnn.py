@@ -412,8 +412,8 @@ def test_left_arm_is_the_mirror_image_and_ik_hits_targets():
 @pytest.fixture(scope="module")
 def paper_network():
     """The paper's network (40/20 units, tau 5/100, l = 5) trained on the 9 sequences with the
-    schedule of benchmarks/train_mtrnn.py (the benchmark's: 12,000 Adam epochs at 2e-3). About 8-20
-    minutes on 2 cores."""
+    schedule of benchmarks/train_mtrnn.py (the benchmark's: 12,000 Adam epochs at 2e-3, weight decay
+    0.5, float32). About 8-20 minutes on 2 cores."""
     import sys
     from pathlib import Path
 
@@ -436,13 +436,12 @@ def test_paper_network_reproduces_the_nine_gestures(paper_network):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="measured 3.2-4.8 on the 12,000-epoch network and 3.1-4.5 after 20,000 epochs "
-                          "(about half the fast units saturated); the issue's bar of 5 is not reached",
-                   strict=False)
 def test_slow_units_change_five_times_slower_than_fast_units(paper_network):
-    """Fig. 12's functional hierarchy, as the ratio of the mean absolute rates of change."""
+    """Fig. 12's functional hierarchy, as the ratio of the mean absolute rates of change of the
+    activations (fast over slow, every unit of each kind) in the semi-closed generation of each sequence."""
     _, m = paper_network
-    assert min(m.rate_ratio(s) for s in range(9)) >= 5
+    ratios = [m.rate_ratio(s) for s in range(9)]
+    assert min(ratios) >= 5, ratios
 
 
 def test_benchmark_learner_runs_on_figure_eight_without_its_neck_angles():

@@ -552,10 +552,12 @@ def _load_state(init) -> dict:
     return state
 
 
-#: the settings of the ``mtrnn`` row of ``fgkin-bench --suite sequences`` (on the Dimitri gestures):
-#: the paper's network with the neck angles environment-given, trained with Adam
+#: the settings of the ``mtrnn`` row of ``fgkin-bench --suite sequences`` (on the Dimitri gestures and the
+#: figure eight): the paper's network with the neck angles environment-given (where the data have them),
+#: trained with Adam in float32, with weight decay 0.5 (of 0.3, 0.5, 0.7 and 1.0 the one that meets both the
+#: NRMSE bar and the fast/slow rate-ratio bar on the nine gestures: benchmarks/train_mtrnn.py --weight-decay)
 BENCHMARK_PARAMS = {"env_dims": ("pan", "tilt"), "missing_env_dims": "ignore", "optimizer": "adam",
-                    "learning_rate": 2e-3, "n_epochs": 12000}
+                    "learning_rate": 2e-3, "n_epochs": 12000, "weight_decay": 0.5, "dtype": "float32"}
 
 
 def mtrnn_benchmark(**params) -> MTRNN:
