@@ -24,8 +24,9 @@ against the fastest PyTorch formulation.
     python benchmarks/bench_mtrnn.py [--repeat 7] [--threads 1 2]
 
 Each thread count runs in its own process, with BLAS (numpy/numba and PyTorch's) and PyTorch's
-intra-op pool pinned to it. Needs the ``[bench]`` extra (torch). The first numba call (compilation,
-or loading numba's cache) is reported apart.
+intra-op pool pinned to it; the header prints PyTorch's default thread count (the number of cores), so
+that the run at that count is PyTorch as it comes. Needs the ``[bench]`` extra (torch). The first numba
+call (compilation, or loading numba's cache) is reported apart.
 """
 
 import argparse
@@ -206,6 +207,7 @@ def timed_rounds(fns, repeat):
 def run(threads, repeat, horizon, loop, dtypes):
     import torch
 
+    default_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     demos, lay, theta, tau, closed, logX, nodes = setup(horizon)
     ref = make_batch(lay, logX, nodes, closed)
@@ -215,7 +217,8 @@ def run(threads, repeat, horizon, loop, dtypes):
     labels = {"loop": "torch step loop", "vec": "torch vectorised", "hoist": "torch hoisted"}
     kinds = (["loop"] if loop else []) + ["vec", "hoist"]
     print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {horizon}, {ref.n_nodes} network "
-          f"states, {theta.size} parameters; torch {torch.__version__}, {threads} thread(s) (BLAS and torch); "
+          f"states, {theta.size} parameters; torch {torch.__version__}, {threads} thread(s) (BLAS and torch; "
+          f"torch's default here: {default_threads}); "
           f"median of {repeat} paired rounds")
     print(f"numba first call (compile or cache load) {first:.2f} s; import {IMPORT_S:.2f} s")
     print("loss and gradient differences are relative to the float64 numba BPTT (checked against finite "

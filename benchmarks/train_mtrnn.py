@@ -6,9 +6,12 @@ initial state, the fully closed loop's, and the fast/slow rate-of-change ratio.
     OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--save weights.npz]
 
 Schedule: the benchmark's (``fgkin_robots.mtrnn.learner.BENCHMARK_PARAMS``): Adam, 12,000 epochs at
-learning rate 2e-3 from scratch (about 19 minutes on the shared 2-core machine under load 8-13; an
-epoch takes 35-100 ms depending on the load). ``--warmup-epochs N --warmup-lr LR`` adds a first phase
-at another learning rate; ``--resume W.npz`` continues saved weights.
+learning rate 2e-3 from scratch, weight decay 0.5 on the connection weights, float32 (about 17 minutes
+on the shared 2-core machine under load 7-10; an epoch takes 15-90 ms depending on the load).
+``--weight-decay W`` and ``--dtype`` override them (the weight decay was chosen among 0.3, 0.5, 0.7 and
+1.0 with this script); ``--warmup-epochs N --warmup-lr LR`` adds a first phase at another learning rate;
+``--resume W.npz`` continues saved weights (``--epochs 0`` only evaluates them); ``--figure F.png``
+draws Fig. 12 for the three centre sequences.
 """
 
 import argparse

@@ -97,7 +97,11 @@ fig.tight_layout()
 # %% [markdown]
 # ## The functional hierarchy (Fig. 12)
 # Slow units change slowly over the whole sequence and set which gesture comes next; fast units
-# follow each primitive.
+# follow each primitive. The ratio in the titles is the mean absolute rate of change of the fast
+# units' activations over that of the slow units', in the generation shown. The paper-sized network
+# of the benchmark (trained with weight decay 0.5 on the connection weights, which keeps the slow
+# units' drive small) reaches 6.0-7.7 on all nine sequences:
+# `OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py --figure fig12.png`.
 
 # %%
 fig, axes = plt.subplots(2, 3, figsize=(12, 4.5), sharex="col")
