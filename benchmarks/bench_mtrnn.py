@@ -24,8 +24,8 @@ against the fastest PyTorch formulation.
     python benchmarks/bench_mtrnn.py [--repeat 7] [--threads 1 2]
 
 Each thread count runs in its own process, with BLAS (numpy/numba and PyTorch's) and PyTorch's
-intra-op pool pinned to it; the header prints PyTorch's default thread count (the number of cores), so
-that the run at that count is PyTorch as it comes. Needs the ``[bench]`` extra (torch). The first numba
+intra-op pool pinned to it; PyTorch's default is one thread per core (printed in the header), so the
+run at that count is PyTorch as it comes. Needs the ``[bench]`` extra (torch). The first numba
 call (compilation, or loading numba's cache) is reported apart.
 """
 
@@ -207,7 +207,6 @@ def timed_rounds(fns, repeat):
 def run(threads, repeat, horizon, loop, dtypes):
     import torch
 
-    default_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     demos, lay, theta, tau, closed, logX, nodes = setup(horizon)
     ref = make_batch(lay, logX, nodes, closed)
@@ -218,7 +217,7 @@ def run(threads, repeat, horizon, loop, dtypes):
     kinds = (["loop"] if loop else []) + ["vec", "hoist"]
     print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {horizon}, {ref.n_nodes} network "
           f"states, {theta.size} parameters; torch {torch.__version__}, {threads} thread(s) (BLAS and torch; "
-          f"torch's default here: {default_threads}); "
+          f"torch's default: {os.cpu_count()}, the cores); "
           f"median of {repeat} paired rounds")
     print(f"numba first call (compile or cache load) {first:.2f} s; import {IMPORT_S:.2f} s")
     print("loss and gradient differences are relative to the float64 numba BPTT (checked against finite "
