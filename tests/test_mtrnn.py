@@ -265,14 +265,15 @@ SMALL = dict(n_fast=16, n_slow=4, tau_fast=2.0, tau_slow=12.0, horizon=3, learni
 
 
 def _toy(seed=0):
-    """Three 2-d sequences sharing a start, then going different ways, and an 'environment' dimension."""
+    """Three 2-d sequences going different ways (none flat: the NRMSE of a flat dimension would score its
+    noise), and an 'environment' dimension."""
     rng = np.random.default_rng(seed)
     s = np.linspace(0, 1, 30)
     out = []
     for k in range(3):
         a = np.sin(np.pi * s * (k + 1)) * (1 - s)
         e = 0.3 * k + 0.1 * s
-        out.append(np.column_stack([a, np.cos(2 * np.pi * s) * 0.5 * (k - 1), e]) + rng.normal(0, 0.003, (30, 3)))
+        out.append(np.column_stack([a, np.cos(2 * np.pi * s) * 0.5 * (k - 1.5), e]) + rng.normal(0, 0.003, (30, 3)))
     return out
 
 

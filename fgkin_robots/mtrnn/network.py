@@ -5,6 +5,7 @@ generation modes, and the Python side of the kernels (allocation, shape checks).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -52,15 +53,24 @@ class Layout:
     def n_io(self) -> int:
         return self.n_dims * self.n_reference
 
-    @property
+    @cached_property
     def shapes(self) -> dict:
         N, nf, n_io = self.n_context, self.n_fast, self.n_io
         return {"W": (N, N), "Win": (nf, n_io), "b": (N,), "Wout": (n_io, nf), "bout": (n_io,),
                 "u0": (self.n_seq, self.n_slow)}
 
-    @property
+    @cached_property
     def size(self) -> int:
         return int(sum(np.prod(s) for s in self.shapes.values()))
+
+    @cached_property
+    def _slices(self) -> dict:
+        out, o = {}, 0
+        for k, s in self.shapes.items():
+            m = int(np.prod(s))
+            out[k] = slice(o, o + m)
+            o += m
+        return out
 
     def slices(self) -> dict:
         """Where each parameter lives in ``theta``.
@@ -70,12 +80,7 @@ class Layout:
         dict of str to slice
             ``W``, ``Win``, ``b``, ``Wout``, ``bout``, ``u0``.
         """
-        out, o = {}, 0
-        for k, s in self.shapes.items():
-            m = int(np.prod(s))
-            out[k] = slice(o, o + m)
-            o += m
-        return out
+        return dict(self._slices)
 
     def unpack(self, theta: np.ndarray) -> dict:
         """Views (no copies) of the parameters in ``theta``.
@@ -92,7 +97,7 @@ class Layout:
         """
         if theta.shape != (self.size,):
             raise DataError(f"parameter vector has shape {theta.shape}, the network needs ({self.size},)")
-        sl = self.slices()
+        sl = self._slices
         return {k: theta[sl[k]].reshape(s) for k, s in self.shapes.items()}
 
     def initial_state_mask(self) -> np.ndarray:
@@ -368,12 +373,17 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
     return b
 
 
+@lru_cache(maxsize=8)
+def _refs(n_reference: int) -> np.ndarray:
+    return reference_points(n_reference)  # the kernels only read it
+
+
 def _args(layout: Layout, theta, tau, sigma, batch: Batch):
     if theta.dtype != batch.U.dtype:
         theta = theta.astype(batch.U.dtype)
     p = layout.unpack(theta)
     parent, in_row, fb, tgt, seq = batch.nodes
-    return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, reference_points(layout.n_reference),
+    return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, _refs(layout.n_reference),
             float(sigma), layout.n_dims, layout.n_reference, layout.n_fast, batch.X, batch.logX,
             parent, in_row, fb, tgt, seq, batch.closed, batch.waves, batch.groups, batch.U, batch.C, batch.CP,
             batch.CF, batch.DX, batch.XIN, batch.LOGY, batch.Y)
