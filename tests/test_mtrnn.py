@@ -147,6 +147,44 @@ def test_float32_bptt_matches_the_float64_gradient(mode):
     assert np.linalg.norm(g32 - g64) / np.linalg.norm(g64) > 1e-12  # it did run in float32
 
 
+@pytest.mark.parametrize("dtype, lo, tol", [(np.float64, -700.0, 1e-13), (np.float32, -87.0, 5e-7)])
+def test_exp_block_matches_numpy_exp_in_chunks(dtype, lo, tol):
+    from fgkin_robots.mtrnn.kernels import exp_block
+
+    rng = np.random.default_rng(11)
+    # a length that is not a multiple of the 256-entry chunks, dense near 0 and spread to the bottom of the range
+    x = np.concatenate([-rng.random(700) * 3, rng.uniform(lo, 0, 303), [0.0, lo]]).astype(dtype)
+    z = x.copy()
+    exp_block(z, np.empty(256, np.int64))
+    ref = np.exp(x.astype(np.float64))
+    assert z.dtype == dtype
+    assert np.max(np.abs(z - ref) / ref) < tol
+    near = np.abs(x) < 3  # the softmax arguments that matter: float64 to a few ulp
+    assert np.max(np.abs(z[near] - ref[near]) / ref[near]) < (1e-15 if dtype == np.float64 else 3e-7)
+
+
+@pytest.mark.parametrize("dtype, gap", [(np.float64, 750.0), (np.float32, 90.0)])
+def test_output_softmax_survives_groups_far_below_the_row_maximum(dtype, gap):
+    from fgkin_robots.mtrnn.kernels import _outputs
+
+    rng = np.random.default_rng(12)
+    D, K, rows = 4, 5, 3
+    logits = rng.normal(0, 2, (rows, D * K))
+    logits[:, K:2 * K] -= gap  # the second group lies far below the others: alone it would underflow
+    logits[1, 3 * K:] += gap   # and in row 1 the last group far above
+    X = np.exp(np.vstack([_log_softmax_groups(r, K) for r in rng.normal(0, 1, (rows, D * K))]))
+    tgt = np.arange(rows)
+    LOGY = logits.astype(dtype)
+    Y = np.zeros_like(LOGY)
+    value = _outputs(0, rows, LOGY, Y, np.zeros(D * K, dtype), X.astype(dtype), np.log(X).astype(dtype), tgt,
+                     D, K, np.empty(256, np.int64))
+    ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
+    tol = 1e-12 if dtype == np.float64 else 1e-4
+    np.testing.assert_allclose(LOGY, ref, rtol=tol, atol=tol * gap)
+    np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)
+    assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
+
+
 def test_open_loop_horizon_one_is_teacher_forcing():
     # with horizon 1 the open-loop table is the teacher-forced chain only: rows in, next rows out
     parent, in_row, fb, tgt, seq = open_loop_nodes([4, 3], 1)
@@ -227,14 +265,15 @@ SMALL = dict(n_fast=16, n_slow=4, tau_fast=2.0, tau_slow=12.0, horizon=3, learni
 
 
 def _toy(seed=0):
-    """Three 2-d sequences sharing a start, then going different ways, and an 'environment' dimension."""
+    """Three 2-d sequences going different ways (none flat: the NRMSE of a flat dimension would score its
+    noise), and an 'environment' dimension."""
     rng = np.random.default_rng(seed)
     s = np.linspace(0, 1, 30)
     out = []
     for k in range(3):
         a = np.sin(np.pi * s * (k + 1)) * (1 - s)
         e = 0.3 * k + 0.1 * s
-        out.append(np.column_stack([a, np.cos(2 * np.pi * s) * 0.5 * (k - 1), e]) + rng.normal(0, 0.003, (30, 3)))
+        out.append(np.column_stack([a, np.cos(2 * np.pi * s) * 0.5 * (k - 1.5), e]) + rng.normal(0, 0.003, (30, 3)))
     return out
 
 
@@ -374,8 +413,8 @@ def test_left_arm_is_the_mirror_image_and_ik_hits_targets():
 @pytest.fixture(scope="module")
 def paper_network():
     """The paper's network (40/20 units, tau 5/100, l = 5) trained on the 9 sequences with the
-    schedule of benchmarks/train_mtrnn.py (the benchmark's: 12,000 Adam epochs at 2e-3). About 8-20
-    minutes on 2 cores."""
+    schedule of benchmarks/train_mtrnn.py (the benchmark's: 12,000 Adam epochs at 2e-3, weight decay
+    0.5, float32). About 8-20 minutes on 2 cores."""
     import sys
     from pathlib import Path
 
@@ -398,10 +437,47 @@ def test_paper_network_reproduces_the_nine_gestures(paper_network):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="measured 3.2-4.8 on the 12,000-epoch network and 3.1-4.5 after 20,000 epochs "
-                          "(about half the fast units saturated); the issue's bar of 5 is not reached",
-                   strict=False)
 def test_slow_units_change_five_times_slower_than_fast_units(paper_network):
-    """Fig. 12's functional hierarchy, as the ratio of the mean absolute rates of change."""
+    """Fig. 12's functional hierarchy, as the ratio of the mean absolute rates of change of the
+    activations (fast over slow, every unit of each kind) in the semi-closed generation of each sequence."""
     _, m = paper_network
-    assert min(m.rate_ratio(s) for s in range(9)) >= 5
+    ratios = [m.rate_ratio(s) for s in range(9)]
+    assert min(ratios) >= 5, ratios
+
+
+def test_benchmark_learner_runs_on_figure_eight_without_its_neck_angles():
+    from fgkin_robots.mtrnn.learner import mtrnn_benchmark
+    from fgkin_robots.sequences import load_dataset
+
+    demos = load_dataset("figure-eight")[0].demos  # the benchmark's case: SFE, SAA, EB
+    # the default refuses env_dims the data lack; the benchmark's settings leave them out
+    with pytest.raises(DataError, match=r"\['pan', 'tilt'\] are not dimensions"):
+        MTRNN(env_dims=("pan", "tilt"), n_fast=6, n_slow=3, horizon=2, n_epochs=1).fit(demos)
+    m = mtrnn_benchmark(n_fast=6, n_slow=3, horizon=2, n_epochs=3).fit(demos)
+    assert m.closed_.all() and m.lengths_ == tuple(demos.lengths)
+    out = m.generate(50)
+    assert np.isfinite(out[list(demos.dims)].to_numpy()).all() and len(out) == 50
+    with pytest.raises(DataError, match="missing_env_dims"):
+        MTRNN(missing_env_dims="skip").fit(demos)
+
+
+def test_weight_decay_shrinks_the_weights_only():
+    demos = _toy()
+    base = MTRNN(**dict(SMALL, n_epochs=20)).fit(demos)
+    wd = MTRNN(**dict(SMALL, n_epochs=20, weight_decay=5.0)).fit(demos)
+    pb, pw = base.layout_.unpack(base.theta_), wd.layout_.unpack(wd.theta_)
+    for k in ("W", "Win", "Wout"):
+        assert np.abs(pw[k]).sum() < np.abs(pb[k]).sum(), k
+    # with momentum it is the gradient of weight_decay / 2 |w|^2: one step from the same start differs from
+    # the step without it by -learning_rate * weight_decay * w on the weights, and by nothing elsewhere
+    p = dict(SMALL, optimizer="momentum", learning_rate=1e-3, n_epochs=1, clip_norm=None)
+    m0 = MTRNN(**p).fit(demos)
+    m1 = MTRNN(**dict(p, weight_decay=2.0)).fit(demos)
+    lay = m0.layout_
+    init = init_params(lay, np.random.default_rng(p.get("random_state", 0)))
+    mask = np.zeros(lay.size, bool)
+    for k in ("W", "Win", "Wout"):
+        mask[lay.slices()[k]] = True
+    np.testing.assert_allclose(m1.theta_ - m0.theta_, np.where(mask, -1e-3 * 2.0 * init, 0.0), atol=1e-15)
+    with pytest.raises(DataError, match="weight_decay"):
+        MTRNN(weight_decay=-1.0).fit(demos)
