@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -210,6 +211,10 @@ def _value_rows(var, val):
         rows = _one_hot(K, idx)
         rows[np.asarray(unobserved, dtype=bool)] = 1.0   # a row of ones: this query does not observe the variable
         return rows, True
+    if type(val) is int and 0 <= val < K:   # the commonest value, one hard state: no numpy fancy indexing
+        row = np.zeros((1, K))
+        row[0, val] = 1.0
+        return row, False
     if isinstance(val, (str, np.str_, numbers.Integral, np.integer)) or isinstance(val, (bool, np.bool_)):
         return _one_hot(K, [_state_index(var, val)]), False
     if isinstance(val, (numbers.Real, np.floating)):
@@ -272,6 +277,46 @@ def _is_frame(evidence):
     return isinstance(evidence, pd.DataFrame)
 
 
+def _evidence_items(graph, evidence):
+    """The evidence, checked, as [(variable name, likelihood rows (B or 1, K))] and the batch size
+    (None when no value is a batch); see :func:`evidence_matrix`."""
+    items = []
+    seen = set()
+    B = None
+    if evidence is None:
+        evidence = {}
+    if _is_frame(evidence):
+        if len(evidence) == 0:
+            raise EvidenceError("evidence DataFrame has no rows (an empty batch of queries)")
+        B = len(evidence)
+        for col in evidence.columns:
+            name = resolve_name(graph, col)
+            if name is None:
+                raise EvidenceError(f"evidence column {col!r} is not a variable of the graph")
+            if name in seen:
+                raise EvidenceError(f"evidence column {col!r}: variable {name!r} has two columns")
+            seen.add(name)
+            var = graph.variables[name]
+            items.append((name, _frame_rows(var, col, evidence[col].to_numpy())))
+    elif hasattr(evidence, "items"):
+        for key, val in evidence.items():
+            name = _lookup(graph, key)
+            if name in seen:
+                raise EvidenceError(f"evidence for variable {name!r} is given twice (as {key!r} and another key)")
+            seen.add(name)
+            var = graph.variables[name]
+            rows, batched = _value_rows(var, val)
+            if batched:
+                if B is not None and rows.shape[0] != B:
+                    raise EvidenceError(
+                        f"evidence for variable {name!r} has batch size {rows.shape[0]}, others have {B}")
+                B = rows.shape[0]
+            items.append((name, rows))
+    else:
+        raise EvidenceError(f"evidence must be a dict or a DataFrame, got {type(evidence).__name__}")
+    return items, B
+
+
 def evidence_matrix(graph, compiled, evidence):
     """Likelihood matrix of shape (B, n_states) and whether the query is batched.
 
@@ -303,44 +348,89 @@ def evidence_matrix(graph, compiled, evidence):
         Unknown variables, states out of range, unknown labels, ambiguous
         forms, empty batches, batches of different sizes, invalid likelihoods.
     """
-    items = []
-    B = None
-    if evidence is None:
-        evidence = {}
-    if _is_frame(evidence):
-        if len(evidence) == 0:
-            raise EvidenceError("evidence DataFrame has no rows (an empty batch of queries)")
-        B = len(evidence)
-        for col in evidence.columns:
-            name = resolve_name(graph, col)
-            if name is None:
-                raise EvidenceError(f"evidence column {col!r} is not a variable of the graph")
-            if any(name == n for n, _ in items):
-                raise EvidenceError(f"evidence column {col!r}: variable {name!r} has two columns")
-            var = graph.variables[name]
-            items.append((name, _frame_rows(var, col, evidence[col].to_numpy())))
-        if not items:
-            return np.ones((B, compiled.n_states)), True
-    elif hasattr(evidence, "items"):
-        for key, val in evidence.items():
-            name = _lookup(graph, key)
-            if any(name == n for n, _ in items):
-                raise EvidenceError(f"evidence for variable {name!r} is given twice (as {key!r} and another key)")
-            var = graph.variables[name]
-            rows, batched = _value_rows(var, val)
-            if batched:
-                if B is not None and rows.shape[0] != B:
-                    raise EvidenceError(
-                        f"evidence for variable {name!r} has batch size {rows.shape[0]}, others have {B}")
-                B = rows.shape[0]
-            items.append((name, rows))
-    else:
-        raise EvidenceError(f"evidence must be a dict or a DataFrame, got {type(evidence).__name__}")
-    nb = 1 if B is None else B
-    ev = np.ones((nb, compiled.n_states))
+    items, B = _evidence_items(graph, evidence)
+    return _dense(compiled, items, B), B is not None
+
+
+def _dense(compiled, items, B):
+    ev = np.ones((1 if B is None else B, compiled.n_states))
     index = compiled.var_index
     for name, rows in items:
         vi = index[name]
-        lo, hi = compiled.var_off[vi], compiled.var_off[vi + 1]
-        ev[:, lo:hi] = rows
-    return ev, B is not None
+        ev[:, compiled.var_off[vi]:compiled.var_off[vi + 1]] = rows
+    return ev
+
+
+class SparseEvidence(NamedTuple):
+    """One query's evidence without a dense likelihood row over all states.
+
+    The kernels read each variable's likelihood at an offset: the observed
+    variables' rows follow a block of ones that every unobserved variable
+    shares, so a query that observes a few variables of a long chain costs
+    those variables, not a row of ``n_states`` ones. Built by :meth:`build`.
+
+    Attributes
+    ----------
+    values : ndarray of float64
+        A block of ones at offset 0 (as long as the largest cardinality),
+        then each observed variable's likelihood.
+    at : ndarray of int64, shape (V,)
+        Offset of each variable's likelihood in ``values`` (0, the ones,
+        when unobserved; the kernels skip products with them).
+    observed : tuple of int
+        Indices of the observed variables.
+    """
+
+    values: np.ndarray
+    at: np.ndarray
+    observed: tuple
+
+    @classmethod
+    def build(cls, compiled, items):
+        """From :func:`_evidence_items`' rows of one query (no batch).
+
+        Parameters
+        ----------
+        compiled : CompiledGraph
+            The compiled graph.
+        items : list of (str, ndarray of shape (1, K))
+            Each observed variable's name and likelihood.
+
+        Returns
+        -------
+        SparseEvidence
+        """
+        if "max_card" not in compiled.cache:
+            compiled.cache["max_card"] = int(compiled.var_card.max()) if compiled.n_vars else 1
+        off = compiled.cache["max_card"]
+        at = np.zeros(len(compiled.var_names), np.int64)
+        if not items:
+            return cls(np.ones(off), at, ())
+        parts = [np.ones(off)]
+        observed = []
+        index = compiled.var_index
+        for name, rows in items:
+            vi = index[name]
+            at[vi] = off
+            observed.append(vi)
+            parts.append(rows[0])
+            off += rows.shape[1]
+        return cls(np.concatenate(parts), at, tuple(observed))
+
+    def dense(self, compiled):
+        """The likelihood matrix of shape (1, n_states) (:func:`evidence_matrix`'s form).
+
+        Parameters
+        ----------
+        compiled : CompiledGraph
+            The compiled graph it was built for.
+
+        Returns
+        -------
+        ndarray of shape (1, n_states)
+        """
+        ev = np.ones((1, compiled.n_states))
+        for vi in self.observed:
+            lo, hi = compiled.var_off[vi], compiled.var_off[vi + 1]
+            ev[0, lo:hi] = self.values[self.at[vi]:self.at[vi] + hi - lo]
+        return ev

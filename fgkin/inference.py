@@ -20,7 +20,7 @@ import numpy as np
 
 from . import batch_major, kernels, logbp, pair_tree
 from .errors import EvidenceError, ModelError, ParameterError, TableSizeError
-from .evidence import evidence_matrix, resolve_name
+from .evidence import SparseEvidence, _dense, _evidence_items, resolve_name
 from .exact import DEFAULT_MAX_CELLS, EliminationTree, exact_sum
 
 if TYPE_CHECKING:
@@ -308,7 +308,7 @@ _DEFAULT_TYPES = tuple(type(v) for v in _DEFAULT_OPTIONS)
 
 def _check_options(method, mode, max_iter, tol, damping, schedule, max_cells):
     opts = (method, mode, max_iter, tol, damping, schedule, max_cells)
-    if all(type(v) is t for v, t in zip(opts, _DEFAULT_TYPES)) and opts == _DEFAULT_OPTIONS:
+    if tuple(map(type, opts)) == _DEFAULT_TYPES and opts == _DEFAULT_OPTIONS:
         return   # the defaults (most calls): valid; the checks below cost as much as a short chain's BP
     _check_choice("method", method, METHODS)
     _check_choice("mode", mode, MODES)
@@ -433,6 +433,12 @@ def _run_log(graph, cg, ev, sched, roots, n_iter, tol, damping, maxprod, want_lo
     return BPOutput(beliefs, log_z, iters, change, converged, fbel if factor_beliefs else None)
 
 
+# the one-sweep constants of a single exact-tree query (read-only: results may hand them out)
+_ONE_SWEEP, _NO_CHANGE, _CONVERGED = np.ones(1, np.int64), np.zeros(1), np.ones(1, bool)
+for _a in (_ONE_SWEEP, _NO_CHANGE, _CONVERGED):
+    _a.setflags(write=False)
+
+
 def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, schedule="auto",
            compute_log_z=True, query_idx=None, factor_beliefs=False, log_space=None) -> BPOutput:
     """Run the BP kernels on a likelihood matrix; low-level, arguments unchecked.
@@ -444,9 +450,11 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     ----------
     graph : FactorGraph
         The model (compiled on first use).
-    ev : ndarray of shape (B, n_states)
+    ev : ndarray of shape (B, n_states), or SparseEvidence
         Likelihood matrix: one row per query over the flat states of all
-        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+        variables (``CompiledGraph.var_off``), or for one query its observed
+        variables' likelihoods (:class:`fgkin.evidence.SparseEvidence`), as
+        :func:`infer` builds them.
     mode : {"sum", "max"}
         Sum-product or max-product.
     max_iter : int
@@ -482,7 +490,12 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
     G = cg.arrays
     sched, roots = _schedule(cg, schedule)
     exact_tree = roots.shape[0] > 0
+    sparse = isinstance(ev, SparseEvidence)
+    if sparse and not (exact_tree and query_idx is None and not factor_beliefs):
+        ev, sparse = ev.dense(cg), False
     if log_space or (log_space is None and cg.lossy):
+        if sparse:
+            ev = ev.dense(cg)
         return _run_log(graph, cg, ev, sched, roots, 1 if exact_tree else int(max_iter), tol,
                         0.0 if exact_tree else damping, mode == "max", bool(compute_log_z and mode == "sum"),
                         factor_beliefs)
@@ -491,7 +504,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         if key not in cg.cache:
             cg.cache[key] = _pruned_tree_plan(cg, key[1])
         sched = cg.cache[key]
-    B = ev.shape[0]
+    B = 1 if sparse else ev.shape[0]
     want_logz = bool(compute_log_z and mode == "sum")
     if exact_tree and B == 1 and query_idx is None and not factor_beliefs:
         if "pair_plan" not in cg.cache:
@@ -499,11 +512,14 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         P = cg.cache["pair_plan"]
         if P is not None:
             # one query on a forest of pairwise factors: variable-to-variable messages, little bookkeeping
-            lz, bv, belief = pair_tree.pair_tree(ev[0], P, cg.var_off, cg.tables, cg.log_scale, mode == "max",
-                                                 want_logz)
+            vals, at, ones = (ev.values, ev.at, 0) if sparse else (ev[0], cg.var_off[:-1], -1)
+            lz, bv, belief = pair_tree.pair_tree(vals, at, ones, P, cg.var_off, cg.tables, cg.log_scale,
+                                                 mode == "max", want_logz)
             if bv >= 0:
                 _raise_bad(cg, np.array([bv]), 1)
-            return BPOutput(belief[None], np.array([lz]), np.ones(1, np.int64), np.zeros(1), np.ones(1, bool), None)
+            return BPOutput(belief[None], np.array([lz]), _ONE_SWEEP, _NO_CHANGE, _CONVERGED, None)
+    if sparse:
+        ev = ev.dense(cg)
     beliefs = np.empty((B, cg.n_states))
     log_z = np.empty(B)
     iters = np.empty(B, np.int64)
@@ -575,9 +591,11 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
     ----------
     graph : FactorGraph
         The model (compiled on first use).
-    ev : ndarray of shape (B, n_states)
+    ev : ndarray of shape (B, n_states), or SparseEvidence
         Likelihood matrix: one row per query over the flat states of all
-        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+        variables (``CompiledGraph.var_off``), or for one query its observed
+        variables' likelihoods (:class:`fgkin.evidence.SparseEvidence`), as
+        :func:`infer` builds them.
     batched : bool
         Whether the result keeps the leading batch axis.
     mode : {"sum", "max"}
@@ -619,22 +637,28 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
     out = run_bp(graph, ev, mode=mode, max_iter=max_iter, tol=tol, damping=damping, schedule=schedule,
                  compute_log_z=compute_log_z, query_idx=query_idx, factor_beliefs=factor_beliefs)
     conv = out.converged
-    if out.beliefs.shape[0] == 1:   # one query: the same test with less numpy machinery
-        nan = np.array([math.isnan(out.beliefs.sum()) or
-                        (compute_log_z and mode == "sum" and math.isnan(out.log_z[0]))])
+    if out.beliefs.shape[0] == 1:   # one query: Python scalars (a numpy reduction costs a microsecond each)
+        b = out.beliefs[0]   # b.b is NaN exactly when an entry is (squares never cancel); BLAS beats sum()
+        n_nan = int(math.isnan(np.dot(b, b)) or (compute_log_z and mode == "sum" and math.isnan(out.log_z[0])))
+        if n_nan:
+            conv = np.zeros(1, bool)
+        ok = bool(conv[0])
     else:
         nan = np.isnan(out.beliefs.sum(axis=1))   # NaN anywhere in a row makes its sum NaN
         if compute_log_z and mode == "sum":
             nan |= np.isnan(out.log_z)
-    if nan.any():
-        conv = conv & ~nan
-        warnings.warn(f"BP produced NaN in {int(nan.sum())} of {nan.size} queries (reported as not converged); "
+        n_nan = int(nan.sum())
+        if n_nan:
+            conv = conv & ~nan
+        ok = bool(conv.all())
+    if n_nan:
+        warnings.warn(f"BP produced NaN in {n_nan} of {out.beliefs.shape[0]} queries (reported as not converged); "
                       f"use method='exact'", ConvergenceWarning, stacklevel=warn_stacklevel)
-    elif not conv.all():
+    elif not ok:
         warnings.warn(f"loopy BP did not converge in {max_iter} iterations "
                       f"(largest message change {out.max_change.max():.3g} > tol {tol:g})",
                       ConvergenceWarning, stacklevel=warn_stacklevel)
-    exact = bool(cg.is_forest and conv.all())
+    exact = bool(cg.is_forest) and ok
     marg = Marginals(out.beliefs if batched else out.beliefs[0], _columns(cg, query_idx))
     map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()} if mode == "max" else None
     fb = _split_factor_beliefs(graph, cg, out.factor_beliefs) if out.factor_beliefs is not None else None
@@ -652,9 +676,11 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
     ----------
     graph : FactorGraph
         The model (compiled on first use).
-    ev : ndarray of shape (B, n_states)
+    ev : ndarray of shape (B, n_states), or SparseEvidence
         Likelihood matrix: one row per query over the flat states of all
-        variables (``CompiledGraph.var_off``), as :func:`infer` builds it.
+        variables (``CompiledGraph.var_off``), or for one query its observed
+        variables' likelihoods (:class:`fgkin.evidence.SparseEvidence`), as
+        :func:`infer` builds them.
     batched : bool
         Whether the result keeps the leading batch axis.
     mode : {"sum", "max"}
@@ -679,6 +705,8 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
         Evidence of probability zero.
     """
     cg = graph.compile()
+    if isinstance(ev, SparseEvidence):
+        ev = ev.dense(cg)
     names = cg.var_names
     B = ev.shape[0]
     tree = _elimination(cg, graph, max_cells)
@@ -826,7 +854,10 @@ def infer(graph: FactorGraph, evidence: Mapping | pd.DataFrame | None = None, *,
     if not graph.variables:
         raise ModelError("infer: the graph has no variables")
     cg = graph.compile()
-    ev, batched = evidence_matrix(graph, cg, evidence)
+    items, B = _evidence_items(graph, evidence)
+    batched = B is not None
+    # one query: the observed variables' likelihoods only (a dense (n_states,) row costs more than a short BP)
+    ev = _dense(cg, items, B) if batched else SparseEvidence.build(cg, items)
     query_idx = None
     if query is not None:
         query = [query] if isinstance(query, (str, numbers.Integral, np.integer)) else list(query)

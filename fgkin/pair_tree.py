@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba import uint64 as U
 
 from ._numba import JIT, accumulate_log
 
@@ -130,77 +131,84 @@ def plan(cg):
     return PairPlan(np.array(order, dtype=np.int64), parent, ptab, child_first, ch_ptr, ch, un_ptr, un_tab, upo)
 
 
+# Every array access in the loops below is ``a[U(offset + k)]``: an unsigned index, which numba does not
+# wrap around, so LLVM sees a plain contiguous access and vectorises the inner loops. A signed flat index
+# keeps a wrap-around select per access (half the speed); a slice view per row or message costs a
+# reference-count increment and decrement each (about 20% of the kernel at K = 15).
 @njit(inline="always", **JIT)
-def _norm(b):
-    """Scale the view ``b`` to sum 1; return the sum before scaling (nothing done when it is 0)."""
+def _norm(b, o, K):
+    """Scale b[o:o + K] to sum 1; return the sum before scaling (nothing done when it is 0)."""
     s = 0.0
-    for k in range(b.shape[0]):
-        s += b[k]
+    for k in range(K):
+        s += b[U(o + k)]
     if s > 0.0:
         inv = 1.0 / s
-        for k in range(b.shape[0]):
-            b[k] *= inv
+        for k in range(K):
+            b[U(o + k)] *= inv
     return s
 
 
-# Every loop below runs over 1-D slice views with indices from 0: numba then
-# knows no index is negative and vectorises the inner loops (flat offset
-# indexing such as ``tables[toff + j]`` keeps a wrap-around check per access and
-# runs at less than half the speed; ``reshape`` per message costs a third more).
 @njit(inline="always", **JIT)
-def _send_sum(tables, toff, src_first, x_in, out):
-    """out = sum over the source state of table * x_in; the table at ``toff`` is
-    (len(x_in), len(out)) when ``src_first`` else (len(out), len(x_in)), C order."""
-    Ks = x_in.shape[0]
-    Kd = out.shape[0]
+def _send_sum(tables, toff, src_first, x, xo, Ks, out, oo, Kd):
+    """out[oo:oo + Kd] = sum over the source state of table * x[xo:xo + Ks]; the table at ``toff`` is
+    (Ks, Kd) when ``src_first`` else (Kd, Ks), C order. Returns the sum of the message."""
+    s = 0.0
     if src_first:   # rows are source states: axpy over contiguous rows
-        out[:] = 0.0
+        for q in range(Kd):
+            out[U(oo + q)] = 0.0
         for j in range(Ks):
-            w = x_in[j]
+            w = x[U(xo + j)]
             if w == 0.0:   # (not ``if w != 0.0:`` around the loop, which numba does not vectorise: 3x slower)
                 continue
-            row = tables[toff + j * Kd:toff + (j + 1) * Kd]
-            for x in range(Kd):
-                out[x] += row[x] * w
+            b = toff + j * Kd
+            for q in range(Kd):
+                out[U(oo + q)] += tables[U(b + q)] * w
+        for q in range(Kd):
+            s += out[U(oo + q)]
     else:           # rows are destination states: a dot product per state
-        for x in range(Kd):
-            row = tables[toff + x * Ks:toff + (x + 1) * Ks]
+        for q in range(Kd):
+            b = toff + q * Ks
             acc = 0.0
             for j in range(Ks):
-                acc += row[j] * x_in[j]
-            out[x] = acc
+                acc += tables[U(b + j)] * x[U(xo + j)]
+            out[U(oo + q)] = acc
+            s += acc
+    return s
 
 
 @njit(inline="always", **JIT)
-def _send_max(tables, toff, src_first, x_in, out):
+def _send_max(tables, toff, src_first, x, xo, Ks, out, oo, Kd):
     """:func:`_send_sum` with max in place of the sum (max-product)."""
-    Ks = x_in.shape[0]
-    Kd = out.shape[0]
+    s = 0.0
     if src_first:
-        out[:] = 0.0
+        for q in range(Kd):
+            out[U(oo + q)] = 0.0
         for j in range(Ks):
-            w = x_in[j]
+            w = x[U(xo + j)]
             if w == 0.0:
                 continue
-            row = tables[toff + j * Kd:toff + (j + 1) * Kd]
-            for x in range(Kd):
-                out[x] = max(out[x], row[x] * w)
+            b = toff + j * Kd
+            for q in range(Kd):
+                out[U(oo + q)] = max(out[U(oo + q)], tables[U(b + q)] * w)
+        for q in range(Kd):
+            s += out[U(oo + q)]
     else:
-        for x in range(Kd):
-            row = tables[toff + x * Ks:toff + (x + 1) * Ks]
+        for q in range(Kd):
+            b = toff + q * Ks
             acc = 0.0
             for j in range(Ks):
-                acc = max(acc, row[j] * x_in[j])
-            out[x] = acc
+                acc = max(acc, tables[U(b + j)] * x[U(xo + j)])
+            out[U(oo + q)] = acc
+            s += acc
+    return s
 
 
 @njit(inline="always", **JIT)
-def _send(tables, toff, src_first, x_in, out, maxprod):
-    """One message through a pairwise table, the semiring chosen once per message."""
+def _send(tables, toff, src_first, x, xo, Ks, out, oo, Kd, maxprod):
+    """One message through a pairwise table, the semiring chosen once per message; returns its sum."""
     if maxprod:
-        _send_max(tables, toff, src_first, x_in, out)
-    else:
-        _send_sum(tables, toff, src_first, x_in, out)
+        return _send_max(tables, toff, src_first, x, xo, Ks, out, oo, Kd)
+    return _send_sum(tables, toff, src_first, x, xo, Ks, out, oo, Kd)
 
 
 #: The upward pass sends each variable's product of evidence and incoming messages unnormalised; when a
@@ -210,26 +218,30 @@ SAFE = 1e30
 
 
 @njit(inline="always", **JIT)
-def _local(ev, tables, P, v, lo, out):
-    """out = evidence of variable v times its unary tables."""
-    src = ev[lo:lo + out.shape[0]]
-    for k in range(out.shape[0]):
-        out[k] = src[k]
+def _times_unary(tables, P, v, out, oo, K):
+    """out[oo:oo + K] *= each unary table of variable v."""
     for i in range(P.un_ptr[v], P.un_ptr[v + 1]):
         t = P.un_tab[i]
-        tab = tables[t:t + out.shape[0]]
-        for k in range(out.shape[0]):
-            out[k] *= tab[k]
+        for k in range(K):
+            out[U(oo + k)] *= tables[U(t + k)]
 
 
 @njit(**JIT)
-def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz):
-    """Beliefs and log Z of a pairwise forest for one evidence vector.
+def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_logz):
+    """Beliefs and log Z of a pairwise forest for one query.
 
     Parameters
     ----------
-    ev : ndarray of float64, shape (n_states,)
-        Likelihood of every state of every variable.
+    ev : ndarray of float64
+        Likelihoods, each variable's K values contiguous: a dense row over
+        all states, or the observed variables' rows after a block of ones
+        that every unobserved variable shares (:class:`fgkin.evidence.SparseEvidence`).
+    ev_at : ndarray of int64, shape (V,)
+        Offset of each variable's likelihood in ``ev`` (``var_off[:-1]`` for
+        a dense row).
+    ones_at : int
+        Offset of the shared block of ones (products with it are skipped),
+        or -1.
     P : PairPlan
         From :func:`plan`.
     var_off : ndarray of int64, shape (V + 1,)
@@ -263,8 +275,8 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz):
     maxk = 1
     for v in range(V):
         maxk = max(maxk, var_off[v + 1] - var_off[v])
-    excl = np.empty(maxk)
-    tmp = np.empty(maxk)
+    ex = np.empty(maxk)      # the product a downward message is sent from
+    tmp = np.empty(maxk)     # a scratch target: accumulating into dn itself runs 2-3x slower
     prod_c = 1.0
     log_c = 0.0
     zero = False
@@ -272,37 +284,44 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz):
     for i in range(V - 1, -1, -1):
         c = P.order[i]
         lo = var_off[c]
-        a = acc[lo:var_off[c + 1]]
-        _local(ev, tables, P, c, lo, a)
-        for j in range(P.ch_ptr[c], P.ch_ptr[c + 1]):
-            u = P.ch[j]
-            m = up[P.upo[u]:P.upo[u] + a.shape[0]]
+        K = var_off[c + 1] - lo
+        eo = ev_at[c]
+        j0 = P.ch_ptr[c]
+        j1 = P.ch_ptr[c + 1]
+        if j1 - j0 == 1 and P.un_ptr[c + 1] == P.un_ptr[c]:   # one child, no unary table (chains): one pass
+            u = P.ch[j0]
+            mo = P.upo[u]
             w = inv[u]
-            for k in range(a.shape[0]):
-                a[k] *= m[k] * w
+            for k in range(K):
+                acc[U(lo + k)] = ev[U(eo + k)] * (up[U(mo + k)] * w)
+        else:
+            for k in range(K):
+                acc[U(lo + k)] = ev[U(eo + k)]
+            _times_unary(tables, P, c, acc, lo, K)
+            for j in range(j0, j1):
+                u = P.ch[j]
+                mo = P.upo[u]
+                w = inv[u]
+                for k in range(K):
+                    acc[U(lo + k)] *= up[U(mo + k)] * w
         p = P.parent[c]
         if p < 0:
-            dn[lo:var_off[c + 1]] = 1.0
-            s = _norm(a)
+            for k in range(K):
+                dn[U(lo + k)] = 1.0
+            s = _norm(acc, lo, K)
             if s > 0.0:
                 prod_c, log_c = accumulate_log(prod_c, log_c, s)
             else:
                 zero = True
             continue
         o = P.upo[c]
-        msg = up[o:o + var_off[p + 1] - var_off[p]]
-        _send(tables, P.ptab[c], P.child_first[c] == 1, a, msg, maxprod)
-        s = 0.0
-        for k in range(msg.shape[0]):
-            s += msg[k]
+        Kp = var_off[p + 1] - var_off[p]
+        s = _send(tables, P.ptab[c], P.child_first[c] == 1, acc, lo, K, up, o, Kp, maxprod)
         if not (s > 1.0 / SAFE and s < SAFE):   # out of the safe range (or underflowed to 0): normalise, resend
-            sa = _norm(a)
+            sa = _norm(acc, lo, K)
             if sa > 0.0:
                 prod_c, log_c = accumulate_log(prod_c, log_c, sa)
-                _send(tables, P.ptab[c], P.child_first[c] == 1, a, msg, maxprod)
-                s = 0.0
-                for k in range(msg.shape[0]):
-                    s += msg[k]
+                s = _send(tables, P.ptab[c], P.child_first[c] == 1, acc, lo, K, up, o, Kp, maxprod)
         if s > 0.0:
             prod_c, log_c = accumulate_log(prod_c, log_c, s)
             inv[c] = 1.0 / s
@@ -313,53 +332,55 @@ def pair_tree(ev, P, var_off, tables, log_scale, maxprod, want_logz):
     for i in range(V):
         v = P.order[i]
         lo = var_off[v]
-        hi = var_off[v + 1]
-        K = hi - lo
-        dv = dn[lo:hi]
-        ex = excl[:K]
-        for j in range(P.ch_ptr[v], P.ch_ptr[v + 1]):
+        K = var_off[v + 1] - lo
+        eo = ev_at[v]
+        j0 = P.ch_ptr[v]
+        j1 = P.ch_ptr[v + 1]
+        # one child and nothing local (chains): the product is the downward message itself (sum 1, or K)
+        alone = j1 - j0 == 1 and eo == ones_at and P.un_ptr[v + 1] == P.un_ptr[v]
+        for j in range(j0, j1):
             c = P.ch[j]
-            _local(ev, tables, P, v, lo, ex)
-            for k in range(K):
-                ex[k] *= dv[k]
-            for j2 in range(P.ch_ptr[v], P.ch_ptr[v + 1]):
-                if j2 != j:
-                    u = P.ch[j2]
-                    m2 = up[P.upo[u]:P.upo[u] + K]
-                    w = inv[u]
-                    for k in range(K):
-                        ex[k] *= m2[k] * w
-            s = 0.0
-            for k in range(K):
-                s += ex[k]
-            if s > 0.0 and (s < 1e-150 or s > 1e150):   # keep the range; the child's message is normalised anyway
-                r = 1.0 / s
+            co = var_off[c]
+            Kc = var_off[c + 1] - co
+            if alone:
+                s = _send(tables, P.ptab[c], P.child_first[c] == 0, dn, lo, K, tmp, 0, Kc, maxprod)
+            else:
                 for k in range(K):
-                    ex[k] *= r
-            dc = dn[var_off[c]:var_off[c + 1]]
-            t = tmp[:dc.shape[0]]   # a scratch target: accumulating into dn itself runs 2-3x slower
-            _send(tables, P.ptab[c], P.child_first[c] == 0, ex, t, maxprod)
-            s = 0.0
-            for k in range(t.shape[0]):
-                s += t[k]
+                    ex[U(k)] = ev[U(eo + k)]
+                _times_unary(tables, P, v, ex, 0, K)
+                for k in range(K):
+                    ex[U(k)] *= dn[U(lo + k)]
+                for j2 in range(j0, j1):
+                    if j2 != j:
+                        u = P.ch[j2]
+                        mo = P.upo[u]
+                        w = inv[u]
+                        for k in range(K):
+                            ex[U(k)] *= up[U(mo + k)] * w
+                s = 0.0
+                for k in range(K):
+                    s += ex[U(k)]
+                if s > 0.0 and (s < 1e-150 or s > 1e150):   # keep the range; the child's message is normalised
+                    r = 1.0 / s
+                    for k in range(K):
+                        ex[U(k)] *= r
+                s = _send(tables, P.ptab[c], P.child_first[c] == 0, ex, 0, K, tmp, 0, Kc, maxprod)
             r = 1.0 / s if s > 0.0 else 0.0
-            for k in range(t.shape[0]):
-                dc[k] = t[k] * r
+            for k in range(Kc):
+                dn[U(co + k)] = tmp[U(k)] * r
     bad = -1
     for v in range(V):
         lo = var_off[v]
-        hi = var_off[v + 1]
-        bv = acc[lo:hi]
-        dv = dn[lo:hi]
+        K = var_off[v + 1] - lo
         s = 0.0
-        for k in range(hi - lo):
-            b = bv[k] * dv[k]
-            bv[k] = b
+        for k in range(K):
+            b = acc[U(lo + k)] * dn[U(lo + k)]
+            acc[U(lo + k)] = b
             s += b
         if s > 0.0:
             r = 1.0 / s
-            for k in range(hi - lo):
-                bv[k] *= r
+            for k in range(K):
+                acc[U(lo + k)] *= r
         elif bad < 0:
             bad = v
     log_z = np.nan

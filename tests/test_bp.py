@@ -516,6 +516,56 @@ def test_pairwise_tree_fast_path_equals_brute_force(seed, n, zeros):
         np.testing.assert_allclose(mx.marginals[v], generic.marginals[v], atol=1e-12)
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 10), n_ev=st.integers(0, 4))
+def test_pair_tree_sparse_and_dense_evidence_equal_brute_force(seed, n, n_ev):
+    """fgkin.pair_tree reads one query's likelihoods at offsets: infer passes only the observed variables'
+    (after a shared block of ones, whose products it skips on variables with one child and nothing local);
+    a batch of one passes a dense row. Both equal brute force (marginals, log Z, max-marginals' argmax),
+    with chains, branching, unary tables and zeros in the soft evidence."""
+    from fgkin.evidence import SparseEvidence, _evidence_items, evidence_matrix
+    from fgkin.inference import run_bp
+
+    rng = np.random.default_rng(seed)
+    g = FactorGraph()
+    for i in range(n):
+        g.add_variable(f"x{i}", int(rng.integers(2, 5)))
+    for i in range(1, n):   # a path, with a branch now and then
+        parent = i - 1 if rng.random() < 0.7 else int(rng.integers(0, i))
+        scope = [f"x{parent}", f"x{i}"] if rng.random() < 0.5 else [f"x{i}", f"x{parent}"]
+        g.add_factor(scope, rng.random([g.variables[v].cardinality for v in scope]) + 0.05)
+    for i in rng.choice(n, size=int(rng.integers(0, n // 2 + 1)), replace=False):
+        g.add_factor([f"x{i}"], rng.random(g.variables[f"x{i}"].cardinality) + 0.1)
+    ev = {}
+    for v in rng.choice(list(g.variables), size=min(n_ev, n), replace=False):
+        K = g.variables[v].cardinality
+        if rng.random() < 0.5:
+            ev[str(v)] = int(rng.integers(K))
+        else:
+            lik = rng.random(K) + 0.01
+            lik[int(rng.integers(K))] = 0.0
+            ev[str(v)] = lik   # a float array: soft evidence
+    cg = g.compile()
+    dense, _ = evidence_matrix(g, cg, ev)
+    sparse = SparseEvidence.build(cg, _evidence_items(g, ev)[0])
+    np.testing.assert_array_equal(sparse.dense(cg), dense)
+    from .naive import joint
+
+    if joint(g, ev)[1].sum() == 0:
+        return
+    ref, logz = marginals(g, ev)
+    best, _, _ = map_state(g, ev)
+    for out in (run_bp(g, sparse), run_bp(g, dense)):
+        for v in g.variables:
+            i = cg.var_index[v]
+            np.testing.assert_allclose(out.beliefs[0, cg.var_off[i]:cg.var_off[i + 1]], ref[v], atol=1e-12)
+        assert abs(out.log_z[0] - logz) < 1e-10
+    for out in (run_bp(g, sparse, mode="max"), run_bp(g, dense, mode="max")):
+        for v in g.variables:
+            i = cg.var_index[v]
+            assert int(np.argmax(out.beliefs[0, cg.var_off[i]:cg.var_off[i + 1]])) == best[v]
+
+
 @pytest.mark.parametrize("K", [15, 50])
 def test_pairwise_fast_path_equals_generic_kernel_on_long_chains_and_trees(K):
     """Where brute force cannot go (hundreds of variables, K = 15 and 50: the vectorised loops' remainders,
