@@ -513,7 +513,7 @@ def run_bp(graph, ev, *, mode="sum", max_iter=1000, tol=1e-9, damping=0.0, sched
         if P is not None:
             # one query on a forest of pairwise factors: variable-to-variable messages, little bookkeeping
             vals, at, ones = (ev.values, ev.at, 0) if sparse else (ev[0], cg.var_off[:-1], -1)
-            lz, bv, belief = pair_tree.pair_tree(vals, at, ones, P, cg.var_off, cg.tables, cg.log_scale,
+            lz, bv, belief = pair_tree.pair_tree(vals, at, ones, P.packed, cg.var_off, cg.tables, cg.log_scale,
                                                  mode == "max", want_logz)
             if bv >= 0:
                 _raise_bad(cg, np.array([bv]), 1)

@@ -34,7 +34,12 @@ MAX_CHILDREN = 16
 
 
 class PairPlan(NamedTuple):
-    """Breadth-first walk of a pairwise forest (one typed argument for the kernel).
+    """Breadth-first walk of a pairwise forest.
+
+    The kernel takes ``packed``, one int64 array that every other field is a
+    view of (numba types a named tuple of arrays field by field on every
+    call, which costs microseconds; one array costs nothing). The layout is
+    fixed by V: see :func:`_unpack`.
 
     Attributes
     ----------
@@ -52,6 +57,9 @@ class PairPlan(NamedTuple):
         CSR list of the table offsets of each variable's unary factors.
     upo : ndarray of int64, shape (V + 1,)
         Offsets of each variable's upward message (length K_parent).
+    packed : ndarray of int64
+        All of the above, end to end, in the order order, parent, ptab,
+        child_first, ch_ptr, un_ptr, upo, ch, un_tab.
     """
 
     order: np.ndarray      # (V,) variables, parents before children, component by component
@@ -63,6 +71,7 @@ class PairPlan(NamedTuple):
     un_ptr: np.ndarray     # (V+1,) CSR over un_tab: unary factors of each variable
     un_tab: np.ndarray     # offsets in tables of those unary factors
     upo: np.ndarray        # (V+1,) offsets of each variable's upward message (length K_parent)
+    packed: np.ndarray     # all of the above end to end (what the kernel takes)
 
 
 def plan(cg):
@@ -128,7 +137,37 @@ def plan(cg):
     un_tab = np.array([o for u in unary for o in u], dtype=np.int64)
     upk = np.array([card[parent[v]] if parent[v] >= 0 else 0 for v in range(V)], dtype=np.int64)
     upo = np.concatenate([[0], np.cumsum(upk)]).astype(np.int64)
-    return PairPlan(np.array(order, dtype=np.int64), parent, ptab, child_first, ch_ptr, ch, un_ptr, un_tab, upo)
+    packed = np.concatenate([np.array(order, dtype=np.int64), parent, ptab, child_first, ch_ptr, un_ptr, upo, ch,
+                             un_tab]).astype(np.int64)
+    return PairPlan(*_unpack_py(packed, V), packed)
+
+
+def _unpack_py(packed, V):
+    """The fields of :class:`PairPlan` as views of ``packed`` (in the class's field order)."""
+    order, parent, ptab, child_first = (packed[i * V:(i + 1) * V] for i in range(4))
+    o = 4 * V
+    ch_ptr, un_ptr, upo = (packed[o + i * (V + 1):o + (i + 1) * (V + 1)] for i in range(3))
+    o += 3 * (V + 1)
+    ch = packed[o:o + ch_ptr[V]]
+    un_tab = packed[o + ch_ptr[V]:o + ch_ptr[V] + un_ptr[V]]
+    return order, parent, ptab, child_first, ch_ptr, ch, un_ptr, un_tab, upo
+
+
+@njit(inline="always", **JIT)
+def _unpack(packed, V):
+    """:func:`_unpack_py` in the kernel."""
+    order = packed[0:V]
+    parent = packed[V:2 * V]
+    ptab = packed[2 * V:3 * V]
+    child_first = packed[3 * V:4 * V]
+    o = 4 * V
+    ch_ptr = packed[o:o + V + 1]
+    un_ptr = packed[o + V + 1:o + 2 * V + 2]
+    upo = packed[o + 2 * V + 2:o + 3 * V + 3]
+    o += 3 * V + 3
+    ch = packed[o:o + ch_ptr[V]]
+    un_tab = packed[o + ch_ptr[V]:o + ch_ptr[V] + un_ptr[V]]
+    return order, parent, ptab, child_first, ch_ptr, ch, un_ptr, un_tab, upo
 
 
 # Every array access in the loops below is ``a[U(offset + k)]``: an unsigned index, which numba does not
@@ -218,16 +257,16 @@ SAFE = 1e30
 
 
 @njit(inline="always", **JIT)
-def _times_unary(tables, P, v, out, oo, K):
+def _times_unary(tables, un_ptr, un_tab, v, out, oo, K):
     """out[oo:oo + K] *= each unary table of variable v."""
-    for i in range(P.un_ptr[v], P.un_ptr[v + 1]):
-        t = P.un_tab[i]
+    for i in range(un_ptr[v], un_ptr[v + 1]):
+        t = un_tab[i]
         for k in range(K):
             out[U(oo + k)] *= tables[U(t + k)]
 
 
 @njit(**JIT)
-def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_logz):
+def pair_tree(ev, ev_at, ones_at, plan, var_off, tables, log_scale, maxprod, want_logz):
     """Beliefs and log Z of a pairwise forest for one query.
 
     Parameters
@@ -242,8 +281,8 @@ def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_l
     ones_at : int
         Offset of the shared block of ones (products with it are skipped),
         or -1.
-    P : PairPlan
-        From :func:`plan`.
+    plan : ndarray of int64
+        ``PairPlan.packed``, from :func:`plan`.
     var_off : ndarray of int64, shape (V + 1,)
         Offsets of each variable's states.
     tables : ndarray of float64
@@ -266,11 +305,12 @@ def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_l
         Normalised beliefs, written over the upward products (one array
         fewer to allocate and touch).
     """
-    V = P.order.shape[0]
+    V = var_off.shape[0] - 1
+    order, parent, ptab, child_first, ch_ptr, ch, un_ptr, un_tab, upo = _unpack(plan, V)
     S = var_off[V]
     acc = np.empty(S)        # evidence x unary tables x the children's (normalised) upward messages
     dn = np.empty(S)         # downward message into each variable, normalised (ones at roots)
-    up = np.empty(P.upo[V])  # upward message of each variable to its parent, unnormalised
+    up = np.empty(upo[V])  # upward message of each variable to its parent, unnormalised
     inv = np.empty(V)        # 1 / the sum of that message
     maxk = 1
     for v in range(V):
@@ -282,29 +322,29 @@ def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_l
     zero = False
     # upward: children before parents
     for i in range(V - 1, -1, -1):
-        c = P.order[i]
+        c = order[i]
         lo = var_off[c]
         K = var_off[c + 1] - lo
         eo = ev_at[c]
-        j0 = P.ch_ptr[c]
-        j1 = P.ch_ptr[c + 1]
-        if j1 - j0 == 1 and P.un_ptr[c + 1] == P.un_ptr[c]:   # one child, no unary table (chains): one pass
-            u = P.ch[j0]
-            mo = P.upo[u]
+        j0 = ch_ptr[c]
+        j1 = ch_ptr[c + 1]
+        if j1 - j0 == 1 and un_ptr[c + 1] == un_ptr[c]:   # one child, no unary table (chains): one pass
+            u = ch[j0]
+            mo = upo[u]
             w = inv[u]
             for k in range(K):
                 acc[U(lo + k)] = ev[U(eo + k)] * (up[U(mo + k)] * w)
         else:
             for k in range(K):
                 acc[U(lo + k)] = ev[U(eo + k)]
-            _times_unary(tables, P, c, acc, lo, K)
+            _times_unary(tables, un_ptr, un_tab, c, acc, lo, K)
             for j in range(j0, j1):
-                u = P.ch[j]
-                mo = P.upo[u]
+                u = ch[j]
+                mo = upo[u]
                 w = inv[u]
                 for k in range(K):
                     acc[U(lo + k)] *= up[U(mo + k)] * w
-        p = P.parent[c]
+        p = parent[c]
         if p < 0:
             for k in range(K):
                 dn[U(lo + k)] = 1.0
@@ -314,14 +354,14 @@ def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_l
             else:
                 zero = True
             continue
-        o = P.upo[c]
+        o = upo[c]
         Kp = var_off[p + 1] - var_off[p]
-        s = _send(tables, P.ptab[c], P.child_first[c] == 1, acc, lo, K, up, o, Kp, maxprod)
+        s = _send(tables, ptab[c], child_first[c] == 1, acc, lo, K, up, o, Kp, maxprod)
         if not (s > 1.0 / SAFE and s < SAFE):   # out of the safe range (or underflowed to 0): normalise, resend
             sa = _norm(acc, lo, K)
             if sa > 0.0:
                 prod_c, log_c = accumulate_log(prod_c, log_c, sa)
-                s = _send(tables, P.ptab[c], P.child_first[c] == 1, acc, lo, K, up, o, Kp, maxprod)
+                s = _send(tables, ptab[c], child_first[c] == 1, acc, lo, K, up, o, Kp, maxprod)
         if s > 0.0:
             prod_c, log_c = accumulate_log(prod_c, log_c, s)
             inv[c] = 1.0 / s
@@ -330,30 +370,30 @@ def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_l
             inv[c] = 0.0
     # downward: parents before children
     for i in range(V):
-        v = P.order[i]
+        v = order[i]
         lo = var_off[v]
         K = var_off[v + 1] - lo
         eo = ev_at[v]
-        j0 = P.ch_ptr[v]
-        j1 = P.ch_ptr[v + 1]
+        j0 = ch_ptr[v]
+        j1 = ch_ptr[v + 1]
         # one child and nothing local (chains): the product is the downward message itself (sum 1, or K)
-        alone = j1 - j0 == 1 and eo == ones_at and P.un_ptr[v + 1] == P.un_ptr[v]
+        alone = j1 - j0 == 1 and eo == ones_at and un_ptr[v + 1] == un_ptr[v]
         for j in range(j0, j1):
-            c = P.ch[j]
+            c = ch[j]
             co = var_off[c]
             Kc = var_off[c + 1] - co
             if alone:
-                s = _send(tables, P.ptab[c], P.child_first[c] == 0, dn, lo, K, tmp, 0, Kc, maxprod)
+                s = _send(tables, ptab[c], child_first[c] == 0, dn, lo, K, tmp, 0, Kc, maxprod)
             else:
                 for k in range(K):
                     ex[U(k)] = ev[U(eo + k)]
-                _times_unary(tables, P, v, ex, 0, K)
+                _times_unary(tables, un_ptr, un_tab, v, ex, 0, K)
                 for k in range(K):
                     ex[U(k)] *= dn[U(lo + k)]
                 for j2 in range(j0, j1):
                     if j2 != j:
-                        u = P.ch[j2]
-                        mo = P.upo[u]
+                        u = ch[j2]
+                        mo = upo[u]
                         w = inv[u]
                         for k in range(K):
                             ex[U(k)] *= up[U(mo + k)] * w
@@ -364,7 +404,7 @@ def pair_tree(ev, ev_at, ones_at, P, var_off, tables, log_scale, maxprod, want_l
                     r = 1.0 / s
                     for k in range(K):
                         ex[U(k)] *= r
-                s = _send(tables, P.ptab[c], P.child_first[c] == 0, ex, 0, K, tmp, 0, Kc, maxprod)
+                s = _send(tables, ptab[c], child_first[c] == 0, ex, 0, K, tmp, 0, Kc, maxprod)
             r = 1.0 / s if s > 0.0 else 0.0
             for k in range(Kc):
                 dn[U(co + k)] = tmp[U(k)] * r
