@@ -495,14 +495,18 @@ def _compile(g: FactorGraph) -> CompiledGraph:
 
 def _tree_schedule(G: nx.Graph, fac_edge_ptr, edge_var, vidx) -> np.ndarray:
     """Two-pass (leaves to root, root to leaves) schedule for a forest."""
+    names = list(vidx)   # vidx maps each name to its position in the graph's order
     edge_of = {}
     for fi in range(len(fac_edge_ptr) - 1):
         for e in range(fac_edge_ptr[fi], fac_edge_ptr[fi + 1]):
             edge_of[(fi, int(edge_var[e]))] = e
     up, down, roots = [], [], []
     for comp in nx.connected_components(G):
-        root = min(n for n in comp if n[0] == "var")  # every component has a variable
-        roots.append(vidx[root[1]])
+        # the component's first variable in the graph's order (every component has one): by index, not
+        # name, so the plan does not depend on how names compare (nor fail on names that do not)
+        r = min(vidx[n[1]] for n in comp if n[0] == "var")
+        root = ("var", names[r])
+        roots.append(r)
         order = list(nx.bfs_edges(G, root))  # (parent, child) in BFS order
         for parent, child in order:
             if child[0] == "var":     # factor parent -> variable child

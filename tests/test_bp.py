@@ -599,3 +599,31 @@ def test_pairwise_fast_path_equals_generic_kernel_on_long_chains_and_trees(K):
                 np.testing.assert_allclose(fast.marginals[v], generic.marginals[v], rtol=1e-9, atol=1e-13)
             if mode == "sum":
                 assert abs(fast.log_z - generic.log_z) < 1e-9 * max(1.0, abs(generic.log_z))
+
+
+def test_tree_roots_follow_the_variable_order_not_the_names():
+    """Each tree component's root is its first variable in the graph's order, whatever the names: names
+    that sort against that order, and names that do not compare at all (an int next to strings; Variable
+    refuses a non-string name, but a renamed one gets into a graph), give brute force's answers."""
+    rng = np.random.default_rng(13)
+    names = ["z", "b", "10", "9", "y", "a"]
+    vs = [fgkin.Variable(n, k) for n, k in zip(names, [2, 3, 2, 4, 3, 2])]
+    vs[3].name = 9   # an int among strings: min() over names would raise TypeError
+    g = FactorGraph(vs)
+    card = {v.name: v.cardinality for v in vs}
+    for scope in (["z", "b"], ["10", "b"], [9, "10"], ["y", "a"]):   # two components: z-b-10-9 and y-a
+        g.add_factor(scope, rng.random([card[v] for v in scope]) + 0.1)
+    g.add_factor([9], rng.random(4) + 0.1)
+    cg = g.compile()
+    assert cg.is_forest
+    assert cg.tree_roots.tolist() == [0, 4]   # "z" and "y": first in the graph's order
+    ev = {"10": 1}
+    ref, logz = marginals(g, ev)
+    for kw in ({}, {"query": ["b"]}, {"mode": "max"}):
+        res = fgkin.infer(g, ev, method="bp", **kw)
+        if kw.get("mode") == "max":
+            assert res.map_state == map_state(g, ev)[0]
+            continue
+        assert abs(res.log_z - logz) < 1e-10
+        for v in res.marginals:
+            np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
