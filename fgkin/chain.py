@@ -102,6 +102,13 @@ def _chain_one(b, prior, trans, shared, lik, filt, back, smooth, loglik, bad):
         sm /= s
 
 
+def _check_tables(*named, error=ModelError):
+    """Raise ``error`` naming the first of the (name, array) pairs with a negative or non-finite entry."""
+    for name, arr in named:
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise error(f"{name} must be finite and non-negative")
+
+
 @dataclass
 class ChainResult:
     """What :func:`chain_inference` returns (B queries, T steps, K states).
@@ -174,9 +181,7 @@ class Chain:
         K = A.shape[1]
         if prior.shape != (K,):
             raise ModelError(f"prior has shape {prior.shape}, the transitions have {K} states")
-        for name, arr in (("prior", prior), ("transitions", A)):
-            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                raise ModelError(f"{name} must be finite and non-negative")
+        _check_tables(("prior", prior), ("transitions", A))
         self.prior = prior
         self.transitions = A
         self.shared = bool(shared)
@@ -216,8 +221,7 @@ class Chain:
         if not self.shared and self.transitions.shape[0] != T - 1:
             raise ModelError(f"transitions must have shape ({K}, {K}) or ({T - 1}, {K}, {K}) for {T} steps, "
                              f"got {self.transitions.shape}")
-        if not np.all(np.isfinite(L)) or np.any(L < 0):
-            raise EvidenceError("likelihoods must be finite and non-negative")
+        _check_tables(("likelihoods", L), error=EvidenceError)
         filt, back, smooth = np.empty((B, T, K)), np.empty((B, T, K)), np.empty((B, T, K))
         ll = np.full(B, -np.inf)
         bad = np.empty(B, np.int64)

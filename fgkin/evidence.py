@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._typing import ArrayLike
-from .errors import EvidenceError
+from .errors import EvidenceError, ModelError
 from .variables import PopulationCode
 
 __all__ = ["evidence_matrix", "States", "Likelihood", "resolve_name"]
@@ -146,27 +146,20 @@ def _show(val):
 
 
 def _state_index(var, val, where=""):
-    """Index of one hard state given as an integer or a label."""
+    """Index of one hard state given as an integer or a label: :meth:`Variable.state_index`, after refusing
+    what evidence never reads as a state (bools, floats: see the module docstring), its ModelError
+    turned into an EvidenceError that says where the value came from."""
     K = var.cardinality
-    if isinstance(val, (str, np.str_)):
-        if var.labels is None:
-            raise EvidenceError(f"evidence for variable {var.name!r}{where}: state {val!r} is a label, but the "
-                                f"variable has no state labels; give its index 0..{K - 1}")
-        try:
-            return var.labels.index(str(val))
-        except ValueError:
-            raise EvidenceError(f"evidence for variable {var.name!r}{where}: no state labelled {val!r} "
-                                f"(labels {var.labels})") from None
     if isinstance(val, (bool, np.bool_)):
         raise EvidenceError(f"evidence for variable {var.name!r}{where}: {_show(val)} is a bool, not a state; "
                             f"give an index 0..{K - 1}")
-    if isinstance(val, (numbers.Integral, np.integer)):
-        i = int(val)
-        if not 0 <= i < K:
-            raise EvidenceError(f"evidence for variable {var.name!r}{where}: state {i} is not in 0..{K - 1}")
-        return i
-    raise EvidenceError(f"evidence for variable {var.name!r}{where}: {_show(val)} is not a state "
-                        f"(an int 0..{K - 1} or a label)")
+    if not isinstance(val, (str, numbers.Integral, np.integer)):
+        raise EvidenceError(f"evidence for variable {var.name!r}{where}: {_show(val)} is not a state "
+                            f"(an int 0..{K - 1} or a label)")
+    try:
+        return var.state_index(str(val) if isinstance(val, str) else val)
+    except ModelError as exc:
+        raise EvidenceError(f"evidence{where}: {exc}") from None
 
 
 def _is_unobserved(s):

@@ -21,7 +21,7 @@ from numba import njit
 
 from ._numba import JIT
 from ._typing import ArrayLike
-from .chain import chain_inference
+from .chain import _chain_one, _check_tables, chain_inference
 from .errors import EvidenceError, ModelError
 
 __all__ = ["ReentryResult", "iterate_reentry", "chain_marginals", "chain_step"]
@@ -223,9 +223,7 @@ def chain_marginals(prior: ArrayLike, transitions: ArrayLike, likelihoods: Array
     if A.shape not in ((T - 1, K, K), (B, T - 1, K, K)):
         raise ModelError(f"transitions must have shape ({T - 1}, {K}, {K}) or ({B}, {T - 1}, {K}, {K}), "
                          f"got {A.shape}")
-    for name, arr in (("prior", P), ("transitions", A), ("likelihoods", L)):
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-            raise ModelError(f"{name} must be finite and non-negative")
+    _check_tables(("prior", P), ("transitions", A), ("likelihoods", L))
     if P.ndim == 1 and A.ndim == 3:
         res = chain_inference(P, A, L)
         return res.smoothed, res.log_likelihood
@@ -243,67 +241,18 @@ def chain_marginals(prior: ArrayLike, transitions: ArrayLike, likelihoods: Array
 
 @njit(**JIT)
 def _chain_rows(prior, trans, lik, out, loglik, bad):
-    """Forward-backward for each row b with its own prior[b] and trans[b]; out = marginals.
+    """Forward-backward (:func:`fgkin.chain._chain_one`) for each row b with its own prior[b] and
+    trans[b]; out = marginals.
 
     One thread: the loop of :func:`iterate_reentry` calls it once per
     iteration on short chains, where starting a parallel region costs more
     than the arithmetic."""
     B, T, K = lik.shape
+    filt = np.empty((1, T, K))   # one row's scratch, reused
+    back = np.empty((1, T, K))
     for b in range(B):
-        fwd = np.empty((T, K))
-        back = np.empty(K)
-        tmp = np.empty(K)
-        bad[b] = -1
-        ll = 0.0
-        for t in range(T):
-            cur = fwd[t]
-            if t == 0:
-                for k in range(K):
-                    cur[k] = prior[b, k] * lik[b, 0, k]
-            else:
-                A = trans[b, t - 1]
-                cur[:] = 0.0
-                for i in range(K):
-                    a = fwd[t - 1, i]
-                    if a == 0.0:
-                        continue
-                    for j in range(K):
-                        cur[j] += a * A[i, j]
-                for j in range(K):
-                    cur[j] *= lik[b, t, j]
-            s = 0.0
-            for k in range(K):
-                s += cur[k]
-            if s <= 0.0:
-                bad[b] = t
-                break
-            for k in range(K):
-                cur[k] /= s
-            ll += np.log(s)
-        if bad[b] >= 0:
-            continue
-        loglik[b] = ll
-        back[:] = 1.0
-        for t in range(T - 1, -1, -1):
-            if t < T - 1:
-                A = trans[b, t]
-                for j in range(K):
-                    tmp[j] = lik[b, t + 1, j] * back[j]
-                s = 0.0
-                for i in range(K):
-                    acc = 0.0
-                    for j in range(K):
-                        acc += A[i, j] * tmp[j]
-                    back[i] = acc
-                    s += acc
-                for i in range(K):
-                    back[i] /= s
-            s = 0.0
-            for k in range(K):
-                out[b, t, k] = fwd[t, k] * back[k]
-                s += out[b, t, k]
-            for k in range(K):
-                out[b, t, k] /= s
+        _chain_one(0, prior[b], trans[b], False, lik[b:b + 1], filt, back, out[b:b + 1], loglik[b:b + 1],
+                   bad[b:b + 1])
 
 
 def chain_step(prior, transitions) -> Callable:
@@ -336,9 +285,7 @@ def chain_step(prior, transitions) -> Callable:
     A = np.ascontiguousarray(transitions, dtype=np.float64)
     if P.ndim != 2 or A.ndim != 4 or A.shape[0] != P.shape[0] or A.shape[2:] != (P.shape[1],) * 2:
         raise ModelError(f"chain_step: prior (B, K) and transitions (B, T-1, K, K), got {P.shape} and {A.shape}")
-    for name, arr in (("prior", P), ("transitions", A)):
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-            raise ModelError(f"{name} must be finite and non-negative")
+    _check_tables(("prior", P), ("transitions", A))
     B, T, K = P.shape[0], A.shape[1] + 1, P.shape[1]
 
     def step(rows, likelihoods):

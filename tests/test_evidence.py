@@ -64,13 +64,13 @@ def test_scalars_labels_and_floats():
         np.testing.assert_allclose(fgkin.infer(g, {"a": v}).marginals["b"], ref["b"], atol=1e-12)
     with pytest.raises(EvidenceError, match=r"a float \(1.0\) is not a state; write int"):
         fgkin.infer(g, {"a": 1.0})
-    with pytest.raises(EvidenceError, match="'c'.*label, but the variable has no state labels"):
+    with pytest.raises(EvidenceError, match="'c' has no state labels, so state 'yes' means nothing"):
         fgkin.infer(g, {"c": "yes"})
     with pytest.raises(EvidenceError, match="no state labelled 'maybe'"):
         fgkin.infer(g, {"a": "maybe"})
     with pytest.raises(EvidenceError, match="bool"):
         fgkin.infer(g, {"a": True})
-    with pytest.raises(EvidenceError, match=r"'a' \(query 1\): state 5 is not in 0..1"):
+    with pytest.raises(EvidenceError, match=r"evidence \(query 1\): variable 'a': state 5 is not in 0..1"):
         fgkin.infer(g, {"a": States([0, 5])})
 
 
