@@ -278,7 +278,7 @@ def _evidence_items(graph, evidence):
     B = None
     if evidence is None:
         evidence = {}
-    if _is_frame(evidence):
+    if type(evidence) is not dict and _is_frame(evidence):   # (a dict, the common case, needs no pandas check)
         if len(evidence) == 0:
             raise EvidenceError("evidence DataFrame has no rows (an empty batch of queries)")
         B = len(evidence)
@@ -399,6 +399,14 @@ class SparseEvidence(NamedTuple):
         at = np.zeros(len(compiled.var_names), np.int64)
         if not items:
             return cls(np.ones(off), at, ())
+        if len(items) == 1:   # the commonest query: one observed variable
+            name, rows = items[0]
+            vi = compiled.var_index[name]
+            at[vi] = off
+            values = np.empty(off + rows.shape[1])   # (np.ones is a Python function: slower than this)
+            values[:off] = 1.0
+            values[off:] = rows[0]
+            return cls(values, at, (vi,))
         parts = [np.ones(off)]
         observed = []
         index = compiled.var_index
