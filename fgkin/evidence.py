@@ -159,7 +159,7 @@ def _state_index(var, val, where=""):
     try:
         return var.state_index(str(val) if isinstance(val, str) else val)
     except ModelError as exc:
-        raise EvidenceError(f"evidence{where}: {exc}") from None
+        raise EvidenceError(f"evidence{where} for {exc}") from None   # "evidence for variable 'a': ..."
 
 
 def _is_unobserved(s):

@@ -70,7 +70,7 @@ def test_scalars_labels_and_floats():
         fgkin.infer(g, {"a": "maybe"})
     with pytest.raises(EvidenceError, match="bool"):
         fgkin.infer(g, {"a": True})
-    with pytest.raises(EvidenceError, match=r"evidence \(query 1\): variable 'a': state 5 is not in 0..1"):
+    with pytest.raises(EvidenceError, match=r"evidence \(query 1\) for variable 'a': state 5 is not in 0..1"):
         fgkin.infer(g, {"a": States([0, 5])})
 
 
