@@ -660,7 +660,12 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
                       ConvergenceWarning, stacklevel=warn_stacklevel)
     exact = bool(cg.is_forest) and ok
     marg = Marginals(out.beliefs if batched else out.beliefs[0], _columns(cg, query_idx))
-    map_state = {n: np.argmax(m, axis=-1) for n, m in marg.items()} if mode == "max" else None
+    map_state = None
+    if mode == "max":   # one kernel call, not an argmax per variable (7 ms on a chain of 1,000)
+        idx = np.arange(cg.n_vars) if query_idx is None else np.asarray(query_idx, dtype=np.int64)
+        arg = kernels.argmax_states(out.beliefs, cg.var_off, idx)
+        names = [cg.var_names[i] for i in idx.tolist()]
+        map_state = dict(zip(names, np.ascontiguousarray(arg.T))) if batched else dict(zip(names, arg[0].tolist()))
     fb = _split_factor_beliefs(graph, cg, out.factor_beliefs) if out.factor_beliefs is not None else None
     res = InferenceResult(marg, out.log_z, map_state, conv, out.iterations, out.max_change, "bp", exact, mode,
                           batched, fb, graph.variables)
@@ -766,7 +771,8 @@ def _unbatch(res):
             res.factor_beliefs = [fb[0] for fb in res.factor_beliefs]
         res.log_z = float(res.log_z[0])
         if res.map_state is not None:
-            res.map_state = {n: int(np.asarray(s).reshape(-1)[0]) for n, s in res.map_state.items()}
+            res.map_state = {n: s if type(s) is int else int(np.asarray(s).reshape(-1)[0])
+                             for n, s in res.map_state.items()}
         res.converged = bool(res.converged[0])
         res.iterations = int(res.iterations[0])
         res.max_change = float(res.max_change[0])

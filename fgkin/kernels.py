@@ -772,3 +772,46 @@ def bp_serial(evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roo
     for b in range(evidence.shape[0]):
         _bp_query(b, evidence, plan, n_iter, tol, damping, maxprod, want_logz, tree_roots, n_up, G, max_arity,
                   max_card, beliefs, fbel, log_z, iters, change, bad, init_f2v)
+
+
+@njit(**JIT)
+def argmax_states(beliefs, var_off, idx):
+    """Each query's most probable state of each variable in ``idx``, in one pass.
+
+    ``np.argmax`` over every variable's columns (the first maximum; a NaN
+    counts as the maximum, as in numpy), without a numpy call per variable.
+
+    Parameters
+    ----------
+    beliefs : ndarray of float64, shape (B, n_states)
+        (Max-)marginals of all variables side by side.
+    var_off : ndarray of int64, shape (V + 1,)
+        Offsets of each variable's states.
+    idx : ndarray of int64, shape (n,)
+        The variables wanted.
+
+    Returns
+    -------
+    ndarray of int64, shape (B, n)
+        The state index of each wanted variable per query.
+    """
+    B = beliefs.shape[0]
+    out = np.empty((B, idx.shape[0]), np.int64)
+    for b in range(B):
+        row = beliefs[b]
+        for j in range(idx.shape[0]):
+            lo = var_off[idx[j]]
+            hi = var_off[idx[j] + 1]
+            best = 0
+            top = row[lo]
+            if top == top:
+                for k in range(1, hi - lo):
+                    x = row[lo + k]
+                    if x != x:   # NaN: numpy's argmax returns the first one
+                        best = k
+                        break
+                    if x > top:
+                        best = k
+                        top = x
+            out[b, j] = best
+    return out

@@ -627,3 +627,31 @@ def test_tree_roots_follow_the_variable_order_not_the_names():
         assert abs(res.log_z - logz) < 1e-10
         for v in res.marginals:
             np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
+
+
+def test_argmax_states_equals_numpy_argmax_per_variable():
+    """The max-mode MAP states come from one kernel pass (fgkin.kernels.argmax_states): it equals
+    np.argmax over each variable's columns, ties (first maximum) and NaN (the first NaN) included."""
+    from fgkin.kernels import argmax_states
+
+    rng = np.random.default_rng(21)
+    card = rng.integers(1, 6, 40)
+    off = np.concatenate([[0], np.cumsum(card)]).astype(np.int64)
+    bel = rng.integers(0, 3, (7, off[-1])).astype(float)   # small integers: many ties
+    bel[2, off[5]:off[6]] = np.nan
+    bel[3, off[7] + card[7] - 1] = np.nan
+    for idx in (np.arange(len(card)), np.array([39, 3, 7, 5], np.int64)):
+        got = argmax_states(bel, off, idx)
+        want = np.array([[np.argmax(row[off[i]:off[i + 1]]) for i in idx] for row in bel])
+        np.testing.assert_array_equal(got, want)
+    g = FactorGraph()   # and through infer: batched and single MAP states of a chain equal brute force
+    for i in range(5):
+        g.add_variable(f"x{i}", int(card[i]) + 1)
+    for i in range(4):
+        g.add_factor([f"x{i}", f"x{i + 1}"], rng.random((int(card[i]) + 1, int(card[i + 1]) + 1)) + 0.05)
+    best = [map_state(g, {"x0": s})[0] for s in (0, 1)]
+    res = fgkin.infer(g, {"x0": fgkin.States([0, 1])}, mode="max")
+    for v in g.variables:
+        assert res.map_state[v].tolist() == [best[0][v], best[1][v]]
+    assert fgkin.infer(g, {"x0": 1}, mode="max", query=["x3", "x1"]).map_state == {"x3": best[1]["x3"],
+                                                                                    "x1": best[1]["x1"]}
