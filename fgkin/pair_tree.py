@@ -14,8 +14,12 @@ variable to each child, with the parent's other children's messages
 multiplied in. Every message's normaliser is summed in log space (upward
 messages are scaled by it where they are used, downward ones normalised to
 sum 1), so log Z is exact and nothing underflows on long chains; a product
-whose message leaves a safe range is normalised first. Answers equal the
-generic kernel's to rounding (same semiring switch ``maxprod``).
+whose message leaves a safe range is normalised first. Each variable's
+evidence is read at an offset, so one query passes only its observed
+variables' likelihoods (:class:`fgkin.evidence.SparseEvidence`) and a
+variable with no evidence, no unary table and one child sends its downward
+message on without a product. Answers equal the generic kernel's to rounding
+(same semiring switch ``maxprod``).
 """
 
 from __future__ import annotations
