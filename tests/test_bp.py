@@ -516,6 +516,56 @@ def test_pairwise_tree_fast_path_equals_brute_force(seed, n, zeros):
         np.testing.assert_allclose(mx.marginals[v], generic.marginals[v], atol=1e-12)
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 10), n_ev=st.integers(0, 4))
+def test_pair_tree_sparse_and_dense_evidence_equal_brute_force(seed, n, n_ev):
+    """fgkin.pair_tree reads one query's likelihoods at offsets: infer passes only the observed variables'
+    (after a shared block of ones, whose products it skips on variables with one child and nothing local);
+    a batch of one passes a dense row. Both equal brute force (marginals, log Z, max-marginals' argmax),
+    with chains, branching, unary tables and zeros in the soft evidence."""
+    from fgkin.evidence import SparseEvidence, _evidence_items, evidence_matrix
+    from fgkin.inference import run_bp
+
+    rng = np.random.default_rng(seed)
+    g = FactorGraph()
+    for i in range(n):
+        g.add_variable(f"x{i}", int(rng.integers(2, 5)))
+    for i in range(1, n):   # a path, with a branch now and then
+        parent = i - 1 if rng.random() < 0.7 else int(rng.integers(0, i))
+        scope = [f"x{parent}", f"x{i}"] if rng.random() < 0.5 else [f"x{i}", f"x{parent}"]
+        g.add_factor(scope, rng.random([g.variables[v].cardinality for v in scope]) + 0.05)
+    for i in rng.choice(n, size=int(rng.integers(0, n // 2 + 1)), replace=False):
+        g.add_factor([f"x{i}"], rng.random(g.variables[f"x{i}"].cardinality) + 0.1)
+    ev = {}
+    for v in rng.choice(list(g.variables), size=min(n_ev, n), replace=False):
+        K = g.variables[v].cardinality
+        if rng.random() < 0.5:
+            ev[str(v)] = int(rng.integers(K))
+        else:
+            lik = rng.random(K) + 0.01
+            lik[int(rng.integers(K))] = 0.0
+            ev[str(v)] = lik   # a float array: soft evidence
+    cg = g.compile()
+    dense, _ = evidence_matrix(g, cg, ev)
+    sparse = SparseEvidence.build(cg, _evidence_items(g, ev)[0])
+    np.testing.assert_array_equal(sparse.dense(cg), dense)
+    from .naive import joint
+
+    if joint(g, ev)[1].sum() == 0:
+        return
+    ref, logz = marginals(g, ev)
+    best, _, _ = map_state(g, ev)
+    for out in (run_bp(g, sparse), run_bp(g, dense)):
+        for v in g.variables:
+            i = cg.var_index[v]
+            np.testing.assert_allclose(out.beliefs[0, cg.var_off[i]:cg.var_off[i + 1]], ref[v], atol=1e-12)
+        assert abs(out.log_z[0] - logz) < 1e-10
+    for out in (run_bp(g, sparse, mode="max"), run_bp(g, dense, mode="max")):
+        for v in g.variables:
+            i = cg.var_index[v]
+            assert int(np.argmax(out.beliefs[0, cg.var_off[i]:cg.var_off[i + 1]])) == best[v]
+
+
 @pytest.mark.parametrize("K", [15, 50])
 def test_pairwise_fast_path_equals_generic_kernel_on_long_chains_and_trees(K):
     """Where brute force cannot go (hundreds of variables, K = 15 and 50: the vectorised loops' remainders,
@@ -549,3 +599,59 @@ def test_pairwise_fast_path_equals_generic_kernel_on_long_chains_and_trees(K):
                 np.testing.assert_allclose(fast.marginals[v], generic.marginals[v], rtol=1e-9, atol=1e-13)
             if mode == "sum":
                 assert abs(fast.log_z - generic.log_z) < 1e-9 * max(1.0, abs(generic.log_z))
+
+
+def test_tree_roots_follow_the_variable_order_not_the_names():
+    """Each tree component's root is its first variable in the graph's order, whatever the names: names
+    that sort against that order, and names that do not compare at all (an int next to strings; Variable
+    refuses a non-string name, but a renamed one gets into a graph), give brute force's answers."""
+    rng = np.random.default_rng(13)
+    names = ["z", "b", "10", "9", "y", "a"]
+    vs = [fgkin.Variable(n, k) for n, k in zip(names, [2, 3, 2, 4, 3, 2])]
+    vs[3].name = 9   # an int among strings: min() over names would raise TypeError
+    g = FactorGraph(vs)
+    card = {v.name: v.cardinality for v in vs}
+    for scope in (["z", "b"], ["10", "b"], [9, "10"], ["y", "a"]):   # two components: z-b-10-9 and y-a
+        g.add_factor(scope, rng.random([card[v] for v in scope]) + 0.1)
+    g.add_factor([9], rng.random(4) + 0.1)
+    cg = g.compile()
+    assert cg.is_forest
+    assert cg.tree_roots.tolist() == [0, 4]   # "z" and "y": first in the graph's order
+    ev = {"10": 1}
+    ref, logz = marginals(g, ev)
+    for kw in ({}, {"query": ["b"]}, {"mode": "max"}):
+        res = fgkin.infer(g, ev, method="bp", **kw)
+        if kw.get("mode") == "max":
+            assert res.map_state == map_state(g, ev)[0]
+            continue
+        assert abs(res.log_z - logz) < 1e-10
+        for v in res.marginals:
+            np.testing.assert_allclose(res.marginals[v], ref[v], atol=1e-12)
+
+
+def test_argmax_states_equals_numpy_argmax_per_variable():
+    """The max-mode MAP states come from one kernel pass (fgkin.kernels.argmax_states): it equals
+    np.argmax over each variable's columns, ties (first maximum) and NaN (the first NaN) included."""
+    from fgkin.kernels import argmax_states
+
+    rng = np.random.default_rng(21)
+    card = rng.integers(1, 6, 40)
+    off = np.concatenate([[0], np.cumsum(card)]).astype(np.int64)
+    bel = rng.integers(0, 3, (7, off[-1])).astype(float)   # small integers: many ties
+    bel[2, off[5]:off[6]] = np.nan
+    bel[3, off[7] + card[7] - 1] = np.nan
+    for idx in (np.arange(len(card)), np.array([39, 3, 7, 5], np.int64)):
+        got = argmax_states(bel, off, idx)
+        want = np.array([[np.argmax(row[off[i]:off[i + 1]]) for i in idx] for row in bel])
+        np.testing.assert_array_equal(got, want)
+    g = FactorGraph()   # and through infer: batched and single MAP states of a chain equal brute force
+    for i in range(5):
+        g.add_variable(f"x{i}", int(card[i]) + 1)
+    for i in range(4):
+        g.add_factor([f"x{i}", f"x{i + 1}"], rng.random((int(card[i]) + 1, int(card[i + 1]) + 1)) + 0.05)
+    best = [map_state(g, {"x0": s})[0] for s in (0, 1)]
+    res = fgkin.infer(g, {"x0": fgkin.States([0, 1])}, mode="max")
+    for v in g.variables:
+        assert res.map_state[v].tolist() == [best[0][v], best[1][v]]
+    assert fgkin.infer(g, {"x0": 1}, mode="max", query=["x3", "x1"]).map_state == {"x3": best[1]["x3"],
+                                                                                    "x1": best[1]["x1"]}
