@@ -292,12 +292,22 @@ def _evidence_items(graph, evidence):
             var = graph.variables[name]
             items.append((name, _frame_rows(var, col, evidence[col].to_numpy())))
     elif hasattr(evidence, "items"):
+        ints = []   # (item slot, integer states, the States) of States batches of integers: one-hot rows built together
         for key, val in evidence.items():
             name = _lookup(graph, key)
             if name in seen:
                 raise EvidenceError(f"evidence for variable {name!r} is given twice (as {key!r} and another key)")
             seen.add(name)
             var = graph.variables[name]
+            a = _int_states(val) if isinstance(val, States) else None
+            if a is not None:
+                if B is not None and a.shape[0] != B:
+                    raise EvidenceError(
+                        f"evidence for variable {name!r} has batch size {a.shape[0]}, others have {B}")
+                B = a.shape[0]
+                ints.append((len(items), a, val))
+                items.append((name, None))
+                continue
             rows, batched = _value_rows(var, val)
             if batched:
                 if B is not None and rows.shape[0] != B:
@@ -305,9 +315,49 @@ def _evidence_items(graph, evidence):
                         f"evidence for variable {name!r} has batch size {rows.shape[0]}, others have {B}")
                 B = rows.shape[0]
             items.append((name, rows))
+        if ints:
+            _fill_int_states(graph, items, ints)
     else:
         raise EvidenceError(f"evidence must be a dict or a DataFrame, got {type(evidence).__name__}")
     return items, B
+
+
+def _int_states(val):
+    """The states of a :class:`States` batch as an integer array when they are all integers (an integer
+    array or a list of ints; the common batch); None for anything else (labels, None, bools, empty
+    batches), which :func:`_value_rows` reads one by one. Ranges are checked by :func:`_fill_int_states`."""
+    a = val.states
+    if isinstance(a, np.ndarray):
+        return a if a.dtype.kind in "iu" and a.shape[0] else None
+    if not a or not all(type(s) is int for s in a):
+        return None
+    try:
+        return np.array(a, dtype=np.int64)
+    except OverflowError:
+        return None
+
+
+def _fill_int_states(graph, items, ints):
+    """One-hot rows (ones where unobserved) of every integer States batch at once, into their item slots.
+
+    A batch with a state out of range is read again by :func:`_value_rows`, which names the variable and
+    the query."""
+    Ks = np.array([graph.variables[items[slot][0]].cardinality for slot, _, _ in ints], dtype=np.int64)
+    try:
+        S = np.stack([a for _, a, _ in ints]).astype(np.int64, casting="safe")       # (n, B)
+    except TypeError:   # uint64 states: compare as they are
+        S = None
+    if S is None or ((S >= Ks[:, None]) | ((S < 0) & (S != UNOBSERVED))).any():
+        for slot, _, val in ints:   # raises for the first bad batch
+            items[slot] = (items[slot][0], _value_rows(graph.variables[items[slot][0]], val)[0])
+        return
+    start = np.concatenate(([0], np.cumsum(Ks)))
+    unobs = S == UNOBSERVED
+    block = np.repeat(unobs, Ks, axis=0).T.astype(np.float64)    # (B, sum K): ones in unobserved blocks
+    v, b = np.nonzero(~unobs)
+    block[b, start[v] + S[v, b]] = 1.0
+    for j, (slot, _, _) in enumerate(ints):
+        items[slot] = (items[slot][0], block[:, start[j]:start[j + 1]])
 
 
 def evidence_matrix(graph, compiled, evidence):

@@ -201,3 +201,48 @@ def test_unobserved_marker_in_states_equals_single_queries():
         one = fgkin.infer(g, ev)
         np.testing.assert_allclose(res.marginals["b"][b], one.marginals["b"], atol=1e-12)
         assert abs(res.log_z[b] - one.log_z) < 1e-12
+
+
+@pytest.mark.parametrize("form", ["list", "int64", "int8", "uint16", "uint64"])
+def test_integer_states_batches_built_together_equal_one_hot_rows_by_hand(form):
+    # integer States batches take a vectorised path (all variables' one-hot rows at once); checked against
+    # rows written by hand, ones where the query does not observe the variable
+    g = labelled_chain()
+    cg = g.compile()
+    rng = np.random.default_rng(7)
+    B = 9
+    raw = {n: rng.integers(0 if form.startswith("uint") else -1, g.variables[n].cardinality, B) for n in "abc"}
+
+    def as_form(a):
+        return {"list": a.tolist(), "int64": a.astype(np.int64), "int8": a.astype(np.int8),
+                "uint16": a.astype(np.uint16), "uint64": a.astype(np.uint64)}[form]
+
+    ev, batched = fgkin.evidence.evidence_matrix(g, cg, {n: States(as_form(a)) for n, a in raw.items()})
+    assert batched and ev.shape == (B, cg.n_states)
+    for n, a in raw.items():
+        vi = cg.var_index[n]
+        block = ev[:, cg.var_off[vi]:cg.var_off[vi + 1]]
+        for b in range(B):
+            want = np.ones(g.variables[n].cardinality) if a[b] == -1 else np.eye(g.variables[n].cardinality)[a[b]]
+            np.testing.assert_array_equal(block[b], want)
+    # mixed with a labelled batch and a likelihood: the same matrix as the one-by-one reading of each value
+    mixed = {"a": States(["yes", None] * 4 + ["no"]), "b": States(as_form(raw["b"])), "c": Likelihood([0.3, 0.7])}
+    ev2, _ = fgkin.evidence.evidence_matrix(g, cg, mixed)
+    vb = cg.var_index["b"]
+    np.testing.assert_array_equal(ev2[:, cg.var_off[vb]:cg.var_off[vb + 1]], ev[:, cg.var_off[vb]:cg.var_off[vb + 1]])
+    np.testing.assert_array_equal(ev2[:, cg.var_off[cg.var_index["c"]]:], np.tile([0.3, 0.7], (B, 1)))
+    # the answers equal the queries one at a time
+    res = fgkin.infer(g, {n: States(as_form(a)) for n, a in raw.items()}, method="exact")
+    for b in (0, 4, 8):
+        one = fgkin.infer(g, {n: int(a[b]) for n, a in raw.items() if a[b] != -1}, method="exact")
+        for n in "abc":
+            np.testing.assert_allclose(res.marginals[n][b], one.marginals[n], atol=1e-13)
+
+
+@pytest.mark.parametrize("states, msg", [([0, 1, 2], r"query 2\) for variable 'a': state 2 is not in 0..1"),
+                                          (np.array([0, -2, 1]), r"query 1\) for variable 'a'"),
+                                          (np.array([0, 1, 7], dtype=np.uint64), r"query 2\) for variable 'a'")])
+def test_integer_states_batch_out_of_range_names_the_query(states, msg):
+    g = labelled_chain()
+    with pytest.raises(EvidenceError, match=msg):
+        fgkin.infer(g, {"b": States([0, 1, 2]), "a": States(states)})
