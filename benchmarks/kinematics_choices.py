@@ -20,6 +20,11 @@ Run:  python benchmarks/kinematics_choices.py
    arm forward model's own end-effector error on the validation split of 1:
    the floor of the refined IK's position error (refinement solves the
    learned forward model, not the arm), for K, joint width and pose width.
+6. (``python benchmarks/kinematics_choices.py local``, alone) the refinement on the babbling itself
+   (``ArmIK(refine_model="local")``, :class:`fgkin_robots.refine.LocalLinearModel`) on the
+   validation split of 1: the local fit's own end-effector error at the true joints (its floor) for
+   the number of neighbours, and the position RMSE of the decoupled K = 50 BP answer and of the kNN
+   answer after 1-4 steps of at most 4% / 8% of each joint's range.
 """
 
 from __future__ import annotations
@@ -134,11 +139,48 @@ def forward_accuracy():
               f"{np.sqrt(np.nanmean((pred[:, 2] - pose[:, 2]) ** 2)):.4f} |", flush=True)
 
 
+def _position_rmse(pose, pred):
+    d = np.hypot(pred[:, 0] - pose[:, 0], pred[:, 1] - pose[:, 1])
+    return np.sqrt(np.nanmean(d**2))
+
+
+def local_refinement():
+    from fgkin_robots import KNNRegressor
+    from fgkin_robots.models import LOCAL_MAX_STEP
+    from fgkin_robots.refine import LocalLinearModel, refine_local
+
+    arm = PlanarArm()
+    val, train = validation_split(arm)
+    joints, pose = val[list(arm.joints)].to_numpy(), val[list(arm.pose)].to_numpy()
+    J, P = train[list(arm.joints)].to_numpy(), train[list(arm.pose)].to_numpy()
+    bp = ArmIK(50, "decoupled").fit(train)
+    inside = rows_in_range(bp.model_.codes_, val, arm.pose)
+    starts = {"decoupled K=50": np.asarray(bp.predict(pose[inside])),
+              "knn": np.asarray(KNNRegressor(arm.pose, arm.joints).fit(train).predict(pose[inside]))}
+    target = pose[inside]
+    reached = lambda q: arm.forward(q)   # the analytic FK scores the answers (no model uses it)
+    print("\nstarts: " + ", ".join(f"{k} {_position_rmse(target, reached(v)):.3f} cm" for k, v in starts.items()))
+    print("\n| neighbours | local fit's own position RMSE cm | start | max step | steps 1 | 2 | 3 | 4 |")
+    print("|---|---|---|---|---|---|---|---|")
+    for k in (6, 8, 10, 12, 20):
+        ll = LocalLinearModel(k).fit(J, P)
+        floor = _position_rmse(pose, ll.predict(joints))
+        for name, start in starts.items():
+            for ms in (0.04, LOCAL_MAX_STEP):
+                errs = [_position_rmse(target, reached(refine_local(ll, start, target, n, max_step=ms)[0]))
+                        for n in (1, 2, 3, 4)]
+                print(f"| {k} | {floor:.4f} | {name} | {ms} | " + " | ".join(f"{e:.4f}" for e in errs) + " |",
+                      flush=True)
+
+
 if __name__ == "__main__":
     import sys
 
     if sys.argv[1:] == ["forward"]:
         forward_accuracy()
+        sys.exit()
+    if sys.argv[1:] == ["local"]:
+        local_refinement()
         sys.exit()
     output_widths()
     full_model_data()

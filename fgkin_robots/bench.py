@@ -12,6 +12,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import copy  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -33,6 +34,7 @@ PAPER = {("arm", "fg-full", 50): 2.9, ("arm", "fg-full", 30): 5.7, ("arm", "fg-d
          ("arm", "fg-decoupled", 30): 5.7, ("arm", "fg-decoupled+fk", 50): 2.9, ("arm", "fg-decoupled+fk", 30): 5.7,
          ("arm", "fg-markov", 25): 3.3}
 REFINE = {"arm": 3, "omnibot": 2}   # Gauss-Newton steps on the learned forward model for the "+fk" rows
+LOCAL = 3   # Gauss-Newton steps on the local affine fits of the babbling for the "+ll" rows
 HOLD = 100       # samples per held command in the hold-averaged noise sweep
 N_HELD = 40_000  # held commands in that sweep
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
@@ -154,6 +156,44 @@ def _knn_refined(rows, preds, knn, refined_ik, train, test, steps):
     _record(rows, preds, "arm", "knn+fk", 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, 0.0, predict_s)
 
 
+def _local_refined(rows, preds, model, model_name, K, train, test):
+    """``model`` (a fitted ArmIK) with ``LOCAL`` steps on local affine fits of its own training babbling
+    (``refine_model="local"``): the same estimator as ``ArmIK(..., refine=LOCAL, refine_model="local")`` fitted
+    on ``train`` (its BP part is the fitted one; only the forward model is learned here)."""
+    from .models import _fit_forward
+
+    t = time.perf_counter()
+    refined = copy.copy(model).set_params(refine=LOCAL, refine_model="local")
+    _fit_forward(refined, ArmFK, train)
+    fit_s = time.perf_counter() - t
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfRangeWarning)
+        pred = np.asarray(refined.predict(test[list(ARM.pose)].to_numpy()))
+    predict_s = time.perf_counter() - t
+    _record(rows, preds, "arm", model_name, K, 0.0, len(train), test, ARM.pose, ARM.joints, pred, fit_s, predict_s)
+
+
+def _knn_local(rows, preds, knn, train, test):
+    """The kNN answer refined by the same ``LOCAL`` steps on local affine fits of the same babbling."""
+    from .models import LOCAL_MAX_STEP
+    from .refine import LocalLinearModel, refine_local
+
+    t = time.perf_counter()
+    ll = LocalLinearModel(ArmIK().local_neighbors).fit(train[list(ARM.joints)].to_numpy(),
+                                                       train[list(ARM.pose)].to_numpy())
+    fit_s = time.perf_counter() - t
+    query = test[list(ARM.pose)].to_numpy()
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfRangeWarning)
+        pred = np.asarray(knn.predict(query))
+    ok = np.all(np.isfinite(pred), axis=1)
+    pred[ok] = refine_local(ll, pred[ok], query[ok], LOCAL, low=[-np.inf, 0.0, -np.inf], max_step=LOCAL_MAX_STEP)[0]
+    predict_s = time.perf_counter() - t
+    _record(rows, preds, "arm", "knn+ll", 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, fit_s, predict_s)
+
+
 def _markov_iterations(model, test, pose, K):
     info = model.predict(test[list(pose)].to_numpy(), return_info=True)[1]
     return (f"markov K={K}: Algorithm 1 iterations median {np.median(info['n_iter']):.0f}, "
@@ -250,7 +290,9 @@ def n_cells(quick):
     """
     noises = 5 if not quick else 2
     omni = 2 + (1 if quick else 2) + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
-    arm = 3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
+    local = 1 + (1 if quick else 3) + 1   # the "+ll" cells: fg-markov K=25, fg-decoupled at the refined K's, knn
+    arm = (3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + local + (noises - 1) * 2
+           + (0 if quick else 2 * noises))
     return omni + arm
 
 
@@ -344,12 +386,18 @@ def _run_all(quick, out, seed, log):
                          arm.pose, arm.joints)
                 SWEEP.log(_name("arm", "fg-markov", K, noise) + "/iterations", _markov_iterations, m, test,
                           arm.pose, K)
+                if K == 25:   # its BP answer refined on local affine fits of the babbling
+                    SWEEP.cell(rows, preds, _name("arm", "fg-markov+ll", K, noise), _local_refined, m,
+                               "fg-markov+ll", K, train, test)
                 if K == 25:
                     markov25 = m
             path = SWEEP.value(f"arm/rectangle/fg-markov/K=25/seed={seed}", _rectangle, markov25, train, arm)
         for K in ((15, 30, 50) if noise == 0 else (50,)):
-            _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
-                 arm.pose, arm.joints)
+            m = _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
+                     arm.pose, arm.joints)
+            if noise == 0 and K in refined_k["arm"]:   # its BP answer refined on local affine fits of the babbling
+                SWEEP.cell(rows, preds, _name("arm", "fg-decoupled+ll", K, noise), _local_refined, m,
+                           "fg-decoupled+ll", K, train, test)
         # the decoupled BP answer refined on the learned forward model (Fig. 7c's factors, ArmIK(refine=...))
         refined = {}
         for K in (refined_k["arm"] if noise == 0 else ()):
@@ -361,6 +409,7 @@ def _run_all(quick, out, seed, log):
         if noise == 0:   # the kNN answer refined on the K = 50 refined model's learned forward model
             SWEEP.cell(rows, preds, _name("arm", "knn+fk", 0, 0.0), _knn_refined, knn, refined[50], train, test,
                        REFINE["arm"])
+            SWEEP.cell(rows, preds, _name("arm", "knn+ll", 0, 0.0), _knn_local, knn, train, test)
     for noise in avg_noises:
         train = SWEEP.data(f"data/arm/avg{HOLD}/noise={noise:g}/seed={seed + 7}", _held, arm, arm.joints, noise,
                            seed + 7)
@@ -406,7 +455,8 @@ def _run_all(quick, out, seed, log):
          "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
     plot(out / "arm_ik_theta1.png", [(f"K={K}", f"arm_fg-decoupled_K{K}_noise0") for K in (50, 30, 15)], "theta1",
          "Arm IK, theta1 (Fig. 14a)")
-    refined = [("BP, K=50", "arm_fg-decoupled_K50_noise0"), ("BP + learned FK, K=50", "arm_fg-decoupled+fk_K50_noise0")]
+    refined = [("BP, K=50", "arm_fg-decoupled_K50_noise0"), ("BP + learned FK, K=50", "arm_fg-decoupled+fk_K50_noise0"),
+               ("BP + local fits of the babbling, K=50", "arm_fg-decoupled+ll_K50_noise0")]
     plot(out / "arm_ik_refined_theta2.png", refined, "theta2", "Arm IK refined on the learned FK")
     plot(out / "arm_markov_theta1.png", [("K=25", "arm_fg-markov_K25_noise0")], "theta1",
          "Arm IK, Markov chain (Fig. 14b)")

@@ -37,14 +37,27 @@ if TYPE_CHECKING:
 __all__ = ["StarModel", "OmnibotIK", "OmnibotFK", "ArmIK", "ArmFK", "KNNRegressor", "make_codes", "rows_in_range",
            "OutOfRangeWarning", "MarkovChainIK"]
 
+LOCAL_MAX_STEP = 0.08   # refine_model="local": largest step per joint, as a fraction of its range
+
 
 def _fit_forward(model, forward_cls, df):
-    """With ``model.refine`` steps, learn the forward model the answers are
-    refined on (``model.forward_``, widths from ``model.forward_widths``)."""
+    """With ``model.refine`` steps, learn the forward model the answers are refined on (``model.forward_``):
+    the star factors ``forward_cls`` (widths from ``model.forward_widths``) for ``refine_model="fk"``,
+    a :class:`~fgkin_robots.refine.LocalLinearModel` of the babbling for ``"local"``."""
     if int(model.refine) != model.refine or model.refine < 0:
         raise ValueError(f"refine must be a number of steps >= 0, got {model.refine!r}")
+    if model.refine_model not in ("fk", "local"):
+        raise ValueError(f"refine_model must be 'fk' or 'local', got {model.refine_model!r}")
     model.__dict__.pop("forward_", None)   # none left from an earlier fit on other data
-    if model.refine:
+    if not model.refine:
+        return
+    if model.refine_model == "local":
+        from .refine import LocalLinearModel
+
+        ins, outs = model._io()   # the forward model maps the IK's outputs to its inputs
+        model.forward_ = LocalLinearModel(model.local_neighbors).fit(df[list(outs)].to_numpy(float),
+                                                                     df[list(ins)].to_numpy(float))
+    else:
         jw, pw = model.forward_widths
         model.forward_ = forward_cls(model.n_states, width_factor=jw,
                                      output_width_factor=output_width(model.n_states, pw)).fit(df)
@@ -58,8 +71,10 @@ def _refined(model, start, target, low=None):
     if not hasattr(model, "forward_"):
         raise NotFittedError(f"{type(model).__name__}: refine > 0 needs the forward model; "
                                    f"fit with refine > 0")
-    from .refine import refine_on
+    from .refine import LocalLinearModel, refine_local, refine_on
 
+    if isinstance(model.forward_, LocalLinearModel):
+        return refine_local(model.forward_, start, target, model.refine, low=low, max_step=LOCAL_MAX_STEP)
     return refine_on(model.forward_, start, target, model.refine, low=low)
 
 
@@ -370,6 +385,10 @@ class OmnibotIK(StarModel):
         Gauss-Newton steps on the learned forward model (0: none).
     forward_widths : (float or sequence of float, float)
         Input and output tuning widths of that forward model.
+    refine_model : {"fk", "local"}
+        The forward model refined on, as in :class:`ArmIK`.
+    local_neighbors : int
+        Babbling samples per local fit with ``refine_model="local"``.
     pseudo_count : float
         Added to every table cell.
     decode : {"peak", "local", "mean", "argmax"}
@@ -397,7 +416,8 @@ class OmnibotIK(StarModel):
 
     def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 0.5,
                  output_width_factor: float | None = None, refine: int = 0,
-                 forward_widths: tuple = (0.5, 2.5), pseudo_count: float = 1e-9, decode: str = "peak",
+                 forward_widths: tuple = (0.5, 2.5), refine_model: str = "fk", local_neighbors: int = 8,
+                 pseudo_count: float = 1e-9, decode: str = "peak",
                  margin: float = 0.0, validation_fraction: float = 0.2, max_validation: int = 2000,
                  random_state: int = 0, strict: bool = False):
         self.n_states = n_states
@@ -405,6 +425,8 @@ class OmnibotIK(StarModel):
         self.output_width_factor = output_width_factor
         self.refine = refine
         self.forward_widths = forward_widths
+        self.refine_model = refine_model
+        self.local_neighbors = local_neighbors
         self.pseudo_count = pseudo_count
         self.decode = decode
         self.margin = margin
@@ -685,6 +707,21 @@ class ArmIK(KinematicsEstimator):
         forward model's own predictions, see :class:`StarModel`) and its pose
         codes (spacings at K = 50, the same fraction of the range at other K,
         see :func:`output_width`).
+    refine_model : {"fk", "local"}
+        What ``refine`` steps on: ``"fk"`` (default) the learned star forward
+        model above; ``"local"`` the babbling itself, an affine least-squares
+        fit of the pose on the joints over the ``local_neighbors`` babbling
+        samples nearest (in joint space) to the current answer
+        (:class:`~fgkin_robots.refine.LocalLinearModel`,
+        :func:`~fgkin_robots.refine.refine_local`): the factor graph's answer
+        picks the neighbourhood, the data refine it. Its error is second order
+        in the neighbourhood's radius, far below a code's resolution, so the
+        refined answer is much closer than on ``"fk"`` (whose own error bounds
+        that refinement). Steps of at most 8% of a joint's range, kept only if
+        the local fit's residual falls.
+    local_neighbors : int
+        Babbling samples per local fit (``refine_model="local"``; default 8,
+        chosen on a validation split: ``benchmarks/kinematics_choices.py local``).
     pose_states : int
         Neurons per pose code of the ``"markov"`` structure (default 46, see
         :class:`~fgkin_robots.markov.MarkovChainIK`).
@@ -719,9 +756,9 @@ class ArmIK(KinematicsEstimator):
     def __init__(self, n_states: int = 50, structure: str = "full", *, width_factor: float | None = None,
                  pose_width_factor: float | Sequence[float] | None = None, decode: str = "peak",
                  elbow_down: bool = True, pseudo_count: float = 1e-3, refine: int = 0,
-                 forward_widths: tuple = (0.5, 2.5), pose_states: int = 46, tol: float = 1e-4,
-                 max_iter: int = 30, validation_fraction: float = 0.2, random_state: int = 0,
-                 strict: bool = False):
+                 forward_widths: tuple = (0.5, 2.5), refine_model: str = "fk", local_neighbors: int = 8,
+                 pose_states: int = 46, tol: float = 1e-4, max_iter: int = 30, validation_fraction: float = 0.2,
+                 random_state: int = 0, strict: bool = False):
         self.n_states = n_states
         self.structure = structure
         self.width_factor = width_factor
@@ -731,6 +768,8 @@ class ArmIK(KinematicsEstimator):
         self.pseudo_count = pseudo_count
         self.refine = refine
         self.forward_widths = forward_widths
+        self.refine_model = refine_model
+        self.local_neighbors = local_neighbors
         self.pose_states = pose_states
         self.tol = tol
         self.max_iter = max_iter
@@ -966,10 +1005,13 @@ class ArmIK(KinematicsEstimator):
         fk = getattr(self, "forward_", None)
         if not (self.refine and self.elbow_down) or fk is None:
             return None
-        t2 = fk.codes_["theta2"]
-        if t2.high <= 0.0:
+        if hasattr(fk, "codes_"):
+            low, high = fk.codes_["theta2"].low, fk.codes_["theta2"].high
+        else:
+            low, high = fk.low_[1], fk.high_[1]
+        if high <= 0.0:
             raise DataError(f"ArmIK: elbow_down=True, but the babbling's theta2 never reaches 0 or above "
-                            f"(learned range [{t2.low:.4g}, {t2.high:.4g}] rad)")
+                            f"(learned range [{low:.4g}, {high:.4g}] rad)")
         return [-np.inf, 0.0, -np.inf]
 
 
