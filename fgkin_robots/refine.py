@@ -280,7 +280,7 @@ class LocalLinearModel:
         D = (self.X_[idx] - x[:, None, :]) / span
         A = np.concatenate([np.ones(D.shape[:2] + (1,)), D], axis=2)
         AtA = np.einsum("nki,nkj->nij", A, A)
-        AtA += 1e-10 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(A.shape[2])   # never singular
+        AtA += 1e-13 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(A.shape[2])   # never singular
         C = np.linalg.solve(AtA, np.einsum("nki,nkj->nij", A, self.Y_[idx]))
         return C[:, 0, :], np.transpose(C[:, 1:, :], (0, 2, 1)) / span
 

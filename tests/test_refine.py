@@ -1,5 +1,7 @@
 """IK refinement on a learned forward model (fgkin_robots.refine)."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -186,3 +188,107 @@ def test_refinement_is_never_worse_than_its_start_on_the_forward_model():
 
     _, free = refine_on(fk, start, query, 3, low=ik._refine_low(), monotone=False)
     assert np.any(free > start_res + 1e-6)
+
+
+# -- refinement on local affine fits of the babbling (LocalLinearModel, refine_local) ----------------------------
+
+def test_local_fit_equals_per_row_least_squares_and_is_exact_on_affine_data():
+    from fgkin_robots.refine import LocalLinearModel
+
+    rng = np.random.default_rng(81)
+    X = rng.uniform(-2.0, 3.0, (400, 3))
+    Y = np.column_stack([np.sin(X[:, 0]) * X[:, 1], X[:, 2] ** 2])
+    m = LocalLinearModel(9).fit(X, Y)
+    q = rng.uniform(-1.0, 2.0, (25, 3))
+    y, jac = m.linearise(q)
+    # plain numpy twin: the 9 nearest rows by brute force (range-scaled distance), one lstsq per query
+    span = X.max(0) - X.min(0)
+    for n in range(len(q)):
+        near = np.argsort(np.linalg.norm((X - q[n]) / span, axis=1))[:9]
+        A = np.column_stack([np.ones(9), X[near] - q[n]])
+        coef = np.linalg.lstsq(A, Y[near], rcond=None)[0]
+        np.testing.assert_allclose(y[n], coef[0], rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(jac[n], coef[1:].T, rtol=1e-6, atol=1e-8)
+    # affine data: every local fit is the map itself
+    W, b = rng.normal(size=(2, 3)), rng.normal(size=2)
+    lin = LocalLinearModel(6).fit(X, X @ W.T + b)
+    y, jac = lin.linearise(q)
+    np.testing.assert_allclose(y, q @ W.T + b, atol=1e-9)
+    np.testing.assert_allclose(jac, np.broadcast_to(W, (len(q), 2, 3)), atol=1e-9)
+    np.testing.assert_allclose(lin.predict(q), y)
+
+
+def test_local_fit_jacobian_matches_the_arm_and_errors_name_the_problem():
+    from fgkin import NotFittedError
+    from fgkin_robots.refine import LocalLinearModel
+
+    train = ARM.babble(30000, seed=82)
+    m = LocalLinearModel(8).fit(train[list(ARM.joints)], train[list(ARM.pose)])
+    t, p = _arm_queries(200, 83)
+    y, jac = m.linearise(t)
+    assert np.sqrt(np.mean(np.sum((y[:, :2] - p[:, :2]) ** 2, axis=1))) < 0.2     # cm, from the data alone
+    fd = np.stack([(ARM.forward(t + 1e-6 * e) - ARM.forward(t - 1e-6 * e)) / 2e-6 for e in np.eye(3)], axis=2)
+    np.testing.assert_allclose(jac[:, 2], 1.0, atol=1e-4)      # alpha = theta1 + theta2 + theta3 (affine)
+    assert np.median(np.abs(jac - fd)[:, :2]) < 0.5            # cm per rad, against entries up to 50
+    with pytest.raises(NotFittedError):
+        LocalLinearModel().predict(t)
+    with pytest.raises(DataError, match="n_neighbors"):
+        LocalLinearModel(3).fit(t, p)
+    with pytest.raises(DataError, match="200 input rows but 199 output rows"):
+        LocalLinearModel(5).fit(t, p[:-1])
+    with pytest.raises(DataError, match="constant"):
+        LocalLinearModel(5).fit(np.column_stack([t[:, :2], np.ones(200)]), p)
+
+
+def test_local_refinement_reaches_the_target_and_never_raises_the_residual():
+    from fgkin_robots.refine import LocalLinearModel, refine_local
+
+    train = ARM.babble(60000, seed=84)
+    m = LocalLinearModel(8).fit(train[list(ARM.joints)].to_numpy(), train[list(ARM.pose)].to_numpy())
+    truth, poses = _arm_queries(300, 85)
+    start = truth + np.random.default_rng(86).normal(0, 0.05, truth.shape)
+    start_res = np.linalg.norm((m.predict(start) - poses) / m.scale_, axis=1)
+    x, res = refine_local(m, start, poses, 4, max_step=0.08)
+    miss = np.hypot(*(ARM.forward(x)[:, :2] - poses[:, :2]).T)     # the analytic FK only scores
+    assert np.sqrt(np.mean(miss**2)) < 0.1, np.sqrt(np.mean(miss**2))
+    assert np.all(res <= start_res + 1e-12)
+    np.testing.assert_allclose(res, np.linalg.norm((m.predict(x) - poses) / m.scale_, axis=1), rtol=1e-9, atol=1e-12)
+    # the steps are capped at max_step of each range; bounds kept
+    one, _ = refine_local(m, start, poses, 1, max_step=0.01, low=[-np.inf, 0.5, -np.inf])
+    assert np.all(np.abs(one - np.clip(start, None, None)) <= 0.01 * (m.high_ - m.low_) + 1e-9 + np.abs(
+        np.clip(start, [-np.inf, 0.5, -np.inf], None) - start))
+    assert one[:, 1].min() >= 0.5
+    with pytest.raises(DataError, match="start row 2 column 0"):
+        bad = start.copy()
+        bad[2, 0] = np.nan
+        refine_local(m, bad, poses, 1)
+    with pytest.raises(ValueError, match="n_iter"):
+        refine_local(m, start, poses, -1)
+
+
+def test_arm_ik_refined_on_the_babbling_beats_the_knn_position_error(tmp_path, babbling):
+    """ArmIK(refine_model="local") at the quick bench's scale: the decoupled and the Markov BP answers refined
+    on local fits of the same babbling reach the targets (analytic FK, the scorer) far closer than kNN; the bench's
+    shortcut (a fitted BP model given the local forward model) is the same estimator; saving keeps it."""
+    from fgkin_robots.bench import _local_refined, pose_errors
+
+    train, test = babbling
+    query = test[list(ARM.pose)].to_numpy()
+    knn = KNNRegressor(ARM.pose, ARM.joints).fit(train).predict(query)
+    for structure, K in (("decoupled", 30), ("markov", 12)):
+        ik = ArmIK(K, structure, refine=3, refine_model="local").fit(train)
+        pred, info = ik.predict(query, return_info=True)
+        ok = ~info["outside"]
+        bp_model = copy.copy(ik).set_params(refine=0)    # the same fitted model, its BP answer alone
+        bp = bp_model.predict(query)
+        assert pose_errors(query[ok], pred[ok])[0] < 0.5 * pose_errors(query[ok], knn[ok])[0]
+        assert pose_errors(query[ok], pred[ok])[0] < 0.3 * pose_errors(query[ok], bp[ok])[0]
+        assert pred[ok, 1].min() >= 0.0 and np.all(np.isfinite(info["residual"][ok]))
+        rows, preds = [], {}
+        _local_refined(rows, preds, bp_model, "x", K, train, test)
+        np.testing.assert_allclose(next(iter(preds.values()))[[f"{j}_pred" for j in ARM.joints]].to_numpy()[ok],
+                                   pred[ok], rtol=0, atol=1e-12)
+    ik.save(tmp_path / "ik.fgk")
+    np.testing.assert_array_equal(ArmIK.load(tmp_path / "ik.fgk").predict(query), ik.predict(query))
+    with pytest.raises(ValueError, match="refine_model"):
+        ArmIK(10, "decoupled", refine=1, refine_model="exact").fit(train)
