@@ -166,8 +166,9 @@ class KinematicsEstimator(SaveLoadMixin, RegressorMixin, BaseEstimator):
             raise NotFittedError(f"{type(self).__name__}: call fit before predict")
 
     # -- queries ------------------------------------------------------------------------------------
-    def _queries(self, X, codes, what):
-        """(clipped queries, answerable-row mask, whether X was a DataFrame) for input ``codes``.
+    def _queries(self, X, codes, what, *, raw=False):
+        """(clipped queries, answerable-row mask, whether X was a DataFrame) for input ``codes``, with
+        ``raw`` also the queries as given (not clipped).
 
         Rows within a code width of the learned range are answered (clipped into
         it); rows beyond, or with NaN, are flagged: a warning (or, with
@@ -189,7 +190,7 @@ class KinematicsEstimator(SaveLoadMixin, RegressorMixin, BaseEstimator):
             if getattr(self, "strict", False):
                 raise DataError(msg)
             warnings.warn(msg + "; their answers are NaN (see outside_range)", OutOfRangeWarning, stacklevel=3)
-        return q, ok, frame
+        return (q, ok, frame, a) if raw else (q, ok, frame)
 
     def _answer(self, out, ok, frame, std=None, info=None, return_std=False):
         """Assemble predict's return value: NaN in flagged rows, the same type as the query."""
@@ -211,9 +212,27 @@ class KinematicsEstimator(SaveLoadMixin, RegressorMixin, BaseEstimator):
         return parts[0] if len(parts) == 1 else tuple(parts)
 
     def _none_answered(self):
-        """What an answer function returns for an empty batch: (out, std, log Z, info)."""
+        """What :meth:`_bp` returns for an empty batch: (out, std, log Z, info)."""
         n = len(self.outputs_)
         return np.zeros((0, n)), np.zeros((0, n)), np.zeros(0), {}
+
+    # -- the factor-graph models' answers ------------------------------------------------------------
+    # A factor-graph estimator names its fitted attribute (``_FITTED``) and implements ``_bp(q)``: for
+    # clipped queries q (M, n_in), (decoded outputs (M, n_out), posterior std (M, n_out), log Z (M,), a dict
+    # of per-row arrays (M,) for predict's info), and ``_output_codes()``, the codes reach_score scales by.
+    _FITTED = None
+
+    def _score(self, X):
+        """score_samples: ``reach_score`` of the BP answer per query, -inf for the flagged rows."""
+        self._fitted(self._FITTED)
+        q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.score_samples")
+        s = np.full(len(ok), -np.inf)
+        if not ok.any():
+            return s
+        _, std, log_z, _ = self._bp(q[ok])
+        s[ok] = reach_score(log_z, std, self._output_codes())
+        return s
+
 
     def outside_range(self, X):
         """Boolean mask of the queries a model flags (NaN answers): beyond the learned range
@@ -222,3 +241,20 @@ class KinematicsEstimator(SaveLoadMixin, RegressorMixin, BaseEstimator):
         codes = self._input_codes()
         a, _ = as_array(X, [c.name for c in codes], f"{type(self).__name__}.outside_range", finite=False)
         return ~query_mask(codes, a)[1]
+
+
+def spread_rows(v, ok):
+    """Per-row values ``v`` of the answered rows spread to all ``len(ok)`` rows (NaN, or 0 for
+    non-float arrays, in the flagged ones); None stays None."""
+    if v is None:
+        return None
+    v = np.asarray(v)
+    full = np.full(len(ok), np.nan) if v.dtype.kind == "f" else np.zeros(len(ok), dtype=v.dtype)
+    full[ok] = v
+    return full
+
+
+def answer_info(ok, extra):
+    """predict's ``info`` dict: ``outside`` (the flagged rows) and every per-row array (or None) of ``extra``
+    spread to all rows."""
+    return {"outside": ~ok, **{k: spread_rows(v, ok) for k, v in extra.items()}}

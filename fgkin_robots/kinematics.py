@@ -304,19 +304,12 @@ class PlanarArm:
         True
         """
         p, frame = _as_array(poses, self.pose, "PlanarArm.inverse")
-        l1, l2, l3 = self.link_lengths
-        xw = p[:, 0] - l3 * np.cos(p[:, 2])
-        yw = p[:, 1] - l3 * np.sin(p[:, 2])
-        c2 = (xw**2 + yw**2 - l1**2 - l2**2) / (2 * l1 * l2)
+        wrist, c2, (t1, t2, t3) = self._elbow_down(p)
         bad = (c2 > 1 + 1e-12) | (c2 < -1 - 1e-12)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise UnreachableError(f"pose at row {i} {tuple(np.round(p[i], 4))} is out of reach "
-                                   f"(wrist at distance {np.hypot(xw[i], yw[i]):.3f} cm)")
-        t2 = np.arccos(np.clip(c2, -1, 1))  # elbow-down: theta2 >= 0
-        t1 = np.arctan2(yw, xw) - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
-        t1 = (t1 + np.pi) % (2 * np.pi) - np.pi
-        t3 = p[:, 2] - t1 - t2
+                                   f"(wrist at distance {wrist[i]:.3f} cm)")
         t3 = (t3 + np.pi) % (2 * np.pi) - np.pi
         t = np.column_stack([t1, t2, t3])
         if check_limits:
@@ -327,6 +320,19 @@ class PlanarArm:
                     raise UnreachableError(f"pose at row {i} needs {self.joints[j]} = {t[i, j]:.4f} rad, "
                                            f"outside its limits [{lo:.4f}, {hi:.4f}]")
         return _out(t, self.joints, frame)
+
+    def _elbow_down(self, p):
+        """The closed-form elbow-down solution of poses ``p`` (N, 3) (the cosine of theta2 clipped into [-1, 1]):
+        (wrist distance (N,) in cm, cos(theta2) before clipping (N,), (theta1 wrapped into [-pi, pi), theta2 >= 0,
+        theta3 = alpha - theta1 - theta2 not wrapped))."""
+        l1, l2, l3 = self.link_lengths
+        xw = p[:, 0] - l3 * np.cos(p[:, 2])
+        yw = p[:, 1] - l3 * np.sin(p[:, 2])
+        c2 = (xw**2 + yw**2 - l1**2 - l2**2) / (2 * l1 * l2)
+        t2 = np.arccos(np.clip(c2, -1, 1))  # elbow-down: theta2 >= 0
+        t1 = np.arctan2(yw, xw) - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
+        t1 = (t1 + np.pi) % (2 * np.pi) - np.pi
+        return np.hypot(xw, yw), c2, (t1, t2, p[:, 2] - t1 - t2)
 
     def babble(self, n: int, *, noise: float = 0.0, seed: int = 0, hold: int = 1) -> pd.DataFrame:
         """Motor babbling: random joint angles within the limits and the gripper poses reached.

@@ -14,7 +14,7 @@ from fgkin.grid import evidence_message
 from fgkin.iterative import chain_step, iterate_reentry
 
 from ._data import make_codes
-from ._estimator import KinematicsEstimator, posterior_std, reach_score
+from ._estimator import KinematicsEstimator, answer_info, posterior_std
 from .kinematics import PlanarArm
 
 if TYPE_CHECKING:
@@ -199,8 +199,13 @@ class MarkovChainIK(KinematicsEstimator):
         self.tables_ = tuple(_csr_arrays(c.reshape(Z**3, K * K)) for c in (c12, c23))
         return self
 
+    _FITTED = "tables_"
+
     def _input_codes(self):
         return self.pose_codes_
+
+    def _output_codes(self):
+        return self.joint_codes_
 
     def _pairs(self, a, out):
         """Write the joint pairs' soft counts near each pose of ``a`` into ``out`` (B, 2, K*K)."""
@@ -224,7 +229,7 @@ class MarkovChainIK(KinematicsEstimator):
         trans /= (tot + K * p)[..., None]                # (r + p) / (sum_j r + K p)
         return tot[:, 0] + p, trans, log_z
 
-    def _answer_rows(self, q):
+    def _bp(self, q):
         """(joints, std, log Z, info) for clipped poses q."""
         if len(q) == 0:
             return self._none_answered()
@@ -268,15 +273,8 @@ class MarkovChainIK(KinematicsEstimator):
         """
         self._fitted("tables_")
         q, ok, frame = self._queries(X, self.pose_codes_, "MarkovChainIK.predict")
-        out, std, _, extra = self._answer_rows(q[ok])
-        info = None
-        if return_info:
-            info = {"outside": ~ok}
-            for k, v in extra.items():
-                v = np.asarray(v)
-                full = np.zeros(len(ok), dtype=v.dtype) if v.dtype.kind != "f" else np.full(len(ok), np.nan)
-                full[ok] = v
-                info[k] = full
+        out, std, _, extra = self._bp(q[ok])
+        info = answer_info(ok, extra) if return_info else None
         return self._answer(out, ok, frame, std, info, return_std)
 
     def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
@@ -302,11 +300,4 @@ class MarkovChainIK(KinematicsEstimator):
             Queries of the wrong width or with NaN; with ``strict``, a query
             beyond the learned range.
         """
-        self._fitted("tables_")
-        q, ok, _ = self._queries(X, self.pose_codes_, "MarkovChainIK.score_samples")
-        s = np.full(len(ok), -np.inf)
-        if not ok.any():
-            return s
-        _, std, log_z, _ = self._answer_rows(q[ok])
-        s[ok] = reach_score(log_z, std, self.joint_codes_)
-        return s
+        return self._score(X)

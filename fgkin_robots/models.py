@@ -26,8 +26,8 @@ from fgkin import DataError
 from fgkin._typing import ArrayLike
 from fgkin.grid import evidence_message, grid_marginals
 
-from ._data import as_array, make_codes, output_width, rows_in_range
-from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, posterior_std, reach_score
+from ._data import make_codes, output_width, rows_in_range
+from ._estimator import KinematicsEstimator, NotFittedError, OutOfRangeWarning, answer_info, posterior_std
 from .kinematics import Omnibot, PlanarArm
 from .markov import MarkovChainIK
 
@@ -180,7 +180,11 @@ class StarModel(KinematicsEstimator):
         self._check_params(n_states=self.n_states, decode=self.decode,
                            widths=(self.width_factor, self.output_width_factor),
                            fraction=self.validation_fraction)
-        df = self._training_frame(X, y)
+        self._fit_frame(self._training_frame(X, y))
+        return self
+
+    def _fit_frame(self, df):
+        """fit on the checked training frame."""
         K = int(self.n_states)
         self._check_cells(type(self).__name__, [(K,) * (len(self.inputs_) + 1)])
         widths = [float(w) for w in np.atleast_1d(self.width_factor)]
@@ -191,7 +195,6 @@ class StarModel(KinematicsEstimator):
         else:
             self.width_factor_ = widths[0]
         self._fit_tables(df, self.width_factor_)
-        return self
 
     def _validate(self, df, widths):
         from .metrics import nrmse
@@ -226,8 +229,13 @@ class StarModel(KinematicsEstimator):
             g.add_factor([c.name for c in scope], counts + self.pseudo_count, name=f"f_{o}")
             self.graphs_[o] = g
 
+    _FITTED = "graphs_"
+
     def _input_codes(self):
         return [self.codes_[c] for c in self.inputs_]
+
+    def _output_codes(self):
+        return [self.codes_[o] for o in self.outputs_]
 
     def _posterior(self, q):
         """Beliefs {output: (N, K)} and log Z (N,), the mean over the outputs' graphs, for clipped queries q.
@@ -283,14 +291,14 @@ class StarModel(KinematicsEstimator):
             out[o] = full
         return out
 
-    def _bp_answer(self, q):
-        """Decoded outputs (N, n_out), their posterior std and log Z for clipped queries."""
+    def _bp(self, q):
+        """Decoded outputs (N, n_out), their posterior std, log Z and no extra info for clipped queries."""
         if len(q) == 0:
-            return self._none_answered()[:3]
+            return self._none_answered()
         b, log_z = self._posterior(q)
         out = np.column_stack([self.codes_[o].decode(b[o], self.decode) for o in self.outputs_])
         std = np.column_stack([posterior_std(self.codes_[o], b[o]) for o in self.outputs_])
-        return out, std, log_z
+        return out, std, log_z, {}
 
     def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False) -> np.ndarray | pd.DataFrame | tuple:
         """Decoded outputs for queries X (N, n_inputs) or a DataFrame; the same type back.
@@ -309,7 +317,7 @@ class StarModel(KinematicsEstimator):
         """
         self._fitted("graphs_")
         q, ok, frame = self._queries(X, self._input_codes(), f"{type(self).__name__}.predict")
-        out, std, _ = self._bp_answer(q[ok])
+        out, std, _, _ = self._bp(q[ok])
         return self._answer(out, ok, frame, std, return_std=return_std)
 
     def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
@@ -339,14 +347,7 @@ class StarModel(KinematicsEstimator):
             Queries of the wrong width or with NaN; with ``strict``, a query
             beyond the learned range.
         """
-        self._fitted("graphs_")
-        q, ok, _ = self._queries(X, self._input_codes(), f"{type(self).__name__}.score_samples")
-        s = np.full(len(ok), -np.inf)
-        if not ok.any():
-            return s
-        _, std, log_z = self._bp_answer(q[ok])
-        s[ok] = reach_score(log_z, std, [self.codes_[o] for o in self.outputs_])
-        return s
+        return self._score(X)
 
     def __repr__(self, N_CHAR_MAX=700):
         return super().__repr__(N_CHAR_MAX)
@@ -443,33 +444,9 @@ class OmnibotIK(StarModel):
             return output_width(self.n_states, 2.5)
         return self.output_width_factor
 
-    def fit(self, X: ArrayLike | pd.DataFrame, y: ArrayLike | None = None) -> OmnibotIK:
-        """Learn the tables (and, with ``refine``, the forward model) from babbling.
-
-        Parameters
-        ----------
-        X : pandas.DataFrame or array_like of shape (N, n_inputs)
-            A babbling DataFrame with the model's named columns (then ``y``
-            is None), or the inputs.
-        y : array_like of shape (N, n_outputs) or (N,), optional
-            The outputs, when ``X`` is an array.
-
-        Returns
-        -------
-        self
-            The fitted estimator.
-
-        Raises
-        ------
-        DataError
-            Missing columns, NaN or infinite values, too few rows, or a
-            bad parameter value.
-        TableSizeError
-            A learned table above :data:`fgkin_robots._estimator.MAX_TABLE_CELLS` cells.
-        """
-        super().fit(X, y)
-        _fit_forward(self, OmnibotFK, self._training_frame(X, y))
-        return self
+    def _fit_frame(self, df):
+        super()._fit_frame(df)
+        _fit_forward(self, OmnibotFK, df)
 
     def predict(self, X: ArrayLike | pd.DataFrame, return_std: bool = False,
                 return_info: bool = False) -> np.ndarray | pd.DataFrame | tuple:
@@ -509,20 +486,34 @@ class OmnibotIK(StarModel):
             beyond the learned range.
         """
         self._fitted("graphs_")
-        q, ok, frame = self._queries(X, self._input_codes(), "OmnibotIK.predict")
-        out, std, _ = self._bp_answer(q[ok])
-        target = as_array(X, self.inputs_, "OmnibotIK.predict")[0][ok]   # the velocity asked, not clipped
-        out, residual = _refined(self, out, target) if ok.any() else (out, None if not self.refine else np.zeros(0))
-        info = None
-        if return_info:
-            info = {"outside": ~ok, "residual": None}
-            if residual is not None:
-                info["residual"] = np.full(len(ok), np.nan)
-                info["residual"][ok] = residual
+        q, ok, frame, asked = self._queries(X, self._input_codes(), "OmnibotIK.predict", raw=True)
+        out, std, _, _ = self._bp(q[ok])
+        # refined towards the velocity asked, not the clipped one
+        out, residual = _refined(self, out, asked[ok]) if ok.any() else (out, None if not self.refine else np.zeros(0))
+        info = answer_info(ok, {"residual": residual}) if return_info else None
         return self._answer(out, ok, frame, std, info, return_std)
 
 
-class OmnibotFK(StarModel):
+class _ForwardStar(StarModel):
+    """A :class:`StarModel` with a robot's fixed columns (``_io``): the forward models' constructor."""
+
+    def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
+                 output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
+                 margin: float = 0.0, validation_fraction: float = 0.2, max_validation: int = 2000,
+                 random_state: int = 0, strict: bool = False):
+        self.n_states = n_states
+        self.width_factor = width_factor
+        self.output_width_factor = output_width_factor
+        self.pseudo_count = pseudo_count
+        self.decode = decode
+        self.margin = margin
+        self.validation_fraction = validation_fraction
+        self.max_validation = max_validation
+        self.random_state = random_state
+        self.strict = strict
+
+
+class OmnibotFK(_ForwardStar):
     """Forward kinematics of the omnidirectional robot: wheels (rpm) to body velocity (cm/s, cm/s, rad/s).
 
     A :class:`StarModel` with the omnibot's columns.
@@ -567,26 +558,11 @@ class OmnibotFK(StarModel):
     True
     """
 
-    def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
-                 output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
-                 margin: float = 0.0, validation_fraction: float = 0.2, max_validation: int = 2000,
-                 random_state: int = 0, strict: bool = False):
-        self.n_states = n_states
-        self.width_factor = width_factor
-        self.output_width_factor = output_width_factor
-        self.pseudo_count = pseudo_count
-        self.decode = decode
-        self.margin = margin
-        self.validation_fraction = validation_fraction
-        self.max_validation = max_validation
-        self.random_state = random_state
-        self.strict = strict
-
     def _io(self):
         return Omnibot.wheels, Omnibot.body
 
 
-class ArmFK(StarModel):
+class ArmFK(_ForwardStar):
     """Forward model of the arm, Fig. 7c: joints (rad) to the gripper pose (x, y in cm, alpha in rad).
 
     Each pose variable p has a factor of the three joints,
@@ -629,21 +605,6 @@ class ArmFK(StarModel):
     >>> bool((nrmse(test[list(arm.pose)].to_numpy(), pose.to_numpy()) < 0.1).all())
     True
     """
-
-    def __init__(self, n_states: int = 50, *, width_factor: float | Sequence[float] = 1.0,
-                 output_width_factor: float | None = None, pseudo_count: float = 1e-9, decode: str = "peak",
-                 margin: float = 0.0, validation_fraction: float = 0.2, max_validation: int = 2000,
-                 random_state: int = 0, strict: bool = False):
-        self.n_states = n_states
-        self.width_factor = width_factor
-        self.output_width_factor = output_width_factor
-        self.pseudo_count = pseudo_count
-        self.decode = decode
-        self.margin = margin
-        self.validation_fraction = validation_fraction
-        self.max_validation = max_validation
-        self.random_state = random_state
-        self.strict = strict
 
     def _io(self):
         return PlanarArm.joints, PlanarArm.pose
@@ -850,10 +811,17 @@ class ArmIK(KinematicsEstimator):
         self.tables_ = np.stack(tabs)
         self.model_ = None
 
+    _FITTED = "model_"
+
     def _input_codes(self):
         if self.model_ is None:
             return [self.codes_[p] for p in PlanarArm.pose]
         return self.model_._input_codes()
+
+    def _output_codes(self):
+        if self.model_ is None:
+            return [self.codes_[j] for j in PlanarArm.joints]
+        return self.model_._output_codes()
 
     def _posterior_full(self, q):
         """Joint marginals {joint: (N, K)} and log Z (N,) of the full model for clipped poses q."""
@@ -908,11 +876,8 @@ class ArmIK(KinematicsEstimator):
         """(joints (N, 3), std (N, 3), log Z (N,), extra info) of the BP answer for clipped poses q."""
         if len(q) == 0:
             return self._none_answered()
-        if self.structure == "markov":
-            return self.model_._answer_rows(q)
-        if self.structure == "decoupled":
-            out, std, lz = self.model_._bp_answer(q)
-            return out, std, lz, {}
+        if self.model_ is not None:   # decoupled or markov
+            return self.model_._bp(q)
         b, lz = self._posterior_full(q)
         zero = ~np.isfinite(lz)
         for j in PlanarArm.joints:
@@ -943,26 +908,16 @@ class ArmIK(KinematicsEstimator):
         joints [, std] [, info]; flagged rows (see :meth:`outside_range`) are NaN.
         """
         self._fitted("model_")
-        q, ok, frame = self._queries(X, self._input_codes(), "ArmIK.predict")
+        q, ok, frame, asked = self._queries(X, self._input_codes(), "ArmIK.predict", raw=True)
         out, std, _, extra = self._bp(q[ok])
         finite = np.all(np.isfinite(out), axis=1)
         residual = None
-        if self.refine and finite.any():
-            target = as_array(X, PlanarArm.pose, "ArmIK.predict")[0][ok][finite]   # the pose asked, not clipped
-            ref, res = _refined(self, out[finite], target, low=self._refine_low())
+        if self.refine and finite.any():   # refined towards the pose asked, not the clipped one
+            ref, res = _refined(self, out[finite], asked[ok][finite], low=self._refine_low())
             out[finite] = ref
             residual = np.full(len(out), np.nan)
             residual[finite] = res
-        info = None
-        if return_info:
-            info = {"outside": ~ok, "residual": None}
-            if residual is not None:
-                info["residual"] = np.full(len(ok), np.nan)
-                info["residual"][ok] = residual
-            for k, v in extra.items():
-                full = np.full(len(ok), np.nan if v.dtype.kind == "f" else 0, dtype=v.dtype)
-                full[ok] = v
-                info[k] = full
+        info = answer_info(ok, {"residual": residual, **extra}) if return_info else None
         return self._answer(out, ok, frame, std, info, return_std)
 
     def score_samples(self, X: ArrayLike | pd.DataFrame) -> np.ndarray:
@@ -989,16 +944,7 @@ class ArmIK(KinematicsEstimator):
             Queries of the wrong width or with NaN; with ``strict``, a query
             beyond the learned range.
         """
-        self._fitted("model_")
-        q, ok, _ = self._queries(X, self._input_codes(), "ArmIK.score_samples")
-        s = np.full(len(ok), -np.inf)
-        if not ok.any():
-            return s
-        _, std, log_z, _ = self._bp(q[ok])
-        codes = self.model_.joint_codes_ if self.structure == "markov" else [
-            (self.codes_ if self.model_ is None else self.model_.codes_)[j] for j in PlanarArm.joints]
-        s[ok] = reach_score(log_z, std, codes)
-        return s
+        return self._score(X)
 
     def _refine_low(self):
         """Lower joint bounds of the refinement beyond the learned range: theta2 >= 0 with ``elbow_down``."""

@@ -23,19 +23,12 @@ __all__ = ["reachable", "reachability_mix"]
 def _violation(arm: PlanarArm, poses):
     """Per pose: how far (rad, or cm for the wrist distance) it is from reachable; 0 if reachable."""
     p = np.atleast_2d(np.asarray(poses, dtype=float))
-    l1, l2, l3 = arm.link_lengths
-    xw = p[:, 0] - l3 * np.cos(p[:, 2])
-    yw = p[:, 1] - l3 * np.sin(p[:, 2])
-    r = np.hypot(xw, yw)
+    l1, l2, _ = arm.link_lengths
+    r, _, (t1, t2, t3) = arm._elbow_down(p)   # theta3 = alpha - theta1 - theta2, not wrapped
     (lo1, hi1), (lo2, hi2), (lo3, hi3) = arm.joint_limits
     r_min = np.sqrt(max(l1**2 + l2**2 + 2 * l1 * l2 * np.cos(min(hi2, np.pi)), 0.0))
     r_max = np.sqrt(l1**2 + l2**2 + 2 * l1 * l2 * np.cos(max(lo2, 0.0)))
     dist = np.maximum(r - r_max, 0.0) + np.maximum(r_min - r, 0.0)
-    c2 = np.clip((r**2 - l1**2 - l2**2) / (2 * l1 * l2), -1, 1)
-    t2 = np.arccos(c2)
-    t1 = np.arctan2(yw, xw) - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
-    t1 = (t1 + np.pi) % (2 * np.pi) - np.pi
-    t3 = p[:, 2] - t1 - t2
     ang = sum(np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0) for t, (lo, hi) in zip((t1, t2, t3), arm.joint_limits))
     return dist, ang
 
