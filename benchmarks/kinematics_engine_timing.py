@@ -1,12 +1,14 @@
 """Fit and predict time of the kinematic models, this checkout against another one (e.g. before a change).
 
 Run:  git worktree add /tmp/fgkin_before <commit>   # or any copy of the older code
-      python benchmarks/kinematics_engine_timing.py --before /tmp/fgkin_before [--rounds 3] [--cases markov:25,...]
+      python benchmarks/kinematics_engine_timing.py --before /tmp/fgkin_before [--rounds 3] [--fits 1]
+             [--cases markov:25,...]
 
 Each round runs every case once per checkout, alternating (which checkout goes
 first alternates too), each in a fresh process with ``OMP_NUM_THREADS=1`` and
 numba's cache warm (a small fit and predict first, so compile and cache load
-are excluded). ``fit`` is the fit on 60,000 babbling samples; ``first`` the
+are excluded). ``fit`` is the fit on 60,000 babbling samples (the median of ``--fits`` fits in the
+process, default 1); ``first`` the
 first predict of 5 poses after it (what a fitted model still builds lazily,
 e.g. a compiled graph); ``predict`` the median of 3 predicts of 1,000 held-out
 poses inside the learned range. The Markov-chain IK runs with the same
@@ -35,7 +37,7 @@ import numpy as np
 from fgkin_robots import ArmIK, Omnibot, OmnibotIK, PlanarArm, nrmse
 from fgkin_robots.markov import MarkovChainIK
 warnings.simplefilter("ignore")
-structure, K = sys.argv[2], int(sys.argv[3])
+structure, K, n_fits = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 if structure.startswith("markov"):   # the same settings in both checkouts: the old defaults, or 46 pose neurons
     robot = PlanarArm()
     ins, outs = robot.pose, robot.joints
@@ -53,9 +55,12 @@ train, test = robot.babble(60000, seed=0), robot.babble(1200, seed=1000)
 q, truth = test[list(ins)].to_numpy(), test[list(outs)].to_numpy()
 small = make().fit(train.iloc[:3000])      # compile / load numba's cache outside the timings
 small.predict(q[:5])
-t = time.perf_counter()
-m = make().fit(train)
-fit = time.perf_counter() - t
+fits = []
+for _ in range(n_fits):
+    t = time.perf_counter()
+    m = make().fit(train)
+    fits.append(time.perf_counter() - t)
+fit = sorted(fits)[len(fits) // 2]
 t = time.perf_counter()
 m.predict(q[:5])
 first = time.perf_counter() - t
@@ -75,6 +80,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--before", required=True, help="path of the other checkout (its repository root)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--fits", type=int, default=1, help="fits per process (their median is the fit time)")
     ap.add_argument("--cases", default=None, help="comma-separated structure:K (default: all), e.g. markov:25")
     args = ap.parse_args(argv)
     cases = CASES if args.cases is None else [(c.split(":")[0], int(c.split(":")[1])) for c in args.cases.split(",")]
@@ -86,8 +92,9 @@ def main(argv=None):
         for structure, K in cases:
             order = (("before", args.before), ("after", here))
             for label, root in (order if r % 2 == 0 else order[::-1]):
-                out = subprocess.run([sys.executable, "-c", CHILD, root, structure, str(K)], capture_output=True,
-                                     text=True, env=env, check=True).stdout.strip().splitlines()[-1]
+                run = subprocess.run([sys.executable, "-c", CHILD, root, structure, str(K), str(args.fits)],
+                                     capture_output=True, text=True, env=env, check=True)
+                out = run.stdout.strip().splitlines()[-1]
                 res.setdefault((structure, K, label), []).append(json.loads(out))
     med = lambda xs: sorted(xs)[len(xs) // 2]
     print("| model | K | fit s before | after | ratio | first predict ms before | after | predict ms before | after "
