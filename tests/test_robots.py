@@ -186,6 +186,10 @@ def test_bench_quick_writes_results(tmp_path, capsys):
     reached = PlanarArm().forward(pred[["theta1_pred", "theta2_pred", "theta3_pred"]].to_numpy())
     miss = np.hypot(reached[:, 0] - pred.x, reached[:, 1] - pred.y)
     assert knn.pos_rmse_cm == pytest.approx(np.sqrt(np.mean(miss**2)), rel=1e-9)
+    # refined on local fits of the babbling, the factor graphs' answers reach the targets closer than kNN
+    pos = arm.groupby("model").pos_rmse_cm.first()
+    assert pos["fg-decoupled+ll"] < 0.5 * pos["knn"] and pos["fg-markov+ll"] < 0.5 * pos["knn"], pos
+    assert pos["knn+ll"] < 0.5 * pos["knn"] and pos["fg-decoupled+ll"] < pos["fg-decoupled+fk"], pos
 
 
 def test_average_holds_keeps_the_middle_and_reduces_noise():
