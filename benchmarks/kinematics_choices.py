@@ -25,6 +25,9 @@ Run:  python benchmarks/kinematics_choices.py
    validation split of 1: the local fit's own end-effector error at the true joints (its floor) for
    the number of neighbours, and the position RMSE of the decoupled K = 50 BP answer and of the kNN
    answer after 1-4 steps of at most 4% / 8% of each joint's range.
+7. (``python benchmarks/kinematics_choices.py decoding``, alone) where the BP answers' position error
+   comes from, on the validation split of 1: the decoupled model (K = 15, 30, 50) and the Markov chain
+   (K = 25) with each readout of the joints' beliefs (peak, local mean, posterior mean), position RMSE / max (cm).
 """
 
 from __future__ import annotations
@@ -173,9 +176,30 @@ def local_refinement():
                       flush=True)
 
 
+def decoding():
+    arm = PlanarArm()
+    val, train = validation_split(arm)
+    pose = val[list(arm.pose)].to_numpy()
+    print("\n| model | K | readout | position RMSE cm | max cm |")
+    print("|---|---|---|---|---|")
+    for structure, ks in (("decoupled", (15, 30, 50)), ("markov", (25,))):
+        for K in ks:
+            ik = ArmIK(K, structure).fit(train)
+            inside = ~ik.outside_range(pose)
+            for readout in ("peak", "local", "mean"):
+                ik.model_.decode = readout        # the same learned tables, another readout (for the Markov
+                                                  # chain also of the joints Algorithm 1 re-enters)
+                reached = arm.forward(np.asarray(ik.predict(pose[inside])))   # the analytic FK only scores
+                d = np.hypot(*(reached[:, :2] - pose[inside, :2]).T)
+                print(f"| {structure} | {K} | {readout} | {np.sqrt(np.mean(d**2)):.3f} | {d.max():.2f} |", flush=True)
+
+
 if __name__ == "__main__":
     import sys
 
+    if sys.argv[1:] == ["decoding"]:
+        decoding()
+        sys.exit()
     if sys.argv[1:] == ["forward"]:
         forward_accuracy()
         sys.exit()
