@@ -140,26 +140,27 @@ def _fit_cell(rows, preds, robot, model_name, K, noise, make, train, test, ins, 
     return model
 
 
-def _knn_refined(rows, preds, knn, refined_ik, train, test, steps):
-    """The kNN answer refined by the same monotone Gauss-Newton steps on the same learned forward model."""
-    from .refine import refine_on
+def _knn_refined(rows, preds, model_name, knn, refined_ik, train, test):
+    """The kNN answer refined by the same monotone Gauss-Newton steps on the same forward model as the fitted,
+    refined ArmIK ``refined_ik`` (its learned star forward model for ``knn+fk``, its local fits of the babbling
+    for ``knn+ll``)."""
+    from .models import _refined
 
     query = test[list(ARM.pose)].to_numpy()
     t = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OutOfRangeWarning)
-        start = np.asarray(knn.predict(query))
-    ok = np.all(np.isfinite(start), axis=1)
-    pred = start.copy()
-    pred[ok] = refine_on(refined_ik.forward_, start[ok], query[ok], steps, low=refined_ik._refine_low())[0]
+        pred = np.asarray(knn.predict(query))
+    ok = np.all(np.isfinite(pred), axis=1)
+    pred[ok] = _refined(refined_ik, pred[ok], query[ok], low=refined_ik._refine_low())[0]
     predict_s = time.perf_counter() - t
-    _record(rows, preds, "arm", "knn+fk", 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, 0.0, predict_s)
+    _record(rows, preds, "arm", model_name, 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, 0.0, predict_s)
 
 
 def _local_refined(rows, preds, model, model_name, K, train, test):
     """``model`` (a fitted ArmIK) with ``LOCAL`` steps on local affine fits of its own training babbling
     (``refine_model="local"``): the same estimator as ``ArmIK(..., refine=LOCAL, refine_model="local")`` fitted
-    on ``train`` (its BP part is the fitted one; only the forward model is learned here)."""
+    on ``train`` (its BP part is the fitted one; only the forward model is learned here). Returns it."""
     from .models import _fit_forward
 
     t = time.perf_counter()
@@ -172,26 +173,7 @@ def _local_refined(rows, preds, model, model_name, K, train, test):
         pred = np.asarray(refined.predict(test[list(ARM.pose)].to_numpy()))
     predict_s = time.perf_counter() - t
     _record(rows, preds, "arm", model_name, K, 0.0, len(train), test, ARM.pose, ARM.joints, pred, fit_s, predict_s)
-
-
-def _knn_local(rows, preds, knn, train, test):
-    """The kNN answer refined by the same ``LOCAL`` steps on local affine fits of the same babbling."""
-    from .models import LOCAL_MAX_STEP
-    from .refine import LocalLinearModel, refine_local
-
-    t = time.perf_counter()
-    ll = LocalLinearModel(ArmIK().local_neighbors).fit(train[list(ARM.joints)].to_numpy(),
-                                                       train[list(ARM.pose)].to_numpy())
-    fit_s = time.perf_counter() - t
-    query = test[list(ARM.pose)].to_numpy()
-    t = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", OutOfRangeWarning)
-        pred = np.asarray(knn.predict(query))
-    ok = np.all(np.isfinite(pred), axis=1)
-    pred[ok] = refine_local(ll, pred[ok], query[ok], LOCAL, low=[-np.inf, 0.0, -np.inf], max_step=LOCAL_MAX_STEP)[0]
-    predict_s = time.perf_counter() - t
-    _record(rows, preds, "arm", "knn+ll", 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, fit_s, predict_s)
+    return refined
 
 
 def _markov_iterations(model, test, pose, K):
@@ -392,12 +374,13 @@ def _run_all(quick, out, seed, log):
                 if K == 25:
                     markov25 = m
             path = SWEEP.value(f"arm/rectangle/fg-markov/K=25/seed={seed}", _rectangle, markov25, train, arm)
+        local = {}
         for K in ((15, 30, 50) if noise == 0 else (50,)):
             m = _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
                      arm.pose, arm.joints)
             if noise == 0 and K in refined_k["arm"]:   # its BP answer refined on local affine fits of the babbling
-                SWEEP.cell(rows, preds, _name("arm", "fg-decoupled+ll", K, noise), _local_refined, m,
-                           "fg-decoupled+ll", K, train, test)
+                local[K] = SWEEP.cell(rows, preds, _name("arm", "fg-decoupled+ll", K, noise), _local_refined, m,
+                                      "fg-decoupled+ll", K, train, test)
         # the decoupled BP answer refined on the learned forward model (Fig. 7c's factors, ArmIK(refine=...))
         refined = {}
         for K in (refined_k["arm"] if noise == 0 else ()):
@@ -406,10 +389,11 @@ def _run_all(quick, out, seed, log):
                               arm.joints)
         knn = _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
                    arm.pose, arm.joints)
-        if noise == 0:   # the kNN answer refined on the K = 50 refined model's learned forward model
-            SWEEP.cell(rows, preds, _name("arm", "knn+fk", 0, 0.0), _knn_refined, knn, refined[50], train, test,
-                       REFINE["arm"])
-            SWEEP.cell(rows, preds, _name("arm", "knn+ll", 0, 0.0), _knn_local, knn, train, test)
+        if noise == 0:   # the kNN answer refined on the K = 50 refined models' forward models
+            SWEEP.cell(rows, preds, _name("arm", "knn+fk", 0, 0.0), _knn_refined, "knn+fk", knn, refined[50], train,
+                       test)
+            SWEEP.cell(rows, preds, _name("arm", "knn+ll", 0, 0.0), _knn_refined, "knn+ll", knn, local[50], train,
+                       test)
     for noise in avg_noises:
         train = SWEEP.data(f"data/arm/avg{HOLD}/noise={noise:g}/seed={seed + 7}", _held, arm, arm.joints, noise,
                            seed + 7)
