@@ -71,18 +71,11 @@ def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, l
         Euclidean norm of ``(forward(x) - target) / target_scale`` at the
         returned solutions.
     """
-    x = np.array(start, dtype=float, ndmin=2)
-    t = np.array(target, dtype=float, ndmin=2)
+    x, t = _start_and_target("refine_inverse", start, target)
     lo, hi = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     n, d = x.shape
-    if t.shape[0] != n:
-        raise DataError(f"refine_inverse: {n} start rows but {t.shape[0]} target rows")
     if lo.shape != (d,) or hi.shape != (d,) or np.any(hi <= lo):
         raise DataError(f"refine_inverse: low and high must be {d} values with low < high")
-    for name, a in (("start", x), ("target", t)):
-        if not np.all(np.isfinite(a)):
-            i, j = np.argwhere(~np.isfinite(a))[0]
-            raise DataError(f"refine_inverse: {name} row {i} column {j} is not finite ({a[i, j]})")
     if n_iter < 0 or damping < 0 or max_step <= 0 or fd_step <= 0:
         raise ValueError("refine_inverse: n_iter and damping must be >= 0, max_step and fd_step > 0")
     scale = np.ones(t.shape[1]) if target_scale is None else np.asarray(target_scale, dtype=float)
@@ -105,6 +98,19 @@ def refine_inverse(forward: Callable[[np.ndarray], np.ndarray], start, target, l
     u, res = _gauss_newton(f, jacobian, np.clip((x - lo) / span, 0.0, 1.0), t / scale, n_iter, damping, max_step,
                            monotone)
     return to_x(u), res
+
+
+def _start_and_target(what, start, target):
+    """``start`` and ``target`` as float arrays (N, ...), the same number of rows, finite (else a DataError)."""
+    x = np.array(start, dtype=float, ndmin=2)
+    t = np.array(target, dtype=float, ndmin=2)
+    if t.shape[0] != x.shape[0]:
+        raise DataError(f"{what}: {x.shape[0]} start rows but {t.shape[0]} target rows")
+    for name, a in (("start", x), ("target", t)):
+        if not np.all(np.isfinite(a)):
+            i, j = np.argwhere(~np.isfinite(a))[0]
+            raise DataError(f"{what}: {name} row {i} column {j} is not finite ({a[i, j]})")
+    return x, t
 
 
 def _gauss_newton(f, jacobian, u, goal, n_iter, damping, max_step, monotone, u_lo=0.0, u_hi=1.0):
@@ -341,14 +347,7 @@ def refine_local(model: LocalLinearModel, start, target, n_iter: int, *, low=Non
     ValueError
         Negative ``n_iter`` or ``damping``, non-positive ``max_step``.
     """
-    x = np.array(start, dtype=float, ndmin=2)
-    t = np.array(target, dtype=float, ndmin=2)
-    if t.shape[0] != x.shape[0]:
-        raise DataError(f"refine_local: {x.shape[0]} start rows but {t.shape[0]} target rows")
-    for name, a in (("start", x), ("target", t)):
-        if not np.all(np.isfinite(a)):
-            i, j = np.argwhere(~np.isfinite(a))[0]
-            raise DataError(f"refine_local: {name} row {i} column {j} is not finite ({a[i, j]})")
+    x, t = _start_and_target("refine_local", start, target)
     if n_iter < 0 or damping < 0 or max_step <= 0:
         raise ValueError("refine_local: n_iter and damping must be >= 0, max_step > 0")
     lo, hi = model.low_, model.high_
