@@ -366,8 +366,9 @@ class OmnibotIK(StarModel):
     0.354% at 1.0 and 0.306% at 2.5 spacings for K = 50; at K = 15 1.0 is best
     (1.361%; 2.5 gives 1.513%).
 
-    ``refine`` and ``forward_widths`` work as in :class:`ArmIK`: ``fit`` also
-    learns the forward model (:class:`OmnibotFK`, ``forward_``) and ``predict``
+    ``refine``, ``forward_widths``, ``refine_model`` and ``local_neighbors`` work
+    as in :class:`ArmIK`: ``fit`` also learns the forward model
+    (:class:`OmnibotFK`, or local fits of the babbling, ``forward_``) and ``predict``
     takes that many Gauss-Newton steps on it from the BP answer (a step is kept
     only if it lowers the forward model's residual); ``predict(...,
     return_info=True)`` returns those residuals. A width validation split
@@ -653,8 +654,8 @@ class ArmIK(KinematicsEstimator):
         Added to the full model's count tables.
     refine : int
         Gauss-Newton steps on the learned forward model after the BP answer
-        (default 0: the paper's models as they are). With ``refine > 0``,
-        ``fit`` also learns the forward model of Fig. 7c as star factors
+        (default 0: the paper's models as they are). With ``refine > 0`` (and
+        ``refine_model="fk"``, the default), ``fit`` also learns the forward model of Fig. 7c as star factors
         f(theta1, theta2, theta3, p) (:class:`ArmFK`), and ``predict`` moves
         each BP answer so that the decoded forward model reproduces the queried
         pose (:func:`fgkin_robots.refine.refine_inverse`: finite-difference
@@ -698,7 +699,8 @@ class ArmIK(KinematicsEstimator):
     Attributes
     ----------
     model_ : the fitted decoupled or Markov model (None for ``"full"``).
-    forward_ : :class:`ArmFK`, the learned forward model (only with ``refine``).
+    forward_ : the forward model refined on (only with ``refine``): :class:`ArmFK`, or for
+        ``refine_model="local"`` a :class:`~fgkin_robots.refine.LocalLinearModel`.
     codes_ : dict name -> code (``"full"``); ``prior_``, ``tables_`` its grid prior and tables.
 
     Examples
