@@ -47,9 +47,10 @@ def test_sequence_sweep_rows_equal_the_local_run(client, tmp_path):
     assert not list((tmp_path / "dask").glob("*.tmp*"))
 
 
-# the kinematics suite: a subset covering models passed between cells (knn+fk uses the knn and the refined
-# K = 50 models, made on the workers) and a plot, with smaller arm models; the whole --quick run is the slow variant
-KIN_CELLS = r"^(arm/(knn|knn\+fk|fg-decoupled|fg-decoupled\+fk)/K=(0|50)|omnibot/fg/K=15)/noise=0/"
+# the kinematics suite: a subset covering models passed between cells (knn+fk and knn+ll use the knn and the
+# refined K = 50 models, fg-decoupled+ll the BP model, all made on the workers) and a plot, with smaller arm models;
+# the whole --quick run is the slow variant
+KIN_CELLS = r"^(arm/(knn|fg-decoupled)(\+fk|\+ll)?/K=(0|50)|omnibot/fg/K=15)/noise=0/"
 
 
 def _same_outputs(a, b, n_pred):
@@ -85,9 +86,10 @@ def test_kinematics_cells_on_the_cluster_equal_the_local_run(client, tmp_path, m
     local = bench.run(True, tmp_path / "local", log=io.StringIO(), cells=KIN_CELLS)
     dist = bench.run(True, tmp_path / "dask", log=io.StringIO(), scheduler=client, cells=KIN_CELLS)
     assert local.attrs["failures"] == [] and dist.attrs["failures"] == []
-    rows = _same_outputs(tmp_path / "local", tmp_path / "dask", n_pred=5)
+    rows = _same_outputs(tmp_path / "local", tmp_path / "dask", n_pred=7)
     cells = rows[rows.model != "closed-form"].groupby(["robot", "model", "n_states", "noise"]).size()
-    assert len(cells) == 5 and ("arm", "knn+fk", 0, 0.0) in cells.index   # made from two other cells' models
+    assert len(cells) == 7 and ("arm", "knn+fk", 0, 0.0) in cells.index   # made from two other cells' models
+    assert ("arm", "knn+ll", 0, 0.0) in cells.index and ("arm", "fg-decoupled+ll", 50, 0.0) in cells.index
     refined = pd.read_csv(tmp_path / "dask" / "predictions" / "arm_knn+fk_K0_noise0.csv")
     knn = pd.read_csv(tmp_path / "dask" / "predictions" / "arm_knn_K0_noise0.csv")
     assert np.abs(refined.theta2_pred - knn.theta2_pred).median() > 1e-4   # the refinement moved the kNN answers
