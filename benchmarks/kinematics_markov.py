@@ -2,6 +2,7 @@
 
 Run:  python benchmarks/kinematics_markov.py choices [FIRST]   # candidates (from number FIRST) on the validation split
       python benchmarks/kinematics_markov.py seeds      # the chosen model as fgkin-bench runs it, seeds 0, 1, 2
+      python benchmarks/kinematics_markov.py resolution # joint neurons K against pose neurons, same split
 
 ``choices``: pose-grid resolution (``pose_states``), pose and joint code
 widths (spacings) and the decoder, each changed alone from the default, fitted
@@ -10,6 +11,8 @@ split as ``benchmarks/kinematics_choices.py``): NRMSE % per joint, the
 end-effector position RMSE (cm) and Algorithm 1's median iterations.
 ``seeds``: ``ArmIK(25, "markov")`` learned from fgkin-bench's babbling
 (200,000 samples, seed s) on its 2,000 held-out poses (seed s + 1000).
+``resolution``: on the validation split of ``choices``, fewer joint neurons K for more pose neurons Z
+(each pair factor has Z^3 K^2 cells, at most 2^26): the pose grid limits the answer, not the joint codes.
 """
 
 from __future__ import annotations
@@ -67,6 +70,20 @@ def seeds(kw=None):
         print(f"| {s} | " + " | ".join(f"{e:.2f}" for e in err) + f" | {pos:.2f} |", flush=True)
 
 
+def resolution():
+    df = ARM.babble(200_000, seed=5)
+    perm = np.random.default_rng(0).permutation(len(df))
+    val, train = df.iloc[perm[:2000]], df.iloc[perm[2000:]]
+    print("| joint neurons K | pose neurons | theta1 | theta2 | theta3 | position RMSE cm | median iterations |")
+    print("|---|---|---|---|---|---|---|")
+    for K, Z in ((25, 46), (20, 55), (15, 64), (12, 74), (10, 86), (8, 100), (6, 120), (5, 135), (4, 150)):
+        err, pos, it = _score(ArmIK(K, "markov", pose_states=Z).fit(train), val)
+        print(f"| {K} | {Z} | " + " | ".join(f"{e:.2f}" for e in err) + f" | {pos:.3f} | {it:.0f} |", flush=True)
+
+
 if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "choices"
-    choices(int(sys.argv[2]) if len(sys.argv) > 2 else 0) if what == "choices" else seeds()
+    if what == "resolution":
+        resolution()
+    else:
+        choices(int(sys.argv[2]) if len(sys.argv) > 2 else 0) if what == "choices" else seeds()

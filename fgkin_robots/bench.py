@@ -273,6 +273,7 @@ def n_cells(quick):
     noises = 5 if not quick else 2
     omni = 2 + (1 if quick else 2) + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
     local = 1 + (1 if quick else 3) + 1   # the "+ll" cells: fg-markov K=25, fg-decoupled at the refined K's, knn
+    local += 0 if quick else 1            # fg-markov-z120
     arm = (3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + local + (noises - 1) * 2
            + (0 if quick else 2 * noises))
     return omni + arm
@@ -374,6 +375,9 @@ def _run_all(quick, out, seed, log):
                 if K == 25:
                     markov25 = m
             path = SWEEP.value(f"arm/rectangle/fg-markov/K=25/seed={seed}", _rectangle, markov25, train, arm)
+            if not quick:   # the same chain, coarse joint codes and a fine pose grid (kinematics_markov.py resolution)
+                _run(rows, preds, "arm", "fg-markov-z120", 6, noise, lambda: ArmIK(6, "markov", pose_states=120),
+                     train, test, arm.pose, arm.joints)
         local = {}
         for K in ((15, 30, 50) if noise == 0 else (50,)):
             m = _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
