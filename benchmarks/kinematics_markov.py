@@ -3,6 +3,7 @@
 Run:  python benchmarks/kinematics_markov.py choices [FIRST]   # candidates (from number FIRST) on the validation split
       python benchmarks/kinematics_markov.py seeds      # the chosen model as fgkin-bench runs it, seeds 0, 1, 2
       python benchmarks/kinematics_markov.py resolution # joint neurons K against pose neurons, same split
+      python benchmarks/kinematics_markov.py fine       # K = 6, 120 pose neurons against kNN, seeds 0, 1, 2
 
 ``choices``: pose-grid resolution (``pose_states``), pose and joint code
 widths (spacings) and the decoder, each changed alone from the default, fitted
@@ -13,6 +14,7 @@ end-effector position RMSE (cm) and Algorithm 1's median iterations.
 (200,000 samples, seed s) on its 2,000 held-out poses (seed s + 1000).
 ``resolution``: on the validation split of ``choices``, fewer joint neurons K for more pose neurons Z
 (each pair factor has Z^3 K^2 cells, at most 2^26): the pose grid limits the answer, not the joint codes.
+``fine``: ``ArmIK(6, "markov", pose_states=120)`` (fgkin-bench's ``fg-markov-z120``) and the kNN as in ``seeds``.
 """
 
 from __future__ import annotations
@@ -70,6 +72,25 @@ def seeds(kw=None):
         print(f"| {s} | " + " | ".join(f"{e:.2f}" for e in err) + f" | {pos:.2f} |", flush=True)
 
 
+def fine():
+    from fgkin_robots import KNNRegressor
+
+    print("| seed | model | theta1 | theta2 | theta3 | position RMSE cm |")
+    print("|---|---|---|---|---|---|")
+    for s in (0, 1, 2):
+        train, test = ARM.babble(200_000, seed=s), ARM.babble(2000, seed=s + 1000)
+        q, truth = test[list(ARM.pose)].to_numpy(), test[list(ARM.joints)].to_numpy()
+        for name, m in (("K=6, 120 pose neurons", ArmIK(6, "markov", pose_states=120)),
+                        ("knn", KNNRegressor(ARM.pose, ARM.joints))):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pred = np.asarray(m.fit(train).predict(q))
+            ok = np.all(np.isfinite(pred), axis=1)
+            err = 100 * nrmse(truth[ok], pred[ok])
+            print(f"| {s} | {name} | " + " | ".join(f"{e:.2f}" for e in err) + f" | {pose_errors(q, pred)[0]:.3f} |",
+                  flush=True)
+
+
 def resolution():
     df = ARM.babble(200_000, seed=5)
     perm = np.random.default_rng(0).permutation(len(df))
@@ -85,5 +106,7 @@ if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "choices"
     if what == "resolution":
         resolution()
+    elif what == "fine":
+        fine()
     else:
         choices(int(sys.argv[2]) if len(sys.argv) > 2 else 0) if what == "choices" else seeds()
