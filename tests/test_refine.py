@@ -292,3 +292,18 @@ def test_arm_ik_refined_on_the_babbling_beats_the_knn_position_error(tmp_path, b
     np.testing.assert_array_equal(ArmIK.load(tmp_path / "ik.fgk").predict(query), ik.predict(query))
     with pytest.raises(ValueError, match="refine_model"):
         ArmIK(10, "decoupled", refine=1, refine_model="exact").fit(train)
+
+
+def test_omnibot_refined_on_local_fits_solves_its_linear_forward_map():
+    from fgkin_robots import OmnibotIK
+
+    bot = Omnibot()
+    train = bot.babble(20000, seed=87)
+    ik = OmnibotIK(15, refine=3, refine_model="local").fit(train)
+    wheels = np.random.default_rng(88).uniform(-0.6, 0.6, (100, 3)) * np.abs(train[list(bot.wheels)]).max().to_numpy()
+    target = bot.forward(wheels)
+    pred, info = ik.predict(target, return_info=True)
+    # wheels -> body velocity is linear: the local affine fit is exact, and each damped step (damping 1e-3)
+    # leaves about a thousandth of the error
+    np.testing.assert_allclose(bot.forward(pred), target, rtol=0, atol=1e-6 * np.abs(target).max())
+    assert not info["outside"].any() and np.all(info["residual"] < 1e-8)
