@@ -12,6 +12,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import copy  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -33,6 +34,7 @@ PAPER = {("arm", "fg-full", 50): 2.9, ("arm", "fg-full", 30): 5.7, ("arm", "fg-d
          ("arm", "fg-decoupled", 30): 5.7, ("arm", "fg-decoupled+fk", 50): 2.9, ("arm", "fg-decoupled+fk", 30): 5.7,
          ("arm", "fg-markov", 25): 3.3}
 REFINE = {"arm": 3, "omnibot": 2}   # Gauss-Newton steps on the learned forward model for the "+fk" rows
+LOCAL = 3   # Gauss-Newton steps on the local affine fits of the babbling for the "+ll" rows
 HOLD = 100       # samples per held command in the hold-averaged noise sweep
 N_HELD = 40_000  # held commands in that sweep
 COLUMNS = ["robot", "model", "n_states", "noise", "target", "nrmse", "paper_nrmse", "n_train", "n_test",
@@ -138,20 +140,40 @@ def _fit_cell(rows, preds, robot, model_name, K, noise, make, train, test, ins, 
     return model
 
 
-def _knn_refined(rows, preds, knn, refined_ik, train, test, steps):
-    """The kNN answer refined by the same monotone Gauss-Newton steps on the same learned forward model."""
-    from .refine import refine_on
+def _knn_refined(rows, preds, model_name, knn, refined_ik, train, test):
+    """The kNN answer refined by the same monotone Gauss-Newton steps on the same forward model as the fitted,
+    refined ArmIK ``refined_ik`` (its learned star forward model for ``knn+fk``, its local fits of the babbling
+    for ``knn+ll``)."""
+    from .models import _refined
 
     query = test[list(ARM.pose)].to_numpy()
     t = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OutOfRangeWarning)
-        start = np.asarray(knn.predict(query))
-    ok = np.all(np.isfinite(start), axis=1)
-    pred = start.copy()
-    pred[ok] = refine_on(refined_ik.forward_, start[ok], query[ok], steps, low=refined_ik._refine_low())[0]
+        pred = np.asarray(knn.predict(query))
+    ok = np.all(np.isfinite(pred), axis=1)
+    pred[ok] = _refined(refined_ik, pred[ok], query[ok], low=refined_ik._refine_low())[0]
     predict_s = time.perf_counter() - t
-    _record(rows, preds, "arm", "knn+fk", 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, 0.0, predict_s)
+    _record(rows, preds, "arm", model_name, 0, 0.0, len(train), test, ARM.pose, ARM.joints, pred, 0.0, predict_s)
+
+
+def _local_refined(rows, preds, model, model_name, K, train, test):
+    """``model`` (a fitted ArmIK) with ``LOCAL`` steps on local affine fits of its own training babbling
+    (``refine_model="local"``): the same estimator as ``ArmIK(..., refine=LOCAL, refine_model="local")`` fitted
+    on ``train`` (its BP part is the fitted one; only the forward model is learned here). Returns it."""
+    from .models import _fit_forward
+
+    t = time.perf_counter()
+    refined = copy.copy(model).set_params(refine=LOCAL, refine_model="local")
+    _fit_forward(refined, ArmFK, train)
+    fit_s = time.perf_counter() - t
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfRangeWarning)
+        pred = np.asarray(refined.predict(test[list(ARM.pose)].to_numpy()))
+    predict_s = time.perf_counter() - t
+    _record(rows, preds, "arm", model_name, K, 0.0, len(train), test, ARM.pose, ARM.joints, pred, fit_s, predict_s)
+    return refined
 
 
 def _markov_iterations(model, test, pose, K):
@@ -250,7 +272,10 @@ def n_cells(quick):
     """
     noises = 5 if not quick else 2
     omni = 2 + (1 if quick else 2) + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
-    arm = 3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + (noises - 1) * 2 + (0 if quick else 2 * noises)
+    local = 1 + (1 if quick else 3) + 1   # the "+ll" cells: fg-markov K=25, fg-decoupled at the refined K's, knn
+    local += 0 if quick else 1            # fg-markov-z120
+    arm = (3 + (1 if quick else 2) + 3 + (1 if quick else 3) + 1 + 1 + local + (noises - 1) * 2
+           + (0 if quick else 2 * noises))
     return omni + arm
 
 
@@ -344,12 +369,22 @@ def _run_all(quick, out, seed, log):
                          arm.pose, arm.joints)
                 SWEEP.log(_name("arm", "fg-markov", K, noise) + "/iterations", _markov_iterations, m, test,
                           arm.pose, K)
+                if K == 25:   # its BP answer refined on local affine fits of the babbling
+                    SWEEP.cell(rows, preds, _name("arm", "fg-markov+ll", K, noise), _local_refined, m,
+                               "fg-markov+ll", K, train, test)
                 if K == 25:
                     markov25 = m
             path = SWEEP.value(f"arm/rectangle/fg-markov/K=25/seed={seed}", _rectangle, markov25, train, arm)
+            if not quick:   # the same chain, coarse joint codes and a fine pose grid (kinematics_markov.py resolution)
+                _run(rows, preds, "arm", "fg-markov-z120", 6, noise, lambda: ArmIK(6, "markov", pose_states=120),
+                     train, test, arm.pose, arm.joints)
+        local = {}
         for K in ((15, 30, 50) if noise == 0 else (50,)):
-            _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
-                 arm.pose, arm.joints)
+            m = _run(rows, preds, "arm", "fg-decoupled", K, noise, lambda K=K: ArmIK(K, "decoupled"), train, test,
+                     arm.pose, arm.joints)
+            if noise == 0 and K in refined_k["arm"]:   # its BP answer refined on local affine fits of the babbling
+                local[K] = SWEEP.cell(rows, preds, _name("arm", "fg-decoupled+ll", K, noise), _local_refined, m,
+                                      "fg-decoupled+ll", K, train, test)
         # the decoupled BP answer refined on the learned forward model (Fig. 7c's factors, ArmIK(refine=...))
         refined = {}
         for K in (refined_k["arm"] if noise == 0 else ()):
@@ -358,9 +393,11 @@ def _run_all(quick, out, seed, log):
                               arm.joints)
         knn = _run(rows, preds, "arm", "knn", 0, noise, lambda: KNNRegressor(arm.pose, arm.joints), train, test,
                    arm.pose, arm.joints)
-        if noise == 0:   # the kNN answer refined on the K = 50 refined model's learned forward model
-            SWEEP.cell(rows, preds, _name("arm", "knn+fk", 0, 0.0), _knn_refined, knn, refined[50], train, test,
-                       REFINE["arm"])
+        if noise == 0:   # the kNN answer refined on the K = 50 refined models' forward models
+            SWEEP.cell(rows, preds, _name("arm", "knn+fk", 0, 0.0), _knn_refined, "knn+fk", knn, refined[50], train,
+                       test)
+            SWEEP.cell(rows, preds, _name("arm", "knn+ll", 0, 0.0), _knn_refined, "knn+ll", knn, local[50], train,
+                       test)
     for noise in avg_noises:
         train = SWEEP.data(f"data/arm/avg{HOLD}/noise={noise:g}/seed={seed + 7}", _held, arm, arm.joints, noise,
                            seed + 7)
@@ -406,7 +443,8 @@ def _run_all(quick, out, seed, log):
          "Omnibot IK, wheel 1 (Figs. 9b, 9c)")
     plot(out / "arm_ik_theta1.png", [(f"K={K}", f"arm_fg-decoupled_K{K}_noise0") for K in (50, 30, 15)], "theta1",
          "Arm IK, theta1 (Fig. 14a)")
-    refined = [("BP, K=50", "arm_fg-decoupled_K50_noise0"), ("BP + learned FK, K=50", "arm_fg-decoupled+fk_K50_noise0")]
+    refined = [("BP, K=50", "arm_fg-decoupled_K50_noise0"), ("BP + learned FK, K=50", "arm_fg-decoupled+fk_K50_noise0"),
+               ("BP + local fits of the babbling, K=50", "arm_fg-decoupled+ll_K50_noise0")]
     plot(out / "arm_ik_refined_theta2.png", refined, "theta2", "Arm IK refined on the learned FK")
     plot(out / "arm_markov_theta1.png", [("K=25", "arm_fg-markov_K25_noise0")], "theta1",
          "Arm IK, Markov chain (Fig. 14b)")
