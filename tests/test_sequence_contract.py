@@ -11,6 +11,7 @@ import pytest
 from sklearn.base import clone
 
 from fgkin import DataError, FgkinError, NotFittedError
+from fgkin_robots import OutOfRangeWarning
 from fgkin_robots.sequences import UnsupportedConditioningError, registered_learners
 from fgkin_robots.sequences.anchors import register_anchors
 
@@ -155,3 +156,45 @@ def test_supported_start_and_goal_move_the_ends(name, fitted):
         g = m.generate(30, **{c: target})[["x0", "x1"]].to_numpy()
         # conditioning moves that end towards the target
         assert np.linalg.norm(g[row] - target) < np.linalg.norm(base[row] - target)
+
+
+def _at(frame, s, dims=("x0", "x1")):
+    return np.array([np.interp(s, frame["phase"], frame[d]) for d in dims])
+
+
+@pytest.mark.parametrize("name", list(SPECS))
+def test_supported_via_is_honoured(name, fitted):
+    m = fitted[name]
+    if "via" not in m.supports:
+        pytest.skip(f"{name} does not condition on via")
+    demos = _demos()
+    R = np.stack([np.array([np.interp(0.5, np.linspace(0, 1, len(a)), a[:, k]) for k in range(2)]) for a in demos])
+    target = R[0]                                  # where one demonstration was half way: inside the data
+    span = np.ptp(np.concatenate(demos), axis=0)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", OutOfRangeWarning)   # a reachable via must not warn
+        g = m.generate(41, via=[(0.5, target)])
+    assert np.all(np.abs(_at(g, 0.5) - target) <= 0.05 * span), (_at(g, 0.5), target)
+
+
+@pytest.mark.parametrize("name", list(SPECS))
+def test_far_start_is_reached_or_refused_never_clipped_silently(name, fitted):
+    m = fitted[name]
+    if "start" not in m.supports:
+        pytest.skip(f"{name} does not condition on start")
+    starts = np.array([a[0] for a in _demos()])
+    far = starts.max(axis=0) + 5 * starts.std(axis=0)        # 5 sigma of the demos' starts beyond the extreme
+    span = np.ptp(np.concatenate(_demos()), axis=0)
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            g = m.generate(30, start=far)
+        except FgkinError:
+            return                                          # refused with a clear error
+    warned = [w for w in caught if issubclass(w.category, OutOfRangeWarning)]
+    reached = np.all(np.abs(g[["x0", "x1"]].to_numpy()[0] - far) <= 0.05 * span)
+    assert reached or (warned and "start" in str(warned[0].message)), (g.iloc[0], far)

@@ -49,7 +49,7 @@ def test_marginals_and_evidence_equal_brute_force_enumeration():
     m.fit(_line_demos())
     A = FGVelocityTrajectory._transition(c, v, m.stay_[0]).reshape(K, M, K, M)
     lik = m.likelihoods_[0].copy()
-    lik[0] *= np.maximum(np.exp(-0.5 * ((c - start) / (0.5 * spacing)) ** 2), 1e-12)
+    lik[0] = np.maximum(np.exp(-0.5 * ((c - start) / (0.5 * spacing)) ** 2), 1e-12)   # in place of the mean's
     marg = np.zeros((T, K))
     for path in itertools.product(range(K * M), repeat=T):
         ks, js = [p // M for p in path], [p % M for p in path]

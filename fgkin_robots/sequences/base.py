@@ -13,6 +13,7 @@ context)``; the public methods do the validation and build the frame.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -22,6 +23,7 @@ from sklearn.base import BaseEstimator
 from fgkin import DataError, FgkinError, NotFittedError
 from fgkin.persist import SaveLoadMixin
 
+from .._estimator import OutOfRangeWarning
 from ._interp import interp_columns
 from .demos import Demonstrations, _check_steps, as_demonstrations
 
@@ -72,7 +74,16 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
 
     Fitted attributes set by :meth:`fit` for every learner: ``dims_`` (tuple of
     dimension names), ``n_dims_``, ``n_steps_`` (default generation length: the
-    mean demonstration length), ``duration_`` (mean demonstration duration, s).
+    mean demonstration length), ``duration_`` (mean demonstration duration, s),
+    ``demo_range_`` (array of shape (2, D): the demonstrations' minimum and
+    maximum per dimension).
+
+    Conditioning is never dropped silently: a start, goal or via value that the
+    generation misses by more than ``REACH_TOLERANCE`` of the demonstrations'
+    range (for example one beyond what a learner's codes span, which it clips)
+    gives an :class:`~fgkin_robots.OutOfRangeWarning` naming the conditioning,
+    the dimension, the value and what was generated there (learners that clip
+    say so in their own warning instead).
 
     Examples
     --------
@@ -92,6 +103,9 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
 
     supports: frozenset = frozenset()
     has_std: bool = False
+    #: A conditioning value is reached when the generation passes within this fraction of the
+    #: demonstrations' range of it (per dimension); farther gives an OutOfRangeWarning.
+    REACH_TOLERANCE = 0.05
 
     # ----------------------------------------------------------- to override
     def _fit(self, demos: Demonstrations) -> None:  # pragma: no cover - abstract
@@ -120,6 +134,8 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
         self.n_dims_ = d.n_dims
         self.n_steps_ = int(round(np.mean(d.lengths)))
         self.duration_ = float(np.mean(d.durations()))
+        values = np.concatenate(d.trajectories)
+        self.demo_range_ = np.stack([values.min(axis=0), values.max(axis=0)])
         self._fit(d)
         return self
 
@@ -190,6 +206,13 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
             Before :meth:`fit`.
         UnsupportedConditioningError
             For a conditioning argument this learner cannot honour.
+
+        Warns
+        -----
+        OutOfRangeWarning
+            A start, goal or via value the generation does not reach (beyond
+            the learner's learned range, clipped; or missed by more than
+            ``REACH_TOLERANCE`` of the demonstrations' range).
         """
         import pandas as pd
 
@@ -203,11 +226,18 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
                 f"(it supports: {', '.join(sorted(self.supports)) or 'nothing'})")
         n = self.n_steps_ if n_steps is None else _check_steps(n_steps)
         phase = np.linspace(0.0, 1.0, n)
-        g = self._generate(phase, self._point(start, "start"), self._point(goal, "goal"), self._via(via), context)
+        start, goal, via = self._point(start, "start"), self._point(goal, "goal"), self._via(via)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            g = self._generate(phase, start, goal, via, context)
+        for w in caught:           # re-emitted under the caller's filters, pointing at the caller
+            warnings.warn(w.message, w.category, stacklevel=2)
         mean = np.asarray(g.mean, dtype=float)
         if mean.shape != (n, self.n_dims_):
             raise RuntimeError(f"{type(self).__name__}._generate returned shape {mean.shape}, "
                                f"expected {(n, self.n_dims_)}")
+        if not any(issubclass(w.category, OutOfRangeWarning) for w in caught):
+            self._check_reached(phase, mean, start, goal, via)
         blocks, names = [phase[:, None], phase[:, None] * self.duration_, mean], ["phase", "t", *self.dims_]
         if g.std is not None:
             blocks.append(np.asarray(g.std, dtype=float).reshape(n, self.n_dims_))
@@ -215,6 +245,24 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
         # one float block: a frame built column by column costs more than the inference
         df = pd.DataFrame(np.hstack(blocks), columns=names)
         return df
+
+    def _check_reached(self, phase, mean, start, goal, via):
+        """An OutOfRangeWarning for the first conditioning value the generation misses (see the class notes)."""
+        points = [("start", 0.0, start), ("goal", 1.0, goal)] + [
+            (f"via-point {k} (phase {s:.3g})", s, v) for k, (s, v) in enumerate(via or ())]
+        lo, hi = self.demo_range_ if hasattr(self, "demo_range_") else (mean.min(axis=0), mean.max(axis=0))
+        span = np.where(hi > lo, hi - lo, 1.0)
+        for what, s, v in points:
+            if v is None:
+                continue
+            got = interp_columns(np.array([s]), phase, mean)[0]
+            miss = np.abs(got - v) > self.REACH_TOLERANCE * span
+            if miss.any():
+                j = int(np.flatnonzero(miss)[0])
+                warnings.warn(f"{type(self).__name__}: {what}: {self.dims_[j]} = {v[j]:.6g} is not reached (the "
+                              f"generation gives {got[j]:.6g} there; the demonstrations span [{lo[j]:.6g}, "
+                              f"{hi[j]:.6g}])", OutOfRangeWarning, stacklevel=3)
+                return
 
     def score(self, demos, y=None) -> float:
         """Mean NRMSE (fraction; lower is better) of the unconditioned generation
@@ -297,6 +345,26 @@ def trajectory_nrmse(reference, generated) -> float:
     rng = np.ptp(r, axis=0)
     rng = np.where(rng > 0, rng, 1.0)
     return float(np.mean(np.sqrt(np.mean((g - r) ** 2, axis=0)) / rng))
+
+
+def _clip_to_range(value, lo, hi, tol, what, dim, offset=0.0, stacklevel=5):
+    """A conditioning value clipped into a learned range [lo, hi] (a learner's code of dimension ``dim``).
+
+    Values within ``tol`` (a code width) of the range are clipped quietly (the
+    code answers them as its edge neuron would); values further outside are
+    clipped with an :class:`~fgkin_robots.OutOfRangeWarning` naming the
+    conditioning, the dimension, the value and the range, so that a start the
+    generation does not reach is never clipped silently. ``offset`` is added to
+    the reported value and range (a learner coding deviations from a mean
+    reports them in data units).
+    """
+    if value < lo - tol or value > hi + tol:
+        edge = hi if value > hi else lo
+        warnings.warn(f"{what}: {dim} = {value + offset:.6g} lies outside the learned range "
+                      f"[{lo + offset:.6g}, {hi + offset:.6g}] by more than a code width ({tol:.3g}); clipped to "
+                      f"{edge + offset:.6g}: the generation does not reach it", OutOfRangeWarning,
+                      stacklevel=stacklevel)
+    return float(min(max(value, lo), hi))
 
 
 # ------------------------------------------------------------------ registry

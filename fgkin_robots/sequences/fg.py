@@ -18,7 +18,12 @@ forward filtering, backward pass, smoothing, in one batched call over the
 generations asked): the decoded posterior mean of every knot and its standard
 deviation, interpolated onto the requested phases. A new start, goal or
 via-point is soft evidence (a Gaussian likelihood over the neurons) on the
-knot it belongs to, and smoothing carries it along the whole trajectory.
+knot it belongs to, and smoothing carries it along the whole trajectory. A
+value beyond the dimension's code (the range of the demonstrations'
+deviations from their mean, widened by ``margin``) by more than a code width is
+clipped to it with an :class:`~fgkin_robots.OutOfRangeWarning` naming the
+dimension, the value and the range (the generation does not reach it); closer
+ones are clipped quietly.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from fgkin import DataError, PopulationCode, bic_n_neurons, count_table, table_f
 from fgkin.chain import Chain
 
 from ._interp import interp_columns
-from .base import Generated, SequenceLearner
+from .base import Generated, SequenceLearner, _clip_to_range
 from .demos import Demonstrations
 
 __all__ = ["FGTrajectory", "FG_SMOOTH"]
@@ -363,11 +368,15 @@ class FGTrajectory(SequenceLearner):
         """The demonstrations' mean (zero without ``center``) at the given phases, shape (n, D)."""
         return interp_columns(phase, self.mean_grid_, self.mean_)
 
-    def _evidence(self, code, value):
-        """Gaussian likelihood over the neurons of one value, width evidence_std neuron spacings."""
+    def _evidence(self, code, value, what="start", offset=0.0):
+        """Gaussian likelihood over the neurons of one value, width evidence_std neuron spacings.
+
+        A value outside the code's range is clipped to it (quietly within a code
+        width, else with an OutOfRangeWarning: see :func:`.base._clip_to_range`)."""
         spacing = (code.high - code.low) / (code.cardinality - 1)
         sd = self.evidence_std * spacing
-        x = np.clip(value, code.low, code.high)
+        tol = max(float(code.widths.max()), spacing)
+        x = _clip_to_range(float(value), code.low, code.high, tol, what, code.name, offset, stacklevel=7)
         e = np.exp(-0.5 * ((code.centres - x) / sd) ** 2)
         return np.maximum(e, 1e-12)
 
@@ -381,15 +390,15 @@ class FGTrajectory(SequenceLearner):
             lik = self.likelihoods_[j].copy()
             points = []
             if start is not None:
-                points.append((0.0, start[j]))
+                points.append(("start", 0.0, start[j]))
             if goal is not None:
-                points.append((1.0, goal[j]))
-            for s, v in via or ():
-                points.append((s, v[j]))
-            points = [(s, v - self._mean_at([s])[0, j]) for s, v in points]
-            for s, v in points:
+                points.append(("goal", 1.0, goal[j]))
+            for i, (s, v) in enumerate(via or ()):
+                points.append((f"via-point {i} (phase {s:.3g})", s, v[j]))
+            for what, s, v in points:
                 k = self._knot(s)
-                lik[k] = lik[k] * self._evidence(code, v)
+                m = self._mean_at([s])[0, j]
+                lik[k] = lik[k] * self._evidence(code, v - m, what, m)
             out.append(lik)
         return out
 

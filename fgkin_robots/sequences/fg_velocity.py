@@ -19,7 +19,11 @@ function under that evidence), never against a truth.
 Generation is inference on the chain (:class:`fgkin.chain.Chain`): the
 posterior mean of x at each knot and its standard deviation from the
 marginals, linearly interpolated onto the requested phases. Start, goal and
-via-points are soft evidence on their knots.
+via-points are soft evidence on their knots, in place of the demonstrations'
+time-indexed factor there. A value beyond the position code's range (the
+demonstrations' range widened by ``margin``) by more than a neuron spacing is
+clipped to it with an :class:`~fgkin_robots.OutOfRangeWarning` (the
+generation does not reach it); closer ones are clipped quietly.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from fgkin import DataError
 from fgkin.chain import Chain
 
 from ._interp import interp_columns
-from .base import Generated, SequenceLearner
+from .base import Generated, SequenceLearner, _clip_to_range
 from .demos import Demonstrations
 from .fg import _moments
 
@@ -196,19 +200,22 @@ class FGVelocityTrajectory(SequenceLearner):
     def _generate(self, phase, start, goal, via, context) -> Generated:
         points = []
         if start is not None:
-            points.append((0.0, start))
+            points.append(("start", 0.0, start))
         if goal is not None:
-            points.append((1.0, goal))
-        points += list(via or [])
+            points.append(("goal", 1.0, goal))
+        points += [(f"via-point {i} (phase {s:.3g})", s, v) for i, (s, v) in enumerate(via or [])]
         mean = np.empty((phase.size, self.n_dims_))
         std = np.empty_like(mean)
         for j in range(self.n_dims_):
             c, M = self.centres_[j], self.velocities_[j].size
             lik = self.likelihoods_[j].copy()
             sd = self.evidence_std * (c[1] - c[0])
-            for s, value in points:
+            for what, s, value in points:
                 k = int(np.argmin(np.abs(self.knots_ - s)))
-                lik[k] *= np.maximum(np.exp(-0.5 * ((c - np.clip(value[j], c[0], c[-1])) / sd) ** 2), 1e-12)
+                x = _clip_to_range(float(value[j]), c[0], c[-1], c[1] - c[0], what, self.dims_[j], stacklevel=6)
+                # the conditioning replaces the demonstrations' pointwise mean at that knot (a product with its
+                # likelihood, as sharp as the mean's standard error, would meet the two halfway)
+                lik[k] = np.maximum(np.exp(-0.5 * ((c - x) / sd) ** 2), 1e-12)
             marg = self.chains_[j].infer(self._joint(lik, M)).smoothed.reshape(len(self.knots_), c.size, M).sum(2)
             m, s = _moments(marg, c)
             mean[:, j], std[:, j] = interp_columns(phase, self.knots_, np.column_stack([m, s])).T
