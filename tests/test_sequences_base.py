@@ -95,3 +95,19 @@ def test_interp_columns_is_np_interp_per_column():
             np.testing.assert_allclose(out[:, a, b], np.interp(xn, x, y[:, a, b]), rtol=0, atol=1e-14)
     np.testing.assert_array_equal(out[40:55], y)   # exact on the abscissae (the constrained ends stay exact)
     np.testing.assert_array_equal(interp_columns([0.3, 2.0], [1.0], [[4.0, 5.0]]), [[4.0, 5.0], [4.0, 5.0]])
+
+
+def test_trajectory_nrmse_validates_its_arrays():
+    ref = np.column_stack([np.linspace(0.0, 10.0, 5), np.zeros(5)])
+    # against the definition: per-dimension RMSE over the range (1 for a flat one), averaged
+    assert trajectory_nrmse(ref, ref + [1.0, 0.5]) == pytest.approx((1.0 / 10.0 + 0.5) / 2)
+    with pytest.raises(DataError, match="5 samples, generated 4"):
+        trajectory_nrmse(ref, ref[:4])
+    bad = ref.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(DataError, match="generated trajectory row 2"):
+        trajectory_nrmse(ref, bad)
+    with pytest.raises(DataError, match="reference trajectory row 2"):
+        trajectory_nrmse(bad, ref)
+    with pytest.raises(DataError, match="2 dimensions, generated 3"):
+        trajectory_nrmse(ref, np.zeros((5, 3)))

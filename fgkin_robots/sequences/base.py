@@ -310,8 +310,9 @@ def trajectory_nrmse(reference, generated) -> float:
     """Mean over dimensions of RMSE / (max - min of the reference), a fraction.
 
     Dimensions where the reference is constant are scored by RMSE / 1 (their
-    range is zero), so a flat dimension cannot divide by zero. The same as
-    :func:`fgkin_robots.sequences.metrics.nrmse`.
+    range is zero), so a flat dimension cannot divide by zero. The same
+    function as :func:`fgkin_robots.sequences.metrics.nrmse` (which validates
+    the arrays).
 
     Parameters
     ----------
@@ -338,13 +339,9 @@ def trajectory_nrmse(reference, generated) -> float:
     >>> trajectory_nrmse(ref, ref + [1.0, 0.5])                       # (1 / 10 + 0.5 / 1) / 2
     0.3
     """
-    r = np.asarray(reference, dtype=float)
-    g = np.asarray(generated, dtype=float)
-    if r.ndim == 1:
-        r, g = r[:, None], g[:, None]
-    rng = np.ptp(r, axis=0)
-    rng = np.where(rng > 0, rng, 1.0)
-    return float(np.mean(np.sqrt(np.mean((g - r) ** 2, axis=0)) / rng))
+    from .metrics import nrmse
+
+    return nrmse(reference, generated)
 
 
 def _clip_to_range(value, lo, hi, tol, what, dim, offset=0.0, stacklevel=5):
