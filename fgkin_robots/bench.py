@@ -470,8 +470,8 @@ def main(argv=None):
                          "scheduler address (tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); "
                          "needs fgkin[dask]. The files are the same as a local run's.")
     ap.add_argument("--cells", default=None, metavar="REGEX",
-                    help="kinematics suite: run only the cells whose name (robot/model/K=../noise=../seed=..) "
-                         "matches REGEX")
+                    help="run only the cells whose name matches REGEX: robot/model/K=../noise=../seed=.. "
+                         "(kinematics), dataset/shape/learner (sequences)")
     args = ap.parse_args(argv)
     if args.cells is not None:
         try:
@@ -488,7 +488,7 @@ def main(argv=None):
             ap.error(str(e))
     if args.suite == "sequences":
         from .bench_sequences import main_suite
-        return main_suite(args.quick, args.out, args.seed, args.scheduler)
+        return main_suite(args.quick, args.out, args.seed, args.scheduler, cells=args.cells)
     t0 = time.perf_counter()
     df = run(args.quick, args.out, args.seed, log=sys.stderr, scheduler=args.scheduler, cells=args.cells)
     s = summary(df)
@@ -513,7 +513,7 @@ def main(argv=None):
     code = 1 if failures else 0
     if args.suite == "all":
         from .bench_sequences import main_suite
-        return max(code, main_suite(args.quick, args.out, args.seed, args.scheduler))
+        return max(code, main_suite(args.quick, args.out, args.seed, args.scheduler, cells=args.cells))
     return code
 
 

@@ -20,6 +20,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
+import re  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from functools import partial  # noqa: E402
@@ -84,7 +85,8 @@ def _score(ref, gen, envelope=None):
 
 
 def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, *, learners=None,
-                  datasets=None, log=sys.stderr, progress: bool = True, scheduler=None) -> pd.DataFrame:
+                  datasets=None, log=sys.stderr, progress: bool = True, scheduler=None,
+                  cells: str | None = None) -> pd.DataFrame:
     """Run the sequence suite; write ``sequences.csv``, ``sequences_summary.csv`` and plots into ``out``.
 
     Parameters
@@ -96,9 +98,13 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     out : path
         Output folder (created).
     seed : int
-        Unused by the deterministic learners; passed to none yet (kept for the CLI).
+        Seed of the generated data sets (the rectangle's noise, the pick-and-place demonstrations: loaders
+        that take a ``seed``); LASA and the other recorded or fixed data sets do not change with it.
     learners, datasets : sequence of str, optional
         Restrict to these registered names.
+    cells : str, optional
+        Run only the (data set, shape, learner) cells whose name ``dataset/shape/learner`` matches this regular
+        expression (``re.search``), for example ``"lasa/.*/gmr-10$"``.
     log : text stream
         Where skipped data sets and progress are reported.
     progress : bool
@@ -117,12 +123,12 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     threads = numba.get_num_threads()
     numba.set_num_threads(1)   # single-threaded timings, as the anchors' (BLAS pinned to one thread)
     try:
-        return _run(quick, out, seed, learners, datasets, log, progress, scheduler)
+        return _run(quick, out, seed, learners, datasets, log, progress, scheduler, cells)
     finally:
         numba.set_num_threads(threads)
 
 
-def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
+def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None, cells=None):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     anchors = register_anchors()
@@ -136,7 +142,7 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
     loaded, skipped = {}, []
     for name in dspecs:
         try:
-            loaded[name] = load_dataset(name, quick=quick)
+            loaded[name] = load_dataset(name, quick=quick, seed=seed)
         except DatasetUnavailableError as e:
             skipped.append(name)
             print(f"data set {name!r} skipped: {e}", file=log)
@@ -148,18 +154,26 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
                 continue
             for case in cases:
                 plan.append((dname, spec, case, lname))
-    # warm-up: compile numba kernels and import packages outside the timings (each learner on the first
-    # loaded data set it runs on)
+    if cells is not None:
+        select = re.compile(cells).search
+        plan = [c for c in plan if select(f"{c[0]}/{c[2].shape}/{c[3]}")]
+        if not plan:
+            print(f"no cell matches --cells {cells!r}", file=log)
+    # warm-up: compile numba kernels and import packages outside the timings (each learner with its small
+    # test settings, which compile the same kernels, on the first loaded data set it runs on)
     first = next(iter(loaded.values()))[0] if loaded else None
     for lname, lspec in lspecs.items():
+        if not any(c[3] == lname for c in plan):
+            continue
         own = [c[0] for d, c in loaded.items() if lspec.datasets is None or d in lspec.datasets]
         if own:
             try:
-                get_learner(lname).fit(own[0].demos).generate(20)
+                _warm_up(lspec, own[0].demos)
             except Exception as e:  # noqa: BLE001 - a learner that cannot run on the first data set is reported below
                 print(f"warm-up of {lname!r} failed: {e}", file=log)
     first_name = next(iter(loaded), None)
-    warm = [n for n, sp in lspecs.items() if sp.datasets is None or first_name in sp.datasets]
+    warm = [n for n, sp in lspecs.items() if (sp.datasets is None or first_name in sp.datasets)
+            and any(c[3] == n for c in plan)]
     setup = None if scheduler is None else partial(_worker_setup, warm, first)
     try:
         per_cell, failures = run_cells(plan, partial(_cell_rows, quick=quick), scheduler, setup=setup,
@@ -176,7 +190,10 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
     write_csv_atomic(df, out / "sequences.csv")
     write_csv_atomic(summarise(df), out / "sequences_summary.csv")
     for dname, cases in loaded.items():
-        shown = [n for n in (("fg", "mean") if quick else PLOT_LEARNERS) if n in lspecs]
+        ran = set(df.learner[df.dataset == dname])
+        if not ran:
+            continue                         # no rows (--cells, or every learner restricted elsewhere): no plot
+        shown = [n for n in (("fg", "mean") if quick else PLOT_LEARNERS) if n in ran]
         try:
             plot_dataset(out / f"sequences_{dname}.png", dname, dspecs[dname], cases, shown)
         except Exception as e:  # noqa: BLE001 - a plot failure must not lose the table
@@ -191,12 +208,19 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None):
 def _worker_setup(lnames, first):
     """Once per worker process: the anchors' learners registered, the kernels compiled (or loaded from cache)."""
     register_anchors()
+    specs = registered_learners()
     for lname in lnames:
-        if first is not None:
+        if first is not None and lname in specs:
             try:
-                get_learner(lname).fit(first.demos).generate(20)
+                _warm_up(specs[lname], first.demos)
             except Exception:  # noqa: BLE001, S110 - the same failure is reported by the client's warm-up
                 pass
+
+
+def _warm_up(spec, demos):
+    """Fit and generate once with the learner's small ``test_params`` (the kernels compiled, the packages
+    imported: a benchmark-sized warm-up would repeat the cell, a full MTRNN training for ``mtrnn``)."""
+    spec.factory(**spec.test_params).fit(demos).generate(20)
 
 
 def _cell_rows(cell, quick):
@@ -358,6 +382,7 @@ def plot_dataset(path, name, spec, cases, learners):
     import matplotlib.pyplot as plt
 
     colours = dict(zip(PLOT_LEARNERS, ("C3", "C0", "C2", "C1", "C4", "C5")))
+    learners = sorted(learners, key=lambda n: n == "fg")          # fg drawn last, on top of the others
     if spec.plot == "xy":
         n = len(cases)
         cols = min(n, 6)
@@ -389,11 +414,11 @@ def plot_dataset(path, name, spec, cases, learners):
         d = case.demos
         units = [u.strip() for u in case.units.split(",")]
         fig, axes = plt.subplots(1, d.n_dims, figsize=(4 * d.n_dims, 3.2), squeeze=False)
+        generated = {lname: get_learner(lname).fit(d).generate() for lname in learners}
         for j, ax in enumerate(axes[0]):
             for i, a in enumerate(d):
                 ax.plot(d.phase(i), a[:, j], color="0.6", lw=0.7)
-            for lname in learners:
-                g = get_learner(lname).fit(d).generate()
+            for lname, g in generated.items():
                 col = d.dims[j]
                 if lname == "fg" and f"{col}_std" in g:
                     ax.fill_between(g.phase, g[col] - g[f"{col}_std"], g[col] + g[f"{col}_std"],
@@ -411,7 +436,8 @@ def plot_dataset(path, name, spec, cases, learners):
     os.replace(tmp, path)
 
 
-def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, scheduler=None) -> int:
+def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, scheduler=None,
+               cells: str | None = None) -> int:
     """Run the suite and print its summary table (the ``--suite sequences`` part of ``fgkin-bench``).
 
     Parameters
@@ -424,6 +450,8 @@ def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0
         Passed to :func:`run_sequences`.
     scheduler : str, optional
         Dask scheduler for the cells (see :func:`run_sequences`).
+    cells : str, optional
+        Regular expression over the cells' names ``dataset/shape/learner`` (see :func:`run_sequences`).
 
     Returns
     -------
@@ -431,7 +459,7 @@ def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0
         The exit status (0).
     """
     t0 = time.perf_counter()
-    df = run_sequences(quick, out, seed, scheduler=scheduler)
+    df = run_sequences(quick, out, seed, scheduler=scheduler, cells=cells)
     s = summarise(df)
     with pd.option_context("display.width", 200, "display.max_rows", 300, "display.float_format", "{:.4f}".format):
         print("Sequence learners: NRMSE (fraction of each dimension's range, mean over dimensions), median over "

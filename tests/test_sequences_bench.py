@@ -2,9 +2,11 @@
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from fgkin_robots.bench import main
 from fgkin_robots.bench_sequences import COLUMNS, run_sequences, summarise
+from fgkin_robots.sequences.metrics import nrmse
 
 
 def test_sequence_suite_writes_table_summary_and_plots(tmp_path):
@@ -32,13 +34,36 @@ def test_cli_suite_option(tmp_path, monkeypatch, capsys):
 
     calls = {}
 
-    def fake(quick, out, seed, scheduler=None):
-        calls["args"] = (quick, out, seed)
+    def fake(quick, out, seed, scheduler=None, cells=None):
+        calls["args"] = (quick, out, seed, cells)
         return 0
 
     monkeypatch.setattr(bs, "main_suite", fake)
     assert main(["--suite", "sequences", "--quick", "--out", str(tmp_path)]) == 0
-    assert calls["args"] == (True, str(tmp_path), 0)
+    assert calls["args"] == (True, str(tmp_path), 0, None)
+    assert main(["--suite", "sequences", "--seed", "3", "--cells", "rect.*/mean$", "--out", str(tmp_path)]) == 0
+    assert calls["args"] == (False, str(tmp_path), 3, "rect.*/mean$")   # both reach the sequence suite
+
+
+def test_seed_and_cells_select_the_data_and_the_cells(tmp_path):
+    from fgkin_robots.sequences.pick_place import noisy_rectangle_demos
+
+    kw = dict(learners=["mean", "mean-start"], datasets=["rectangle", "pick-place"], progress=False,
+              log=__import__("io").StringIO(), cells="rectangle/.*/mean$")
+    a = run_sequences(True, tmp_path / "a", 0, **kw)
+    b = run_sequences(True, tmp_path / "b", 1, **kw)
+    # only the matching cell ran, and only its data set was plotted
+    assert set(zip(a.dataset, a.learner)) == {("rectangle", "mean")} == set(zip(b.dataset, b.learner))
+    assert (tmp_path / "a" / "sequences_rectangle.png").exists()
+    assert not (tmp_path / "a" / "sequences_pick-place.png").exists()
+    # the seed is the rectangle's noise: the row is the mean learner's error on the demonstrations of that seed
+    from fgkin_robots.sequences import get_learner
+
+    for df, seed in ((a, 0), (b, 1)):
+        d, truth = noisy_rectangle_demos(5, 0.5, seed=seed)
+        gen = get_learner("mean").fit(d).generate(truth.shape[0])[["x", "y"]].to_numpy()
+        assert df.nrmse.iloc[0] == pytest.approx(nrmse(truth, gen), rel=1e-9)
+    assert a.nrmse.iloc[0] != b.nrmse.iloc[0]
 
 
 def test_a_failing_learner_is_listed_and_the_other_rows_are_written(tmp_path, monkeypatch):

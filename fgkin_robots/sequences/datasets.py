@@ -104,7 +104,8 @@ class DatasetSpec:
         Label in benchmark tables (``lasa``, ``rectangle``, ``pick-place`` ...).
     loader : callable
         ``loader(quick=False) -> list of SequenceCase`` (``quick``: the subset
-        ``fgkin-bench --quick`` runs). Raise :class:`DatasetUnavailableError`
+        ``fgkin-bench --quick`` runs; a generated data set may also take
+        ``seed=``, which ``fgkin-bench --seed`` sets). Raise :class:`DatasetUnavailableError`
         when an optional package is missing.
     protocol : str
         One of :data:`PROTOCOLS`.
@@ -143,7 +144,7 @@ def register_dataset(name: str, loader: Callable[..., list], *, protocol: str, d
     ----------
     name : str
     loader : callable
-        ``loader(quick=False) -> list of SequenceCase``.
+        ``loader(quick=False) -> list of SequenceCase``, optionally with a ``seed=`` keyword (generated data).
     protocol : {"leave-one-out", "truth", "envelope", "replay"}
         How the benchmark splits and scores it (see the module docstring).
     description : str
@@ -235,7 +236,7 @@ def get_dataset(name: str) -> DatasetSpec:
     return _REGISTRY[name]
 
 
-def load_dataset(name: str, quick: bool = False) -> list[SequenceCase]:
+def load_dataset(name: str, quick: bool = False, seed: int | None = None) -> list[SequenceCase]:
     """Load a registered data set.
 
     Parameters
@@ -244,6 +245,9 @@ def load_dataset(name: str, quick: bool = False) -> list[SequenceCase]:
         Its name.
     quick : bool
         The loader's small version (for ``--quick`` benchmark runs).
+    seed : int, optional
+        Seed of a generated data set, passed to loaders that take a ``seed``
+        keyword (the rectangle, pick and place); recorded data sets ignore it.
 
     Returns
     -------
@@ -265,7 +269,18 @@ def load_dataset(name: str, quick: bool = False) -> list[SequenceCase]:
     >>> case.shape, case.demos.n_demos, case.demos.dims, case.units
     ('task space', 7, ('x', 'y', 'alpha'), 'cm, cm, rad')
     """
-    cases = list(get_dataset(name).loader(quick=quick))
+    import inspect
+
+    loader = get_dataset(name).loader
+    kw = {"quick": quick}
+    if seed is not None:
+        try:
+            takes_seed = "seed" in inspect.signature(loader).parameters
+        except (TypeError, ValueError):   # a builtin or C loader without a signature: no seed
+            takes_seed = False
+        if takes_seed:
+            kw["seed"] = int(seed)
+    cases = list(loader(**kw))
     for c in cases:
         if not isinstance(c, SequenceCase):
             raise DataError(f"data set {name!r}: loader returned {type(c).__name__}, expected SequenceCase")
