@@ -198,7 +198,7 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None, ce
             plot_dataset(out / f"sequences_{dname}.png", dname, dspecs[dname], cases, shown)
         except Exception as e:  # noqa: BLE001 - a plot failure must not lose the table
             print(f"plot of {dname!r} failed: {e}", file=log)
-    if "pick-place" in loaded and "fg" in lspecs and not quick:
+    if any(c[0] == "pick-place" and c[3] == "fg" for c in plan) and not quick:
         ex = execute_pick_place(loaded["pick-place"][0], log=log)
         write_csv_atomic(ex, out / "pick_place_execution.csv")
         df.attrs["execution"] = ex.to_dict("records")   # records: pandas compares attrs, a DataFrame there breaks it
