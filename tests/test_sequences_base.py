@@ -111,3 +111,44 @@ def test_trajectory_nrmse_validates_its_arrays():
         trajectory_nrmse(bad, ref)
     with pytest.raises(DataError, match="2 dimensions, generated 3"):
         trajectory_nrmse(ref, np.zeros((5, 3)))
+
+
+def _named_frame():
+    # two demos with string keys, interleaved in the frame, and a text column that is not a dimension
+    return pd.DataFrame({"demo": ["alice1", "bob1", "alice1", "bob1", "alice1", "bob1"],
+                         "t": [0.0, 0.0, 0.1, 0.1, 0.2, 0.2], "subject": ["a", "b"] * 3,
+                         "q": [0.0, 5.0, 0.5, 5.5, 1.0, 6.0]})
+
+
+def test_from_frame_takes_numeric_columns_and_names_demos_by_key_and_frame_row():
+    d = Demonstrations.from_frame(_named_frame())
+    assert d.dims == ("q",)
+    np.testing.assert_array_equal(d[0][:, 0], [0.0, 0.5, 1.0])          # alice1's rows, in frame order
+    np.testing.assert_array_equal(d[1][:, 0], [5.0, 5.5, 6.0])
+    f = _named_frame()
+    f.loc[3, "t"] = -1.0                                                 # bob1's second sample (frame row 3)
+    with pytest.raises(DataError, match=r"demo 'bob1' row 1 \(frame row 3\): time -1 does not increase"):
+        Demonstrations.from_frame(f)
+    f = _named_frame()
+    f.loc[4, "q"] = np.nan
+    with pytest.raises(DataError, match=r"demo 'alice1' row 2 \(frame row 4\): NaN or infinite value in 'q'"):
+        Demonstrations.from_frame(f)
+    with pytest.raises(DataError, match=r"demo 'alice1' row 0 \(frame row 0\): column 'subject' is not numeric"):
+        Demonstrations.from_frame(_named_frame(), dims=["q", "subject"])
+    f = _named_frame().assign(demo=[7, 8, 7, 8, 7, 8], q=[0.0, 1.0, 2.0, np.inf, 3.0, 4.0])
+    with pytest.raises(DataError, match=r"^demo 8 row 1 \(frame row 3\)"):   # plain values, no np.int64(...)
+        Demonstrations.from_frame(f)
+    with pytest.raises(DataError, match="no numeric dimension"):
+        Demonstrations.from_frame(_named_frame()[["demo", "t", "subject"]])
+
+
+def test_as_demonstrations_honours_dims_of_demonstrations():
+    from fgkin_robots.sequences import as_demonstrations
+
+    d = Demonstrations([np.arange(6.0).reshape(3, 2), np.ones((3, 2))], dims=["a", "b"])
+    e = as_demonstrations(d, dims=["b", "a"])
+    assert e.dims == ("b", "a")
+    np.testing.assert_array_equal(e[0], d[0][:, ::-1])
+    assert as_demonstrations(d, dims=["a", "b"]) is d
+    with pytest.raises(DataError, match=r"no dimension\(s\) \['c'\]"):
+        as_demonstrations(d, dims=["c"])

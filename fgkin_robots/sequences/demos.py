@@ -49,7 +49,7 @@ class Demonstrations:
     """
 
     def __init__(self, trajectories: Sequence, times: Sequence | None = None, dims: Sequence[str] | None = None,
-                 rate: float = 100.0, min_demos: int = 2):
+                 rate: float = 100.0, min_demos: int = 2, *, _keys=None, _rows=None):
         if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
             trajectories = list(trajectories)
         trajectories = list(trajectories)
@@ -61,36 +61,47 @@ class Demonstrations:
             raise DataError(f"{len(times)} time arrays for {len(trajectories)} demonstrations")
         arrays, stamps = [], []
         n_dims = None
+
+        def demo(i):   # how a message names demo i: its index, or its key in a frame (from_frame)
+            return f"demo {i}" if _keys is None else f"demo {_keys[i]!r}"
+
+        def row(i, r):  # row r of demo i, and where it is in the frame it came from
+            return f"row {r}" if _rows is None else f"row {r} (frame row {int(_rows[i][r])})"
+
         for i, x in enumerate(trajectories):
             try:
                 a = np.asarray(x, dtype=float)
             except (TypeError, ValueError) as e:
-                raise DataError(f"demo {i}: values are not numbers ({e})") from None
+                raise DataError(f"{demo(i)}: values are not numbers ({e})") from None
             if a.ndim == 1:
                 a = a[:, None]
             if a.ndim != 2:
-                raise DataError(f"demo {i}: expected a (T, D) array, got shape {a.shape}")
+                raise DataError(f"{demo(i)}: expected a (T, D) array, got shape {a.shape}")
             if n_dims is None:
                 n_dims = a.shape[1]
             elif a.shape[1] != n_dims:
-                raise DataError(f"demo {i}: {a.shape[1]} dimensions, demo 0 has {n_dims}")
+                raise DataError(f"{demo(i)}: {a.shape[1]} dimensions, {demo(0)} has {n_dims}")
             if a.shape[0] < 2:
-                raise DataError(f"demo {i}: {a.shape[0]} sample(s); a demonstration needs at least 2")
+                raise DataError(f"{demo(i)}: {a.shape[0]} sample(s); a demonstration needs at least 2")
             bad = ~np.isfinite(a).all(axis=1)
             if bad.any():
-                raise DataError(f"demo {i} row {int(np.flatnonzero(bad)[0])}: NaN or infinite value")
+                r = int(np.flatnonzero(bad)[0])
+                col = dims[int(np.flatnonzero(~np.isfinite(a[r]))[0])] if dims is not None and len(dims) == n_dims \
+                    else f"x{int(np.flatnonzero(~np.isfinite(a[r]))[0])}"
+                raise DataError(f"{demo(i)} {row(i, r)}: NaN or infinite value in {col!r}")
             if times is None:
                 t = np.arange(a.shape[0]) / float(rate)
             else:
                 t = np.asarray(times[i], dtype=float).ravel()
                 if t.shape[0] != a.shape[0]:
-                    raise DataError(f"demo {i}: {t.shape[0]} time stamps for {a.shape[0]} rows")
+                    raise DataError(f"{demo(i)}: {t.shape[0]} time stamps for {a.shape[0]} rows")
                 if not np.isfinite(t).all():
-                    raise DataError(f"demo {i} row {int(np.flatnonzero(~np.isfinite(t))[0])}: time is not finite")
+                    raise DataError(f"{demo(i)} {row(i, int(np.flatnonzero(~np.isfinite(t))[0]))}: time is not finite")
                 step = np.diff(t) <= 0
                 if step.any():
                     r = int(np.flatnonzero(step)[0]) + 1
-                    raise DataError(f"demo {i} row {r}: time {t[r]:.6g} does not increase (previous {t[r - 1]:.6g})")
+                    raise DataError(f"{demo(i)} {row(i, r)}: time {t[r]:.6g} does not increase "
+                                    f"(previous {t[r - 1]:.6g})")
             a.setflags(write=False)
             t.setflags(write=False)
             arrays.append(a)
@@ -280,7 +291,8 @@ class Demonstrations:
         frame : pandas.DataFrame
             The samples.
         dims : sequence of str, optional
-            Dimension columns (default: every column but ``demo``, ``t`` and ``phase``).
+            Dimension columns (default: every numeric column but ``demo``, ``t``
+            and ``phase``; text columns such as a subject's name are left out).
         demo : str
             Name of the column naming the demonstration.
         t : str
@@ -297,7 +309,22 @@ class Demonstrations:
         ------
         DataError
             Not a DataFrame, a missing column, non-numeric values, or
-            demonstrations the constructor refuses.
+            demonstrations the constructor refuses; the message names the
+            demonstration by its key in the ``demo`` column, its row within
+            it and the frame's row (position).
+
+        Examples
+        --------
+        >>> import pandas as pd
+        >>> frame = pd.DataFrame({"demo": ["alice1"] * 3 + ["bob1"] * 3, "t": [0.0, 0.1, 0.2] * 2,
+        ...                       "subject": ["alice"] * 3 + ["bob"] * 3, "q": [0.0, 0.5, 1.0, 0.1, 0.6, 1.1]})
+        >>> Demonstrations.from_frame(frame)              # the text column is not a dimension
+        Demonstrations(n_demos=2, dims=['q'], lengths=[3, 3])
+        >>> frame.loc[4, "t"] = 0.05
+        >>> Demonstrations.from_frame(frame)
+        Traceback (most recent call last):
+        ...
+        fgkin.errors.DataError: demo 'bob1' row 1 (frame row 4): time 0.05 does not increase (previous 0.1)
         """
         import pandas as pd
 
@@ -307,19 +334,36 @@ class Demonstrations:
             if c not in frame.columns:
                 raise DataError(f"demonstration frame has no column {c!r} (columns: {list(frame.columns)})")
         if dims is None:
-            dims = [c for c in frame.columns if c not in (demo, t, "phase")]
-        missing = [c for c in dims if c not in frame.columns]
-        if missing:
-            raise DataError(f"demonstration frame has no column(s) {missing}")
-        xs, ts = [], []
-        for key in pd.unique(frame[demo]):
-            rows = frame[frame[demo] == key]
-            try:
-                xs.append(rows[list(dims)].to_numpy(dtype=float))
-                ts.append(rows[t].to_numpy(dtype=float))
-            except (TypeError, ValueError) as e:
-                raise DataError(f"demo {key!r}: non-numeric values ({e})") from None
-        return cls(xs, ts, dims, min_demos=min_demos)
+            dims = [c for c in frame.columns if c not in (demo, t, "phase") and pd.api.types.is_numeric_dtype(frame[c])]
+            if not dims:
+                raise DataError(f"demonstration frame has no numeric dimension column (columns: {list(frame.columns)})")
+        else:
+            dims = list(dims)
+            missing = [c for c in dims if c not in frame.columns]
+            if missing:
+                raise DataError(f"demonstration frame has no column(s) {missing}")
+        codes, uniques = pd.factorize(frame[demo])          # demos in order of first appearance
+        if (codes < 0).any():
+            raise DataError(f"frame row {int(np.flatnonzero(codes < 0)[0])}: column {demo!r} is missing (NaN)")
+        order = np.argsort(codes, kind="stable")
+        groups = np.split(order, np.cumsum(np.bincount(codes, minlength=len(uniques)))[:-1])
+        labels = [k.item() if isinstance(k, np.generic) else k for k in uniques]   # plain values for messages
+        xs, ts, rows = [], [], []
+        for label, pos in zip(labels, groups):              # pos: the demo's frame rows, in order
+            sub = frame.iloc[pos]
+            for c in [*dims, t]:
+                col = sub[c]
+                num = pd.to_numeric(col, errors="coerce")
+                bad = num.isna().to_numpy() & col.notna().to_numpy()
+                if bad.any():
+                    r = int(np.flatnonzero(bad)[0])
+                    raise DataError(f"demo {label!r} row {r} (frame row {int(pos[r])}): column {c!r} is not numeric "
+                                    f"({col.iloc[r]!r})")
+                if c == t:
+                    ts.append(num.to_numpy(dtype=float))
+            xs.append(sub[dims].apply(pd.to_numeric).to_numpy(dtype=float))
+            rows.append(pos)
+        return cls(xs, ts, dims, min_demos=min_demos, _keys=labels, _rows=rows)
 
 
 def _check_steps(n_steps) -> int:
@@ -338,7 +382,8 @@ def as_demonstrations(demos, dims: Sequence[str] | None = None, min_demos: int =
         columns, :meth:`Demonstrations.from_frame`); or a list of (T_i, D)
         arrays sampled at 100 Hz.
     dims : sequence of str, optional
-        Dimension names (or columns, for a DataFrame).
+        Dimension names of arrays; for a DataFrame or a
+        :class:`Demonstrations`, the dimensions (columns) to keep, in this order.
     min_demos : int
         Fewest demonstrations accepted.
 
@@ -350,7 +395,8 @@ def as_demonstrations(demos, dims: Sequence[str] | None = None, min_demos: int =
     Raises
     ------
     DataError
-        Fewer than ``min_demos`` demonstrations, or malformed ones.
+        Fewer than ``min_demos`` demonstrations, malformed ones, or ``dims``
+        naming a dimension they do not have.
 
     Examples
     --------
@@ -365,7 +411,14 @@ def as_demonstrations(demos, dims: Sequence[str] | None = None, min_demos: int =
     if isinstance(demos, Demonstrations):
         if demos.n_demos < min_demos:
             raise DataError(f"need at least {min_demos} demonstrations, got {demos.n_demos}")
-        return demos
+        if dims is None or tuple(dims) == demos.dims:
+            return demos
+        dims = [str(d) for d in dims]
+        missing = [d for d in dims if d not in demos.dims]
+        if missing:
+            raise DataError(f"demonstrations have no dimension(s) {missing} (they have {list(demos.dims)})")
+        idx = [demos.dims.index(d) for d in dims]
+        return Demonstrations([a[:, idx] for a in demos], demos.times, dims, min_demos=min_demos)
     if isinstance(demos, pd.DataFrame):
         return Demonstrations.from_frame(demos, dims=dims, min_demos=min_demos)
     return Demonstrations(demos, dims=dims, min_demos=min_demos)
