@@ -9,6 +9,20 @@ FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 JIT = dict(cache=True, fastmath=FASTMATH, nogil=True)
 PJIT = dict(JIT, parallel=True)
 
+#: Below this much work (array entries a kernel visits) a kernel with a ``prange`` loop has a serial twin
+#: that the caller uses instead: starting numba's thread pool costs more than a small problem, and on a
+#: loaded machine a parallel region waits for every thread to be scheduled (measured on one LASA fit:
+#: about 10x slower wall clock with 2 threads than with 1).
+PARALLEL_MIN_WORK = 1 << 18
+
+
+def use_parallel(work: float) -> bool:
+    """Whether a kernel call of this much work should take the parallel kernel (more than one numba
+    thread and at least :data:`PARALLEL_MIN_WORK`)."""
+    import numba
+
+    return work >= PARALLEL_MIN_WORK and numba.get_num_threads() > 1
+
 
 @njit(inline="always", cache=True)
 def advance(pos, limits, n):

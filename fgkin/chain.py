@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from ._numba import JIT, PJIT
+from ._numba import JIT, PJIT, use_parallel
 from ._typing import ArrayLike
 from .errors import EvidenceError, ModelError
 
@@ -25,6 +25,13 @@ __all__ = ["Chain", "ChainResult", "chain_inference"]
 @njit(**PJIT)
 def _chain_kernel(prior, trans, shared, lik, filt, back, smooth, loglik, bad):
     for b in prange(lik.shape[0]):
+        _chain_one(b, prior, trans, shared, lik, filt, back, smooth, loglik, bad)
+
+
+@njit(**JIT)
+def _chain_kernel_serial(prior, trans, shared, lik, filt, back, smooth, loglik, bad):
+    """:func:`_chain_kernel` on one thread (one sequence, or little work)."""
+    for b in range(lik.shape[0]):
         _chain_one(b, prior, trans, shared, lik, filt, back, smooth, loglik, bad)
 
 
@@ -221,7 +228,8 @@ class Chain:
         filt, back, smooth = np.empty((B, T, K)), np.empty((B, T, K)), np.empty((B, T, K))
         ll = np.full(B, -np.inf)
         bad = np.empty(B, np.int64)
-        _chain_kernel(self.prior, self.transitions, self.shared, L, filt, back, smooth, ll, bad)
+        kernel = _chain_kernel if B > 1 and use_parallel(3.0 * B * T * K * K) else _chain_kernel_serial
+        kernel(self.prior, self.transitions, self.shared, L, filt, back, smooth, ll, bad)
         if np.any(bad >= 0):
             b = int(np.flatnonzero(bad >= 0)[0])
             raise EvidenceError(f"sequence {b}: the observations up to time step {bad[b]} have zero probability")

@@ -73,6 +73,14 @@ def soft_counts(idx, val, nnz, strides, weights, size, n_chunks):
     return out
 
 
+@njit(**JIT)
+def soft_counts_serial(idx, val, nnz, strides, weights, size):
+    """:func:`soft_counts` on one thread, into one table (for small problems: no thread pool)."""
+    out = np.zeros(size)
+    _count_rows(0, idx.shape[1], idx, val, nnz, strides, weights, out)
+    return out
+
+
 @njit(**PJIT)
 def gather_codes(order, i, a, n, idx, val, nnz):
     """One variable's sparse code permuted and padded in a single pass.
@@ -96,11 +104,25 @@ def gather_codes(order, i, a, n, idx, val, nnz):
     w = i.shape[1]
     W = idx.shape[1]
     for r in prange(order.shape[0]):
-        s = order[r]
-        for c in range(w):
-            idx[r, c] = i[s, c]
-            val[r, c] = a[s, c]
-        for c in range(w, W):
-            idx[r, c] = 0
-            val[r, c] = 0.0
-        nnz[r] = n[s]
+        _gather_row(r, order, i, a, n, idx, val, nnz, w, W)
+
+
+@njit(**JIT)
+def gather_codes_serial(order, i, a, n, idx, val, nnz):
+    """:func:`gather_codes` on one thread (for small problems)."""
+    w = i.shape[1]
+    W = idx.shape[1]
+    for r in range(order.shape[0]):
+        _gather_row(r, order, i, a, n, idx, val, nnz, w, W)
+
+
+@njit(inline="always", **JIT)
+def _gather_row(r, order, i, a, n, idx, val, nnz, w, W):
+    s = order[r]
+    for c in range(w):
+        idx[r, c] = i[s, c]
+        val[r, c] = a[s, c]
+    for c in range(w, W):
+        idx[r, c] = 0
+        val[r, c] = 0.0
+    nnz[r] = n[s]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._numba import PJIT
+from ._numba import JIT, PJIT
 
 
 @njit(**PJIT)
@@ -43,40 +43,55 @@ def sparse_window_code(x, centres, widths, tail, h):
         Active neurons per row.
     """
     N = x.shape[0]
-    K = centres.shape[0]
-    L = 2 * h + 1
-    idx = np.zeros((N, L), np.int64)
-    val = np.zeros((N, L))
+    idx = np.zeros((N, 2 * h + 1), np.int64)
+    val = np.zeros((N, 2 * h + 1))
     nnz = np.zeros(N, np.int64)
     for n in prange(N):
-        xv = x[n]
-        k0 = np.searchsorted(centres, xv)
-        if k0 > K - 1:
-            k0 = K - 1
-        lo = max(0, k0 - h)
-        hi = min(K, k0 + h + 1)
-        peak = 0.0
-        for k in range(lo, hi):
-            z = (xv - centres[k]) / widths[k]
-            r = np.exp(-0.5 * z * z)
-            val[n, k - lo] = r
-            if r > peak:
-                peak = r
-        cut = tail * peak
-        s = 0.0
-        c = 0
-        for k in range(lo, hi):
-            r = val[n, k - lo]
-            val[n, k - lo] = 0.0
-            if r >= cut:
-                idx[n, c] = k
-                val[n, c] = r
-                s += r
-                c += 1
-        for j in range(c):
-            val[n, j] /= s
-        nnz[n] = c
-    W = 1
-    for n in range(N):
-        W = max(W, nnz[n])
+        _window_row(n, x, centres, widths, tail, h, idx, val, nnz)
+    W = max(1, nnz.max()) if N else 1
     return idx[:, :W].copy(), val[:, :W].copy(), nnz
+
+
+@njit(**JIT)
+def sparse_window_code_serial(x, centres, widths, tail, h):
+    """:func:`sparse_window_code` on one thread (for small problems: no thread pool)."""
+    N = x.shape[0]
+    idx = np.zeros((N, 2 * h + 1), np.int64)
+    val = np.zeros((N, 2 * h + 1))
+    nnz = np.zeros(N, np.int64)
+    for n in range(N):
+        _window_row(n, x, centres, widths, tail, h, idx, val, nnz)
+    W = max(1, nnz.max()) if N else 1
+    return idx[:, :W].copy(), val[:, :W].copy(), nnz
+
+
+@njit(inline="always", **JIT)
+def _window_row(n, x, centres, widths, tail, h, idx, val, nnz):
+    K = centres.shape[0]
+    xv = x[n]
+    k0 = np.searchsorted(centres, xv)
+    if k0 > K - 1:
+        k0 = K - 1
+    lo = max(0, k0 - h)
+    hi = min(K, k0 + h + 1)
+    peak = 0.0
+    for k in range(lo, hi):
+        z = (xv - centres[k]) / widths[k]
+        r = np.exp(-0.5 * z * z)
+        val[n, k - lo] = r
+        if r > peak:
+            peak = r
+    cut = tail * peak
+    s = 0.0
+    c = 0
+    for k in range(lo, hi):
+        r = val[n, k - lo]
+        val[n, k - lo] = 0.0
+        if r >= cut:
+            idx[n, c] = k
+            val[n, c] = r
+            s += r
+            c += 1
+    for j in range(c):
+        val[n, j] /= s
+    nnz[n] = c

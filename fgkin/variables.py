@@ -6,8 +6,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ._numba import use_parallel
 from ._typing import ArrayLike
-from .encoding import sparse_window_code
+from .encoding import sparse_window_code, sparse_window_code_serial
 from .errors import DataError, ModelError
 
 __all__ = ["Variable", "PopulationCode"]
@@ -404,8 +405,8 @@ class PopulationCode(Variable):
             h = int(min(K, np.ceil(reach / np.diff(self.centres).min()) + 1))
         else:
             h = K  # no tail cut: every neuron is active
-        return sparse_window_code(np.ascontiguousarray(x, dtype=np.float64), self.centres, self.widths,
-                                  self.tail, h)
+        kernel = sparse_window_code if use_parallel(x.size * (2 * h + 1)) else sparse_window_code_serial
+        return kernel(np.ascontiguousarray(x, dtype=np.float64), self.centres, self.widths, self.tail, h)
 
     def decode(self, probabilities: ArrayLike, method: str = "peak", window: int | None = None) -> np.ndarray:
         """Turn beliefs over the neurons back into values.

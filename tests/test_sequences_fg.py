@@ -203,11 +203,23 @@ def test_lasa_start_evidence_helps_on_a_quarter_of_the_shapes():
 @pytest.mark.slow
 def test_lasa_bars_on_all_26_shapes():
     _need_lasa()
+    from fgkin_robots.sequences import get_learner, registered_learners
+    from fgkin_robots.sequences.anchors import register_anchors
     from fgkin_robots.sequences.lasa import lasa_shapes
 
-    fg = _lasa_loo(lasa_shapes(), FGTrajectory)
-    assert fg["none"] <= 0.0615  # the mean of the demos: 0.061
-    assert fg["start"] < 0.053   # the mean shifted to the start with the shift fading to the goal: 0.0526
+    shapes = lasa_shapes()
+    fg = _lasa_loo(shapes, FGTrajectory)
+    # the anchors measured in the same run, on the same folds
+    mean = _lasa_loo(shapes, lambda: MeanTrajectory(shift_to_start=False), with_start=False)
+    anchors = {"mean-start-fade": _lasa_loo(shapes, lambda: get_learner("mean-start-fade"))["start"]}
+    register_anchors()
+    for name in ("promp-20", "dmp-25"):          # with the [pbd-bench] extra
+        if name in registered_learners():
+            anchors[name] = _lasa_loo(shapes, lambda name=name: get_learner(name))["start"]
+    print(f"fg none {fg['none']:.4f} start {fg['start']:.4f}; mean {mean['none']:.4f}; with start {anchors}")
+    assert fg["none"] <= mean["none"] * 1.005    # without start information: no worse than the mean of the demos
+    for name, err in anchors.items():            # with the held-out start: below every anchor given it
+        assert fg["start"] < err, (name, err, fg["start"])
 
 
 def test_increment_counts_equal_a_plain_loop():
