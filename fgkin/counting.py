@@ -74,7 +74,7 @@ def soft_counts(idx, val, nnz, strides, weights, size, n_chunks):
 
 
 @njit(**JIT)
-def soft_counts_serial(idx, val, nnz, strides, weights, size):
+def _soft_counts_serial(idx, val, nnz, strides, weights, size):
     """:func:`soft_counts` on one thread, into one table (for small problems: no thread pool)."""
     out = np.zeros(size)
     _count_rows(0, idx.shape[1], idx, val, nnz, strides, weights, out)
@@ -108,7 +108,7 @@ def gather_codes(order, i, a, n, idx, val, nnz):
 
 
 @njit(**JIT)
-def gather_codes_serial(order, i, a, n, idx, val, nnz):
+def _gather_codes_serial(order, i, a, n, idx, val, nnz):
     """:func:`gather_codes` on one thread (for small problems)."""
     w = i.shape[1]
     W = idx.shape[1]

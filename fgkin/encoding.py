@@ -53,7 +53,7 @@ def sparse_window_code(x, centres, widths, tail, h):
 
 
 @njit(**JIT)
-def sparse_window_code_serial(x, centres, widths, tail, h):
+def _sparse_window_code_serial(x, centres, widths, tail, h):
     """:func:`sparse_window_code` on one thread (for small problems: no thread pool)."""
     N = x.shape[0]
     idx = np.zeros((N, 2 * h + 1), np.int64)

@@ -10,7 +10,7 @@ import numpy as np
 
 from ._numba import use_parallel
 from ._typing import ArrayLike
-from .counting import gather_codes, gather_codes_serial, soft_counts, soft_counts_serial
+from .counting import _gather_codes_serial, _soft_counts_serial, gather_codes, soft_counts
 from .errors import DataError, ModelError
 from .factors import Factor
 from .variables import PopulationCode, Variable
@@ -275,13 +275,13 @@ def _counts(variables, codes, weights):
     nnz = np.empty((V, N), np.int64)
     parallel = use_parallel(V * N * W)      # small problems on one thread: no thread pool to wait for
     for k, (i, a, n) in enumerate(codes):
-        (gather_codes if parallel else gather_codes_serial)(order, np.ascontiguousarray(i), np.ascontiguousarray(a),
+        (gather_codes if parallel else _gather_codes_serial)(order, np.ascontiguousarray(i), np.ascontiguousarray(a),
                                                             n, idx[k], val[k], nnz[k])
     shape = tuple(v.cardinality for v in variables)
     strides = np.cumprod((shape + (1,))[::-1])[::-1][1:].astype(np.int64)
     size = int(np.prod(shape))
     if not parallel:
-        return soft_counts_serial(idx, val, nnz, strides, w, size).reshape(shape)
+        return _soft_counts_serial(idx, val, nnz, strides, w, size).reshape(shape)
     chunks = max(1, min(numba.get_num_threads(), N // 1000 + 1))
     return soft_counts(idx, val, nnz, strides, w, size, chunks).reshape(shape)
 

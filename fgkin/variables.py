@@ -8,7 +8,7 @@ import numpy as np
 
 from ._numba import use_parallel
 from ._typing import ArrayLike
-from .encoding import sparse_window_code, sparse_window_code_serial
+from .encoding import _sparse_window_code_serial, sparse_window_code
 from .errors import DataError, ModelError
 
 __all__ = ["Variable", "PopulationCode"]
@@ -405,7 +405,7 @@ class PopulationCode(Variable):
             h = int(min(K, np.ceil(reach / np.diff(self.centres).min()) + 1))
         else:
             h = K  # no tail cut: every neuron is active
-        kernel = sparse_window_code if use_parallel(x.size * (2 * h + 1)) else sparse_window_code_serial
+        kernel = sparse_window_code if use_parallel(x.size * (2 * h + 1)) else _sparse_window_code_serial
         return kernel(np.ascontiguousarray(x, dtype=np.float64), self.centres, self.widths, self.tail, h)
 
     def decode(self, probabilities: ArrayLike, method: str = "peak", window: int | None = None) -> np.ndarray:

@@ -8,8 +8,8 @@ import pytest
 import fgkin._numba as nb
 from fgkin import PopulationCode, Variable, count_table
 from fgkin.chain import Chain, _chain_kernel, _chain_kernel_serial
-from fgkin.counting import gather_codes, gather_codes_serial, soft_counts, soft_counts_serial
-from fgkin.encoding import sparse_window_code, sparse_window_code_serial
+from fgkin.counting import _gather_codes_serial, _soft_counts_serial, gather_codes, soft_counts
+from fgkin.encoding import _sparse_window_code_serial, sparse_window_code
 
 
 def test_window_code_twins_agree():
@@ -17,7 +17,7 @@ def test_window_code_twins_agree():
     code = PopulationCode("x", -1.0, 1.0, 30)
     x = rng.uniform(-1, 1, 500)
     for a, b in zip(sparse_window_code(x, code.centres, code.widths, code.tail, 6),
-                    sparse_window_code_serial(x, code.centres, code.widths, code.tail, 6)):
+                    _sparse_window_code_serial(x, code.centres, code.widths, code.tail, 6)):
         np.testing.assert_array_equal(a, b)
     # the public encoding: dense rows sum to one, each value's peak at its nearest neuron, on either path
     dense = code.encode(x)
@@ -38,7 +38,7 @@ def test_count_twins_agree_and_both_paths_match_a_dense_count(monkeypatch):
     i, v, n = a.encode_sparse(data["a"])
     order = np.arange(len(n))[::-1].copy()
     outs = []
-    for fn in (gather_codes, gather_codes_serial):
+    for fn in (gather_codes, _gather_codes_serial):
         out = (np.empty((len(n), i.shape[1] + 1), np.int64), np.empty((len(n), i.shape[1] + 1)),
                np.empty(len(n), np.int64))
         fn(order, i, v, n, *out)
@@ -48,8 +48,8 @@ def test_count_twins_agree_and_both_paths_match_a_dense_count(monkeypatch):
     idx, val, nnz = outs[0][0][None], outs[0][1][None], outs[0][2][None]
     strides = np.array([1], np.int64)
     np.testing.assert_allclose(soft_counts(idx, val, nnz, strides, np.ones(len(n)), 8, 3),
-                               soft_counts_serial(idx, val, nnz, strides, np.ones(len(n)), 8), atol=1e-12)
-    np.testing.assert_allclose(soft_counts_serial(idx, val, nnz, strides, np.ones(len(n)), 8),
+                               _soft_counts_serial(idx, val, nnz, strides, np.ones(len(n)), 8), atol=1e-12)
+    np.testing.assert_allclose(_soft_counts_serial(idx, val, nnz, strides, np.ones(len(n)), 8),
                                a.encode(data["a"]).sum(axis=0), atol=1e-10)
 
 

@@ -49,7 +49,12 @@ class Demonstrations:
     """
 
     def __init__(self, trajectories: Sequence, times: Sequence | None = None, dims: Sequence[str] | None = None,
-                 rate: float = 100.0, min_demos: int = 2, *, _keys=None, _rows=None):
+                 rate: float = 100.0, min_demos: int = 2):
+        self._build(trajectories, times, dims, rate, min_demos)
+
+    def _build(self, trajectories, times, dims, rate, min_demos, _keys=None, _rows=None):
+        """The constructor's work; ``_keys`` and ``_rows`` (from :meth:`from_frame`) name each demo by its key
+        and map its rows to the frame's rows in the messages."""
         if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
             trajectories = list(trajectories)
         trajectories = list(trajectories)
@@ -320,11 +325,11 @@ class Demonstrations:
         ...                       "subject": ["alice"] * 3 + ["bob"] * 3, "q": [0.0, 0.5, 1.0, 0.1, 0.6, 1.1]})
         >>> Demonstrations.from_frame(frame)              # the text column is not a dimension
         Demonstrations(n_demos=2, dims=['q'], lengths=[3, 3])
-        >>> frame.loc[4, "t"] = 0.05
+        >>> frame.loc[4, "t"] = -0.1
         >>> Demonstrations.from_frame(frame)
         Traceback (most recent call last):
         ...
-        fgkin.errors.DataError: demo 'bob1' row 1 (frame row 4): time 0.05 does not increase (previous 0.1)
+        fgkin.errors.DataError: demo 'bob1' row 1 (frame row 4): time -0.1 does not increase (previous 0)
         """
         import pandas as pd
 
@@ -363,7 +368,9 @@ class Demonstrations:
                     ts.append(num.to_numpy(dtype=float))
             xs.append(sub[dims].apply(pd.to_numeric).to_numpy(dtype=float))
             rows.append(pos)
-        return cls(xs, ts, dims, min_demos=min_demos, _keys=labels, _rows=rows)
+        out = cls.__new__(cls)
+        out._build(xs, ts, dims, 100.0, min_demos, _keys=labels, _rows=rows)
+        return out
 
 
 def _check_steps(n_steps) -> int:

@@ -159,9 +159,9 @@ class FGTrajectory(SequenceLearner):
     >>> s = np.linspace(0, 1, 200)
     >>> demos = [np.column_stack([np.sin(3 * s) + 0.05 * k, s]) for k in range(4)]
     >>> fg = FGTrajectory(n_states=30).fit(demos)
-    >>> out = fg.generate(50, start=[0.2, 0.0])
-    >>> round(float(out["x0"].iloc[0]), 1)
-    0.2
+    >>> out = fg.generate(50, start=[0.12, 0.0])
+    >>> round(float(out["x0"].iloc[0]), 2)
+    0.12
     """
 
     supports = frozenset({"start", "goal", "via"})
