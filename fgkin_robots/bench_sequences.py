@@ -408,7 +408,8 @@ def plot_dataset(path, name, spec, cases, learners):
             ax.set_aspect("equal", adjustable="datalim")
         for ax in axes.ravel()[len(cases):]:
             ax.axis("off")
-        axes.ravel()[0].legend(fontsize=6)
+        if axes.ravel()[0].get_legend_handles_labels()[0]:
+            axes.ravel()[0].legend(fontsize=6)
     else:
         case = cases[0]
         d = case.demos
@@ -427,7 +428,8 @@ def plot_dataset(path, name, spec, cases, learners):
             unit = units[j] if len(units) == d.n_dims else units[0]   # one unit per dimension, or one for all
             ax.set_xlabel("phase s (0..1)")
             ax.set_ylabel(f"{d.dims[j]} ({unit})")
-        axes[0, 0].legend(fontsize=7)
+        if axes[0, 0].get_legend_handles_labels()[0]:
+            axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"{name}: {spec.description}", fontsize=9)
     fig.tight_layout()
     tmp = Path(str(path) + ".tmp.png")
