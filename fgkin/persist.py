@@ -62,11 +62,13 @@ half-written file.
 New attribute types are supported by :func:`register_encoder`. A class can
 name attributes that are caches in a class attribute ``_persist_exclude``:
 they are not saved, and are ``None`` after loading (a graph's compiled form,
-``FactorGraph._compiled``, is such a cache).
+``FactorGraph._compiled``, is such a cache). Values of :func:`functools.cached_property`
+attributes are caches too: they are not saved and are computed again on first use after loading.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import io
@@ -326,9 +328,15 @@ def _excluded(obj) -> set:
     return out
 
 
+def _cached_properties(cls) -> set:
+    """Names of the ``functools.cached_property`` attributes of ``cls`` (their values are caches)."""
+    return {k for c in cls.__mro__ for k, v in vars(c).items() if isinstance(v, functools.cached_property)}
+
+
 def _encode_generic(w: _Writer, obj, path):
     exclude = _excluded(obj)
-    attrs = {k: v for k, v in vars(obj).items() if k not in exclude}
+    cached = _cached_properties(type(obj))
+    attrs = {k: v for k, v in vars(obj).items() if k not in exclude and k not in cached}
     names = [n for n in _param_names(obj) if n in attrs]
     params = {n: w.encode(attrs[n], f"{path}.{n}") for n in names}
     state = {k: w.encode(v, f"{path}.{k}") for k, v in attrs.items() if k not in params}

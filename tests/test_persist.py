@@ -453,6 +453,26 @@ def test_sklearn_estimators_generators_and_excluded_caches(tmp_path):
     assert np.array_equal(out.rng_.random(5), np.random.default_rng(9).random(5))   # the same stream
 
 
+def test_cached_property_values_are_not_saved_and_are_computed_again(tmp_path):
+    import functools
+
+    @register_class
+    class Cached:
+        calls = 0
+
+        @functools.cached_property
+        def spans(self):            # a value persist cannot encode (slices), cached on the instance
+            type(self).calls += 1
+            return {"a": slice(0, self.n), "b": slice(self.n, 2 * self.n)}
+
+    c = Cached()
+    c.n = 3
+    assert c.spans["b"] == slice(3, 6) and "spans" in vars(c)
+    out = fgkin.load(fgkin.save(c, tmp_path / "c.fgz"))
+    assert "spans" not in vars(out) and out.n == 3
+    assert out.spans == {"a": slice(0, 3), "b": slice(3, 6)} and Cached.calls == 2   # computed again, once
+
+
 @pytest.mark.slow
 def test_fuzzed_estimator_files_many_seeds(tmp_path, arm_data):
     m = ArmIK(n_states=6, structure="decoupled", refine=1).fit(arm_data[0])
