@@ -480,6 +480,10 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
                     work = np.empty(prog.w_size)
                 prog.run(ev, states, lw, beliefs, log_z, ok, rows, work)
                 continue
+            # a numpy group runs as its single query would, with no numba workspace held: a workspace kept from
+            # an earlier group (up to _KERNEL_CELLS cells, touched) would make the clique tables below take fresh
+            # pages (page faults, sys time) that a single query does not pay
+            work = None
             chunk = max(1, min(len(rows), _CHUNK_CELLS // max(1, plan["largest"]),
                                max_cells // max(1, plan["cells"])))
             # keep every clique table between the passes when they fit (with the evidence-free ones cached
