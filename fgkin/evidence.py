@@ -301,25 +301,26 @@ def _evidence_items(graph, evidence):
             var = graph.variables[name]
             a = _int_states(val) if isinstance(val, States) else None
             if a is not None:
-                if B is not None and a.shape[0] != B:
-                    raise EvidenceError(
-                        f"evidence for variable {name!r} has batch size {a.shape[0]}, others have {B}")
-                B = a.shape[0]
+                B = _batch_size(name, a.shape[0], B)
                 ints.append((len(items), a, val))
                 items.append((name, None))
                 continue
             rows, batched = _value_rows(var, val)
             if batched:
-                if B is not None and rows.shape[0] != B:
-                    raise EvidenceError(
-                        f"evidence for variable {name!r} has batch size {rows.shape[0]}, others have {B}")
-                B = rows.shape[0]
+                B = _batch_size(name, rows.shape[0], B)
             items.append((name, rows))
         if ints:
             _fill_int_states(graph, items, ints)
     else:
         raise EvidenceError(f"evidence must be a dict or a DataFrame, got {type(evidence).__name__}")
     return items, B
+
+
+def _batch_size(name, n, B):
+    """The batch size after a batched value of ``n`` queries for variable ``name`` (B: so far, or None)."""
+    if B is not None and n != B:
+        raise EvidenceError(f"evidence for variable {name!r} has batch size {n}, others have {B}")
+    return n
 
 
 def _int_states(val):

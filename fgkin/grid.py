@@ -23,7 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit, prange
 
-from ._numba import JIT, PJIT
+from ._numba import JIT, PJIT, advance
 from ._typing import ArrayLike
 from .errors import EvidenceError, ModelError
 
@@ -209,14 +209,7 @@ def _message_kernel(table, stride, ev_idx, ev_val, ev_nnz, out):
             src = table[row]
             for m in range(M):
                 acc[m] += w * src[m]
-            p = P - 1                       # next combination, the last variable fastest
-            while p >= 0:
-                c[p] += 1
-                if c[p] < ev_nnz[p, b]:
-                    break
-                c[p] = 0
-                p -= 1
-            if p < 0:
+            if not advance(c, ev_nnz[:, b], P):   # next combination, the last variable fastest
                 break
         for m in range(M):
             out[b, m] = acc[m]
@@ -241,14 +234,7 @@ def _message_kernel_csr(indptr, indices, data, stride, ev_idx, ev_val, ev_nnz, o
                 w *= ev_val[p, b, c[p]]
             for e in range(indptr[row], indptr[row + 1]):
                 acc[indices[e]] += w * data[e]
-            p = P - 1
-            while p >= 0:
-                c[p] += 1
-                if c[p] < ev_nnz[p, b]:
-                    break
-                c[p] = 0
-                p -= 1
-            if p < 0:
+            if not advance(c, ev_nnz[:, b], P):   # next combination, the last variable fastest
                 break
         for m in range(M):
             out[b, m] = acc[m]
