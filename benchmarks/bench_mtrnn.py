@@ -136,6 +136,12 @@ class TorchMTRNN:
             u, c, logy = self._step(u, c, self.X[:, s])
             us.append(u), cs.append(c), ls.append(logy)
         U, C, L = t.stack(us, 1), t.stack(cs, 1), t.stack(ls, 1)  # (S, Tm - 1, ...): states at t = 1..Tm-1
+        return self._kl_ahead(U, C, L)
+
+    def _kl_ahead(self, U, C, L):
+        """The loss from the one-step-ahead states U, C and log outputs L (S, Tm - 1, ...): their KL term, then
+        the 2..horizon-step predictions fed back from them, each step over all start rows at once."""
+        t, Tm = self.t, self.X.shape[1]
         total = ((self.X[:, 1:] * (self.logX[:, 1:] - L.flatten(-2))).sum(-1) * self.mask[:, 1:]).sum()
         idx = t.arange(Tm - 1)
         for k in range(2, self.horizon + 1):
@@ -162,15 +168,7 @@ class TorchMTRNN:
         U, C = t.stack(us, 1), t.stack(cs, 1)
         L = t.log_softmax((C[..., :nf] @ p["Wout"].T + p["bout"]).unflatten(-1, (self.lay.n_dims,
                                                                                 self.lay.n_reference)), -1)
-        total = ((self.X[:, 1:] * (self.logX[:, 1:] - L.flatten(-2))).sum(-1) * self.mask[:, 1:]).sum()
-        idx = t.arange(Tm - 1)
-        for k in range(2, self.horizon + 1):
-            rows_in = (idx + k - 1).clamp(max=Tm - 1)
-            rows_out = (idx + k).clamp(max=Tm - 1)
-            valid = (idx + k <= Tm - 1).to(self.dt)[None] * self.mask[:, rows_out]
-            U, C, L = self._step(U, C, self._feedback(L, self.X[:, rows_in]))
-            total = total + ((self.X[:, rows_out] * (self.logX[:, rows_out] - L.flatten(-2))).sum(-1) * valid).sum()
-        return total
+        return self._kl_ahead(U, C, L)
 
     def _loss(self, which):
         return {"loop": self.loss_loop, "vec": self.loss_vectorised, "hoist": self.loss_hoisted}[which]()
