@@ -6,7 +6,12 @@ conditioning: nrmse, rmse, dtw, frechet, swept_area, inside_envelope, fit_s, gen
 ``pick_place_execution.csv`` (the ``fg`` pick-and-place path executed through
 learned arm IKs, open and closed loop; not with ``--quick``)
 and one plot per data set (demonstrations, each learner's generated mean and
-the ``fg`` learner's +-1 std band). The anchors gmr / ProMP / DMP join when the
+the ``fg`` learner's +-1 std band). On the ``"replay"`` data set (Dimitri's nine
+gestures) every learner has rows, scored by the same function on the arm joints
+against the same demonstrations (those the MTRNN learns): the MTRNN regenerates
+each from its learned initial state, the others are fitted per gesture on its
+repetitions (:mod:`fgkin_robots.sequences.datasets`); the table per gesture is
+printed (:func:`per_sequence`). The anchors gmr / ProMP / DMP join when the
 ``[pbd-bench]`` extra is installed. Timings are wall-clock seconds with BLAS
 and numba on one thread; ``fit_s`` and ``generate_s`` are per fold, after a
 warm-up call that compiles the numba kernels.
@@ -40,7 +45,7 @@ from .sequences import (  # noqa: E402
 from .sequences.anchors import register_anchors  # noqa: E402
 from .sequences.metrics import trajectory_metrics  # noqa: E402
 
-__all__ = ["run_sequences", "summarise", "main_suite", "COLUMNS"]
+__all__ = ["run_sequences", "summarise", "per_sequence", "stores_sequences", "main_suite", "COLUMNS"]
 
 COLUMNS = ["dataset", "shape", "learner", "fold", "conditioning", "nrmse", "rmse", "dtw", "frechet", "swept_area",
            "inside_envelope", "fit_s", "generate_s"]
@@ -52,31 +57,69 @@ QUICK_SKIP_DATASETS = ("pick-place-joints",)
 PLOT_LEARNERS = ("fg", "mean", "mean-start-fade", "gmr-10", "promp-20", "dmp-25")
 
 
+def stores_sequences(learner) -> bool:
+    """Whether a learner stores several different sequences and regenerates the i-th from ``context=i``.
+
+    The MTRNN does (one learned initial state per training sequence); DRAMA's ``context`` is a
+    perturbation of its one movement, and the other learners store one movement per fit. A learner class
+    says so with a ``context_selects_sequence`` attribute; without one, only the MTRNN does.
+
+    Parameters
+    ----------
+    learner : SequenceLearner
+        The learner (fitted or not).
+
+    Returns
+    -------
+    bool
+        True for a learner the ``"replay"`` protocol fits once on every sequence.
+    """
+    flag = getattr(type(learner), "context_selects_sequence", None)
+    if flag is not None:
+        return bool(flag)
+    if "context" not in learner.supports:
+        return False
+    from .mtrnn.learner import MTRNN
+
+    return isinstance(learner, MTRNN)
+
+
 def _cells(spec, case, learner, quick):
-    """(fold, train indices, reference, conditioning) of one learner on one case, per the data set's protocol."""
+    """(fold, training key, training demos (a callable), reference, start, goal, conditioning) of one learner
+    on one case, per the data set's protocol."""
     d = case.demos
     conds = [c for c in spec.conditionings if c == "none" or c in learner.supports]
     if spec.protocol == "replay":
-        # several different sequences: fit on all, regenerate each one from its context (its index)
-        if "context" in learner.supports:
+        if stores_sequences(learner):
+            # several different sequences in one learner: fit on all, regenerate each one from its context (index)
             for i in range(d.n_demos):
-                yield str(i), list(range(d.n_demos)), d[i], d[i][0], d[i][-1], "context"
+                yield str(i), "all", lambda: d, d[i], d[i][0], d[i][-1], "context"
+            return
+        # one movement per fit: fit per sequence on its repetitions, regenerate it (from its own start where
+        # supported: the first sample the MTRNN also starts from), scored against the same demonstration i
+        reps = case.info.get("repetitions", {})
+        for i in sorted(reps):
+            for c in conds:
+                yield str(i), ("sequence", i), lambda i=i: reps[i], d[i], d[i][0], d[i][-1], c
         return
     if spec.protocol == "leave-one-out":
         folds = range(min(QUICK_FOLDS, d.n_demos) if quick else d.n_demos)
         for i in folds:
             train = [k for k in range(d.n_demos) if k != i]
             for c in conds:
-                yield str(i), train, d[i], d[i][0], d[i][-1], c
+                yield str(i), tuple(train), lambda train=train: d.subset(train, min_demos=2), d[i], d[i][0], \
+                    d[i][-1], c
     else:
         n = case.truth.shape[0] if case.truth is not None else int(round(np.mean(d.lengths)))
         ref = case.truth if spec.protocol == "truth" else d.mean(n)
         first = d.resample(n)[0]
         for c in conds:
-            yield "all", list(range(d.n_demos)), ref, first[0], first[-1], c
+            yield "all", "all", lambda: d, ref, first[0], first[-1], c
 
 
 def _score(ref, gen, envelope=None):
+    """Every metric column of one generation against its reference (the one scorer of every protocol and
+    learner; ``ref``, ``gen`` and the envelope restricted to the case's ``score_dims`` by the caller)."""
     out = {**trajectory_metrics(ref, gen), "inside_envelope": np.nan}
     if envelope is not None:
         lo, hi = envelope
@@ -92,14 +135,16 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     Parameters
     ----------
     quick : bool
-        3 LASA shapes, 1 fold each, without the learners in ``QUICK_SKIP`` and the data sets in
+        3 LASA shapes, 1 fold each, the first of Dimitri's gestures (for learners fitted per gesture),
+        without the learners in ``QUICK_SKIP`` and the data sets in
         ``QUICK_SKIP_DATASETS``, fewer learners plotted, no IK execution of pick and place (otherwise
         written to ``pick_place_execution.csv``, :func:`execute_pick_place`).
     out : path
         Output folder (created).
     seed : int
-        Seed of the generated data sets (the rectangle's noise, the pick-and-place demonstrations: loaders
-        that take a ``seed``); LASA and the other recorded or fixed data sets do not change with it.
+        Seed of the generated data sets (the rectangle's noise, the pick-and-place demonstrations, Dimitri's
+        gestures and their repetitions: loaders that take a ``seed``); LASA and the other recorded or fixed
+        data sets do not change with it.
     learners, datasets : sequence of str, optional
         Restrict to these registered names.
     cells : str, optional
@@ -116,7 +161,8 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     Returns
     -------
     pandas.DataFrame
-        The rows of ``sequences.csv``; ``attrs["skipped"]`` lists data sets that could not be loaded.
+        The rows of ``sequences.csv``; ``attrs["skipped"]`` lists data sets that could not be loaded,
+        ``attrs["fold_labels"]`` the sequence names of each ``"replay"`` data set (fold i is sequence i).
     """
     import numba
 
@@ -185,6 +231,8 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None, ce
     rows = [r for cell_rows in per_cell for r in cell_rows]
     df = pd.DataFrame(rows, columns=COLUMNS)
     df.attrs["skipped"] = skipped
+    df.attrs["fold_labels"] = {n: list(c[0].info["labels"]) for n, c in loaded.items()
+                               if dspecs[n].protocol == "replay" and len(c) and "labels" in c[0].info}
     df.attrs["failures"] = failures
     write_failures(out / "sequences_failures.csv", failures)
     write_csv_atomic(df, out / "sequences.csv")
@@ -195,7 +243,11 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None, ce
             continue                         # no rows (--cells, or every learner restricted elsewhere): no plot
         shown = [n for n in (("fg", "mean") if quick else PLOT_LEARNERS) if n in ran]
         try:
-            plot_dataset(out / f"sequences_{dname}.png", dname, dspecs[dname], cases, shown)
+            if dspecs[dname].protocol == "replay":
+                plot_replay(out / f"sequences_{dname}.png", dname, dspecs[dname], cases[0],
+                            [n for n in shown if not stores_sequences(get_learner(n))])
+            else:
+                plot_dataset(out / f"sequences_{dname}.png", dname, dspecs[dname], cases, shown)
         except Exception as e:  # noqa: BLE001 - a plot failure must not lose the table
             print(f"plot of {dname!r} failed: {e}", file=log)
     if any(c[0] == "pick-place" and c[3] == "fg" for c in plan) and not quick:
@@ -230,10 +282,11 @@ def _cell_rows(cell, quick):
     learner0 = get_learner(lname)
     R = None
     fits = {}
-    for fold, train, ref, start, goal, cond in _cells(spec, case, learner0, quick):
-        key = tuple(train)
+    dims = list(case.demos.dims)
+    cols = [dims.index(k) for k in (case.score_dims or dims)]
+    for fold, key, train, ref, start, goal, cond in _cells(spec, case, learner0, quick):
         if key not in fits:
-            sub = case.demos.subset(train, min_demos=2)
+            sub = train()
             t = time.perf_counter()
             fits[key] = (get_learner(lname).fit(sub), time.perf_counter() - t)
         model, fit_s = fits[key]
@@ -242,14 +295,14 @@ def _cell_rows(cell, quick):
         t = time.perf_counter()
         g = model.generate(ref.shape[0], **kw)
         gen_s = time.perf_counter() - t
-        gen = g[list(case.demos.dims)].to_numpy()
+        gen = g[dims].to_numpy()
         env = None
         if spec.protocol == "envelope":
             if R is None:
                 R = case.demos.resample(ref.shape[0])
-            env = (R.min(axis=0), R.max(axis=0))
+            env = (R.min(axis=0)[:, cols], R.max(axis=0)[:, cols])
         rows.append(dict(dataset=dname, shape=case.shape, learner=lname, fold=fold, conditioning=cond,
-                         **_score(ref, gen, env), fit_s=fit_s, generate_s=gen_s))
+                         **_score(ref[:, cols], gen[:, cols], env), fit_s=fit_s, generate_s=gen_s))
     return rows
 
 
@@ -274,6 +327,40 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
     s = per_shape.groupby(["dataset", "learner", "conditioning"], sort=False).median()
     s["n_shapes"] = per_shape.groupby(["dataset", "learner", "conditioning"], sort=False).size()
     return s.reset_index()
+
+
+def per_sequence(df: pd.DataFrame, dataset: str = "dimitri", labels=None) -> pd.DataFrame:
+    """One data set's NRMSE per fold (for ``"replay"``: per sequence) and learner, side by side.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        What :func:`run_sequences` returns (or ``sequences.csv`` read back).
+    dataset : str
+        The data set.
+    labels : sequence of str, optional
+        A name per fold index (default: ``df.attrs["fold_labels"][dataset]`` when present, else the folds).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index (learner, conditioning); one column per fold (its label), then ``mean`` and ``max`` over
+        the folds; values in percent of each scored dimension's range (mean over the scored dimensions).
+    """
+    rows = df[df["dataset"] == dataset]
+    if labels is None:
+        labels = (df.attrs.get("fold_labels") or {}).get(dataset)
+    folds = rows["fold"].astype(str)
+    if labels is not None:
+        folds = folds.map(lambda f: labels[int(f)] if f.isdigit() and int(f) < len(labels) else f)
+    t = rows.assign(fold=folds).pivot_table(index=["learner", "conditioning"], columns="fold", values="nrmse",
+                                            aggfunc="mean", sort=False) * 100.0
+    order = [lab for lab in (labels or []) if lab in t.columns] + [c for c in t.columns if c not in (labels or [])]
+    t = t[order]
+    t["mean"] = t[order].mean(axis=1)
+    t["max"] = t[order].max(axis=1)
+    t.columns.name = None
+    return t
 
 
 #: The learned IKs the pick-and-place path is executed through: whole-workspace babbling, and babbling near the task
@@ -438,6 +525,68 @@ def plot_dataset(path, name, spec, cases, learners):
     os.replace(tmp, path)
 
 
+def plot_replay(path, name, spec, case, learners, sequences=None):
+    """Plot a ``"replay"`` data set: per sequence, its scored dimensions against time, the repetitions the
+    per-sequence learners are fitted on, the reference and each learner's generation.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The PNG file.
+    name : str
+        The data set's name (title).
+    spec : DatasetSpec
+        The data set's entry.
+    case : SequenceCase
+        Its case (``info["repetitions"]``, ``info["labels"]``, ``score_dims``).
+    learners : sequence of str
+        Registered learners that store one movement, fitted on each sequence's repetitions and drawn
+        (unconditioned).
+    sequences : sequence of int, optional
+        The sequences drawn (default: those with repetitions whose label ends in ``centre``, else the first).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = case.demos
+    reps = case.info.get("repetitions", {})
+    labels = case.info.get("labels") or [str(i) for i in range(d.n_demos)]
+    if sequences is None:
+        sequences = [i for i in sorted(reps) if labels[i].endswith("centre")] or sorted(reps)[:1] or [0]
+    dims = list(case.score_dims or d.dims)
+    cols = [list(d.dims).index(k) for k in dims]
+    colours = dict(zip(PLOT_LEARNERS, ("C3", "C0", "C2", "C1", "C4", "C5")))
+    fig, axes = plt.subplots(len(sequences), len(dims), figsize=(2.1 * len(dims), 2.0 * len(sequences) + 0.6),
+                             squeeze=False, sharex="row")
+    for r, i in enumerate(sequences):
+        gens = {n: get_learner(n).fit(reps[i]).generate(d.lengths[i])[dims].to_numpy() for n in learners
+                if i in reps}
+        t = d.times[i] - d.times[i][0]
+        for c, (j, dim) in enumerate(zip(cols, dims)):
+            ax = axes[r, c]
+            for k, a in enumerate(reps.get(i, [])):
+                ax.plot(np.linspace(0, t[-1], len(a)), a[:, j], color="0.75", lw=0.6,
+                        label="repetitions (phase-scaled)" if k == 0 else None)
+            ax.plot(t, d[i][:, j], color="k", lw=1.0, label="reference (scored against)")
+            for n, g in gens.items():
+                ax.plot(t, g[:, c], color=colours.get(n, "C7"), lw=1.0, ls="--", label=n)
+            ax.set_title(f"{labels[i]}: {dim}", fontsize=7)
+            ax.tick_params(labelsize=6)
+            if r == len(sequences) - 1:
+                ax.set_xlabel("time (s)", fontsize=7)
+            if c == 0:
+                ax.set_ylabel(f"angle ({case.units or 'data units'})", fontsize=7)
+    axes[0, 0].legend(fontsize=5)
+    fig.suptitle(f"{name}: {spec.description}\n(the MTRNN's generations: benchmarks/train_mtrnn.py)", fontsize=8)
+    fig.tight_layout()
+    tmp = Path(str(path) + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
 def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0, scheduler=None,
                cells: str | None = None) -> int:
     """Run the suite and print its summary table (the ``--suite sequences`` part of ``fgkin-bench``).
@@ -467,6 +616,14 @@ def main_suite(quick: bool = False, out: str | Path = "bench_out", seed: int = 0
         print("Sequence learners: NRMSE (fraction of each dimension's range, mean over dimensions), median over "
               "shapes of the mean over folds; DTW in data units; fit / generate: median s per fold")
         print(s.to_string(index=False, na_rep="-"))
+    for dname in (df.attrs.get("fold_labels") or {}):
+        if (df["dataset"] == dname).any():
+            scored = "arm joints" if dname == "dimitri" else "scored dimensions"
+            with pd.option_context("display.width", 250, "display.float_format", "{:.2f}".format):
+                print(f"\n{dname}: NRMSE per sequence (% of each {scored[:-1]}'s range, mean over the {scored}); "
+                      f"context: the MTRNN from its learned initial state (semi-closed loop); none / start: fitted "
+                      f"on that sequence's repetitions, unconditioned / from its first sample")
+                print(per_sequence(df, dname).to_string(na_rep="-"))
     ex = pd.DataFrame(df.attrs.get("execution") or [])
     if len(ex):
         cols = ["ik", "babble_seed", "execution", "within_spread", "max_dev_cm", "max_excess_cm", "ik_rmse_cm",

@@ -27,8 +27,6 @@ lag; sensor noise on all ten angles. Everything is seeded.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -38,7 +36,7 @@ from .kinematics import DHChain, UnreachableError, dimitri_right_arm  # noqa: F4
 from .sequences.demos import Demonstrations
 
 __all__ = ["MirroredChain", "dimitri_left_arm", "dimitri_arms", "ARM_JOINTS", "NECK", "DIMS", "SEQUENCES",
-           "CUBE_OFFSETS", "dimitri_gestures", "dimitri_gesture_labels", "solve_ik", "TABLE_Z"]
+           "CUBE_OFFSETS", "dimitri_gestures", "dimitri_gesture_labels", "dimitri_repetitions", "solve_ik", "TABLE_Z"]
 
 #: the chain joints (0-based, of the eight in :func:`dimitri_right_arm`) that move: roll, pitch, yaw, elbow
 ACTIVE = (1, 2, 3, 5)
@@ -292,20 +290,82 @@ def dimitri_gestures(seed: int = 0, *, rate: float = 10.0, timing: float = 0.1, 
         9 demonstrations with dimensions ``RR, RP, RY, RE, LR, LP, LY, LE, pan, tilt``
         (rad), in the order of :func:`dimitri_gesture_labels`.
     """
+    args = _check_args(rate, timing, jitter, joint_noise, neck_noise)
+    return Demonstrations(list(_gestures(int(seed), *args)), dims=list(DIMS), rate=args[0])
+
+
+def _check_args(rate, timing, jitter, joint_noise, neck_noise):
     if not (np.isfinite(rate) and rate > 0):
         raise DataError(f"rate must be a positive number of Hz, got {rate!r}")
     for name, v in (("timing", timing), ("jitter", jitter), ("joint_noise", joint_noise),
                     ("neck_noise", neck_noise)):
         if not (np.isfinite(v) and v >= 0) or (name == "timing" and v >= 1):
             raise DataError(f"{name} must be >= 0 (timing < 1), got {v!r}")
-    return _gestures(int(seed), float(rate), float(timing), float(jitter), float(joint_noise), float(neck_noise))
+    return float(rate), float(timing), float(jitter), float(joint_noise), float(neck_noise)
 
 
-@lru_cache(maxsize=8)
-def _gestures(seed, rate, timing, jitter, joint_noise, neck_noise):
-    # cached: the IK takes a few seconds and Demonstrations are read-only
-    rng = np.random.default_rng(seed)
-    arms = dimitri_arms()
-    seqs = [_sequence(s, y, rng, rate, timing, jitter, joint_noise, neck_noise, arms)
-            for s in SEQUENCES for y in CUBE_OFFSETS.values()]
-    return Demonstrations(seqs, dims=list(DIMS), rate=rate)
+def dimitri_repetitions(sequence: int, seeds, *, rate: float = 10.0, timing: float = 0.1, jitter: float = 0.5,
+                        joint_noise: float = 0.004, neck_noise: float = 0.003) -> Demonstrations:
+    """Several demonstrations of one of the 9 sequences: sequence ``sequence`` of :func:`dimitri_gestures` per seed.
+
+    Every seed gives the same gesture (the same primitives in the same order, the cube at the same
+    position) with its own demonstrator variability (segment durations, via-points) and sensor noise:
+    repetitions of that sequence by the same demonstrator.
+
+    Parameters
+    ----------
+    sequence : int
+        Index of the sequence, in the order of :func:`dimitri_gesture_labels` (0..8).
+    seeds : sequence of int
+        One repetition per seed; repetition k equals ``dimitri_gestures(seeds[k])[sequence]``.
+    rate, timing, jitter, joint_noise, neck_noise : float
+        As for :func:`dimitri_gestures`.
+
+    Returns
+    -------
+    Demonstrations
+        ``len(seeds)`` demonstrations with the dimensions of :func:`dimitri_gestures` (rad).
+
+    Raises
+    ------
+    DataError
+        A sequence index outside 0..8, no seed, or a parameter out of range.
+    """
+    n = len(SEQUENCES) * len(CUBE_OFFSETS)
+    if isinstance(sequence, (bool, np.bool_)) or not isinstance(sequence, (int, np.integer)) or not 0 <= sequence < n:
+        raise DataError(f"sequence must be an index in 0..{n - 1}, got {sequence!r}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise DataError("dimitri_repetitions: no seed given")
+    args = _check_args(rate, timing, jitter, joint_noise, neck_noise)
+    # the sequences are drawn one after the other from one generator: the first k are a prefix of the nine
+    reps = [_gestures(s, *args, n_sequences=int(sequence) + 1)[int(sequence)] for s in seeds]
+    return Demonstrations(reps, dims=list(DIMS), rate=args[0], min_demos=1)
+
+
+_PREFIXES: dict = {}   # (seed, parameters) -> (sequences generated so far, the generator's state after them)
+_MAX_CACHED = 64
+
+
+def _gestures(seed, rate, timing, jitter, joint_noise, neck_noise, n_sequences=9):
+    """The first ``n_sequences`` sequences of one seed, as read-only arrays.
+
+    The sequences are drawn one after the other from one generator, so fewer sequences are a prefix of the
+    nine; the prefix and the generator's state after it are cached (the IK takes about 0.1 s per sequence),
+    and a longer request continues from there.
+    """
+    key = (seed, rate, timing, jitter, joint_noise, neck_noise)
+    seqs, rng = _PREFIXES.pop(key, ([], None))
+    if rng is None:
+        rng = np.random.default_rng(seed)
+    order = [(s, y) for s in SEQUENCES for y in CUBE_OFFSETS.values()]
+    if len(seqs) < n_sequences:
+        arms = dimitri_arms()
+        while len(seqs) < n_sequences:
+            a = _sequence(*order[len(seqs)], rng, rate, timing, jitter, joint_noise, neck_noise, arms)
+            a.flags.writeable = False
+            seqs.append(a)
+    _PREFIXES[key] = (seqs, rng)          # most recent last
+    while len(_PREFIXES) > _MAX_CACHED:
+        del _PREFIXES[next(iter(_PREFIXES))]
+    return tuple(seqs[:n_sequences])

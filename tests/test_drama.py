@@ -240,7 +240,7 @@ def test_registered():
     from fgkin_robots.sequences import get_learner, registered_learners
 
     spec = registered_learners()["drama"]
-    assert spec.datasets == ("figure-eight",)
+    assert spec.datasets == ("figure-eight", "dimitri")   # fitted per gesture on "dimitri"
     m = get_learner("drama", **spec.test_params)
     assert isinstance(m, DRAMA) and clone(m).get_params()["dt"] == spec.test_params["dt"]
 

@@ -45,14 +45,14 @@ register_learner("mean-start-fade", lambda **kw: MeanTrajectory(**{"shift_to_sta
 register_learner("fg", lambda **kw: FGTrajectory(**kw), test_params={"n_states": 15, "n_knots": 10, "n_phase": 8})
 register_learner("fg-smooth", lambda **kw: FGTrajectory(**{**FG_SMOOTH, **kw}),
                  test_params={**FG_SMOOTH, "n_states": 15, "n_knots": 20, "n_phase": 10})
-register_learner("fg-velocity", lambda **kw: FGVelocityTrajectory(**kw), datasets=("rectangle",),
+register_learner("fg-velocity", lambda **kw: FGVelocityTrajectory(**kw), datasets=("rectangle", "dimitri"),
                  test_params={"n_states": 12, "n_velocity": 5})
-# DRAMA learns one movement from demonstrations of it and has no way to store several and select one
-# (its context is a perturbation): the nine different "dimitri" sequences, one demonstration each, each
-# to be regenerated from its context, are not a task it can do. The MTRNN stores every demonstration
-# under its own initial state; on "figure-eight" it replays the first repetition (no neck angles there).
+# DRAMA learns one movement from demonstrations of it (its context is a perturbation): on "dimitri" it is
+# fitted per sequence on that sequence's repetitions, like every learner that stores one movement. The
+# MTRNN stores every demonstration under its own initial state; on "figure-eight" it replays the first
+# repetition (no neck angles there).
 register_learner("drama", lambda **kw: __import__("fgkin_robots.drama.learner", fromlist=["DRAMA"]).DRAMA(**kw),
-                 test_params={"dt": 2e-3}, datasets=("figure-eight",))
+                 test_params={"dt": 2e-3}, datasets=("figure-eight", "dimitri"))
 register_learner("mtrnn", lambda **kw: _mtrnn(**kw), datasets=("dimitri", "figure-eight"),
                  test_params={"env_dims": None, "n_fast": 8, "n_slow": 4, "horizon": 2, "n_epochs": 30})
 
@@ -79,16 +79,28 @@ def _figure_eight_cases(quick=False):
     return figure_eight_cases(quick)
 
 
-def _dimitri_cases(quick=False):
-    from ..dimitri import dimitri_gestures
+#: Demonstrations of each Dimitri gesture the learners that store one movement are fitted on (seeds seed, seed + 1,
+#: ...: the first is the one the MTRNN learns and every learner is scored against)
+DIMITRI_REPETITIONS = 5
+
+
+def _dimitri_cases(quick=False, seed=0):
+    """The nine gestures of ``seed`` (what the MTRNN learns and every learner is scored against, on the arm joints)
+    and, per gesture, its repetitions from seeds ``seed .. seed + 4`` (with ``quick``: the first gesture only)."""
+    from ..dimitri import ARM_JOINTS, dimitri_gesture_labels, dimitri_gestures, dimitri_repetitions
     from .datasets import SequenceCase
 
-    return [SequenceCase("gestures", dimitri_gestures(0), units="rad")]
+    seeds = list(range(seed, seed + DIMITRI_REPETITIONS))
+    reps = {i: dimitri_repetitions(i, seeds) for i in ((0,) if quick else range(9))}
+    return [SequenceCase("gestures", dimitri_gestures(seed), units="rad", score_dims=ARM_JOINTS,
+                         info={"labels": dimitri_gesture_labels(), "repetitions": reps, "repetition_seeds": seeds})]
 
 
 register_dataset("figure-eight", _figure_eight_cases, protocol="envelope",
                  description="figure eight, shoulder and elbow (SFE, SAA, EB rad), 6 repetitions at 100 Hz, "
                              "amplitude and speed +-15%")
 register_dataset("dimitri", _dimitri_cases, protocol="replay",
+                 conditionings=("none", "start"),
                  description="Dimitri's combined gestures A/B/C x 3 cube positions: 8 arm joints + neck pan/tilt "
-                             "(rad), 10 Hz; each regenerated from its learned initial state")
+                             "(rad), 10 Hz; each regenerated (arm joints scored): the MTRNN from its learned initial "
+                             "state, the others fitted per gesture on 5 repetitions")

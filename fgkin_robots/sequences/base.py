@@ -385,7 +385,7 @@ class LearnerSpec:
     >>> from fgkin_robots.sequences import registered_learners
     >>> spec = registered_learners()["fg-velocity"]
     >>> spec.name, spec.datasets, type(spec.factory()).__name__
-    ('fg-velocity', ('rectangle',), 'FGVelocityTrajectory')
+    ('fg-velocity', ('rectangle', 'dimitri'), 'FGVelocityTrajectory')
     """
 
     name: str

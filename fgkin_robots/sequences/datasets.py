@@ -12,10 +12,20 @@ the benchmark splits and scores it:
 - ``"envelope"``: fit on every demonstration; score against the mean of the
   demonstrations and report the fraction of generated samples inside the
   demonstrations' pointwise envelope (min..max over demonstrations).
-- ``"replay"``: the demonstrations are different sequences (Dimitri's gestures);
-  fit on every one and regenerate demonstration i from ``context=i`` (only
-  learners that support ``context``, e.g. the MTRNN's learned initial states),
-  scored against demonstration i.
+- ``"replay"``: the demonstrations are different sequences (Dimitri's nine
+  gestures), each to be regenerated and scored against demonstration i. A
+  learner that stores several sequences and selects one by an integer
+  ``context`` (the MTRNN's learned initial states) is fitted once on all of
+  them and regenerates demonstration i from ``context=i``; every other learner
+  (one movement per fit) is fitted per sequence on that sequence's repetitions
+  (``SequenceCase.info["repetitions"][i]``, a :class:`Demonstrations` that
+  includes demonstration i) and generates it unconditioned and, where it
+  supports ``start``, from demonstration i's first sample. Sequences without
+  repetitions are run by the first kind of learner only.
+
+Every protocol scores the dimensions in ``SequenceCase.score_dims`` (default:
+all), for example the arm joints only where the neck angles are given by the
+environment.
 
 Register a new data set with :func:`register_dataset`; the benchmark and the
 tests find it with :func:`registered_datasets`.
@@ -73,7 +83,11 @@ class SequenceCase:
         Units of the dimensions for plot labels: one for all, or one per
         dimension separated by commas (``"cm, cm, rad"``).
     info : dict
-        Anything else the generator knows (via-points, seeds...).
+        Anything else the generator knows (via-points, seeds, and for the
+        ``"replay"`` protocol ``repetitions``: sequence index -> its
+        repetitions, and ``labels``: one name per demonstration).
+    score_dims : tuple of str or None
+        The dimensions the benchmark scores (None: every dimension).
 
     Examples
     --------
@@ -92,6 +106,15 @@ class SequenceCase:
     truth: np.ndarray | None = None
     units: str = ""
     info: dict = field(default_factory=dict)
+    score_dims: tuple | None = None
+
+    def __post_init__(self):
+        if self.score_dims is not None:
+            self.score_dims = tuple(str(d) for d in self.score_dims)
+            unknown = [d for d in self.score_dims if d not in self.demos.dims]
+            if unknown or not self.score_dims:
+                raise DataError(f"case {self.shape!r}: score_dims {unknown or '()'} are not dimensions of its "
+                                f"demonstrations {list(self.demos.dims)}")
 
 
 @dataclass
