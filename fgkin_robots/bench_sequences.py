@@ -54,6 +54,8 @@ QUICK_SKIP = ("gmr-10", "fg-smooth", "fg-velocity", "mtrnn")   # the slowest fit
 #: Data sets --quick leaves out: the joint-space twin of pick and place (the task-space one stays; ProMP's fit on it
 #: was half of the quick run's time)
 QUICK_SKIP_DATASETS = ("pick-place-joints",)
+#: (data set, learner) cells --quick leaves out: ProMP's fit on Dimitri's 10 dimensions (4-6 s, most of the quick run)
+QUICK_SKIP_CELLS = (("dimitri", "promp-20"),)
 PLOT_LEARNERS = ("fg", "mean", "mean-start-fade", "gmr-10", "promp-20", "dmp-25")
 
 
@@ -136,9 +138,9 @@ def run_sequences(quick: bool = False, out: str | Path = "bench_out", seed: int 
     ----------
     quick : bool
         3 LASA shapes, 1 fold each, the first of Dimitri's gestures (for learners fitted per gesture),
-        without the learners in ``QUICK_SKIP`` and the data sets in
-        ``QUICK_SKIP_DATASETS``, fewer learners plotted, no IK execution of pick and place (otherwise
-        written to ``pick_place_execution.csv``, :func:`execute_pick_place`).
+        without the learners in ``QUICK_SKIP``, the data sets in ``QUICK_SKIP_DATASETS`` and the cells in
+        ``QUICK_SKIP_CELLS`` (unless named in ``learners``), fewer learners plotted, no IK execution of pick
+        and place (otherwise written to ``pick_place_execution.csv``, :func:`execute_pick_place`).
     out : path
         Output folder (created).
     seed : int
@@ -197,6 +199,8 @@ def _run(quick, out, seed, learners, datasets, log, progress, scheduler=None, ce
         spec = dspecs[dname]
         for lname, lspec in lspecs.items():
             if lspec.datasets is not None and dname not in lspec.datasets:
+                continue
+            if quick and learners is None and (dname, lname) in QUICK_SKIP_CELLS:
                 continue
             for case in cases:
                 plan.append((dname, spec, case, lname))

@@ -145,3 +145,14 @@ def test_every_learner_runs_on_dimitri_scored_by_one_function(tmp_path, monkeypa
     assert table.loc[("mtrnn@test", "context"), "B-up"] == pytest.approx(100 * m_rows[m_rows.fold == "4"].nrmse.iloc[0])
     assert table.loc[("mtrnn@test", "context"), "max"] == pytest.approx(100 * m_rows.nrmse.max())
     assert table.loc[("fg@test", "none")].notna().sum() == 3   # A-centre, mean, max
+
+
+def test_quick_leaves_out_the_skipped_cells_unless_asked(tmp_path, monkeypatch):
+    import fgkin_robots.bench_sequences as bs
+
+    assert ("dimitri", "promp-20") in bs.QUICK_SKIP_CELLS   # ProMP's 4-6 s fit on the 10 dimensions
+    monkeypatch.setattr(bs, "QUICK_SKIP_CELLS", (("dimitri", "mean-start"),))
+    kw = dict(datasets=["dimitri"], progress=False, log=__import__("io").StringIO(), cells=r"/mean(-start)?$")
+    assert set(bs.run_sequences(True, tmp_path / "a", **kw).learner) == {"mean"}
+    # named, it runs
+    assert set(bs.run_sequences(True, tmp_path / "c", learners=["mean-start"], **kw).learner) == {"mean-start"}
