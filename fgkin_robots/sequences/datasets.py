@@ -23,6 +23,19 @@ the benchmark splits and scores it:
   supports ``start``, from demonstration i's first sample. Sequences without
   repetitions are run by the first kind of learner only.
 
+  Every learner is scored against demonstration i itself, not against the mean
+  of its repetitions: demonstration i is what the MTRNN learns and regenerates
+  (the paper evaluates the reproduction of its training sequences), and it is
+  one of the repetitions the other learners are fitted on, so each learner is
+  scored on its own training data; a mean over repetitions would charge the
+  MTRNN with the difference between its one demonstration and that mean. What
+  averaging repetitions cannot reproduce (demonstration i's own timing and
+  noise) shows in the ``mean`` baseline's row. What each learner is given: the
+  MTRNN its learned initial state i, demonstration i's first sample and, for
+  its environment-given inputs, demonstration i's neck angles (the semi-closed
+  loop); the others the repetitions they are fitted on, the number of samples
+  of demonstration i and, with ``start``, its first sample (all dimensions).
+
 Every protocol scores the dimensions in ``SequenceCase.score_dims`` (default:
 all), for example the arm joints only where the neck angles are given by the
 environment.
