@@ -312,15 +312,17 @@ def _first_fit(items, dims, limit):
 
 
 class _Builder:
-    """Collects the flat arrays of a program."""
+    """Collects the flat arrays of a program: one tuple per job, columns made at the end (:meth:`arrays`)."""
 
     def __init__(self, S):
         self.w = S                      # the evidence row sits at W[0:S]
         self.ev_var, self.ev_stride = [], []
         self.dims = []
-        self.pj = dict(dim0=[], nd=[], dst=[], op_ptr=[0])
-        self.ops = dict(src=[], base=[], ev_ptr=[0], stride_ptr=[], stride=[])
-        self.rj = dict(src=[], dim0=[], nd=[], dst=[], size=[], stride_ptr=[], stride=[], mul=[])
+        self.pj = []                    # product jobs: (dim0, nd, dst, first operand)
+        self.ops = []                   # operands: (src, base, stride_ptr, ev_ptr after the operand)
+        self.op_stride = []
+        self.rj = []                    # reduce jobs: (src, dim0, nd, dst, size, stride_ptr, mul)
+        self.rj_stride = []
         self.max_nd = self.max_ops = 0
 
     def alloc(self, n):
@@ -333,39 +335,48 @@ class _Builder:
             self.ev_var.append(v)
             self.ev_stride.append(st)
 
-    def dims_of(self, shape):
-        start = len(self.dims)
-        self.dims.extend(shape)
-        self.max_nd = max(self.max_nd, len(shape))
-        return start
-
     def product(self, shape, dst, ops):
         """A product job: ops = [(src, base, {axis: stride}, [(var, stride)] evidence offsets)]."""
-        self.pj["dim0"].append(self.dims_of(shape))
-        self.pj["nd"].append(len(shape))
-        self.pj["dst"].append(dst)
+        nd = len(shape)
+        self.pj.append((len(self.dims), nd, dst, len(self.ops)))
+        self.dims.extend(shape)
+        self.max_nd = max(self.max_nd, nd)
+        strides, ops_ = self.op_stride, self.ops
         for src, base, st, evo in ops:
-            self.ops["src"].append(src)
-            self.ops["base"].append(base)
-            self.ops["stride_ptr"].append(len(self.ops["stride"]))
-            self.ops["stride"].extend([st.get(a, 0) for a in range(len(shape))])
-            self.ev_offsets(evo)
-            self.ops["ev_ptr"].append(len(self.ev_var))
-        self.pj["op_ptr"].append(len(self.ops["src"]))
+            ptr = len(strides)
+            strides.extend([st.get(a, 0) for a in range(nd)])
+            for v, s in evo:
+                self.ev_var.append(v)
+                self.ev_stride.append(s)
+            ops_.append((src, base, ptr, len(self.ev_var)))
         self.max_ops = max(self.max_ops, len(ops))
-        return len(self.pj["dst"]) - 1
+        return len(self.pj) - 1
 
     def reduce(self, src, shape, dst, size, st, mul=False):
         """A reduce job: W[dst + sum idx * st] += W[src + cell] over the table of ``shape`` (or ``*=`` reading)."""
-        self.rj["src"].append(src)
-        self.rj["dim0"].append(self.dims_of(shape))
-        self.rj["nd"].append(len(shape))
-        self.rj["dst"].append(dst)
-        self.rj["size"].append(int(size))
-        self.rj["stride_ptr"].append(len(self.rj["stride"]))
-        self.rj["stride"].extend([st.get(a, 0) for a in range(len(shape))])
-        self.rj["mul"].append(mul)
-        return len(self.rj["src"]) - 1
+        nd = len(shape)
+        strides = self.rj_stride
+        self.rj.append((src, len(self.dims), nd, dst, int(size), len(strides), mul))
+        self.dims.extend(shape)
+        if nd > self.max_nd:
+            self.max_nd = nd
+        strides.extend([st.get(a, 0) for a in range(nd)])
+        return len(self.rj) - 1
+
+    def arrays(self, n_const_ev):
+        """(product-job, operand, reduce-job) columns as int64 arrays (src int8, mul bool)."""
+        i64 = np.int64
+        pj = np.array(self.pj, i64).reshape(-1, 4)
+        ops = np.array(self.ops, i64).reshape(-1, 4)
+        rj = np.array(self.rj, i64).reshape(-1, 7)
+        op_ptr = np.append(pj[:, 3], len(self.ops))
+        ev_ptr = np.concatenate([[n_const_ev], ops[:, 3]]).astype(i64)
+        return dict(pj_dim0=pj[:, 0].copy(), pj_nd=pj[:, 1].copy(), pj_dst=pj[:, 2].copy(), op_ptr=op_ptr,
+                    op_src=ops[:, 0].astype(np.int8), op_base=ops[:, 1].copy(), op_ev_ptr=ev_ptr,
+                    op_stride_ptr=ops[:, 2].copy(), op_stride=np.asarray(self.op_stride, i64),
+                    rj_src=rj[:, 0].copy(), rj_dim0=rj[:, 1].copy(), rj_nd=rj[:, 2].copy(), rj_dst=rj[:, 3].copy(),
+                    rj_size=rj[:, 4].copy(), rj_stride_ptr=rj[:, 5].copy(), rj_stride=np.asarray(self.rj_stride, i64),
+                    rj_mul=rj[:, 6].astype(np.bool_))
 
 
 def build_program(engine, plan, status) -> Program:
@@ -389,7 +400,6 @@ def build_program(engine, plan, status) -> Program:
         const_ev_ptr.append(len(const_ev))
     bld.ev_offsets(const_ev)
     n_const_ev = len(bld.ev_var)
-    bld.ops["ev_ptr"] = [n_const_ev]
     wanted, need = plan["wanted"], plan["need"]
     sep_cells = [prod([cards[x] for x in nd.sep]) for nd in nodes]
     node_up = [bld.alloc(m) for m in sep_cells]
@@ -398,9 +408,13 @@ def build_program(engine, plan, status) -> Program:
     marg_var, marg_w = [], []
     node_pj_ptr, node_up_rj, node_rj_lo, node_rj_hi, child_ptr, child_node = [0], [], [], [], [0], []
 
-    def sep_strides(nd, sep):
-        cs = dict(zip(sep, _c_strides([cards[x] for x in sep])))
-        return {a: cs[x] for a, x in enumerate(nd.scope) if x in cs}
+    sep_cs = [dict(zip(nd.sep, _c_strides([cards[x] for x in nd.sep]))) for nd in nodes]
+    fstrides = engine.factor_strides
+
+    def sep_strides(i, j):
+        """Strides on node i's axes of node j's separator table (C order)."""
+        cs = sep_cs[j]
+        return {a: cs[x] for a, x in enumerate(nodes[i].scope) if x in cs}
 
     for i, nd in enumerate(nodes):
         scope, shape = nd.scope, nd.shape
@@ -409,13 +423,14 @@ def build_program(engine, plan, status) -> Program:
         ops = []   # (src, base, {axis: stride}, evidence offsets)
         for fi in nd.fixed_ids + nd.batched_ids:
             sc = engine.scopes[fi]
-            cs = dict(zip(sc, _c_strides(engine.tables[fi].shape)))
+            cs = fstrides[fi]
             ops.append((_SRC_C, table(fi), {ax[v]: cs[v] for v in sc if st[v] != 1},
                         [(v, cs[v]) for v in sc if st[v] == 1]))
         for v in nd.soft:
             ops.append((_SRC_W, int(var_off[v]), {ax[v]: 1}, []))
+        child_st = {j: sep_strides(i, j) for j in nd.children}
         for j in nd.children:
-            ops.append((_SRC_W, node_up[j], sep_strides(nd, nodes[j].sep), []))
+            ops.append((_SRC_W, node_up[j], child_st[j], []))
         # small operands multiplied together first
         final = []
         for axes, ks in _first_fit([set(ops[k][2]) for k in range(len(ops))], shape, limit):
@@ -430,17 +445,18 @@ def build_program(engine, plan, status) -> Program:
             cs = _c_strides(sub)
             final.append((_SRC_W, dst, {a: cs[q] for q, a in enumerate(axes)}, []))
         bld.product(shape, node_psi[i], final)
-        node_pj_ptr.append(len(bld.pj["dst"]))
-        node_up_rj.append(bld.reduce(node_psi[i], shape, node_up[i], sep_cells[i], sep_strides(nd, nd.sep)))
+        node_pj_ptr.append(len(bld.pj))
+        own_st = sep_strides(i, i)
+        node_up_rj.append(bld.reduce(node_psi[i], shape, node_up[i], sep_cells[i], own_st))
         # downward jobs of the node (only when it is needed)
-        node_rj_lo.append(len(bld.rj["src"]))
+        node_rj_lo.append(len(bld.rj))
         if i in need:
             if nd.parent >= 0:
-                bld.reduce(node_psi[i], shape, node_down[i], sep_cells[i], sep_strides(nd, nd.sep), mul=True)
+                bld.reduce(node_psi[i], shape, node_down[i], sep_cells[i], own_st, mul=True)
             targets = []   # (dst, axes -> strides)
             for j in nd.children:
                 if j in need:
-                    targets.append((node_down[j], sep_strides(nd, nodes[j].sep)))
+                    targets.append((node_down[j], child_st[j]))
                     child_node.append(j)
             for v in nd.elim:
                 if v in wanted:
@@ -465,7 +481,7 @@ def build_program(engine, plan, status) -> Program:
                     dst, stv = targets[k]
                     tsize = prod([shape[a] for a in stv])
                     bld.reduce(mid, sub, dst, tsize, {pos[a]: s for a, s in stv.items()})
-        node_rj_hi.append(len(bld.rj["src"]))
+        node_rj_hi.append(len(bld.rj))
         child_ptr.append(len(child_node))
     hard_vars = [v for v in range(len(st)) if st[v] == 1 and v in wanted]
     i64 = np.int64
@@ -474,15 +490,15 @@ def build_program(engine, plan, status) -> Program:
         return np.asarray(x, dtype=dt)
 
     C = engine.flat
-    pj, op, rj = bld.pj, bld.ops, bld.rj
+    a = bld.arrays(n_const_ev)
     args = (C, float(plan["log_scale"]), arr(var_off), arr(hard_vars), arr(marg_var), arr(marg_w),
             arr(const_base), arr(const_ev_ptr), arr(bld.ev_var), arr(bld.ev_stride),
-            arr(bld.dims), arr(pj["dim0"]), arr(pj["nd"]), arr(pj["dst"]), arr(pj["op_ptr"]),
-            arr(op["src"], np.int8), arr(op["base"]), arr(op["ev_ptr"]), arr(op["stride_ptr"]), arr(op["stride"]),
-            arr(rj["src"]), arr(rj["dim0"]), arr(rj["nd"]), arr(rj["dst"]), arr(rj["size"]), arr(rj["stride_ptr"]),
-            arr(rj["stride"]), arr(rj["mul"], np.bool_),
+            arr(bld.dims), a["pj_dim0"], a["pj_nd"], a["pj_dst"], a["op_ptr"],
+            a["op_src"], a["op_base"], a["op_ev_ptr"], a["op_stride_ptr"], a["op_stride"],
+            a["rj_src"], a["rj_dim0"], a["rj_nd"], a["rj_dst"], a["rj_size"], a["rj_stride_ptr"],
+            a["rj_stride"], a["rj_mul"],
             arr(node_pj_ptr), arr(node_up_rj), arr(node_up), arr(node_down), arr(sep_cells),
             np.array([i in need for i in range(len(nodes))], dtype=np.bool_),
             arr(node_rj_lo), arr(node_rj_hi), arr(child_ptr), arr(child_node),
             int(bld.w), int(bld.max_nd), int(bld.max_ops))
-    return Program(args, plan["cells"], len(nodes), len(pj["dst"]), len(rj["src"]))
+    return Program(args, plan["cells"], len(nodes), len(bld.pj), len(bld.rj))

@@ -72,6 +72,9 @@ def hard_rows(states, cardinality: int) -> np.ndarray:
     return rows
 
 _RETRIANGULATE_CELLS = 2**14  # plans with more cells than this try a new order of the evidence-reduced graph
+_RANDOM_TIES_CELLS = 2**22  # a new order of a reduced graph tries random tie-breaks only above this many cells:
+#   below, the four deterministic heuristics' best is what they find in nearly every pattern of the BN repository
+#   and the extra runs (about 3 ms on andes or pigs) cost more than the smaller tables save in one query
 _STATIC_CELLS = 2**16  # networks whose evidence-free cliques hold at most this run one program for every evidence
 _KERNEL_LARGEST = 2**20  # plans whose largest clique is at most this run as one numba program (fgkin._jtree_kernel),
 _KERNEL_CELLS = 2**24    # and whose cliques hold at most this (its workspace); beyond, numpy (pairwise sums)
@@ -160,6 +163,14 @@ class JunctionEngine:
             self.tables.append(t)
             self.log_scale[i] = np.log(m)
         self.table_off = np.cumsum([0] + [t.size for t in self.tables]).tolist()
+        # each table's C-order stride per variable (the numba programs address the tables through them)
+        self.factor_strides = []
+        for sc, t in zip(self.scopes, self.tables):
+            st, acc = {}, 1
+            for v, k in zip(reversed(sc), reversed(t.shape)):
+                st[v] = acc
+                acc *= k
+            self.factor_strides.append(st)
         self.flat = np.concatenate([t.ravel() for t in self.tables]) if self.tables else np.zeros(1)   # C order
         self.factors_of = [[] for _ in range(self.n_vars)]
         for fi, sc in enumerate(self.scopes):
@@ -290,7 +301,8 @@ class JunctionEngine:
             red = [tuple(idx[v] for v in reduced[fi]) for fi in live]
             try:
                 order, cl, total, _, _ = best_order(len(U), red, [self.cards[v] for v in U], max_clique=self.max_cells,
-                                                    max_held=self.max_cells, n_random=2)
+                                                    max_held=self.max_cells, n_random=2,
+                                                    random_above=_RANDOM_TIES_CELLS)
             except TooLarge:
                 total = cost
             if total < cost:

@@ -253,14 +253,16 @@ def greedy_order(n_vars, scopes, cards, criterion="min-fill", rng=None, max_cliq
     return order.tolist(), cliques, int(total), int(held)
 
 
-def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_held=math.inf, n_random=4, seed=0):
+def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_held=math.inf, n_random=4, seed=0,
+               random_above=0):
     """The order with the smallest total clique cells over several heuristics.
 
     Runs every criterion of :data:`CRITERIA` with deterministic ties, then
     ``n_random`` runs of min-fill and weighted-min-fill with seeded random
     tie-breaks (only if a deterministic run succeeded: they refine a feasible
-    order, and skipping them keeps refusals fast). A run stops as soon as it
-    exceeds the size bounds or the best total found so far.
+    order, and skipping them keeps refusals fast; and only if the best
+    deterministic order holds more than ``random_above`` cells). A run stops
+    as soon as it exceeds the size bounds or the best total found so far.
 
     Parameters
     ----------
@@ -276,6 +278,10 @@ def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_held=math.inf,
         Seeded random-tie runs of each randomised heuristic.
     seed : int
         Seed of those runs.
+    random_above : int or float
+        Skip the random-tie runs when the best deterministic order's total is
+        at most this many cells (a search that costs more than the smaller
+        tables would save).
 
     Returns
     -------
@@ -302,8 +308,8 @@ def best_order(n_vars, scopes, cards, *, max_clique=math.inf, max_held=math.inf,
              for c in ("min-fill", "weighted-min-fill")]
     csr = _csr(n_vars, scopes)
     for crit, r in runs:
-        if best is None and r is not None:
-            break  # every deterministic criterion failed: random ties only refine a feasible order
+        if r is not None and (best is None or best[2] <= random_above):
+            break  # every deterministic criterion failed (random ties only refine a feasible order), or small enough
         work = math.inf if best is None else best[2]
         try:
             order, cliques, total, held = greedy_order(n_vars, scopes, cards, crit, r, max_clique, max_held, work,

@@ -81,6 +81,22 @@ def test_triangulation_is_an_elimination_and_total_counts_maximal_cliques(seed):
     assert held == max(sizes) + 2 * sum(sz // cards[v] for v, sz in zip(order, sizes))
 
 
+@pytest.mark.parametrize("seed", [7, 12, 31, 45])   # pair graphs where random tie-breaks beat every heuristic
+def test_random_ties_only_above_threshold(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(10, 30))
+    scopes = [tuple(rng.choice(n, size=2, replace=False).tolist()) for _ in range(int(1.5 * n))]
+    cards = rng.integers(2, 4, size=n).tolist()
+    det = min((tri.greedy_order(n, scopes, cards, c) for c in tri.CRITERIA), key=lambda r: r[2])
+    # above the threshold: the random-tie runs refine the deterministic best (here strictly)
+    full = tri.best_order(n, scopes, cards, n_random=3, random_above=0)
+    assert full[2] < det[2] and "random ties" in full[3]
+    # at or below it: only the deterministic runs, their best exactly
+    skip = tri.best_order(n, scopes, cards, n_random=3, random_above=det[2])
+    assert skip[2] == det[2] and "random" not in skip[3]
+    assert tri.best_order(n, scopes, cards, n_random=3, random_above=det[2] - 1)[2] == full[2]
+
+
 def test_refusal_stops_during_ordering():
     g = grid(40)
     n = len(g.variables)
