@@ -247,6 +247,199 @@ def run_program(C, ev, states, lw, log_scale, var_off, hard_vars, marg_var, marg
             out[b, lo + states[b, v]] = 1.0
 
 
+@njit(cache=True)
+def _product_rows(C, W, dst, nd, dims, stride, src, base, n_ops, idx, offs):
+    """:func:`_product` for a workspace of row vectors: W[dst + c, :] = product of the operands' entries at
+    cell c (a C operand is one number for every row, a W operand a row vector)."""
+    R = W.shape[1]
+    L = dims[nd - 1]
+    outer = 1
+    for a in range(nd - 1):
+        outer *= dims[a]
+        idx[a] = 0
+    for k in range(n_ops):
+        offs[k] = base[k]
+    for oc in range(outer):
+        d0 = dst + oc * L
+        if n_ops == 0:
+            for t in range(L):
+                for r in range(R):
+                    W[d0 + t, r] = 1.0
+        for k in range(n_ops):
+            s, o = stride[k * nd + nd - 1], offs[k]
+            if src[k] == _SRC_C:
+                if k == 0:
+                    for t in range(L):
+                        x = C[o + t * s]
+                        for r in range(R):
+                            W[d0 + t, r] = x
+                else:
+                    for t in range(L):
+                        x = C[o + t * s]
+                        for r in range(R):
+                            W[d0 + t, r] *= x
+            else:
+                if k == 0:
+                    for t in range(L):
+                        for r in range(R):
+                            W[d0 + t, r] = W[o + t * s, r]
+                else:
+                    for t in range(L):
+                        for r in range(R):
+                            W[d0 + t, r] *= W[o + t * s, r]
+        a = nd - 2
+        while a >= 0:
+            idx[a] += 1
+            for k in range(n_ops):
+                offs[k] += stride[k * nd + a]
+            if idx[a] < dims[a]:
+                break
+            for k in range(n_ops):
+                offs[k] -= stride[k * nd + a] * dims[a]
+            idx[a] = 0
+            a -= 1
+
+
+@njit(cache=True)
+def _reduce_rows(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul, dims, idx):
+    """:func:`_reduce_job` for a workspace of row vectors."""
+    R = W.shape[1]
+    d0, nd, dst, mul = rj_dim0[r], rj_nd[r], rj_dst[r], rj_mul[r]
+    stride = rj_stride[rj_stride_ptr[r]:]
+    dims = dims[d0:]
+    if not mul:
+        for q in range(rj_size[r]):
+            for k in range(R):
+                W[dst + q, k] = 0.0
+    L = dims[nd - 1]
+    s = stride[nd - 1]
+    outer = 1
+    for a in range(nd - 1):
+        outer *= dims[a]
+        idx[a] = 0
+    off = dst
+    for oc in range(outer):
+        c0 = rj_src[r] + oc * L
+        if mul:
+            for t in range(L):
+                for k in range(R):
+                    W[c0 + t, k] *= W[off + t * s, k]
+        else:
+            for t in range(L):
+                for k in range(R):
+                    W[off + t * s, k] += W[c0 + t, k]
+        a = nd - 2
+        while a >= 0:
+            idx[a] += 1
+            off += stride[a]
+            if idx[a] < dims[a]:
+                break
+            off -= stride[a] * dims[a]
+            idx[a] = 0
+            a -= 1
+
+
+@njit(cache=True)
+def run_program_rows(C, ev, log_scale, var_off, marg_var, marg_w,
+                     dims, pj_dim0, pj_nd, pj_dst, pj_op_ptr, op_src, op_base, op_stride_ptr, op_stride,
+                     rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul,
+                     node_pj_ptr, node_up_rj, node_up, node_down, node_sep_cells, node_need,
+                     node_rj_lo, node_rj_hi, child_ptr, child_node, max_nd, max_ops,
+                     rows, W, out, log_z, ok):
+    """:func:`run_program` for a program without hard evidence (every observation a likelihood row), the
+    evidence sets ``rows`` answered together: ``W`` has shape (w_size, R), one column per set of a chunk of R,
+    so each clique cell's operands are found once for the chunk and the arithmetic runs along the rows (the
+    numbers are those of :func:`run_program`, row by row: the same products, sums and scalings)."""
+    S = ev.shape[1]
+    R = W.shape[1]
+    n_nodes = node_up.shape[0]
+    idx = np.zeros(max(max_nd, 1), np.int64)
+    offs = np.zeros(max(max_ops, 1), np.int64)
+    src = np.zeros(max(max_ops, 1), np.int8)
+    base = np.zeros(max(max_ops, 1), np.int64)
+    strides = np.zeros(max(max_ops * max_nd, 1), np.int64)
+    mx = np.empty(R)
+    lz = np.empty(R)
+    good = np.empty(R, np.bool_)
+    n_rows = rows.shape[0]
+    for c0 in range(0, n_rows, R):
+        nr = min(R, n_rows - c0)
+        for k in range(R):   # a short last chunk repeats its first set in the spare columns
+            b = rows[c0 + (k if k < nr else 0)]
+            for s in range(S):
+                W[s, k] = ev[b, s]
+            lz[k] = log_scale
+            good[k] = True
+        for i in range(n_nodes):
+            for j in range(node_pj_ptr[i], node_pj_ptr[i + 1]):
+                d0, nd = pj_dim0[j], pj_nd[j]
+                n_ops = pj_op_ptr[j + 1] - pj_op_ptr[j]
+                for k in range(n_ops):
+                    o = pj_op_ptr[j] + k
+                    src[k] = op_src[o]
+                    base[k] = op_base[o]
+                    s0 = op_stride_ptr[o]
+                    for a in range(nd):
+                        strides[k * nd + a] = op_stride[s0 + a]
+                _product_rows(C, W, pj_dst[j], nd, dims[d0:], strides, src, base, n_ops, idx, offs)
+            _reduce_rows(W, node_up_rj[i], rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride,
+                         rj_mul, dims, idx)
+            up, m = node_up[i], node_sep_cells[i]
+            for k in range(R):
+                mx[k] = 0.0
+            for q in range(m):
+                for k in range(R):
+                    if W[up + q, k] > mx[k]:
+                        mx[k] = W[up + q, k]
+            for k in range(R):
+                if mx[k] > 0.0:
+                    lz[k] += np.log(mx[k])
+                else:
+                    good[k] = False
+                    mx[k] = 1.0   # its numbers are not used (the log-space engine answers the set)
+            for q in range(m):
+                for k in range(R):
+                    W[up + q, k] /= mx[k]
+        for i in range(n_nodes - 1, -1, -1):
+            if not node_need[i]:
+                continue
+            for r in range(node_rj_lo[i], node_rj_hi[i]):
+                _reduce_rows(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul, dims,
+                             idx)
+            for c in range(child_ptr[i], child_ptr[i + 1]):
+                j = child_node[c]
+                dn, up, m = node_down[j], node_up[j], node_sep_cells[j]
+                for k in range(R):
+                    mx[k] = 0.0
+                for q in range(m):
+                    for k in range(R):
+                        u = W[up + q, k]
+                        x = W[dn + q, k] / u if u > 0.0 else 0.0
+                        W[dn + q, k] = x
+                        if x > mx[k]:
+                            mx[k] = x
+                for k in range(R):
+                    if not mx[k] > 0.0:
+                        mx[k] = 1.0
+                for q in range(m):
+                    for k in range(R):
+                        W[dn + q, k] /= mx[k]
+        for k in range(nr):
+            b = rows[c0 + k]
+            ok[b] = good[k]
+            log_z[b] = lz[k]
+            if not good[k]:
+                continue
+            for e in range(marg_var.shape[0]):
+                v = marg_var[e]
+                lo, hi = var_off[v], var_off[v + 1]
+                tot = 0.0
+                for q in range(hi - lo):
+                    tot += W[marg_w[e] + q, k]
+                for q in range(hi - lo):
+                    out[b, lo + q] = W[marg_w[e] + q, k] / tot
+
+
 @njit(cache=True, inline="always")
 def _reduce_job(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj_stride, rj_mul, dims, idx):
     d0, nd = rj_dim0[r], rj_nd[r]
@@ -282,6 +475,19 @@ class Program:
         if work is None:
             work = np.empty(self.w_size)
         run_program(self.args[0], ev, states, lw, *self.args[1:], rows, work, out, log_z, ok)
+
+
+    def run_rows(self, ev, out, log_z, ok, rows, chunk):
+        """As :meth:`run` for a program without hard evidence, ``chunk`` sets at a time in one
+        (w_size, chunk) workspace (:func:`run_program_rows`)."""
+        a = self.args
+        if a[8].size or a[3].size:   # ev_var, hard_vars
+            raise ValueError("run_rows serves programs without hard evidence (every observation a likelihood row)")
+        consts = a[0][a[6]]   # tables left without free variables: one number each, for every set
+        log_scale = a[1] + float(np.log(consts).sum()) if (consts > 0).all() else -np.inf
+        W = np.empty((self.w_size, max(1, min(chunk, rows.shape[0]))))
+        run_program_rows(a[0], ev, log_scale, a[2], a[4], a[5], *a[10:17], a[18], a[19], *a[20:28], *a[28:38],
+                         a[39], a[40], rows, W, out, log_z, ok)
 
 
 def _c_strides(shape):

@@ -384,6 +384,14 @@ def elimination_tree(graph, compiled, max_cells=DEFAULT_MAX_CELLS):
     return compiled.cache[key]
 
 
+def _rows_chunk(w_size, max_cells):
+    """Evidence sets per chunk of the shared program (:meth:`fgkin._jtree_kernel.Program.run_rows`): up to 8,
+    their (w_size, chunk) workspace within 2^24 cells (128 MiB) and ``max_cells``."""
+    from .jtree import _ROWS_WORK_CELLS
+
+    return int(max(1, min(8, _ROWS_WORK_CELLS // max(1, w_size), max_cells // max(1, w_size))))
+
+
 def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_cells=DEFAULT_MAX_CELLS):
     """Exact sum-product marginals and log Z for a batch of likelihood rows, doing only the work the evidence leaves.
 
@@ -448,7 +456,10 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     elif tree.total_cells <= _STATIC_CELLS:   # small network: one program, the evidence as likelihood rows
         prog = eng.static_program(query, need_logz)
         ok = np.empty(B, np.bool_)
-        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), beliefs, log_z, ok)
+        if B > 1:   # the sets side by side, each clique cell's operands found once for a chunk of them
+            prog.run_rows(ev, beliefs, log_z, ok, np.arange(B), _rows_chunk(prog.w_size, max_cells))
+        else:
+            prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), beliefs, log_z, ok)
         if not need_logz:
             log_z[:] = np.nan
         if not ok.all():   # underflow or zero probability: the log-space engine decides
@@ -463,9 +474,18 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             by = np.argsort(inv.reshape(-1), kind="stable")
             groups = sorted(zip(uniq, np.split(by, np.flatnonzero(np.diff(inv.reshape(-1)[by])) + 1)),
                             key=lambda g: g[1][0])
-        # each group exactly as a single query of its pattern would run (same plan, same program, same order),
-        # with what calls would each pay shared: classification, one answer array, one numba workspace
         work, ok = None, np.ones(B, np.bool_)
+        # sets whose pattern is new and their own in the batch: answered together by the evidence-free program
+        # (their evidence as likelihood rows, no plan built) where that costs less than a plan per pattern
+        fresh = [g for g in groups if len(g[1]) == 1 and not eng.has_plan(g[0], query, need_logz)]
+        if len(fresh) > 1 and eng.shares_rows(max_cells):
+            prog = eng.static_program(query, need_logz)
+            shared = np.array([r[0] for _, r in fresh], np.int64)
+            prog.run_rows(ev, beliefs, log_z, ok, shared, _rows_chunk(prog.w_size, max_cells))
+            done = {int(b) for b in shared}
+            groups = [g for g in groups if not (len(g[1]) == 1 and int(g[1][0]) in done)]
+        # every other group exactly as a single query of its pattern would run (same plan, same program, same
+        # order), with what calls would each pay shared: classification, one answer array, one numba workspace
         for pattern, rows in groups:
             plan = eng.plan(pattern, query, need_logz)
             if plan["largest"] <= _KERNEL_LARGEST and plan["cells"] <= _KERNEL_CELLS:   # one numba call

@@ -75,6 +75,13 @@ _RETRIANGULATE_CELLS = 2**14  # plans with more cells than this try a new order 
 _RANDOM_TIES_CELLS = 2**22  # a new order of a reduced graph tries random tie-breaks only above this many cells:
 #   below, the four deterministic heuristics' best is what they find in nearly every pattern of the BN repository
 #   and the extra runs (about 3 ms on andes or pigs) cost more than the smaller tables save in one query
+_ROWS_WORK_CELLS = 2**24  # the shared program's workspace for a chunk of evidence sets stays within this (128 MiB)
+#: a batch answers its sets with new patterns of their own by the evidence-free program when its workspace holds
+#: at most this many cells per variable of the network: about 12 ns per cell and set in that program against
+#: about 40-50 us per variable for a pattern's plan, program and run (measured on the BN repository: andes, pigs,
+#: pathfinder at 2,500 per variable take 0.40-0.72 of the per-pattern time, munin3 at 4,000 the same, munin2 at
+#: 5,200 1.14 times it)
+_SHARED_CELLS_PER_VAR = 3500
 _STATIC_CELLS = 2**16  # networks whose evidence-free cliques hold at most this run one program for every evidence
 _KERNEL_LARGEST = 2**20  # plans whose largest clique is at most this run as one numba program (fgkin._jtree_kernel),
 _KERNEL_CELLS = 2**24    # and whose cliques hold at most this (its workspace); beyond, numpy (pairwise sums)
@@ -225,6 +232,45 @@ class JunctionEngine:
             soft = np.full(self.n_vars, 2, np.int8)
             prog = self.plans[key] = build_program(self, self._build_plan(soft, query, need_logz), soft)
         return prog
+
+    def has_plan(self, status, query, need_logz) -> bool:
+        """Whether the plan of this evidence pattern is cached (see :meth:`plan`).
+
+        Parameters
+        ----------
+        status : ndarray of int, shape (V,)
+            One row of :func:`fgkin._jtree_kernel.classify_rows`' status.
+        query : tuple of int or None
+            Variables whose marginals are wanted (None: all).
+        need_logz : bool
+            Whether log Z is wanted.
+
+        Returns
+        -------
+        bool
+            True when :meth:`plan` would not build it.
+        """
+        return (status.tobytes(), query, need_logz) in self.plans
+
+    def shares_rows(self, max_cells) -> bool:
+        """Whether a batch's sets with new patterns are better answered together by the evidence-free program
+        (:meth:`static_program`, run by :meth:`fgkin._jtree_kernel.Program.run_rows`) than by a plan each.
+
+        The evidence-free cliques' cells (its workspace is about 1.4 times them) must stay within
+        ``_SHARED_CELLS_PER_VAR`` per variable, 2^24 and ``max_cells``.
+
+        Parameters
+        ----------
+        max_cells : int
+            The query's table limit (cells per evidence set).
+
+        Returns
+        -------
+        bool
+            True when the shared program is the cheaper way.
+        """
+        cells = 1.4 * self.tree.total_cells
+        return cells <= _SHARED_CELLS_PER_VAR * self.n_vars and cells <= min(max_cells, _ROWS_WORK_CELLS)
 
     # -- plans ---------------------------------------------------------------------------------------------------
     def plan(self, status, query, need_logz):

@@ -11,13 +11,16 @@ import fgkin
 from fgkin import jtree
 from fgkin import triangulation as tri
 
-PATHS = {"static": {}, "programs": {"_STATIC_CELLS": 0}, "numpy": {"_STATIC_CELLS": 0, "_KERNEL_LARGEST": 0}}
+PATHS = {"static": {}, "shared": {"_STATIC_CELLS": 0, "_SHARED_CELLS_PER_VAR": 10**9},
+         "programs": {"_STATIC_CELLS": 0, "_SHARED_CELLS_PER_VAR": 0},
+         "numpy": {"_STATIC_CELLS": 0, "_SHARED_CELLS_PER_VAR": 0, "_KERNEL_LARGEST": 0}}
 
 
 @pytest.fixture(params=list(PATHS))
 def engine_path(request, monkeypatch):
-    """Each of the exact engine's three paths: one numba program for every evidence pattern (small networks),
-    a numba program per pattern, the numpy engine per pattern (its plain twin)."""
+    """Each of the exact engine's four paths: one numba program for every evidence pattern (small networks), the
+    same evidence-free program for a batch's sets with patterns of their own (chunks of sets side by side), a
+    numba program per pattern, the numpy engine per pattern (its plain twin)."""
     for name, value in PATHS[request.param].items():
         monkeypatch.setattr(jtree, name, value)
     return request.param
@@ -377,6 +380,62 @@ def test_big_clique_with_many_small_operands(engine_path):
             np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
     if engine_path != "numpy":   # the grouping was exercised: more products than cliques
         eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
-        progs = [p if engine_path == "static" else p.get("program") for p in eng.plans.values()]
+        progs = [p.get("program") if isinstance(p, dict) else p for p in eng.plans.values()]
         progs = [p for p in progs if p is not None and not isinstance(p, dict)]
         assert progs and any(p.n_products > p.n_nodes for p in progs)
+
+
+@pytest.mark.parametrize("chunk", [1, 3, 8])
+def test_program_rows_equal_the_one_set_program(chunk):
+    """The evidence-free program run on chunks of sets side by side (the last chunk short) gives each set the
+    numbers of the same program run on it alone, and flags the same sets whose evidence has probability 0."""
+    rng = np.random.default_rng(41)
+    bn = random_bn(rng, n=9, max_parents=3)
+    bn.set_factor_values(0, np.eye(bn.variables["v0"].cardinality)[0])   # v0 is surely in state 0
+    rows = random_evidence(rng, bn, 7)
+    ev, _ = fgkin.evidence.evidence_matrix(bn, bn.compile(), {n: np.array([r[n] for r in rows]) for n in bn.variables})
+    k0 = bn.variables["v0"].cardinality
+    ev[4, :k0] = np.eye(k0)[1]   # set 4 observes the impossible state of v0
+    fgkin.infer(bn, method="exact")
+    eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    for query in (None, (1, 4)):
+        prog = eng.static_program(query, True)
+        B, S = ev.shape
+        want, wz, wok = np.zeros((B, S)), np.zeros(B), np.ones(B, bool)
+        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), want, wz, wok)
+        got, gz, gok = np.zeros((B, S)), np.zeros(B), np.ones(B, bool)
+        order = rng.permutation(B)   # any subset of rows, in any order
+        prog.run_rows(ev, got, gz, gok, order, chunk)
+        assert not wok[4] and wok.sum() == B - 1
+        np.testing.assert_array_equal(gok, wok)
+        np.testing.assert_allclose(got[wok], want[wok], rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(gz[wok], wz[wok], rtol=1e-14)
+
+
+def test_batch_answers_its_new_patterns_by_the_shared_program(monkeypatch):
+    """A batch's sets with new patterns of their own go through the evidence-free program (no plan built for
+    them), a pattern with several sets through its own plan; every set equals brute force."""
+    monkeypatch.setattr(jtree, "_STATIC_CELLS", 0)
+    rng = np.random.default_rng(43)
+    bn = random_bn(rng, n=9, max_parents=3)
+    names = list(bn.variables)
+    rows = random_evidence(rng, bn, 6)
+    rows += [rows[0]] * 2   # one pattern three times
+    ev = {n: np.array([r[n] for r in rows]) for n in names}
+    fgkin.infer(bn, method="exact")
+    eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    eng.plans.clear()
+    assert eng.shares_rows(fgkin.exact.DEFAULT_MAX_CELLS)
+    res = fgkin.infer(bn, ev, method="exact")
+    keys = list(eng.plans)
+    assert ("static", None, True) in keys and len(keys) == 2   # the shared program and the repeated pattern's plan
+    for b, (lz, marg) in enumerate(brute_force(bn, rows)):
+        assert abs(res.log_z[b] - lz) < 1e-11
+        for n in names:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+    # past the threshold every pattern gets its plan
+    monkeypatch.setattr(jtree, "_SHARED_CELLS_PER_VAR", 0)
+    eng.plans.clear()
+    again = fgkin.infer(bn, ev, method="exact")
+    assert ("static", None, True) not in eng.plans and len(eng.plans) == 6
+    np.testing.assert_allclose(again.log_z, res.log_z, rtol=1e-13)
