@@ -517,6 +517,47 @@ def _first_fit(items, dims, limit):
     return [(sorted(u), ks) for u, ks in groups]
 
 
+@njit(cache=True)
+def _merge_axes(dims, d0, nd, stride, ptrs, n):
+    """Merge neighbouring axes of one job in place (its ``nd`` dims at ``dims[d0:]``; the ``n`` stride lists at
+    ``stride[ptrs[i]:]``) wherever every list allows it: axes a and a + 1 merge when
+    ``stride[a] == stride[a + 1] * dims[a + 1]`` for each (0 and 0 included). Returns the new ``nd``."""
+    a = nd - 2
+    while a >= 0:
+        k = dims[d0 + a + 1]
+        ok = True
+        for i in range(n):
+            p = ptrs[i]
+            if stride[p + a] != stride[p + a + 1] * k:
+                ok = False
+                break
+        if ok:
+            dims[d0 + a] *= k
+            for b in range(a + 1, nd - 1):
+                dims[d0 + b] = dims[d0 + b + 1]
+            for i in range(n):
+                p = ptrs[i]
+                stride[p + a] = stride[p + a + 1]
+                for b in range(a + 1, nd - 1):
+                    stride[p + b] = stride[p + b + 1]
+            nd -= 1
+        a -= 1
+    return nd
+
+
+@njit(cache=True)
+def _collapse_jobs(dims, pj_dim0, pj_nd, pj_op_ptr, op_stride_ptr, op_stride, rj_dim0, rj_nd, rj_stride_ptr,
+                   rj_stride):
+    """Merge the axes of every product and reduce job where all their operands' strides allow (the tables are in
+    C order, so a job's destination or source always does): the kernels' inner loop runs along the last axis,
+    and binary variables would otherwise give inner loops of 2 and an odometer step every other cell."""
+    for j in range(pj_nd.shape[0]):
+        lo, hi = pj_op_ptr[j], pj_op_ptr[j + 1]
+        pj_nd[j] = _merge_axes(dims, pj_dim0[j], pj_nd[j], op_stride, op_stride_ptr[lo:hi], hi - lo)
+    for r in range(rj_nd.shape[0]):
+        rj_nd[r] = _merge_axes(dims, rj_dim0[r], rj_nd[r], rj_stride, rj_stride_ptr[r:r + 1], 1)
+
+
 class _Builder:
     """Collects the flat arrays of a program: one tuple per job, columns made at the end (:meth:`arrays`)."""
 
@@ -577,12 +618,16 @@ class _Builder:
         rj = np.array(self.rj, i64).reshape(-1, 7)
         op_ptr = np.append(pj[:, 3], len(self.ops))
         ev_ptr = np.concatenate([[n_const_ev], ops[:, 3]]).astype(i64)
-        return dict(pj_dim0=pj[:, 0].copy(), pj_nd=pj[:, 1].copy(), pj_dst=pj[:, 2].copy(), op_ptr=op_ptr,
+        dims = np.asarray(self.dims, i64)
+        out = dict(pj_dim0=pj[:, 0].copy(), pj_nd=pj[:, 1].copy(), pj_dst=pj[:, 2].copy(), op_ptr=op_ptr,
                     op_src=ops[:, 0].astype(np.int8), op_base=ops[:, 1].copy(), op_ev_ptr=ev_ptr,
                     op_stride_ptr=ops[:, 2].copy(), op_stride=np.asarray(self.op_stride, i64),
                     rj_src=rj[:, 0].copy(), rj_dim0=rj[:, 1].copy(), rj_nd=rj[:, 2].copy(), rj_dst=rj[:, 3].copy(),
                     rj_size=rj[:, 4].copy(), rj_stride_ptr=rj[:, 5].copy(), rj_stride=np.asarray(self.rj_stride, i64),
-                    rj_mul=rj[:, 6].astype(np.bool_))
+                    rj_mul=rj[:, 6].astype(np.bool_), dims=dims)
+        _collapse_jobs(dims, out["pj_dim0"], out["pj_nd"], out["op_ptr"], out["op_stride_ptr"], out["op_stride"],
+                       out["rj_dim0"], out["rj_nd"], out["rj_stride_ptr"], out["rj_stride"])
+        return out
 
 
 def build_program(engine, plan, status) -> Program:
@@ -699,7 +744,7 @@ def build_program(engine, plan, status) -> Program:
     a = bld.arrays(n_const_ev)
     args = (C, float(plan["log_scale"]), arr(var_off), arr(hard_vars), arr(marg_var), arr(marg_w),
             arr(const_base), arr(const_ev_ptr), arr(bld.ev_var), arr(bld.ev_stride),
-            arr(bld.dims), a["pj_dim0"], a["pj_nd"], a["pj_dst"], a["op_ptr"],
+            a["dims"], a["pj_dim0"], a["pj_nd"], a["pj_dst"], a["op_ptr"],
             a["op_src"], a["op_base"], a["op_ev_ptr"], a["op_stride_ptr"], a["op_stride"],
             a["rj_src"], a["rj_dim0"], a["rj_nd"], a["rj_dst"], a["rj_size"], a["rj_stride_ptr"],
             a["rj_stride"], a["rj_mul"],

@@ -439,3 +439,24 @@ def test_batch_answers_its_new_patterns_by_the_shared_program(monkeypatch):
     again = fgkin.infer(bn, ev, method="exact")
     assert ("static", None, True) not in eng.plans and len(eng.plans) == 6
     np.testing.assert_allclose(again.log_z, res.log_z, rtol=1e-13)
+
+
+def test_program_jobs_merge_axes_only_where_every_operand_allows():
+    from fgkin._jtree_kernel import _merge_axes
+
+    # a (2, 3, 4) table: operand 0 in C order merges everything; operand 1 (over the last axis only) lets the
+    # first two merge (0 == 0 * 3) but not the last two (0 != 1 * 4)
+    dims = np.array([2, 3, 4], np.int64)
+    stride = np.array([12, 4, 1, 0, 0, 1], np.int64)
+    nd = _merge_axes(dims, 0, 3, stride, np.array([0, 3], np.int64), 2)
+    assert nd == 2 and dims[:2].tolist() == [6, 4] and stride[[0, 1, 3, 4]].tolist() == [4, 1, 0, 1]
+    # a transposed operand merges nothing
+    dims = np.array([2, 3], np.int64)
+    stride = np.array([1, 2], np.int64)
+    assert _merge_axes(dims, 0, 2, stride, np.array([0], np.int64), 1) == 2 and dims.tolist() == [2, 3]
+    # and the programs of a network of binary variables do merge (fewer axes than their cliques' variables)
+    bn = random_bn(np.random.default_rng(7), n=9, max_parents=3)
+    fgkin.infer(bn, method="exact")
+    prog = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)].static_program(None, True)
+    dims, pj_nd, rj_nd = prog.args[10], prog.args[12], prog.args[22]   # dims: every job's axes before merging
+    assert pj_nd.sum() + rj_nd.sum() < 0.8 * dims.size
