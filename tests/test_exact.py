@@ -11,13 +11,16 @@ import fgkin
 from fgkin import jtree
 from fgkin import triangulation as tri
 
-PATHS = {"static": {}, "programs": {"_STATIC_CELLS": 0}, "numpy": {"_STATIC_CELLS": 0, "_KERNEL_LARGEST": 0}}
+PATHS = {"static": {}, "shared": {"_STATIC_CELLS": 0, "_SHARED_CELLS_PER_VAR": 10**9},
+         "programs": {"_STATIC_CELLS": 0, "_SHARED_CELLS_PER_VAR": 0},
+         "numpy": {"_STATIC_CELLS": 0, "_SHARED_CELLS_PER_VAR": 0, "_KERNEL_LARGEST": 0}}
 
 
 @pytest.fixture(params=list(PATHS))
 def engine_path(request, monkeypatch):
-    """Each of the exact engine's three paths: one numba program for every evidence pattern (small networks),
-    a numba program per pattern, the numpy engine per pattern (its plain twin)."""
+    """Each of the exact engine's four paths: one numba program for every evidence pattern (small networks), the
+    same evidence-free program for a batch's sets with patterns of their own (chunks of sets side by side), a
+    numba program per pattern, the numpy engine per pattern (its plain twin)."""
     for name, value in PATHS[request.param].items():
         monkeypatch.setattr(jtree, name, value)
     return request.param
@@ -79,6 +82,22 @@ def test_triangulation_is_an_elimination_and_total_counts_maximal_cliques(seed):
     assert total == sum(int(np.prod([cards[v] for v in c])) for c in maximal)
     sizes = [int(np.prod([cards[x] for x in c])) for c in cliques]
     assert held == max(sizes) + 2 * sum(sz // cards[v] for v, sz in zip(order, sizes))
+
+
+@pytest.mark.parametrize("seed", [7, 12, 31, 45])   # pair graphs where random tie-breaks beat every heuristic
+def test_random_ties_only_above_threshold(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(10, 30))
+    scopes = [tuple(rng.choice(n, size=2, replace=False).tolist()) for _ in range(int(1.5 * n))]
+    cards = rng.integers(2, 4, size=n).tolist()
+    det = min((tri.greedy_order(n, scopes, cards, c) for c in tri.CRITERIA), key=lambda r: r[2])
+    # above the threshold: the random-tie runs refine the deterministic best (here strictly)
+    full = tri.best_order(n, scopes, cards, n_random=3, random_above=0)
+    assert full[2] < det[2] and "random ties" in full[3]
+    # at or below it: only the deterministic runs, their best exactly
+    skip = tri.best_order(n, scopes, cards, n_random=3, random_above=det[2])
+    assert skip[2] == det[2] and "random" not in skip[3]
+    assert tri.best_order(n, scopes, cards, n_random=3, random_above=det[2] - 1)[2] == full[2]
 
 
 def test_refusal_stops_during_ordering():
@@ -361,6 +380,83 @@ def test_big_clique_with_many_small_operands(engine_path):
             np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
     if engine_path != "numpy":   # the grouping was exercised: more products than cliques
         eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
-        progs = [p if engine_path == "static" else p.get("program") for p in eng.plans.values()]
+        progs = [p.get("program") if isinstance(p, dict) else p for p in eng.plans.values()]
         progs = [p for p in progs if p is not None and not isinstance(p, dict)]
         assert progs and any(p.n_products > p.n_nodes for p in progs)
+
+
+@pytest.mark.parametrize("chunk", [1, 3, 8])
+def test_program_rows_equal_the_one_set_program(chunk):
+    """The evidence-free program run on chunks of sets side by side (the last chunk short) gives each set the
+    numbers of the same program run on it alone, and flags the same sets whose evidence has probability 0."""
+    rng = np.random.default_rng(41)
+    bn = random_bn(rng, n=9, max_parents=3)
+    bn.set_factor_values(0, np.eye(bn.variables["v0"].cardinality)[0])   # v0 is surely in state 0
+    rows = random_evidence(rng, bn, 7)
+    ev, _ = fgkin.evidence.evidence_matrix(bn, bn.compile(), {n: np.array([r[n] for r in rows]) for n in bn.variables})
+    k0 = bn.variables["v0"].cardinality
+    ev[4, :k0] = np.eye(k0)[1]   # set 4 observes the impossible state of v0
+    fgkin.infer(bn, method="exact")
+    eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    for query in (None, (1, 4)):
+        prog = eng.static_program(query, True)
+        B, S = ev.shape
+        want, wz, wok = np.zeros((B, S)), np.zeros(B), np.ones(B, bool)
+        prog.run(ev, np.zeros((B, 0), np.int64), np.zeros((B, 0)), want, wz, wok)
+        got, gz, gok = np.zeros((B, S)), np.zeros(B), np.ones(B, bool)
+        order = rng.permutation(B)   # any subset of rows, in any order
+        prog.run_rows(ev, got, gz, gok, order, chunk)
+        assert not wok[4] and wok.sum() == B - 1
+        np.testing.assert_array_equal(gok, wok)
+        np.testing.assert_allclose(got[wok], want[wok], rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(gz[wok], wz[wok], rtol=1e-14)
+
+
+def test_batch_answers_its_new_patterns_by_the_shared_program(monkeypatch):
+    """A batch's sets with new patterns of their own go through the evidence-free program (no plan built for
+    them), a pattern with several sets through its own plan; every set equals brute force."""
+    monkeypatch.setattr(jtree, "_STATIC_CELLS", 0)
+    rng = np.random.default_rng(43)
+    bn = random_bn(rng, n=9, max_parents=3)
+    names = list(bn.variables)
+    rows = random_evidence(rng, bn, 6)
+    rows += [rows[0]] * 2   # one pattern three times
+    ev = {n: np.array([r[n] for r in rows]) for n in names}
+    fgkin.infer(bn, method="exact")
+    eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    eng.plans.clear()
+    assert eng.shares_rows(fgkin.exact.DEFAULT_MAX_CELLS)
+    res = fgkin.infer(bn, ev, method="exact")
+    keys = list(eng.plans)
+    assert ("static", None, True) in keys and len(keys) == 2   # the shared program and the repeated pattern's plan
+    for b, (lz, marg) in enumerate(brute_force(bn, rows)):
+        assert abs(res.log_z[b] - lz) < 1e-11
+        for n in names:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+    # past the threshold every pattern gets its plan
+    monkeypatch.setattr(jtree, "_SHARED_CELLS_PER_VAR", 0)
+    eng.plans.clear()
+    again = fgkin.infer(bn, ev, method="exact")
+    assert ("static", None, True) not in eng.plans and len(eng.plans) == 6
+    np.testing.assert_allclose(again.log_z, res.log_z, rtol=1e-13)
+
+
+def test_program_jobs_merge_axes_only_where_every_operand_allows():
+    from fgkin._jtree_kernel import _merge_axes
+
+    # a (2, 3, 4) table: operand 0 in C order merges everything; operand 1 (over the last axis only) lets the
+    # first two merge (0 == 0 * 3) but not the last two (0 != 1 * 4)
+    dims = np.array([2, 3, 4], np.int64)
+    stride = np.array([12, 4, 1, 0, 0, 1], np.int64)
+    nd = _merge_axes(dims, 0, 3, stride, np.array([0, 3], np.int64), 2)
+    assert nd == 2 and dims[:2].tolist() == [6, 4] and stride[[0, 1, 3, 4]].tolist() == [4, 1, 0, 1]
+    # a transposed operand merges nothing
+    dims = np.array([2, 3], np.int64)
+    stride = np.array([1, 2], np.int64)
+    assert _merge_axes(dims, 0, 2, stride, np.array([0], np.int64), 1) == 2 and dims.tolist() == [2, 3]
+    # and the programs of a network of binary variables do merge (fewer axes than their cliques' variables)
+    bn = random_bn(np.random.default_rng(7), n=9, max_parents=3)
+    fgkin.infer(bn, method="exact")
+    prog = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)].static_program(None, True)
+    dims, pj_nd, rj_nd = prog.args[10], prog.args[12], prog.args[22]   # dims: every job's axes before merging
+    assert pj_nd.sum() + rj_nd.sum() < 0.8 * dims.size
