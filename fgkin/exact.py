@@ -475,13 +475,15 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
             groups = sorted(zip(uniq, np.split(by, np.flatnonzero(np.diff(inv.reshape(-1)[by])) + 1)),
                             key=lambda g: g[1][0])
         work, ok = None, np.ones(B, np.bool_)
-        # sets whose pattern is new and their own in the batch: answered together by the evidence-free program
-        # (their evidence as likelihood rows, no plan built) where that costs less than a plan per pattern
-        fresh = [g for g in groups if len(g[1]) == 1 and not eng.has_plan(g[0], query, need_logz)]
+        # sets whose pattern is new (never planned, never answered before) and their own in the batch: answered
+        # together by the evidence-free program (their evidence as likelihood rows, no plan built) where that
+        # costs less than a plan per pattern; a pattern that comes again gets its plan then
+        fresh = [g for g in groups if len(g[1]) == 1 and eng.is_new(g[0], query, need_logz)] if B > 1 else []
         if len(fresh) > 1 and eng.shares_rows(max_cells):
             prog = eng.static_program(query, need_logz)
             shared = np.array([r[0] for _, r in fresh], np.int64)
             prog.run_rows(ev, beliefs, log_z, ok, shared, _rows_chunk(prog.w_size, max_cells))
+            eng.sight([g[0] for g in fresh], query, need_logz)
             done = {int(b) for b in shared}
             groups = [g for g in groups if not (len(g[1]) == 1 and int(g[1][0]) in done)]
         # every other group exactly as a single query of its pattern would run (same plan, same program, same

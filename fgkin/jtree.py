@@ -191,6 +191,7 @@ class JunctionEngine:
             self.cpd_of = [graph._cpd_index[n] for n in compiled.var_names]
             self.parents_of = [[idx[p] for p in bn_parents[n]] for n in compiled.var_names]
         self.plans = {}
+        self.sighted = set()   # patterns the shared program answered once (their plan is built the next time)
         self.max_cells = tree.max_cells
         self.static, self._static_cells = {}, 0
         self.static_limit = max(tree.total_cells, 2**16)   # cells of evidence-free tables kept across queries
@@ -199,10 +200,12 @@ class JunctionEngine:
         """Drop the per-pattern plans and the evidence-free tables kept across queries (their memory too).
 
         The elimination order and the programs serving every pattern are kept;
-        the next query of each pattern builds its plan again (as on its first
-        use).
+        the next query of each pattern meets it as on its first use (a single
+        query builds its plan again; a batch's set with a pattern of its own
+        goes to the shared program again).
         """
         self.plans = {k: p for k, p in self.plans.items() if k[0] == "static"}
+        self.sighted.clear()
         self.static.clear()
         self._static_cells = 0
 
@@ -233,8 +236,9 @@ class JunctionEngine:
             prog = self.plans[key] = build_program(self, self._build_plan(soft, query, need_logz), soft)
         return prog
 
-    def has_plan(self, status, query, need_logz) -> bool:
-        """Whether the plan of this evidence pattern is cached (see :meth:`plan`).
+    def is_new(self, status, query, need_logz) -> bool:
+        """Whether this evidence pattern has neither a cached plan nor been answered before by the shared
+        program (the second time a pattern comes, in any call, it gets its plan: :meth:`plan`).
 
         Parameters
         ----------
@@ -248,9 +252,26 @@ class JunctionEngine:
         Returns
         -------
         bool
-            True when :meth:`plan` would not build it.
+            True the first time.
         """
-        return (status.tobytes(), query, need_logz) in self.plans
+        key = (status.tobytes(), query, need_logz)
+        return key not in self.plans and key not in self.sighted
+
+    def sight(self, patterns, query, need_logz) -> None:
+        """Record patterns answered by the shared program (see :meth:`is_new`).
+
+        Parameters
+        ----------
+        patterns : iterable of ndarray of int, shape (V,)
+            Rows of :func:`fgkin._jtree_kernel.classify_rows`' status.
+        query : tuple of int or None
+            Variables whose marginals are wanted (None: all).
+        need_logz : bool
+            Whether log Z is wanted.
+        """
+        if len(self.sighted) > 4096:
+            self.sighted.clear()
+        self.sighted.update((p.tobytes(), query, need_logz) for p in patterns)
 
     def shares_rows(self, max_cells) -> bool:
         """Whether a batch's sets with new patterns are better answered together by the evidence-free program

@@ -433,12 +433,22 @@ def test_batch_answers_its_new_patterns_by_the_shared_program(monkeypatch):
         assert abs(res.log_z[b] - lz) < 1e-11
         for n in names:
             np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
-    # past the threshold every pattern gets its plan
+    # the same patterns again (at other states): now each gets its plan, as a repeated single query would
+    x = bn.sample(len(rows), rng=rng)
+    ev2 = {n: np.where(np.isin(ev[n], [0.0, 1.0]).all(axis=1, keepdims=True) & (ev[n].sum(axis=1, keepdims=True) == 1),
+                       np.eye(ev[n].shape[1])[x[:, i]], ev[n]) for i, n in enumerate(names)}
+    again = fgkin.infer(bn, ev2, method="exact")
+    assert len(eng.plans) == 7
+    for b, (lz, marg) in enumerate(brute_force(bn, [{n: ev2[n][b] for n in names} for b in range(len(rows))])):
+        assert abs(again.log_z[b] - lz) < 1e-11
+        np.testing.assert_allclose(again.marginals[names[-1]][b], marg[names[-1]], atol=1e-13)
+    # past the threshold every pattern gets its plan at once
     monkeypatch.setattr(jtree, "_SHARED_CELLS_PER_VAR", 0)
+    eng.forget()
     eng.plans.clear()
-    again = fgkin.infer(bn, ev, method="exact")
+    third = fgkin.infer(bn, ev, method="exact")
     assert ("static", None, True) not in eng.plans and len(eng.plans) == 6
-    np.testing.assert_allclose(again.log_z, res.log_z, rtol=1e-13)
+    np.testing.assert_allclose(third.log_z, res.log_z, rtol=1e-13)
 
 
 def test_program_jobs_merge_axes_only_where_every_operand_allows():
