@@ -18,9 +18,12 @@ B 1 1 B or 1 B B 1 (alternating by round, so that a drift of the machine's load 
 A batch gives (``--batch-vars observed``) the variables some set of the batch observes, as ``fgkin.States`` with
 -1 where a set leaves one unobserved, or (``all``) every variable as likelihood rows, rows of ones where
 unobserved. fgkin's per-pattern plans are dropped before each pass (``JunctionEngine.forget``: the elimination
-order stays), so every pass meets every pattern for the first time, and starts after a garbage collection (so
-that no pass inherits the garbage of another). In the first round, the same patterns at new states too (plans
-cached), batched and single.
+order and the evidence-free program stay), so every pass meets every pattern for the first time, and starts after
+a garbage collection (so that no pass inherits the garbage of another). Single calls build each new pattern's plan;
+a batch answers its sets with new patterns of their own together by the evidence-free program where that is the
+cheaper way (networks whose evidence-free cliques hold at most about 2,500 cells per variable; see
+``fgkin.exact.exact_sum``), else as single calls would. In the first round, the same patterns at new states too
+(plans cached: each set answered once before these passes), batched and single.
 
 Times are CPU seconds of this process (``time.process_time``; ``--clock wall`` for wall-clock), with pyAgrum
 limited to one thread like fgkin (numpy, OMP_NUM_THREADS=1): on a shared machine CPU time is the stable figure.
@@ -284,6 +287,9 @@ def bench_network(path, args):
         rounds = (("", fresh), (" seen", same_pattern(bn, fresh, rng))) if rnd == 0 else (("", fresh),)
         for kind, sets_ in rounds:
             ev = batch_rows(bn, sets_, args.batch_vars)
+            if kind:   # "plans cached": every pattern planned before the timed passes (a batch answers a pattern
+                for s in sets_:   # it meets for the first time by the shared program, and plans it the next time)
+                    fgkin_query(bn, names, s)
             spent = {"B": 0.0, "1": 0.0}
             for who in ("B", "1", "1", "B") if rnd % 2 == 0 else ("1", "B", "B", "1"):
                 if not kind:
