@@ -424,6 +424,18 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         When the elimination does not fit ``max_cells``.
     EvidenceError
         When an evidence set has zero probability.
+
+    Notes
+    -----
+    Paths, every one exact: networks whose evidence-free cliques hold at most
+    2^16 cells run one numba program for every evidence pattern (a batch's sets
+    side by side in chunks of up to 8); elsewhere each pattern gets its own plan
+    (hard evidence absorbed, cached), and a batch's sets whose pattern is new
+    and their own in the batch are answered together by the evidence-free
+    program when that costs less (its workspace at most about 3,500 cells per
+    variable; the pattern is planned when it comes again). Tables spanning more
+    than 1e250, zero-probability and underflowing sets go to the log-space
+    elimination.
     """
     from ._jtree_kernel import build_program, classify_rows
     from .errors import EvidenceError
