@@ -45,7 +45,8 @@ Others:
              them builds their joint table), median over the sets it finished
              in a subprocess capped by ``--pgmpy-timeout`` seconds and ``--pgmpy-mem`` GiB of address space
              (``-`` and the reason otherwise)
-  setup      fgkin's first query (triangulation; numba kernels come from the cache) and pyAgrum's first
+  setup      fgkin's first query and first batch (triangulation, the shared program where a batch takes it;
+             numba kernels come from the cache) and pyAgrum's first
              makeInference without evidence, seconds
   err        largest |fgkin - pyAgrum| over all marginals and sets; |fgkin batched - fgkin single| (the batch's
              sets answered one at a time too); |pgmpy - fgkin|
@@ -238,6 +239,9 @@ def bench_network(path, args):
     t = clock()
     try:
         fgkin.infer(bn, evidence_sets(bn, 1, args.observe, rng)[0], method="exact")
+        # and a batch of new patterns: the shared program of the evidence-free cliques, where a batch takes it, is
+        # built once per network like the elimination order (its kernels loaded from numba's cache)
+        fgkin.infer(bn, batch_rows(bn, evidence_sets(bn, 3, args.observe, rng), args.batch_vars), method="exact")
     except fgkin.TableSizeError as exc:
         row["fgkin"] = f"refused ({str(exc)[:60]}...)"
         return row
