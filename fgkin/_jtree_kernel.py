@@ -485,7 +485,10 @@ class Program:
             raise ValueError("run_rows serves programs without hard evidence (every observation a likelihood row)")
         consts = a[0][a[6]]   # tables left without free variables: one number each, for every set
         log_scale = a[1] + float(np.log(consts).sum()) if (consts > 0).all() else -np.inf
-        W = np.empty((self.w_size, max(1, min(chunk, rows.shape[0]))))
+        n = rows.shape[0]
+        chunk = max(1, min(chunk, n))
+        chunk = -(-n // -(-n // chunk))   # chunks of equal size (10 sets by 8: two of 5, not 8 and 2)
+        W = np.empty((self.w_size, chunk))
         run_program_rows(a[0], ev, log_scale, a[2], a[4], a[5], *a[10:17], a[18], a[19], *a[20:28], *a[28:38],
                          a[39], a[40], rows, W, out, log_z, ok)
 
