@@ -37,7 +37,8 @@ MEDIANS over the sets (a few sets with big cliques cost much more than the rest,
 Right part: batched vs single on the batch's own sets, MEANS per query (total time / number of sets):
   1 (batch's sets)  the rounds' fresh sets answered one per call, total / sets
   B          the same sets, one call per round, total / sets
-  B / 1      total of B over total of 1 (all rounds; in brackets the lowest and highest round)
+  B / 1      the median over the rounds of B over 1 in the round (in brackets the lowest and highest round: each
+             round's two passes of each side are minutes apart at most, so the ratio is paired)
   B / 1 seen the same for the first round's patterns at new states (plans cached)
   B / pA     B over pyAgrum's mean on the left part's sets
 Others:
@@ -312,7 +313,7 @@ def bench_network(path, args):
                                  for n in names))
     for k, v in tot.items():
         row["batch " + k] = sum(v) / (len(v) * args.batch_sets)
-    row["B / 1"] = sum(tot["B"]) / sum(tot["1"])
+    row["B / 1"] = statistics.median(b / o for b, o in zip(tot["B"], tot["1"]))
     row["B / 1 rounds"] = [b / o for b, o in zip(tot["B"], tot["1"])]
     row["B / 1 seen"] = sum(tot["B seen"]) / sum(tot["1 seen"])
     row["err B"] = errb
