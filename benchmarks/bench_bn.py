@@ -37,8 +37,8 @@ MEDIANS over the sets (a few sets with big cliques cost much more than the rest,
 Right part: batched vs single on the batch's own sets, MEANS per query (total time / number of sets):
   1 (batch's sets)  the rounds' fresh sets answered one per call, total / sets
   B          the same sets, one call per round, total / sets
-  B / 1      the median over the rounds of B over 1 in the round (in brackets the lowest and highest round: each
-             round's two passes of each side are minutes apart at most, so the ratio is paired)
+  B / 1      the median over the rounds of B over 1 in the round (in brackets the lowest and highest round; a
+             round's four passes run back to back, so its ratio is paired)
   B / 1 seen the same for the first round's patterns at new states (plans cached)
   B / pA     B over pyAgrum's mean on the left part's sets
 Others:
