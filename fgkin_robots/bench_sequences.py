@@ -64,7 +64,7 @@ def stores_sequences(learner) -> bool:
 
     The MTRNN does (one learned initial state per training sequence); DRAMA's ``context`` is a
     perturbation of its one movement, and the other learners store one movement per fit. A learner class
-    says so with a ``context_selects_sequence`` attribute; without one, only the MTRNN does.
+    says so with its ``context_selects_sequence`` attribute (:class:`~fgkin_robots.sequences.SequenceLearner`).
 
     Parameters
     ----------
@@ -76,14 +76,7 @@ def stores_sequences(learner) -> bool:
     bool
         True for a learner the ``"replay"`` protocol fits once on every sequence.
     """
-    flag = getattr(type(learner), "context_selects_sequence", None)
-    if flag is not None:
-        return bool(flag)
-    if "context" not in learner.supports:
-        return False
-    from .mtrnn.learner import MTRNN
-
-    return isinstance(learner, MTRNN)
+    return bool(getattr(type(learner), "context_selects_sequence", False))
 
 
 def _cells(spec, case, learner, quick):

@@ -115,6 +115,7 @@ class MTRNN(SequenceLearner):
 
     supports = frozenset({"context"})
     has_std = False
+    context_selects_sequence = True   # one learned initial state per training sequence
 
     def __init__(self, n_fast: int = 40, n_slow: int = 20, tau_fast: float = 5.0, tau_slow: float = 100.0,
                  n_reference: int = coding.N_REFERENCE, sigma: float = coding.SIGMA, margin: float = 0.1,

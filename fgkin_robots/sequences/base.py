@@ -71,6 +71,9 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
       a subset of ``{"start", "goal", "via", "context"}``. Any other argument
       given to :meth:`generate` raises :class:`UnsupportedConditioningError`.
     - ``has_std``: whether :meth:`generate` returns ``<dim>_std`` columns.
+    - ``context_selects_sequence``: whether one fit stores several different
+      sequences and ``generate(context=i)`` regenerates the i-th (the MTRNN;
+      DRAMA's context is a perturbation of its one movement).
 
     Fitted attributes set by :meth:`fit` for every learner: ``dims_`` (tuple of
     dimension names), ``n_dims_``, ``n_steps_`` (default generation length: the
@@ -103,6 +106,7 @@ class SequenceLearner(SaveLoadMixin, BaseEstimator):
 
     supports: frozenset = frozenset()
     has_std: bool = False
+    context_selects_sequence: bool = False
     #: A conditioning value is reached when the generation passes within this fraction of the
     #: demonstrations' range of it (per dimension); farther gives an OutOfRangeWarning.
     REACH_TOLERANCE = 0.05
