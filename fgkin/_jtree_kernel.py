@@ -250,7 +250,10 @@ def run_program(C, ev, states, lw, log_scale, var_off, hard_vars, marg_var, marg
 @njit(cache=True)
 def _product_rows(C, W, dst, nd, dims, stride, src, base, n_ops, idx, offs):
     """:func:`_product` for a workspace of row vectors: W[dst + c, :] = product of the operands' entries at
-    cell c (a C operand is one number for every row, a W operand a row vector)."""
+    cell c (a C operand is one number for every row, a W operand a row vector).
+
+    The odometer is written out here as in :func:`_product` (and in the reductions): as a shared njit helper,
+    inlined or called, it made every program 3 times slower (andes: 1.35 -> 4.2 ms per query)."""
     R = W.shape[1]
     L = dims[nd - 1]
     outer = 1
