@@ -22,6 +22,9 @@ from numba import njit
 __all__ = ["Program", "build_program", "run_program", "classify_rows"]
 
 _SRC_C, _SRC_W = 0, 1
+#: a clique table whose maximum falls below this (its entries near or in float64's subnormal range, where they
+#: lose digits) sends its evidence set to the log-space engine
+_MIN_MAX = 1e-290
 
 
 @njit(cache=True)
@@ -202,7 +205,7 @@ def run_program(C, ev, states, lw, log_scale, var_off, hard_vars, marg_var, marg
             for q in range(m):
                 if W[up + q] > mx:
                     mx = W[up + q]
-            if not mx > 0.0:
+            if not (mx > _MIN_MAX and mx < np.inf):   # vanished, left the normal range, or not finite
                 good = False
                 break
             lz += np.log(mx)
@@ -395,7 +398,7 @@ def run_program_rows(C, ev, log_scale, var_off, marg_var, marg_w,
                     if W[up + q, k] > mx[k]:
                         mx[k] = W[up + q, k]
             for k in range(R):
-                if mx[k] > 0.0:
+                if mx[k] > _MIN_MAX and mx[k] < np.inf:
                     lz[k] += np.log(mx[k])
                 else:
                     good[k] = False
@@ -487,7 +490,10 @@ class Program:
         if a[8].size or a[3].size:   # ev_var, hard_vars
             raise ValueError("run_rows serves programs without hard evidence (every observation a likelihood row)")
         consts = a[0][a[6]]   # tables left without free variables: one number each, for every set
-        log_scale = a[1] + float(np.log(consts).sum()) if (consts > 0).all() else -np.inf
+        if not (consts > 0).all():
+            ok[rows] = False   # every set has probability 0 (the log-space engine says so)
+            return
+        log_scale = a[1] + float(np.log(consts).sum())
         n = rows.shape[0]
         chunk = max(1, min(chunk, n))
         chunk = -(-n // -(-n // chunk))   # chunks of equal size (10 sets by 8: two of 5, not 8 and 2)

@@ -384,6 +384,22 @@ def elimination_tree(graph, compiled, max_cells=DEFAULT_MAX_CELLS):
     return compiled.cache[key]
 
 
+def _unit_rows(ev, off):
+    """Each evidence set's likelihood row of every variable divided by its maximum, and the sum of the logs of
+    those maxima per set (None when every maximum is 1: nothing to scale).
+
+    Every path then multiplies likelihoods of at most 1 into tables of at most 1, so no product overflows and
+    hard evidence of any weight has weight 1 (its log goes into log Z). A row of zeros (impossible evidence)
+    stays as it is and gives its set a log scale of -inf.
+    """
+    mx = np.maximum.reduceat(ev, off[:-1], axis=1)
+    if (mx == 1.0).all():
+        return ev, None
+    with np.errstate(divide="ignore"):
+        scale = np.log(mx).sum(axis=1)
+    return ev / np.repeat(np.where(mx > 0.0, mx, 1.0), np.diff(off), axis=1), scale
+
+
 def _rows_chunk(w_size, max_cells):
     """Evidence sets per chunk of the shared program (:meth:`fgkin._jtree_kernel.Program.run_rows`): up to 8,
     their (w_size, chunk) workspace within 2^24 cells (128 MiB) and ``max_cells``."""
@@ -448,6 +464,7 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     eng = compiled.cache[key]
     B, V = ev.shape[0], eng.n_vars
     off = compiled.var_off
+    ev, ev_log_scale = _unit_rows(ev, off)
     query = None if query_idx is None else tuple(sorted(set(int(q) for q in query_idx)))
     need_logz = bool(compute_log_z) or query is None
     wanted = range(V) if query is None else query
@@ -490,8 +507,10 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         # sets whose pattern is new (never planned, never answered before) and their own in the batch: answered
         # together by the evidence-free program (their evidence as likelihood rows, no plan built) where that
         # costs less than a plan per pattern; a pattern that comes again gets its plan then
-        fresh = [g for g in groups if len(g[1]) == 1 and eng.is_new(g[0], query, need_logz)] if B > 1 else []
-        if len(fresh) > 1 and eng.shares_rows(max_cells):
+        # (with log Z only: a plan without it skips parts cut off from the query, the shared program cannot)
+        fresh = [g for g in groups if len(g[1]) == 1 and eng.is_new(g[0], query, need_logz)] \
+            if B > 1 and need_logz else []
+        if len(fresh) > 1 and eng.shares_rows(query, need_logz, max_cells):
             prog = eng.static_program(query, need_logz)
             shared = np.array([r[0] for _, r in fresh], np.int64)
             prog.run_rows(ev, beliefs, log_z, ok, shared, _rows_chunk(prog.w_size, max_cells))
@@ -538,6 +557,8 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         if not ok.all():   # underflow or zero probability: the log-space engine decides
             with np.errstate(divide="ignore"):
                 log_engine(np.flatnonzero(~ok))
+    if ev_log_scale is not None:
+        log_z += ev_log_scale
     bad = np.isneginf(log_z) | (np.isnan(log_z) & need_logz)
     if bad.any():
         b = int(np.flatnonzero(bad)[0])

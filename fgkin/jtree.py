@@ -238,7 +238,8 @@ class JunctionEngine:
 
     def is_new(self, status, query, need_logz) -> bool:
         """Whether this evidence pattern has neither a cached plan nor been answered before by the shared
-        program (the second time a pattern comes, in any call, it gets its plan: :meth:`plan`).
+        program (the second time a pattern comes, in any call, it gets its plan: :meth:`plan`; the record
+        keeps up to 4,096 patterns, then starts again).
 
         Parameters
         ----------
@@ -273,15 +274,20 @@ class JunctionEngine:
             self.sighted.clear()
         self.sighted.update((p.tobytes(), query, need_logz) for p in patterns)
 
-    def shares_rows(self, max_cells) -> bool:
+    def shares_rows(self, query, need_logz, max_cells) -> bool:
         """Whether a batch's sets with new patterns are better answered together by the evidence-free program
         (:meth:`static_program`, run by :meth:`fgkin._jtree_kernel.Program.run_rows`) than by a plan each.
 
-        The evidence-free cliques' cells (its workspace is about 1.4 times them) must stay within
-        ``_SHARED_CELLS_PER_VAR`` per variable, 2^24 and ``max_cells``.
+        The program's workspace must hold at most ``_SHARED_CELLS_PER_VAR`` cells per variable, 2^24 cells and
+        ``max_cells`` (the program is built, once, only for networks whose evidence-free cliques pass the first
+        bound: its workspace holds at least their cells).
 
         Parameters
         ----------
+        query : tuple of int or None
+            Variables whose marginals are wanted (None: all).
+        need_logz : bool
+            Whether log Z is wanted.
         max_cells : int
             The query's table limit (cells per evidence set).
 
@@ -290,8 +296,10 @@ class JunctionEngine:
         bool
             True when the shared program is the cheaper way.
         """
-        cells = 1.4 * self.tree.total_cells
-        return cells <= _SHARED_CELLS_PER_VAR * self.n_vars and cells <= min(max_cells, _ROWS_WORK_CELLS)
+        bound = min(_SHARED_CELLS_PER_VAR * self.n_vars, max_cells, _ROWS_WORK_CELLS)
+        if self.tree.total_cells > bound:
+            return False
+        return self.static_program(query, need_logz).w_size <= bound
 
     # -- plans ---------------------------------------------------------------------------------------------------
     def plan(self, status, query, need_logz):
@@ -314,8 +322,8 @@ class JunctionEngine:
         key = (status.tobytes(), query, need_logz)
         p = self.plans.get(key)
         if p is None:
-            if len(self.plans) > 256:
-                self.plans.clear()
+            if len(self.plans) > 256:   # the per-pattern plans; the evidence-free programs stay
+                self.plans = {k: v for k, v in self.plans.items() if k[0] == "static"}
             p = self.plans[key] = self._build_plan(status, query, need_logz)
         return p
 

@@ -425,7 +425,7 @@ def test_batch_answers_its_new_patterns_by_the_shared_program(monkeypatch):
     fgkin.infer(bn, method="exact")
     eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
     eng.plans.clear()
-    assert eng.shares_rows(fgkin.exact.DEFAULT_MAX_CELLS)
+    assert eng.shares_rows(None, True, fgkin.exact.DEFAULT_MAX_CELLS)
     res = fgkin.infer(bn, ev, method="exact")
     keys = list(eng.plans)
     assert ("static", None, True) in keys and len(keys) == 2   # the shared program and the repeated pattern's plan
@@ -468,5 +468,51 @@ def test_program_jobs_merge_axes_only_where_every_operand_allows():
     bn = random_bn(np.random.default_rng(7), n=9, max_parents=3)
     fgkin.infer(bn, method="exact")
     prog = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)].static_program(None, True)
-    dims, pj_nd, rj_nd = prog.args[10], prog.args[12], prog.args[22]   # dims: every job's axes before merging
+    dims, pj_nd, rj_nd = prog.args[10], prog.args[12], prog.args[22]   # len(dims): all jobs' axes before merging
     assert pj_nd.sum() + rj_nd.sum() < 0.8 * dims.size
+
+
+def test_extreme_likelihood_weights_on_every_path(engine_path):
+    """Hard evidence of weight 1e200 or 1e-160 and soft rows scaled by 1e250 or 1e-200, in a batch of different
+    patterns: the answers are those of the rows scaled to a maximum of 1, log Z shifted by the scales' logs
+    (the weights once overflowed a clique or lost digits below the normal range on some paths)."""
+    rng = np.random.default_rng(47)
+    bn = random_bn(rng, n=8, max_parents=3)
+    names = list(bn.variables)
+    rows = random_evidence(rng, bn, 6)
+    scales = [1e200, 1e-160, 1e250, 1e-200]
+    big = [dict(r) for r in rows]
+    shift = np.zeros(len(rows))
+    for b, r in enumerate(big):
+        for i, n in enumerate(names):
+            if not np.all(r[n] == 1.0) and (b + i) % 2 == 0:
+                c = scales[(b + i) % len(scales)]
+                r[n] = r[n] / r[n].max() * c
+                rows[b][n] = r[n] / c
+                shift[b] += np.log(c)
+    ref = brute_force(bn, [{n: r[n] / r[n].max() if not np.all(r[n] == 1.0) else r[n] for n in names}
+                           for r in rows])
+    for b in range(len(rows)):   # the unscaled rows' log Z, from the rows at maximum 1
+        shift[b] += sum(np.log(rows[b][n].max()) for n in names)
+    res = fgkin.infer(bn, {n: np.array([r[n] for r in big]) for n in names}, method="exact")
+    for b, (lz, marg) in enumerate(ref):
+        assert abs(res.log_z[b] - (lz + shift[b])) < 1e-9 * max(1.0, abs(lz + shift[b]))
+        for n in names:
+            np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
+        one = fgkin.infer(bn, big[b], method="exact")
+        assert abs(one.log_z - res.log_z[b]) < 1e-9 * max(1.0, abs(one.log_z))
+
+
+def test_zero_probability_set_in_a_batch_of_new_patterns(engine_path):
+    bn = random_bn(np.random.default_rng(3), n=6)
+    bn.set_factor_values(0, np.eye(bn.variables["v0"].cardinality)[0])   # v0 is surely in state 0
+    x = bn.sample(4, rng=np.random.default_rng(4))
+    states = {n: x[:, i].copy() for i, n in enumerate(bn.variables)}
+    for b, n in enumerate(["v1", "v2", "v3", "v4"]):
+        states[n][b] = jtree.UNOBSERVED   # four different patterns
+    states["v0"][2] = 1   # set 2 is impossible
+    with pytest.raises(fgkin.EvidenceError, match="set 2 has zero probability"):
+        fgkin.infer(bn, {n: fgkin.States(s) for n, s in states.items()}, method="exact")
+    states["v0"][2] = 0
+    res = fgkin.infer(bn, {n: fgkin.States(s) for n, s in states.items()}, method="exact")
+    assert np.isfinite(res.log_z).all()
