@@ -21,7 +21,7 @@ unobserved. fgkin's per-pattern plans are dropped before each pass (``JunctionEn
 order and the evidence-free program stay), so every pass meets every pattern for the first time, and starts after
 a garbage collection (so that no pass inherits the garbage of another). Single calls build each new pattern's plan;
 a batch answers its sets with new patterns of their own together by the evidence-free program where that is the
-cheaper way (networks whose evidence-free cliques hold at most about 2,500 cells per variable; see
+cheaper way (networks whose evidence-free program holds at most 3,500 cells per variable; see
 ``fgkin.exact.exact_sum``), else as single calls would. In the first round, the same patterns at new states too
 (plans cached: each set answered once before these passes), batched and single.
 
