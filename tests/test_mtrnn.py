@@ -109,7 +109,7 @@ def test_numba_forward_matches_numpy_twin(mode):
     if mode == "closed":
         # the generated codes, node by node
         outs = numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, z[0], closed, p["u0"][0], mode)[1]
-        np.testing.assert_allclose(np.exp(b.LOGY[b.rows[1:len(z[0])]]), np.array(outs), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(b.Y[b.rows[1:len(z[0])]], np.array(outs), rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("mode", ["open", "closed"])
@@ -176,8 +176,7 @@ def test_output_softmax_survives_groups_far_below_the_row_maximum(dtype, gap):
     tgt = np.arange(rows)
     LOGY = logits.astype(dtype)
     Y = np.zeros_like(LOGY)
-    value = _outputs(0, rows, LOGY, Y, np.zeros(D * K, dtype), X.astype(dtype), np.log(X).astype(dtype), tgt,
-                     D, K, np.empty(256, np.int64))
+    value = _outputs(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), tgt, D, K, np.empty(256, np.int64))
     ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
     tol = 1e-12 if dtype == np.float64 else 1e-4
     np.testing.assert_allclose(LOGY, ref, rtol=tol, atol=tol * gap)

@@ -228,10 +228,56 @@ def _activate(U, C, bits):
             cc[i] = th if uc[i] >= zero else -th
 
 
+def _safe_span(like):
+    """The spread of one group's shifted logits that the output fast path allows (525 or 60)."""
+    return 525.0
+
+
+@overload(_safe_span, inline="always")
+def _safe_span_ol(like):
+    if like.dtype == types.float32:
+        return lambda like: 60.0
+    return lambda like: 525.0
+
+
 @njit(**JIT)
-def _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits):
-    """Rows r0:r1 of the logits LOGY (plus the biases ``bout``) become their log-softmax per K-group,
-    Y their softmax; returns the rows' KL loss against their targets (Eq. 8), row by row in the cache.
+def _out_weights(Wout, bout, D, K, WS):
+    """``WS = [Wout | bout - h]``: the output weights with the biases as a last column (the fast
+    activations carry a constant 1 there), the biases shifted per dimension by ``h_d``, the largest
+    logit group ``d`` can reach: ``max_i (bout_i + R_i)`` with ``R_i = 1.7159 sum_j |Wout_ij|``
+    (``|c| <= 1.7159``). Every shifted logit is then <= 0 (up to rounding) and the largest of a group is
+    at least ``max_i (bout_i - R_i) - h_d``; when that lies within :func:`_safe_span` below 0 for every
+    group (the exponentials' sum can neither overflow nor underflow, whatever the activations), returns
+    True; else writes the plain biases and returns False (the caller takes the general path)."""
+    n_in, nf = Wout.shape
+    safe = _safe_span(Wout)
+    h = np.empty(D)
+    ok = True
+    for d in range(D):
+        hi, lo = -np.inf, -np.inf
+        for j in range(K):
+            i = d * K + j
+            r = 0.0
+            for q in range(nf):
+                r += abs(float(Wout[i, q]))
+            r *= A_OUT
+            hi = max(hi, float(bout[i]) + r)
+            lo = max(lo, float(bout[i]) - r)
+        h[d] = hi
+        if hi - lo > safe:
+            ok = False
+    for i in range(n_in):
+        for q in range(nf):
+            WS[i, q] = Wout[i, q]
+        WS[i, nf] = bout[i] - h[i // K] if ok else bout[i]
+    return ok
+
+
+@njit(**JIT)
+def _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
+    """General path: rows r0:r1 of the logits LOGY (biases included) become their log-softmax per
+    K-group, Y their softmax; returns the rows' KL loss against their targets (Eq. 8), row by row in
+    the cache.
 
     The exponentials are taken of the logits minus their row's maximum; a group whose maximum lies
     more than 700 (float32: 80) below it (its exponentials would underflow: their sum is below
@@ -244,8 +290,6 @@ def _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits):
     for r in range(r0, r1):
         z = LOGY[r]
         y = Y[r]
-        for i in range(n_in):
-            z[i] += bout[i]
         h0, h1, h2, h3 = z[0], z[0], z[0], z[0]
         for i in range(0, n4, 4):
             h0 = max(h0, z[i])
@@ -292,14 +336,80 @@ def _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits):
 
 
 @njit(**JIT)
-def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
-    """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
-    closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
-    transform, then softmax transform); a fed-back row is written in log space (log codes of the data,
-    softmax arguments of the re-encoded values) and exponentiated at once."""
+def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
+    """Fast path of :func:`_outputs` for logits shifted by :func:`_out_weights` (every group's sum of
+    exponentials within range by construction): one exponential pass over the whole block, no maxima,
+    per-dimension sums interleaved; LOGY keeps the shifted logits, Y becomes the softmax per group.
+    Returns the rows' KL loss, ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1),
+    accumulated in float64."""
     n_in = D * K
+    zb = LOGY[r0:r1].reshape(-1)
+    yb = Y[r0:r1].reshape(-1)
+    for i in range(zb.shape[0]):
+        yb[i] = zb[i]
+    exp_block(yb, bits)
+    s = np.empty(D, LOGY.dtype)
+    one = _as(LOGY, 1.0)
+    loss = 0.0
+    for r in range(r0, r1):
+        z = LOGY[r]
+        y = Y[r]
+        for d in range(D):
+            s[d] = y[d * K]
+        for j in range(1, K):
+            for d in range(D):
+                s[d] += y[d * K + j]
+        c = 0.0
+        for d in range(D):
+            sd = s[d]
+            c += np.log(float(sd))
+            inv = one / sd
+            d0 = d * K
+            for j in range(K):
+                y[d0 + j] *= inv
+        t = tgt[r]
+        if t >= 0:
+            xt = X[t]
+            lxt = logX[t]
+            acc = 0.0
+            for i in range(n_in):
+                acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
+            loss += acc + c
+    return loss
+
+
+@njit(**JIT)
+def _closed_dims(closed):
+    nc = 0
+    for d in range(closed.shape[0]):
+        nc += closed[d] != 0
+    cl = np.empty(nc, np.int64)
+    k = 0
+    for d in range(closed.shape[0]):
+        if closed[d]:
+            cl[k] = d
+            k += 1
+    return cl
+
+
+@njit(**JIT)
+def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, cl, refs, sigma, D, K, bits):
+    """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
+    closed dimensions (``cl``: their indices) the softmax code of the expectation of the parent's output
+    Y[p] (inverse softmax transform, then softmax transform). A fed-back row is written in log space
+    (log codes of the data, softmax arguments of the re-encoded values) and exponentiated with the rest
+    of the wave at once (per row if the wave mixes fed-back and other rows); the per-dimension sums of
+    the closed dimensions run interleaved."""
+    n_in = D * K
+    nc = cl.shape[0]
     isig = _as(XIN, 1.0 / sigma)
     rf = refs.astype(XIN.dtype)
+    shift = 4.0 * isig > _span(XIN)
+    v = np.empty(nc, XIN.dtype)
+    all_fb = True
+    for n in range(r0, r1):
+        if parent[n] < 0 or not fb[n]:
+            all_fb = False
     for n in range(r0, r1):
         r = in_row[n]
         x = XIN[n]
@@ -311,44 +421,53 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
             for j in range(n_in):
                 x[j] = X[r, j]
             continue
-        p = parent[n]
-        yp = Y[p]
-        for d in range(D):
-            d0 = d * K
-            if closed[d]:
-                v = yp[d0] * rf[0]
+        yp = Y[parent[n]]
+        for j in range(n_in):
+            x[j] = logX[r, j]
+        for c in range(nc):
+            v[c] = yp[cl[c] * K] * rf[0]
+        for j in range(1, K):
+            for c in range(nc):
+                v[c] += yp[cl[c] * K + j] * rf[j]
+        for c in range(nc):
+            d0 = cl[c] * K
+            vc = v[c]
+            # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
+            # if that bound could underflow
+            for j in range(K):
+                x[d0 + j] = -(rf[j] - vc) * (rf[j] - vc) * isig
+            if shift:
+                m = x[d0]
                 for j in range(1, K):
-                    v += yp[d0 + j] * rf[j]
-                # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
-                # if that bound could underflow
+                    m = max(m, x[d0 + j])
                 for j in range(K):
-                    x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
-                if 4.0 * isig > _span(XIN):
-                    m = x[d0]
-                    for j in range(1, K):
-                        m = max(m, x[d0 + j])
-                    for j in range(K):
-                        x[d0 + j] -= m
-            else:
-                for j in range(K):
-                    x[d0 + j] = logX[r, d0 + j]
-        exp_block(x, bits)
-        for d in range(D):
-            if closed[d]:
-                d0 = d * K
-                s = x[d0]
-                for j in range(1, K):
-                    s += x[d0 + j]
-                inv = _as(s, 1.0) / s
-                for j in range(K):
-                    x[d0 + j] *= inv
+                    x[d0 + j] -= m
+        if not all_fb:
+            exp_block(x, bits)
+    if all_fb and r1 > r0:
+        exp_block(XIN[r0:r1].reshape(-1), bits)
+    for n in range(r0, r1):
+        if parent[n] < 0 or not fb[n]:
+            continue
+        x = XIN[n]
+        for c in range(nc):
+            v[c] = x[cl[c] * K]
+        for j in range(1, K):
+            for c in range(nc):
+                v[c] += x[cl[c] * K + j]
+        for c in range(nc):
+            d0 = cl[c] * K
+            inv = _as(XIN, 1.0) / v[c]
+            for j in range(K):
+                x[d0 + j] *= inv
 
 
 @njit(**JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-            parent, in_row, fb, tgt, seq, closed, waves, groups, U, C, CP, CF, DX, XIN, LOGY, Y):
-    """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), XIN, LOGY, Y; return the
-    summed KL loss.
+            parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
+            U, C, CP, CF, DX, RD, XIN, LOGY, Y):
+    """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), RD (the recurrent drive),
+    XIN, LOGY, Y; return the summed KL loss.
 
     Parameters
     ----------
@@ -385,12 +504,24 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     waves, groups : ndarray of int64
         Boundaries of the schedule (:func:`fgkin_robots.mtrnn.network.schedule`): groups
         ``waves[w]:waves[w + 1]`` form wave ``w``, rows ``groups[g]:groups[g + 1]`` group ``g``.
+    own, share_first, share_next : ndarray of int64, shape (n,)
+        Shared recurrent drives (:func:`fgkin_robots.mtrnn.network.sharing`): ``own[n] >= 0`` is an
+        earlier row with the same parent whose drive ``W c_parent`` node ``n`` reuses (every node of
+        its group has one); ``share_first`` / ``share_next`` list, per row, the rows that reuse its
+        drive (-1 ends a list; read by :func:`backward`).
     U, C, CP : ndarray of float, shape (n, N)
-        Output, written in place: potentials, activations and the parent's activations of each node.
-    CF, DX : ndarray of float, shape (n, nf)
-        Output, written in place: fast activations and the input drive ``Win @ x`` of each node.
+        Output, written in place: potentials, activations and the parent's activations of each node
+        (CP not written for the rows that reuse a drive).
+    CF : ndarray of float, shape (n, nf + 1)
+        Output, written in place: fast activations, and a last column of ones (left as it is).
+    DX : ndarray of float, shape (n, nf)
+        Output, written in place: the input drive ``Win @ x`` of each node.
+    RD : ndarray of float, shape (n, N)
+        Output, written in place: the recurrent drive ``W @ c_parent`` (not for roots and the rows
+        that reuse one).
     XIN, LOGY, Y : ndarray of float, shape (n, I)
-        Output, written in place: coded input, log-softmax output and softmax output of each node.
+        Output, written in place: coded input, output logits (shifted, or log-softmax) and softmax
+        output of each node.
 
     Returns
     -------
@@ -399,20 +530,19 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     """
     N = W.shape[0]
     n_waves = waves.shape[0] - 1
-    max_g = 1
-    for g in range(groups.shape[0] - 1):
-        max_g = max(max_g, groups[g + 1] - groups[g])
-    drive = np.empty((max_g, N), W.dtype)
     bits = np.empty(_CHUNK, np.int64)
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
-    WT, WinT, WoutT = W.T, Win.T, Wout.T
+    cl = _closed_dims(closed)
+    WS = np.empty((D * K, nf + 1), W.dtype)
+    shifted = _out_weights(Wout, bout, D, K, WS)
+    WT, WinT, WST = W.T, Win.T, WS.T
     loss = 0.0
     for w in range(n_waves):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
-        _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
+        _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, cl, refs, sigma, D, K, bits)
         np.dot(XIN[r0:r1], WinT, DX[r0:r1])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
@@ -425,28 +555,33 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                         U[n, i] = u0[seq[n], i - nf]
                     for i in range(N):
                         CP[n, i] = 0.0
-            else:
-                B = e - a
+                _activate(U[a:e].reshape(-1), C[a:e].reshape(-1), bits)
+                continue
+            if own[a] < 0:
                 for n in range(a, e):
                     p = parent[n]
                     for i in range(N):
                         CP[n, i] = C[p, i]
-                # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau
-                np.dot(CP[a:e], WT, drive[:B])
-                for q in range(B):
-                    n = a + q
-                    p = parent[n]
-                    for i in range(nf):
-                        U[n, i] = decay[i] * U[p, i] + itau[i] * (drive[q, i] + DX[n, i] + b[i])
-                    for i in range(nf, N):
-                        U[n, i] = decay[i] * U[p, i] + itau[i] * (drive[q, i] + b[i])
+                np.dot(CP[a:e], WT, RD[a:e])
+            # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau (W c: the node's own drive, or that of
+            # an earlier child of the same parent)
+            for n in range(a, e):
+                p = parent[n]
+                o = own[n] if own[n] >= 0 else n
+                for i in range(nf):
+                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + DX[n, i] + b[i])
+                for i in range(nf, N):
+                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + b[i])
             _activate(U[a:e].reshape(-1), C[a:e].reshape(-1), bits)
-        # Eqs. 6-7: a softmax per dimension over the fast units, kept as log-softmax
+        # Eqs. 6-7: a softmax per dimension over the fast units (biases as the column of ones)
         for n in range(r0, r1):
             for i in range(nf):
                 CF[n, i] = C[n, i]
-        np.dot(CF[r0:r1], WoutT, LOGY[r0:r1])
-        loss += _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits)
+        np.dot(CF[r0:r1], WST, LOGY[r0:r1])
+        if shifted:
+            loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits)
+        else:
+            loss += _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits)
     return loss
 
 
@@ -469,21 +604,23 @@ def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
 
 @njit(**JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-             parent, in_row, fb, tgt, seq, closed, waves, groups, U, C, CP, CF, DX, XIN, LOGY, Y,
-             gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
+             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
+             U, C, CP, CF, DX, RD, XIN, LOGY, Y, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
     """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
     last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
 
     Scratch, (n, N) or (n, I): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the
     activations), ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part), ``dZ`` (the output logits).
+    Children that reuse a drive (``own``) add their ``A`` to its owner's before the owner's product
+    with ``W`` (the products are linear in ``A``, and both have the same parent).
 
     Parameters
     ----------
     W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX : ndarray, float or int
         The network's parameters, constants and coded data, as for :func:`forward`.
-    parent, in_row, fb, tgt, seq, closed, waves, groups : ndarray of int64 or uint8
-        The node table and schedule, as for :func:`forward`.
-    U, C, CP, CF, DX, XIN, LOGY, Y : ndarray of float
+    parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next : ndarray of int64 or uint8
+        The node table, schedule and shared drives, as for :func:`forward`.
+    U, C, CP, CF, DX, RD, XIN, LOGY, Y : ndarray of float
         The node states as :func:`forward` left them (read only).
     gW, gWin, gb, gWout, gbout, gu0 : ndarray of float
         Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
@@ -509,12 +646,16 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
     rf = refs.astype(W.dtype)
+    cl = _closed_dims(closed)
+    nc = cl.shape[0]
+    v = np.empty(nc, W.dtype)
+    gbar = np.empty(nc, W.dtype)
+    dv = np.empty(nc, W.dtype)
     fp_a = _as(W, A_IN * A_OUT)
     fp_b = _as(W, A_IN / A_OUT)
     two_isig = _as(W, 2.0 / sigma)
     gu0[:, :] = 0.0
     gb[:] = 0.0
-    gbout[:] = 0.0
     for w in range(n_waves - 1, -1, -1):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
@@ -528,9 +669,6 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         # the output logits of this wave are complete (its children, in later waves, have added theirs)
         np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
         for n in range(r0, r1):
-            dz = dZ[n]
-            for i in range(n_in):
-                gbout[i] += dz[i]
             dc = dC[n]
             df = dcf[n - r0]
             for i in range(nf):
@@ -553,12 +691,29 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             for n in range(a, e):
                 du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
                 for i in range(N):
-                    v = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
-                    du[i] = v
-                    an[i] = v * itau[i]
-                    gb[i] += v * itau[i]
+                    v_ = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
+                    du[i] = v_
+                    an[i] = v_ * itau[i]
+                    gb[i] += v_ * itau[i]
                 for i in range(nf):
                     af[i] = an[i]
+            if own[a] >= 0:
+                # drives reused from an earlier child of the same parent: its product carries this A
+                for n in range(a, e):
+                    p = parent[n]
+                    du_n, du_p = dU[n], dU[p]
+                    for i in range(N):
+                        du_p[i] += decay[i] * du_n[i]
+                continue
+            for n in range(a, e):
+                s = share_first[n]
+                an = A[n]
+                while s >= 0:
+                    a_s = A[s]
+                    for i in range(N):
+                        an[i] += a_s[i]
+                        a_s[i] = 0.0
+                    s = share_next[s]
             B = e - a
             np.dot(A[a:e], W, dcp[:B])
             for q in range(B):
@@ -573,7 +728,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             if fb[n]:
                 has_fb = True
                 break
-        if not has_fb:
+        if not has_fb or nc == 0:
             continue
         np.dot(AF[r0:r1], Win, dx[:r1 - r0])
         for n in range(r0, r1):
@@ -582,26 +737,59 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             q = n - r0
             p = parent[n]
             yp, xn, dxq, dzp = Y[p], XIN[n], dx[q], dZ[p]
-            for d in range(D):
-                if not closed[d]:
-                    continue
-                d0 = d * K
-                v = yp[d0] * rf[0]
-                for j in range(1, K):
-                    v += yp[d0 + j] * rf[j]
-                # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
-                # with g_j = 2 (k_j - v) / sigma
-                gbar = xn[d0] * (rf[0] - v)
-                for j in range(1, K):
-                    gbar += xn[d0 + j] * (rf[j] - v)
-                dv = dxq[d0] * xn[d0] * (rf[0] - v - gbar)
-                for j in range(1, K):
-                    dv += dxq[d0 + j] * xn[d0 + j] * (rf[j] - v - gbar)
-                dv *= two_isig
-                # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
+            for c in range(nc):
+                v[c] = yp[cl[c] * K] * rf[0]
+            for j in range(1, K):
+                for c in range(nc):
+                    v[c] += yp[cl[c] * K + j] * rf[j]
+            # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
+            # with g_j = 2 (k_j - v) / sigma
+            for c in range(nc):
+                gbar[c] = xn[cl[c] * K] * (rf[0] - v[c])
+            for j in range(1, K):
+                for c in range(nc):
+                    gbar[c] += xn[cl[c] * K + j] * (rf[j] - v[c])
+            for c in range(nc):
+                d0 = cl[c] * K
+                dv[c] = dxq[d0] * xn[d0] * (rf[0] - v[c] - gbar[c])
+            for j in range(1, K):
+                for c in range(nc):
+                    d0 = cl[c] * K
+                    dv[c] += dxq[d0 + j] * xn[d0 + j] * (rf[j] - v[c] - gbar[c])
+            # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
+            for c in range(nc):
+                d0 = cl[c] * K
+                dvc = dv[c] * two_isig
+                vc = v[c]
                 for j in range(K):
-                    dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
-    # weight gradients: sums over nodes of outer products (roots have A = 0)
-    np.dot(A.T, CP, gW)
+                    dzp[d0 + j] += dvc * yp[d0 + j] * (rf[j] - vc)
+    # weight gradients: sums over nodes of outer products (over the rows with their own drive; the
+    # rows that reuse one added their A to it; roots have A = 0)
+    first = True
+    tmp = np.empty((N, N), W.dtype)
+    n_groups = groups.shape[0] - 1
+    g = 0
+    while g < n_groups:
+        if parent[groups[g]] < 0 or own[groups[g]] >= 0:
+            g += 1
+            continue
+        h = g
+        while h < n_groups and parent[groups[h]] >= 0 and own[groups[h]] < 0:
+            h += 1
+        a, e = groups[g], groups[h]
+        if first:
+            np.dot(A[a:e].T, CP[a:e], gW)
+            first = False
+        else:
+            np.dot(A[a:e].T, CP[a:e], tmp)
+            gW += tmp
+        g = h
+    if first:
+        gW[:, :] = 0.0
     np.dot(AF.T, XIN, gWin)
-    np.dot(dZ.T, CF, gWout)
+    gwo = np.empty((n_in, nf + 1), W.dtype)
+    np.dot(dZ.T, CF, gwo)
+    for i in range(n_in):
+        for q in range(nf):
+            gWout[i, q] = gwo[i, q]
+        gbout[i] = gwo[i, nf]

@@ -15,7 +15,7 @@ from . import kernels
 from .coding import reference_points
 
 __all__ = ["Layout", "Batch", "open_loop_nodes", "closed_loop_nodes", "make_batch", "loss", "loss_and_grad",
-           "init_params", "schedule"]
+           "init_params", "schedule", "sharing"]
 
 
 @dataclass(frozen=True)
@@ -263,6 +263,57 @@ def schedule(parent, fb):
     return order, waves, groups
 
 
+def sharing(parent, groups):
+    """Which nodes reuse the recurrent drive ``W c_parent`` of an earlier child of the same parent.
+
+    Open-loop training (Fig. 11A) gives every state of the teacher-forced chain two children, the next
+    chain state and the first step of its branch: both need ``W c_parent``. A node shares the drive of
+    the first child of its parent (its *owner*) when the owner lies in an earlier group and every node
+    of its own group has such an owner (a group either runs its product or reuses drives throughout).
+
+    Parameters
+    ----------
+    parent : array_like of int, shape (n_nodes,)
+        Parent row of each node in schedule order (-1 for a root).
+    groups : array_like of int
+        Group boundaries from :func:`schedule`.
+
+    Returns
+    -------
+    own : ndarray of int64, shape (n_nodes,)
+        The owner row whose drive node ``n`` reuses, or -1.
+    share_first, share_next : ndarray of int64, shape (n_nodes,)
+        For each owner, its first sharer, and for each sharer the next sharer of the same owner (-1
+        ends a list).
+    """
+    parent = np.asarray(parent, np.int64)
+    groups = np.asarray(groups, np.int64)
+    n = parent.shape[0]
+    group_of = np.repeat(np.arange(len(groups) - 1), np.diff(groups))
+    first_child = np.full(n, -1, np.int64)
+    own = np.full(n, -1, np.int64)
+    for k in range(n):
+        p = parent[k]
+        if p < 0:
+            continue
+        if first_child[p] < 0:
+            first_child[p] = k
+        elif group_of[first_child[p]] < group_of[k]:
+            own[k] = first_child[p]
+    for g in range(len(groups) - 1):
+        a, e = groups[g], groups[g + 1]
+        if (own[a:e] < 0).any():
+            own[a:e] = -1
+    share_first = np.full(n, -1, np.int64)
+    share_next = np.full(n, -1, np.int64)
+    for k in range(n - 1, -1, -1):
+        o = own[k]
+        if o >= 0:
+            share_next[k] = share_first[o]
+            share_first[o] = k
+    return own, share_first, share_next
+
+
 @dataclass
 class Batch:
     """Coded data, a node table in the kernels' order (:func:`schedule`) and their scratch, allocated
@@ -280,12 +331,14 @@ class Batch:
         ``rows[i]`` is the row of node ``i`` of the table passed to :func:`make_batch`.
     closed : ndarray of uint8, shape (D,)
         Dimensions fed back in closed loop.
+    share : tuple of ndarray
+        ``own, share_first, share_next`` (:func:`sharing`): the shared recurrent drives.
     U, C : ndarray of shape (n_nodes, N)
         Internal states and activations of the context units.
-    CP, CF, DX : ndarray
-        Per-node scratch of the batched kernels.
+    CP, CF, DX, RD : ndarray
+        Per-node scratch of the batched kernels (CF with a last column of ones).
     XIN, LOGY, Y : ndarray of shape (n_nodes, I)
-        Inputs, log outputs and outputs per node.
+        Inputs, output logits (scratch) and outputs (softmax per dimension) per node.
     scratch : tuple or None
         Gradient scratch (None without gradients).
     """
@@ -297,11 +350,13 @@ class Batch:
     groups: np.ndarray
     rows: np.ndarray
     closed: np.ndarray
+    share: tuple
     U: np.ndarray
     C: np.ndarray
     CP: np.ndarray
     CF: np.ndarray
     DX: np.ndarray
+    RD: np.ndarray
     XIN: np.ndarray
     LOGY: np.ndarray
     Y: np.ndarray
@@ -316,7 +371,8 @@ class Batch:
         return int((self.nodes[3] >= 0).sum())
 
 
-def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = True, dtype=np.float64) -> Batch:
+def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = True, dtype=np.float64,
+               share: bool = True) -> Batch:
     """Allocate a :class:`Batch` (the node table reordered, see :func:`schedule`).
 
     Parameters
@@ -336,6 +392,10 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
         every call; the loss is summed and the optimiser runs in float64
         either way). The float32 gradient agrees with the float64 one to
         about 1e-5 relative (``tests/test_mtrnn.py``).
+    share : bool
+        Let nodes reuse the recurrent drive of an earlier child of their
+        parent (:func:`sharing`); False computes every drive (the same
+        result, more work: for tests).
 
     Returns
     -------
@@ -366,8 +426,14 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
     def z(m):
         return np.zeros((n, m), dtype)
 
-    b = Batch(np.exp(logX).astype(dtype), logX.astype(dtype), nodes, waves, groups, rows, closed, z(N), z(N), z(N),
-              z(nf), z(nf), z(n_io), z(n_io), z(n_io))
+    if share:
+        shared = sharing(nodes[0], groups)
+    else:
+        shared = tuple(np.full(n, -1, np.int64) for _ in range(3))
+    CF = z(nf + 1)
+    CF[:, nf] = 1.0  # the output biases' input
+    b = Batch(np.exp(logX).astype(dtype), logX.astype(dtype), nodes, waves, groups, rows, closed, shared, z(N), z(N),
+              z(N), CF, z(nf), z(N), z(n_io), z(n_io), z(n_io))
     if grad:  # dU, dC, A, AF, dZ
         b.scratch = (z(N), z(N), z(N), z(nf), z(n_io))
     return b
@@ -385,8 +451,8 @@ def _args(layout: Layout, theta, tau, sigma, batch: Batch):
     parent, in_row, fb, tgt, seq = batch.nodes
     return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, _refs(layout.n_reference),
             float(sigma), layout.n_dims, layout.n_reference, layout.n_fast, batch.X, batch.logX,
-            parent, in_row, fb, tgt, seq, batch.closed, batch.waves, batch.groups, batch.U, batch.C, batch.CP,
-            batch.CF, batch.DX, batch.XIN, batch.LOGY, batch.Y)
+            parent, in_row, fb, tgt, seq, batch.closed, batch.waves, batch.groups, *batch.share, batch.U, batch.C,
+            batch.CP, batch.CF, batch.DX, batch.RD, batch.XIN, batch.LOGY, batch.Y)
 
 
 def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
