@@ -112,11 +112,13 @@ def test_numba_forward_matches_numpy_twin(mode):
         np.testing.assert_allclose(b.Y[b.rows[1:len(z[0])]], np.array(outs), rtol=1e-12, atol=1e-15)
 
 
-@pytest.mark.parametrize("mode", ["open", "closed"])
-def test_bptt_gradient_matches_central_differences(mode):
+@pytest.mark.parametrize("mode, horizon", [("open", 3), ("open", 4), ("closed", 3)])
+def test_bptt_gradient_matches_central_differences(mode, horizon):
     sigma = 0.3
     lay, theta, tau, z, closed = _small(2)
-    b = _batch(lay, z, closed, mode, sigma, horizon=3)
+    b = _batch(lay, z, closed, mode, sigma, horizon=horizon)
+    if mode == "open":  # the first branch steps reuse the recurrent drive of the next chain state
+        assert (b.share[0] >= 0).any()
     _, g = loss_and_grad(lay, theta, tau, sigma, b)
     h = 1e-5
     fd = np.empty_like(theta)
@@ -131,6 +133,70 @@ def test_bptt_gradient_matches_central_differences(mode):
     for name, sl in lay.slices().items():
         assert np.abs(fd[sl]).max() > 1e-6, name
         assert np.linalg.norm(g[sl] - fd[sl]) / np.linalg.norm(fd[sl]) < 1e-6, name
+
+
+def test_numba_forward_matches_numpy_twin_on_the_general_output_path():
+    # output weights too large for the per-dimension shift bound: the kernel takes the row-maximum path
+    from fgkin_robots.mtrnn.kernels import _out_weights
+
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(4)
+    p = lay.unpack(theta)
+    p["Wout"] *= 150.0
+    WS = np.empty((lay.n_io, lay.n_fast + 1))
+    assert not _out_weights(p["Wout"], p["bout"], lay.n_dims, lay.n_reference, WS)
+    assert _out_weights(p["Wout"] / 150.0, p["bout"], lay.n_dims, lay.n_reference, WS)
+    b = _batch(lay, z, closed, "open", sigma, horizon=3)
+    value = loss(lay, theta, tau, sigma, b)
+    ref = sum(numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, zi, closed, p["u0"][s], "open", horizon=3)[0]
+              for s, zi in enumerate(z))
+    assert value == pytest.approx(ref, rel=1e-12)
+
+
+def test_shared_drives_give_the_same_loss_and_gradient_as_computing_every_drive():
+    from fgkin_robots.mtrnn.network import sharing
+
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(5, lengths=(9, 6, 4))
+    for horizon in (2, 3, 5):
+        shared = _batch(lay, z, closed, "open", sigma, horizon=horizon)
+        lengths = [len(a) for a in z]
+        plain = make_batch(lay, coding.log_encode(np.concatenate(z), lay.n_reference, sigma),
+                           open_loop_nodes(lengths, horizon), closed, share=False)
+        own, first, nxt = shared.share
+        parent = shared.nodes[0]
+        # every branch's first step (and nothing else) reuses the drive of its parent's chain child
+        is_first_step = (shared.nodes[2] == 1) & (shared.nodes[2][np.maximum(parent, 0)] == 0)
+        assert np.array_equal(own >= 0, is_first_step)
+        assert np.array_equal(parent[own[own >= 0]], parent[own >= 0])
+        assert np.all(shared.nodes[2][own[own >= 0]] == 0)
+        listed = [s for o in range(len(own)) for s in _chain(first[o], nxt)]
+        assert sorted(listed) == np.flatnonzero(own >= 0).tolist()
+        assert not (plain.share[0] >= 0).any()
+        v1, g1 = loss_and_grad(lay, theta, tau, sigma, shared)
+        v0, g0 = loss_and_grad(lay, theta, tau, sigma, plain)
+        assert v1 == pytest.approx(v0, rel=1e-14)
+        assert np.linalg.norm(g1 - g0) / np.linalg.norm(g0) < 1e-13
+    # closed loop: one child per state, nothing to share
+    assert not (sharing(*_schedule_rows(closed_loop_nodes([5, 4])))[0] >= 0).any()
+
+
+def _chain(s, nxt):
+    out = []
+    while s >= 0:
+        out.append(int(s))
+        s = nxt[s]
+    return out
+
+
+def _schedule_rows(nodes):
+    from fgkin_robots.mtrnn.network import schedule
+
+    order, waves, groups = schedule(nodes[0], nodes[2])
+    rows = np.empty_like(order)
+    rows[order] = np.arange(order.shape[0])
+    parent = np.where(nodes[0] >= 0, rows[np.maximum(nodes[0], 0)], -1)[order]
+    return parent, groups
 
 
 @pytest.mark.parametrize("mode", ["open", "closed"])
