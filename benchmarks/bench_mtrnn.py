@@ -14,14 +14,20 @@ over the 9 sequences (padded to the longest, masked):
   sequences advanced together (l - 1 batched steps);
 - ``torch hoisted``: as ``vectorised``, with the input and output layers of the teacher-forced chain
   taken out of the time loop (one matrix product each over all time steps; the loop keeps only the
-  recurrence) -- the fastest formulation we found.
+  recurrence) -- the fastest eager formulation we found;
+- ``torch compiled``: ``torch.compile`` (default mode, inductor, CPU) of ``hoisted``'s whole loss: Dynamo
+  unrolls the time loop into one graph, inductor fuses the element-wise work into generated C++ loops,
+  and the backward pass is compiled with it. It needs a C++ compiler (gcc here) and compiles for
+  minutes on this 2-core machine (printed; inductor caches the result on disk, so later runs are
+  quicker); ``--no-compile`` leaves it out. It is the fastest PyTorch formulation, so it is the peer
+  the speed-up is judged against.
 
 The implementations are timed in turn, round after round (paired under the same machine load);
 the table gives medians of the wall-clock time and, with one thread, of the process CPU time (less
 distorted by other processes on a shared machine). The speed-up is against each, and the last line
 against the fastest PyTorch formulation.
 
-    python benchmarks/bench_mtrnn.py [--repeat 7] [--threads 1 2]
+    python benchmarks/bench_mtrnn.py [--repeat 7] [--threads 1 2] [--no-loop] [--no-compile]
 
 Each thread count runs in its own process, with BLAS (numpy/numba and PyTorch's) and PyTorch's
 intra-op pool pinned to it; PyTorch's default is one thread per core (printed in the header), so the
@@ -88,6 +94,12 @@ class TorchMTRNN:
         self.X = self.logX.exp()
         self.mask = torch.tensor(mask, dtype=dt)
         self.opt = torch.optim.Adam(list(self.params.values()), lr=1e-3)
+        self._compiled = None
+
+    def loss_compiled(self):
+        if self._compiled is None:
+            self._compiled = self.t.compile(self.loss_hoisted)
+        return self._compiled()
 
     def _step(self, u, c, x):
         p, nf = self.params, self.lay.n_fast
@@ -171,7 +183,8 @@ class TorchMTRNN:
         return self._kl_ahead(U, C, L)
 
     def _loss(self, which):
-        return {"loop": self.loss_loop, "vec": self.loss_vectorised, "hoist": self.loss_hoisted}[which]()
+        return {"loop": self.loss_loop, "vec": self.loss_vectorised, "hoist": self.loss_hoisted,
+                "compiled": self.loss_compiled}[which]()
 
     def epoch(self, which):
         self.opt.zero_grad()
@@ -202,7 +215,7 @@ def timed_rounds(fns, repeat):
     return {k: float(np.median(v)) for k, v in wall.items()}, {k: float(np.median(v)) for k, v in cpu.items()}
 
 
-def run(threads, repeat, horizon, loop, dtypes):
+def run(threads, repeat, horizon, loop, dtypes, compiled=True):
     import torch
 
     torch.set_num_threads(threads)
@@ -211,8 +224,9 @@ def run(threads, repeat, horizon, loop, dtypes):
     t0 = time.perf_counter()
     value, g = loss_and_grad(lay, theta, tau, coding.SIGMA, ref)
     first = time.perf_counter() - t0
-    labels = {"loop": "torch step loop", "vec": "torch vectorised", "hoist": "torch hoisted"}
-    kinds = (["loop"] if loop else []) + ["vec", "hoist"]
+    labels = {"loop": "torch step loop", "vec": "torch vectorised", "hoist": "torch hoisted",
+              "compiled": "torch compiled"}
+    kinds = (["loop"] if loop else []) + ["vec", "hoist"] + (["compiled"] if compiled else [])
     print(f"MTRNN epoch: 9 sequences ({sum(demos.lengths)} steps), l = {horizon}, {ref.n_nodes} network "
           f"states, {theta.size} parameters; torch {torch.__version__}, {threads} thread(s) (BLAS and torch; "
           f"torch's default: {os.cpu_count()}, the cores); "
@@ -239,7 +253,10 @@ def run(threads, repeat, horizon, loop, dtypes):
         diffs = {"numba": (abs(v32 - value) / abs(value), float(np.linalg.norm(g32 - g) / np.linalg.norm(g)))}
         for which in kinds:
             tm = TorchMTRNN(torch, lay, theta, tau, closed, logX, demos.lengths, horizon, dtype)
+            t0 = time.perf_counter()
             tv, tg = tm.loss_and_grad(which)
+            if which == "compiled":
+                print(f"torch.compile, {dtype}: compilation and first call {time.perf_counter() - t0:.0f} s")
             diffs[which] = (abs(tv - value) / abs(value), float(np.linalg.norm(tg - g) / np.linalg.norm(g)))
             fns[which] = (lambda tm=tm, which=which: tm.epoch(which))
         wall, cpu = timed_rounds(fns, repeat)
@@ -251,10 +268,12 @@ def run(threads, repeat, horizon, loop, dtypes):
             cpu_col = f" {1e3 * cpu[k]:>9.1f} {cpu[k] / cpu['numba']:>12.1f}x" if threads == 1 else ""
             print(f"{labels.get(k, 'numba BPTT'):<18} {1e3 * wall[k]:>10.1f} {wall[k] / wall['numba']:>8.1f}x"
                   f"{cpu_col} {rv:>15.1e} {rg:>15.1e}")
-        best = min(kinds, key=lambda k: wall[k])
-        extra = f", CPU time {min(cpu[k] for k in kinds) / cpu['numba']:.1f}x" if threads == 1 else ""
-        print(f"numba against the fastest PyTorch formulation ({labels[best]}), {dtype}, {threads} thread(s): "
-              f"{wall[best] / wall['numba']:.1f}x wall{extra} (bar 5x)")
+        eager = [k for k in kinds if k != "compiled"]
+        for which, pool in (("eager", eager), ("compiled or not", kinds)) if compiled else (("eager", eager),):
+            best = min(pool, key=lambda k: wall[k])
+            extra = f", CPU time {min(cpu[k] for k in pool) / cpu['numba']:.1f}x" if threads == 1 else ""
+            print(f"numba against the fastest PyTorch formulation, {which} ({labels[best]}), {dtype}, "
+                  f"{threads} thread(s): {wall[best] / wall['numba']:.1f}x wall{extra} (bar 5x)")
 
 
 def main(argv=None):
@@ -263,15 +282,17 @@ def main(argv=None):
     ap.add_argument("--horizon", type=int, default=5)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--no-loop", action="store_true", help="skip the slow step-by-step PyTorch port")
+    ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile formulation (minutes to compile)")
     ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"], choices=["float64", "float32"])
     ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker is not None:
-        run(args.worker, args.repeat, args.horizon, not args.no_loop, args.dtypes)
+        run(args.worker, args.repeat, args.horizon, not args.no_loop, args.dtypes, not args.no_compile)
         return
     for n in args.threads:
         cmd = [sys.executable, __file__, "--worker", str(n), "--repeat", str(args.repeat), "--horizon",
-               str(args.horizon), "--dtypes", *args.dtypes] + (["--no-loop"] if args.no_loop else [])
+               str(args.horizon), "--dtypes", *args.dtypes] + (["--no-loop"] if args.no_loop else []) + (
+            ["--no-compile"] if args.no_compile else [])
         subprocess.run(cmd, check=True)
         print()
 
