@@ -393,13 +393,13 @@ def _closed_dims(closed):
 
 
 @njit(**JIT)
-def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, cl, refs, sigma, D, K, bits):
+def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, V, fb, cl, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
     closed dimensions (``cl``: their indices) the softmax code of the expectation of the parent's output
-    Y[p] (inverse softmax transform, then softmax transform). A fed-back row is written in log space
-    (log codes of the data, softmax arguments of the re-encoded values) and exponentiated with the rest
-    of the wave at once (per row if the wave mixes fed-back and other rows); the per-dimension sums of
-    the closed dimensions run interleaved."""
+    Y[p] (inverse softmax transform, then softmax transform; the expectation kept in ``V[n, d]``). A
+    fed-back row is written in log space (log codes of the data, softmax arguments of the re-encoded
+    values) and exponentiated with the rest of the wave at once (per row if the wave mixes fed-back and
+    other rows); the per-dimension sums of the closed dimensions run interleaved."""
     n_in = D * K
     nc = cl.shape[0]
     isig = _as(XIN, 1.0 / sigma)
@@ -432,6 +432,7 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, cl, refs, sigma,
         for c in range(nc):
             d0 = cl[c] * K
             vc = v[c]
+            V[n, cl[c]] = vc
             # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
             # if that bound could underflow
             for j in range(K):
@@ -465,9 +466,9 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, cl, refs, sigma,
 @njit(**JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
-            U, C, CP, CF, DX, RD, XIN, LOGY, Y):
+            U, C, CP, CF, DX, RD, XIN, LOGY, Y, V):
     """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), RD (the recurrent drive),
-    XIN, LOGY, Y; return the summed KL loss.
+    XIN, LOGY, Y, V; return the summed KL loss.
 
     Parameters
     ----------
@@ -522,6 +523,9 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     XIN, LOGY, Y : ndarray of float, shape (n, I)
         Output, written in place: coded input, output logits (shifted, or log-softmax) and softmax
         output of each node.
+    V : ndarray of float, shape (n, D)
+        Output, written in place for the fed-back rows and closed dimensions: the parent's decoded
+        output (the expectation over the reference points) that the row's input re-encodes.
 
     Returns
     -------
@@ -542,7 +546,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
-        _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, cl, refs, sigma, D, K, bits)
+        _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, V, fb, cl, refs, sigma, D, K, bits)
         np.dot(XIN[r0:r1], WinT, DX[r0:r1])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
@@ -605,7 +609,7 @@ def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
 @njit(**JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
              parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
-             U, C, CP, CF, DX, RD, XIN, LOGY, Y, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
+             U, C, CP, CF, DX, RD, XIN, LOGY, Y, V, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
     """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
     last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
 
@@ -620,7 +624,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         The network's parameters, constants and coded data, as for :func:`forward`.
     parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next : ndarray of int64 or uint8
         The node table, schedule and shared drives, as for :func:`forward`.
-    U, C, CP, CF, DX, RD, XIN, LOGY, Y : ndarray of float
+    U, C, CP, CF, DX, RD, XIN, LOGY, Y, V : ndarray of float
         The node states as :func:`forward` left them (read only).
     gW, gWin, gb, gWout, gbout, gu0 : ndarray of float
         Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
@@ -668,17 +672,14 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             _start_rows(dU, dC, dZ, Y, X, tgt, groups[waves[w - 1]], r0)
         # the output logits of this wave are complete (its children, in later waves, have added theirs)
         np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
-        for n in range(r0, r1):
-            dc = dC[n]
-            df = dcf[n - r0]
-            for i in range(nf):
-                dc[i] += df[i]
         for g in range(g1 - 1, g0 - 1, -1):
             a, e = groups[g], groups[g + 1]
             if parent[a] < 0:
                 # the roots: initial-state gradient (the fast initial states are fixed at 0)
                 for n in range(a, e):
-                    du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
+                    du, dc, c, an, af, df = dU[n], dC[n], C[n], A[n], AF[n], dcf[n - r0]
+                    for i in range(nf):
+                        dc[i] += df[i]
                     for i in range(N):
                         du[i] += dc[i] * (fp_a - fp_b * c[i] * c[i])
                         an[i] = 0.0
@@ -689,8 +690,14 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 continue
             # f'(u) = 0.667 * 1.7159 (1 - tanh^2) = 0.667 (1.7159 - c^2 / 1.7159); A = dU / tau
             for n in range(a, e):
-                du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
-                for i in range(N):
+                du, dc, c, an, af, df = dU[n], dC[n], C[n], A[n], AF[n], dcf[n - r0]
+                # the activations' gradient: from the children (dC) and the outputs (dcf)
+                for i in range(nf):
+                    v_ = du[i] + (dc[i] + df[i]) * (fp_a - fp_b * c[i] * c[i])
+                    du[i] = v_
+                    an[i] = v_ * itau[i]
+                    gb[i] += v_ * itau[i]
+                for i in range(nf, N):
                     v_ = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
                     du[i] = v_
                     an[i] = v_ * itau[i]
@@ -738,10 +745,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             p = parent[n]
             yp, xn, dxq, dzp = Y[p], XIN[n], dx[q], dZ[p]
             for c in range(nc):
-                v[c] = yp[cl[c] * K] * rf[0]
-            for j in range(1, K):
-                for c in range(nc):
-                    v[c] += yp[cl[c] * K + j] * rf[j]
+                v[c] = V[n, cl[c]]
             # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
             # with g_j = 2 (k_j - v) / sigma
             for c in range(nc):
