@@ -31,13 +31,27 @@ sums of outer products over all nodes, one matrix product each at the end. The
 exponentials (softmax, tanh, re-encoding) run over whole blocks through
 :func:`exp_block`, a branch-free exponential the compiler vectorises.
 
+**Work not done twice.** Two children of one parent need the same recurrent drive
+``W c_parent`` (open-loop training: the next chain state and the first step of the
+branch that starts there): a group whose nodes all have an earlier sibling reuses its
+drive (``own``, :func:`fgkin_robots.mtrnn.network.sharing`) instead of a product, and
+the backward pass adds the sibling's ``A`` to its owner's before the owner's products
+(``A @ W`` and the ``W`` gradient are linear in ``A``). The output biases are a last
+column of the output product (the fast activations carry a constant 1 there), which
+also gives their gradient from the ``Wout`` gradient's product. The output softmax is
+shifted per dimension by a bound on its logits taken from the weights
+(:func:`_out_weights`), so that a whole wave is exponentiated in one pass without row
+maxima; when the bound could let a group underflow, a row-by-row path with maxima runs
+instead (:func:`_outputs`).
+
 Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 ``W`` (N, N) context -> context, ``Win`` (nf, I) input -> fast, ``b`` (N,),
 ``Wout`` (I, nf) fast -> output, ``bout`` (I,), ``u0`` (S, ns) learned slow
 initial states, ``tau`` (N,) time constants. Per node (rows in schedule order):
 ``U``, ``C`` (n, N) potentials and activations, ``CP`` (n, N) the parent's
-activations, ``CF`` (n, nf) the fast activations, ``DX`` (n, nf) the input drive ``Win @ x``,
-``XIN``, ``LOGY``, ``Y`` (n, I).
+activations, ``RD`` (n, N) the recurrent drive ``W @ c_parent``, ``CF`` (n, nf + 1)
+the fast activations and a 1, ``DX`` (n, nf) the input drive ``Win @ x``,
+``XIN``, ``LOGY``, ``Y`` (n, I), ``V`` (n, D) the decoded parent outputs re-encoded.
 """
 
 from __future__ import annotations
