@@ -660,7 +660,6 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         max_g = max(max_g, groups[g + 1] - groups[g])
     dcf = np.empty((max_w, nf), W.dtype)
     dcp = np.empty((max_g, N), W.dtype)
-    dx = np.empty((max_w, n_in), W.dtype)
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
     rf = refs.astype(W.dtype)
@@ -669,6 +668,13 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     v = np.empty(nc, W.dtype)
     gbar = np.empty(nc, W.dtype)
     dv = np.empty(nc, W.dtype)
+    # the input weights of the closed dimensions (the others' input gradient is not needed)
+    WinC = np.empty((nf, nc * K), W.dtype)
+    for q in range(nf):
+        for c in range(nc):
+            for j in range(K):
+                WinC[q, c * K + j] = Win[q, cl[c] * K + j]
+    dx = np.empty((max_w, nc * K), W.dtype)
     fp_a = _as(W, A_IN * A_OUT)
     fp_b = _as(W, A_IN / A_OUT)
     two_isig = _as(W, 2.0 / sigma)
@@ -751,7 +757,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 break
         if not has_fb or nc == 0:
             continue
-        np.dot(AF[r0:r1], Win, dx[:r1 - r0])
+        np.dot(AF[r0:r1], WinC, dx[:r1 - r0])
         for n in range(r0, r1):
             if not fb[n]:
                 continue
@@ -768,12 +774,10 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 for c in range(nc):
                     gbar[c] += xn[cl[c] * K + j] * (rf[j] - v[c])
             for c in range(nc):
-                d0 = cl[c] * K
-                dv[c] = dxq[d0] * xn[d0] * (rf[0] - v[c] - gbar[c])
+                dv[c] = dxq[c * K] * xn[cl[c] * K] * (rf[0] - v[c] - gbar[c])
             for j in range(1, K):
                 for c in range(nc):
-                    d0 = cl[c] * K
-                    dv[c] += dxq[d0 + j] * xn[d0 + j] * (rf[j] - v[c] - gbar[c])
+                    dv[c] += dxq[c * K + j] * xn[cl[c] * K + j] * (rf[j] - v[c] - gbar[c])
             # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
             for c in range(nc):
                 d0 = cl[c] * K
