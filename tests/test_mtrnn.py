@@ -250,6 +250,27 @@ def test_output_softmax_survives_groups_far_below_the_row_maximum(dtype, gap):
     assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
 
 
+@pytest.mark.parametrize("dtype, far", [(np.float64, 520.0), (np.float32, 58.0)])
+def test_shifted_output_path_keeps_groups_far_below_zero(dtype, far):
+    # the fast path takes logits shifted below 0 by up to the bound of _out_weights: groups whose sums of
+    # exponentials are as small as exp(-far) keep their softmax and their log normaliser
+    from fgkin_robots.mtrnn.kernels import _outputs_shifted
+
+    rng = np.random.default_rng(13)
+    D, K, rows = 6, 5, 4
+    logits = -rng.uniform(0, 3, (rows, D * K))
+    logits[:, :K * 3] -= far  # three groups far down: their product of sums is below 1e-60 (restart)
+    X = np.exp(np.vstack([_log_softmax_groups(r, K) for r in rng.normal(0, 1, (rows, D * K))]))
+    LOGY = logits.astype(dtype)
+    Y = np.zeros_like(LOGY)
+    value = _outputs_shifted(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), np.arange(rows), D, K,
+                             np.empty(256, np.int64))
+    ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)
+    assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
+
+
 def test_open_loop_horizon_one_is_teacher_forcing():
     # with horizon 1 the open-loop table is the teacher-forced chain only: rows in, next rows out
     parent, in_row, fb, tgt, seq = open_loop_nodes([4, 3], 1)

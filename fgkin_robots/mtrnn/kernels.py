@@ -373,10 +373,16 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
         for j in range(1, K):
             for d in range(D):
                 s[d] += y[d * K + j]
+        # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
+        # logged and restarted below 1e-60: s_d >= exp(-525) > 1e-228, so it never leaves the normal range)
         c = 0.0
+        prod = 1.0
         for d in range(D):
             sd = s[d]
-            c += np.log(float(sd))
+            prod *= float(sd)
+            if prod < 1e-60:
+                c += np.log(prod)
+                prod = 1.0
             inv = one / sd
             d0 = d * K
             for j in range(K):
@@ -388,7 +394,7 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
             acc = 0.0
             for i in range(n_in):
                 acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
-            loss += acc + c
+            loss += acc + c + np.log(prod)
     return loss
 
 
