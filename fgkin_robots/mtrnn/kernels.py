@@ -51,7 +51,7 @@ initial states, ``tau`` (N,) time constants. Per node (rows in schedule order):
 ``U``, ``C`` (n, N) potentials and activations, ``CP`` (n, N) the parent's
 activations, ``RD`` (n, N) the recurrent drive ``W @ c_parent``, ``CF`` (n, nf + 1)
 the fast activations and a 1, ``DX`` (n, nf) the input drive ``Win @ x``,
-``XIN``, ``LOGY``, ``Y`` (n, I), ``V`` (n, D) the decoded parent outputs re-encoded.
+``XIN``, ``LOGY``, ``Y`` (n, I).
 """
 
 from __future__ import annotations
@@ -352,39 +352,32 @@ def _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
 @njit(**JIT)
 def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     """Fast path of :func:`_outputs` for logits shifted by :func:`_out_weights` (every group's sum of
-    exponentials within range by construction): one exponential pass over the whole block, no maxima,
-    per-dimension sums interleaved; LOGY keeps the shifted logits, Y becomes the softmax per group.
-    Returns the rows' KL loss, ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1),
-    accumulated in float64."""
+    exponentials within range by construction): no maxima, no second pass for a group; LOGY keeps the
+    shifted logits, Y becomes the softmax per group. Returns the rows' KL loss,
+    ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64."""
     n_in = D * K
-    zb = LOGY[r0:r1].reshape(-1)
-    yb = Y[r0:r1].reshape(-1)
-    for i in range(zb.shape[0]):
-        yb[i] = zb[i]
-    exp_block(yb, bits)
-    s = np.empty(D, LOGY.dtype)
     one = _as(LOGY, 1.0)
     loss = 0.0
     for r in range(r0, r1):
         z = LOGY[r]
         y = Y[r]
-        for d in range(D):
-            s[d] = y[d * K]
-        for j in range(1, K):
-            for d in range(D):
-                s[d] += y[d * K + j]
+        for i in range(n_in):
+            y[i] = z[i]
+        exp_block(y, bits)
         # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
         # logged and restarted below 1e-60: s_d >= exp(-525) > 1e-228, so it never leaves the normal range)
         c = 0.0
         prod = 1.0
         for d in range(D):
-            sd = s[d]
+            d0 = d * K
+            sd = y[d0]
+            for j in range(1, K):
+                sd += y[d0 + j]
             prod *= float(sd)
             if prod < 1e-60:
                 c += np.log(prod)
                 prod = 1.0
             inv = one / sd
-            d0 = d * K
             for j in range(K):
                 y[d0 + j] *= inv
         t = tgt[r]
@@ -413,23 +406,14 @@ def _closed_dims(closed):
 
 
 @njit(**JIT)
-def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, V, fb, cl, refs, sigma, D, K, bits):
+def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
-    closed dimensions (``cl``: their indices) the softmax code of the expectation of the parent's output
-    Y[p] (inverse softmax transform, then softmax transform; the expectation kept in ``V[n, d]``). A
-    fed-back row is written in log space (log codes of the data, softmax arguments of the re-encoded
-    values) and exponentiated with the rest of the wave at once (per row if the wave mixes fed-back and
-    other rows); the per-dimension sums of the closed dimensions run interleaved."""
+    closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
+    transform, then softmax transform); a fed-back row is written in log space (log codes of the data,
+    softmax arguments of the re-encoded values) and exponentiated at once."""
     n_in = D * K
-    nc = cl.shape[0]
     isig = _as(XIN, 1.0 / sigma)
     rf = refs.astype(XIN.dtype)
-    shift = 4.0 * isig > _span(XIN)
-    v = np.empty(nc, XIN.dtype)
-    all_fb = True
-    for n in range(r0, r1):
-        if parent[n] < 0 or not fb[n]:
-            all_fb = False
     for n in range(r0, r1):
         r = in_row[n]
         x = XIN[n]
@@ -441,54 +425,45 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, V, fb, cl, refs, sig
             for j in range(n_in):
                 x[j] = X[r, j]
             continue
-        yp = Y[parent[n]]
-        for j in range(n_in):
-            x[j] = logX[r, j]
-        for c in range(nc):
-            v[c] = yp[cl[c] * K] * rf[0]
-        for j in range(1, K):
-            for c in range(nc):
-                v[c] += yp[cl[c] * K + j] * rf[j]
-        for c in range(nc):
-            d0 = cl[c] * K
-            vc = v[c]
-            V[n, cl[c]] = vc
-            # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
-            # if that bound could underflow
-            for j in range(K):
-                x[d0 + j] = -(rf[j] - vc) * (rf[j] - vc) * isig
-            if shift:
-                m = x[d0]
+        p = parent[n]
+        yp = Y[p]
+        for d in range(D):
+            d0 = d * K
+            if closed[d]:
+                v = yp[d0] * rf[0]
                 for j in range(1, K):
-                    m = max(m, x[d0 + j])
+                    v += yp[d0 + j] * rf[j]
+                # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
+                # if that bound could underflow
                 for j in range(K):
-                    x[d0 + j] -= m
-        if not all_fb:
-            exp_block(x, bits)
-    if all_fb and r1 > r0:
-        exp_block(XIN[r0:r1].reshape(-1), bits)
-    for n in range(r0, r1):
-        if parent[n] < 0 or not fb[n]:
-            continue
-        x = XIN[n]
-        for c in range(nc):
-            v[c] = x[cl[c] * K]
-        for j in range(1, K):
-            for c in range(nc):
-                v[c] += x[cl[c] * K + j]
-        for c in range(nc):
-            d0 = cl[c] * K
-            inv = _as(XIN, 1.0) / v[c]
-            for j in range(K):
-                x[d0 + j] *= inv
+                    x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
+                if 4.0 * isig > _span(XIN):
+                    m = x[d0]
+                    for j in range(1, K):
+                        m = max(m, x[d0 + j])
+                    for j in range(K):
+                        x[d0 + j] -= m
+            else:
+                for j in range(K):
+                    x[d0 + j] = logX[r, d0 + j]
+        exp_block(x, bits)
+        for d in range(D):
+            if closed[d]:
+                d0 = d * K
+                s = x[d0]
+                for j in range(1, K):
+                    s += x[d0 + j]
+                inv = _as(s, 1.0) / s
+                for j in range(K):
+                    x[d0 + j] *= inv
 
 
 @njit(**JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
-            U, C, CP, CF, DX, RD, XIN, LOGY, Y, V):
+            U, C, CP, CF, DX, RD, XIN, LOGY, Y):
     """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), RD (the recurrent drive),
-    XIN, LOGY, Y, V; return the summed KL loss.
+    XIN, LOGY, Y; return the summed KL loss.
 
     Parameters
     ----------
@@ -543,9 +518,6 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     XIN, LOGY, Y : ndarray of float, shape (n, I)
         Output, written in place: coded input, output logits (shifted, or log-softmax) and softmax
         output of each node.
-    V : ndarray of float, shape (n, D)
-        Output, written in place for the fed-back rows and closed dimensions: the parent's decoded
-        output (the expectation over the reference points) that the row's input re-encodes.
 
     Returns
     -------
@@ -557,7 +529,6 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     bits = np.empty(_CHUNK, np.int64)
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
-    cl = _closed_dims(closed)
     WS = np.empty((D * K, nf + 1), W.dtype)
     shifted = _out_weights(Wout, bout, D, K, WS)
     WT, WinT, WST = W.T, Win.T, WS.T
@@ -566,7 +537,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
-        _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, V, fb, cl, refs, sigma, D, K, bits)
+        _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
         np.dot(XIN[r0:r1], WinT, DX[r0:r1])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
@@ -629,7 +600,7 @@ def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
 @njit(**JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
              parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
-             U, C, CP, CF, DX, RD, XIN, LOGY, Y, V, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
+             U, C, CP, CF, DX, RD, XIN, LOGY, Y, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
     """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
     last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
 
@@ -644,7 +615,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         The network's parameters, constants and coded data, as for :func:`forward`.
     parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next : ndarray of int64 or uint8
         The node table, schedule and shared drives, as for :func:`forward`.
-    U, C, CP, CF, DX, RD, XIN, LOGY, Y, V : ndarray of float
+    U, C, CP, CF, DX, RD, XIN, LOGY, Y : ndarray of float
         The node states as :func:`forward` left them (read only).
     gW, gWin, gb, gWout, gbout, gu0 : ndarray of float
         Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
@@ -671,9 +642,6 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     rf = refs.astype(W.dtype)
     cl = _closed_dims(closed)
     nc = cl.shape[0]
-    v = np.empty(nc, W.dtype)
-    gbar = np.empty(nc, W.dtype)
-    dv = np.empty(nc, W.dtype)
     # the input weights of the closed dimensions (the others' input gradient is not needed)
     WinC = np.empty((nf, nc * K), W.dtype)
     for q in range(nf):
@@ -771,26 +739,23 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             p = parent[n]
             yp, xn, dxq, dzp = Y[p], XIN[n], dx[q], dZ[p]
             for c in range(nc):
-                v[c] = V[n, cl[c]]
-            # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
-            # with g_j = 2 (k_j - v) / sigma
-            for c in range(nc):
-                gbar[c] = xn[cl[c] * K] * (rf[0] - v[c])
-            for j in range(1, K):
-                for c in range(nc):
-                    gbar[c] += xn[cl[c] * K + j] * (rf[j] - v[c])
-            for c in range(nc):
-                dv[c] = dxq[c * K] * xn[cl[c] * K] * (rf[0] - v[c] - gbar[c])
-            for j in range(1, K):
-                for c in range(nc):
-                    dv[c] += dxq[c * K + j] * xn[cl[c] * K + j] * (rf[j] - v[c] - gbar[c])
-            # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
-            for c in range(nc):
                 d0 = cl[c] * K
-                dvc = dv[c] * two_isig
-                vc = v[c]
+                e0 = c * K
+                v = yp[d0] * rf[0]
+                for j in range(1, K):
+                    v += yp[d0 + j] * rf[j]
+                # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
+                # with g_j = 2 (k_j - v) / sigma
+                gbar = xn[d0] * (rf[0] - v)
+                for j in range(1, K):
+                    gbar += xn[d0 + j] * (rf[j] - v)
+                dv = dxq[e0] * xn[d0] * (rf[0] - v - gbar)
+                for j in range(1, K):
+                    dv += dxq[e0 + j] * xn[d0 + j] * (rf[j] - v - gbar)
+                dv *= two_isig
+                # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
                 for j in range(K):
-                    dzp[d0 + j] += dvc * yp[d0 + j] * (rf[j] - vc)
+                    dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
     # weight gradients: sums over nodes of outer products (over the rows with their own drive; the
     # rows that reuse one added their A to it; roots have A = 0)
     first = True

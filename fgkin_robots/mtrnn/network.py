@@ -339,8 +339,6 @@ class Batch:
         Per-node scratch of the batched kernels (CF with a last column of ones).
     XIN, LOGY, Y : ndarray of shape (n_nodes, I)
         Inputs, output logits (scratch) and outputs (softmax per dimension) per node.
-    V : ndarray of shape (n_nodes, D)
-        The parent's decoded output that a fed-back row re-encodes (closed dimensions).
     scratch : tuple or None
         Gradient scratch (None without gradients).
     """
@@ -362,7 +360,6 @@ class Batch:
     XIN: np.ndarray
     LOGY: np.ndarray
     Y: np.ndarray
-    V: np.ndarray
     scratch: tuple | None = None
 
     @property
@@ -436,7 +433,7 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
     CF = z(nf + 1)
     CF[:, nf] = 1.0  # the output biases' input
     b = Batch(np.exp(logX).astype(dtype), logX.astype(dtype), nodes, waves, groups, rows, closed, shared, z(N), z(N),
-              z(N), CF, z(nf), z(N), z(n_io), z(n_io), z(n_io), z(layout.n_dims))
+              z(N), CF, z(nf), z(N), z(n_io), z(n_io), z(n_io))
     if grad:  # dU, dC, A, AF, dZ
         b.scratch = (z(N), z(N), z(N), z(nf), z(n_io))
     return b
@@ -455,7 +452,7 @@ def _args(layout: Layout, theta, tau, sigma, batch: Batch):
     return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, _refs(layout.n_reference),
             float(sigma), layout.n_dims, layout.n_reference, layout.n_fast, batch.X, batch.logX,
             parent, in_row, fb, tgt, seq, batch.closed, batch.waves, batch.groups, *batch.share, batch.U, batch.C,
-            batch.CP, batch.CF, batch.DX, batch.RD, batch.XIN, batch.LOGY, batch.Y, batch.V)
+            batch.CP, batch.CF, batch.DX, batch.RD, batch.XIN, batch.LOGY, batch.Y)
 
 
 def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
