@@ -666,14 +666,17 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             _start_rows(dU, dC, dZ, Y, X, tgt, groups[waves[w - 1]], r0)
         # the output logits of this wave are complete (its children, in later waves, have added theirs)
         np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
+        for n in range(r0, r1):
+            dc = dC[n]
+            df = dcf[n - r0]
+            for i in range(nf):
+                dc[i] += df[i]
         for g in range(g1 - 1, g0 - 1, -1):
             a, e = groups[g], groups[g + 1]
             if parent[a] < 0:
                 # the roots: initial-state gradient (the fast initial states are fixed at 0)
                 for n in range(a, e):
-                    du, dc, c, an, af, df = dU[n], dC[n], C[n], A[n], AF[n], dcf[n - r0]
-                    for i in range(nf):
-                        dc[i] += df[i]
+                    du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
                     for i in range(N):
                         du[i] += dc[i] * (fp_a - fp_b * c[i] * c[i])
                         an[i] = 0.0
@@ -684,14 +687,8 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 continue
             # f'(u) = 0.667 * 1.7159 (1 - tanh^2) = 0.667 (1.7159 - c^2 / 1.7159); A = dU / tau
             for n in range(a, e):
-                du, dc, c, an, af, df = dU[n], dC[n], C[n], A[n], AF[n], dcf[n - r0]
-                # the activations' gradient: from the children (dC) and the outputs (dcf)
-                for i in range(nf):
-                    v_ = du[i] + (dc[i] + df[i]) * (fp_a - fp_b * c[i] * c[i])
-                    du[i] = v_
-                    an[i] = v_ * itau[i]
-                    gb[i] += v_ * itau[i]
-                for i in range(nf, N):
+                du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
+                for i in range(N):
                     v_ = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
                     du[i] = v_
                     an[i] = v_ * itau[i]
@@ -741,18 +738,29 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             for c in range(nc):
                 d0 = cl[c] * K
                 e0 = c * K
-                v = yp[d0] * rf[0]
-                for j in range(1, K):
-                    v += yp[d0 + j] * rf[j]
-                # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
-                # with g_j = 2 (k_j - v) / sigma
-                gbar = xn[d0] * (rf[0] - v)
-                for j in range(1, K):
-                    gbar += xn[d0 + j] * (rf[j] - v)
-                dv = dxq[e0] * xn[d0] * (rf[0] - v - gbar)
-                for j in range(1, K):
-                    dv += dxq[e0 + j] * xn[d0 + j] * (rf[j] - v - gbar)
-                dv *= two_isig
+                # v = sum_j y_j k_j (two partial sums: shorter dependency chains)
+                va = yp[d0] * rf[0]
+                vb = _as(va, 0.0)
+                for j in range(1, K - 1, 2):
+                    va += yp[d0 + j] * rf[j]
+                    vb += yp[d0 + j + 1] * rf[j + 1]
+                if K % 2 == 0:
+                    va += yp[d0 + K - 1] * rf[K - 1]
+                v = va + vb
+                # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m) with
+                # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j (k_j - v) - gbar sum_j dx_j x_j),
+                # gbar = sum_j x'_j (k_j - v): three independent sums in one pass
+                gbar = _as(va, 0.0)
+                s2 = _as(va, 0.0)
+                s3 = _as(va, 0.0)
+                for j in range(K):
+                    xk = xn[d0 + j]
+                    kv = rf[j] - v
+                    gx = dxq[e0 + j] * xk
+                    gbar += xk * kv
+                    s2 += gx * kv
+                    s3 += gx
+                dv = (s2 - gbar * s3) * two_isig
                 # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
                 for j in range(K):
                     dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
