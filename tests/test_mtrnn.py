@@ -135,6 +135,27 @@ def test_bptt_gradient_matches_central_differences(mode, horizon):
         assert np.linalg.norm(g[sl] - fd[sl]) / np.linalg.norm(fd[sl]) < 1e-6, name
 
 
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_paper_reference_points_path_matches_numpy_twin_and_finite_differences(mode):
+    # K = 11 (the paper's coding) runs the row loops with K as a compile-time constant: checked on its own
+    sigma = 0.2
+    lay, theta, tau, z, closed = _small(6, D=2, K=11, nf=3, ns=2, lengths=(6, 5))
+    b = _batch(lay, z, closed, mode, sigma, horizon=3)
+    p = lay.unpack(theta)
+    ref = sum(numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, zi, closed, p["u0"][s], mode, horizon=3)[0]
+              for s, zi in enumerate(z))
+    assert loss(lay, theta, tau, sigma, b) == pytest.approx(ref, rel=1e-12)
+    _, g = loss_and_grad(lay, theta, tau, sigma, b)
+    h = 1e-5
+    fd = np.empty_like(theta)
+    for i in range(theta.size):
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        fd[i] = (loss(lay, tp, tau, sigma, b) - loss(lay, tm, tau, sigma, b)) / (2 * h)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 1e-6
+
+
 def test_numba_forward_matches_numpy_twin_on_the_general_output_path():
     # output weights too large for the per-dimension shift bound: the kernel takes the row-maximum path
     from fgkin_robots.mtrnn.kernels import _out_weights

@@ -76,6 +76,7 @@ _LOG2E32 = np.float32(_LOG2E)
 _LN2_HI32 = np.float32(0.693359375)
 _LN2_LO32 = np.float32(-2.12194440e-4)
 _EXP_MIN32 = np.float32(-87.0)  # exp(-87) = 1.6e-38, above float32's smallest normal number
+_K_PAPER = 11  # the paper's reference points per dimension: the row loops get it as a compile-time constant
 _CHUNK = 256  # exp_block works in chunks that stay in the L1 cache with their powers of two
 
 
@@ -349,6 +350,34 @@ def _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     return loss
 
 
+@njit(inline="always", **JIT)
+def _shifted_row(z, y, D, K, bits):
+    """One row of :func:`_outputs_shifted`: ``y`` the softmax per group of the shifted logits ``z``;
+    returns ``sum_d log s_d`` (float64)."""
+    n_in = D * K
+    one = _as(z, 1.0)
+    for i in range(n_in):
+        y[i] = z[i]
+    exp_block(y, bits)
+    # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
+    # logged and restarted below 1e-60: s_d >= exp(-525) > 1e-228, so it never leaves the normal range)
+    c = 0.0
+    prod = 1.0
+    for d in range(D):
+        d0 = d * K
+        sd = y[d0]
+        for j in range(1, K):
+            sd += y[d0 + j]
+        prod *= float(sd)
+        if prod < 1e-60:
+            c += np.log(prod)
+            prod = 1.0
+        inv = one / sd
+        for j in range(K):
+            y[d0 + j] *= inv
+    return c + np.log(prod)
+
+
 @njit(**JIT)
 def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     """Fast path of :func:`_outputs` for logits shifted by :func:`_out_weights` (every group's sum of
@@ -356,30 +385,13 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     shifted logits, Y becomes the softmax per group. Returns the rows' KL loss,
     ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64."""
     n_in = D * K
-    one = _as(LOGY, 1.0)
     loss = 0.0
     for r in range(r0, r1):
         z = LOGY[r]
-        y = Y[r]
-        for i in range(n_in):
-            y[i] = z[i]
-        exp_block(y, bits)
-        # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
-        # logged and restarted below 1e-60: s_d >= exp(-525) > 1e-228, so it never leaves the normal range)
-        c = 0.0
-        prod = 1.0
-        for d in range(D):
-            d0 = d * K
-            sd = y[d0]
-            for j in range(1, K):
-                sd += y[d0 + j]
-            prod *= float(sd)
-            if prod < 1e-60:
-                c += np.log(prod)
-                prod = 1.0
-            inv = one / sd
-            for j in range(K):
-                y[d0 + j] *= inv
+        if K == _K_PAPER:
+            c = _shifted_row(z, Y[r], D, _K_PAPER, bits)
+        else:
+            c = _shifted_row(z, Y[r], D, K, bits)
         t = tgt[r]
         if t >= 0:
             xt = X[t]
@@ -387,7 +399,7 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
             acc = 0.0
             for i in range(n_in):
                 acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
-            loss += acc + c + np.log(prod)
+            loss += acc + c
     return loss
 
 
@@ -405,15 +417,52 @@ def _closed_dims(closed):
     return cl
 
 
+@njit(inline="always", **JIT)
+def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
+    """One fed-back row of :func:`_encode_inputs`: closed dimensions re-encoded from the parent's output
+    ``yp``, the others the log code ``lx`` of the data, exponentiated together."""
+    for d in range(D):
+        d0 = d * K
+        if closed[d]:
+            v = yp[d0] * rf[0]
+            for j in range(1, K):
+                v += yp[d0 + j] * rf[j]
+            # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
+            # if that bound could underflow
+            for j in range(K):
+                x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
+            if shift:
+                m = x[d0]
+                for j in range(1, K):
+                    m = max(m, x[d0 + j])
+                for j in range(K):
+                    x[d0 + j] -= m
+        else:
+            for j in range(K):
+                x[d0 + j] = lx[d0 + j]
+    exp_block(x, bits)
+    for d in range(D):
+        if closed[d]:
+            d0 = d * K
+            s = x[d0]
+            for j in range(1, K):
+                s += x[d0 + j]
+            inv = _as(s, 1.0) / s
+            for j in range(K):
+                x[d0 + j] *= inv
+
+
 @njit(**JIT)
 def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
     closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
     transform, then softmax transform); a fed-back row is written in log space (log codes of the data,
-    softmax arguments of the re-encoded values) and exponentiated at once."""
+    softmax arguments of the re-encoded values) and exponentiated at once. With the paper's K = 11
+    reference points the row runs with K a compile-time constant (its loops unrolled)."""
     n_in = D * K
     isig = _as(XIN, 1.0 / sigma)
     rf = refs.astype(XIN.dtype)
+    shift = 4.0 * isig > _span(XIN)
     for n in range(r0, r1):
         r = in_row[n]
         x = XIN[n]
@@ -425,37 +474,46 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
             for j in range(n_in):
                 x[j] = X[r, j]
             continue
-        p = parent[n]
-        yp = Y[p]
-        for d in range(D):
-            d0 = d * K
-            if closed[d]:
-                v = yp[d0] * rf[0]
-                for j in range(1, K):
-                    v += yp[d0 + j] * rf[j]
-                # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
-                # if that bound could underflow
-                for j in range(K):
-                    x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
-                if 4.0 * isig > _span(XIN):
-                    m = x[d0]
-                    for j in range(1, K):
-                        m = max(m, x[d0 + j])
-                    for j in range(K):
-                        x[d0 + j] -= m
-            else:
-                for j in range(K):
-                    x[d0 + j] = logX[r, d0 + j]
-        exp_block(x, bits)
-        for d in range(D):
-            if closed[d]:
-                d0 = d * K
-                s = x[d0]
-                for j in range(1, K):
-                    s += x[d0 + j]
-                inv = _as(s, 1.0) / s
-                for j in range(K):
-                    x[d0 + j] *= inv
+        if K == _K_PAPER:
+            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER, bits)
+        else:
+            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K, bits)
+
+
+@njit(inline="always", **JIT)
+def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
+    """Backward of one fed-back row's re-encoding: the gradient ``dxq`` of its closed inputs ``xn``
+    (``cl``: their dimensions, ``dxq`` packed per closed dimension) onto the parent's logits ``dzp``."""
+    nc = cl.shape[0]
+    for c in range(nc):
+        d0 = cl[c] * K
+        e0 = c * K
+        # v = sum_j y_j k_j (two partial sums: shorter dependency chains)
+        va = yp[d0] * rf[0]
+        vb = _as(va, 0.0)
+        for j in range(1, K - 1, 2):
+            va += yp[d0 + j] * rf[j]
+            vb += yp[d0 + j + 1] * rf[j + 1]
+        if K % 2 == 0:
+            va += yp[d0 + K - 1] * rf[K - 1]
+        v = va + vb
+        # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m) with
+        # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j (k_j - v) - gbar sum_j dx_j x_j),
+        # gbar = sum_j x'_j (k_j - v): three independent sums in one pass
+        gbar = _as(va, 0.0)
+        s2 = _as(va, 0.0)
+        s3 = _as(va, 0.0)
+        for j in range(K):
+            xk = xn[d0 + j]
+            kv = rf[j] - v
+            gx = dxq[e0 + j] * xk
+            gbar += xk * kv
+            s2 += gx * kv
+            s3 += gx
+        dv = (s2 - gbar * s3) * two_isig
+        # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
+        for j in range(K):
+            dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
 
 
 @njit(**JIT)
@@ -735,35 +793,10 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             q = n - r0
             p = parent[n]
             yp, xn, dxq, dzp = Y[p], XIN[n], dx[q], dZ[p]
-            for c in range(nc):
-                d0 = cl[c] * K
-                e0 = c * K
-                # v = sum_j y_j k_j (two partial sums: shorter dependency chains)
-                va = yp[d0] * rf[0]
-                vb = _as(va, 0.0)
-                for j in range(1, K - 1, 2):
-                    va += yp[d0 + j] * rf[j]
-                    vb += yp[d0 + j + 1] * rf[j + 1]
-                if K % 2 == 0:
-                    va += yp[d0 + K - 1] * rf[K - 1]
-                v = va + vb
-                # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m) with
-                # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j (k_j - v) - gbar sum_j dx_j x_j),
-                # gbar = sum_j x'_j (k_j - v): three independent sums in one pass
-                gbar = _as(va, 0.0)
-                s2 = _as(va, 0.0)
-                s3 = _as(va, 0.0)
-                for j in range(K):
-                    xk = xn[d0 + j]
-                    kv = rf[j] - v
-                    gx = dxq[e0 + j] * xk
-                    gbar += xk * kv
-                    s2 += gx * kv
-                    s3 += gx
-                dv = (s2 - gbar * s3) * two_isig
-                # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
-                for j in range(K):
-                    dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
+            if K == _K_PAPER:
+                _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, _K_PAPER)
+            else:
+                _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K)
     # weight gradients: sums over nodes of outer products (over the rows with their own drive; the
     # rows that reuse one added their A to it; roots have A = 0)
     first = True
