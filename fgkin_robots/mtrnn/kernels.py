@@ -76,6 +76,9 @@ _LOG2E32 = np.float32(_LOG2E)
 _LN2_HI32 = np.float32(0.693359375)
 _LN2_LO32 = np.float32(-2.12194440e-4)
 _EXP_MIN32 = np.float32(-87.0)  # exp(-87) = 1.6e-38, above float32's smallest normal number
+#: numba's numpy error model: a float division is a plain division (no zero check, which kept the compiler from
+#: vectorising loops that divide: tanh); every divisor here is positive by construction
+_JIT = dict(JIT, error_model="numpy")
 _K_PAPER = 11  # the paper's reference points per dimension: the row loops get it as a compile-time constant
 _CHUNK = 256  # exp_block works in chunks that stay in the L1 cache with their powers of two
 
@@ -188,7 +191,7 @@ def _scale_view_ol(e):
     return lambda e: e.view(np.float64)
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def exp_block(z, bits):
     """``z[:] = exp(z[:])`` for a 1-d contiguous ``z`` with every entry <= 0 (``bits``: int64 scratch,
     at least ``min(len(z), 256)`` long).
@@ -222,7 +225,7 @@ def exp_block(z, bits):
             zc[i] *= scale[i]
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _activate(U, C, bits):
     """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``."""
     n = U.shape[0]
@@ -255,7 +258,7 @@ def _safe_span_ol(like):
     return lambda like: 525.0
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _out_weights(Wout, bout, D, K, WS):
     """``WS = [Wout | bout - h]``: the output weights with the biases as a last column (the fast
     activations carry a constant 1 there), the biases shifted per dimension by ``h_d``, the largest
@@ -288,7 +291,7 @@ def _out_weights(Wout, bout, D, K, WS):
     return ok
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     """General path: rows r0:r1 of the logits LOGY (biases included) become their log-softmax per
     K-group, Y their softmax; returns the rows' KL loss against their targets (Eq. 8), row by row in
@@ -350,7 +353,7 @@ def _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     return loss
 
 
-@njit(inline="always", **JIT)
+@njit(inline="always", **_JIT)
 def _shifted_row(z, y, D, K, bits):
     """One row of :func:`_outputs_shifted`: ``y`` the softmax per group of the shifted logits ``z``;
     returns ``sum_d log s_d`` (float64)."""
@@ -378,7 +381,7 @@ def _shifted_row(z, y, D, K, bits):
     return c + np.log(prod)
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     """Fast path of :func:`_outputs` for logits shifted by :func:`_out_weights` (every group's sum of
     exponentials within range by construction): no maxima, no second pass for a group; LOGY keeps the
@@ -403,7 +406,7 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
     return loss
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _closed_dims(closed):
     nc = 0
     for d in range(closed.shape[0]):
@@ -417,7 +420,7 @@ def _closed_dims(closed):
     return cl
 
 
-@njit(inline="always", **JIT)
+@njit(inline="always", **_JIT)
 def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
     """One fed-back row of :func:`_encode_inputs`: closed dimensions re-encoded from the parent's output
     ``yp``, the others the log code ``lx`` of the data, exponentiated together."""
@@ -452,7 +455,7 @@ def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
                 x[d0 + j] *= inv
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
     closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
@@ -480,7 +483,7 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
             _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K, bits)
 
 
-@njit(inline="always", **JIT)
+@njit(inline="always", **_JIT)
 def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
     """Backward of one fed-back row's re-encoding: the gradient ``dxq`` of its closed inputs ``xn``
     (``cl``: their dimensions, ``dxq`` packed per closed dimension) onto the parent's logits ``dzp``."""
@@ -516,7 +519,7 @@ def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
             dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
             U, C, CP, CF, DX, RD, XIN, LOGY, Y):
@@ -638,7 +641,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     return loss
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
     for n in range(a, e):
         du, dc, dz, y = dU[n], dC[n], dZ[n], Y[n]
@@ -655,7 +658,7 @@ def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
                 dz[i] = 0.0
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
              parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
              U, C, CP, CF, DX, RD, XIN, LOGY, Y, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
