@@ -156,19 +156,20 @@ def test_paper_reference_points_path_matches_numpy_twin_and_finite_differences(m
     assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 1e-6
 
 
-def test_numba_forward_matches_numpy_twin_on_the_general_output_path():
-    # output weights too large for the per-dimension shift bound: the kernel takes the row-maximum path
-    from fgkin_robots.mtrnn.kernels import _out_weights
-
+def test_numba_forward_matches_numpy_twin_with_large_output_weights():
+    # output weights so large that the logits' bound lies hundreds below some groups' logits: those
+    # groups are redone minus their own maximum
     sigma = 0.3
     lay, theta, tau, z, closed = _small(4)
     p = lay.unpack(theta)
-    p["Wout"] *= 150.0
-    WS = np.empty((lay.n_io, lay.n_fast + 1))
-    assert not _out_weights(p["Wout"], p["bout"], lay.n_dims, lay.n_reference, WS)
-    assert _out_weights(p["Wout"] / 150.0, p["bout"], lay.n_dims, lay.n_reference, WS)
+    p["Wout"] *= 400.0
     b = _batch(lay, z, closed, "open", sigma, horizon=3)
     value = loss(lay, theta, tau, sigma, b)
+    # some groups' logits did lie more than 525 below the bound (their sums would have underflowed)
+    K, nf = lay.n_reference, lay.n_fast
+    h = np.max((p["bout"] + 1.7159 * np.abs(p["Wout"]).sum(axis=1)).reshape(-1, K), axis=1)
+    shifted = b.C[:, :nf] @ p["Wout"].T + p["bout"] - np.repeat(h, K)
+    assert (shifted.reshape(len(shifted), -1, K).max(axis=2) < -525).any()
     ref = sum(numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, zi, closed, p["u0"][s], "open", horizon=3)[0]
               for s, zi in enumerate(z))
     assert value == pytest.approx(ref, rel=1e-12)
@@ -251,22 +252,25 @@ def test_exp_block_matches_numpy_exp_in_chunks(dtype, lo, tol):
 
 
 @pytest.mark.parametrize("dtype, gap", [(np.float64, 750.0), (np.float32, 90.0)])
-def test_output_softmax_survives_groups_far_below_the_row_maximum(dtype, gap):
-    from fgkin_robots.mtrnn.kernels import _outputs
+def test_output_softmax_survives_groups_far_below_the_bound(dtype, gap):
+    # a group whose exponentials would underflow (sum below exp(-525), float32 exp(-60)) is redone minus
+    # its own maximum
+    from fgkin_robots.mtrnn.kernels import _outputs_shifted
 
     rng = np.random.default_rng(12)
     D, K, rows = 4, 5, 3
     logits = rng.normal(0, 2, (rows, D * K))
     logits[:, K:2 * K] -= gap  # the second group lies far below the others: alone it would underflow
     logits[1, 3 * K:] += gap   # and in row 1 the last group far above
+    logits -= logits.max() + 1.0  # shifted below 0, as _out_weights leaves them
     X = np.exp(np.vstack([_log_softmax_groups(r, K) for r in rng.normal(0, 1, (rows, D * K))]))
     tgt = np.arange(rows)
     LOGY = logits.astype(dtype)
     Y = np.zeros_like(LOGY)
-    value = _outputs(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), tgt, D, K, np.empty(256, np.int64))
+    value = _outputs_shifted(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), tgt, D, K,
+                             np.empty(256, np.int64))
     ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
     tol = 1e-12 if dtype == np.float64 else 1e-4
-    np.testing.assert_allclose(LOGY, ref, rtol=tol, atol=tol * gap)
     np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)
     assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
 

@@ -40,9 +40,9 @@ the backward pass adds the sibling's ``A`` to its owner's before the owner's pro
 column of the output product (the fast activations carry a constant 1 there), which
 also gives their gradient from the ``Wout`` gradient's product. The output softmax is
 shifted per dimension by a bound on its logits taken from the weights
-(:func:`_out_weights`), so that a whole wave is exponentiated in one pass without row
-maxima; when the bound could let a group underflow, a row-by-row path with maxima runs
-instead (:func:`_outputs`).
+(:func:`_out_weights`): no exponential can overflow, without a maximum per row; the rare
+group whose logits lie so far below the bound that its sum would lose precision is
+redone minus its own maximum (:func:`_shifted_row`).
 
 Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 ``W`` (N, N) context -> context, ``Win`` (nf, I) input -> fast, ``b`` (N,),
@@ -106,18 +106,6 @@ def _span_ol(like):
     if like.dtype == types.float32:
         return lambda like: np.float32(80.0)
     return lambda like: 700.0
-
-
-def _tiny(like):
-    """exp(-_span(like)): a sum of exponentials below it underflowed (1e-304 or 1.8e-35)."""
-    return 1e-304
-
-
-@overload(_tiny, inline="always")
-def _tiny_ol(like):
-    if like.dtype == types.float32:
-        return lambda like: np.float32(1.8e-35)
-    return lambda like: 1e-304
 
 
 def _powers(z, bits):
@@ -246,16 +234,18 @@ def _activate(U, C, bits):
             cc[i] = th if uc[i] >= zero else -th
 
 
-def _safe_span(like):
-    """The spread of one group's shifted logits that the output fast path allows (525 or 60)."""
-    return 525.0
+def _tiny_safe(like):
+    """Below this sum of exponentials (exp(-525), float32 exp(-60)) a group of the output softmax is redone
+    minus its own maximum: above it, arguments clamped by :func:`exp_block` (below -708, resp. -87) weigh
+    less than 1e-11 of the sum."""
+    return 1e-228
 
 
-@overload(_safe_span, inline="always")
-def _safe_span_ol(like):
+@overload(_tiny_safe, inline="always")
+def _tiny_safe_ol(like):
     if like.dtype == types.float32:
-        return lambda like: 60.0
-    return lambda like: 525.0
+        return lambda like: np.float32(8.7e-27)
+    return lambda like: 1e-228
 
 
 @njit(**_JIT)
@@ -263,107 +253,38 @@ def _out_weights(Wout, bout, D, K, WS):
     """``WS = [Wout | bout - h]``: the output weights with the biases as a last column (the fast
     activations carry a constant 1 there), the biases shifted per dimension by ``h_d``, the largest
     logit group ``d`` can reach: ``max_i (bout_i + R_i)`` with ``R_i = 1.7159 sum_j |Wout_ij|``
-    (``|c| <= 1.7159``). Every shifted logit is then <= 0 (up to rounding) and the largest of a group is
-    at least ``max_i (bout_i - R_i) - h_d``; when that lies within :func:`_safe_span` below 0 for every
-    group (the exponentials' sum can neither overflow nor underflow, whatever the activations), returns
-    True; else writes the plain biases and returns False (the caller takes the general path)."""
+    (``|c| <= 1.7159``). Every shifted logit is then <= 0 (up to rounding): no exponential overflows,
+    whatever the activations, without a maximum per row."""
     n_in, nf = Wout.shape
-    safe = _safe_span(Wout)
     h = np.empty(D)
-    ok = True
     for d in range(D):
-        hi, lo = -np.inf, -np.inf
+        hi = -np.inf
         for j in range(K):
             i = d * K + j
             r = 0.0
             for q in range(nf):
                 r += abs(float(Wout[i, q]))
-            r *= A_OUT
-            hi = max(hi, float(bout[i]) + r)
-            lo = max(lo, float(bout[i]) - r)
+            hi = max(hi, float(bout[i]) + A_OUT * r)
         h[d] = hi
-        if hi - lo > safe:
-            ok = False
     for i in range(n_in):
         for q in range(nf):
             WS[i, q] = Wout[i, q]
-        WS[i, nf] = bout[i] - h[i // K] if ok else bout[i]
-    return ok
-
-
-@njit(**_JIT)
-def _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
-    """General path: rows r0:r1 of the logits LOGY (biases included) become their log-softmax per
-    K-group, Y their softmax; returns the rows' KL loss against their targets (Eq. 8), row by row in
-    the cache.
-
-    The exponentials are taken of the logits minus their row's maximum; a group whose maximum lies
-    more than 700 (float32: 80) below it (its exponentials would underflow: their sum is below
-    exp(-700), resp. exp(-80)) is redone minus its own maximum.
-    """
-    n_in = D * K
-    tiny = _tiny(LOGY)
-    loss = 0.0
-    n4 = n_in - n_in % 4
-    for r in range(r0, r1):
-        z = LOGY[r]
-        y = Y[r]
-        h0, h1, h2, h3 = z[0], z[0], z[0], z[0]
-        for i in range(0, n4, 4):
-            h0 = max(h0, z[i])
-            h1 = max(h1, z[i + 1])
-            h2 = max(h2, z[i + 2])
-            h3 = max(h3, z[i + 3])
-        for i in range(n4, n_in):
-            h0 = max(h0, z[i])
-        hi = max(max(h0, h1), max(h2, h3))
-        for i in range(n_in):
-            z[i] -= hi
-            y[i] = z[i]
-        exp_block(y, bits)
-        for d in range(D):
-            d0 = d * K
-            s = y[d0]
-            for j in range(1, K):
-                s += y[d0 + j]
-            if s < tiny:
-                m = z[d0]
-                for j in range(1, K):
-                    m = max(m, z[d0 + j])
-                for j in range(K):
-                    z[d0 + j] -= m
-                    y[d0 + j] = z[d0 + j]
-                exp_block(y[d0:d0 + K], bits)
-                s = y[d0]
-                for j in range(1, K):
-                    s += y[d0 + j]
-            ls = np.log(s)
-            inv = _as(s, 1.0) / s
-            for j in range(K):
-                z[d0 + j] -= ls
-                y[d0 + j] *= inv
-        t = tgt[r]
-        if t >= 0:
-            xt = X[t]
-            lxt = logX[t]
-            acc = _as(LOGY, 0.0)
-            for i in range(n_in):
-                acc += xt[i] * (lxt[i] - z[i])
-            loss += acc
-    return loss
+        WS[i, nf] = bout[i] - h[i // K]
 
 
 @njit(inline="always", **_JIT)
 def _shifted_row(z, y, D, K, bits):
     """One row of :func:`_outputs_shifted`: ``y`` the softmax per group of the shifted logits ``z``;
-    returns ``sum_d log s_d`` (float64)."""
+    returns the sum over groups of their log normalisers (float64). A group whose exponentials sum to
+    less than :func:`_tiny_safe` (its logits far below the bound) is redone minus its own maximum."""
     n_in = D * K
     one = _as(z, 1.0)
+    tiny = _tiny_safe(z)
     for i in range(n_in):
         y[i] = z[i]
     exp_block(y, bits)
     # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
-    # logged and restarted below 1e-60: s_d >= exp(-525) > 1e-228, so it never leaves the normal range)
+    # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
     c = 0.0
     prod = 1.0
     for d in range(D):
@@ -371,6 +292,17 @@ def _shifted_row(z, y, D, K, bits):
         sd = y[d0]
         for j in range(1, K):
             sd += y[d0 + j]
+        if sd < tiny:
+            m = z[d0]
+            for j in range(1, K):
+                m = max(m, z[d0 + j])
+            for j in range(K):
+                y[d0 + j] = z[d0 + j] - m
+            exp_block(y[d0:d0 + K], bits)
+            sd = y[d0]
+            for j in range(1, K):
+                sd += y[d0 + j]
+            c += float(m)
         prod *= float(sd)
         if prod < 1e-60:
             c += np.log(prod)
@@ -383,9 +315,9 @@ def _shifted_row(z, y, D, K, bits):
 
 @njit(**_JIT)
 def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
-    """Fast path of :func:`_outputs` for logits shifted by :func:`_out_weights` (every group's sum of
-    exponentials within range by construction): no maxima, no second pass for a group; LOGY keeps the
-    shifted logits, Y becomes the softmax per group. Returns the rows' KL loss,
+    """Rows r0:r1 of the logits LOGY, shifted by :func:`_out_weights` (all <= 0), give Y, their softmax
+    per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted logits. Returns the rows'
+    KL loss against their targets (Eq. 8),
     ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64."""
     n_in = D * K
     loss = 0.0
@@ -591,7 +523,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
     WS = np.empty((D * K, nf + 1), W.dtype)
-    shifted = _out_weights(Wout, bout, D, K, WS)
+    _out_weights(Wout, bout, D, K, WS)
     WT, WinT, WST = W.T, Win.T, WS.T
     loss = 0.0
     for w in range(n_waves):
@@ -634,10 +566,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             for i in range(nf):
                 CF[n, i] = C[n, i]
         np.dot(CF[r0:r1], WST, LOGY[r0:r1])
-        if shifted:
-            loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits)
-        else:
-            loss += _outputs(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits)
+        loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits)
     return loss
 
 
