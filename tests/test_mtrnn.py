@@ -267,12 +267,14 @@ def test_output_softmax_survives_groups_far_below_the_bound(dtype, gap):
     tgt = np.arange(rows)
     LOGY = logits.astype(dtype)
     Y = np.zeros_like(LOGY)
+    dZ = np.zeros_like(LOGY)
     value = _outputs_shifted(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), tgt, D, K,
-                             np.empty(256, np.int64))
+                             np.empty(256, np.int64), dZ)
     ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
     tol = 1e-12 if dtype == np.float64 else 1e-4
     np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)
     assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
+    np.testing.assert_array_equal(dZ, Y - X.astype(dtype))  # the logits' gradient, for the backward pass
 
 
 @pytest.mark.parametrize("dtype, far", [(np.float64, 520.0), (np.float32, 58.0)])
@@ -289,7 +291,7 @@ def test_shifted_output_path_keeps_groups_far_below_zero(dtype, far):
     LOGY = logits.astype(dtype)
     Y = np.zeros_like(LOGY)
     value = _outputs_shifted(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), np.arange(rows), D, K,
-                             np.empty(256, np.int64))
+                             np.empty(256, np.int64), np.empty((0, D * K), dtype))
     ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
     tol = 1e-12 if dtype == np.float64 else 1e-5
     np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)

@@ -314,11 +314,13 @@ def _shifted_row(z, y, D, K, bits):
 
 
 @njit(**_JIT)
-def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
+def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
     """Rows r0:r1 of the logits LOGY, shifted by :func:`_out_weights` (all <= 0), give Y, their softmax
     per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted logits. Returns the rows'
     KL loss against their targets (Eq. 8),
-    ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64."""
+    ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64. If ``dZ``
+    has rows, its rows r0:r1 become the loss gradient with respect to the logits, ``y - x`` (0 for rows
+    not scored), while the row is in the cache."""
     n_in = D * K
     loss = 0.0
     for r in range(r0, r1):
@@ -335,6 +337,15 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits):
             for i in range(n_in):
                 acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
             loss += acc + c
+        if dZ.shape[0] > 0:
+            dz, y = dZ[r], Y[r]
+            if t >= 0:
+                xt = X[t]
+                for i in range(n_in):
+                    dz[i] = y[i] - xt[i]
+            else:
+                for i in range(n_in):
+                    dz[i] = 0.0
     return loss
 
 
@@ -454,7 +465,7 @@ def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
 @njit(**_JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
-            U, C, CP, CF, DX, RD, XIN, LOGY, Y):
+            U, C, CP, CF, DX, RD, XIN, LOGY, Y, dZ):
     """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), RD (the recurrent drive),
     XIN, LOGY, Y; return the summed KL loss.
 
@@ -509,8 +520,10 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         Output, written in place: the recurrent drive ``W @ c_parent`` (not for roots and the rows
         that reuse one).
     XIN, LOGY, Y : ndarray of float, shape (n, I)
-        Output, written in place: coded input, output logits (shifted, or log-softmax) and softmax
-        output of each node.
+        Output, written in place: coded input, output logits (shifted) and softmax output of each node.
+    dZ : ndarray of float, shape (n, I) or (0, I)
+        Output, written in place if it has rows: the loss gradient with respect to the output logits
+        (``Y - X[tgt]``, 0 where not scored), where :func:`backward` starts from.
 
     Returns
     -------
@@ -566,38 +579,31 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             for i in range(nf):
                 CF[n, i] = C[n, i]
         np.dot(CF[r0:r1], WST, LOGY[r0:r1])
-        loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits)
+        loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
     return loss
 
 
 @njit(**_JIT)
-def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
+def _start_rows(dU, dC, a, e):
     for n in range(a, e):
-        du, dc, dz, y = dU[n], dC[n], dZ[n], Y[n]
+        du, dc = dU[n], dC[n]
         for i in range(du.shape[0]):
             du[i] = 0.0
             dc[i] = 0.0
-        t = tgt[n]
-        if t >= 0:
-            x = X[t]
-            for i in range(dz.shape[0]):
-                dz[i] = y[i] - x[i]
-        else:
-            for i in range(dz.shape[0]):
-                dz[i] = 0.0
 
 
 @njit(**_JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
              parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
-             U, C, CP, CF, DX, RD, XIN, LOGY, Y, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
+             U, C, CP, CF, DX, RD, XIN, LOGY, Y, dZ, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF):
     """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
     last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
 
-    Scratch, (n, N) or (n, I): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the
-    activations), ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part), ``dZ`` (the output logits).
-    Children that reuse a drive (``own``) add their ``A`` to its owner's before the owner's product
-    with ``W`` (the products are linear in ``A``, and both have the same parent).
+    Scratch, (n, N): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the activations),
+    ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part); ``dZ`` (the output logits) starts from
+    what :func:`forward` wrote into it. Children that reuse a drive (``own``) add their ``A`` to its
+    owner's before the owner's product with ``W`` (the products are linear in ``A``, and both have the
+    same parent).
 
     Parameters
     ----------
@@ -607,6 +613,9 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         The node table, schedule and shared drives, as for :func:`forward`.
     U, C, CP, CF, DX, RD, XIN, LOGY, Y : ndarray of float
         The node states as :func:`forward` left them (read only).
+    dZ : ndarray of float, shape (n, I)
+        As :func:`forward` left it (``Y - X[tgt]``); overwritten with the gradients with respect to the
+        output logits.
     gW, gWin, gb, gWout, gbout, gu0 : ndarray of float
         Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
         and ``u0``, each of its parameter's shape.
@@ -614,8 +623,6 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         Scratch, overwritten: gradients with respect to the potentials, the activations and the drives.
     AF : ndarray of float, shape (n, nf)
         Scratch, overwritten: the fast part of ``A``.
-    dZ : ndarray of float, shape (n, I)
-        Scratch, overwritten: gradients with respect to the output logits.
     """
     N = W.shape[0]
     n_in = D * K
@@ -648,12 +655,13 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
         # rows start from their own terms: d loss / d logits = softmax - target (each dimension's
-        # target sums to 1), 0 for the potentials and activations; the children add theirs (a node's
-        # parent is in its own wave or the one before, so the rows of wave w - 1 start here)
+        # target sums to 1; written by the forward pass), 0 for the potentials and activations; the
+        # children add theirs (a node's parent is in its own wave or the one before, so the rows of wave
+        # w - 1 start here)
         if w == n_waves - 1:
-            _start_rows(dU, dC, dZ, Y, X, tgt, r0, r1)
+            _start_rows(dU, dC, r0, r1)
         if w > 0:
-            _start_rows(dU, dC, dZ, Y, X, tgt, groups[waves[w - 1]], r0)
+            _start_rows(dU, dC, groups[waves[w - 1]], r0)
         # the output logits of this wave are complete (its children, in later waves, have added theirs)
         np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
         for n in range(r0, r1):

@@ -452,7 +452,8 @@ def _args(layout: Layout, theta, tau, sigma, batch: Batch):
     return (p["W"], p["Win"], p["b"], p["Wout"], p["bout"], p["u0"], tau, _refs(layout.n_reference),
             float(sigma), layout.n_dims, layout.n_reference, layout.n_fast, batch.X, batch.logX,
             parent, in_row, fb, tgt, seq, batch.closed, batch.waves, batch.groups, *batch.share, batch.U, batch.C,
-            batch.CP, batch.CF, batch.DX, batch.RD, batch.XIN, batch.LOGY, batch.Y)
+            batch.CP, batch.CF, batch.DX, batch.RD, batch.XIN, batch.LOGY, batch.Y,
+            batch.scratch[4] if batch.scratch is not None else np.empty((0, layout.n_io), batch.U.dtype))
 
 
 def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
@@ -517,7 +518,7 @@ def loss_and_grad(layout: Layout, theta, tau, sigma, batch: Batch, grad: np.ndar
         grad = np.empty_like(theta)
     out = grad if grad.dtype == batch.U.dtype else np.empty(grad.shape, batch.U.dtype)
     g = layout.unpack(out)
-    kernels.backward(*args, g["W"], g["Win"], g["b"], g["Wout"], g["bout"], g["u0"], *batch.scratch)
+    kernels.backward(*args, g["W"], g["Win"], g["b"], g["Wout"], g["bout"], g["u0"], *batch.scratch[:4])
     if out is not grad:
         grad[:] = out
     return value, grad
