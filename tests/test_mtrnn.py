@@ -109,14 +109,16 @@ def test_numba_forward_matches_numpy_twin(mode):
     if mode == "closed":
         # the generated codes, node by node
         outs = numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, z[0], closed, p["u0"][0], mode)[1]
-        np.testing.assert_allclose(np.exp(b.LOGY[b.rows[1:len(z[0])]]), np.array(outs), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(b.Y[b.rows[1:len(z[0])]], np.array(outs), rtol=1e-12, atol=1e-15)
 
 
-@pytest.mark.parametrize("mode", ["open", "closed"])
-def test_bptt_gradient_matches_central_differences(mode):
+@pytest.mark.parametrize("mode, horizon", [("open", 3), ("open", 4), ("closed", 3)])
+def test_bptt_gradient_matches_central_differences(mode, horizon):
     sigma = 0.3
     lay, theta, tau, z, closed = _small(2)
-    b = _batch(lay, z, closed, mode, sigma, horizon=3)
+    b = _batch(lay, z, closed, mode, sigma, horizon=horizon)
+    if mode == "open":  # the first branch steps reuse the recurrent drive of the next chain state
+        assert (b.share[0] >= 0).any()
     _, g = loss_and_grad(lay, theta, tau, sigma, b)
     h = 1e-5
     fd = np.empty_like(theta)
@@ -131,6 +133,92 @@ def test_bptt_gradient_matches_central_differences(mode):
     for name, sl in lay.slices().items():
         assert np.abs(fd[sl]).max() > 1e-6, name
         assert np.linalg.norm(g[sl] - fd[sl]) / np.linalg.norm(fd[sl]) < 1e-6, name
+
+
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_paper_reference_points_path_matches_numpy_twin_and_finite_differences(mode):
+    # K = 11 (the paper's coding) runs the row loops with K as a compile-time constant: checked on its own
+    sigma = 0.2
+    lay, theta, tau, z, closed = _small(6, D=2, K=11, nf=3, ns=2, lengths=(6, 5))
+    b = _batch(lay, z, closed, mode, sigma, horizon=3)
+    p = lay.unpack(theta)
+    ref = sum(numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, zi, closed, p["u0"][s], mode, horizon=3)[0]
+              for s, zi in enumerate(z))
+    assert loss(lay, theta, tau, sigma, b) == pytest.approx(ref, rel=1e-12)
+    _, g = loss_and_grad(lay, theta, tau, sigma, b)
+    h = 1e-5
+    fd = np.empty_like(theta)
+    for i in range(theta.size):
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        fd[i] = (loss(lay, tp, tau, sigma, b) - loss(lay, tm, tau, sigma, b)) / (2 * h)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 1e-6
+
+
+def test_numba_forward_matches_numpy_twin_with_large_output_weights():
+    # output weights so large that the logits' bound lies hundreds below some groups' logits: those
+    # groups are redone minus their own maximum
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(4)
+    p = lay.unpack(theta)
+    p["Wout"] *= 400.0
+    b = _batch(lay, z, closed, "open", sigma, horizon=3)
+    value = loss(lay, theta, tau, sigma, b)
+    # some groups' logits did lie more than 525 below the bound (their sums would have underflowed)
+    K, nf = lay.n_reference, lay.n_fast
+    h = np.max((p["bout"] + 1.7159 * np.abs(p["Wout"]).sum(axis=1)).reshape(-1, K), axis=1)
+    shifted = b.C[:, :nf] @ p["Wout"].T + p["bout"] - np.repeat(h, K)
+    assert (shifted.reshape(len(shifted), -1, K).max(axis=2) < -525).any()
+    ref = sum(numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, zi, closed, p["u0"][s], "open", horizon=3)[0]
+              for s, zi in enumerate(z))
+    assert value == pytest.approx(ref, rel=1e-12)
+
+
+def test_shared_drives_give_the_same_loss_and_gradient_as_computing_every_drive():
+    from fgkin_robots.mtrnn.network import sharing
+
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(5, lengths=(9, 6, 4))
+    for horizon in (2, 3, 5):
+        shared = _batch(lay, z, closed, "open", sigma, horizon=horizon)
+        lengths = [len(a) for a in z]
+        plain = make_batch(lay, coding.log_encode(np.concatenate(z), lay.n_reference, sigma),
+                           open_loop_nodes(lengths, horizon), closed, share=False)
+        own, first, nxt = shared.share
+        parent = shared.nodes[0]
+        # every branch's first step (and nothing else) reuses the drive of its parent's chain child
+        is_first_step = (shared.nodes[2] == 1) & (shared.nodes[2][np.maximum(parent, 0)] == 0)
+        assert np.array_equal(own >= 0, is_first_step)
+        assert np.array_equal(parent[own[own >= 0]], parent[own >= 0])
+        assert np.all(shared.nodes[2][own[own >= 0]] == 0)
+        listed = [s for o in range(len(own)) for s in _chain(first[o], nxt)]
+        assert sorted(listed) == np.flatnonzero(own >= 0).tolist()
+        assert not (plain.share[0] >= 0).any()
+        v1, g1 = loss_and_grad(lay, theta, tau, sigma, shared)
+        v0, g0 = loss_and_grad(lay, theta, tau, sigma, plain)
+        assert v1 == pytest.approx(v0, rel=1e-14)
+        assert np.linalg.norm(g1 - g0) / np.linalg.norm(g0) < 1e-13
+    # closed loop: one child per state, nothing to share
+    assert not (sharing(*_schedule_rows(closed_loop_nodes([5, 4])))[0] >= 0).any()
+
+
+def _chain(s, nxt):
+    out = []
+    while s >= 0:
+        out.append(int(s))
+        s = nxt[s]
+    return out
+
+
+def _schedule_rows(nodes):
+    from fgkin_robots.mtrnn.network import schedule
+
+    order, waves, groups = schedule(nodes[0], nodes[2])
+    rows = np.empty_like(order)
+    rows[order] = np.arange(order.shape[0])
+    parent = np.where(nodes[0] >= 0, rows[np.maximum(nodes[0], 0)], -1)[order]
+    return parent, groups
 
 
 @pytest.mark.parametrize("mode", ["open", "closed"])
@@ -164,23 +252,48 @@ def test_exp_block_matches_numpy_exp_in_chunks(dtype, lo, tol):
 
 
 @pytest.mark.parametrize("dtype, gap", [(np.float64, 750.0), (np.float32, 90.0)])
-def test_output_softmax_survives_groups_far_below_the_row_maximum(dtype, gap):
-    from fgkin_robots.mtrnn.kernels import _outputs
+def test_output_softmax_survives_groups_far_below_the_bound(dtype, gap):
+    # a group whose exponentials would underflow (sum below exp(-525), float32 exp(-60)) is redone minus
+    # its own maximum
+    from fgkin_robots.mtrnn.kernels import _outputs_shifted
 
     rng = np.random.default_rng(12)
     D, K, rows = 4, 5, 3
     logits = rng.normal(0, 2, (rows, D * K))
     logits[:, K:2 * K] -= gap  # the second group lies far below the others: alone it would underflow
     logits[1, 3 * K:] += gap   # and in row 1 the last group far above
+    logits -= logits.max() + 1.0  # shifted below 0, as _out_weights leaves them
     X = np.exp(np.vstack([_log_softmax_groups(r, K) for r in rng.normal(0, 1, (rows, D * K))]))
     tgt = np.arange(rows)
     LOGY = logits.astype(dtype)
     Y = np.zeros_like(LOGY)
-    value = _outputs(0, rows, LOGY, Y, np.zeros(D * K, dtype), X.astype(dtype), np.log(X).astype(dtype), tgt,
-                     D, K, np.empty(256, np.int64))
+    dZ = np.zeros_like(LOGY)
+    value = _outputs_shifted(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), tgt, D, K,
+                             np.empty(256, np.int64), dZ)
     ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
     tol = 1e-12 if dtype == np.float64 else 1e-4
-    np.testing.assert_allclose(LOGY, ref, rtol=tol, atol=tol * gap)
+    np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)
+    assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
+    np.testing.assert_array_equal(dZ, Y - X.astype(dtype))  # the logits' gradient, for the backward pass
+
+
+@pytest.mark.parametrize("dtype, far", [(np.float64, 520.0), (np.float32, 58.0)])
+def test_shifted_output_path_keeps_groups_far_below_zero(dtype, far):
+    # the fast path takes logits shifted below 0 by up to the bound of _out_weights: groups whose sums of
+    # exponentials are as small as exp(-far) keep their softmax and their log normaliser
+    from fgkin_robots.mtrnn.kernels import _outputs_shifted
+
+    rng = np.random.default_rng(13)
+    D, K, rows = 6, 5, 4
+    logits = -rng.uniform(0, 3, (rows, D * K))
+    logits[:, :K * 3] -= far  # three groups far down: their product of sums is below 1e-60 (restart)
+    X = np.exp(np.vstack([_log_softmax_groups(r, K) for r in rng.normal(0, 1, (rows, D * K))]))
+    LOGY = logits.astype(dtype)
+    Y = np.zeros_like(LOGY)
+    value = _outputs_shifted(0, rows, LOGY, Y, X.astype(dtype), np.log(X).astype(dtype), np.arange(rows), D, K,
+                             np.empty(256, np.int64), np.empty((0, D * K), dtype))
+    ref = np.vstack([_log_softmax_groups(r, K) for r in logits.astype(dtype).astype(np.float64)])
+    tol = 1e-12 if dtype == np.float64 else 1e-5
     np.testing.assert_allclose(Y, np.exp(ref), rtol=tol, atol=1e-30)
     assert value == pytest.approx(float(np.sum(X * (np.log(X) - ref))), rel=tol)
 

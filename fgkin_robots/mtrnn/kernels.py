@@ -31,12 +31,26 @@ sums of outer products over all nodes, one matrix product each at the end. The
 exponentials (softmax, tanh, re-encoding) run over whole blocks through
 :func:`exp_block`, a branch-free exponential the compiler vectorises.
 
+**Work not done twice.** Two children of one parent need the same recurrent drive
+``W c_parent`` (open-loop training: the next chain state and the first step of the
+branch that starts there): a group whose nodes all have an earlier sibling reuses its
+drive (``own``, :func:`fgkin_robots.mtrnn.network.sharing`) instead of a product, and
+the backward pass adds the sibling's ``A`` to its owner's before the owner's products
+(``A @ W`` and the ``W`` gradient are linear in ``A``). The output biases are a last
+column of the output product (the fast activations carry a constant 1 there), which
+also gives their gradient from the ``Wout`` gradient's product. The output softmax is
+shifted per dimension by a bound on its logits taken from the weights
+(:func:`_out_weights`): no exponential can overflow, without a maximum per row; the rare
+group whose logits lie so far below the bound that its sum would lose precision is
+redone minus its own maximum (:func:`_shifted_row`).
+
 Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 ``W`` (N, N) context -> context, ``Win`` (nf, I) input -> fast, ``b`` (N,),
 ``Wout`` (I, nf) fast -> output, ``bout`` (I,), ``u0`` (S, ns) learned slow
 initial states, ``tau`` (N,) time constants. Per node (rows in schedule order):
 ``U``, ``C`` (n, N) potentials and activations, ``CP`` (n, N) the parent's
-activations, ``CF`` (n, nf) the fast activations, ``DX`` (n, nf) the input drive ``Win @ x``,
+activations, ``RD`` (n, N) the recurrent drive ``W @ c_parent``, ``CF`` (n, nf + 1)
+the fast activations and a 1, ``DX`` (n, nf) the input drive ``Win @ x``,
 ``XIN``, ``LOGY``, ``Y`` (n, I).
 """
 
@@ -62,6 +76,10 @@ _LOG2E32 = np.float32(_LOG2E)
 _LN2_HI32 = np.float32(0.693359375)
 _LN2_LO32 = np.float32(-2.12194440e-4)
 _EXP_MIN32 = np.float32(-87.0)  # exp(-87) = 1.6e-38, above float32's smallest normal number
+#: numba's numpy error model: a float division is a plain division (no zero check, which kept the compiler from
+#: vectorising loops that divide: tanh); every divisor here is positive by construction
+_JIT = dict(JIT, error_model="numpy")
+_K_PAPER = 11  # the paper's reference points per dimension: the row loops get it as a compile-time constant
 _CHUNK = 256  # exp_block works in chunks that stay in the L1 cache with their powers of two
 
 
@@ -88,18 +106,6 @@ def _span_ol(like):
     if like.dtype == types.float32:
         return lambda like: np.float32(80.0)
     return lambda like: 700.0
-
-
-def _tiny(like):
-    """exp(-_span(like)): a sum of exponentials below it underflowed (1e-304 or 1.8e-35)."""
-    return 1e-304
-
-
-@overload(_tiny, inline="always")
-def _tiny_ol(like):
-    if like.dtype == types.float32:
-        return lambda like: np.float32(1.8e-35)
-    return lambda like: 1e-304
 
 
 def _powers(z, bits):
@@ -173,7 +179,7 @@ def _scale_view_ol(e):
     return lambda e: e.view(np.float64)
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def exp_block(z, bits):
     """``z[:] = exp(z[:])`` for a 1-d contiguous ``z`` with every entry <= 0 (``bits``: int64 scratch,
     at least ``min(len(z), 256)`` long).
@@ -207,7 +213,7 @@ def exp_block(z, bits):
             zc[i] *= scale[i]
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def _activate(U, C, bits):
     """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``."""
     n = U.shape[0]
@@ -228,78 +234,181 @@ def _activate(U, C, bits):
             cc[i] = th if uc[i] >= zero else -th
 
 
-@njit(**JIT)
-def _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits):
-    """Rows r0:r1 of the logits LOGY (plus the biases ``bout``) become their log-softmax per K-group,
-    Y their softmax; returns the rows' KL loss against their targets (Eq. 8), row by row in the cache.
+def _tiny_safe(like):
+    """Below this sum of exponentials (exp(-525), float32 exp(-60)) a group of the output softmax is redone
+    minus its own maximum: above it, arguments clamped by :func:`exp_block` (below -708, resp. -87) weigh
+    less than 1e-11 of the sum."""
+    return 1e-228
 
-    The exponentials are taken of the logits minus their row's maximum; a group whose maximum lies
-    more than 700 (float32: 80) below it (its exponentials would underflow: their sum is below
-    exp(-700), resp. exp(-80)) is redone minus its own maximum.
-    """
+
+@overload(_tiny_safe, inline="always")
+def _tiny_safe_ol(like):
+    if like.dtype == types.float32:
+        return lambda like: np.float32(8.7e-27)
+    return lambda like: 1e-228
+
+
+@njit(**_JIT)
+def _out_weights(Wout, bout, D, K, WS):
+    """``WS = [Wout | bout - h]``: the output weights with the biases as a last column (the fast
+    activations carry a constant 1 there), the biases shifted per dimension by ``h_d``, the largest
+    logit group ``d`` can reach: ``max_i (bout_i + R_i)`` with ``R_i = 1.7159 sum_j |Wout_ij|``
+    (``|c| <= 1.7159``). Every shifted logit is then <= 0 (up to rounding): no exponential overflows,
+    whatever the activations, without a maximum per row."""
+    n_in, nf = Wout.shape
+    h = np.empty(D)
+    for d in range(D):
+        hi = -np.inf
+        for j in range(K):
+            i = d * K + j
+            r = 0.0
+            for q in range(nf):
+                r += abs(float(Wout[i, q]))
+            hi = max(hi, float(bout[i]) + A_OUT * r)
+        h[d] = hi
+    for i in range(n_in):
+        for q in range(nf):
+            WS[i, q] = Wout[i, q]
+        WS[i, nf] = bout[i] - h[i // K]
+
+
+@njit(inline="always", **_JIT)
+def _shifted_row(z, y, D, K, bits):
+    """One row of :func:`_outputs_shifted`: ``y`` the softmax per group of the shifted logits ``z``;
+    returns the sum over groups of their log normalisers (float64). A group whose exponentials sum to
+    less than :func:`_tiny_safe` (its logits far below the bound) is redone minus its own maximum."""
     n_in = D * K
-    tiny = _tiny(LOGY)
+    one = _as(z, 1.0)
+    tiny = _tiny_safe(z)
+    for i in range(n_in):
+        y[i] = z[i]
+    exp_block(y, bits)
+    # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
+    # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
+    c = 0.0
+    prod = 1.0
+    for d in range(D):
+        d0 = d * K
+        sd = y[d0]
+        for j in range(1, K):
+            sd += y[d0 + j]
+        if sd < tiny:
+            m = z[d0]
+            for j in range(1, K):
+                m = max(m, z[d0 + j])
+            for j in range(K):
+                y[d0 + j] = z[d0 + j] - m
+            exp_block(y[d0:d0 + K], bits)
+            sd = y[d0]
+            for j in range(1, K):
+                sd += y[d0 + j]
+            c += float(m)
+        prod *= float(sd)
+        if prod < 1e-60:
+            c += np.log(prod)
+            prod = 1.0
+        inv = one / sd
+        for j in range(K):
+            y[d0 + j] *= inv
+    return c + np.log(prod)
+
+
+@njit(**_JIT)
+def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
+    """Rows r0:r1 of the logits LOGY, shifted by :func:`_out_weights` (all <= 0), give Y, their softmax
+    per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted logits. Returns the rows'
+    KL loss against their targets (Eq. 8),
+    ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64. If ``dZ``
+    has rows, its rows r0:r1 become the loss gradient with respect to the logits, ``y - x`` (0 for rows
+    not scored), while the row is in the cache."""
+    n_in = D * K
     loss = 0.0
-    n4 = n_in - n_in % 4
     for r in range(r0, r1):
         z = LOGY[r]
-        y = Y[r]
-        for i in range(n_in):
-            z[i] += bout[i]
-        h0, h1, h2, h3 = z[0], z[0], z[0], z[0]
-        for i in range(0, n4, 4):
-            h0 = max(h0, z[i])
-            h1 = max(h1, z[i + 1])
-            h2 = max(h2, z[i + 2])
-            h3 = max(h3, z[i + 3])
-        for i in range(n4, n_in):
-            h0 = max(h0, z[i])
-        hi = max(max(h0, h1), max(h2, h3))
-        for i in range(n_in):
-            z[i] -= hi
-            y[i] = z[i]
-        exp_block(y, bits)
-        for d in range(D):
-            d0 = d * K
-            s = y[d0]
-            for j in range(1, K):
-                s += y[d0 + j]
-            if s < tiny:
-                m = z[d0]
-                for j in range(1, K):
-                    m = max(m, z[d0 + j])
-                for j in range(K):
-                    z[d0 + j] -= m
-                    y[d0 + j] = z[d0 + j]
-                exp_block(y[d0:d0 + K], bits)
-                s = y[d0]
-                for j in range(1, K):
-                    s += y[d0 + j]
-            ls = np.log(s)
-            inv = _as(s, 1.0) / s
-            for j in range(K):
-                z[d0 + j] -= ls
-                y[d0 + j] *= inv
+        if K == _K_PAPER:
+            c = _shifted_row(z, Y[r], D, _K_PAPER, bits)
+        else:
+            c = _shifted_row(z, Y[r], D, K, bits)
         t = tgt[r]
         if t >= 0:
             xt = X[t]
             lxt = logX[t]
-            acc = _as(LOGY, 0.0)
+            acc = 0.0
             for i in range(n_in):
-                acc += xt[i] * (lxt[i] - z[i])
-            loss += acc
+                acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
+            loss += acc + c
+        if dZ.shape[0] > 0:
+            dz, y = dZ[r], Y[r]
+            if t >= 0:
+                xt = X[t]
+                for i in range(n_in):
+                    dz[i] = y[i] - xt[i]
+            else:
+                for i in range(n_in):
+                    dz[i] = 0.0
     return loss
 
 
-@njit(**JIT)
+@njit(**_JIT)
+def _closed_dims(closed):
+    nc = 0
+    for d in range(closed.shape[0]):
+        nc += closed[d] != 0
+    cl = np.empty(nc, np.int64)
+    k = 0
+    for d in range(closed.shape[0]):
+        if closed[d]:
+            cl[k] = d
+            k += 1
+    return cl
+
+
+@njit(inline="always", **_JIT)
+def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
+    """One fed-back row of :func:`_encode_inputs`: closed dimensions re-encoded from the parent's output
+    ``yp``, the others the log code ``lx`` of the data, exponentiated together."""
+    for d in range(D):
+        d0 = d * K
+        if closed[d]:
+            v = yp[d0] * rf[0]
+            for j in range(1, K):
+                v += yp[d0 + j] * rf[j]
+            # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
+            # if that bound could underflow
+            for j in range(K):
+                x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
+            if shift:
+                m = x[d0]
+                for j in range(1, K):
+                    m = max(m, x[d0 + j])
+                for j in range(K):
+                    x[d0 + j] -= m
+        else:
+            for j in range(K):
+                x[d0 + j] = lx[d0 + j]
+    exp_block(x, bits)
+    for d in range(D):
+        if closed[d]:
+            d0 = d * K
+            s = x[d0]
+            for j in range(1, K):
+                s += x[d0 + j]
+            inv = _as(s, 1.0) / s
+            for j in range(K):
+                x[d0 + j] *= inv
+
+
+@njit(**_JIT)
 def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
     closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
     transform, then softmax transform); a fed-back row is written in log space (log codes of the data,
-    softmax arguments of the re-encoded values) and exponentiated at once."""
+    softmax arguments of the re-encoded values) and exponentiated at once. With the paper's K = 11
+    reference points the row runs with K a compile-time constant (its loops unrolled)."""
     n_in = D * K
     isig = _as(XIN, 1.0 / sigma)
     rf = refs.astype(XIN.dtype)
+    shift = 4.0 * isig > _span(XIN)
     for n in range(r0, r1):
         r = in_row[n]
         x = XIN[n]
@@ -311,44 +420,54 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
             for j in range(n_in):
                 x[j] = X[r, j]
             continue
-        p = parent[n]
-        yp = Y[p]
-        for d in range(D):
-            d0 = d * K
-            if closed[d]:
-                v = yp[d0] * rf[0]
-                for j in range(1, K):
-                    v += yp[d0 + j] * rf[j]
-                # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
-                # if that bound could underflow
-                for j in range(K):
-                    x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
-                if 4.0 * isig > _span(XIN):
-                    m = x[d0]
-                    for j in range(1, K):
-                        m = max(m, x[d0 + j])
-                    for j in range(K):
-                        x[d0 + j] -= m
-            else:
-                for j in range(K):
-                    x[d0 + j] = logX[r, d0 + j]
-        exp_block(x, bits)
-        for d in range(D):
-            if closed[d]:
-                d0 = d * K
-                s = x[d0]
-                for j in range(1, K):
-                    s += x[d0 + j]
-                inv = _as(s, 1.0) / s
-                for j in range(K):
-                    x[d0 + j] *= inv
+        if K == _K_PAPER:
+            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER, bits)
+        else:
+            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K, bits)
 
 
-@njit(**JIT)
+@njit(inline="always", **_JIT)
+def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
+    """Backward of one fed-back row's re-encoding: the gradient ``dxq`` of its closed inputs ``xn``
+    (``cl``: their dimensions, ``dxq`` packed per closed dimension) onto the parent's logits ``dzp``."""
+    nc = cl.shape[0]
+    for c in range(nc):
+        d0 = cl[c] * K
+        e0 = c * K
+        # v = sum_j y_j k_j (two partial sums: shorter dependency chains)
+        va = yp[d0] * rf[0]
+        vb = _as(va, 0.0)
+        for j in range(1, K - 1, 2):
+            va += yp[d0 + j] * rf[j]
+            vb += yp[d0 + j + 1] * rf[j + 1]
+        if K % 2 == 0:
+            va += yp[d0 + K - 1] * rf[K - 1]
+        v = va + vb
+        # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m) with
+        # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j (k_j - v) - gbar sum_j dx_j x_j),
+        # gbar = sum_j x'_j (k_j - v): three independent sums in one pass
+        gbar = _as(va, 0.0)
+        s2 = _as(va, 0.0)
+        s3 = _as(va, 0.0)
+        for j in range(K):
+            xk = xn[d0 + j]
+            kv = rf[j] - v
+            gx = dxq[e0 + j] * xk
+            gbar += xk * kv
+            s2 += gx * kv
+            s3 += gx
+        dv = (s2 - gbar * s3) * two_isig
+        # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
+        for j in range(K):
+            dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
+
+
+@njit(**_JIT)
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-            parent, in_row, fb, tgt, seq, closed, waves, groups, U, C, CP, CF, DX, XIN, LOGY, Y):
-    """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), XIN, LOGY, Y; return the
-    summed KL loss.
+            parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
+            U, C, CP, CF, DX, RD, XIN, LOGY, Y, dZ):
+    """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), RD (the recurrent drive),
+    XIN, LOGY, Y; return the summed KL loss.
 
     Parameters
     ----------
@@ -385,12 +504,26 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     waves, groups : ndarray of int64
         Boundaries of the schedule (:func:`fgkin_robots.mtrnn.network.schedule`): groups
         ``waves[w]:waves[w + 1]`` form wave ``w``, rows ``groups[g]:groups[g + 1]`` group ``g``.
+    own, share_first, share_next : ndarray of int64, shape (n,)
+        Shared recurrent drives (:func:`fgkin_robots.mtrnn.network.sharing`): ``own[n] >= 0`` is an
+        earlier row with the same parent whose drive ``W c_parent`` node ``n`` reuses (every node of
+        its group has one); ``share_first`` / ``share_next`` list, per row, the rows that reuse its
+        drive (-1 ends a list; read by :func:`backward`).
     U, C, CP : ndarray of float, shape (n, N)
-        Output, written in place: potentials, activations and the parent's activations of each node.
-    CF, DX : ndarray of float, shape (n, nf)
-        Output, written in place: fast activations and the input drive ``Win @ x`` of each node.
+        Output, written in place: potentials, activations and the parent's activations of each node
+        (CP not written for the rows that reuse a drive).
+    CF : ndarray of float, shape (n, nf + 1)
+        Output, written in place: fast activations, and a last column of ones (left as it is).
+    DX : ndarray of float, shape (n, nf)
+        Output, written in place: the input drive ``Win @ x`` of each node.
+    RD : ndarray of float, shape (n, N)
+        Output, written in place: the recurrent drive ``W @ c_parent`` (not for roots and the rows
+        that reuse one).
     XIN, LOGY, Y : ndarray of float, shape (n, I)
-        Output, written in place: coded input, log-softmax output and softmax output of each node.
+        Output, written in place: coded input, output logits (shifted) and softmax output of each node.
+    dZ : ndarray of float, shape (n, I) or (0, I)
+        Output, written in place if it has rows: the loss gradient with respect to the output logits
+        (``Y - X[tgt]``, 0 where not scored), where :func:`backward` starts from.
 
     Returns
     -------
@@ -399,14 +532,12 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     """
     N = W.shape[0]
     n_waves = waves.shape[0] - 1
-    max_g = 1
-    for g in range(groups.shape[0] - 1):
-        max_g = max(max_g, groups[g + 1] - groups[g])
-    drive = np.empty((max_g, N), W.dtype)
     bits = np.empty(_CHUNK, np.int64)
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
-    WT, WinT, WoutT = W.T, Win.T, Wout.T
+    WS = np.empty((D * K, nf + 1), W.dtype)
+    _out_weights(Wout, bout, D, K, WS)
+    WT, WinT, WST = W.T, Win.T, WS.T
     loss = 0.0
     for w in range(n_waves):
         g0, g1 = waves[w], waves[w + 1]
@@ -425,66 +556,66 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                         U[n, i] = u0[seq[n], i - nf]
                     for i in range(N):
                         CP[n, i] = 0.0
-            else:
-                B = e - a
+                _activate(U[a:e].reshape(-1), C[a:e].reshape(-1), bits)
+                continue
+            if own[a] < 0:
                 for n in range(a, e):
                     p = parent[n]
                     for i in range(N):
                         CP[n, i] = C[p, i]
-                # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau
-                np.dot(CP[a:e], WT, drive[:B])
-                for q in range(B):
-                    n = a + q
-                    p = parent[n]
-                    for i in range(nf):
-                        U[n, i] = decay[i] * U[p, i] + itau[i] * (drive[q, i] + DX[n, i] + b[i])
-                    for i in range(nf, N):
-                        U[n, i] = decay[i] * U[p, i] + itau[i] * (drive[q, i] + b[i])
+                np.dot(CP[a:e], WT, RD[a:e])
+            # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau (W c: the node's own drive, or that of
+            # an earlier child of the same parent)
+            for n in range(a, e):
+                p = parent[n]
+                o = own[n] if own[n] >= 0 else n
+                for i in range(nf):
+                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + DX[n, i] + b[i])
+                for i in range(nf, N):
+                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + b[i])
             _activate(U[a:e].reshape(-1), C[a:e].reshape(-1), bits)
-        # Eqs. 6-7: a softmax per dimension over the fast units, kept as log-softmax
+        # Eqs. 6-7: a softmax per dimension over the fast units (biases as the column of ones)
         for n in range(r0, r1):
             for i in range(nf):
                 CF[n, i] = C[n, i]
-        np.dot(CF[r0:r1], WoutT, LOGY[r0:r1])
-        loss += _outputs(r0, r1, LOGY, Y, bout, X, logX, tgt, D, K, bits)
+        np.dot(CF[r0:r1], WST, LOGY[r0:r1])
+        loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
     return loss
 
 
-@njit(**JIT)
-def _start_rows(dU, dC, dZ, Y, X, tgt, a, e):
+@njit(**_JIT)
+def _start_rows(dU, dC, a, e):
     for n in range(a, e):
-        du, dc, dz, y = dU[n], dC[n], dZ[n], Y[n]
+        du, dc = dU[n], dC[n]
         for i in range(du.shape[0]):
             du[i] = 0.0
             dc[i] = 0.0
-        t = tgt[n]
-        if t >= 0:
-            x = X[t]
-            for i in range(dz.shape[0]):
-                dz[i] = y[i] - x[i]
-        else:
-            for i in range(dz.shape[0]):
-                dz[i] = 0.0
 
 
-@njit(**JIT)
+@njit(**_JIT)
 def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
-             parent, in_row, fb, tgt, seq, closed, waves, groups, U, C, CP, CF, DX, XIN, LOGY, Y,
-             gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF, dZ):
+             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
+             U, C, CP, CF, DX, RD, XIN, LOGY, Y, dZ, gW, gWin, gb, gWout, gbout, gu0, dU, dC, A, AF):
     """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
     last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
 
-    Scratch, (n, N) or (n, I): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the
-    activations), ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part), ``dZ`` (the output logits).
+    Scratch, (n, N): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the activations),
+    ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part); ``dZ`` (the output logits) starts from
+    what :func:`forward` wrote into it. Children that reuse a drive (``own``) add their ``A`` to its
+    owner's before the owner's product with ``W`` (the products are linear in ``A``, and both have the
+    same parent).
 
     Parameters
     ----------
     W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX : ndarray, float or int
         The network's parameters, constants and coded data, as for :func:`forward`.
-    parent, in_row, fb, tgt, seq, closed, waves, groups : ndarray of int64 or uint8
-        The node table and schedule, as for :func:`forward`.
-    U, C, CP, CF, DX, XIN, LOGY, Y : ndarray of float
+    parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next : ndarray of int64 or uint8
+        The node table, schedule and shared drives, as for :func:`forward`.
+    U, C, CP, CF, DX, RD, XIN, LOGY, Y : ndarray of float
         The node states as :func:`forward` left them (read only).
+    dZ : ndarray of float, shape (n, I)
+        As :func:`forward` left it (``Y - X[tgt]``); overwritten with the gradients with respect to the
+        output logits.
     gW, gWin, gb, gWout, gbout, gu0 : ndarray of float
         Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
         and ``u0``, each of its parameter's shape.
@@ -492,8 +623,6 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         Scratch, overwritten: gradients with respect to the potentials, the activations and the drives.
     AF : ndarray of float, shape (n, nf)
         Scratch, overwritten: the fast part of ``A``.
-    dZ : ndarray of float, shape (n, I)
-        Scratch, overwritten: gradients with respect to the output logits.
     """
     N = W.shape[0]
     n_in = D * K
@@ -505,32 +634,37 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         max_g = max(max_g, groups[g + 1] - groups[g])
     dcf = np.empty((max_w, nf), W.dtype)
     dcp = np.empty((max_g, N), W.dtype)
-    dx = np.empty((max_w, n_in), W.dtype)
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
     rf = refs.astype(W.dtype)
+    cl = _closed_dims(closed)
+    nc = cl.shape[0]
+    # the input weights of the closed dimensions (the others' input gradient is not needed)
+    WinC = np.empty((nf, nc * K), W.dtype)
+    for q in range(nf):
+        for c in range(nc):
+            for j in range(K):
+                WinC[q, c * K + j] = Win[q, cl[c] * K + j]
+    dx = np.empty((max_w, nc * K), W.dtype)
     fp_a = _as(W, A_IN * A_OUT)
     fp_b = _as(W, A_IN / A_OUT)
     two_isig = _as(W, 2.0 / sigma)
     gu0[:, :] = 0.0
     gb[:] = 0.0
-    gbout[:] = 0.0
     for w in range(n_waves - 1, -1, -1):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
         # rows start from their own terms: d loss / d logits = softmax - target (each dimension's
-        # target sums to 1), 0 for the potentials and activations; the children add theirs (a node's
-        # parent is in its own wave or the one before, so the rows of wave w - 1 start here)
+        # target sums to 1; written by the forward pass), 0 for the potentials and activations; the
+        # children add theirs (a node's parent is in its own wave or the one before, so the rows of wave
+        # w - 1 start here)
         if w == n_waves - 1:
-            _start_rows(dU, dC, dZ, Y, X, tgt, r0, r1)
+            _start_rows(dU, dC, r0, r1)
         if w > 0:
-            _start_rows(dU, dC, dZ, Y, X, tgt, groups[waves[w - 1]], r0)
+            _start_rows(dU, dC, groups[waves[w - 1]], r0)
         # the output logits of this wave are complete (its children, in later waves, have added theirs)
         np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
         for n in range(r0, r1):
-            dz = dZ[n]
-            for i in range(n_in):
-                gbout[i] += dz[i]
             dc = dC[n]
             df = dcf[n - r0]
             for i in range(nf):
@@ -553,12 +687,29 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             for n in range(a, e):
                 du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
                 for i in range(N):
-                    v = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
-                    du[i] = v
-                    an[i] = v * itau[i]
-                    gb[i] += v * itau[i]
+                    v_ = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
+                    du[i] = v_
+                    an[i] = v_ * itau[i]
+                    gb[i] += v_ * itau[i]
                 for i in range(nf):
                     af[i] = an[i]
+            if own[a] >= 0:
+                # drives reused from an earlier child of the same parent: its product carries this A
+                for n in range(a, e):
+                    p = parent[n]
+                    du_n, du_p = dU[n], dU[p]
+                    for i in range(N):
+                        du_p[i] += decay[i] * du_n[i]
+                continue
+            for n in range(a, e):
+                s = share_first[n]
+                an = A[n]
+                while s >= 0:
+                    a_s = A[s]
+                    for i in range(N):
+                        an[i] += a_s[i]
+                        a_s[i] = 0.0
+                    s = share_next[s]
             B = e - a
             np.dot(A[a:e], W, dcp[:B])
             for q in range(B):
@@ -573,35 +724,46 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             if fb[n]:
                 has_fb = True
                 break
-        if not has_fb:
+        if not has_fb or nc == 0:
             continue
-        np.dot(AF[r0:r1], Win, dx[:r1 - r0])
+        np.dot(AF[r0:r1], WinC, dx[:r1 - r0])
         for n in range(r0, r1):
             if not fb[n]:
                 continue
             q = n - r0
             p = parent[n]
             yp, xn, dxq, dzp = Y[p], XIN[n], dx[q], dZ[p]
-            for d in range(D):
-                if not closed[d]:
-                    continue
-                d0 = d * K
-                v = yp[d0] * rf[0]
-                for j in range(1, K):
-                    v += yp[d0 + j] * rf[j]
-                # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m),
-                # with g_j = 2 (k_j - v) / sigma
-                gbar = xn[d0] * (rf[0] - v)
-                for j in range(1, K):
-                    gbar += xn[d0 + j] * (rf[j] - v)
-                dv = dxq[d0] * xn[d0] * (rf[0] - v - gbar)
-                for j in range(1, K):
-                    dv += dxq[d0 + j] * xn[d0 + j] * (rf[j] - v - gbar)
-                dv *= two_isig
-                # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
-                for j in range(K):
-                    dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
-    # weight gradients: sums over nodes of outer products (roots have A = 0)
-    np.dot(A.T, CP, gW)
+            if K == _K_PAPER:
+                _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, _K_PAPER)
+            else:
+                _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K)
+    # weight gradients: sums over nodes of outer products (over the rows with their own drive; the
+    # rows that reuse one added their A to it; roots have A = 0)
+    first = True
+    tmp = np.empty((N, N), W.dtype)
+    n_groups = groups.shape[0] - 1
+    g = 0
+    while g < n_groups:
+        if parent[groups[g]] < 0 or own[groups[g]] >= 0:
+            g += 1
+            continue
+        h = g
+        while h < n_groups and parent[groups[h]] >= 0 and own[groups[h]] < 0:
+            h += 1
+        a, e = groups[g], groups[h]
+        if first:
+            np.dot(A[a:e].T, CP[a:e], gW)
+            first = False
+        else:
+            np.dot(A[a:e].T, CP[a:e], tmp)
+            gW += tmp
+        g = h
+    if first:
+        gW[:, :] = 0.0
     np.dot(AF.T, XIN, gWin)
-    np.dot(dZ.T, CF, gWout)
+    gwo = np.empty((n_in, nf + 1), W.dtype)
+    np.dot(dZ.T, CF, gwo)
+    for i in range(n_in):
+        for q in range(nf):
+            gWout[i, q] = gwo[i, q]
+        gbout[i] = gwo[i, nf]
