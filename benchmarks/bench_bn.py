@@ -374,9 +374,10 @@ def main(argv=None):
         pg = r.get("pgmpy VE", "not run")
         pg = fmt_ms(pg) + (f" ({r['pgmpy n']} sets)" if isinstance(pg, float) and r["pgmpy n"] < args.sets else "")
         pa_setup = f"{r['pa setup']:.2f}" if "pa setup" in r else "-"
+        pa_none = "out of memory" if r["net"] in args.skip_pyagrum.split(",") and not args.no_pyagrum else "not run"
         rounds = r["B / 1 rounds"]
         spread = f" ({min(rounds):.2f}-{max(rounds):.2f})" if len(rounds) > 1 else ""
-        print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(pa) if pa else 'out of memory'} | "
+        print(f"| {r['net']} | {r['V']} | {fmt_ms(r['fgkin 1'])} | {fmt_ms(pa) if pa else pa_none} | "
               f"{ratio(r['fgkin 1'], pa)} | {fmt_ms(r['fgkin seen'])} | {fmt_ms(r.get('pyAgrum seen'))} | "
               f"{ratio(r['fgkin seen'], r.get('pyAgrum seen'))} | {fmt_ms(r['batch 1'])} | {fmt_ms(r['batch B'])} | "
               f"{r['B / 1']:.2f}{spread} | {r['B / 1 seen']:.2f} | {ratio(r['batch B'], r.get('pyAgrum mean'))} | "
