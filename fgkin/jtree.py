@@ -158,6 +158,7 @@ class JunctionEngine:
         self.clique_of = [None] * self.n_vars
         for c in tree.cliques:
             self.clique_of[c[0]] = c
+        self.largest_clique = max((prod(self.cards[x] for x in c) for c in tree.cliques), default=1)
         self.scopes = [sc for sc, _ in tree.log_tables]
         self.tables, self.log_scale = [], np.zeros(len(graph.factors))
         self.linear = True
@@ -279,8 +280,9 @@ class JunctionEngine:
         (:meth:`static_program`, run by :meth:`fgkin._jtree_kernel.Program.run_rows`) than by a plan each.
 
         The program's workspace must hold at most ``_SHARED_CELLS_PER_VAR`` cells per variable, 2^24 cells and
-        ``max_cells`` (the program is built, once, only for networks whose evidence-free cliques pass the first
-        bound: its workspace holds at least their cells).
+        ``max_cells``, and its largest clique at most ``_KERNEL_LARGEST`` cells (beyond, numpy's pairwise sums
+        serve it). The program is built, once, only for networks whose evidence-free cliques pass the first
+        bound (its workspace holds at least their cells).
 
         Parameters
         ----------
@@ -297,8 +299,8 @@ class JunctionEngine:
             True when the shared program is the cheaper way.
         """
         bound = min(_SHARED_CELLS_PER_VAR * self.n_vars, max_cells, _ROWS_WORK_CELLS)
-        if self.tree.total_cells > bound:
-            return False
+        if self.tree.total_cells > bound or self.largest_clique > _KERNEL_LARGEST:
+            return False   # (a clique past _KERNEL_LARGEST is summed by numpy's pairwise sums, not in one pass)
         return self.static_program(query, need_logz).w_size <= bound
 
     # -- plans ---------------------------------------------------------------------------------------------------

@@ -442,7 +442,10 @@ def test_batch_answers_its_new_patterns_by_the_shared_program(monkeypatch):
     for b, (lz, marg) in enumerate(brute_force(bn, [{n: ev2[n][b] for n in names} for b in range(len(rows))])):
         assert abs(again.log_z[b] - lz) < 1e-11
         np.testing.assert_allclose(again.marginals[names[-1]][b], marg[names[-1]], atol=1e-13)
-    # past the threshold every pattern gets its plan at once
+    # a clique past the numba programs' size (summed by numpy), or past the threshold: every pattern its plan
+    monkeypatch.setattr(jtree, "_KERNEL_LARGEST", eng.largest_clique - 1)
+    assert not eng.shares_rows(None, True, fgkin.exact.DEFAULT_MAX_CELLS)
+    monkeypatch.setattr(jtree, "_KERNEL_LARGEST", 2**20)
     monkeypatch.setattr(jtree, "_SHARED_CELLS_PER_VAR", 0)
     eng.forget()
     eng.plans.clear()
