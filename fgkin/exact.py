@@ -508,15 +508,13 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
         # together by the evidence-free program (their evidence as likelihood rows, no plan built) where that
         # costs less than a plan per pattern; a pattern that comes again gets its plan then
         # (with log Z only: a plan without it skips parts cut off from the query, the shared program cannot)
-        fresh = [g for g in groups if len(g[1]) == 1 and eng.is_new(g[0], query, need_logz)] \
-            if B > 1 and need_logz else []
-        if len(fresh) > 1 and eng.shares_rows(query, need_logz, max_cells):
+        fresh = [B > 1 and need_logz and len(r) == 1 and eng.is_new(p, query, need_logz) for p, r in groups]
+        if sum(fresh) > 1 and eng.shares_rows(query, need_logz, max_cells):
             prog = eng.static_program(query, need_logz)
-            shared = np.array([r[0] for _, r in fresh], np.int64)
+            shared = np.array([r[0] for (_, r), f in zip(groups, fresh) if f], np.int64)
             prog.run_rows(ev, beliefs, log_z, ok, shared, _rows_chunk(prog.w_size, max_cells))
-            eng.sight([g[0] for g in fresh], query, need_logz)
-            done = {int(b) for b in shared}
-            groups = [g for g in groups if not (len(g[1]) == 1 and int(g[1][0]) in done)]
+            eng.sight([p for (p, _), f in zip(groups, fresh) if f], query, need_logz)
+            groups = [g for g, f in zip(groups, fresh) if not f]
         # every other group exactly as a single query of its pattern would run (same plan, same program, same
         # order), with what calls would each pay shared: classification, one answer array, one numba workspace
         for pattern, rows in groups:

@@ -30,6 +30,7 @@ from math import prod
 
 import numpy as np
 
+from ._jtree_kernel import _c_strides
 from .evidence import UNOBSERVED  # the marker of an unobserved variable in a batch of hard states
 from .triangulation import TooLarge, best_order
 
@@ -86,6 +87,11 @@ _STATIC_CELLS = 2**16  # networks whose evidence-free cliques hold at most this 
 _KERNEL_LARGEST = 2**20  # plans whose largest clique is at most this run as one numba program (fgkin._jtree_kernel),
 _KERNEL_CELLS = 2**24    # and whose cliques hold at most this (its workspace); beyond, numpy (pairwise sums)
 _CHUNK_CELLS = 2**20  # evidence sets per chunk: chunk x largest batched clique stays under this (8 MiB)
+
+
+def _pattern_key(status, query, need_logz):
+    """The cache key of an evidence pattern's plan (and of its record in ``JunctionEngine.sighted``)."""
+    return status.tobytes(), query, need_logz
 
 
 def _merged_cells(U, cliques, pos, cards):
@@ -172,13 +178,7 @@ class JunctionEngine:
             self.log_scale[i] = np.log(m)
         self.table_off = np.cumsum([0] + [t.size for t in self.tables]).tolist()
         # each table's C-order stride per variable (the numba programs address the tables through them)
-        self.factor_strides = []
-        for sc, t in zip(self.scopes, self.tables):
-            st, acc = {}, 1
-            for v, k in zip(reversed(sc), reversed(t.shape)):
-                st[v] = acc
-                acc *= k
-            self.factor_strides.append(st)
+        self.factor_strides = [dict(zip(sc, _c_strides(t.shape))) for sc, t in zip(self.scopes, self.tables)]
         self.flat = np.concatenate([t.ravel() for t in self.tables]) if self.tables else np.zeros(1)   # C order
         self.factors_of = [[] for _ in range(self.n_vars)]
         for fi, sc in enumerate(self.scopes):
@@ -256,7 +256,7 @@ class JunctionEngine:
         bool
             True the first time.
         """
-        key = (status.tobytes(), query, need_logz)
+        key = _pattern_key(status, query, need_logz)
         return key not in self.plans and key not in self.sighted
 
     def sight(self, patterns, query, need_logz) -> None:
@@ -273,7 +273,7 @@ class JunctionEngine:
         """
         if len(self.sighted) > 4096:
             self.sighted.clear()
-        self.sighted.update((p.tobytes(), query, need_logz) for p in patterns)
+        self.sighted.update(_pattern_key(p, query, need_logz) for p in patterns)
 
     def shares_rows(self, query, need_logz, max_cells) -> bool:
         """Whether a batch's sets with new patterns are better answered together by the evidence-free program
@@ -321,7 +321,7 @@ class JunctionEngine:
         object
             The plan :meth:`run` takes.
         """
-        key = (status.tobytes(), query, need_logz)
+        key = _pattern_key(status, query, need_logz)
         p = self.plans.get(key)
         if p is None:
             if len(self.plans) > 256:   # the per-pattern plans; the evidence-free programs stay

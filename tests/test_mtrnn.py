@@ -112,6 +112,17 @@ def test_numba_forward_matches_numpy_twin(mode):
         np.testing.assert_allclose(b.Y[b.rows[1:len(z[0])]], np.array(outs), rtol=1e-12, atol=1e-15)
 
 
+def _central_differences(lay, theta, tau, sigma, b, h=1e-5):
+    """The loss gradient by central differences, one parameter at a time (the reference for the BPTT)."""
+    fd = np.empty_like(theta)
+    for i in range(theta.size):
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        fd[i] = (loss(lay, tp, tau, sigma, b) - loss(lay, tm, tau, sigma, b)) / (2 * h)
+    return fd
+
+
 @pytest.mark.parametrize("mode, horizon", [("open", 3), ("open", 4), ("closed", 3)])
 def test_bptt_gradient_matches_central_differences(mode, horizon):
     sigma = 0.3
@@ -120,13 +131,7 @@ def test_bptt_gradient_matches_central_differences(mode, horizon):
     if mode == "open":  # the first branch steps reuse the recurrent drive of the next chain state
         assert (b.share[0] >= 0).any()
     _, g = loss_and_grad(lay, theta, tau, sigma, b)
-    h = 1e-5
-    fd = np.empty_like(theta)
-    for i in range(theta.size):
-        tp, tm = theta.copy(), theta.copy()
-        tp[i] += h
-        tm[i] -= h
-        fd[i] = (loss(lay, tp, tau, sigma, b) - loss(lay, tm, tau, sigma, b)) / (2 * h)
+    fd = _central_differences(lay, theta, tau, sigma, b)
     rel = np.linalg.norm(g - fd) / np.linalg.norm(fd)
     assert rel < 1e-6
     # every parameter group, including the learned initial states, carries a gradient and matches
@@ -146,13 +151,7 @@ def test_paper_reference_points_path_matches_numpy_twin_and_finite_differences(m
               for s, zi in enumerate(z))
     assert loss(lay, theta, tau, sigma, b) == pytest.approx(ref, rel=1e-12)
     _, g = loss_and_grad(lay, theta, tau, sigma, b)
-    h = 1e-5
-    fd = np.empty_like(theta)
-    for i in range(theta.size):
-        tp, tm = theta.copy(), theta.copy()
-        tp[i] += h
-        tm[i] -= h
-        fd[i] = (loss(lay, tp, tau, sigma, b) - loss(lay, tm, tau, sigma, b)) / (2 * h)
+    fd = _central_differences(lay, theta, tau, sigma, b)
     assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 1e-6
 
 
