@@ -66,6 +66,10 @@ def main(argv=None):
     fgkin.infer(bn, warm[0], method="exact")
     fgkin.infer(bn, batch_rows(bn, warm), method="exact")   # kernels loaded, the shared program built
     eng = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)]
+    static = eng.plans.get(("static", None, True))
+    print(f"{args.net}: {eng.n_vars} variables; evidence-free cliques {eng.tree.total_cells:,} cells"
+          + (f", the shared program's workspace {static.w_size:,} ({static.w_size / eng.n_vars:,.0f} per variable)"
+             if static is not None else ", no shared program (a batch plans every pattern)"))
     sets = evidence_sets(bn, args.sets, 0.1, rng)
     ev = batch_rows(bn, sets)
     eng.forget()
