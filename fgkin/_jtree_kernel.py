@@ -487,18 +487,13 @@ class Program:
         """As :meth:`run` for a program without hard evidence, ``chunk`` sets at a time in one
         (w_size, chunk) workspace (:func:`run_program_rows`)."""
         a = self.args
-        if a[8].size or a[3].size:   # ev_var, hard_vars
+        if a[8].size or a[3].size or a[6].size:   # ev_var, hard_vars, const_base: none in an evidence-free program
             raise ValueError("run_rows serves programs without hard evidence (every observation a likelihood row)")
-        consts = a[0][a[6]]   # tables left without free variables: one number each, for every set
-        if not (consts > 0).all():
-            ok[rows] = False   # every set has probability 0 (the log-space engine says so)
-            return
-        log_scale = a[1] + float(np.log(consts).sum())
         n = rows.shape[0]
         chunk = max(1, min(chunk, n))
         chunk = -(-n // -(-n // chunk))   # chunks of equal size (10 sets by 8: two of 5, not 8 and 2)
         W = np.empty((self.w_size, chunk))
-        run_program_rows(a[0], ev, log_scale, a[2], a[4], a[5], *a[10:17], a[18], a[19], *a[20:28], *a[28:38],
+        run_program_rows(a[0], ev, a[1], a[2], a[4], a[5], *a[10:17], a[18], a[19], *a[20:28], *a[28:38],
                          a[39], a[40], rows, W, out, log_z, ok)
 
 
