@@ -31,7 +31,9 @@ against the fastest PyTorch formulation.
 
 Each thread count runs in its own process, with BLAS (numpy/numba and PyTorch's) and PyTorch's
 intra-op pool pinned to it; PyTorch's default is one thread per core (printed in the header), so the
-run at that count is PyTorch as it comes. Needs the ``[bench]`` extra (torch). The first numba
+run at that count is PyTorch as it comes. With more than one thread the numba epoch is the learner's
+``n_jobs`` path (:class:`fgkin_robots.mtrnn.shards.ShardedBatch`): the sequences split into that many
+shards of about equal work, one thread each, BLAS at one thread. Needs the ``[bench]`` extra (torch). The first numba
 call (compilation, or loading numba's cache) is reported apart.
 """
 
@@ -51,6 +53,7 @@ T0 = time.perf_counter()
 from fgkin_robots.dimitri import dimitri_gestures  # noqa: E402
 from fgkin_robots.mtrnn import coding  # noqa: E402
 from fgkin_robots.mtrnn.network import Layout, init_params, loss_and_grad, make_batch, open_loop_nodes  # noqa: E402
+from fgkin_robots.mtrnn.shards import ShardedBatch  # noqa: E402
 
 IMPORT_S = time.perf_counter() - T0
 
@@ -203,11 +206,16 @@ class TorchMTRNN:
 
 
 def timed_rounds(fns, repeat):
-    """Wall and CPU seconds of every function, called in turn ``repeat`` times: medians."""
+    """Wall and CPU seconds of every function, called in turn ``repeat`` times: medians. In each round a
+    function runs twice and its second call is timed: an epoch as it runs in a training loop, after an
+    epoch of its own (the first call absorbs what the previous implementation left behind: its data in
+    the caches, and PyTorch's OpenMP threads spinning on the cores for a while after its last parallel
+    region, which slowed the numba shards that came next by up to 1.6x)."""
     wall = {k: [] for k in fns}
     cpu = {k: [] for k in fns}
     for _ in range(repeat):
         for k, fn in fns.items():
+            fn()
             w0, c0 = time.perf_counter(), time.process_time()
             fn()
             cpu[k].append(time.process_time() - c0)
@@ -236,14 +244,19 @@ def run(threads, repeat, horizon, loop, dtypes, compiled=True):
           "differences in tests/test_mtrnn.py)")
     for dtype in dtypes:
         batch = make_batch(lay, logX, nodes, closed, dtype=dtype)
+        sharded = ShardedBatch(lay, logX, nodes, closed, threads, dtype=dtype) if threads > 1 else None
         th = theta.copy()
         m, v = np.zeros_like(th), np.zeros_like(th)
         state = {"step": 0}
         grad = np.zeros_like(th)
-        v32, g32 = loss_and_grad(lay, th, tau, coding.SIGMA, batch)
+        v32, g32 = (loss_and_grad(lay, th, tau, coding.SIGMA, batch) if sharded is None else
+                    sharded.loss_and_grad(th, tau, coding.SIGMA))
 
-        def numba_epoch(batch=batch, th=th, m=m, v=v, state=state, grad=grad):
-            _, gr = loss_and_grad(lay, th, tau, coding.SIGMA, batch, grad)
+        def numba_epoch(batch=batch, th=th, m=m, v=v, state=state, grad=grad, sharded=sharded):
+            if sharded is None:
+                _, gr = loss_and_grad(lay, th, tau, coding.SIGMA, batch, grad)
+            else:
+                _, gr = sharded.loss_and_grad(th, tau, coding.SIGMA, grad)
             state["step"] += 1
             m[:] = 0.9 * m + 0.1 * gr
             v[:] = 0.999 * v + 0.001 * gr * gr
@@ -263,10 +276,11 @@ def run(threads, repeat, horizon, loop, dtypes, compiled=True):
         cpu_head = f" {'CPU (ms)':>9} {'CPU speed-up':>13}" if threads == 1 else ""
         print(f"\n{dtype}:\n{'implementation':<18} {'wall (ms)':>10} {'speed-up':>9}{cpu_head} {'loss rel. diff':>15} "
               f"{'grad rel. diff':>15}")
+        numba_label = "numba BPTT" if threads == 1 else f"numba, {threads} shards"
         for k in fns:
             rv, rg = diffs[k]
             cpu_col = f" {1e3 * cpu[k]:>9.1f} {cpu[k] / cpu['numba']:>12.1f}x" if threads == 1 else ""
-            print(f"{labels.get(k, 'numba BPTT'):<18} {1e3 * wall[k]:>10.1f} {wall[k] / wall['numba']:>8.1f}x"
+            print(f"{labels.get(k, numba_label):<18} {1e3 * wall[k]:>10.1f} {wall[k] / wall['numba']:>8.1f}x"
                   f"{cpu_col} {rv:>15.1e} {rg:>15.1e}")
         eager = [k for k in kinds if k != "compiled"]
         for which, pool in (("eager", eager), ("compiled or not", kinds)) if compiled else (("eager", eager),):

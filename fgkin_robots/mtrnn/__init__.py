@@ -3,6 +3,7 @@
 - :mod:`.coding`: the softmax coding of real values over reference points (Eqs. 3-5);
 - :mod:`.kernels`: numba forward pass and back-propagation through time;
 - :mod:`.network`: the flat parameter layout and the node tables of the training and generation modes;
+- :mod:`.shards`: training on several cores (whole sequences per thread; the learner's ``n_jobs``);
 - :mod:`.learner`: the :class:`MTRNN` sequence learner.
 
 The simulated Dimitri data set is :func:`fgkin_robots.dimitri.dimitri_gestures`.

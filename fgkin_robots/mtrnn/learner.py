@@ -14,6 +14,7 @@ from ..sequences.base import Generated, SequenceLearner
 from ..sequences.demos import Demonstrations
 from . import coding
 from .network import Layout, closed_loop_nodes, init_params, loss, loss_and_grad, make_batch, open_loop_nodes
+from .shards import ShardedBatch, resolve_n_jobs
 
 __all__ = ["MTRNN", "NonFiniteLossError", "BENCHMARK_PARAMS", "mtrnn_benchmark"]
 
@@ -94,6 +95,12 @@ class MTRNN(SequenceLearner):
         float32 is about 1.5x faster; its gradient agrees with the float64 one to about 1e-6
         relative on the paper's network (``tests/test_mtrnn.py`` asserts below 1e-4 on a small one);
         the weights, the optimiser and the summed loss stay float64.
+    n_jobs : int or None
+        Threads for training (scikit-learn's convention: None is 1, -1 every core). The sequences are
+        split into that many shards of about equal work, each run by the numba kernels in its own
+        thread, BLAS held to one thread meanwhile (:mod:`fgkin_robots.mtrnn.shards`); the result differs
+        from one thread's by the order of floating-point summation only. The paper's 9 sequences on 2
+        cores: an epoch about 1.6x faster (``benchmarks/bench_mtrnn.py``). Generation runs in one thread.
 
     Attributes
     ----------
@@ -123,7 +130,7 @@ class MTRNN(SequenceLearner):
                  learning_rate: float | None = None, initial_state_lr: float | None = None, momentum: float = 0.9,
                  clip_norm: float | None = 100.0, n_epochs: int = 2000, random_state: int = 0,
                  warm_start: bool = False, progress: bool = False, dtype: str = "float64",
-                 weight_decay: float = 0.0, missing_env_dims: str = "raise"):
+                 weight_decay: float = 0.0, missing_env_dims: str = "raise", n_jobs: int | None = None):
         self.n_fast = n_fast
         self.n_slow = n_slow
         self.tau_fast = tau_fast
@@ -145,6 +152,7 @@ class MTRNN(SequenceLearner):
         self.dtype = dtype
         self.weight_decay = weight_decay
         self.missing_env_dims = missing_env_dims
+        self.n_jobs = n_jobs
 
     # ------------------------------------------------------------- validation
     def _check_params(self):
@@ -173,6 +181,7 @@ class MTRNN(SequenceLearner):
             raise DataError(f"missing_env_dims must be 'raise' or 'ignore', got {self.missing_env_dims!r}")
         if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise DataError(f"weight_decay must be a number >= 0, got {self.weight_decay!r}")
+        return resolve_n_jobs(self.n_jobs)
 
     def _lr(self):
         lr = self.learning_rate if self.learning_rate is not None else (1e-3 if self.optimizer == "adam" else 3e-5)
@@ -224,7 +233,7 @@ class MTRNN(SequenceLearner):
             del self._init
 
     def _fit(self, demos: Demonstrations) -> None:
-        self._check_params()
+        n_jobs = self._check_params()
         lr, lr0 = self._lr()
         init = self._init
         state = None
@@ -260,14 +269,21 @@ class MTRNN(SequenceLearner):
         lengths = demos.lengths
         nodes = (closed_loop_nodes(lengths) if self.horizon == "closed" else
                  open_loop_nodes(lengths, int(self.horizon)))
-        batch = make_batch(layout, logX, nodes, closed, dtype=self.dtype)
+        if n_jobs > 1 and layout.n_seq > 1:
+            batch = ShardedBatch(layout, logX, nodes, closed, n_jobs, dtype=self.dtype)
+        else:
+            batch = make_batch(layout, logX, nodes, closed, dtype=self.dtype)
         rates = np.where(layout.initial_state_mask(), lr0, lr)
         decay = np.zeros(layout.size)
         if self.weight_decay:
             sl = layout.slices()
             for k in ("W", "Win", "Wout"):
                 decay[sl[k]] = float(self.weight_decay)
-        theta, opt, step, curve = self._train(layout, tau, batch, theta, opt, step, curve, rates, decay)
+        try:
+            theta, opt, step, curve = self._train(layout, tau, batch, theta, opt, step, curve, rates, decay)
+        finally:
+            if isinstance(batch, ShardedBatch):
+                batch.close()
         self.layout_ = layout
         self.theta_ = theta
         self.tau_ = tau
@@ -290,7 +306,10 @@ class MTRNN(SequenceLearner):
         bar = tqdm(range(int(self.n_epochs)), disable=not self.progress, desc="MTRNN", unit="epoch")
         per = max(batch.n_scored * layout.n_dims, 1)
         for _ in bar:
-            value, grad = loss_and_grad(layout, theta, tau, self.sigma, batch, grad)
+            if isinstance(batch, ShardedBatch):
+                value, grad = batch.loss_and_grad(theta, tau, self.sigma, grad)
+            else:
+                value, grad = loss_and_grad(layout, theta, tau, self.sigma, batch, grad)
             if not (np.isfinite(value) and np.isfinite(grad).all()):
                 bar.close()
                 raise NonFiniteLossError(
