@@ -674,7 +674,7 @@ def infer_bp(graph, ev, batched, *, mode="sum", max_iter=1000, tol=1e-9, damping
 
 # ----------------------------------------------------------------------------- exact
 def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, query_idx=None,
-                factor_beliefs=False) -> InferenceResult:
+                factor_beliefs=False, compute_log_z=True) -> InferenceResult:
     """Exact inference on an elimination tree (the exact engine of :func:`infer`).
 
     Parameters
@@ -696,6 +696,11 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
         Variable indices whose marginals are returned.
     factor_beliefs : bool
         Also return each factor's joint posterior.
+    compute_log_z : bool
+        False: log Z is reported as NaN (as by BP) and, for sum-product marginals of a query, the parts
+        of the graph the evidence separates from the query may be skipped (:func:`fgkin.exact.exact_sum`;
+        small networks run one program over the whole graph): evidence there then goes unchecked for
+        probability zero.
 
     Returns
     -------
@@ -720,7 +725,10 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
         err.__dict__.update(tree.__dict__)
         raise err
     if mode == "sum" and not factor_beliefs:   # evidence absorbed, pruned, linear space (fgkin.jtree)
-        lz, beliefs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=True, max_cells=max_cells)
+        lz, beliefs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=compute_log_z,
+                                max_cells=max_cells)
+        if not compute_log_z:
+            lz = np.full(B, np.nan)
         marg = Marginals(beliefs if batched else beliefs[0], _columns(cg, query_idx))
         res = InferenceResult(marg, np.asarray(lz, dtype=float), None, np.ones(B, bool), np.zeros(B, np.int64),
                               np.zeros(B), "exact", True, mode, batched, None, graph.variables)
@@ -742,6 +750,8 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
     if np.any(np.isneginf(log_z)) or (mode == "max" and not np.all(np.isfinite(log_z))):
         b = int(np.flatnonzero(~np.isfinite(log_z))[0])
         raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
+    if mode == "sum" and not compute_log_z:
+        log_z = np.full(B, np.nan)
     map_state = None
     if mode == "sum":
         beliefs = np.concatenate(out["marginals"], axis=1) if names else np.zeros((B, 0))
@@ -813,7 +823,9 @@ def infer(graph: FactorGraph, evidence: Mapping | pd.DataFrame | None = None, *,
         ``auto`` uses the exact two-pass schedule on trees and forests and the
         sequential schedule on loopy graphs.
     compute_log_z : bool
-        Skip the log Z computation when False (saves a pass over the factors).
+        False: ``log_z`` is NaN. BP skips its log Z pass over the factors; exact inference with a
+        ``query`` may skip the parts of the graph that the evidence separates from the queried
+        variables (evidence there then goes unchecked for probability zero).
     max_cells : int >= 1
         Exact inference refuses (:class:`TableSizeError`) to build a clique
         table larger than this; ``auto`` then falls back to loopy BP.
@@ -877,7 +889,7 @@ def infer(graph: FactorGraph, evidence: Mapping | pd.DataFrame | None = None, *,
         raise ParameterError("schedule='tree' needs a graph without cycles; use 'sequential' or 'flooding'")
     if method == "exact":
         return infer_exact(graph, ev, batched, mode=mode, max_cells=max_cells, query_idx=query_idx,
-                           factor_beliefs=factor_beliefs)
+                           factor_beliefs=factor_beliefs, compute_log_z=compute_log_z)
     if reason is not None:
         warnings.warn(reason, ApproximationWarning, stacklevel=2)
     elif not cg.is_forest:

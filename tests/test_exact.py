@@ -248,6 +248,45 @@ def test_junction_engine_equals_brute_force_on_loopy_factor_graphs(seed, monkeyp
             np.testing.assert_allclose(res.marginals[n][b], marg[n], atol=1e-13)
 
 
+def test_compute_log_z_false_skips_what_the_evidence_separates_and_reports_nan(engine_path):
+    # chain a - b - c - d: hard evidence on b separates a from c and d
+    rng = np.random.default_rng(7)
+    g = fgkin.FactorGraph()
+    for n in "abcd":
+        g.add_variable(n, 3)
+    for u, v in ("ab", "bc", "cd"):
+        g.add_factor([u, v], rng.uniform(0.1, 1.0, (3, 3)))
+    ev = {"b": fgkin.States([0, 2]), "d": fgkin.States([1, 1])}
+    rows = [{"b": 0, "d": 1}, {"b": 2, "d": 1}]
+    ref = brute_force(g, [{n: np.eye(3)[r[n]] if n in r else np.ones(3) for n in "abcd"} for r in rows])
+    for method in ("exact", "bp"):
+        res = fgkin.infer(g, ev, method=method, query=["a"], compute_log_z=False)
+        assert np.all(np.isnan(res.log_z))
+        for b, (_, marg) in enumerate(ref):
+            np.testing.assert_allclose(res.marginals["a"][b], marg["a"], atol=1e-13)
+    full = fgkin.infer(g, ev, method="exact", query=["a"])
+    np.testing.assert_allclose(full.log_z, [lz for lz, _ in ref], atol=1e-12)
+    # evidence of probability zero beyond b: checked with log Z; without it, a path that skips the part
+    # beyond b does not look at it (documented), one that runs the whole graph still raises
+    g2 = fgkin.FactorGraph()
+    for n in "abcd":
+        g2.add_variable(n, 2)
+    g2.add_factor(["a", "b"], [[1.0, 2.0], [3.0, 1.0]])
+    g2.add_factor(["b", "c"], [[1.0, 1.0], [1.0, 1.0]])
+    g2.add_factor(["c", "d"], [[1.0, 0.0], [1.0, 0.0]])   # d = 1 is impossible
+    impossible = {"b": 0, "d": 1}
+    with pytest.raises(fgkin.EvidenceError, match="zero probability"):
+        fgkin.infer(g2, impossible, method="exact", query=["a"])
+    try:
+        res = fgkin.infer(g2, impossible, method="exact", query=["a"], compute_log_z=False)
+    except fgkin.EvidenceError:
+        assert engine_path == "static"   # small networks run one program over the whole graph
+    else:
+        assert engine_path != "static"
+        np.testing.assert_allclose(res.marginals["a"], [0.25, 0.75], atol=1e-15)   # P(a | b = 0)
+        assert np.isnan(res.log_z)
+
+
 def test_zero_probability_and_underflow_fall_back_to_log_space(engine_path):
     g = fgkin.FactorGraph()
     for n in "abc":
