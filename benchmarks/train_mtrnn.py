@@ -3,11 +3,12 @@ on the 9 simulated Dimitri gesture sequences and print, per sequence, the arm-jo
 semi-closed-loop generation (arms fed back, neck angles from the demonstration) from its learned
 initial state, the fully closed loop's, and the fast/slow rate-of-change ratio.
 
-    OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--save weights.npz]
+    OMP_NUM_THREADS=1 python benchmarks/train_mtrnn.py [--save weights.npz] [--n-jobs 2]
 
 Schedule: the benchmark's (``fgkin_robots.mtrnn.learner.BENCHMARK_PARAMS``): Adam, 12,000 epochs at
-learning rate 2e-3 from scratch, weight decay 0.5 on the connection weights, float32 (about 17 minutes
-on the shared 2-core machine under load 7-10; an epoch takes 15-90 ms depending on the load).
+learning rate 2e-3 from scratch, weight decay 0.5 on the connection weights, float32 (about 2 minutes
+on a quiet 2-core machine, an epoch about 10 ms; far longer under load). ``--n-jobs 2`` trains on two
+threads (the learner's ``n_jobs``: the sequences split in two shards).
 ``--weight-decay W`` and ``--dtype`` override them (the weight decay was chosen among 0.3, 0.5, 0.7 and
 1.0 with this script); ``--warmup-epochs N --warmup-lr LR`` adds a first phase at another learning rate;
 ``--resume W.npz`` continues saved weights (``--epochs 0`` only evaluates them); ``--figure F.png``
@@ -98,10 +99,12 @@ def main(argv=None):
     ap.add_argument("--weight-decay", type=float, default=BENCHMARK_PARAMS.get("weight_decay", 0.0))
     ap.add_argument("--dtype", default=BENCHMARK_PARAMS.get("dtype", "float64"), choices=["float64", "float32"])
     ap.add_argument("--figure", default=None, help="write a Fig. 12-style plot (.png) of the centre sequences")
+    ap.add_argument("--n-jobs", type=int, default=None, help="training threads (the learner's n_jobs; default 1)")
     args = ap.parse_args(argv)
     demos = dimitri_gestures(seed=args.seed)
     model = train(demos, args.warmup_epochs if args.resume is None else 0, args.warmup_lr, args.epochs, args.lr,
-                  args.init_seed, init=args.resume, progress=True, weight_decay=args.weight_decay, dtype=args.dtype)
+                  args.init_seed, init=args.resume, progress=True, weight_decay=args.weight_decay, dtype=args.dtype,
+                  n_jobs=args.n_jobs)
     print(f"trained {model.epochs_} epochs in {model.train_seconds_:.0f} s; final loss {model.loss_curve_[-1]:.1f} "
           f"nats (first {model.loss_curve_[0]:.1f})")
     if args.save:

@@ -185,14 +185,17 @@ class ShardedBatch:
 
     @property
     def n_shards(self) -> int:
+        """Number of shards (threads)."""
         return len(self.batches)
 
     @property
     def n_nodes(self) -> int:
+        """Network states over all shards."""
         return sum(b.n_nodes for b in self.batches)
 
     @property
     def n_scored(self) -> int:
+        """Scored network states over all shards."""
         return sum(b.n_scored for b in self.batches)
 
     def close(self) -> None:
