@@ -14,6 +14,7 @@ kernel is tested against.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from math import prod
 
 import numpy as np
@@ -456,8 +457,19 @@ def _reduce_job(W, r, rj_src, rj_dim0, rj_nd, rj_dst, rj_size, rj_stride_ptr, rj
     _scatter(W, rj_src[r], nd, dims[d0:], rj_stride[rj_stride_ptr[r]:], W, rj_dst[r], idx, rj_mul[r])
 
 
+#: The arguments of :func:`run_program` after ``C`` that a plan fixes, in its order (``ev, states, lw`` and the
+#: per-call ``rows, W, out, log_z, ok`` are passed apart): :attr:`Program.args`, readable by name.
+ProgramArgs = namedtuple("ProgramArgs", [
+    "C", "log_scale", "var_off", "hard_vars", "marg_var", "marg_w", "const_base", "const_ev_ptr", "ev_var",
+    "ev_stride", "dims", "pj_dim0", "pj_nd", "pj_dst", "pj_op_ptr", "op_src", "op_base", "op_ev_ptr",
+    "op_stride_ptr", "op_stride", "rj_src", "rj_dim0", "rj_nd", "rj_dst", "rj_size", "rj_stride_ptr", "rj_stride",
+    "rj_mul", "node_pj_ptr", "node_up_rj", "node_up", "node_down", "node_sep_cells", "node_need", "node_rj_lo",
+    "node_rj_hi", "child_ptr", "child_node", "w_size", "max_nd", "max_ops"])
+
+
 class Program:
-    """The flat arrays of one plan (see the module docstring); built by :func:`build_program`."""
+    """The flat arrays of one plan (see the module docstring); built by :func:`build_program`. ``args`` is a
+    :data:`ProgramArgs` (a tuple: ``run_program(args[0], ev, states, lw, *args[1:], ...)``)."""
 
     __slots__ = ("args", "cells", "n_nodes", "n_products", "n_reductions")
 
@@ -468,7 +480,7 @@ class Program:
     @property
     def w_size(self) -> int:
         """Cells of the workspace the program needs."""
-        return self.args[-3]
+        return self.args.w_size
 
     def run(self, ev, states, lw, out, log_z, ok, rows=None, work=None):
         """Fill ``out`` (B, n_states), ``log_z`` (B,) and ``ok`` (B,) for the rows of ``ev`` (B, n_states);
@@ -487,14 +499,18 @@ class Program:
         """As :meth:`run` for a program without hard evidence, ``chunk`` sets at a time in one
         (w_size, chunk) workspace (:func:`run_program_rows`)."""
         a = self.args
-        if a[8].size or a[3].size or a[6].size:   # ev_var, hard_vars, const_base: none in an evidence-free program
+        if a.ev_var.size or a.hard_vars.size or a.const_base.size:   # none in an evidence-free program
             raise ValueError("run_rows serves programs without hard evidence (every observation a likelihood row)")
         n = rows.shape[0]
         chunk = max(1, min(chunk, n))
         chunk = -(-n // -(-n // chunk))   # chunks of equal size (10 sets by 8: two of 5, not 8 and 2)
         W = np.empty((self.w_size, chunk))
-        run_program_rows(a[0], ev, a[1], a[2], a[4], a[5], *a[10:17], a[18], a[19], *a[20:28], *a[28:38],
-                         a[39], a[40], rows, W, out, log_z, ok)
+        run_program_rows(a.C, ev, a.log_scale, a.var_off, a.marg_var, a.marg_w,
+                         a.dims, a.pj_dim0, a.pj_nd, a.pj_dst, a.pj_op_ptr, a.op_src, a.op_base, a.op_stride_ptr,
+                         a.op_stride, a.rj_src, a.rj_dim0, a.rj_nd, a.rj_dst, a.rj_size, a.rj_stride_ptr,
+                         a.rj_stride, a.rj_mul, a.node_pj_ptr, a.node_up_rj, a.node_up, a.node_down,
+                         a.node_sep_cells, a.node_need, a.node_rj_lo, a.node_rj_hi, a.child_ptr, a.child_node,
+                         a.max_nd, a.max_ops, rows, W, out, log_z, ok)
 
 
 def _c_strides(shape):
@@ -749,7 +765,7 @@ def build_program(engine, plan, status) -> Program:
 
     C = engine.flat
     a = bld.arrays(n_const_ev)
-    args = (C, float(plan["log_scale"]), arr(var_off), arr(hard_vars), arr(marg_var), arr(marg_w),
+    args = ProgramArgs(C, float(plan["log_scale"]), arr(var_off), arr(hard_vars), arr(marg_var), arr(marg_w),
             arr(const_base), arr(const_ev_ptr), arr(bld.ev_var), arr(bld.ev_stride),
             a["dims"], a["pj_dim0"], a["pj_nd"], a["pj_dst"], a["op_ptr"],
             a["op_src"], a["op_base"], a["op_ev_ptr"], a["op_stride_ptr"], a["op_stride"],

@@ -510,7 +510,7 @@ def test_program_jobs_merge_axes_only_where_every_operand_allows():
     bn = random_bn(np.random.default_rng(7), n=9, max_parents=3)
     fgkin.infer(bn, method="exact")
     prog = bn.compile().cache[("junction", fgkin.exact.DEFAULT_MAX_CELLS)].static_program(None, True)
-    dims, pj_nd, rj_nd = prog.args[10], prog.args[12], prog.args[22]   # len(dims): all jobs' axes before merging
+    dims, pj_nd, rj_nd = prog.args.dims, prog.args.pj_nd, prog.args.rj_nd   # len(dims): all jobs' axes before merging
     assert pj_nd.sum() + rj_nd.sum() < 0.8 * dims.size
 
 
