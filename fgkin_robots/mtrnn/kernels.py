@@ -214,6 +214,24 @@ def exp_block(z, bits):
 
 
 @njit(**_JIT)
+def _exp_to(z, y, bits):
+    """``y[:] = exp(z[:])`` for 1-d contiguous, non-overlapping ``z`` and ``y`` of one length: :func:`exp_block`
+    with a separate output (no copy first; in place, ``exp_block`` itself)."""
+    n = z.shape[0]
+    pw = _powers(z, bits)
+    scale = _scale_view(pw)
+    for o in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - o)
+        zc = z[o:o + m]
+        yc = y[o:o + m]
+        for i in range(m):
+            p, e = _exp_reduced(zc[i])
+            yc[i] = p
+            pw[i] = e
+        for i in range(m):
+            yc[i] *= scale[i]
+
+@njit(**_JIT)
 def _activate(U, C, bits):
     """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``."""
     n = U.shape[0]
@@ -274,15 +292,12 @@ def _out_weights(Wout, bout, D, K, WS):
 
 @njit(inline="always", **_JIT)
 def _shifted_row(z, y, D, K, bits):
-    """One row of :func:`_outputs_shifted`: ``y`` the softmax per group of the shifted logits ``z``;
-    returns the sum over groups of their log normalisers (float64). A group whose exponentials sum to
-    less than :func:`_tiny_safe` (its logits far below the bound) is redone minus its own maximum."""
-    n_in = D * K
+    """One row of :func:`_outputs_shifted`, whose exponentials ``y = exp(z)`` of the shifted logits ``z`` are
+    already taken: ``y`` becomes the softmax per group; returns the sum over groups of their log normalisers
+    (float64). A group whose exponentials sum to less than :func:`_tiny_safe` (its logits far below the
+    bound) is redone minus its own maximum."""
     one = _as(z, 1.0)
     tiny = _tiny_safe(z)
-    for i in range(n_in):
-        y[i] = z[i]
-    exp_block(y, bits)
     # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
     # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
     c = 0.0
@@ -320,9 +335,11 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
     KL loss against their targets (Eq. 8),
     ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64. If ``dZ``
     has rows, its rows r0:r1 become the loss gradient with respect to the logits, ``y - x`` (0 for rows
-    not scored), while the row is in the cache."""
+    not scored), while the row is in the cache. The exponentials of all rows are taken at once (one long
+    vector loop, rows r0:r1 being contiguous), the normalisation row by row."""
     n_in = D * K
     loss = 0.0
+    _exp_to(LOGY[r0:r1].reshape(-1), Y[r0:r1].reshape(-1), bits)
     for r in range(r0, r1):
         z = LOGY[r]
         if K == _K_PAPER:
