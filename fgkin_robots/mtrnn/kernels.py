@@ -381,9 +381,10 @@ def _closed_dims(closed):
 
 
 @njit(inline="always", **_JIT)
-def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
-    """One fed-back row of :func:`_encode_inputs`: closed dimensions re-encoded from the parent's output
-    ``yp``, the others the log code ``lx`` of the data, exponentiated together."""
+def _encode_args(x, yp, lx, closed, rf, isig, shift, D, K):
+    """One fed-back row of :func:`_encode_inputs` in log space: for the closed dimensions the softmax
+    arguments of the expectation of the parent's output ``yp``, for the others the log code ``lx`` of the
+    data (exponentiated afterwards, with the rest of the wave)."""
     for d in range(D):
         d0 = d * K
         if closed[d]:
@@ -403,7 +404,12 @@ def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
         else:
             for j in range(K):
                 x[d0 + j] = lx[d0 + j]
-    exp_block(x, bits)
+
+
+@njit(inline="always", **_JIT)
+def _encode_norm(x, closed, D, K):
+    """One fed-back row of :func:`_encode_inputs` after its exponentials: each closed dimension divided by
+    its sum (the softmax transform)."""
     for d in range(D):
         if closed[d]:
             d0 = d * K
@@ -419,9 +425,10 @@ def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
 def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
     closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
-    transform, then softmax transform); a fed-back row is written in log space (log codes of the data,
-    softmax arguments of the re-encoded values) and exponentiated at once. With the paper's K = 11
-    reference points the row runs with K a compile-time constant (its loops unrolled)."""
+    transform, then softmax transform). The fed-back rows are written in log space (log codes of the data,
+    softmax arguments of the re-encoded values, :func:`_encode_args`), exponentiated a run of consecutive
+    fed-back rows at a time (one long vector loop) and normalised (:func:`_encode_norm`). With the paper's
+    K = 11 reference points the rows run with K a compile-time constant (their loops unrolled)."""
     n_in = D * K
     isig = _as(XIN, 1.0 / sigma)
     rf = refs.astype(XIN.dtype)
@@ -432,15 +439,28 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
         if parent[n] < 0:
             for j in range(n_in):
                 x[j] = 0.0
-            continue
-        if not fb[n]:
+        elif not fb[n]:
             for j in range(n_in):
                 x[j] = X[r, j]
-            continue
-        if K == _K_PAPER:
-            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER, bits)
+        elif K == _K_PAPER:
+            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER)
         else:
-            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K, bits)
+            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K)
+    n = r0
+    while n < r1:
+        if parent[n] < 0 or not fb[n]:
+            n += 1
+            continue
+        e = n + 1
+        while e < r1 and parent[e] >= 0 and fb[e]:
+            e += 1
+        exp_block(XIN[n:e].reshape(-1), bits)
+        for q in range(n, e):
+            if K == _K_PAPER:
+                _encode_norm(XIN[q], closed, D, _K_PAPER)
+            else:
+                _encode_norm(XIN[q], closed, D, K)
+        n = e
 
 
 @njit(inline="always", **_JIT)
