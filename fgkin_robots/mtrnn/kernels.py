@@ -50,8 +50,17 @@ Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 initial states, ``tau`` (N,) time constants. Per node (rows in schedule order):
 ``U``, ``C`` (n, N) potentials and activations, ``CP`` (n, N) the parent's
 activations, ``RD`` (n, N) the recurrent drive ``W @ c_parent``, ``CF`` (n, nf + 1)
-the fast activations and a 1, ``DX`` (n, nf) the input drive ``Win @ x``,
-``XIN``, ``LOGY``, ``Y`` (n, I).
+the fast activations and a 1, ``XIN``, ``Y`` (n, I). Per row of one wave (scratch
+reused wave after wave, so that it stays in the cache: the backward pass does not read
+it): ``DX`` (w, nf) the input drive ``Win @ x``, ``LOGY`` (w, I) the shifted output
+logits, ``w`` the most rows of a wave.
+
+**Passes over whole waves.** Element-wise work over rows of ``I`` = 110 entries pays
+for every vector loop's start and scalar tail once per row, and the arrays of all
+nodes (tens of MB in float64) do not stay in the cache. So the exponentials of the
+output softmax and of the re-encoded inputs run over a whole wave's rows at once (one
+long vector loop, the rows being contiguous), and only the per-group sums and
+normalisation row by row.
 """
 
 from __future__ import annotations
@@ -330,18 +339,18 @@ def _shifted_row(z, y, D, K, bits):
 
 @njit(**_JIT)
 def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
-    """Rows r0:r1 of the logits LOGY, shifted by :func:`_out_weights` (all <= 0), give Y, their softmax
-    per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted logits. Returns the rows'
-    KL loss against their targets (Eq. 8),
-    ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64. If ``dZ``
-    has rows, its rows r0:r1 become the loss gradient with respect to the logits, ``y - x`` (0 for rows
-    not scored), while the row is in the cache. The exponentials of all rows are taken at once (one long
-    vector loop, rows r0:r1 being contiguous), the normalisation row by row."""
+    """Rows 0:r1 - r0 of the logits LOGY (the wave's scratch), shifted by :func:`_out_weights` (all <= 0),
+    give Y[r0:r1], their softmax per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted
+    logits. Returns the rows' KL loss against their targets (Eq. 8), ``sum x (log x - z) + sum_d log s_d``
+    (each target group sums to 1), accumulated in float64. If ``dZ`` has rows, its rows r0:r1 become the
+    loss gradient with respect to the logits, ``y - x`` (0 for rows not scored), while the row is in the
+    cache. The exponentials of all rows are taken at once (one long vector loop, the rows being contiguous),
+    the group sums and the normalisation row by row."""
     n_in = D * K
     loss = 0.0
-    _exp_to(LOGY[r0:r1].reshape(-1), Y[r0:r1].reshape(-1), bits)
+    _exp_to(LOGY[:r1 - r0].reshape(-1), Y[r0:r1].reshape(-1), bits)
     for r in range(r0, r1):
-        z = LOGY[r]
+        z = LOGY[r - r0]
         if K == _K_PAPER:
             c = _shifted_row(z, Y[r], D, _K_PAPER, bits)
         else:
@@ -503,8 +512,8 @@ def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
             U, C, CP, CF, DX, RD, XIN, LOGY, Y, dZ):
-    """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), RD (the recurrent drive),
-    XIN, LOGY, Y; return the summed KL loss.
+    """Run every node, wave by wave; fill U, C, CP, CF, RD (the recurrent drive), XIN, Y; return the
+    summed KL loss.
 
     Parameters
     ----------
@@ -551,13 +560,16 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         (CP not written for the rows that reuse a drive).
     CF : ndarray of float, shape (n, nf + 1)
         Output, written in place: fast activations, and a last column of ones (left as it is).
-    DX : ndarray of float, shape (n, nf)
-        Output, written in place: the input drive ``Win @ x`` of each node.
+    DX : ndarray of float, shape (w, nf)
+        Scratch, overwritten: the input drive ``Win @ x`` of the rows of one wave (``w``: the most
+        rows of a wave, ``max(groups[waves[1:]] - groups[waves[:-1]])``).
     RD : ndarray of float, shape (n, N)
         Output, written in place: the recurrent drive ``W @ c_parent`` (not for roots and the rows
         that reuse one).
-    XIN, LOGY, Y : ndarray of float, shape (n, I)
-        Output, written in place: coded input, output logits (shifted) and softmax output of each node.
+    XIN, Y : ndarray of float, shape (n, I)
+        Output, written in place: coded input and softmax output of each node.
+    LOGY : ndarray of float, shape (w, I)
+        Scratch, overwritten: the (shifted) output logits of the rows of one wave.
     dZ : ndarray of float, shape (n, I) or (0, I)
         Output, written in place if it has rows: the loss gradient with respect to the output logits
         (``Y - X[tgt]``, 0 where not scored), where :func:`backward` starts from.
@@ -581,7 +593,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
         _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
-        np.dot(XIN[r0:r1], WinT, DX[r0:r1])
+        np.dot(XIN[r0:r1], WinT, DX[:r1 - r0])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
             if parent[a] < 0:
@@ -607,7 +619,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 p = parent[n]
                 o = own[n] if own[n] >= 0 else n
                 for i in range(nf):
-                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + DX[n, i] + b[i])
+                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + DX[n - r0, i] + b[i])
                 for i in range(nf, N):
                     U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + b[i])
             _activate(U[a:e].reshape(-1), C[a:e].reshape(-1), bits)
@@ -615,7 +627,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         for n in range(r0, r1):
             for i in range(nf):
                 CF[n, i] = C[n, i]
-        np.dot(CF[r0:r1], WST, LOGY[r0:r1])
+        np.dot(CF[r0:r1], WST, LOGY[:r1 - r0])
         loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
     return loss
 

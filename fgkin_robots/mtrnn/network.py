@@ -335,10 +335,13 @@ class Batch:
         ``own, share_first, share_next`` (:func:`sharing`): the shared recurrent drives.
     U, C : ndarray of shape (n_nodes, N)
         Internal states and activations of the context units.
-    CP, CF, DX, RD : ndarray
+    CP, CF, RD : ndarray
         Per-node scratch of the batched kernels (CF with a last column of ones).
-    XIN, LOGY, Y : ndarray of shape (n_nodes, I)
-        Inputs, output logits (scratch) and outputs (softmax per dimension) per node.
+    DX, LOGY : ndarray of shape (w, nf) and (w, I)
+        Scratch of the forward pass for the rows of one wave (``w`` the most rows of a wave): input drives
+        and shifted output logits.
+    XIN, Y : ndarray of shape (n_nodes, I)
+        Inputs and outputs (softmax per dimension) per node.
     scratch : tuple or None
         Gradient scratch (None without gradients).
     """
@@ -432,8 +435,10 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
         shared = tuple(np.full(n, -1, np.int64) for _ in range(3))
     CF = z(nf + 1)
     CF[:, nf] = 1.0  # the output biases' input
+    rows_w = groups[waves[1:]] - groups[waves[:-1]]
+    mw = int(rows_w.max()) if rows_w.size else 0
     b = Batch(np.exp(logX).astype(dtype), logX.astype(dtype), nodes, waves, groups, rows, closed, shared, z(N), z(N),
-              z(N), CF, z(nf), z(N), z(n_io), z(n_io), z(n_io))
+              z(N), CF, np.zeros((mw, nf), dtype), z(N), z(n_io), np.zeros((mw, n_io), dtype), z(n_io))
     if grad:  # dU, dC, A, AF, dZ
         b.scratch = (z(N), z(N), z(N), z(nf), z(n_io))
     return b
