@@ -348,6 +348,7 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
     the group sums and the normalisation row by row."""
     n_in = D * K
     loss = 0.0
+    grad = dZ.shape[0] > 0
     _exp_to(LOGY[:r1 - r0].reshape(-1), Y[r0:r1].reshape(-1), bits)
     for r in range(r0, r1):
         z = LOGY[r - r0]
@@ -357,21 +358,22 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
             c = _shifted_row(z, Y[r], D, K, bits)
         t = tgt[r]
         if t >= 0:
-            xt = X[t]
-            lxt = logX[t]
+            xt, lxt = X[t], logX[t]
             acc = 0.0
-            for i in range(n_in):
-                acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
-            loss += acc + c
-        if dZ.shape[0] > 0:
-            dz, y = dZ[r], Y[r]
-            if t >= 0:
-                xt = X[t]
+            if grad:
+                dz, y = dZ[r], Y[r]
                 for i in range(n_in):
-                    dz[i] = y[i] - xt[i]
+                    xi = xt[i]
+                    acc += float(xi) * (float(lxt[i]) - float(z[i]))
+                    dz[i] = y[i] - xi
             else:
                 for i in range(n_in):
-                    dz[i] = 0.0
+                    acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
+            loss += acc + c
+        elif grad:
+            dz = dZ[r]
+            for i in range(n_in):
+                dz[i] = 0.0
     return loss
 
 
