@@ -242,21 +242,26 @@ def _exp_to(z, y, bits):
 
 @njit(**_JIT)
 def _activate(U, C, bits):
-    """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``."""
+    """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``:
+    the exponential of :func:`exp_block` written out, so that each chunk takes two passes (the reduced
+    exponential and its power of two; then the scale and the quotient)."""
     n = U.shape[0]
     m2a = _as(U, -2.0 * A_IN)
     aout = _as(U, A_OUT)
     one = _as(U, 1.0)
     zero = _as(U, 0.0)
+    pw = _powers(U, bits)
+    scale = _scale_view(pw)
     for o in range(0, n, _CHUNK):
         m = min(_CHUNK, n - o)
         uc = U[o:o + m]
         cc = C[o:o + m]
         for i in range(m):
-            cc[i] = m2a * abs(uc[i])
-        exp_block(cc, bits)
+            p, e = _exp_reduced(m2a * abs(uc[i]))
+            cc[i] = p
+            pw[i] = e
         for i in range(m):
-            e = cc[i]
+            e = cc[i] * scale[i]
             th = aout * (one - e) / (one + e)
             cc[i] = th if uc[i] >= zero else -th
 
