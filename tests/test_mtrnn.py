@@ -174,6 +174,66 @@ def test_numba_forward_matches_numpy_twin_with_large_output_weights():
     assert value == pytest.approx(ref, rel=1e-12)
 
 
+def numpy_nodes(p, tau, sigma, K, nf, logX, nodes, closed):
+    """Plain-numpy loss of any node table, node by node in table order (parents first), written from the
+    equations: the reference for tables the open- and closed-loop twin above does not cover."""
+    parent, in_row, fb, tgt, seq = nodes
+    X, refs, D = np.exp(logX), np.linspace(-1, 1, K), len(closed)
+    u, c, logy, total = {}, {}, {}, 0.0
+    for n in range(len(parent)):
+        q = parent[n]
+        if q < 0:
+            u[n] = np.concatenate([np.zeros(nf), p["u0"][seq[n]]])
+            c[n] = _f(u[n])
+            continue
+        x = X[in_row[n]].copy()
+        if fb[n]:
+            zz = np.exp(logy[q]).reshape(D, K) @ refs
+            for d in range(D):
+                if closed[d]:
+                    x[d * K:(d + 1) * K] = coding.encode(zz[None, d:d + 1], K, sigma)[0]
+        inp = p["W"] @ c[q] + p["b"]
+        inp[:nf] += p["Win"] @ x
+        u[n] = (1 - 1 / tau) * u[q] + inp / tau
+        c[n] = _f(u[n])
+        logy[n] = _log_softmax_groups(p["Wout"] @ c[n][:nf] + p["bout"], K)
+        if tgt[n] >= 0:
+            total += float(np.sum(X[tgt[n]] * (logX[tgt[n]] - logy[n])))
+    return total
+
+
+@pytest.mark.parametrize("K", [5, 11])
+def test_waves_mixing_fed_back_and_teacher_forced_rows_match_numpy_and_finite_differences(K):
+    # a chain whose fed-back steps are followed by teacher-forced ones: those share their parent's wave,
+    # so a wave holds a run of fed-back rows (re-encoded, exponentiated together) and then rows copied
+    # from the data
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(21, K=K, lengths=(8, 7))
+    pattern = [0, 1, 0, 0, 1, 1, 0, 1]  # fb of the steps t = 1, 2, ... of each chain
+    parent, in_row, fb, tgt, seq = [], [], [], [], []
+    o = 0
+    for s, T in enumerate(len(a) for a in z):
+        parent.append(-1), in_row.append(-1), fb.append(0), tgt.append(-1), seq.append(s)
+        for t in range(1, T):
+            parent.append(len(parent) - 1), in_row.append(o + t - 1), fb.append(pattern[t - 1])
+            tgt.append(o + t), seq.append(s)
+        o += T
+    nodes = tuple(np.asarray(a, np.uint8 if i == 2 else np.int64)
+                  for i, a in enumerate((parent, in_row, fb, tgt, seq)))
+    logX = coding.log_encode(np.concatenate(z), K, sigma)
+    b = make_batch(lay, logX, nodes, closed)
+    fbs = b.nodes[2]
+    mixed = [w for w in range(len(b.waves) - 1)
+             if len(set(fbs[b.groups[b.waves[w]]:b.groups[b.waves[w + 1]]])) == 2]
+    assert mixed  # the case this test is for
+    p = lay.unpack(theta)
+    ref = numpy_nodes(p, tau, sigma, K, lay.n_fast, logX, nodes, closed)
+    value, g = loss_and_grad(lay, theta, tau, sigma, b)
+    assert value == pytest.approx(ref, rel=1e-12)
+    fd = _central_differences(lay, theta, tau, sigma, b)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 1e-6
+
+
 def test_shared_drives_give_the_same_loss_and_gradient_as_computing_every_drive():
     from fgkin_robots.mtrnn.network import sharing
 
