@@ -50,8 +50,17 @@ Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 initial states, ``tau`` (N,) time constants. Per node (rows in schedule order):
 ``U``, ``C`` (n, N) potentials and activations, ``CP`` (n, N) the parent's
 activations, ``RD`` (n, N) the recurrent drive ``W @ c_parent``, ``CF`` (n, nf + 1)
-the fast activations and a 1, ``DX`` (n, nf) the input drive ``Win @ x``,
-``XIN``, ``LOGY``, ``Y`` (n, I).
+the fast activations and a 1, ``XIN``, ``Y`` (n, I). Per row of one wave (scratch
+reused wave after wave, so that it stays in the cache: the backward pass does not read
+it): ``DX`` (w, nf) the input drive ``Win @ x``, ``LOGY`` (w, I) the shifted output
+logits, ``w`` the most rows of a wave.
+
+**Passes over whole waves.** Element-wise work over rows of ``I`` = 110 entries pays
+for every vector loop's start and scalar tail once per row, and the arrays of all
+nodes (tens of MB in float64) do not stay in the cache. So the exponentials of the
+output softmax and of the re-encoded inputs run over a whole wave's rows at once (one
+long vector loop, the rows being contiguous), and only the per-group sums and
+normalisation row by row.
 """
 
 from __future__ import annotations
@@ -214,22 +223,45 @@ def exp_block(z, bits):
 
 
 @njit(**_JIT)
+def _exp_to(z, y, bits):
+    """``y[:] = exp(z[:])`` for 1-d contiguous, non-overlapping ``z`` and ``y`` of one length: :func:`exp_block`
+    with a separate output (no copy first; in place, ``exp_block`` itself)."""
+    n = z.shape[0]
+    pw = _powers(z, bits)
+    scale = _scale_view(pw)
+    for o in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - o)
+        zc = z[o:o + m]
+        yc = y[o:o + m]
+        for i in range(m):
+            p, e = _exp_reduced(zc[i])
+            yc[i] = p
+            pw[i] = e
+        for i in range(m):
+            yc[i] *= scale[i]
+
+@njit(**_JIT)
 def _activate(U, C, bits):
-    """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``."""
+    """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``:
+    the exponential of :func:`exp_block` written out, so that each chunk takes two passes (the reduced
+    exponential and its power of two; then the scale and the quotient)."""
     n = U.shape[0]
     m2a = _as(U, -2.0 * A_IN)
     aout = _as(U, A_OUT)
     one = _as(U, 1.0)
     zero = _as(U, 0.0)
+    pw = _powers(U, bits)
+    scale = _scale_view(pw)
     for o in range(0, n, _CHUNK):
         m = min(_CHUNK, n - o)
         uc = U[o:o + m]
         cc = C[o:o + m]
         for i in range(m):
-            cc[i] = m2a * abs(uc[i])
-        exp_block(cc, bits)
+            p, e = _exp_reduced(m2a * abs(uc[i]))
+            cc[i] = p
+            pw[i] = e
         for i in range(m):
-            e = cc[i]
+            e = cc[i] * scale[i]
             th = aout * (one - e) / (one + e)
             cc[i] = th if uc[i] >= zero else -th
 
@@ -274,15 +306,12 @@ def _out_weights(Wout, bout, D, K, WS):
 
 @njit(inline="always", **_JIT)
 def _shifted_row(z, y, D, K, bits):
-    """One row of :func:`_outputs_shifted`: ``y`` the softmax per group of the shifted logits ``z``;
-    returns the sum over groups of their log normalisers (float64). A group whose exponentials sum to
-    less than :func:`_tiny_safe` (its logits far below the bound) is redone minus its own maximum."""
-    n_in = D * K
+    """One row of :func:`_outputs_shifted`, whose exponentials ``y = exp(z)`` of the shifted logits ``z`` are
+    already taken: ``y`` becomes the softmax per group; returns the sum over groups of their log normalisers
+    (float64). A group whose exponentials sum to less than :func:`_tiny_safe` (its logits far below the
+    bound) is redone minus its own maximum."""
     one = _as(z, 1.0)
     tiny = _tiny_safe(z)
-    for i in range(n_in):
-        y[i] = z[i]
-    exp_block(y, bits)
     # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
     # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
     c = 0.0
@@ -315,37 +344,41 @@ def _shifted_row(z, y, D, K, bits):
 
 @njit(**_JIT)
 def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
-    """Rows r0:r1 of the logits LOGY, shifted by :func:`_out_weights` (all <= 0), give Y, their softmax
-    per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted logits. Returns the rows'
-    KL loss against their targets (Eq. 8),
-    ``sum x (log x - z) + sum_d log s_d`` (each target group sums to 1), accumulated in float64. If ``dZ``
-    has rows, its rows r0:r1 become the loss gradient with respect to the logits, ``y - x`` (0 for rows
-    not scored), while the row is in the cache."""
+    """Rows 0:r1 - r0 of the logits LOGY (the wave's scratch), shifted by :func:`_out_weights` (all <= 0),
+    give Y[r0:r1], their softmax per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted
+    logits. Returns the rows' KL loss against their targets (Eq. 8), ``sum x (log x - z) + sum_d log s_d``
+    (each target group sums to 1), accumulated in float64. If ``dZ`` has rows, its rows r0:r1 become the
+    loss gradient with respect to the logits, ``y - x`` (0 for rows not scored), while the row is in the
+    cache. The exponentials of all rows are taken at once (one long vector loop, the rows being contiguous),
+    the group sums and the normalisation row by row."""
     n_in = D * K
     loss = 0.0
+    grad = dZ.shape[0] > 0
+    _exp_to(LOGY[:r1 - r0].reshape(-1), Y[r0:r1].reshape(-1), bits)
     for r in range(r0, r1):
-        z = LOGY[r]
+        z = LOGY[r - r0]
         if K == _K_PAPER:
             c = _shifted_row(z, Y[r], D, _K_PAPER, bits)
         else:
             c = _shifted_row(z, Y[r], D, K, bits)
         t = tgt[r]
         if t >= 0:
-            xt = X[t]
-            lxt = logX[t]
+            xt, lxt = X[t], logX[t]
             acc = 0.0
-            for i in range(n_in):
-                acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
-            loss += acc + c
-        if dZ.shape[0] > 0:
-            dz, y = dZ[r], Y[r]
-            if t >= 0:
-                xt = X[t]
+            if grad:
+                dz, y = dZ[r], Y[r]
                 for i in range(n_in):
-                    dz[i] = y[i] - xt[i]
+                    xi = xt[i]
+                    acc += float(xi) * (float(lxt[i]) - float(z[i]))
+                    dz[i] = y[i] - xi
             else:
                 for i in range(n_in):
-                    dz[i] = 0.0
+                    acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
+            loss += acc + c
+        elif grad:
+            dz = dZ[r]
+            for i in range(n_in):
+                dz[i] = 0.0
     return loss
 
 
@@ -364,9 +397,10 @@ def _closed_dims(closed):
 
 
 @njit(inline="always", **_JIT)
-def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
-    """One fed-back row of :func:`_encode_inputs`: closed dimensions re-encoded from the parent's output
-    ``yp``, the others the log code ``lx`` of the data, exponentiated together."""
+def _encode_args(x, yp, lx, closed, rf, isig, shift, D, K):
+    """One fed-back row of :func:`_encode_inputs` in log space: for the closed dimensions the softmax
+    arguments of the expectation of the parent's output ``yp``, for the others the log code ``lx`` of the
+    data (exponentiated afterwards, with the rest of the wave)."""
     for d in range(D):
         d0 = d * K
         if closed[d]:
@@ -386,7 +420,12 @@ def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
         else:
             for j in range(K):
                 x[d0 + j] = lx[d0 + j]
-    exp_block(x, bits)
+
+
+@njit(inline="always", **_JIT)
+def _encode_norm(x, closed, D, K):
+    """One fed-back row of :func:`_encode_inputs` after its exponentials: each closed dimension divided by
+    its sum (the softmax transform)."""
     for d in range(D):
         if closed[d]:
             d0 = d * K
@@ -402,9 +441,10 @@ def _encode_row(x, yp, lx, closed, rf, isig, shift, D, K, bits):
 def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits):
     """Fill XIN[r0:r1] (the rows of one wave): the demonstration row ``in_row[n]``, or for fed-back
     closed dimensions the softmax code of the expectation of the parent's output Y[p] (inverse softmax
-    transform, then softmax transform); a fed-back row is written in log space (log codes of the data,
-    softmax arguments of the re-encoded values) and exponentiated at once. With the paper's K = 11
-    reference points the row runs with K a compile-time constant (its loops unrolled)."""
+    transform, then softmax transform). The fed-back rows are written in log space (log codes of the data,
+    softmax arguments of the re-encoded values, :func:`_encode_args`), exponentiated a run of consecutive
+    fed-back rows at a time (one long vector loop) and normalised (:func:`_encode_norm`). With the paper's
+    K = 11 reference points the rows run with K a compile-time constant (their loops unrolled)."""
     n_in = D * K
     isig = _as(XIN, 1.0 / sigma)
     rf = refs.astype(XIN.dtype)
@@ -415,15 +455,28 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
         if parent[n] < 0:
             for j in range(n_in):
                 x[j] = 0.0
-            continue
-        if not fb[n]:
+        elif not fb[n]:
             for j in range(n_in):
                 x[j] = X[r, j]
-            continue
-        if K == _K_PAPER:
-            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER, bits)
+        elif K == _K_PAPER:
+            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER)
         else:
-            _encode_row(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K, bits)
+            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K)
+    n = r0
+    while n < r1:
+        if parent[n] < 0 or not fb[n]:
+            n += 1
+            continue
+        e = n + 1
+        while e < r1 and parent[e] >= 0 and fb[e]:
+            e += 1
+        exp_block(XIN[n:e].reshape(-1), bits)
+        for q in range(n, e):
+            if K == _K_PAPER:
+                _encode_norm(XIN[q], closed, D, _K_PAPER)
+            else:
+                _encode_norm(XIN[q], closed, D, K)
+        n = e
 
 
 @njit(inline="always", **_JIT)
@@ -466,8 +519,8 @@ def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
 def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next,
             U, C, CP, CF, DX, RD, XIN, LOGY, Y, dZ):
-    """Run every node, wave by wave; fill U, C, CP, CF, DX (the input drive), RD (the recurrent drive),
-    XIN, LOGY, Y; return the summed KL loss.
+    """Run every node, wave by wave; fill U, C, CP, CF, RD (the recurrent drive), XIN, Y; return the
+    summed KL loss.
 
     Parameters
     ----------
@@ -514,13 +567,16 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         (CP not written for the rows that reuse a drive).
     CF : ndarray of float, shape (n, nf + 1)
         Output, written in place: fast activations, and a last column of ones (left as it is).
-    DX : ndarray of float, shape (n, nf)
-        Output, written in place: the input drive ``Win @ x`` of each node.
+    DX : ndarray of float, shape (w, nf)
+        Scratch, overwritten: the input drive ``Win @ x`` of the rows of one wave (``w``: the most
+        rows of a wave, ``max(groups[waves[1:]] - groups[waves[:-1]])``).
     RD : ndarray of float, shape (n, N)
         Output, written in place: the recurrent drive ``W @ c_parent`` (not for roots and the rows
         that reuse one).
-    XIN, LOGY, Y : ndarray of float, shape (n, I)
-        Output, written in place: coded input, output logits (shifted) and softmax output of each node.
+    XIN, Y : ndarray of float, shape (n, I)
+        Output, written in place: coded input and softmax output of each node.
+    LOGY : ndarray of float, shape (w, I)
+        Scratch, overwritten: the (shifted) output logits of the rows of one wave.
     dZ : ndarray of float, shape (n, I) or (0, I)
         Output, written in place if it has rows: the loss gradient with respect to the output logits
         (``Y - X[tgt]``, 0 where not scored), where :func:`backward` starts from.
@@ -544,7 +600,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
         _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
-        np.dot(XIN[r0:r1], WinT, DX[r0:r1])
+        np.dot(XIN[r0:r1], WinT, DX[:r1 - r0])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
             if parent[a] < 0:
@@ -570,7 +626,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 p = parent[n]
                 o = own[n] if own[n] >= 0 else n
                 for i in range(nf):
-                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + DX[n, i] + b[i])
+                    U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + DX[n - r0, i] + b[i])
                 for i in range(nf, N):
                     U[n, i] = decay[i] * U[p, i] + itau[i] * (RD[o, i] + b[i])
             _activate(U[a:e].reshape(-1), C[a:e].reshape(-1), bits)
@@ -578,7 +634,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         for n in range(r0, r1):
             for i in range(nf):
                 CF[n, i] = C[n, i]
-        np.dot(CF[r0:r1], WST, LOGY[r0:r1])
+        np.dot(CF[r0:r1], WST, LOGY[:r1 - r0])
         loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
     return loss
 
