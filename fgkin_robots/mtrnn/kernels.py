@@ -225,7 +225,9 @@ def exp_block(z, bits):
 @njit(**_JIT)
 def _exp_to(z, y, bits):
     """``y[:] = exp(z[:])`` for 1-d contiguous, non-overlapping ``z`` and ``y`` of one length: :func:`exp_block`
-    with a separate output (no copy first; in place, ``exp_block`` itself)."""
+    with a separate output (no copy first; in place, ``exp_block`` itself). The loop is written twice on
+    purpose: ``exp_block`` as ``_exp_to(z, z, bits)`` ran 3-6x slower (the two views of one array kept the
+    compiler from vectorising)."""
     n = z.shape[0]
     pw = _powers(z, bits)
     scale = _scale_view(pw)
