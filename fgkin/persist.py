@@ -453,6 +453,14 @@ class _Reader:
                 self.fail(where, f"{part} is not a mapping")
             for k, v in fields.items():
                 obj.__dict__[str(k)] = self.decode(v, f"{where}.{k}")
+        # an estimator saved before one of its constructor parameters existed gets that parameter's default
+        # (the behaviour it had then), so get_params, clone and fit work on it
+        names = getattr(cls, "_get_param_names", None)
+        if callable(names):
+            sig = inspect.signature(cls.__init__).parameters
+            for name in names():
+                if name not in obj.__dict__ and name in sig and sig[name].default is not inspect.Parameter.empty:
+                    obj.__dict__[name] = sig[name].default
         return obj
 
 

@@ -118,3 +118,134 @@ def test_learner_with_two_threads_learns_what_one_thread_learns():
     assert two.loss_curve_[-1] < 0.5 * two.loss_curve_[0]
     with pytest.raises(DataError, match="n_jobs"):
         MTRNN(**p, n_jobs=0).fit(demos)
+
+
+def test_learner_trains_on_shards_when_asked(monkeypatch):
+    from fgkin_robots.mtrnn import learner
+
+    built = []
+
+    class Spy(ShardedBatch):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built.append(self.n_shards)
+
+    monkeypatch.setattr(learner, "ShardedBatch", Spy)
+    demos = [np.column_stack([np.linspace(0, 1, 12) * (k + 1), np.cos(np.linspace(0, 3, 12))]) for k in range(3)]
+    p = dict(n_fast=5, n_slow=2, horizon=2, n_epochs=2)
+    MTRNN(**p).fit(demos)
+    assert built == []
+    MTRNN(**p, n_jobs=2).fit(demos)
+    assert built == [2]
+    MTRNN(**p, n_jobs=5).fit(demos)   # at most one shard per sequence
+    assert built == [2, 3]
+
+
+def test_overlapping_blas_limits_restore_the_counts_found_first(monkeypatch):
+    # two trainings in two threads, the first to start leaving first: one limit for both, set at the first
+    # entry and restored at the last exit (a controller standing in for threadpoolctl's records the calls)
+    import threading
+
+    from fgkin_robots.mtrnn import shards
+
+    state = {"threads": 4}
+    log = []
+
+    class Limiter:
+        def __init__(self, limits):
+            self.saved = state["threads"]
+            state["threads"] = limits
+            log.append(("set", limits))
+
+        def restore_original_limits(self):
+            state["threads"] = self.saved
+            log.append(("restore", self.saved))
+
+    class Controller:
+        def limit(self, limits, user_api):
+            assert user_api == "blas"
+            return Limiter(limits)
+
+    monkeypatch.setattr(shards, "_CONTROLLER", Controller())
+    a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+    seen = {}
+
+    def a():
+        with shards._blas_one_thread():
+            a_in.set()
+            b_in.wait(5)
+            seen["a"] = state["threads"]
+        a_out.set()
+
+    def b():
+        a_in.wait(5)
+        with shards._blas_one_thread():
+            b_in.set()
+            a_out.wait(5)
+            seen["b after a left"] = state["threads"]   # A left first: the limit must still hold for B
+
+    ts = [threading.Thread(target=f) for f in (a, b)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join(10)
+    assert seen == {"a": 1, "b after a left": 1}
+    assert log == [("set", 1), ("restore", 4)] and state["threads"] == 4
+    with shards._blas_one_thread():   # and again from the start
+        assert state["threads"] == 1
+    assert state["threads"] == 4 and shards._LIMIT["depth"] == 0
+
+
+def test_shard_errors_are_raised_and_the_batch_stays_usable():
+    lengths = (6, 5, 7)
+    lay, theta, tau, logX, closed = _problem(5, lengths)
+    nodes = open_loop_nodes(lengths, 3)
+    with pytest.raises(DataError, match="no nodes"):
+        split_nodes(tuple(a[:0] for a in nodes), 2)
+    sb = ShardedBatch(lay, logX, nodes, closed, 3)
+    bad_tau = np.full(lay.n_context + 1, 2.0)   # one time constant too many: every shard refuses it
+    with pytest.raises(DataError, match="one time constant per context unit"):
+        sb.loss_and_grad(theta, bad_tau, 0.3)
+    v, g = sb.loss_and_grad(theta, tau, 0.3)
+    v0, g0 = loss_and_grad(lay, theta, tau, 0.3, make_batch(lay, logX, nodes, closed))
+    assert v == pytest.approx(v0, rel=1e-14)
+    sb.close()
+    sb.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        sb.loss_and_grad(theta, tau, 0.3)
+
+
+def test_a_model_saved_before_n_jobs_existed_loads_with_its_default(tmp_path):
+    import json
+    import zipfile
+
+    import fgkin
+
+    demos = [np.column_stack([np.linspace(0, 1, 10) * (k + 1), np.sin(np.linspace(0, 3, 10))]) for k in range(2)]
+    m = MTRNN(n_fast=5, n_slow=2, horizon=2, n_epochs=2).fit(demos)
+    fgkin.save(m, tmp_path / "new.fgkin")
+    with zipfile.ZipFile(tmp_path / "new.fgkin") as zin, zipfile.ZipFile(tmp_path / "old.fgkin", "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "manifest.json":
+                text = data.decode()
+                assert '"n_jobs"' in text
+                man = json.loads(text)
+
+                def drop(node):
+                    if isinstance(node, dict):
+                        node.get("params", {}).pop("n_jobs", None) if isinstance(node.get("params"), dict) else None
+                        for v in node.values():
+                            drop(v)
+                    elif isinstance(node, list):
+                        for v in node:
+                            drop(v)
+
+                drop(man)
+                data = json.dumps(man).encode()
+                assert b'"n_jobs"' not in data
+            zout.writestr(item, data)
+    old = fgkin.load(tmp_path / "old.fgkin")
+    assert old.get_params()["n_jobs"] is None
+    assert np.array_equal(old.theta_, m.theta_)
+    old.set_params(n_epochs=1, warm_start=True).fit(demos)   # and it trains on

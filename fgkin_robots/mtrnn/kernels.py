@@ -242,6 +242,7 @@ def _exp_to(z, y, bits):
         for i in range(m):
             yc[i] *= scale[i]
 
+
 @njit(**_JIT)
 def _activate(U, C, bits):
     """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``:
@@ -669,8 +670,10 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         The network's parameters, constants and coded data, as for :func:`forward`.
     parent, in_row, fb, tgt, seq, closed, waves, groups, own, share_first, share_next : ndarray of int64 or uint8
         The node table, schedule and shared drives, as for :func:`forward`.
-    U, C, CP, CF, DX, RD, XIN, LOGY, Y : ndarray of float
+    U, C, CP, CF, RD, XIN, Y : ndarray of float
         The node states as :func:`forward` left them (read only).
+    DX, LOGY : ndarray of float
+        :func:`forward`'s per-wave scratch (not read: passed so that both kernels take the same arguments).
     dZ : ndarray of float, shape (n, I)
         As :func:`forward` left it (``Y - X[tgt]``); overwritten with the gradients with respect to the
         output logits.

@@ -98,7 +98,8 @@ class MTRNN(SequenceLearner):
     n_jobs : int or None
         Threads for training (scikit-learn's convention: None is 1, -1 every core). The sequences are
         split into that many shards of about equal work, each run by the numba kernels in its own
-        thread, BLAS held to one thread meanwhile (:mod:`fgkin_robots.mtrnn.shards`); the result differs
+        thread, BLAS held to one thread meanwhile (the whole process's BLAS, while an epoch runs:
+        :mod:`fgkin_robots.mtrnn.shards`); the result differs
         from one thread's by the order of floating-point summation only. The paper's 9 sequences on 2
         cores: an epoch about 1.7x faster, its float32 training 67 s instead of 113 s
         (``benchmarks/bench_mtrnn.py``, ``benchmarks/train_mtrnn.py``). Generation runs in one thread.

@@ -450,6 +450,9 @@ def _refs(n_reference: int) -> np.ndarray:
 
 
 def _args(layout: Layout, theta, tau, sigma, batch: Batch):
+    if np.shape(tau) != (layout.n_context,):  # the kernels index tau by unit and would read past its end
+        raise DataError(f"tau must have one time constant per context unit, shape ({layout.n_context},); "
+                        f"got shape {np.shape(tau)}")
     if theta.dtype != batch.U.dtype:
         theta = theta.astype(batch.U.dtype)
     p = layout.unpack(theta)
@@ -481,6 +484,11 @@ def loss(layout: Layout, theta, tau, sigma, batch: Batch) -> float:
     -------
     float
         The loss.
+
+    Raises
+    ------
+    DataError
+        ``theta`` or ``tau`` of the wrong shape.
     """
     return float(kernels.forward(*_args(layout, theta, tau, sigma, batch)))
 
@@ -513,7 +521,7 @@ def loss_and_grad(layout: Layout, theta, tau, sigma, batch: Batch, grad: np.ndar
     Raises
     ------
     DataError
-        A batch made with ``grad=False``.
+        A batch made with ``grad=False``, or ``theta`` or ``tau`` of the wrong shape.
     """
     if batch.scratch is None:
         raise DataError("this batch was made with grad=False")

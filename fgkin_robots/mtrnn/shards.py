@@ -12,8 +12,10 @@ batch's by the order of floating-point summation only).
 from __future__ import annotations
 
 import os
+import threading
 import weakref
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -24,16 +26,34 @@ from .network import Layout, loss_and_grad, make_batch
 __all__ = ["ShardedBatch", "split_nodes", "resolve_n_jobs"]
 
 _CONTROLLER = None
+_LIMIT_LOCK = threading.Lock()
+_LIMIT = {"depth": 0, "limiter": None}
 
 
+@contextmanager
 def _blas_one_thread():
-    """A context in which the BLAS libraries loaded (numpy's and scipy's, which numba calls) use one thread."""
+    """A context in which the BLAS libraries loaded (numpy's and scipy's, which numba calls) use one thread.
+
+    The limit is the whole process's (BLAS has one thread count per library). Nested or overlapping uses
+    from several threads (two trainings at once) share one limit: the first to enter sets it, the last to
+    leave restores the counts found before the first."""
     global _CONTROLLER
     from threadpoolctl import ThreadpoolController
 
-    if _CONTROLLER is None:  # finding the libraries takes milliseconds; limiting them, microseconds
-        _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
+    with _LIMIT_LOCK:
+        if _LIMIT["depth"] == 0:
+            if _CONTROLLER is None:  # finding the libraries takes milliseconds; limiting them, microseconds
+                _CONTROLLER = ThreadpoolController()
+            _LIMIT["limiter"] = _CONTROLLER.limit(limits=1, user_api="blas")
+        _LIMIT["depth"] += 1
+    try:
+        yield
+    finally:
+        with _LIMIT_LOCK:
+            _LIMIT["depth"] -= 1
+            if _LIMIT["depth"] == 0:
+                _LIMIT["limiter"].restore_original_limits()
+                _LIMIT["limiter"] = None
 
 
 def resolve_n_jobs(n_jobs) -> int:
@@ -88,11 +108,13 @@ def split_nodes(nodes, n_shards: int):
     Raises
     ------
     DataError
-        ``n_shards`` below 1, or a node whose parent belongs to another sequence.
+        ``n_shards`` below 1, an empty node table, or a node whose parent belongs to another sequence.
     """
     if isinstance(n_shards, (bool, np.bool_)) or int(n_shards) != n_shards or n_shards < 1:
         raise DataError(f"n_shards must be an integer >= 1, got {n_shards!r}")
     parent, in_row, fb, tgt, seq = (np.asarray(a) for a in nodes)
+    if parent.shape[0] == 0:
+        raise DataError("node table has no nodes: nothing to split")
     has = parent >= 0
     if (seq[parent[has]] != seq[has]).any():
         bad = int(np.flatnonzero(has)[seq[parent[has]] != seq[has]][0])
@@ -172,7 +194,13 @@ class ShardedBatch:
     Attributes
     ----------
     batches : list of Batch
-        One per shard (:func:`~fgkin_robots.mtrnn.network.make_batch` of its node table).
+        One per shard (:func:`~fgkin_robots.mtrnn.network.make_batch` of its node table). Each holds its
+        own copy of the coded data (all rows; small next to the per-node arrays).
+
+    Raises
+    ------
+    DataError
+        As :func:`split_nodes` and :func:`~fgkin_robots.mtrnn.network.make_batch`.
     """
 
     def __init__(self, layout: Layout, logX, nodes, closed, n_shards: int, dtype=np.float64):
@@ -231,9 +259,14 @@ class ShardedBatch:
             The loss.
         grad : ndarray
             Its gradient, of ``theta``'s shape.
+
+        Raises
+        ------
+        RuntimeError
+            The batch was closed.
         """
         if len(self.batches) > 1 and self._pool is None:
-            raise DataError("this ShardedBatch was closed")
+            raise RuntimeError("this ShardedBatch was closed")
         lay = self.layout
         if len(self.batches) == 1:
             values = [loss_and_grad(lay, theta, tau, sigma, self.batches[0], self._grads[0])[0]]
