@@ -19,7 +19,8 @@
 #
 # Here the demonstrations are simulated (`fgkin_robots.dimitri`) and, to stay within a minute,
 # a small network learns the three centre sequences at 5 Hz. The paper-sized network on all nine
-# is trained by `benchmarks/train_mtrnn.py` (several minutes).
+# is trained by `benchmarks/train_mtrnn.py` (about 2 minutes on one core; `--n-jobs 2`, about one
+# minute on two).
 
 # %%
 import matplotlib.pyplot as plt
@@ -60,6 +61,8 @@ fig.tight_layout()
 # Every dimension is coded by 11 softmax units (110 inputs and outputs). Training is open loop,
 # predicting 5 steps ahead from every demonstrated input; the gradient is back-propagation through
 # time, written by hand in numba. Adam instead of the paper's momentum descent (85,000 epochs).
+# `MTRNN(n_jobs=2)` would train on two cores, the sequences split between two threads (the same
+# result up to the order of floating-point sums); this small network trains in seconds on one.
 
 # %%
 small = dimitri_gestures(seed=0, rate=5.0).subset([0, 3, 6], min_demos=2)
