@@ -31,10 +31,10 @@ against the fastest PyTorch formulation.
 
 Each thread count runs in its own process, with BLAS (numpy/numba and PyTorch's) and PyTorch's
 intra-op pool pinned to it; PyTorch's default is one thread per core (printed in the header), so the
-run at that count is PyTorch as it comes. With more than one thread the numba epoch is the learner's
-``n_jobs`` path (:class:`fgkin_robots.mtrnn.shards.ShardedBatch`): the sequences split into that many
-shards of about equal work, one thread each, BLAS at one thread. Needs the ``[bench]`` extra (torch). The first numba
-call (compilation, or loading numba's cache) is reported apart.
+run at that count is PyTorch as it comes. The numba epoch runs as ``MTRNN(n_jobs=threads)`` trains
+(:class:`fgkin_robots.mtrnn.shards.ShardedBatch`): with more than one thread the sequences split into that
+many shards of about equal work, one thread each, BLAS at one thread. Needs the ``[bench]`` extra
+(torch). The first numba call (compilation, or loading numba's cache) is reported apart.
 """
 
 import argparse
@@ -243,20 +243,15 @@ def run(threads, repeat, horizon, loop, dtypes, compiled=True):
     print("loss and gradient differences are relative to the float64 numba BPTT (checked against finite "
           "differences in tests/test_mtrnn.py)")
     for dtype in dtypes:
-        batch = make_batch(lay, logX, nodes, closed, dtype=dtype)
-        sharded = ShardedBatch(lay, logX, nodes, closed, threads, dtype=dtype) if threads > 1 else None
+        batch = ShardedBatch(lay, logX, nodes, closed, threads, dtype=dtype)   # as MTRNN(n_jobs=threads) trains
         th = theta.copy()
         m, v = np.zeros_like(th), np.zeros_like(th)
         state = {"step": 0}
         grad = np.zeros_like(th)
-        v32, g32 = (loss_and_grad(lay, th, tau, coding.SIGMA, batch) if sharded is None else
-                    sharded.loss_and_grad(th, tau, coding.SIGMA))
+        v32, g32 = batch.loss_and_grad(th, tau, coding.SIGMA)
 
-        def numba_epoch(batch=batch, th=th, m=m, v=v, state=state, grad=grad, sharded=sharded):
-            if sharded is None:
-                _, gr = loss_and_grad(lay, th, tau, coding.SIGMA, batch, grad)
-            else:
-                _, gr = sharded.loss_and_grad(th, tau, coding.SIGMA, grad)
+        def numba_epoch(batch=batch, th=th, m=m, v=v, state=state, grad=grad):
+            _, gr = batch.loss_and_grad(th, tau, coding.SIGMA, grad)
             state["step"] += 1
             m[:] = 0.9 * m + 0.1 * gr
             v[:] = 0.999 * v + 0.001 * gr * gr

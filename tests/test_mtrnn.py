@@ -259,7 +259,8 @@ def test_shared_drives_give_the_same_loss_and_gradient_as_computing_every_drive(
         assert v1 == pytest.approx(v0, rel=1e-14)
         assert np.linalg.norm(g1 - g0) / np.linalg.norm(g0) < 1e-13
     # closed loop: one child per state, nothing to share
-    assert not (sharing(*_schedule_rows(closed_loop_nodes([5, 4])))[0] >= 0).any()
+    b = _batch(lay, z, closed, "closed", sigma)
+    assert not (sharing(b.nodes[0], b.groups)[0] >= 0).any()
 
 
 def _chain(s, nxt):
@@ -268,16 +269,6 @@ def _chain(s, nxt):
         out.append(int(s))
         s = nxt[s]
     return out
-
-
-def _schedule_rows(nodes):
-    from fgkin_robots.mtrnn.network import schedule
-
-    order, waves, groups = schedule(nodes[0], nodes[2])
-    rows = np.empty_like(order)
-    rows[order] = np.arange(order.shape[0])
-    parent = np.where(nodes[0] >= 0, rows[np.maximum(nodes[0], 0)], -1)[order]
-    return parent, groups
 
 
 @pytest.mark.parametrize("mode", ["open", "closed"])

@@ -56,6 +56,20 @@ def test_float32_shards_equal_the_float32_batch():
     assert np.linalg.norm(g1 - g0) / np.linalg.norm(g0) < 1e-6
 
 
+def test_take_nodes_renumbers_parents_and_refuses_an_orphan():
+    from fgkin_robots.mtrnn.network import take_nodes
+
+    nodes = closed_loop_nodes([3, 2])   # rows 0-2: sequence 0 (root 0); rows 3-4: sequence 1 (root 3)
+    (parent, in_row, fb, tgt, seq), rows = take_nodes(nodes, [3, 4, 0, 1, 2])
+    assert parent.tolist() == [-1, 0, -1, 2, 3]
+    assert rows.tolist() == [2, 3, 4, 0, 1]
+    assert seq.tolist() == [1, 1, 0, 0, 0] and in_row.tolist() == nodes[1][[3, 4, 0, 1, 2]].tolist()
+    (parent, *_), rows = take_nodes(nodes, [3, 4])
+    assert parent.tolist() == [-1, 0] and rows.tolist() == [-1, -1, -1, 0, 1]
+    with pytest.raises(DataError, match="node 2 is taken without its parent 1"):
+        take_nodes(nodes, [0, 2])
+
+
 def test_split_keeps_whole_sequences_with_their_trees():
     lengths = (9, 6, 4, 11, 7, 3)
     nodes = open_loop_nodes(lengths, 3)
@@ -134,11 +148,11 @@ def test_learner_trains_on_shards_when_asked(monkeypatch):
     demos = [np.column_stack([np.linspace(0, 1, 12) * (k + 1), np.cos(np.linspace(0, 3, 12))]) for k in range(3)]
     p = dict(n_fast=5, n_slow=2, horizon=2, n_epochs=2)
     MTRNN(**p).fit(demos)
-    assert built == []
+    assert built == [1]   # one shard: the caller's thread only
     MTRNN(**p, n_jobs=2).fit(demos)
-    assert built == [2]
+    assert built == [1, 2]
     MTRNN(**p, n_jobs=5).fit(demos)   # at most one shard per sequence
-    assert built == [2, 3]
+    assert built == [1, 2, 3]
 
 
 def test_overlapping_blas_limits_restore_the_counts_found_first(monkeypatch):
@@ -232,9 +246,10 @@ def test_a_model_saved_before_n_jobs_existed_loads_with_its_default(tmp_path):
                 assert '"n_jobs"' in text
                 man = json.loads(text)
 
-                def drop(node):
+                def drop(node):   # n_jobs out of every estimator's params, wherever it is stored
                     if isinstance(node, dict):
-                        node.get("params", {}).pop("n_jobs", None) if isinstance(node.get("params"), dict) else None
+                        if isinstance(node.get("params"), dict):
+                            node["params"].pop("n_jobs", None)
                         for v in node.values():
                             drop(v)
                     elif isinstance(node, list):

@@ -13,7 +13,7 @@ from fgkin import DataError, FgkinError, FileFormatError
 from ..sequences.base import Generated, SequenceLearner
 from ..sequences.demos import Demonstrations
 from . import coding
-from .network import Layout, closed_loop_nodes, init_params, loss, loss_and_grad, make_batch, open_loop_nodes
+from .network import Layout, closed_loop_nodes, init_params, loss, make_batch, open_loop_nodes
 from .shards import ShardedBatch, resolve_n_jobs
 
 __all__ = ["MTRNN", "NonFiniteLossError", "BENCHMARK_PARAMS", "mtrnn_benchmark"]
@@ -271,21 +271,15 @@ class MTRNN(SequenceLearner):
         lengths = demos.lengths
         nodes = (closed_loop_nodes(lengths) if self.horizon == "closed" else
                  open_loop_nodes(lengths, int(self.horizon)))
-        if n_jobs > 1 and layout.n_seq > 1:
-            batch = ShardedBatch(layout, logX, nodes, closed, n_jobs, dtype=self.dtype)
-        else:
-            batch = make_batch(layout, logX, nodes, closed, dtype=self.dtype)
+        batch = ShardedBatch(layout, logX, nodes, closed, n_jobs, dtype=self.dtype)   # one shard: no threads
         rates = np.where(layout.initial_state_mask(), lr0, lr)
         decay = np.zeros(layout.size)
         if self.weight_decay:
             sl = layout.slices()
             for k in ("W", "Win", "Wout"):
                 decay[sl[k]] = float(self.weight_decay)
-        try:
+        with batch:
             theta, opt, step, curve = self._train(layout, tau, batch, theta, opt, step, curve, rates, decay)
-        finally:
-            if isinstance(batch, ShardedBatch):
-                batch.close()
         self.layout_ = layout
         self.theta_ = theta
         self.tau_ = tau
@@ -308,10 +302,7 @@ class MTRNN(SequenceLearner):
         bar = tqdm(range(int(self.n_epochs)), disable=not self.progress, desc="MTRNN", unit="epoch")
         per = max(batch.n_scored * layout.n_dims, 1)
         for _ in bar:
-            if isinstance(batch, ShardedBatch):
-                value, grad = batch.loss_and_grad(theta, tau, self.sigma, grad)
-            else:
-                value, grad = loss_and_grad(layout, theta, tau, self.sigma, batch, grad)
+            value, grad = batch.loss_and_grad(theta, tau, self.sigma, grad)
             if not (np.isfinite(value) and np.isfinite(grad).all()):
                 bar.close()
                 raise NonFiniteLossError(

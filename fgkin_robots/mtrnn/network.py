@@ -14,8 +14,8 @@ from fgkin import DataError
 from . import kernels
 from .coding import reference_points
 
-__all__ = ["Layout", "Batch", "open_loop_nodes", "closed_loop_nodes", "make_batch", "loss", "loss_and_grad",
-           "init_params", "schedule", "sharing"]
+__all__ = ["Layout", "Batch", "open_loop_nodes", "closed_loop_nodes", "take_nodes", "make_batch", "loss",
+           "loss_and_grad", "init_params", "schedule", "sharing"]
 
 
 @dataclass(frozen=True)
@@ -203,6 +203,41 @@ def closed_loop_nodes(lengths, score: bool = True):
             tgt.append(o + t if score else -1), seq.append(s)
         o += T
     return _as_arrays(parent, in_row, fb, tgt, seq)
+
+
+def take_nodes(nodes, order):
+    """The nodes ``order`` of a node table, in that order, their parents renumbered to the new rows.
+
+    Parameters
+    ----------
+    nodes : tuple of ndarray
+        ``parent, in_row, fb, tgt, seq`` (:func:`open_loop_nodes`, :func:`closed_loop_nodes`).
+    order : array_like of int
+        The nodes to take (a permutation of all of them, or a selection), each once.
+
+    Returns
+    -------
+    nodes : tuple of ndarray
+        The new table (contiguous arrays; ``parent`` int64, -1 for a root).
+    rows : ndarray of int64, shape (n_nodes,)
+        ``rows[i]`` is the new row of node ``i`` of ``nodes`` (-1 if not taken).
+
+    Raises
+    ------
+    DataError
+        A node taken without its parent.
+    """
+    order = np.asarray(order, np.int64)
+    parent = np.asarray(nodes[0], np.int64)
+    rows = np.full(parent.shape[0], -1, np.int64)
+    rows[order] = np.arange(order.shape[0])
+    p = parent[order]
+    new_parent = np.where(p >= 0, rows[np.maximum(p, 0)], -1)
+    lost = np.flatnonzero((p >= 0) & (new_parent < 0))
+    if lost.size:
+        k = int(order[lost[0]])
+        raise DataError(f"node table: node {k} is taken without its parent {int(parent[k])}")
+    return (new_parent,) + tuple(np.ascontiguousarray(np.asarray(a)[order]) for a in nodes[1:]), rows
 
 
 def _as_arrays(parent, in_row, fb, tgt, seq):
@@ -420,10 +455,7 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
     if closed.shape != (layout.n_dims,):
         raise DataError(f"closed mask must have {layout.n_dims} entries, got {closed.shape}")
     order, waves, groups = schedule(nodes[0], nodes[2])
-    rows = np.empty_like(order)
-    rows[order] = np.arange(order.shape[0])
-    parent = np.where(nodes[0] >= 0, rows[np.maximum(nodes[0], 0)], -1)[order]
-    nodes = (np.ascontiguousarray(parent),) + tuple(np.ascontiguousarray(a[order]) for a in nodes[1:])
+    nodes, rows = take_nodes(nodes, order)
     n, N, nf, n_io = order.shape[0], layout.n_context, layout.n_fast, layout.n_io
 
     def z(m):

@@ -14,14 +14,14 @@ from __future__ import annotations
 import os
 import threading
 import weakref
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 
 import numpy as np
 
 from fgkin import DataError
 
-from .network import Layout, loss_and_grad, make_batch
+from .network import Layout, loss_and_grad, make_batch, take_nodes
 
 __all__ = ["ShardedBatch", "split_nodes", "resolve_n_jobs"]
 
@@ -112,26 +112,17 @@ def split_nodes(nodes, n_shards: int):
     """
     if isinstance(n_shards, (bool, np.bool_)) or int(n_shards) != n_shards or n_shards < 1:
         raise DataError(f"n_shards must be an integer >= 1, got {n_shards!r}")
-    parent, in_row, fb, tgt, seq = (np.asarray(a) for a in nodes)
+    parent, seq = np.asarray(nodes[0]), np.asarray(nodes[4])
     if parent.shape[0] == 0:
         raise DataError("node table has no nodes: nothing to split")
-    has = parent >= 0
-    if (seq[parent[has]] != seq[has]).any():
-        bad = int(np.flatnonzero(has)[seq[parent[has]] != seq[has]][0])
+    cross = np.flatnonzero((parent >= 0) & (seq[np.maximum(parent, 0)] != seq))
+    if cross.size:
+        bad = int(cross[0])
         raise DataError(f"node table: node {bad} (sequence {seq[bad]}) has its parent {parent[bad]} in sequence "
                         f"{seq[parent[bad]]}; a sequence's nodes must form their own tree")
     ids, counts = np.unique(seq, return_counts=True)
     members = _balance([int(c) for c in counts], min(int(n_shards), len(ids)))
-    members = [[ids[k] for k in mem] for mem in members]
-    out = []
-    for mem in members:
-        idx = np.flatnonzero(np.isin(seq, mem))
-        new = np.full(seq.shape[0], -1, np.int64)
-        new[idx] = np.arange(idx.shape[0])
-        p = parent[idx]
-        out.append((np.where(p >= 0, new[np.maximum(p, 0)], -1).astype(np.int64), in_row[idx], fb[idx], tgt[idx],
-                    seq[idx]))
-    return out
+    return [take_nodes(nodes, np.flatnonzero(np.isin(seq, ids[mem])))[0] for mem in members]
 
 
 def _balance(sizes, n):
@@ -277,9 +268,8 @@ class ShardedBatch:
                 try:
                     values = [loss_and_grad(lay, theta, tau, sigma, self.batches[0], self._grads[0])[0]]
                 finally:  # every shard done (or failed) before the BLAS threads come back and anything is read
-                    done = [f.exception() for f in futures]
+                    wait(futures)
                 values += [f.result()[0] for f in futures]
-                del done
         if grad is None:
             grad = np.empty_like(theta)
         total = self._grads[0].astype(np.float64) if len(self._grads) > 1 else self._grads[0]
