@@ -423,14 +423,17 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     query_idx : sequence of int, optional
         Only these variables' marginals are computed (the others are None).
     compute_log_z : bool
-        With a query and ``compute_log_z=False``, parts of the graph separated
-        from the query by the evidence are skipped and log Z is NaN.
+        False: log Z is NaN, and with a query the parts of the graph the
+        evidence separates from it may be skipped (the per-pattern plans skip
+        them; the evidence-free programs of small networks run the whole graph),
+        so evidence there may go unchecked for probability zero.
     max_cells : int
         The limit of :class:`EliminationTree` (each clique and all cliques together, per evidence set).
 
     Returns
     -------
     log_z : ndarray (B,)
+        NaN with ``compute_log_z=False``.
     beliefs : ndarray (B, n_states)
         Each queried variable's marginal in its block of columns (``compiled.var_off``), zeros elsewhere.
 
@@ -561,4 +564,6 @@ def exact_sum(graph, compiled, ev, *, query_idx=None, compute_log_z=True, max_ce
     if bad.any():
         b = int(np.flatnonzero(bad)[0])
         raise EvidenceError(f"evidence{'' if B == 1 else f' set {b}'} has zero probability under the model")
+    if not compute_log_z:   # whether or not a path computed it
+        log_z[:] = np.nan
     return log_z, beliefs

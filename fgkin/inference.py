@@ -727,8 +727,6 @@ def infer_exact(graph, ev, batched, *, mode="sum", max_cells=DEFAULT_MAX_CELLS, 
     if mode == "sum" and not factor_beliefs:   # evidence absorbed, pruned, linear space (fgkin.jtree)
         lz, beliefs = exact_sum(graph, cg, ev, query_idx=query_idx, compute_log_z=compute_log_z,
                                 max_cells=max_cells)
-        if not compute_log_z:
-            lz = np.full(B, np.nan)
         marg = Marginals(beliefs if batched else beliefs[0], _columns(cg, query_idx))
         res = InferenceResult(marg, np.asarray(lz, dtype=float), None, np.ones(B, bool), np.zeros(B, np.int64),
                               np.zeros(B), "exact", True, mode, batched, None, graph.variables)
