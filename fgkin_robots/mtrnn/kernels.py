@@ -26,7 +26,8 @@ at the same step. All nodes of a group advance together by one matrix product
 in one product); the input products ``XIN @ Win.T`` and the output products
 ``C_fast @ Wout.T`` of a whole wave are one matrix product each (by BLAS), since
 the inputs of a wave read only the outputs of earlier waves. The backward pass walks
-waves and groups in reverse with the transposed products; the weight gradients are
+waves and groups in reverse with the transposed products, each node gathering its
+gradient from its children (no accumulator zeroed first); the weight gradients are
 sums of outer products over all nodes, one matrix product each at the end. The
 exponentials (softmax, tanh, re-encoding) run over whole blocks through
 :func:`exp_block`, a branch-free exponential the compiler vectorises.
@@ -241,6 +242,40 @@ def _exp_to(z, y, bits):
             pw[i] = e
         for i in range(m):
             yc[i] *= scale[i]
+
+
+#: Rows per matrix product: the products run in blocks of this many rows, each small enough for OpenBLAS's
+#: small-matrix kernels (no packing of the operands, no zeroing of the output first), which on these shapes
+#: (up to 128 x 110 x 41) measured 15-30% faster than one product over a whole wave
+#: (``benchmarks/bench_mtrnn.py --products``)
+_ROWS = 128
+
+
+@njit(**_JIT)
+def _mm(a, b, out):
+    """``out = a @ b`` (2-d, ``a`` and ``out`` C-contiguous rows, ``b`` C- or F-contiguous), in blocks of
+    :data:`_ROWS` rows."""
+    n = a.shape[0]
+    for o in range(0, n, _ROWS):
+        e = min(n, o + _ROWS)
+        np.dot(a[o:e], b, out[o:e])
+
+
+@njit(**_JIT)
+def _mm_tn(a, b, out, tmp, add):
+    """``out = a.T @ b`` (or ``out += a.T @ b`` if ``add``), the sum over rows taken in blocks of
+    :data:`_ROWS` rows (``tmp``: scratch of ``out``'s shape)."""
+    n = a.shape[0]
+    for o in range(0, n, _ROWS):
+        e = min(n, o + _ROWS)
+        if not add:
+            np.dot(a[o:e].T, b[o:e], out)
+            add = True
+        else:
+            np.dot(a[o:e].T, b[o:e], tmp)
+            out += tmp
+    if not add:
+        out[:, :] = 0.0
 
 
 @njit(**_JIT)
@@ -603,7 +638,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
         _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
-        np.dot(XIN[r0:r1], WinT, DX[:r1 - r0])
+        _mm(XIN[r0:r1], WinT, DX[:r1 - r0])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
             if parent[a] < 0:
@@ -622,7 +657,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     p = parent[n]
                     for i in range(N):
                         CP[n, i] = C[p, i]
-                np.dot(CP[a:e], WT, RD[a:e])
+                _mm(CP[a:e], WT, RD[a:e])
             # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau (W c: the node's own drive, or that of
             # an earlier child of the same parent)
             for n in range(a, e):
@@ -637,18 +672,9 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         for n in range(r0, r1):
             for i in range(nf):
                 CF[n, i] = C[n, i]
-        np.dot(CF[r0:r1], WST, LOGY[:r1 - r0])
+        _mm(CF[r0:r1], WST, LOGY[:r1 - r0])
         loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
     return loss
-
-
-@njit(**_JIT)
-def _start_rows(dU, dC, a, e):
-    for n in range(a, e):
-        du, dc = dU[n], dC[n]
-        for i in range(du.shape[0]):
-            du[i] = 0.0
-            dc[i] = 0.0
 
 
 @njit(**_JIT)
@@ -658,11 +684,12 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
     last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
 
-    Scratch, (n, N): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the activations),
-    ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part); ``dZ`` (the output logits) starts from
-    what :func:`forward` wrote into it. Children that reuse a drive (``own``) add their ``A`` to its
-    owner's before the owner's product with ``W`` (the products are linear in ``A``, and both have the
-    same parent).
+    Scratch, (n, N): ``dU`` (loss gradient with respect to the potentials), ``A = dU / tau`` (the drives
+    of Eq. 2; ``AF`` its fast part) and ``dC``, what a node passes to its parent's activations
+    (``A @ W``); ``dZ`` (the output logits) starts from what :func:`forward` wrote into it. Each node
+    gathers its gradient from its children (they lie in later groups), so no array is zeroed first.
+    Children that reuse a drive (``own``) add their ``A`` to its owner's before the owner's product with
+    ``W`` (the products are linear in ``A``, and both have the same parent).
 
     Parameters
     ----------
@@ -681,20 +708,19 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
         and ``u0``, each of its parameter's shape.
     dU, dC, A : ndarray of float, shape (n, N)
-        Scratch, overwritten: gradients with respect to the potentials, the activations and the drives.
+        Scratch, overwritten: gradients with respect to the potentials, to the parent's activations
+        (for the rows with their own drive product) and to the drives.
     AF : ndarray of float, shape (n, nf)
         Scratch, overwritten: the fast part of ``A``.
     """
     N = W.shape[0]
     n_in = D * K
     n_waves = waves.shape[0] - 1
-    max_w, max_g = 1, 1
+    n_nodes = parent.shape[0]
+    max_w = 1
     for w in range(n_waves):
         max_w = max(max_w, groups[waves[w + 1]] - groups[waves[w]])
-    for g in range(groups.shape[0] - 1):
-        max_g = max(max_g, groups[g + 1] - groups[g])
     dcf = np.empty((max_w, nf), W.dtype)
-    dcp = np.empty((max_g, N), W.dtype)
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
     rf = refs.astype(W.dtype)
@@ -712,55 +738,71 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     two_isig = _as(W, 2.0 / sigma)
     gu0[:, :] = 0.0
     gb[:] = 0.0
+    # the children of every node (a list per node, in schedule order): each node gathers its
+    # gradient from them once they are done (they lie in later groups)
+    child_first = np.full(n_nodes, -1, np.int64)
+    child_next = np.full(n_nodes, -1, np.int64)
+    for k in range(n_nodes - 1, -1, -1):
+        p = parent[k]
+        if p >= 0:
+            child_next[k] = child_first[p]
+            child_first[p] = k
+    sc = np.empty(N, W.dtype)  # a node's gradient with respect to its activations
+    su = np.empty(N, W.dtype)  # the sum of its children's dU
     for w in range(n_waves - 1, -1, -1):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
-        # rows start from their own terms: d loss / d logits = softmax - target (each dimension's
-        # target sums to 1; written by the forward pass), 0 for the potentials and activations; the
-        # children add theirs (a node's parent is in its own wave or the one before, so the rows of wave
-        # w - 1 start here)
-        if w == n_waves - 1:
-            _start_rows(dU, dC, r0, r1)
-        if w > 0:
-            _start_rows(dU, dC, groups[waves[w - 1]], r0)
-        # the output logits of this wave are complete (its children, in later waves, have added theirs)
-        np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
-        for n in range(r0, r1):
-            dc = dC[n]
-            df = dcf[n - r0]
-            for i in range(nf):
-                dc[i] += df[i]
+        # the output logits of this wave are complete (its children, in later waves, have added theirs);
+        # d loss / d logits starts as softmax - target (each dimension's target sums to 1), written by the
+        # forward pass
+        _mm(dZ[r0:r1], Wout, dcf[:r1 - r0])
         for g in range(g1 - 1, g0 - 1, -1):
             a, e = groups[g], groups[g + 1]
-            if parent[a] < 0:
-                # the roots: initial-state gradient (the fast initial states are fixed at 0)
-                for n in range(a, e):
-                    du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
+            root = parent[a] < 0
+            for n in range(a, e):
+                # d loss / d c_n: the output's (fast units) and the children's own products (dC[c] =
+                # A[c] @ W); d loss / d u_n: that through f'(u) = 0.667 * 1.7159 (1 - tanh^2) =
+                # 0.667 (1.7159 - c^2 / 1.7159), plus (1 - 1/tau) times the children's dU
+                df = dcf[n - r0]
+                for i in range(nf):
+                    sc[i] = df[i]
+                    su[i] = 0.0
+                for i in range(nf, N):
+                    sc[i] = 0.0
+                    su[i] = 0.0
+                ch = child_first[n]
+                while ch >= 0:
+                    du_c = dU[ch]
+                    if own[ch] < 0:
+                        dc_c = dC[ch]
+                        for i in range(N):
+                            sc[i] += dc_c[i]
                     for i in range(N):
-                        du[i] += dc[i] * (fp_a - fp_b * c[i] * c[i])
+                        su[i] += du_c[i]
+                    ch = child_next[ch]
+                du, c, an, af = dU[n], C[n], A[n], AF[n]
+                if root:
+                    # the initial-state gradient (the fast initial states are fixed at 0); roots have no
+                    # drive (A = 0)
+                    for i in range(N):
+                        du[i] = decay[i] * su[i] + sc[i] * (fp_a - fp_b * c[i] * c[i])
                         an[i] = 0.0
                     for i in range(nf):
                         af[i] = 0.0
                     for i in range(nf, N):
                         gu0[seq[n], i - nf] += du[i]
-                continue
-            # f'(u) = 0.667 * 1.7159 (1 - tanh^2) = 0.667 (1.7159 - c^2 / 1.7159); A = dU / tau
-            for n in range(a, e):
-                du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
+                    continue
+                # A = dU / tau: the gradient with respect to the drive of Eq. 2
                 for i in range(N):
-                    v_ = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
+                    v_ = decay[i] * su[i] + sc[i] * (fp_a - fp_b * c[i] * c[i])
                     du[i] = v_
                     an[i] = v_ * itau[i]
                     gb[i] += v_ * itau[i]
                 for i in range(nf):
                     af[i] = an[i]
-            if own[a] >= 0:
-                # drives reused from an earlier child of the same parent: its product carries this A
-                for n in range(a, e):
-                    p = parent[n]
-                    du_n, du_p = dU[n], dU[p]
-                    for i in range(N):
-                        du_p[i] += decay[i] * du_n[i]
+            if root or own[a] >= 0:
+                # roots have no drive; a drive reused from an earlier child of the same parent: its
+                # owner's product carries this A
                 continue
             for n in range(a, e):
                 s = share_first[n]
@@ -769,17 +811,9 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     a_s = A[s]
                     for i in range(N):
                         an[i] += a_s[i]
-                        a_s[i] = 0.0
                     s = share_next[s]
-            B = e - a
-            np.dot(A[a:e], W, dcp[:B])
-            for q in range(B):
-                n = a + q
-                p = parent[n]
-                dcq, du_n, dc_p, du_p = dcp[q], dU[n], dC[p], dU[p]
-                for i in range(N):
-                    dc_p[i] += dcq[i]
-                    du_p[i] += decay[i] * du_n[i]
+            # what the group's nodes pass to their parents' activations
+            _mm(A[a:e], W, dC[a:e])
         has_fb = False
         for n in range(r0, r1):
             if fb[n]:
@@ -787,7 +821,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 break
         if not has_fb or nc == 0:
             continue
-        np.dot(AF[r0:r1], WinC, dx[:r1 - r0])
+        _mm(AF[r0:r1], WinC, dx[:r1 - r0])
         for n in range(r0, r1):
             if not fb[n]:
                 continue
@@ -812,18 +846,14 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         while h < n_groups and parent[groups[h]] >= 0 and own[groups[h]] < 0:
             h += 1
         a, e = groups[g], groups[h]
-        if first:
-            np.dot(A[a:e].T, CP[a:e], gW)
-            first = False
-        else:
-            np.dot(A[a:e].T, CP[a:e], tmp)
-            gW += tmp
+        _mm_tn(A[a:e], CP[a:e], gW, tmp, not first)
+        first = False
         g = h
     if first:
         gW[:, :] = 0.0
-    np.dot(AF.T, XIN, gWin)
+    _mm_tn(AF, XIN, gWin, np.empty((nf, n_in), W.dtype), False)
     gwo = np.empty((n_in, nf + 1), W.dtype)
-    np.dot(dZ.T, CF, gwo)
+    _mm_tn(dZ, CF, gwo, np.empty((n_in, nf + 1), W.dtype), False)
     for i in range(n_in):
         for q in range(nf):
             gWout[i, q] = gwo[i, q]
