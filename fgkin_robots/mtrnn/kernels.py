@@ -343,32 +343,33 @@ def _out_weights(Wout, bout, D, K, WS):
 
 
 @njit(inline="always", **_JIT)
-def _shifted_row(z, y, D, K, bits):
-    """One row of :func:`_outputs_shifted`, whose exponentials ``y = exp(z)`` of the shifted logits ``z`` are
-    already taken: ``y`` becomes the softmax per group; returns the sum over groups of their log normalisers
-    (float64). A group whose exponentials sum to less than :func:`_tiny_safe` (its logits far below the
-    bound) is redone minus its own maximum."""
-    one = _as(z, 1.0)
-    tiny = _tiny_safe(z)
+def _shifted_row(Z, q, Y, r, D, K, bits):
+    """One row of :func:`_outputs_shifted`, whose exponentials ``Y[r] = exp(Z[q])`` of the shifted logits
+    ``Z[q]`` are already taken: ``Y[r]`` becomes the softmax per group; returns the sum over groups of their
+    log normalisers (float64). A group whose exponentials sum to less than :func:`_tiny_safe` (its logits far
+    below the bound) is redone minus its own maximum. (Rows by index, not as views: a view per row cost two
+    reference-count updates, which added up to several per cent of an epoch.)"""
+    one = _as(Z, 1.0)
+    tiny = _tiny_safe(Z)
     # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
     # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
     c = 0.0
     prod = 1.0
     for d in range(D):
         d0 = d * K
-        sd = y[d0]
+        sd = Y[r, d0]
         for j in range(1, K):
-            sd += y[d0 + j]
+            sd += Y[r, d0 + j]
         if sd < tiny:
-            m = z[d0]
+            m = Z[q, d0]
             for j in range(1, K):
-                m = max(m, z[d0 + j])
+                m = max(m, Z[q, d0 + j])
             for j in range(K):
-                y[d0 + j] = z[d0 + j] - m
-            exp_block(y[d0:d0 + K], bits)
-            sd = y[d0]
+                Y[r, d0 + j] = Z[q, d0 + j] - m
+            exp_block(Y[r, d0:d0 + K], bits)
+            sd = Y[r, d0]
             for j in range(1, K):
-                sd += y[d0 + j]
+                sd += Y[r, d0 + j]
             c += float(m)
         prod *= float(sd)
         if prod < 1e-60:
@@ -376,7 +377,7 @@ def _shifted_row(z, y, D, K, bits):
             prod = 1.0
         inv = one / sd
         for j in range(K):
-            y[d0 + j] *= inv
+            Y[r, d0 + j] *= inv
     return c + np.log(prod)
 
 
@@ -394,29 +395,26 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
     grad = dZ.shape[0] > 0
     _exp_to(LOGY[:r1 - r0].reshape(-1), Y[r0:r1].reshape(-1), bits)
     for r in range(r0, r1):
-        z = LOGY[r - r0]
+        q = r - r0
         if K == _K_PAPER:
-            c = _shifted_row(z, Y[r], D, _K_PAPER, bits)
+            c = _shifted_row(LOGY, q, Y, r, D, _K_PAPER, bits)
         else:
-            c = _shifted_row(z, Y[r], D, K, bits)
+            c = _shifted_row(LOGY, q, Y, r, D, K, bits)
         t = tgt[r]
         if t >= 0:
-            xt, lxt = X[t], logX[t]
             acc = 0.0
             if grad:
-                dz, y = dZ[r], Y[r]
                 for i in range(n_in):
-                    xi = xt[i]
-                    acc += float(xi) * (float(lxt[i]) - float(z[i]))
-                    dz[i] = y[i] - xi
+                    xi = X[t, i]
+                    acc += float(xi) * (float(logX[t, i]) - float(LOGY[q, i]))
+                    dZ[r, i] = Y[r, i] - xi
             else:
                 for i in range(n_in):
-                    acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
+                    acc += float(X[t, i]) * (float(logX[t, i]) - float(LOGY[q, i]))
             loss += acc + c
         elif grad:
-            dz = dZ[r]
             for i in range(n_in):
-                dz[i] = 0.0
+                dZ[r, i] = 0.0
     return loss
 
 
@@ -435,44 +433,45 @@ def _closed_dims(closed):
 
 
 @njit(inline="always", **_JIT)
-def _encode_args(x, yp, lx, closed, rf, isig, shift, D, K):
-    """One fed-back row of :func:`_encode_inputs` in log space: for the closed dimensions the softmax
-    arguments of the expectation of the parent's output ``yp``, for the others the log code ``lx`` of the
-    data (exponentiated afterwards, with the rest of the wave)."""
+def _encode_args(XIN, n, Y, p, logX, r, closed, rf, isig, shift, D, K):
+    """One fed-back row ``XIN[n]`` of :func:`_encode_inputs` in log space: for the closed dimensions the
+    softmax arguments of the expectation of the parent's output ``Y[p]``, for the others the log code
+    ``logX[r]`` of the data (exponentiated afterwards, with the rest of the wave). Rows by index, not as
+    views (see :func:`_shifted_row`)."""
     for d in range(D):
         d0 = d * K
         if closed[d]:
-            v = yp[d0] * rf[0]
+            v = Y[p, d0] * rf[0]
             for j in range(1, K):
-                v += yp[d0 + j] * rf[j]
+                v += Y[p, d0 + j] * rf[j]
             # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
             # if that bound could underflow
             for j in range(K):
-                x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
+                XIN[n, d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
             if shift:
-                m = x[d0]
+                m = XIN[n, d0]
                 for j in range(1, K):
-                    m = max(m, x[d0 + j])
+                    m = max(m, XIN[n, d0 + j])
                 for j in range(K):
-                    x[d0 + j] -= m
+                    XIN[n, d0 + j] -= m
         else:
             for j in range(K):
-                x[d0 + j] = lx[d0 + j]
+                XIN[n, d0 + j] = logX[r, d0 + j]
 
 
 @njit(inline="always", **_JIT)
-def _encode_norm(x, closed, D, K):
-    """One fed-back row of :func:`_encode_inputs` after its exponentials: each closed dimension divided by
-    its sum (the softmax transform)."""
+def _encode_norm(XIN, n, closed, D, K):
+    """One fed-back row ``XIN[n]`` of :func:`_encode_inputs` after its exponentials: each closed dimension
+    divided by its sum (the softmax transform)."""
     for d in range(D):
         if closed[d]:
             d0 = d * K
-            s = x[d0]
+            s = XIN[n, d0]
             for j in range(1, K):
-                s += x[d0 + j]
+                s += XIN[n, d0 + j]
             inv = _as(s, 1.0) / s
             for j in range(K):
-                x[d0 + j] *= inv
+                XIN[n, d0 + j] *= inv
 
 
 @njit(**_JIT)
@@ -489,17 +488,16 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
     shift = 4.0 * isig > _span(XIN)
     for n in range(r0, r1):
         r = in_row[n]
-        x = XIN[n]
         if parent[n] < 0:
             for j in range(n_in):
-                x[j] = 0.0
+                XIN[n, j] = 0.0
         elif not fb[n]:
             for j in range(n_in):
-                x[j] = X[r, j]
+                XIN[n, j] = X[r, j]
         elif K == _K_PAPER:
-            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER)
+            _encode_args(XIN, n, Y, parent[n], logX, r, closed, rf, isig, shift, D, _K_PAPER)
         else:
-            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K)
+            _encode_args(XIN, n, Y, parent[n], logX, r, closed, rf, isig, shift, D, K)
     n = r0
     while n < r1:
         if parent[n] < 0 or not fb[n]:
@@ -511,9 +509,9 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
         exp_block(XIN[n:e].reshape(-1), bits)
         for q in range(n, e):
             if K == _K_PAPER:
-                _encode_norm(XIN[q], closed, D, _K_PAPER)
+                _encode_norm(XIN, q, closed, D, _K_PAPER)
             else:
-                _encode_norm(XIN[q], closed, D, K)
+                _encode_norm(XIN, q, closed, D, K)
         n = e
 
 
@@ -763,54 +761,49 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 # d loss / d c_n: the output's (fast units) and the children's own products (dC[c] =
                 # A[c] @ W); d loss / d u_n: that through f'(u) = 0.667 * 1.7159 (1 - tanh^2) =
                 # 0.667 (1.7159 - c^2 / 1.7159), plus (1 - 1/tau) times the children's dU
-                df = dcf[n - r0]
+                q = n - r0
                 for i in range(nf):
-                    sc[i] = df[i]
+                    sc[i] = dcf[q, i]
                     su[i] = 0.0
                 for i in range(nf, N):
                     sc[i] = 0.0
                     su[i] = 0.0
                 ch = child_first[n]
                 while ch >= 0:
-                    du_c = dU[ch]
                     if own[ch] < 0:
-                        dc_c = dC[ch]
                         for i in range(N):
-                            sc[i] += dc_c[i]
+                            sc[i] += dC[ch, i]
                     for i in range(N):
-                        su[i] += du_c[i]
+                        su[i] += dU[ch, i]
                     ch = child_next[ch]
-                du, c, an, af = dU[n], C[n], A[n], AF[n]
                 if root:
                     # the initial-state gradient (the fast initial states are fixed at 0); roots have no
                     # drive (A = 0)
                     for i in range(N):
-                        du[i] = decay[i] * su[i] + sc[i] * (fp_a - fp_b * c[i] * c[i])
-                        an[i] = 0.0
+                        dU[n, i] = decay[i] * su[i] + sc[i] * (fp_a - fp_b * C[n, i] * C[n, i])
+                        A[n, i] = 0.0
                     for i in range(nf):
-                        af[i] = 0.0
+                        AF[n, i] = 0.0
                     for i in range(nf, N):
-                        gu0[seq[n], i - nf] += du[i]
+                        gu0[seq[n], i - nf] += dU[n, i]
                     continue
                 # A = dU / tau: the gradient with respect to the drive of Eq. 2
                 for i in range(N):
-                    v_ = decay[i] * su[i] + sc[i] * (fp_a - fp_b * c[i] * c[i])
-                    du[i] = v_
-                    an[i] = v_ * itau[i]
+                    v_ = decay[i] * su[i] + sc[i] * (fp_a - fp_b * C[n, i] * C[n, i])
+                    dU[n, i] = v_
+                    A[n, i] = v_ * itau[i]
                     gb[i] += v_ * itau[i]
                 for i in range(nf):
-                    af[i] = an[i]
+                    AF[n, i] = A[n, i]
             if root or own[a] >= 0:
                 # roots have no drive; a drive reused from an earlier child of the same parent: its
                 # owner's product carries this A
                 continue
             for n in range(a, e):
                 s = share_first[n]
-                an = A[n]
                 while s >= 0:
-                    a_s = A[s]
                     for i in range(N):
-                        an[i] += a_s[i]
+                        A[n, i] += A[s, i]
                     s = share_next[s]
             # what the group's nodes pass to their parents' activations
             _mm(A[a:e], W, dC[a:e])
