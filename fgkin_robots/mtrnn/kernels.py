@@ -629,7 +629,9 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     itau = (1.0 / tau).astype(W.dtype)
     WS = np.empty((D * K, nf + 1), W.dtype)
     _out_weights(Wout, bout, D, K, WS)
-    WT, WinT, WST = W.T, Win.T, WS.T
+    # the transposed weights as C-contiguous copies: a product with a transposed view runs through
+    # OpenBLAS's packing kernels, one with a C-contiguous matrix through its small-matrix kernels
+    WT, WinT, WST = np.ascontiguousarray(W.T), np.ascontiguousarray(Win.T), np.ascontiguousarray(WS.T)
     loss = 0.0
     for w in range(n_waves):
         g0, g1 = waves[w], waves[w + 1]
