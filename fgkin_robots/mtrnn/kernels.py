@@ -533,19 +533,18 @@ def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
             va += yp[d0 + K - 1] * rf[K - 1]
         v = va + vb
         # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m) with
-        # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j (k_j - v) - gbar sum_j dx_j x_j),
-        # gbar = sum_j x'_j (k_j - v): three independent sums in one pass
-        gbar = _as(va, 0.0)
-        s2 = _as(va, 0.0)
+        # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j k_j - sum_j x_j k_j sum_j dx_j x_j)
+        # (the terms in v cancel, the x'_j summing to 1): three independent sums, none waiting for v
+        a1 = _as(va, 0.0)
+        b1 = _as(va, 0.0)
         s3 = _as(va, 0.0)
         for j in range(K):
             xk = xn[d0 + j]
-            kv = rf[j] - v
             gx = dxq[e0 + j] * xk
-            gbar += xk * kv
-            s2 += gx * kv
+            a1 += xk * rf[j]
+            b1 += gx * rf[j]
             s3 += gx
-        dv = (s2 - gbar * s3) * two_isig
+        dv = (b1 - a1 * s3) * two_isig
         # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
         for j in range(K):
             dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
