@@ -285,6 +285,55 @@ def test_float32_bptt_matches_the_float64_gradient(mode):
     assert np.linalg.norm(g32 - g64) / np.linalg.norm(g64) > 1e-12  # it did run in float32
 
 
+@pytest.mark.parametrize("dtype, tol", [(np.float64, 1e-13), (np.float32, 2e-5)])
+@pytest.mark.parametrize("n", [0, 1, 127, 128, 129, 300])
+def test_block_products_match_numpy(n, dtype, tol):
+    # the kernels' matrix products run in blocks of 128 rows: sizes on both sides of the block edges
+    from fgkin_robots.mtrnn.kernels import _mm, _mm_tn
+
+    rng = np.random.default_rng(n)
+    a, b = rng.normal(size=(n, 7)).astype(dtype), rng.normal(size=(7, 5)).astype(dtype)
+    bT = np.ascontiguousarray(b.T).T  # an F-contiguous operand, as a transposed view
+    for rhs in (b, bT):
+        out = np.full((n, 5), np.nan, dtype)
+        _mm(a, rhs, out)
+        np.testing.assert_allclose(out, a.astype(np.float64) @ b, rtol=tol, atol=tol)
+    c = rng.normal(size=(n, 5)).astype(dtype)
+    out = np.full((7, 5), np.nan, dtype)
+    _mm_tn(a, c, out, np.empty_like(out), False)
+    ref = a.T.astype(np.float64) @ c
+    np.testing.assert_allclose(out, ref, rtol=tol, atol=tol * max(1, n))
+    before = rng.normal(size=(7, 5)).astype(dtype)
+    out = before.copy()
+    _mm_tn(a, c, out, np.empty_like(out), True)
+    np.testing.assert_allclose(out, before + ref, rtol=tol, atol=tol * max(1, n))
+
+
+def test_waves_of_several_hundred_rows_match_numpy_twin_and_finite_differences():
+    # 40 sequences: each wave holds hundreds of rows, so every product runs over several 128-row blocks
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(8, D=2, K=5, nf=3, ns=2, lengths=(9,) * 40)
+    b = _batch(lay, z, closed, "open", sigma, horizon=3)
+    rows_per_wave = np.diff(b.groups[b.waves])
+    assert rows_per_wave.max() > 2 * 128 and (b.share[0] >= 0).any()
+    p = lay.unpack(theta)
+    ref = sum(numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, zi, closed, p["u0"][s], "open", horizon=3)[0]
+              for s, zi in enumerate(z))
+    assert loss(lay, theta, tau, sigma, b) == pytest.approx(ref, rel=1e-12)
+    _, g = loss_and_grad(lay, theta, tau, sigma, b)
+    # central differences on every weight and bias and on a few initial states (each a loss over all nodes)
+    sl = lay.slices()
+    idx = np.r_[np.arange(sl["u0"].start), sl["u0"].start + np.arange(0, 80, 13)]
+    h = 1e-5
+    fd = np.empty(idx.size)
+    for k, i in enumerate(idx):
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        fd[k] = (loss(lay, tp, tau, sigma, b) - loss(lay, tm, tau, sigma, b)) / (2 * h)
+    assert np.linalg.norm(g[idx] - fd) / np.linalg.norm(fd) < 1e-6
+
+
 @pytest.mark.parametrize("dtype, lo, tol", [(np.float64, -700.0, 1e-13), (np.float32, -87.0, 5e-7)])
 def test_exp_block_matches_numpy_exp_in_chunks(dtype, lo, tol):
     from fgkin_robots.mtrnn.kernels import exp_block
