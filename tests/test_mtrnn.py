@@ -693,3 +693,18 @@ def test_weight_decay_shrinks_the_weights_only():
     np.testing.assert_allclose(m1.theta_ - m0.theta_, np.where(mask, -1e-3 * 2.0 * init, 0.0), atol=1e-15)
     with pytest.raises(DataError, match="weight_decay"):
         MTRNN(weight_decay=-1.0).fit(demos)
+
+
+def test_products_benchmark_runs(capsys):
+    # the script behind the figures quoted at kernels._ROWS: every product timed, both layouts
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    try:
+        import bench_mtrnn_products
+    finally:
+        sys.path.pop(0)
+    bench_mtrnn_products.main(["--repeat", "1", "--dtypes", "float32"])
+    out = capsys.readouterr().out
+    assert out.count("x\n") == 10 and "gradient W " in out and "all nine" in out
