@@ -28,7 +28,9 @@ in one product); the input products ``XIN @ Win.T`` and the output products
 the inputs of a wave read only the outputs of earlier waves. The backward pass walks
 waves and groups in reverse with the transposed products, each node gathering its
 gradient from its children (no accumulator zeroed first); the weight gradients are
-sums of outer products over all nodes, one matrix product each at the end. The
+sums of outer products over all nodes, one matrix product each at the end. Every
+product runs in blocks of 128 rows against C-contiguous weights (:func:`_mm`,
+:func:`_mm_tn`), the sizes for which OpenBLAS takes its small-matrix kernels. The
 exponentials (softmax, tanh, re-encoding) run over whole blocks through
 :func:`exp_block`, a branch-free exponential the compiler vectorises.
 
