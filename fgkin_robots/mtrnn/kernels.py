@@ -45,7 +45,7 @@ also gives their gradient from the ``Wout`` gradient's product. The output softm
 shifted per dimension by a bound on its logits taken from the weights
 (:func:`_out_weights`): no exponential can overflow, without a maximum per row; the rare
 group whose logits lie so far below the bound that its sum would lose precision is
-redone minus its own maximum (:func:`_shifted_row`).
+redone minus its own maximum (:func:`_output_rows`).
 
 Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 ``W`` (N, N) context -> context, ``Win`` (nf, I) input -> fast, ``b`` (N,),
@@ -346,63 +346,48 @@ def _out_weights(Wout, bout, D, K, WS):
 
 
 @njit(inline="always", **_JIT)
-def _shifted_row(Z, q, Y, r, D, K, bits):
-    """One row of :func:`_outputs_shifted`, whose exponentials ``Y[r] = exp(Z[q])`` of the shifted logits
-    ``Z[q]`` are already taken: ``Y[r]`` becomes the softmax per group; returns the sum over groups of their
-    log normalisers (float64). A group whose exponentials sum to less than :func:`_tiny_safe` (its logits far
-    below the bound) is redone minus its own maximum. (Rows by index, not as views: a view per row cost two
-    reference-count updates, which added up to several per cent of an epoch.)"""
-    one = _as(Z, 1.0)
-    tiny = _tiny_safe(Z)
-    # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
-    # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
-    c = 0.0
-    prod = 1.0
-    for d in range(D):
-        d0 = d * K
-        sd = Y[r, d0]
-        for j in range(1, K):
-            sd += Y[r, d0 + j]
-        if sd < tiny:
-            m = Z[q, d0]
-            for j in range(1, K):
-                m = max(m, Z[q, d0 + j])
-            for j in range(K):
-                Y[r, d0 + j] = Z[q, d0 + j] - m
-            exp_block(Y[r, d0:d0 + K], bits)
+def _output_rows(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
+    """The rows r0:r1 of :func:`_outputs_shifted`, whose exponentials ``Y[r] = exp(LOGY[r - r0])`` of the
+    shifted logits are already taken: each row becomes the softmax per group and is scored. A group whose
+    exponentials sum to less than :func:`_tiny_safe` (its logits far below the bound) is redone minus its own
+    maximum. The rows are read by index, not as views, and the row loop lives here rather than around a
+    call: a view per row, or an inlined call per row, cost a few atomic reference-count updates each (about
+    30,000 an epoch), which added up to several per cent of it."""
+    n_in = D * K
+    one = _as(LOGY, 1.0)
+    tiny = _tiny_safe(LOGY)
+    grad = dZ.shape[0] > 0
+    loss = 0.0
+    for r in range(r0, r1):
+        q = r - r0
+        # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
+        # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
+        c = 0.0
+        prod = 1.0
+        for d in range(D):
+            d0 = d * K
             sd = Y[r, d0]
             for j in range(1, K):
                 sd += Y[r, d0 + j]
-            c += float(m)
-        prod *= float(sd)
-        if prod < 1e-60:
-            c += np.log(prod)
-            prod = 1.0
-        inv = one / sd
-        for j in range(K):
-            Y[r, d0 + j] *= inv
-    return c + np.log(prod)
-
-
-@njit(**_JIT)
-def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
-    """Rows 0:r1 - r0 of the logits LOGY (the wave's scratch), shifted by :func:`_out_weights` (all <= 0),
-    give Y[r0:r1], their softmax per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted
-    logits. Returns the rows' KL loss against their targets (Eq. 8), ``sum x (log x - z) + sum_d log s_d``
-    (each target group sums to 1), accumulated in float64. If ``dZ`` has rows, its rows r0:r1 become the
-    loss gradient with respect to the logits, ``y - x`` (0 for rows not scored), while the row is in the
-    cache. The exponentials of all rows are taken at once (one long vector loop, the rows being contiguous),
-    the group sums and the normalisation row by row."""
-    n_in = D * K
-    loss = 0.0
-    grad = dZ.shape[0] > 0
-    _exp_to(LOGY[:r1 - r0].reshape(-1), Y[r0:r1].reshape(-1), bits)
-    for r in range(r0, r1):
-        q = r - r0
-        if K == _K_PAPER:
-            c = _shifted_row(LOGY, q, Y, r, D, _K_PAPER, bits)
-        else:
-            c = _shifted_row(LOGY, q, Y, r, D, K, bits)
+            if sd < tiny:
+                m = LOGY[q, d0]
+                for j in range(1, K):
+                    m = max(m, LOGY[q, d0 + j])
+                for j in range(K):
+                    Y[r, d0 + j] = LOGY[q, d0 + j] - m
+                exp_block(Y[r, d0:d0 + K], bits)
+                sd = Y[r, d0]
+                for j in range(1, K):
+                    sd += Y[r, d0 + j]
+                c += float(m)
+            prod *= float(sd)
+            if prod < 1e-60:
+                c += np.log(prod)
+                prod = 1.0
+            inv = one / sd
+            for j in range(K):
+                Y[r, d0 + j] *= inv
+        c += np.log(prod)
         t = tgt[r]
         if t >= 0:
             acc = 0.0
@@ -419,6 +404,22 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
             for i in range(n_in):
                 dZ[r, i] = 0.0
     return loss
+
+
+@njit(**_JIT)
+def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
+    """Rows 0:r1 - r0 of the logits LOGY (the wave's scratch), shifted by :func:`_out_weights` (all <= 0),
+    give Y[r0:r1], their softmax per K-group (Eqs. 6-7), without a maximum per row; LOGY keeps the shifted
+    logits. Returns the rows' KL loss against their targets (Eq. 8), ``sum x (log x - z) + sum_d log s_d``
+    (each target group sums to 1), accumulated in float64. If ``dZ`` has rows, its rows r0:r1 become the
+    loss gradient with respect to the logits, ``y - x`` (0 for rows not scored), while the row is in the
+    cache. The exponentials of all rows are taken at once (one long vector loop, the rows being contiguous),
+    the group sums and the normalisation row by row (:func:`_output_rows`; with the paper's K = 11 a
+    compile-time constant)."""
+    _exp_to(LOGY[:r1 - r0].reshape(-1), Y[r0:r1].reshape(-1), bits)
+    if K == _K_PAPER:
+        return _output_rows(r0, r1, LOGY, Y, X, logX, tgt, D, _K_PAPER, bits, dZ)
+    return _output_rows(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
 
 
 @njit(**_JIT)
@@ -440,7 +441,7 @@ def _encode_args(XIN, n, Y, p, logX, r, closed, rf, isig, shift, D, K):
     """One fed-back row ``XIN[n]`` of :func:`_encode_inputs` in log space: for the closed dimensions the
     softmax arguments of the expectation of the parent's output ``Y[p]``, for the others the log code
     ``logX[r]`` of the data (exponentiated afterwards, with the rest of the wave). Rows by index, not as
-    views (see :func:`_shifted_row`)."""
+    views (see :func:`_output_rows`)."""
     for d in range(D):
         d0 = d * K
         if closed[d]:
