@@ -26,8 +26,11 @@ at the same step. All nodes of a group advance together by one matrix product
 in one product); the input products ``XIN @ Win.T`` and the output products
 ``C_fast @ Wout.T`` of a whole wave are one matrix product each (by BLAS), since
 the inputs of a wave read only the outputs of earlier waves. The backward pass walks
-waves and groups in reverse with the transposed products; the weight gradients are
-sums of outer products over all nodes, one matrix product each at the end. The
+waves and groups in reverse with the transposed products, each node gathering its
+gradient from its children (no accumulator zeroed first); the weight gradients are
+sums of outer products over all nodes, one matrix product each at the end. Every
+product runs in blocks of 128 rows against C-contiguous weights (:func:`_mm`,
+:func:`_mm_tn`), the sizes for which OpenBLAS takes its small-matrix kernels. The
 exponentials (softmax, tanh, re-encoding) run over whole blocks through
 :func:`exp_block`, a branch-free exponential the compiler vectorises.
 
@@ -42,7 +45,7 @@ also gives their gradient from the ``Wout`` gradient's product. The output softm
 shifted per dimension by a bound on its logits taken from the weights
 (:func:`_out_weights`): no exponential can overflow, without a maximum per row; the rare
 group whose logits lie so far below the bound that its sum would lose precision is
-redone minus its own maximum (:func:`_shifted_row`).
+redone minus its own maximum (:func:`_output_rows`).
 
 Shapes: ``N = nf + ns`` context units (fast first), ``I = D * K`` coded units.
 ``W`` (N, N) context -> context, ``Win`` (nf, I) input -> fast, ``b`` (N,),
@@ -243,6 +246,41 @@ def _exp_to(z, y, bits):
             yc[i] *= scale[i]
 
 
+#: Rows per matrix product: the products run in blocks of this many rows, each small enough for OpenBLAS's
+#: small-matrix kernels (no packing of the operands, no zeroing of the output first). With the weights as
+#: C-contiguous copies rather than transposed views, the nine products of an epoch of the paper's network
+#: measured 1.2-1.5x faster in float64 and 1.1-1.4x in float32 than one product over all rows
+#: (``benchmarks/bench_mtrnn_products.py``)
+_ROWS = 128
+
+
+@njit(**_JIT)
+def _mm(a, b, out):
+    """``out = a @ b`` (2-d, ``a`` and ``out`` C-contiguous rows, ``b`` C- or F-contiguous), in blocks of
+    :data:`_ROWS` rows."""
+    n = a.shape[0]
+    for o in range(0, n, _ROWS):
+        e = min(n, o + _ROWS)
+        np.dot(a[o:e], b, out[o:e])
+
+
+@njit(**_JIT)
+def _mm_tn(a, b, out, tmp, add):
+    """``out = a.T @ b`` (or ``out += a.T @ b`` if ``add``), the sum over rows taken in blocks of
+    :data:`_ROWS` rows (``tmp``: scratch of ``out``'s shape)."""
+    n = a.shape[0]
+    for o in range(0, n, _ROWS):
+        e = min(n, o + _ROWS)
+        if not add:
+            np.dot(a[o:e].T, b[o:e], out)
+            add = True
+        else:
+            np.dot(a[o:e].T, b[o:e], tmp)
+            out += tmp
+    if not add:
+        out[:, :] = 0.0
+
+
 @njit(**_JIT)
 def _activate(U, C, bits):
     """C = 1.7159 tanh(0.667 U) over 1-d contiguous blocks, ``tanh(|x|) = (1 - e) / (1 + e)``, ``e = exp(-2 |x|)``:
@@ -308,41 +346,64 @@ def _out_weights(Wout, bout, D, K, WS):
 
 
 @njit(inline="always", **_JIT)
-def _shifted_row(z, y, D, K, bits):
-    """One row of :func:`_outputs_shifted`, whose exponentials ``y = exp(z)`` of the shifted logits ``z`` are
-    already taken: ``y`` becomes the softmax per group; returns the sum over groups of their log normalisers
-    (float64). A group whose exponentials sum to less than :func:`_tiny_safe` (its logits far below the
-    bound) is redone minus its own maximum."""
-    one = _as(z, 1.0)
-    tiny = _tiny_safe(z)
-    # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
-    # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
-    c = 0.0
-    prod = 1.0
-    for d in range(D):
-        d0 = d * K
-        sd = y[d0]
-        for j in range(1, K):
-            sd += y[d0 + j]
-        if sd < tiny:
-            m = z[d0]
+def _output_rows(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
+    """The rows r0:r1 of :func:`_outputs_shifted`, whose exponentials ``Y[r] = exp(LOGY[r - r0])`` of the
+    shifted logits are already taken: each row becomes the softmax per group and is scored. A group whose
+    exponentials sum to less than :func:`_tiny_safe` (its logits far below the bound) is redone minus its own
+    maximum. The rows are read by index, not as views, and the row loop lives here rather than around a
+    call: a view per row, or an inlined call per row, cost a few atomic reference-count updates each (about
+    30,000 an epoch), which added up to several per cent of it."""
+    n_in = D * K
+    one = _as(LOGY, 1.0)
+    tiny = _tiny_safe(LOGY)
+    grad = dZ.shape[0] > 0
+    loss = 0.0
+    for r in range(r0, r1):
+        q = r - r0
+        # sum_d log s_d as the log of their product (one logarithm per row; the product in float64,
+        # logged and restarted below 1e-60: s_d >= 1e-228, so it never leaves the normal range)
+        c = 0.0
+        prod = 1.0
+        for d in range(D):
+            d0 = d * K
+            sd = Y[r, d0]
             for j in range(1, K):
-                m = max(m, z[d0 + j])
+                sd += Y[r, d0 + j]
+            if sd < tiny:
+                m = LOGY[q, d0]
+                for j in range(1, K):
+                    m = max(m, LOGY[q, d0 + j])
+                for j in range(K):
+                    Y[r, d0 + j] = LOGY[q, d0 + j] - m
+                exp_block(Y[r, d0:d0 + K], bits)
+                sd = Y[r, d0]
+                for j in range(1, K):
+                    sd += Y[r, d0 + j]
+                c += float(m)
+            prod *= float(sd)
+            if prod < 1e-60:
+                c += np.log(prod)
+                prod = 1.0
+            inv = one / sd
             for j in range(K):
-                y[d0 + j] = z[d0 + j] - m
-            exp_block(y[d0:d0 + K], bits)
-            sd = y[d0]
-            for j in range(1, K):
-                sd += y[d0 + j]
-            c += float(m)
-        prod *= float(sd)
-        if prod < 1e-60:
-            c += np.log(prod)
-            prod = 1.0
-        inv = one / sd
-        for j in range(K):
-            y[d0 + j] *= inv
-    return c + np.log(prod)
+                Y[r, d0 + j] *= inv
+        c += np.log(prod)
+        t = tgt[r]
+        if t >= 0:
+            acc = 0.0
+            if grad:
+                for i in range(n_in):
+                    xi = X[t, i]
+                    acc += float(xi) * (float(logX[t, i]) - float(LOGY[q, i]))
+                    dZ[r, i] = Y[r, i] - xi
+            else:
+                for i in range(n_in):
+                    acc += float(X[t, i]) * (float(logX[t, i]) - float(LOGY[q, i]))
+            loss += acc + c
+        elif grad:
+            for i in range(n_in):
+                dZ[r, i] = 0.0
+    return loss
 
 
 @njit(**_JIT)
@@ -353,36 +414,12 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
     (each target group sums to 1), accumulated in float64. If ``dZ`` has rows, its rows r0:r1 become the
     loss gradient with respect to the logits, ``y - x`` (0 for rows not scored), while the row is in the
     cache. The exponentials of all rows are taken at once (one long vector loop, the rows being contiguous),
-    the group sums and the normalisation row by row."""
-    n_in = D * K
-    loss = 0.0
-    grad = dZ.shape[0] > 0
+    the group sums and the normalisation row by row (:func:`_output_rows`; with the paper's K = 11 a
+    compile-time constant)."""
     _exp_to(LOGY[:r1 - r0].reshape(-1), Y[r0:r1].reshape(-1), bits)
-    for r in range(r0, r1):
-        z = LOGY[r - r0]
-        if K == _K_PAPER:
-            c = _shifted_row(z, Y[r], D, _K_PAPER, bits)
-        else:
-            c = _shifted_row(z, Y[r], D, K, bits)
-        t = tgt[r]
-        if t >= 0:
-            xt, lxt = X[t], logX[t]
-            acc = 0.0
-            if grad:
-                dz, y = dZ[r], Y[r]
-                for i in range(n_in):
-                    xi = xt[i]
-                    acc += float(xi) * (float(lxt[i]) - float(z[i]))
-                    dz[i] = y[i] - xi
-            else:
-                for i in range(n_in):
-                    acc += float(xt[i]) * (float(lxt[i]) - float(z[i]))
-            loss += acc + c
-        elif grad:
-            dz = dZ[r]
-            for i in range(n_in):
-                dz[i] = 0.0
-    return loss
+    if K == _K_PAPER:
+        return _output_rows(r0, r1, LOGY, Y, X, logX, tgt, D, _K_PAPER, bits, dZ)
+    return _output_rows(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
 
 
 @njit(**_JIT)
@@ -400,44 +437,45 @@ def _closed_dims(closed):
 
 
 @njit(inline="always", **_JIT)
-def _encode_args(x, yp, lx, closed, rf, isig, shift, D, K):
-    """One fed-back row of :func:`_encode_inputs` in log space: for the closed dimensions the softmax
-    arguments of the expectation of the parent's output ``yp``, for the others the log code ``lx`` of the
-    data (exponentiated afterwards, with the rest of the wave)."""
+def _encode_args(XIN, n, Y, p, logX, r, closed, rf, isig, shift, D, K):
+    """One fed-back row ``XIN[n]`` of :func:`_encode_inputs` in log space: for the closed dimensions the
+    softmax arguments of the expectation of the parent's output ``Y[p]``, for the others the log code
+    ``logX[r]`` of the data (exponentiated afterwards, with the rest of the wave). Rows by index, not as
+    views (see :func:`_output_rows`)."""
     for d in range(D):
         d0 = d * K
         if closed[d]:
-            v = yp[d0] * rf[0]
+            v = Y[p, d0] * rf[0]
             for j in range(1, K):
-                v += yp[d0 + j] * rf[j]
+                v += Y[p, d0 + j] * rf[j]
             # -(k_j - v)^2 / sigma >= -4 / sigma (|k_j - v| <= 2); shifted by the maximum only
             # if that bound could underflow
             for j in range(K):
-                x[d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
+                XIN[n, d0 + j] = -(rf[j] - v) * (rf[j] - v) * isig
             if shift:
-                m = x[d0]
+                m = XIN[n, d0]
                 for j in range(1, K):
-                    m = max(m, x[d0 + j])
+                    m = max(m, XIN[n, d0 + j])
                 for j in range(K):
-                    x[d0 + j] -= m
+                    XIN[n, d0 + j] -= m
         else:
             for j in range(K):
-                x[d0 + j] = lx[d0 + j]
+                XIN[n, d0 + j] = logX[r, d0 + j]
 
 
 @njit(inline="always", **_JIT)
-def _encode_norm(x, closed, D, K):
-    """One fed-back row of :func:`_encode_inputs` after its exponentials: each closed dimension divided by
-    its sum (the softmax transform)."""
+def _encode_norm(XIN, n, closed, D, K):
+    """One fed-back row ``XIN[n]`` of :func:`_encode_inputs` after its exponentials: each closed dimension
+    divided by its sum (the softmax transform)."""
     for d in range(D):
         if closed[d]:
             d0 = d * K
-            s = x[d0]
+            s = XIN[n, d0]
             for j in range(1, K):
-                s += x[d0 + j]
+                s += XIN[n, d0 + j]
             inv = _as(s, 1.0) / s
             for j in range(K):
-                x[d0 + j] *= inv
+                XIN[n, d0 + j] *= inv
 
 
 @njit(**_JIT)
@@ -454,17 +492,16 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
     shift = 4.0 * isig > _span(XIN)
     for n in range(r0, r1):
         r = in_row[n]
-        x = XIN[n]
         if parent[n] < 0:
             for j in range(n_in):
-                x[j] = 0.0
+                XIN[n, j] = 0.0
         elif not fb[n]:
             for j in range(n_in):
-                x[j] = X[r, j]
+                XIN[n, j] = X[r, j]
         elif K == _K_PAPER:
-            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, _K_PAPER)
+            _encode_args(XIN, n, Y, parent[n], logX, r, closed, rf, isig, shift, D, _K_PAPER)
         else:
-            _encode_args(x, Y[parent[n]], logX[r], closed, rf, isig, shift, D, K)
+            _encode_args(XIN, n, Y, parent[n], logX, r, closed, rf, isig, shift, D, K)
     n = r0
     while n < r1:
         if parent[n] < 0 or not fb[n]:
@@ -476,9 +513,9 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
         exp_block(XIN[n:e].reshape(-1), bits)
         for q in range(n, e):
             if K == _K_PAPER:
-                _encode_norm(XIN[q], closed, D, _K_PAPER)
+                _encode_norm(XIN, q, closed, D, _K_PAPER)
             else:
-                _encode_norm(XIN[q], closed, D, K)
+                _encode_norm(XIN, q, closed, D, K)
         n = e
 
 
@@ -500,19 +537,18 @@ def _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K):
             va += yp[d0 + K - 1] * rf[K - 1]
         v = va + vb
         # x'_j = softmax_j(-(k_j - v)^2 / sigma): dx'_j/dv = x'_j (g_j - sum_m x'_m g_m) with
-        # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j (k_j - v) - gbar sum_j dx_j x_j),
-        # gbar = sum_j x'_j (k_j - v): three independent sums in one pass
-        gbar = _as(va, 0.0)
-        s2 = _as(va, 0.0)
+        # g_j = 2 (k_j - v) / sigma: dL/dv = (2 / sigma) (sum_j dx_j x_j k_j - sum_j x_j k_j sum_j dx_j x_j)
+        # (the terms in v cancel, the x'_j summing to 1): three independent sums, none waiting for v
+        a1 = _as(va, 0.0)
+        b1 = _as(va, 0.0)
         s3 = _as(va, 0.0)
         for j in range(K):
             xk = xn[d0 + j]
-            kv = rf[j] - v
             gx = dxq[e0 + j] * xk
-            gbar += xk * kv
-            s2 += gx * kv
+            a1 += xk * rf[j]
+            b1 += gx * rf[j]
             s3 += gx
-        dv = (s2 - gbar * s3) * two_isig
+        dv = (b1 - a1 * s3) * two_isig
         # v = sum_j y_j k_j, y = softmax(z): dv/dz_j = y_j (k_j - v)
         for j in range(K):
             dzp[d0 + j] += dv * yp[d0 + j] * (rf[j] - v)
@@ -596,14 +632,16 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     itau = (1.0 / tau).astype(W.dtype)
     WS = np.empty((D * K, nf + 1), W.dtype)
     _out_weights(Wout, bout, D, K, WS)
-    WT, WinT, WST = W.T, Win.T, WS.T
+    # the transposed weights as C-contiguous copies: a product with a transposed view runs through
+    # OpenBLAS's packing kernels, one with a C-contiguous matrix through its small-matrix kernels
+    WT, WinT, WST = np.ascontiguousarray(W.T), np.ascontiguousarray(Win.T), np.ascontiguousarray(WS.T)
     loss = 0.0
     for w in range(n_waves):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
         # the inputs of the whole wave (a fed-back input reads the output of a parent in an earlier wave)
         _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, sigma, D, K, bits)
-        np.dot(XIN[r0:r1], WinT, DX[:r1 - r0])
+        _mm(XIN[r0:r1], WinT, DX[:r1 - r0])
         for g in range(g0, g1):
             a, e = groups[g], groups[g + 1]
             if parent[a] < 0:
@@ -622,7 +660,7 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     p = parent[n]
                     for i in range(N):
                         CP[n, i] = C[p, i]
-                np.dot(CP[a:e], WT, RD[a:e])
+                _mm(CP[a:e], WT, RD[a:e])
             # Eq. 2: u' = (1 - 1/tau) u + (W c + Win x + b) / tau (W c: the node's own drive, or that of
             # an earlier child of the same parent)
             for n in range(a, e):
@@ -637,18 +675,9 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         for n in range(r0, r1):
             for i in range(nf):
                 CF[n, i] = C[n, i]
-        np.dot(CF[r0:r1], WST, LOGY[:r1 - r0])
+        _mm(CF[r0:r1], WST, LOGY[:r1 - r0])
         loss += _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ)
     return loss
-
-
-@njit(**_JIT)
-def _start_rows(dU, dC, a, e):
-    for n in range(a, e):
-        du, dc = dU[n], dC[n]
-        for i in range(du.shape[0]):
-            du[i] = 0.0
-            dc[i] = 0.0
 
 
 @njit(**_JIT)
@@ -658,11 +687,12 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     """Back-propagate the loss of :func:`forward` (run first, same arguments) wave by wave, from the
     last to the first, and write the gradient into gW, gWin, gb, gWout, gbout, gu0 (overwritten).
 
-    Scratch, (n, N): ``dU`` (loss gradient with respect to the potentials), ``dC`` (the activations),
-    ``A = dU / tau`` (the drives of Eq. 2; ``AF`` its fast part); ``dZ`` (the output logits) starts from
-    what :func:`forward` wrote into it. Children that reuse a drive (``own``) add their ``A`` to its
-    owner's before the owner's product with ``W`` (the products are linear in ``A``, and both have the
-    same parent).
+    Scratch, (n, N): ``dU`` (loss gradient with respect to the potentials), ``A = dU / tau`` (the drives
+    of Eq. 2; ``AF`` its fast part) and ``dC``, what a node passes to its parent's activations
+    (``A @ W``); ``dZ`` (the output logits) starts from what :func:`forward` wrote into it. Each node
+    gathers its gradient from its children (they lie in later groups), so no array is zeroed first.
+    Children that reuse a drive (``own``) add their ``A`` to its owner's before the owner's product with
+    ``W`` (the products are linear in ``A``, and both have the same parent).
 
     Parameters
     ----------
@@ -681,20 +711,19 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         Output, overwritten: the loss gradient with respect to ``W``, ``Win``, ``b``, ``Wout``, ``bout``
         and ``u0``, each of its parameter's shape.
     dU, dC, A : ndarray of float, shape (n, N)
-        Scratch, overwritten: gradients with respect to the potentials, the activations and the drives.
+        Scratch, overwritten: gradients with respect to the potentials, to the parent's activations
+        (for the rows with their own drive product) and to the drives.
     AF : ndarray of float, shape (n, nf)
         Scratch, overwritten: the fast part of ``A``.
     """
     N = W.shape[0]
     n_in = D * K
     n_waves = waves.shape[0] - 1
-    max_w, max_g = 1, 1
+    n_nodes = parent.shape[0]
+    max_w = 1
     for w in range(n_waves):
         max_w = max(max_w, groups[waves[w + 1]] - groups[waves[w]])
-    for g in range(groups.shape[0] - 1):
-        max_g = max(max_g, groups[g + 1] - groups[g])
     dcf = np.empty((max_w, nf), W.dtype)
-    dcp = np.empty((max_g, N), W.dtype)
     decay = (1.0 - 1.0 / tau).astype(W.dtype)
     itau = (1.0 / tau).astype(W.dtype)
     rf = refs.astype(W.dtype)
@@ -712,74 +741,77 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     two_isig = _as(W, 2.0 / sigma)
     gu0[:, :] = 0.0
     gb[:] = 0.0
+    # the children of every node (a list per node, in schedule order): each node gathers its
+    # gradient from them once they are done (they lie in later groups)
+    child_first = np.full(n_nodes, -1, np.int64)
+    child_next = np.full(n_nodes, -1, np.int64)
+    for k in range(n_nodes - 1, -1, -1):
+        p = parent[k]
+        if p >= 0:
+            child_next[k] = child_first[p]
+            child_first[p] = k
+    sc = np.empty(N, W.dtype)  # a node's gradient with respect to its activations
+    su = np.empty(N, W.dtype)  # the sum of its children's dU
     for w in range(n_waves - 1, -1, -1):
         g0, g1 = waves[w], waves[w + 1]
         r0, r1 = groups[g0], groups[g1]
-        # rows start from their own terms: d loss / d logits = softmax - target (each dimension's
-        # target sums to 1; written by the forward pass), 0 for the potentials and activations; the
-        # children add theirs (a node's parent is in its own wave or the one before, so the rows of wave
-        # w - 1 start here)
-        if w == n_waves - 1:
-            _start_rows(dU, dC, r0, r1)
-        if w > 0:
-            _start_rows(dU, dC, groups[waves[w - 1]], r0)
-        # the output logits of this wave are complete (its children, in later waves, have added theirs)
-        np.dot(dZ[r0:r1], Wout, dcf[:r1 - r0])
-        for n in range(r0, r1):
-            dc = dC[n]
-            df = dcf[n - r0]
-            for i in range(nf):
-                dc[i] += df[i]
+        # the output logits of this wave are complete (its children, in later waves, have added theirs);
+        # d loss / d logits starts as softmax - target (each dimension's target sums to 1), written by the
+        # forward pass
+        _mm(dZ[r0:r1], Wout, dcf[:r1 - r0])
         for g in range(g1 - 1, g0 - 1, -1):
             a, e = groups[g], groups[g + 1]
-            if parent[a] < 0:
-                # the roots: initial-state gradient (the fast initial states are fixed at 0)
-                for n in range(a, e):
-                    du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
-                    for i in range(N):
-                        du[i] += dc[i] * (fp_a - fp_b * c[i] * c[i])
-                        an[i] = 0.0
-                    for i in range(nf):
-                        af[i] = 0.0
-                    for i in range(nf, N):
-                        gu0[seq[n], i - nf] += du[i]
-                continue
-            # f'(u) = 0.667 * 1.7159 (1 - tanh^2) = 0.667 (1.7159 - c^2 / 1.7159); A = dU / tau
+            root = parent[a] < 0
             for n in range(a, e):
-                du, dc, c, an, af = dU[n], dC[n], C[n], A[n], AF[n]
+                # d loss / d c_n: the output's (fast units) and the children's own products (dC[c] =
+                # A[c] @ W); d loss / d u_n: that through f'(u) = 0.667 * 1.7159 (1 - tanh^2) =
+                # 0.667 (1.7159 - c^2 / 1.7159), plus (1 - 1/tau) times the children's dU
+                q = n - r0
+                for i in range(nf):
+                    sc[i] = dcf[q, i]
+                    su[i] = 0.0
+                for i in range(nf, N):
+                    sc[i] = 0.0
+                    su[i] = 0.0
+                ch = child_first[n]
+                while ch >= 0:
+                    if own[ch] < 0:
+                        for i in range(N):
+                            sc[i] += dC[ch, i]
+                    for i in range(N):
+                        su[i] += dU[ch, i]
+                    ch = child_next[ch]
+                if root:
+                    # the initial-state gradient (the fast initial states are fixed at 0); roots have no
+                    # drive (A = 0)
+                    for i in range(N):
+                        dU[n, i] = decay[i] * su[i] + sc[i] * (fp_a - fp_b * C[n, i] * C[n, i])
+                        A[n, i] = 0.0
+                    for i in range(nf):
+                        AF[n, i] = 0.0
+                    for i in range(nf, N):
+                        gu0[seq[n], i - nf] += dU[n, i]
+                    continue
+                # A = dU / tau: the gradient with respect to the drive of Eq. 2
                 for i in range(N):
-                    v_ = du[i] + dc[i] * (fp_a - fp_b * c[i] * c[i])
-                    du[i] = v_
-                    an[i] = v_ * itau[i]
+                    v_ = decay[i] * su[i] + sc[i] * (fp_a - fp_b * C[n, i] * C[n, i])
+                    dU[n, i] = v_
+                    A[n, i] = v_ * itau[i]
                     gb[i] += v_ * itau[i]
                 for i in range(nf):
-                    af[i] = an[i]
-            if own[a] >= 0:
-                # drives reused from an earlier child of the same parent: its product carries this A
-                for n in range(a, e):
-                    p = parent[n]
-                    du_n, du_p = dU[n], dU[p]
-                    for i in range(N):
-                        du_p[i] += decay[i] * du_n[i]
+                    AF[n, i] = A[n, i]
+            if root or own[a] >= 0:
+                # roots have no drive; a drive reused from an earlier child of the same parent: its
+                # owner's product carries this A
                 continue
             for n in range(a, e):
                 s = share_first[n]
-                an = A[n]
                 while s >= 0:
-                    a_s = A[s]
                     for i in range(N):
-                        an[i] += a_s[i]
-                        a_s[i] = 0.0
+                        A[n, i] += A[s, i]
                     s = share_next[s]
-            B = e - a
-            np.dot(A[a:e], W, dcp[:B])
-            for q in range(B):
-                n = a + q
-                p = parent[n]
-                dcq, du_n, dc_p, du_p = dcp[q], dU[n], dC[p], dU[p]
-                for i in range(N):
-                    dc_p[i] += dcq[i]
-                    du_p[i] += decay[i] * du_n[i]
+            # what the group's nodes pass to their parents' activations
+            _mm(A[a:e], W, dC[a:e])
         has_fb = False
         for n in range(r0, r1):
             if fb[n]:
@@ -787,7 +819,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 break
         if not has_fb or nc == 0:
             continue
-        np.dot(AF[r0:r1], WinC, dx[:r1 - r0])
+        _mm(AF[r0:r1], WinC, dx[:r1 - r0])
         for n in range(r0, r1):
             if not fb[n]:
                 continue
@@ -812,18 +844,14 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         while h < n_groups and parent[groups[h]] >= 0 and own[groups[h]] < 0:
             h += 1
         a, e = groups[g], groups[h]
-        if first:
-            np.dot(A[a:e].T, CP[a:e], gW)
-            first = False
-        else:
-            np.dot(A[a:e].T, CP[a:e], tmp)
-            gW += tmp
+        _mm_tn(A[a:e], CP[a:e], gW, tmp, not first)
+        first = False
         g = h
     if first:
         gW[:, :] = 0.0
-    np.dot(AF.T, XIN, gWin)
+    _mm_tn(AF, XIN, gWin, np.empty((nf, n_in), W.dtype), False)
     gwo = np.empty((n_in, nf + 1), W.dtype)
-    np.dot(dZ.T, CF, gwo)
+    _mm_tn(dZ, CF, gwo, np.empty((n_in, nf + 1), W.dtype), False)
     for i in range(n_in):
         for q in range(nf):
             gWout[i, q] = gwo[i, q]
