@@ -74,7 +74,7 @@ from numba.extending import overload
 
 from fgkin._numba import JIT
 
-__all__ = ["forward", "backward", "A_OUT", "A_IN", "exp_block"]
+__all__ = ["forward", "backward", "A_OUT", "A_IN", "exp_block", "lists_by_key"]
 
 A_OUT = 1.7159  # activation 1.7159 tanh(0.667 u)
 A_IN = 0.667
@@ -423,6 +423,33 @@ def _outputs_shifted(r0, r1, LOGY, Y, X, logX, tgt, D, K, bits, dZ):
 
 
 @njit(**_JIT)
+def lists_by_key(key, n_keys):
+    """Linked lists of the positions of each key: ``first[k]`` is the first ``i`` with ``key[i] == k`` and
+    ``nxt[i]`` the next position with the same key (-1 ends a list; negative keys are in no list).
+
+    Parameters
+    ----------
+    key : ndarray of int64, shape (n,)
+        A key per position (e.g. each node's parent), below ``n_keys``.
+    n_keys : int
+        Number of keys.
+
+    Returns
+    -------
+    first : ndarray of int64, shape (n_keys,)
+    nxt : ndarray of int64, shape (n,)
+    """
+    first = np.full(n_keys, -1, np.int64)
+    nxt = np.full(key.shape[0], -1, np.int64)
+    for i in range(key.shape[0] - 1, -1, -1):
+        k = key[i]
+        if k >= 0:
+            nxt[i] = first[k]
+            first[k] = i
+    return first, nxt
+
+
+@njit(**_JIT)
 def _closed_dims(closed):
     nc = 0
     for d in range(closed.shape[0]):
@@ -743,13 +770,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
     gb[:] = 0.0
     # the children of every node (a list per node, in schedule order): each node gathers its
     # gradient from them once they are done (they lie in later groups)
-    child_first = np.full(n_nodes, -1, np.int64)
-    child_next = np.full(n_nodes, -1, np.int64)
-    for k in range(n_nodes - 1, -1, -1):
-        p = parent[k]
-        if p >= 0:
-            child_next[k] = child_first[p]
-            child_first[p] = k
+    child_first, child_next = lists_by_key(parent, n_nodes)
     sc = np.empty(N, W.dtype)  # a node's gradient with respect to its activations
     su = np.empty(N, W.dtype)  # the sum of its children's dU
     for w in range(n_waves - 1, -1, -1):

@@ -339,13 +339,7 @@ def sharing(parent, groups):
         a, e = groups[g], groups[g + 1]
         if (own[a:e] < 0).any():
             own[a:e] = -1
-    share_first = np.full(n, -1, np.int64)
-    share_next = np.full(n, -1, np.int64)
-    for k in range(n - 1, -1, -1):
-        o = own[k]
-        if o >= 0:
-            share_next[k] = share_first[o]
-            share_first[o] = k
+    share_first, share_next = kernels.lists_by_key(own, n)
     return own, share_first, share_next
 
 
