@@ -185,6 +185,7 @@ def numpy_nodes(p, tau, sigma, K, nf, logX, nodes, closed):
         if q < 0:
             u[n] = np.concatenate([np.zeros(nf), p["u0"][seq[n]]])
             c[n] = _f(u[n])
+            logy[n] = _log_softmax_groups(p["Wout"] @ c[n][:nf] + p["bout"], K)  # a fed-back child reads it
             continue
         x = X[in_row[n]].copy()
         if fb[n]:
@@ -261,6 +262,69 @@ def test_shared_drives_give_the_same_loss_and_gradient_as_computing_every_drive(
     # closed loop: one child per state, nothing to share
     b = _batch(lay, z, closed, "closed", sigma)
     assert not (sharing(b.nodes[0], b.groups)[0] >= 0).any()
+
+
+def _random_forest(rng, lengths, sizes, p_fb=0.5):
+    """A node table of random trees, one per sequence (``sizes[s]`` nodes over ``lengths[s]`` data rows):
+    each new node hangs off a uniformly drawn earlier node of its tree (roots and other nodes with several
+    children, fed-back children of roots, teacher-forced children of fed-back nodes), with random input and
+    target rows (some unscored)."""
+    parent, in_row, fb, tgt, seq = [], [], [], [], []
+    o = 0
+    for s, (T, m) in enumerate(zip(lengths, sizes, strict=True)):
+        members = [len(parent)]
+        parent.append(-1), in_row.append(-1), fb.append(0), tgt.append(-1), seq.append(s)
+        for _ in range(m - 1):
+            parent.append(members[rng.integers(len(members))])
+            in_row.append(o + int(rng.integers(T))), fb.append(int(rng.random() < p_fb))
+            tgt.append(o + int(rng.integers(T)) if rng.random() < 0.8 else -1), seq.append(s)
+            members.append(len(parent) - 1)
+        o += T
+    return (np.asarray(parent, np.int64), np.asarray(in_row, np.int64), np.asarray(fb, np.uint8),
+            np.asarray(tgt, np.int64), np.asarray(seq, np.int64))
+
+
+@pytest.mark.parametrize("seed", [5, 7])
+def test_random_forests_match_numpy_finite_differences_and_ignore_stale_scratch(seed):
+    # any node table make_batch accepts, not only the open- and closed-loop ones: the backward pass gathers
+    # each node's gradient from its children, so every kind of child (several per node, shared drives with
+    # several sharers, fed-back children of roots, sequences of one and two nodes) must be read when final
+    from fgkin_robots.mtrnn.shards import ShardedBatch
+
+    sigma = 0.3
+    lengths, sizes = (1, 2, 6, 6), (1, 2, 12, 16)
+    lay, theta, tau, z, closed = _small(seed, D=2, K=5, nf=3, ns=2, lengths=lengths)
+    nodes = _random_forest(np.random.default_rng(seed), lengths, sizes)
+    logX = coding.log_encode(np.concatenate(z), lay.n_reference, sigma)
+    b = make_batch(lay, logX, nodes, closed)
+    own = b.share[0]
+    assert np.bincount(own[own >= 0]).max() >= 3  # an owner whose drive three later children reuse
+    parent = b.nodes[0]
+    assert ((b.nodes[2] == 1) & (parent >= 0) & (parent[np.maximum(parent, 0)] < 0)).any()
+    ref = numpy_nodes(lay.unpack(theta), tau, sigma, lay.n_reference, lay.n_fast, logX, nodes, closed)
+    value, g = loss_and_grad(lay, theta, tau, sigma, b)
+    assert value == pytest.approx(ref, rel=1e-12)
+    fd = _central_differences(lay, theta, tau, sigma, b)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 1e-6
+    for name, sl in lay.slices().items():
+        assert np.linalg.norm(g[sl] - fd[sl]) / np.linalg.norm(fd[sl]) < 1e-6, name
+    # every drive computed: the same gradient
+    plain = make_batch(lay, logX, nodes, closed, share=False)
+    g0 = loss_and_grad(lay, theta, tau, sigma, plain)[1]
+    assert np.linalg.norm(g - g0) / np.linalg.norm(g0) < 1e-13
+    # the scratch and state arrays as another call (or garbage) left them: the same result, bit for bit
+    loss_and_grad(lay, theta[::-1].copy(), tau, sigma, b)
+    for arr in (*b.scratch[:4], b.U, b.C, b.CP, b.RD, b.DX, b.LOGY, b.XIN, b.Y):
+        arr[...] = np.nan
+    value2, g2 = loss_and_grad(lay, theta, tau, sigma, b)
+    assert value2 == value and np.array_equal(g2, g)
+    # float32, and shards of whole sequences
+    g32 = loss_and_grad(lay, theta, tau, sigma, make_batch(lay, logX, nodes, closed, dtype=np.float32))[1]
+    assert np.linalg.norm(g32 - g) / np.linalg.norm(g) < 1e-4
+    with ShardedBatch(lay, logX, nodes, closed, n_shards=3) as sb:
+        vs, gs = sb.loss_and_grad(theta, tau, sigma)
+    assert vs == pytest.approx(value, rel=1e-12)
+    assert np.linalg.norm(gs - g) / np.linalg.norm(g) < 1e-12
 
 
 def _chain(s, nxt):
