@@ -327,6 +327,29 @@ def test_random_forests_match_numpy_finite_differences_and_ignore_stale_scratch(
     assert np.linalg.norm(gs - g) / np.linalg.norm(g) < 1e-12
 
 
+def test_re_encoding_shifted_by_its_maximum_matches_numpy_and_finite_differences():
+    # sigma so small that -(k - v)^2 / sigma could underflow: the re-encoded arguments are shifted by their
+    # maximum before the exponentials (float64 below sigma = 4 / 700, float32 below 4 / 80); the re-encoding's
+    # gradient takes the code's sum to be 1 per closed dimension, which the shift must keep
+    lay, theta, tau, z, closed = _small(31, D=2, K=5, nf=3, ns=2, lengths=(7, 6))
+    for mode in ("open", "closed"):
+        sigma = 0.005  # 4 / sigma = 800 > 700
+        b = _batch(lay, z, closed, mode, sigma, horizon=3)
+        p = lay.unpack(theta)
+        ref = sum(numpy_run(p, tau, sigma, lay.n_reference, lay.n_fast, zi, closed, p["u0"][s], mode, horizon=3)[0]
+                  for s, zi in enumerate(z))
+        value, g = loss_and_grad(lay, theta, tau, sigma, b)
+        assert value == pytest.approx(ref, rel=1e-10)
+        fd = _central_differences(lay, theta, tau, sigma, b, h=1e-6)
+        assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 1e-6
+        # float32 shifts below sigma = 0.05: against the float64 gradient (which does not shift there)
+        sigma = 0.03
+        g64 = loss_and_grad(lay, theta, tau, sigma, _batch(lay, z, closed, mode, sigma, horizon=3))[1]
+        g32 = loss_and_grad(lay, theta, tau, sigma, _batch(lay, z, closed, mode, sigma, horizon=3,
+                                                          dtype=np.float32))[1]
+        assert np.linalg.norm(g32 - g64) / np.linalg.norm(g64) < 1e-5
+
+
 def _chain(s, nxt):
     out = []
     while s >= 0:
