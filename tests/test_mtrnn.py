@@ -782,11 +782,13 @@ def test_weight_decay_shrinks_the_weights_only():
         MTRNN(weight_decay=-1.0).fit(demos)
 
 
-def test_products_benchmark_runs(capsys):
+def test_products_benchmark_runs(capsys, monkeypatch):
     # the script behind the figures quoted at kernels._ROWS: every product timed, both layouts
     import sys
     from pathlib import Path
 
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.setenv(var, "1")  # as the script sets them on import; monkeypatch restores (or unsets) them
     sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
     try:
         import bench_mtrnn_products
