@@ -248,9 +248,9 @@ def _exp_to(z, y, bits):
 
 #: Rows per matrix product: the products run in blocks of this many rows, each small enough for OpenBLAS's
 #: small-matrix kernels (no packing of the operands, no zeroing of the output first). With the weights as
-#: C-contiguous copies rather than transposed views, the nine products of an epoch of the paper's network
-#: measured 1.2-1.5x faster in float64 and 1.1-1.4x in float32 than one product over all rows
-#: (``benchmarks/bench_mtrnn_products.py``)
+#: C-contiguous copies rather than transposed views, each of the nine products of an epoch of the paper's
+#: network measured 1.2-1.5x faster in float64 and 1.1-1.4x in float32 than as one product over all rows
+#: (``benchmarks/bench_mtrnn_products.py``; OpenBLAS's SkylakeX kernels, this machine's)
 _ROWS = 128
 
 

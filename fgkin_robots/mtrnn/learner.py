@@ -101,8 +101,9 @@ class MTRNN(SequenceLearner):
         thread, BLAS held to one thread meanwhile (the whole process's BLAS, while an epoch runs:
         :mod:`fgkin_robots.mtrnn.shards`); the result differs
         from one thread's by the order of floating-point summation only. The paper's 9 sequences on 2
-        cores: an epoch about 1.7x faster, its float32 training 65 s instead of 108 s
-        (``benchmarks/bench_mtrnn.py``, ``benchmarks/train_mtrnn.py``). Generation runs in one thread.
+        cores: its float32 training 65 s instead of 108 s (``benchmarks/train_mtrnn.py``; an epoch
+        1.3-1.5x faster in ``benchmarks/compare_mtrnn_kernels.py``'s runs, the machine's speed drifting).
+        Generation runs in one thread.
 
     Attributes
     ----------
