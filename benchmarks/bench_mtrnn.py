@@ -19,8 +19,9 @@ over the 9 sequences (padded to the longest, masked):
   unrolls the time loop into one graph, inductor fuses the element-wise work into generated C++ loops,
   and the backward pass is compiled with it. It needs a C++ compiler (gcc here) and compiles for
   minutes on this 2-core machine (printed; inductor caches the result on disk, so later runs are
-  quicker); ``--no-compile`` leaves it out. It is the fastest PyTorch formulation, so it is the peer
-  the speed-up is judged against.
+  quicker); ``--no-compile`` leaves it out. It is the fastest PyTorch formulation, the strongest peer:
+  its ratio is printed beside eager PyTorch's. The issue's 5x bar ("the same network in PyTorch on
+  CPU", with a public eager PyTorch MTRNN as its reference) is read against eager PyTorch.
 
 The implementations are timed in turn, round after round (paired under the same machine load);
 the table gives medians of the wall-clock time and, with one thread, of the process CPU time (less
