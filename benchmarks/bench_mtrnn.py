@@ -25,8 +25,8 @@ over the 9 sequences (padded to the longest, masked):
 
 The implementations are timed in turn, round after round (paired under the same machine load);
 the table gives medians of the wall-clock time and, with one thread, of the process CPU time (less
-distorted by other processes on a shared machine). The speed-up is against each, and the last line
-against the fastest PyTorch formulation.
+distorted by other processes on a shared machine). The speed-up is against each, and the last two lines
+against the fastest eager formulation and the fastest of all.
 
     python benchmarks/bench_mtrnn.py [--repeat 7] [--threads 1 2] [--no-loop] [--no-compile]
 
