@@ -842,7 +842,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             continue
         _mm(AF[r0:r1], WinC, dx[:r1 - r0])
         for n in range(r0, r1):
-            if not fb[n]:
+            if not fb[n] or parent[n] < 0:  # a root takes no input, fed back or not
                 continue
             q = n - r0
             p = parent[n]
