@@ -59,9 +59,9 @@ def main(argv=None):
     _, lay, theta, tau, closed, logX, nodes = setup()
     with tempfile.TemporaryDirectory() as folder:
         old = load_kernels(args.rev, folder)
-        print(f"MTRNN epoch (loss and gradient), the kernels at HEAD against {args.rev}'s; "
+        print(f"MTRNN epoch (loss and gradient), the current kernels against {args.rev}'s; "
               f"{args.threads} thread(s); median of {args.repeat} paired rounds")
-        print(f"{'float':<8} {args.rev + ' (ms)':>14} {'HEAD (ms)':>10} {'paired speed-up':>16} "
+        print(f"{'float':<8} {args.rev + ' (ms)':>14} {'now (ms)':>10} {'paired speed-up':>16} "
               f"{'loss rel. diff':>15} {'grad rel. diff':>15}")
         for dtype in args.dtypes:
             batch = ShardedBatch(lay, logX, nodes, closed, args.threads, dtype=dtype)

@@ -797,3 +797,18 @@ def test_products_benchmark_runs(capsys, monkeypatch):
     bench_mtrnn_products.main(["--repeat", "1", "--dtypes", "float32"])
     out = capsys.readouterr().out
     assert out.count("x\n") == 10 and "gradient W " in out and "all nine" in out
+
+
+def test_a_root_marked_fed_back_is_cleared_and_changes_nothing():
+    # a root takes no input; make_batch clears its fb, which the kernels rely on
+    sigma = 0.3
+    lay, theta, tau, z, closed = _small(4)
+    lengths = [len(a) for a in z]
+    nodes = open_loop_nodes(lengths, 3)
+    marked = (nodes[0],) + (nodes[1], np.where(nodes[0] < 0, 1, nodes[2]).astype(np.uint8)) + nodes[3:]
+    logX = coding.log_encode(np.concatenate(z), lay.n_reference, sigma)
+    b0, b1 = make_batch(lay, logX, nodes, closed), make_batch(lay, logX, marked, closed)
+    assert not b1.nodes[2][b1.nodes[0] < 0].any()
+    v0, g0 = loss_and_grad(lay, theta, tau, sigma, b0)
+    v1, g1 = loss_and_grad(lay, theta, tau, sigma, b1)
+    assert v1 == v0 and np.array_equal(g1, g0)

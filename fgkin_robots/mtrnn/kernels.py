@@ -531,11 +531,11 @@ def _encode_inputs(r0, r1, parent, in_row, X, logX, Y, XIN, fb, closed, refs, si
             _encode_args(XIN, n, Y, parent[n], logX, r, closed, rf, isig, shift, D, K)
     n = r0
     while n < r1:
-        if parent[n] < 0 or not fb[n]:
+        if not fb[n]:
             n += 1
             continue
         e = n + 1
-        while e < r1 and parent[e] >= 0 and fb[e]:
+        while e < r1 and fb[e]:
             e += 1
         exp_block(XIN[n:e].reshape(-1), bits)
         for q in range(n, e):
@@ -617,7 +617,8 @@ def forward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         The node table in schedule order: parent row (-1 for a root), input data row, target data row
         (-1: not scored) and sequence index of every node.
     fb : ndarray of uint8, shape (n,)
-        Whether a node's closed dimensions take the re-encoded prediction of its parent.
+        Whether a node's closed dimensions take the re-encoded prediction of its parent (0 for a root,
+        which has none: :func:`~fgkin_robots.mtrnn.network.make_batch` clears it).
     closed : ndarray of uint8, shape (D,)
         Dimensions fed back where ``fb`` is set.
     waves, groups : ndarray of int64
@@ -802,11 +803,12 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     for i in range(N):
                         su[i] += dU[ch, i]
                     ch = child_next[ch]
+                for i in range(N):
+                    dU[n, i] = decay[i] * su[i] + sc[i] * (fp_a - fp_b * C[n, i] * C[n, i])
                 if root:
                     # the initial-state gradient (the fast initial states are fixed at 0); roots have no
                     # drive (A = 0)
                     for i in range(N):
-                        dU[n, i] = decay[i] * su[i] + sc[i] * (fp_a - fp_b * C[n, i] * C[n, i])
                         A[n, i] = 0.0
                     for i in range(nf):
                         AF[n, i] = 0.0
@@ -815,10 +817,8 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                     continue
                 # A = dU / tau: the gradient with respect to the drive of Eq. 2
                 for i in range(N):
-                    v_ = decay[i] * su[i] + sc[i] * (fp_a - fp_b * C[n, i] * C[n, i])
-                    dU[n, i] = v_
-                    A[n, i] = v_ * itau[i]
-                    gb[i] += v_ * itau[i]
+                    A[n, i] = dU[n, i] * itau[i]
+                    gb[i] += A[n, i]
                 for i in range(nf):
                     AF[n, i] = A[n, i]
             if root or own[a] >= 0:
@@ -842,7 +842,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
             continue
         _mm(AF[r0:r1], WinC, dx[:r1 - r0])
         for n in range(r0, r1):
-            if not fb[n] or parent[n] < 0:  # a root takes no input, fed back or not
+            if not fb[n]:
                 continue
             q = n - r0
             p = parent[n]
@@ -853,7 +853,7 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
                 _reencode_grad(yp, xn, dxq, dzp, cl, rf, two_isig, K)
     # weight gradients: sums over nodes of outer products (over the rows with their own drive; the
     # rows that reuse one added their A to it; roots have A = 0)
-    first = True
+    gW[:, :] = 0.0
     tmp = np.empty((N, N), W.dtype)
     n_groups = groups.shape[0] - 1
     g = 0
@@ -865,11 +865,8 @@ def backward(W, Win, b, Wout, bout, u0, tau, refs, sigma, D, K, nf, X, logX,
         while h < n_groups and parent[groups[h]] >= 0 and own[groups[h]] < 0:
             h += 1
         a, e = groups[g], groups[h]
-        _mm_tn(A[a:e], CP[a:e], gW, tmp, not first)
-        first = False
+        _mm_tn(A[a:e], CP[a:e], gW, tmp, True)
         g = h
-    if first:
-        gW[:, :] = 0.0
     _mm_tn(AF, XIN, gWin, np.empty((nf, n_in), W.dtype), False)
     gwo = np.empty((n_in, nf + 1), W.dtype)
     _mm_tn(dZ, CF, gwo, np.empty((n_in, nf + 1), W.dtype), False)

@@ -353,7 +353,8 @@ class Batch:
     X, logX : ndarray of shape (rows, I)
         The coded data and its log.
     nodes : tuple of ndarray
-        The node table (``parent, in_row, fb, tgt, seq``), reordered by :func:`schedule`.
+        The node table (``parent, in_row, fb, tgt, seq``), reordered by :func:`schedule` (``fb`` 0 for
+        the roots).
     waves, groups : ndarray of int
         The schedule's wave and group boundaries.
     rows : ndarray of int
@@ -450,6 +451,7 @@ def make_batch(layout: Layout, logX: np.ndarray, nodes, closed, grad: bool = Tru
         raise DataError(f"closed mask must have {layout.n_dims} entries, got {closed.shape}")
     order, waves, groups = schedule(nodes[0], nodes[2])
     nodes, rows = take_nodes(nodes, order)
+    nodes[2][nodes[0] < 0] = 0  # a root takes no input: nothing fed back (the kernels rely on it)
     n, N, nf, n_io = order.shape[0], layout.n_context, layout.n_fast, layout.n_io
 
     def z(m):
